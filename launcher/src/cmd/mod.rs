@@ -1,0 +1,3 @@
+//! One module per `xneck` subcommand family.
+
+pub mod shaper;

@@ -1,0 +1,1 @@
+//! Flexible-load plant (filled by the shaper issue).

@@ -1,0 +1,6 @@
+//! Plant simulators: the n-X tendon arm (`arm`) and the flexible load (`flexible`).
+//!
+//! Everything here steps on an injected `dt`; nothing reads the wall clock.
+#![warn(missing_docs)]
+
+pub mod flexible;

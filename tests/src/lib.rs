@@ -1,0 +1,2 @@
+//! Integration tests that launch the real xneck processes live in `tests/tests/`.
+#![warn(missing_docs)]
