@@ -1,0 +1,162 @@
+//! Geometry of one X-joint (anti-parallelogram) as a function of its angle, with exact first and
+//! second derivatives.
+//!
+//! Frame: the joint's base bar, origin at its centre, x along it (from the left pivot A to the
+//! right pivot B). With s = sin(α/2), c = cos(α/2) and S = √(L² − b²c²):
+//! - the top bar is rotated by α and its centre sits at S·u, u = (−s, c);
+//! - the left side A→D has length l_L = S − b·s, the right side B→E has l_R = S + b·s, both along u;
+//! - the crossed bars are A→E and B→D (length L each); their midpoints are l_R·u/2 and l_L·u/2.
+//!
+//! Positive α shortens the left side, so the left tendon drives α positive.
+
+use nalgebra::Vector2;
+
+/// A scalar or vector quantity with its first and second derivative with respect to α.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Jet<T> {
+    /// Value.
+    pub v: T,
+    /// First derivative d/dα.
+    pub d1: T,
+    /// Second derivative d²/dα².
+    pub d2: T,
+}
+
+/// Everything the dynamics needs from one X-joint at angle α.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct XJoint {
+    /// Left side length l_L (m).
+    pub left: Jet<f64>,
+    /// Right side length l_R (m).
+    pub right: Jet<f64>,
+    /// Top-bar centre in the base frame (m).
+    pub top_centre: Jet<Vector2<f64>>,
+    /// Midpoint of crossed bar A→E (m).
+    pub cross_ae_mid: Jet<Vector2<f64>>,
+    /// Midpoint of crossed bar B→D (m).
+    pub cross_bd_mid: Jet<Vector2<f64>>,
+    /// Absolute angle of crossed bar A→E in the base frame (rad); its derivative is φ'.
+    pub cross_ae_angle: Jet<f64>,
+    /// Absolute angle of crossed bar B→D in the base frame (rad); ψ = π − this angle, so ψ' = −d1.
+    pub cross_bd_angle: Jet<f64>,
+}
+
+impl XJoint {
+    /// Evaluates the joint of bar length `b` and crossed-bar length `l` (l > b) at angle `alpha`.
+    pub fn at(alpha: f64, b: f64, l: f64) -> Self {
+        let (s, c) = (0.5 * alpha).sin_cos();
+        let sq = (l * l - b * b * c * c).sqrt();
+        // S·S' = b²·sin(α)/4, differentiated once more: S'² + S·S'' = b²·cos(α)/4.
+        let sq1 = 0.5 * b * b * s * c / sq;
+        let sq2 = (0.25 * b * b * (c * c - s * s) - sq1 * sq1) / sq;
+        let left = Jet {
+            v: sq - b * s,
+            d1: sq1 - 0.5 * b * c,
+            d2: sq2 + 0.25 * b * s,
+        };
+        let right = Jet {
+            v: sq + b * s,
+            d1: sq1 + 0.5 * b * c,
+            d2: sq2 - 0.25 * b * s,
+        };
+        let u = Vector2::new(-s, c);
+        let u1 = Vector2::new(-0.5 * c, -0.5 * s);
+        let along = |len: Jet<f64>, scale: f64| Jet {
+            v: u * (len.v * scale),
+            d1: (u * len.d1 + u1 * len.v) * scale,
+            d2: (u * (len.d2 - 0.25 * len.v) + u1 * (2.0 * len.d1)) * scale,
+        };
+        let sq_jet = Jet {
+            v: sq,
+            d1: sq1,
+            d2: sq2,
+        };
+        // Crossed bars: direction (±b, 0) + l·u has constant length L, so the angle's derivatives
+        // are cross products divided by L² (no quotient rule needed).
+        let bar_angle = |offset_x: f64, side: Jet<f64>| {
+            let dir = along(side, 1.0);
+            let (x, y) = (dir.v.x + offset_x, dir.v.y);
+            let l2 = l * l;
+            Jet {
+                v: y.atan2(x),
+                d1: (x * dir.d1.y - y * dir.d1.x) / l2,
+                d2: (x * dir.d2.y - y * dir.d2.x) / l2,
+            }
+        };
+        Self {
+            left,
+            right,
+            top_centre: along(sq_jet, 1.0),
+            cross_ae_mid: along(right, 0.5),
+            cross_bd_mid: along(left, 0.5),
+            cross_ae_angle: bar_angle(b, right),
+            cross_bd_angle: bar_angle(-b, left),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const B: f64 = 0.05;
+    const L: f64 = 0.1;
+
+    fn fd<F: Fn(f64) -> f64>(f: F, a: f64) -> (f64, f64) {
+        let h = 1e-4;
+        (
+            (f(a + h) - f(a - h)) / (2.0 * h),
+            (f(a + h) - 2.0 * f(a) + f(a - h)) / (h * h),
+        )
+    }
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        for &a in &[-1.2, -0.4, 0.0, 0.3, 1.1] {
+            let j = XJoint::at(a, B, L);
+            let scalars: [(&str, Jet<f64>, fn(&XJoint) -> f64); 4] = [
+                ("left", j.left, |x| x.left.v),
+                ("right", j.right, |x| x.right.v),
+                ("ae", j.cross_ae_angle, |x| x.cross_ae_angle.v),
+                ("bd", j.cross_bd_angle, |x| x.cross_bd_angle.v),
+            ];
+            for (name, jet, get) in scalars {
+                let (d1, d2) = fd(|t| get(&XJoint::at(t, B, L)), a);
+                assert!((jet.d1 - d1).abs() < 1e-7, "{name} d1 at {a}: {} vs {d1}", jet.d1);
+                assert!((jet.d2 - d2).abs() < 1e-5, "{name} d2 at {a}: {} vs {d2}", jet.d2);
+            }
+            let vectors: [(Jet<Vector2<f64>>, fn(&XJoint) -> Vector2<f64>); 3] = [
+                (j.top_centre, |x| x.top_centre.v),
+                (j.cross_ae_mid, |x| x.cross_ae_mid.v),
+                (j.cross_bd_mid, |x| x.cross_bd_mid.v),
+            ];
+            for (jet, get) in vectors {
+                for k in 0..2 {
+                    let (d1, d2) = fd(|t| get(&XJoint::at(t, B, L))[k], a);
+                    assert!((jet.d1[k] - d1).abs() < 1e-7);
+                    assert!((jet.d2[k] - d2).abs() < 1e-5);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn crossed_bars_keep_their_length_and_sides_their_formula() {
+        for &a in &[-1.0, 0.0, 0.7] {
+            let j = XJoint::at(a, B, L);
+            // Pivots rebuilt from the documented frame: A, B on the base bar, D, E on the top bar.
+            let (pa, pb) = (Vector2::new(-B / 2.0, 0.0), Vector2::new(B / 2.0, 0.0));
+            let top_dir = Vector2::new(a.cos(), a.sin());
+            let (pd, pe) = (
+                j.top_centre.v - top_dir * (B / 2.0),
+                j.top_centre.v + top_dir * (B / 2.0),
+            );
+            assert!(((pe - pa).norm() - L).abs() < 1e-12);
+            assert!(((pd - pb).norm() - L).abs() < 1e-12);
+            assert!(((pd - pa).norm() - j.left.v).abs() < 1e-12);
+            assert!(((pe - pb).norm() - j.right.v).abs() < 1e-12);
+            assert!((((pa + pe) / 2.0) - j.cross_ae_mid.v).norm() < 1e-12);
+            assert!((((pb + pd) / 2.0) - j.cross_bd_mid.v).norm() < 1e-12);
+        }
+    }
+}
