@@ -189,14 +189,19 @@ impl<const N: usize> Linearization<N> {
             project(&self.damping),
             project(&self.stiffness),
         );
-        let lu = m.clone().lu();
-        let scale = self.mass.norm();
-        if lu.determinant().abs() <= 1e-12 * scale.powi(N as i32 - 1) {
+        // Wᵀ·M·N_J is singular exactly when the high-frequency gain J·M⁻¹·Z_X vanishes.
+        let inv_mass = self
+            .mass
+            .cholesky()
+            .ok_or(ModelError::Singular("mass matrix"))?
+            .inverse();
+        let gain = j.dot(&(inv_mass * z));
+        if gain.abs() <= 1e-12 * j.norm() * inv_mass.norm() * z.norm() {
             return Err(ModelError::Singular(
-                "Wᵀ·M·N_J: the output's relative degree exceeds 2",
+                "J·M⁻¹·Z = 0: the output's relative degree exceeds 2",
             ));
         }
-        let inv = lu.try_inverse().ok_or(ModelError::Singular("Wᵀ·M·N_J"))?;
+        let inv = m.try_inverse().ok_or(ModelError::Singular("Wᵀ·M·N_J"))?;
         companion_eigenvalues(&(&inv * d), &(&inv * k))
     }
 }
@@ -247,4 +252,114 @@ fn to_dynamic<const N: usize>(m: &JointMatrix<N>) -> DMatrix<f64> {
 
 fn to_dynamic_vector<const N: usize>(v: &JointVector<N>) -> DVector<f64> {
     DVector::from_fn(N, |r, _| v[r])
+}
+
+/// Lower bound of the tension sweep (N): the "both ≥ 5 N".
+pub const SWEEP_MIN_TENSION_N: f64 = 5.0;
+/// Upper bound of the tension sweep (N).
+pub const SWEEP_MAX_TENSION_N: f64 = 50.0;
+
+/// `count` tension pairs spread over [5, 50]² N by the Halton sequence (bases 2 and 3):
+/// deterministic, and every prefix covers the square evenly.
+pub fn tension_sweep(count: usize) -> Vec<TendonVector> {
+    let halton = |mut i: usize, base: usize| {
+        let (mut f, mut r) = (1.0, 0.0);
+        while i > 0 {
+            f /= base as f64;
+            r += f * (i % base) as f64;
+            i /= base;
+        }
+        r
+    };
+    let span = SWEEP_MAX_TENSION_N - SWEEP_MIN_TENSION_N;
+    (1..=count)
+        .map(|i| {
+            TendonVector::new(
+                SWEEP_MIN_TENSION_N + span * halton(i, 2),
+                SWEEP_MIN_TENSION_N + span * halton(i, 3),
+            )
+        })
+        .collect()
+}
+
+/// Zeros of one output for both tendons at one static point.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OutputZeros {
+    /// Output name (`alpha1`, `gamma`, ...).
+    pub output: String,
+    /// Zeros of q/f_L as [re, im].
+    pub zeros_left: Vec<ComplexPair>,
+    /// Zeros of q/f_R as [re, im].
+    pub zeros_right: Vec<ComplexPair>,
+    /// Largest real part among all of them (1/s).
+    pub max_zero_real: f64,
+    /// Every zero strictly in the left half-plane.
+    pub minimum_phase: bool,
+}
+
+/// Zeros of `output` for both tendons of the linearization.
+pub fn output_zeros<const N: usize>(
+    lin: &Linearization<N>,
+    output: &crate::Output,
+) -> Result<OutputZeros, ModelError> {
+    let row = output.row::<N>()?;
+    let zeros_left = lin.zeros(&row, Tendon::Left)?;
+    let zeros_right = lin.zeros(&row, Tendon::Right)?;
+    let max_zero_real = max_real_part(&zeros_left).max(max_real_part(&zeros_right));
+    let minimum_phase = is_minimum_phase(&zeros_left) && is_minimum_phase(&zeros_right);
+    Ok(OutputZeros {
+        output: output.to_string(),
+        zeros_left,
+        zeros_right,
+        max_zero_real,
+        minimum_phase,
+    })
+}
+
+/// One row of the stability table: an output's verdict over every tested static point.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StabilityRow {
+    /// Joint count.
+    pub joints: usize,
+    /// Output name.
+    pub output: String,
+    /// Minimum-phase at every tested point (so computed-torque control of it is stable).
+    pub minimum_phase: bool,
+    /// Largest real part of any zero over all points (1/s).
+    pub max_zero_real: f64,
+    /// Points where the verdict held / points tested.
+    pub points_minimum_phase: usize,
+    /// Static points tested.
+    pub points: usize,
+}
+
+/// Verdict of every named output (alpha1..alphaN, gamma) over the static points held by `tensions`.
+pub fn stability_table<const N: usize>(
+    arm: &TendonArm<N>,
+    tensions: &[TendonVector],
+) -> Result<Vec<StabilityRow>, ModelError> {
+    let outputs = crate::Output::all_named(N);
+    let mut rows: Vec<StabilityRow> = outputs
+        .iter()
+        .map(|o| StabilityRow {
+            joints: N,
+            output: o.to_string(),
+            minimum_phase: true,
+            max_zero_real: f64::NEG_INFINITY,
+            points_minimum_phase: 0,
+            points: 0,
+        })
+        .collect();
+    for f in tensions {
+        let eq = equilibrium(arm, f, &JointVector::zeros())?;
+        let lin = linearize(arm, &eq.alpha, f);
+        for (row, output) in rows.iter_mut().zip(&outputs) {
+            let z = output_zeros(&lin, output)?;
+            row.points += 1;
+            row.points_minimum_phase += usize::from(z.minimum_phase);
+            row.minimum_phase &= z.minimum_phase;
+            row.max_zero_real = row.max_zero_real.max(z.max_zero_real);
+        }
+    }
+    Ok(rows)
 }
