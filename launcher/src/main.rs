@@ -18,14 +18,36 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Print the resolved arm parameter set as TOML.
+    Params(cmd::model::ParamsArgs),
+    /// Re-derive the pulley radius and spring free length from the paper's Fig. 2.
+    Calibrate(cmd::model::CalibrateArgs),
+    /// Static equilibrium under given tensions.
+    Equilibrium(cmd::model::EquilibriumArgs),
+    /// Poles and zeros of q/f_L and q/f_R at the equilibrium of given tensions.
+    Zeros(cmd::model::ZerosArgs),
+    /// Minimum-phase verdict of every output for a range of joint counts.
+    Stability(cmd::model::StabilityArgs),
+    /// Time-domain simulations (open loop, computed-torque control).
+    #[command(subcommand)]
+    Simulate(cmd::simulate::SimulateCmd),
     /// Trajectory shaping: sensitivity curves, Table I, identification.
     #[command(subcommand)]
     Shaper(cmd::shaper::ShaperCmd),
 }
 
 fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
-    match cli.command {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    match Cli::parse().command {
+        Command::Params(a) => cmd::model::params(a),
+        Command::Calibrate(a) => cmd::model::calibrate(a),
+        Command::Equilibrium(a) => cmd::model::equilibrium(a),
+        Command::Zeros(a) => cmd::model::zeros(a),
+        Command::Stability(a) => cmd::model::stability(a),
+        Command::Simulate(c) => cmd::simulate::run(c),
         Command::Shaper(c) => cmd::shaper::run(c),
     }
 }
