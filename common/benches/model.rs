@@ -1,1 +1,38 @@
-fn main() {}
+//! Cost of one full model evaluation (M, c, g, Z, f_r) and of one equilibrium + zeros analysis.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+use xneck_common::analysis::{equilibrium, linearize, output_zeros};
+use xneck_common::{ArmParams, Dynamics, JointVector, Output, TendonArm, TendonVector};
+
+fn evaluate<const N: usize>(c: &mut Criterion) {
+    let arm = TendonArm::<N>::new(ArmParams::default()).unwrap();
+    let alpha = JointVector::<N>::from_fn(|i, _| 0.2 + 0.05 * i as f64);
+    let rate = JointVector::<N>::from_fn(|i, _| 1.0 - 0.1 * i as f64);
+    let mut out = Dynamics::default();
+    c.bench_function(&format!("model_evaluate_n{N}"), |b| {
+        b.iter(|| arm.evaluate(black_box(&alpha), black_box(&rate), &mut out))
+    });
+}
+
+fn analysis<const N: usize>(c: &mut Criterion) {
+    let arm = TendonArm::<N>::new(ArmParams::default()).unwrap();
+    let f = TendonVector::new(20.0, 10.0);
+    c.bench_function(&format!("equilibrium_and_zeros_n{N}"), |b| {
+        b.iter(|| {
+            let eq = equilibrium(&arm, black_box(&f), &JointVector::zeros()).unwrap();
+            let lin = linearize(&arm, &eq.alpha, &f);
+            output_zeros(&lin, &Output::Gamma).unwrap()
+        })
+    });
+}
+
+fn benches(c: &mut Criterion) {
+    evaluate::<2>(c);
+    evaluate::<6>(c);
+    analysis::<2>(c);
+    analysis::<6>(c);
+}
+
+criterion_group!(model, benches);
+criterion_main!(model);

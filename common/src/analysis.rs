@@ -49,12 +49,7 @@ pub fn equilibrium<const N: usize>(
     for iteration in 0..100 {
         let norm = residual.norm();
         if norm < RESIDUAL_TOLERANCE_NM {
-            return Ok(Equilibrium {
-                alpha,
-                tensions: *tensions,
-                residual: norm,
-                iterations: iteration,
-            });
+            return Ok(Equilibrium { alpha, tensions: *tensions, residual: norm, iterations: iteration });
         }
         let mut step = match stiffness.cholesky() {
             Some(chol) => -chol.solve(&residual),
@@ -82,23 +77,12 @@ pub fn equilibrium<const N: usize>(
         if !accepted {
             // No descent left at machine precision: accept if already tiny.
             if norm < 1e-9 {
-                return Ok(Equilibrium {
-                    alpha,
-                    tensions: *tensions,
-                    residual: norm,
-                    iterations: iteration,
-                });
+                return Ok(Equilibrium { alpha, tensions: *tensions, residual: norm, iterations: iteration });
             }
-            return Err(ModelError::NoEquilibrium {
-                iterations: iteration,
-                residual: norm,
-            });
+            return Err(ModelError::NoEquilibrium { iterations: iteration, residual: norm });
         }
     }
-    Err(ModelError::NoEquilibrium {
-        iterations: 100,
-        residual: residual.norm(),
-    })
+    Err(ModelError::NoEquilibrium { iterations: 100, residual: residual.norm() })
 }
 
 /// The linearized dynamics M·α̈* + D·α̇* + K·α* = Z·f* at a static point (eq. 10).
@@ -159,11 +143,7 @@ impl Tendon {
 impl<const N: usize> Linearization<N> {
     /// Poles: the roots of det(M·s² + D·s + K), the eigenvalues of the first-order state matrix.
     pub fn poles(&self) -> Result<Vec<ComplexPair>, ModelError> {
-        let inv_mass = self
-            .mass
-            .cholesky()
-            .ok_or(ModelError::Singular("mass matrix"))?
-            .inverse();
+        let inv_mass = self.mass.cholesky().ok_or(ModelError::Singular("mass matrix"))?.inverse();
         companion_eigenvalues(
             &to_dynamic(&(inv_mass * self.damping)),
             &to_dynamic(&(inv_mass * self.stiffness)),
@@ -184,22 +164,12 @@ impl<const N: usize> Linearization<N> {
         let kernel = complement_basis(&to_dynamic_vector(j));
         let cokernel = complement_basis(&to_dynamic_vector(&z));
         let project = |a: &JointMatrix<N>| cokernel.transpose() * to_dynamic(a) * &kernel;
-        let (m, d, k) = (
-            project(&self.mass),
-            project(&self.damping),
-            project(&self.stiffness),
-        );
+        let (m, d, k) = (project(&self.mass), project(&self.damping), project(&self.stiffness));
         // Wᵀ·M·N_J is singular exactly when the high-frequency gain J·M⁻¹·Z_X vanishes.
-        let inv_mass = self
-            .mass
-            .cholesky()
-            .ok_or(ModelError::Singular("mass matrix"))?
-            .inverse();
+        let inv_mass = self.mass.cholesky().ok_or(ModelError::Singular("mass matrix"))?.inverse();
         let gain = j.dot(&(inv_mass * z));
         if gain.abs() <= 1e-12 * j.norm() * inv_mass.norm() * z.norm() {
-            return Err(ModelError::Singular(
-                "J·M⁻¹·Z = 0: the output's relative degree exceeds 2",
-            ));
+            return Err(ModelError::Singular("J·M⁻¹·Z = 0: the output's relative degree exceeds 2"));
         }
         let inv = m.try_inverse().ok_or(ModelError::Singular("Wᵀ·M·N_J"))?;
         companion_eigenvalues(&(&inv * d), &(&inv * k))
@@ -215,9 +185,8 @@ fn companion_eigenvalues(d: &DMatrix<f64>, k: &DMatrix<f64>) -> Result<Vec<Compl
         (false, true) => -k[(r - n, c)],
         (false, false) => -d[(r - n, c - n)],
     });
-    let values = state
-        .eigenvalues()
-        .map_err(|_| ModelError::Singular("eigenvalue iteration did not converge"))?;
+    let values =
+        state.eigenvalues().map_err(|_| ModelError::Singular("eigenvalue iteration did not converge"))?;
     let mut pairs: Vec<ComplexPair> = values.iter().map(|v| [v.re, v.im]).collect();
     pairs.sort_by(|a, b| b[0].total_cmp(&a[0]).then(b[1].total_cmp(&a[1])));
     Ok(pairs)
@@ -307,13 +276,7 @@ pub fn output_zeros<const N: usize>(
     let zeros_right = lin.zeros(&row, Tendon::Right)?;
     let max_zero_real = max_real_part(&zeros_left).max(max_real_part(&zeros_right));
     let minimum_phase = is_minimum_phase(&zeros_left) && is_minimum_phase(&zeros_right);
-    Ok(OutputZeros {
-        output: output.to_string(),
-        zeros_left,
-        zeros_right,
-        max_zero_real,
-        minimum_phase,
-    })
+    Ok(OutputZeros { output: output.to_string(), zeros_left, zeros_right, max_zero_real, minimum_phase })
 }
 
 /// One row of the stability table: an output's verdict over every tested static point.

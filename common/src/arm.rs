@@ -9,7 +9,7 @@
 
 use crate::xjoint::{Jet, XJoint};
 use crate::{ArmParams, ModelError, params::check_joint_count};
-use nalgebra::{SMatrix, SVector, Vector2};
+use nalgebra::{Matrix2, Rotation2, SMatrix, SVector, Vector2};
 
 /// Joint-space vector.
 pub type JointVector<const N: usize> = SVector<f64, N>;
@@ -55,14 +55,6 @@ impl<const N: usize> Dynamics<N> {
     }
 }
 
-/// Per-joint scalar terms that depend on that joint's angle only (springs, tendons, friction).
-#[derive(Debug, Clone, Copy)]
-struct JointLocal {
-    geometry: XJoint,
-    /// ∂T/∂α_i of the pulley wrap T.
-    wrap: f64,
-}
-
 /// The n-X tendon arm, N = number of X-joints (1..=8).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TendonArm<const N: usize> {
@@ -95,12 +87,10 @@ impl<const N: usize> TendonArm<N> {
         &self.wrap
     }
 
-    fn local(&self, alpha: &JointVector<N>) -> [JointLocal; N] {
+    /// Each joint's geometry with its pulley-wrap coefficient.
+    fn joints<'a>(&'a self, alpha: &'a JointVector<N>) -> impl Iterator<Item = (XJoint, f64)> + 'a {
         let (b, l) = (self.params.bar_length_m, self.params.diagonal_length_m);
-        std::array::from_fn(|i| JointLocal {
-            geometry: XJoint::at(alpha[i], b, l),
-            wrap: self.wrap[i],
-        })
+        alpha.iter().zip(self.wrap).map(move |(a, w)| (XJoint::at(*a, b, l), w))
     }
 
     /// Tendon lengths [l_L, l_R] (m): l_L = Σ l_iL − r·T, l_R = Σ l_iR + r·T.
@@ -108,23 +98,17 @@ impl<const N: usize> TendonArm<N> {
         let r = self.params.pulley_radius_m;
         let wrap: f64 = self.wrap.iter().zip(alpha.iter()).map(|(w, a)| w * a).sum();
         let (mut left, mut right) = (-r * wrap, r * wrap);
-        for j in self.local(alpha) {
-            left += j.geometry.left.v;
-            right += j.geometry.right.v;
+        for (g, _) in self.joints(alpha) {
+            left += g.left.v;
+            right += g.right.v;
         }
         TendonVector::new(left, right)
     }
 
     /// Spring potential V = ½k·Σ(l − l0)² over both sides of every joint (J).
     pub fn spring_energy(&self, alpha: &JointVector<N>) -> f64 {
-        let (k, l0) = (
-            self.params.spring_stiffness_n_per_m,
-            self.params.spring_free_length_m,
-        );
-        self.local(alpha)
-            .iter()
-            .map(|j| 0.5 * k * ((j.geometry.left.v - l0).powi(2) + (j.geometry.right.v - l0).powi(2)))
-            .sum()
+        let (k, l0) = (self.params.spring_stiffness_n_per_m, self.params.spring_free_length_m);
+        self.joints(alpha).map(|(g, _)| 0.5 * k * ((g.left.v - l0).powi(2) + (g.right.v - l0).powi(2))).sum()
     }
 
     /// Kinetic energy ½·α̇ᵀ·M·α̇ (J).
@@ -140,90 +124,34 @@ impl<const N: usize> TendonArm<N> {
     }
 
     /// Evaluates every term of the equation of motion at (α, α̇) into `out`.
+    ///
+    /// One walk up the chain: frame k is bar k (k = 0 is the fixed base) with world rotation R_k
+    /// and origin p_k; each joint's three bodies add their share of M and c as they are reached.
     pub fn evaluate(&self, alpha: &JointVector<N>, alpha_dot: &JointVector<N>, out: &mut Dynamics<N>) {
         let p = &self.params;
-        let local = self.local(alpha);
-        self.evaluate_inertia(&local, alpha, alpha_dot, out);
-        for (i, j) in local.iter().enumerate() {
-            let (spring, z_left, z_right) = self.spring_and_tendon(j);
-            out.spring[i] = spring;
-            out.tendon[(i, 0)] = z_left;
-            out.tendon[(i, 1)] = z_right;
-            // Four pivots: two turn at the rate of φ (bar A→E), two at the rate of ψ (bar B→D).
-            let (dphi, dpsi) = (j.geometry.cross_ae_angle.d1, j.geometry.cross_bd_angle.d1);
-            out.damping[i] = p.pivot_friction_nm_s_per_rad * 2.0 * (dphi * dphi + dpsi * dpsi);
-            out.friction[i] = out.damping[i] * alpha_dot[i];
-        }
-    }
-
-    /// M and c by walking the chain once: frame k is bar k (k = 0 is the fixed base), with world
-    /// angle θ_k = Σ_{j≤k} α_j and origin p_k.
-    fn evaluate_inertia(
-        &self,
-        local: &[JointLocal; N],
-        alpha: &JointVector<N>,
-        alpha_dot: &JointVector<N>,
-        out: &mut Dynamics<N>,
-    ) {
-        let p = &self.params;
         let (b, l) = (p.bar_length_m, p.diagonal_length_m);
-        let top = (p.top_bar_mass_kg, p.top_bar_mass_kg * b * b / 12.0);
-        let cross = (p.diagonal_mass_kg, p.diagonal_mass_kg * l * l / 12.0);
+        let top = Inertia { mass: p.top_bar_mass_kg, rotational: p.top_bar_mass_kg * b * b / 12.0 };
+        let cross = Inertia { mass: p.diagonal_mass_kg, rotational: p.diagonal_mass_kg * l * l / 12.0 };
         out.mass.fill(0.0);
         out.coriolis.fill(0.0);
-        // Per frame: origin, the direction R_{j−1}·C_j' along which α_j translates it.
-        let mut origin = [Vector2::zeros(); N];
-        let mut translate = [Vector2::zeros(); N];
-        let (mut base_origin, mut base_angle, mut base_rate) = (Vector2::zeros(), 0.0, 0.0);
-        let mut base_accel = Vector2::zeros();
-        let mut jac = [Vector2::zeros(); N];
-        let mut jac_angle = [0.0; N];
+        let mut chain = ChainWalk::<N>::default();
+        // Only the rates of the bodies' angles enter M and c.
+        let top_angle = Jet { v: 0.0, d1: 1.0, d2: 0.0 };
         for k in 0..N {
-            let g = &local[k].geometry;
-            let rot = nalgebra::Rotation2::new(base_angle);
-            let rate_k = alpha_dot[k];
-            let top_angle = Jet {
-                v: alpha[k],
-                d1: 1.0,
-                d2: 0.0,
-            };
-            let bodies = [
-                (g.top_centre, top_angle, top),
-                (g.cross_ae_mid, g.cross_ae_angle, cross),
-                (g.cross_bd_mid, g.cross_bd_angle, cross),
-            ];
-            translate[k] = rot * g.top_centre.d1;
-            for (offset, angle, (mass, inertia)) in bodies {
-                let world = rot * offset.v;
-                let position = base_origin + world;
-                for j in 0..k {
-                    jac[j] = translate[j] + perp(position - origin[j]);
-                    jac_angle[j] = 1.0;
-                }
-                jac[k] = rot * offset.d1;
-                jac_angle[k] = angle.d1;
-                // Acceleration of the body for α̈ = 0 (the velocity-product part, J̇·α̇).
-                let accel = base_accel - world * (base_rate * base_rate)
-                    + perp(rot * offset.d1) * (2.0 * base_rate * rate_k)
-                    + (rot * offset.d2) * (rate_k * rate_k);
-                let angular_accel = angle.d2 * rate_k * rate_k;
-                for i in 0..=k {
-                    out.coriolis[i] += mass * jac[i].dot(&accel) + inertia * jac_angle[i] * angular_accel;
-                    for j in 0..=i {
-                        out.mass[(i, j)] +=
-                            mass * jac[i].dot(&jac[j]) + inertia * jac_angle[i] * jac_angle[j];
-                    }
-                }
-            }
-            // Advance to frame k: bar k's centre, rotated by α_k more.
-            let world_offset = rot * g.top_centre.v;
-            base_accel += -world_offset * (base_rate * base_rate)
-                + perp(translate[k]) * (2.0 * base_rate * rate_k)
-                + (rot * g.top_centre.d2) * (rate_k * rate_k);
-            base_origin += world_offset;
-            origin[k] = base_origin;
-            base_angle += alpha[k];
-            base_rate += rate_k;
+            let g = XJoint::at(alpha[k], b, l);
+            let (spring, z_left, z_right) = self.spring_and_tendon(&g, self.wrap[k]);
+            out.spring[k] = spring;
+            out.tendon[(k, 0)] = z_left;
+            out.tendon[(k, 1)] = z_right;
+            let (phi, psi) = (g.cross_ae_angle_rates(), g.cross_bd_angle_rates());
+            // Four pivots: two turn at the rate of φ (bar A→E), two at the rate of ψ (bar B→D).
+            out.damping[k] = p.pivot_friction_nm_s_per_rad * 2.0 * (phi.d1 * phi.d1 + psi.d1 * psi.d1);
+            out.friction[k] = out.damping[k] * alpha_dot[k];
+            chain.enter_joint(k, &g, alpha_dot[k]);
+            chain.add_body(k, &g.top_centre, &top_angle, top, out);
+            chain.add_body(k, &g.cross_ae_mid, &phi, cross, out);
+            chain.add_body(k, &g.cross_bd_mid, &psi, cross, out);
+            chain.leave_joint(k, &g);
         }
         for i in 0..N {
             for j in 0..i {
@@ -240,17 +168,14 @@ impl<const N: usize> TendonArm<N> {
         alpha: &JointVector<N>,
         tensions: &TendonVector,
     ) -> (JointVector<N>, JointMatrix<N>) {
-        let (k, l0) = (
-            self.params.spring_stiffness_n_per_m,
-            self.params.spring_free_length_m,
-        );
+        let (k, l0) = (self.params.spring_stiffness_n_per_m, self.params.spring_free_length_m);
         let (f_left, f_right) = (tensions[0], tensions[1]);
         let mut residual = JointVector::zeros();
         let mut stiffness = JointMatrix::zeros();
-        for (i, j) in self.local(alpha).iter().enumerate() {
-            let (spring, z_left, z_right) = self.spring_and_tendon(j);
+        for (i, (g, wrap)) in self.joints(alpha).enumerate() {
+            let (spring, z_left, z_right) = self.spring_and_tendon(&g, wrap);
             residual[i] = spring - (z_left * f_left + z_right * f_right);
-            let (left, right) = (j.geometry.left, j.geometry.right);
+            let (left, right) = (g.left, g.right);
             let spring_rate = k * (left.d1 * left.d1 + (left.v - l0) * left.d2)
                 + k * (right.d1 * right.d1 + (right.v - l0) * right.d2);
             // ∂Z/∂α = −∂²l/∂α² (the wrap term is linear in α).
@@ -260,16 +185,12 @@ impl<const N: usize> TendonArm<N> {
     }
 
     /// g_i, Z_iL, Z_iR of one joint.
-    fn spring_and_tendon(&self, j: &JointLocal) -> (f64, f64, f64) {
+    fn spring_and_tendon(&self, g: &XJoint, wrap: f64) -> (f64, f64, f64) {
         let p = &self.params;
-        let (k, l0, r) = (
-            p.spring_stiffness_n_per_m,
-            p.spring_free_length_m,
-            p.pulley_radius_m,
-        );
-        let (left, right) = (j.geometry.left, j.geometry.right);
+        let (k, l0, r) = (p.spring_stiffness_n_per_m, p.spring_free_length_m, p.pulley_radius_m);
+        let (left, right) = (g.left, g.right);
         let spring = k * ((left.v - l0) * left.d1 + (right.v - l0) * right.d1);
-        (spring, -(left.d1 - r * j.wrap), -(right.d1 + r * j.wrap))
+        (spring, -(left.d1 - r * wrap), -(right.d1 + r * wrap))
     }
 
     /// α̈ from the equation of motion with tensions `f`.
@@ -283,6 +204,103 @@ impl<const N: usize> TendonArm<N> {
         self.evaluate(alpha, alpha_dot, scratch);
         let rhs = scratch.tendon * tensions - scratch.passive_torque();
         solve_spd(scratch.mass, rhs)
+    }
+}
+
+/// Mass and rotational inertia of a body (kg, kg·m²).
+#[derive(Debug, Clone, Copy)]
+struct Inertia {
+    mass: f64,
+    rotational: f64,
+}
+
+/// Kinematic state carried up the chain while M and c are accumulated (Kane's form:
+/// M = Σ m·JᵀJ + I·JθᵀJθ, c = Σ m·Jᵀ(J̇α̇) + I·Jθᵀ(J̇θα̇)).
+#[derive(Debug)]
+struct ChainWalk<const N: usize> {
+    /// R_k of the current joint's base bar, composed from each joint's cos α, sin α.
+    rot: Rotation2<f64>,
+    /// p_k, its world velocity-product acceleration, and its angular rate Σ_{j<k} α̇_j.
+    origin: Vector2<f64>,
+    origin_accel: Vector2<f64>,
+    rate: f64,
+    /// α̇_k of the current joint.
+    joint_rate: f64,
+    /// Origins of the bars above each joint, and the direction R_j·C_j' along which α_j moves it.
+    bar_origin: [Vector2<f64>; N],
+    translate: [Vector2<f64>; N],
+    /// Scratch Jacobian of the current body (linear columns, angular columns).
+    jac: [Vector2<f64>; N],
+    jac_angle: [f64; N],
+}
+
+impl<const N: usize> Default for ChainWalk<N> {
+    fn default() -> Self {
+        Self {
+            rot: Rotation2::identity(),
+            origin: Vector2::zeros(),
+            origin_accel: Vector2::zeros(),
+            rate: 0.0,
+            joint_rate: 0.0,
+            bar_origin: [Vector2::zeros(); N],
+            translate: [Vector2::zeros(); N],
+            jac: [Vector2::zeros(); N],
+            jac_angle: [0.0; N],
+        }
+    }
+}
+
+impl<const N: usize> ChainWalk<N> {
+    fn enter_joint(&mut self, k: usize, g: &XJoint, joint_rate: f64) {
+        self.joint_rate = joint_rate;
+        self.translate[k] = self.rot * g.top_centre.d1;
+    }
+
+    /// Adds the body at `offset` (in joint k's base frame) whose angle rates are `angle`.
+    fn add_body(
+        &mut self,
+        k: usize,
+        offset: &Jet<Vector2<f64>>,
+        angle: &Jet<f64>,
+        body: Inertia,
+        out: &mut Dynamics<N>,
+    ) {
+        let (rot, rate, rate_k) = (self.rot, self.rate, self.joint_rate);
+        let world = rot * offset.v;
+        let position = self.origin + world;
+        for j in 0..k {
+            self.jac[j] = self.translate[j] + perp(position - self.bar_origin[j]);
+            self.jac_angle[j] = 1.0;
+        }
+        self.jac[k] = rot * offset.d1;
+        self.jac_angle[k] = angle.d1;
+        // Acceleration of the body for α̈ = 0 (the velocity-product part, J̇·α̇).
+        let accel = self.origin_accel - world * (rate * rate)
+            + perp(self.jac[k]) * (2.0 * rate * rate_k)
+            + (rot * offset.d2) * (rate_k * rate_k);
+        let angular_accel = angle.d2 * rate_k * rate_k;
+        for i in 0..=k {
+            let (ji, ai) = (self.jac[i], self.jac_angle[i]);
+            out.coriolis[i] += body.mass * ji.dot(&accel) + body.rotational * ai * angular_accel;
+            for j in 0..=i {
+                out.mass[(i, j)] +=
+                    body.mass * ji.dot(&self.jac[j]) + body.rotational * ai * self.jac_angle[j];
+            }
+        }
+    }
+
+    /// Moves up to bar k+1: its centre, rotated by α_k more.
+    fn leave_joint(&mut self, k: usize, g: &XJoint) {
+        let (rate, rate_k) = (self.rate, self.joint_rate);
+        let world_offset = self.rot * g.top_centre.v;
+        self.origin_accel += -world_offset * (rate * rate)
+            + perp(self.translate[k]) * (2.0 * rate * rate_k)
+            + (self.rot * g.top_centre.d2) * (rate_k * rate_k);
+        self.origin += world_offset;
+        self.bar_origin[k] = self.origin;
+        let (cos, sin) = g.cos_sin;
+        self.rot *= Rotation2::from_matrix_unchecked(Matrix2::new(cos, -sin, sin, cos));
+        self.rate += rate_k;
     }
 }
 

@@ -22,20 +22,13 @@ pub fn calibrate(
     let alpha = JointVector::<2>::new(target_deg[0].to_radians(), target_deg[1].to_radians());
     let f = TendonVector::from(tensions);
     let residual_at = |r: f64, l0: f64| -> Result<Vector2<f64>, ModelError> {
-        let params = ArmParams {
-            pulley_radius_m: r,
-            spring_free_length_m: l0,
-            ..*base
-        };
+        let params = ArmParams { pulley_radius_m: r, spring_free_length_m: l0, ..*base };
         Ok(TendonArm::<2>::new(params)?.static_terms(&alpha, &f).0)
     };
     // Affine: residual(r, l0) = c + A·[r, l0]; unit probes recover A exactly up to rounding.
     let c = residual_at(0.0, 0.0)?;
     let a = Matrix2::from_columns(&[residual_at(1.0, 0.0)? - c, residual_at(0.0, 1.0)? - c]);
-    let x = a
-        .lu()
-        .solve(&(-c))
-        .ok_or(ModelError::Singular("calibration system"))?;
+    let x = a.lu().solve(&(-c)).ok_or(ModelError::Singular("calibration system"))?;
     Ok((x[0], x[1]))
 }
 
@@ -48,14 +41,8 @@ mod tests {
     #[test]
     fn defaults_are_the_calibrated_values() {
         let (r, l0) = calibrate(&ArmParams::default(), FIG2_TENSIONS_N, FIG2_EQUILIBRIUM_DEG).unwrap();
-        assert!(
-            (r - CALIBRATED_PULLEY_RADIUS_M).abs() < 1e-12,
-            "r = {r:.15}, l0 = {l0:.15}"
-        );
-        assert!(
-            (l0 - CALIBRATED_SPRING_FREE_LENGTH_M).abs() < 1e-12,
-            "r = {r:.15}, l0 = {l0:.15}"
-        );
+        assert!((r - CALIBRATED_PULLEY_RADIUS_M).abs() < 1e-12, "r = {r:.15}, l0 = {l0:.15}");
+        assert!((l0 - CALIBRATED_SPRING_FREE_LENGTH_M).abs() < 1e-12, "r = {r:.15}, l0 = {l0:.15}");
         // The expectation for this model: r ≈ 7.3 mm, l0 ≈ 45 mm.
         assert!((r - 0.0073).abs() < 0.0001 && (l0 - 0.045).abs() < 0.0005);
     }
@@ -65,11 +52,7 @@ mod tests {
         let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
         let eq = equilibrium(&arm, &TendonVector::from(FIG2_TENSIONS_N), &JointVector::zeros()).unwrap();
         for (got, want) in eq.alpha.iter().zip(FIG2_EQUILIBRIUM_DEG) {
-            assert!(
-                (got.to_degrees() - want).abs() < 1e-4,
-                "{} vs {want}",
-                got.to_degrees()
-            );
+            assert!((got.to_degrees() - want).abs() < 1e-4, "{} vs {want}", got.to_degrees());
         }
     }
 }

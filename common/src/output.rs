@@ -18,10 +18,7 @@ pub enum Output {
 impl Output {
     /// Every named output of an N-joint arm: alpha1..alphaN, then gamma.
     pub fn all_named(n: usize) -> Vec<Output> {
-        (1..=n)
-            .map(Output::Joint)
-            .chain(std::iter::once(Output::Gamma))
-            .collect()
+        (1..=n).map(Output::Joint).chain(std::iter::once(Output::Gamma)).collect()
     }
 
     /// The row J for an N-joint arm, checked: right length, finite, not all zeros.
@@ -29,33 +26,21 @@ impl Output {
         let row: JointVector<N> = match self {
             Output::Joint(i) if (1..=N).contains(i) => JointVector::from_fn(|k, _| f64::from(k + 1 == *i)),
             Output::Joint(_) => {
-                return Err(ModelError::InvalidOutput(
-                    self.to_string(),
-                    "joint index must be 1..=joints",
-                ));
+                return Err(ModelError::InvalidOutput(self.to_string(), "joint index must be 1..=joints"));
             }
             Output::Gamma => JointVector::from_element(1.0),
             Output::Row(values) => {
                 if values.len() != N {
-                    return Err(ModelError::InvalidOutput(
-                        self.to_string(),
-                        "row length must equal joints",
-                    ));
+                    return Err(ModelError::InvalidOutput(self.to_string(), "row length must equal joints"));
                 }
                 JointVector::from_column_slice(values)
             }
         };
         if row.iter().any(|v| !v.is_finite()) {
-            return Err(ModelError::InvalidOutput(
-                self.to_string(),
-                "row entries must be finite",
-            ));
+            return Err(ModelError::InvalidOutput(self.to_string(), "row entries must be finite"));
         }
         if row.iter().all(|v| *v == 0.0) {
-            return Err(ModelError::InvalidOutput(
-                self.to_string(),
-                "row must not be all zeros",
-            ));
+            return Err(ModelError::InvalidOutput(self.to_string(), "row must not be all zeros"));
         }
         Ok(row)
     }
@@ -93,9 +78,7 @@ impl FromStr for Output {
         }
         if let Some(values) = s.strip_prefix("row:") {
             let row: Result<Vec<f64>, _> = values.split(',').map(|v| v.trim().parse::<f64>()).collect();
-            return row
-                .map(Output::Row)
-                .map_err(|_| bad("row entries must be numbers"));
+            return row.map(Output::Row).map_err(|_| bad("row entries must be numbers"));
         }
         Err(bad("expected alpha<i>, gamma or row:J1,J2,..."))
     }

@@ -76,27 +76,14 @@ impl ArmParams {
         ];
         for (field, value) in fields {
             if !value.is_finite() {
-                return Err(ModelError::InvalidParameter {
-                    field,
-                    rule: "must be finite",
-                    value,
-                });
+                return Err(ModelError::InvalidParameter { field, rule: "must be finite", value });
             }
             if value < 0.0 {
-                return Err(ModelError::InvalidParameter {
-                    field,
-                    rule: "must be >= 0",
-                    value,
-                });
+                return Err(ModelError::InvalidParameter { field, rule: "must be >= 0", value });
             }
         }
         let rules = [
-            (
-                "bar_length_m",
-                self.bar_length_m,
-                self.bar_length_m > 0.0,
-                "must be > 0",
-            ),
+            ("bar_length_m", self.bar_length_m, self.bar_length_m > 0.0, "must be > 0"),
             (
                 "diagonal_length_m",
                 self.diagonal_length_m,
@@ -121,9 +108,5 @@ impl ArmParams {
 
 /// Checks a joint count against the supported range 1..=[`crate::MAX_JOINTS`].
 pub fn check_joint_count(n: usize) -> Result<usize, ModelError> {
-    if (1..=crate::MAX_JOINTS).contains(&n) {
-        Ok(n)
-    } else {
-        Err(ModelError::JointCount(n))
-    }
+    if (1..=crate::MAX_JOINTS).contains(&n) { Ok(n) } else { Err(ModelError::JointCount(n)) }
 }

@@ -35,10 +35,14 @@ pub struct XJoint {
     pub cross_ae_mid: Jet<Vector2<f64>>,
     /// Midpoint of crossed bar B→D (m).
     pub cross_bd_mid: Jet<Vector2<f64>>,
-    /// Absolute angle of crossed bar A→E in the base frame (rad); its derivative is φ'.
-    pub cross_ae_angle: Jet<f64>,
-    /// Absolute angle of crossed bar B→D in the base frame (rad); ψ = π − this angle, so ψ' = −d1.
-    pub cross_bd_angle: Jet<f64>,
+    /// Crossed bar A→E as a vector (length L); its angle φ is measured from the base bar.
+    pub cross_ae_dir: Jet<Vector2<f64>>,
+    /// Crossed bar B→D as a vector (length L); ψ = π − its angle.
+    pub cross_bd_dir: Jet<Vector2<f64>>,
+    /// cos α and sin α, from the half angle already at hand (saves a sin_cos per joint).
+    pub cos_sin: (f64, f64),
+    /// Crossed-bar length L (m).
+    pub cross_length: f64,
 }
 
 impl XJoint {
@@ -49,16 +53,8 @@ impl XJoint {
         // S·S' = b²·sin(α)/4, differentiated once more: S'² + S·S'' = b²·cos(α)/4.
         let sq1 = 0.5 * b * b * s * c / sq;
         let sq2 = (0.25 * b * b * (c * c - s * s) - sq1 * sq1) / sq;
-        let left = Jet {
-            v: sq - b * s,
-            d1: sq1 - 0.5 * b * c,
-            d2: sq2 + 0.25 * b * s,
-        };
-        let right = Jet {
-            v: sq + b * s,
-            d1: sq1 + 0.5 * b * c,
-            d2: sq2 - 0.25 * b * s,
-        };
+        let left = Jet { v: sq - b * s, d1: sq1 - 0.5 * b * c, d2: sq2 + 0.25 * b * s };
+        let right = Jet { v: sq + b * s, d1: sq1 + 0.5 * b * c, d2: sq2 - 0.25 * b * s };
         let u = Vector2::new(-s, c);
         let u1 = Vector2::new(-0.5 * c, -0.5 * s);
         let along = |len: Jet<f64>, scale: f64| Jet {
@@ -66,22 +62,10 @@ impl XJoint {
             d1: (u * len.d1 + u1 * len.v) * scale,
             d2: (u * (len.d2 - 0.25 * len.v) + u1 * (2.0 * len.d1)) * scale,
         };
-        let sq_jet = Jet {
-            v: sq,
-            d1: sq1,
-            d2: sq2,
-        };
-        // Crossed bars: direction (±b, 0) + l·u has constant length L, so the angle's derivatives
-        // are cross products divided by L² (no quotient rule needed).
-        let bar_angle = |offset_x: f64, side: Jet<f64>| {
+        let sq_jet = Jet { v: sq, d1: sq1, d2: sq2 };
+        let bar = |offset_x: f64, side: Jet<f64>| {
             let dir = along(side, 1.0);
-            let (x, y) = (dir.v.x + offset_x, dir.v.y);
-            let l2 = l * l;
-            Jet {
-                v: y.atan2(x),
-                d1: (x * dir.d1.y - y * dir.d1.x) / l2,
-                d2: (x * dir.d2.y - y * dir.d2.x) / l2,
-            }
+            Jet { v: dir.v + Vector2::new(offset_x, 0.0), ..dir }
         };
         Self {
             left,
@@ -89,10 +73,39 @@ impl XJoint {
             top_centre: along(sq_jet, 1.0),
             cross_ae_mid: along(right, 0.5),
             cross_bd_mid: along(left, 0.5),
-            cross_ae_angle: bar_angle(b, right),
-            cross_bd_angle: bar_angle(-b, left),
+            cross_ae_dir: bar(b, right),
+            cross_bd_dir: bar(-b, left),
+            cos_sin: (c * c - s * s, 2.0 * s * c),
+            cross_length: l,
         }
     }
+
+    /// Angle of crossed bar A→E in the base frame (rad) with its derivatives; d1 is φ'.
+    pub fn cross_ae_angle(&self) -> Jet<f64> {
+        Jet { v: self.cross_ae_dir.v.y.atan2(self.cross_ae_dir.v.x), ..self.cross_ae_angle_rates() }
+    }
+
+    /// Angle of crossed bar B→D in the base frame (rad) with its derivatives; ψ' = −d1.
+    pub fn cross_bd_angle(&self) -> Jet<f64> {
+        Jet { v: self.cross_bd_dir.v.y.atan2(self.cross_bd_dir.v.x), ..self.cross_bd_angle_rates() }
+    }
+
+    /// d/dα and d²/dα² of the A→E angle, without the atan2 the dynamics never needs (v = 0).
+    pub fn cross_ae_angle_rates(&self) -> Jet<f64> {
+        angle_rates(&self.cross_ae_dir, self.cross_length)
+    }
+
+    /// Like [`Self::cross_ae_angle_rates`] for bar B→D.
+    pub fn cross_bd_angle_rates(&self) -> Jet<f64> {
+        angle_rates(&self.cross_bd_dir, self.cross_length)
+    }
+}
+
+/// The bar keeps length L, so its angle's derivatives are cross products over L² (no quotient
+/// rule needed).
+fn angle_rates(dir: &Jet<Vector2<f64>>, length: f64) -> Jet<f64> {
+    let (x, y, l2) = (dir.v.x, dir.v.y, length * length);
+    Jet { v: 0.0, d1: (x * dir.d1.y - y * dir.d1.x) / l2, d2: (x * dir.d2.y - y * dir.d2.x) / l2 }
 }
 
 #[cfg(test)]
@@ -104,10 +117,7 @@ mod tests {
 
     fn fd<F: Fn(f64) -> f64>(f: F, a: f64) -> (f64, f64) {
         let h = 1e-4;
-        (
-            (f(a + h) - f(a - h)) / (2.0 * h),
-            (f(a + h) - 2.0 * f(a) + f(a - h)) / (h * h),
-        )
+        ((f(a + h) - f(a - h)) / (2.0 * h), (f(a + h) - 2.0 * f(a) + f(a - h)) / (h * h))
     }
 
     #[test]
@@ -117,8 +127,8 @@ mod tests {
             let scalars: [(&str, Jet<f64>, fn(&XJoint) -> f64); 4] = [
                 ("left", j.left, |x| x.left.v),
                 ("right", j.right, |x| x.right.v),
-                ("ae", j.cross_ae_angle, |x| x.cross_ae_angle.v),
-                ("bd", j.cross_bd_angle, |x| x.cross_bd_angle.v),
+                ("ae", j.cross_ae_angle(), |x| x.cross_ae_angle().v),
+                ("bd", j.cross_bd_angle(), |x| x.cross_bd_angle().v),
             ];
             for (name, jet, get) in scalars {
                 let (d1, d2) = fd(|t| get(&XJoint::at(t, B, L)), a);
@@ -147,10 +157,7 @@ mod tests {
             // Pivots rebuilt from the documented frame: A, B on the base bar, D, E on the top bar.
             let (pa, pb) = (Vector2::new(-B / 2.0, 0.0), Vector2::new(B / 2.0, 0.0));
             let top_dir = Vector2::new(a.cos(), a.sin());
-            let (pd, pe) = (
-                j.top_centre.v - top_dir * (B / 2.0),
-                j.top_centre.v + top_dir * (B / 2.0),
-            );
+            let (pd, pe) = (j.top_centre.v - top_dir * (B / 2.0), j.top_centre.v + top_dir * (B / 2.0));
             assert!(((pe - pa).norm() - L).abs() < 1e-12);
             assert!(((pd - pb).norm() - L).abs() < 1e-12);
             assert!(((pd - pa).norm() - j.left.v).abs() < 1e-12);

@@ -35,12 +35,7 @@ fn bodies<const N: usize>(alpha: &JointVector<N>) -> Vec<(Vector2<f64>, f64, f64
         };
         let (c1, a1) = bar(pa, pe);
         let (c2, a2) = bar(pb, pd);
-        out.push((
-            world(j.top_centre.v),
-            angle + a,
-            p.top_bar_mass_kg,
-            p.top_bar_mass_kg * b * b / 12.0,
-        ));
+        out.push((world(j.top_centre.v), angle + a, p.top_bar_mass_kg, p.top_bar_mass_kg * b * b / 12.0));
         out.push((c1, a1, p.diagonal_mass_kg, p.diagonal_mass_kg * l * l / 12.0));
         out.push((c2, a2, p.diagonal_mass_kg, p.diagonal_mass_kg * l * l / 12.0));
         origin = world(j.top_centre.v);
@@ -54,14 +49,8 @@ fn mass_by_fd<const N: usize>(alpha: &JointVector<N>) -> JointMatrix<N> {
     let base = bodies(alpha);
     let cols: Vec<Vec<(Vector2<f64>, f64)>> = (0..N)
         .map(|k| {
-            let (plus, minus) = (
-                bodies(&(alpha + unit::<N>(k) * H)),
-                bodies(&(alpha - unit::<N>(k) * H)),
-            );
-            plus.iter()
-                .zip(&minus)
-                .map(|(p, m)| ((p.0 - m.0) / (2.0 * H), (p.1 - m.1) / (2.0 * H)))
-                .collect()
+            let (plus, minus) = (bodies(&(alpha + unit::<N>(k) * H)), bodies(&(alpha - unit::<N>(k) * H)));
+            plus.iter().zip(&minus).map(|(p, m)| ((p.0 - m.0) / (2.0 * H), (p.1 - m.1) / (2.0 * H))).collect()
         })
         .collect();
     JointMatrix::from_fn(|i, j| {
@@ -86,12 +75,7 @@ fn check_all<const N: usize>(alpha: JointVector<N>, rate: JointVector<N>, tensio
     assert!((d.mass - d.mass.transpose()).amax() == 0.0);
     assert!(d.mass.cholesky().is_some(), "M not positive definite: {}", d.mass);
     let fd = mass_by_fd(&alpha);
-    assert!(
-        (d.mass - fd).amax() < 1e-7 * d.mass.amax(),
-        "M {} vs fd {}",
-        d.mass,
-        fd
-    );
+    assert!((d.mass - fd).amax() < 1e-7 * d.mass.amax(), "M {} vs fd {}", d.mass, fd);
     // Coriolis from the Christoffel symbols of M: c_i = Σ (∂M_ij/∂α_k − ½ ∂M_jk/∂α_i) α̇_j α̇_k.
     let dm: Vec<JointMatrix<N>> = (0..N)
         .map(|k| {
@@ -108,12 +92,7 @@ fn check_all<const N: usize>(alpha: JointVector<N>, rate: JointVector<N>, tensio
         }
         sum
     });
-    assert!(
-        (d.coriolis - c).amax() < 1e-6 * (1.0 + c.amax()),
-        "c {} vs {}",
-        d.coriolis,
-        c
-    );
+    assert!((d.coriolis - c).amax() < 1e-6 * (1.0 + c.amax()), "c {} vs {}", d.coriolis, c);
     // Z = −(∂l/∂α)ᵀ and g = ∂V/∂α.
     for k in 0..N {
         let (ap, am) = (alpha + unit::<N>(k) * H, alpha - unit::<N>(k) * H);
@@ -135,10 +114,7 @@ fn check_all<const N: usize>(alpha: JointVector<N>, rate: JointVector<N>, tensio
     // Friction: 2·f_v·(φ'² + ψ'²) with φ, ψ measured on the rebuilt bodies.
     let fv = ArmParams::default().pivot_friction_nm_s_per_rad;
     for i in 0..N {
-        let (bp, bm) = (
-            bodies(&(alpha + unit::<N>(i) * H)),
-            bodies(&(alpha - unit::<N>(i) * H)),
-        );
+        let (bp, bm) = (bodies(&(alpha + unit::<N>(i) * H)), bodies(&(alpha - unit::<N>(i) * H)));
         // The joint's base bar does not turn with α_i, so the crossed bars' absolute angle rates
         // are their rates relative to it.
         let dphi = (bp[3 * i + 1].1 - bm[3 * i + 1].1) / (2.0 * H);
@@ -170,9 +146,5 @@ proptest! {
 
 #[test]
 fn one_joint_model_is_consistent() {
-    check_all(
-        JointVector::<1>::new(0.4),
-        JointVector::<1>::new(-2.0),
-        TendonVector::new(12.0, 30.0),
-    );
+    check_all(JointVector::<1>::new(0.4), JointVector::<1>::new(-2.0), TendonVector::new(12.0, 30.0));
 }

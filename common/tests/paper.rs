@@ -17,19 +17,10 @@ fn inertia_ordering_and_input_signs_at_static_points() {
         let mut d = Dynamics::default();
         arm.evaluate(&eq.alpha, &JointVector::zeros(), &mut d);
         let m = d.mass;
-        assert!(
-            m[(0, 0)] >= m[(0, 1)] && m[(0, 1)] >= m[(1, 1)],
-            "M ordering fails at f = {f}: {m}"
-        );
+        assert!(m[(0, 0)] >= m[(0, 1)] && m[(0, 1)] >= m[(1, 1)], "M ordering fails at f = {f}: {m}");
         let b = m.cholesky().unwrap().inverse() * d.tendon;
-        assert!(
-            b[(0, 0)] < 0.0 && b[(0, 1)] > 0.0,
-            "B row 1 signs at f = {f}: {b}"
-        );
-        assert!(
-            b[(1, 0)] > 0.0 && b[(1, 1)] < 0.0,
-            "B row 2 signs at f = {f}: {b}"
-        );
+        assert!(b[(0, 0)] < 0.0 && b[(0, 1)] > 0.0, "B row 1 signs at f = {f}: {b}");
+        assert!(b[(1, 0)] > 0.0 && b[(1, 1)] < 0.0, "B row 2 signs at f = {f}: {b}");
         // γ is driven the right way: |B_2X| > |B_1X| (the paper's argument for Fig. 8).
         assert!(b[(1, 0)].abs() > b[(0, 0)].abs() && b[(1, 1)].abs() > b[(0, 1)].abs());
     }
@@ -55,10 +46,7 @@ fn assert_is_zero<const N: usize>(lin: &Linearization<N>, row: &JointVector<N>, 
     });
     let sv = system.singular_values();
     let ratio = sv.min() / sv.max();
-    assert!(
-        ratio < 1e-9,
-        "s = {s} is not a zero: singular value ratio {ratio:e}"
-    );
+    assert!(ratio < 1e-9, "s = {s} is not a zero: singular value ratio {ratio:e}");
 }
 
 #[test]
@@ -68,10 +56,7 @@ fn zeros_are_zeros_and_poles_are_stable() {
         for f in tension_sweep(20) {
             let eq = equilibrium(&arm, &f, &JointVector::zeros()).unwrap();
             let lin = linearize(&arm, &eq.alpha, &f);
-            assert!(
-                lin.poles().unwrap().iter().all(|p| p[0] < 0.0),
-                "open loop must be stable"
-            );
+            assert!(lin.poles().unwrap().iter().all(|p| p[0] < 0.0), "open loop must be stable");
             for output in Output::all_named(N) {
                 let row = output.row::<N>().unwrap();
                 for tendon in Tendon::BOTH {

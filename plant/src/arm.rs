@@ -21,30 +21,21 @@ pub struct ArmState<const N: usize> {
 impl<const N: usize> ArmState<N> {
     /// At rest at `alpha`.
     pub fn at_rest(alpha: JointVector<N>) -> Self {
-        Self {
-            alpha,
-            alpha_dot: JointVector::zeros(),
-        }
+        Self { alpha, alpha_dot: JointVector::zeros() }
     }
 }
 
 impl<const N: usize> Add for ArmState<N> {
     type Output = Self;
     fn add(self, o: Self) -> Self {
-        Self {
-            alpha: self.alpha + o.alpha,
-            alpha_dot: self.alpha_dot + o.alpha_dot,
-        }
+        Self { alpha: self.alpha + o.alpha, alpha_dot: self.alpha_dot + o.alpha_dot }
     }
 }
 
 impl<const N: usize> Mul<f64> for ArmState<N> {
     type Output = Self;
     fn mul(self, s: f64) -> Self {
-        Self {
-            alpha: self.alpha * s,
-            alpha_dot: self.alpha_dot * s,
-        }
+        Self { alpha: self.alpha * s, alpha_dot: self.alpha_dot * s }
     }
 }
 
@@ -60,12 +51,7 @@ pub struct ArmPlant<const N: usize> {
 impl<const N: usize> ArmPlant<N> {
     /// A plant starting in `state` at t = 0.
     pub fn new(arm: TendonArm<N>, state: ArmState<N>) -> Self {
-        Self {
-            arm,
-            state,
-            time_s: 0.0,
-            scratch: Dynamics::default(),
-        }
+        Self { arm, state, time_s: 0.0, scratch: Dynamics::default() }
     }
 
     /// A plant at rest in the static equilibrium held by `tensions`.
@@ -118,10 +104,7 @@ mod tests {
     use xneck_common::ArmParams;
 
     fn energy_drift<const N: usize>() -> f64 {
-        let params = ArmParams {
-            pivot_friction_nm_s_per_rad: 0.0,
-            ..ArmParams::default()
-        };
+        let params = ArmParams { pivot_friction_nm_s_per_rad: 0.0, ..ArmParams::default() };
         let arm = TendonArm::<N>::new(params).unwrap();
         let tensions = TendonVector::new(20.0, 10.0);
         let mut plant = ArmPlant::new(arm, ArmState::at_rest(JointVector::zeros()));
@@ -134,10 +117,7 @@ mod tests {
             peak_kinetic = peak_kinetic.max(plant.model().kinetic_energy(&s.alpha, &s.alpha_dot));
         }
         // The arm really moved: the step from rest is far from the new equilibrium.
-        assert!(
-            peak_kinetic > 1e-3,
-            "arm barely moved: peak kinetic energy {peak_kinetic} J"
-        );
+        assert!(peak_kinetic > 1e-3, "arm barely moved: peak kinetic energy {peak_kinetic} J");
         // Relative to the energy that sloshes between kinetic and potential form, a stricter
         // yardstick than the total (dominated by the constant f·l).
         worst / peak_kinetic
@@ -146,10 +126,7 @@ mod tests {
     #[test]
     fn energy_is_conserved_without_friction() {
         for drift in [energy_drift::<1>(), energy_drift::<2>(), energy_drift::<6>()] {
-            assert!(
-                drift < 1e-6,
-                "energy drift {drift:e} of the peak kinetic energy over 2 s"
-            );
+            assert!(drift < 1e-6, "energy drift {drift:e} of the peak kinetic energy over 2 s");
         }
     }
 

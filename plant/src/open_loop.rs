@@ -40,10 +40,7 @@ pub fn tension_step<const N: usize>(
     let target = xneck_common::analysis::equilibrium(arm, to, &start.alpha)?;
     let steps = (duration_s / dt_s).round() as usize;
     let mut samples = Vec::with_capacity(steps / record_every.max(1) + 2);
-    samples.push(Sample {
-        time_s: 0.0,
-        state: *plant.state(),
-    });
+    samples.push(Sample { time_s: 0.0, state: *plant.state() });
     // The first motion is read after a few steps, long before any oscillation can reverse it.
     let mut initial_direction = [0i8; N];
     for step in 1..=steps {
@@ -54,18 +51,10 @@ pub fn tension_step<const N: usize>(
             initial_direction = std::array::from_fn(|i| (moved[i] * wanted[i]).signum() as i8);
         }
         if step % record_every.max(1) == 0 || step == steps {
-            samples.push(Sample {
-                time_s: plant.time_s(),
-                state: *plant.state(),
-            });
+            samples.push(Sample { time_s: plant.time_s(), state: *plant.state() });
         }
     }
-    Ok(StepResponse {
-        samples,
-        start: start.alpha,
-        target: target.alpha,
-        initial_direction,
-    })
+    Ok(StepResponse { samples, start: start.alpha, target: target.alpha, initial_direction })
 }
 
 #[cfg(test)]
@@ -78,39 +67,17 @@ mod tests {
     #[test]
     fn fig2_step_response() {
         let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
-        let r = tension_step(
-            &arm,
-            &TendonVector::new(10.0, 10.0),
-            &TendonVector::new(20.0, 10.0),
-            3.0,
-            1e-4,
-            10,
-        )
-        .unwrap();
+        let r =
+            tension_step(&arm, &TendonVector::new(10.0, 10.0), &TendonVector::new(20.0, 10.0), 3.0, 1e-4, 10)
+                .unwrap();
         assert!(r.start.amax() < 1e-12);
         let last = r.samples.last().unwrap().state.alpha;
         for (got, want) in last.iter().zip([14.0, 12.4]) {
-            assert!(
-                (got.to_degrees() - want).abs() < 0.05,
-                "final {} vs {want}",
-                got.to_degrees()
-            );
+            assert!((got.to_degrees() - want).abs() < 0.05, "final {} vs {want}", got.to_degrees());
         }
-        assert_eq!(
-            r.initial_direction,
-            [-1, 1],
-            "alpha1 must start the wrong way, alpha2 the right way"
-        );
+        assert_eq!(r.initial_direction, [-1, 1], "alpha1 must start the wrong way, alpha2 the right way");
         // Oscillations: α₂ overshoots its final value before settling.
-        let peak = r
-            .samples
-            .iter()
-            .map(|s| s.state.alpha[1])
-            .fold(f64::MIN, f64::max);
-        assert!(
-            peak > last[1] * 1.05,
-            "no overshoot: peak {peak}, final {}",
-            last[1]
-        );
+        let peak = r.samples.iter().map(|s| s.state.alpha[1]).fold(f64::MIN, f64::max);
+        assert!(peak > last[1] * 1.05, "no overshoot: peak {peak}, final {}", last[1]);
     }
 }
