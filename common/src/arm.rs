@@ -251,12 +251,14 @@ impl<const N: usize> Default for ChainWalk<N> {
 }
 
 impl<const N: usize> ChainWalk<N> {
+    #[inline(always)]
     fn enter_joint(&mut self, k: usize, g: &XJoint, joint_rate: f64) {
         self.joint_rate = joint_rate;
         self.translate[k] = self.rot * g.top_centre.d1;
     }
 
     /// Adds the body at `offset` (in joint k's base frame) whose angle rates are `angle`.
+    #[inline(always)]
     fn add_body(
         &mut self,
         k: usize,
@@ -290,6 +292,7 @@ impl<const N: usize> ChainWalk<N> {
     }
 
     /// Moves up to bar k+1: its centre, rotated by α_k more.
+    #[inline(always)]
     fn leave_joint(&mut self, k: usize, g: &XJoint) {
         let (rate, rate_k) = (self.rate, self.joint_rate);
         let world_offset = self.rot * g.top_centre.v;

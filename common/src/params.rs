@@ -110,3 +110,53 @@ impl ArmParams {
 pub fn check_joint_count(n: usize) -> Result<usize, ModelError> {
     if (1..=crate::MAX_JOINTS).contains(&n) { Ok(n) } else { Err(ModelError::JointCount(n)) }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn error_of(text: &str) -> String {
+        ArmParams::from_toml(text).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let p = ArmParams::default();
+        assert_eq!(ArmParams::from_toml(&p.to_toml()).unwrap(), p);
+        assert_eq!(ArmParams::from_toml("").unwrap(), p);
+    }
+
+    #[test]
+    fn each_rule_names_its_field() {
+        let cases = [
+            ("diagonal_length_m = 0.05", "diagonal_length_m", "L > b"),
+            ("diagonal_length_m = 0.04", "diagonal_length_m", "L > b"),
+            ("bar_length_m = 0.0", "bar_length_m", "> 0"),
+            ("top_bar_mass_kg = -0.1", "top_bar_mass_kg", ">= 0"),
+            ("top_bar_mass_kg = 0.0", "top_bar_mass_kg", "positive definite"),
+            ("diagonal_mass_kg = -1.0", "diagonal_mass_kg", ">= 0"),
+            ("spring_stiffness_n_per_m = -600.0", "spring_stiffness_n_per_m", ">= 0"),
+            ("pulley_radius_m = nan", "pulley_radius_m", "finite"),
+            ("spring_free_length_m = inf", "spring_free_length_m", "finite"),
+            ("pivot_friction_nm_s_per_rad = -0.02", "pivot_friction_nm_s_per_rad", ">= 0"),
+        ];
+        for (text, field, rule) in cases {
+            let e = error_of(text);
+            assert!(e.contains(field) && e.contains(rule), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_types_are_errors() {
+        assert!(error_of("bar_lenght_m = 0.05").contains("unknown field"));
+        assert!(error_of("bar_length_m = \"long\"").contains("bar_length_m"));
+    }
+
+    #[test]
+    fn joint_count_is_checked() {
+        assert!(check_joint_count(0).is_err());
+        assert!(check_joint_count(9).unwrap_err().to_string().contains("1 to 8"));
+        assert_eq!(check_joint_count(8), Ok(8));
+        assert!(crate::TendonArm::<9>::new(ArmParams::default()).is_err());
+    }
+}

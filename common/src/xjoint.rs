@@ -47,6 +47,7 @@ pub struct XJoint {
 
 impl XJoint {
     /// Evaluates the joint of bar length `b` and crossed-bar length `l` (l > b) at angle `alpha`.
+    #[inline]
     pub fn at(alpha: f64, b: f64, l: f64) -> Self {
         let (s, c) = (0.5 * alpha).sin_cos();
         let sq = (l * l - b * b * c * c).sqrt();

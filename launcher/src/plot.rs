@@ -19,20 +19,12 @@ pub struct Series {
 impl Series {
     /// A solid curve.
     pub fn new(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
-        Self {
-            name: name.into(),
-            points,
-            dashed: false,
-        }
+        Self { name: name.into(), points, dashed: false }
     }
 
     /// A thin reference curve (desired trajectory, limits).
     pub fn reference(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
-        Self {
-            name: name.into(),
-            points,
-            dashed: true,
-        }
+        Self { name: name.into(), points, dashed: true }
     }
 }
 
@@ -59,8 +51,7 @@ pub fn save_png(path: &Path, width: u32, panels: &[Panel]) -> Result<()> {
     for (panel, area) in panels.iter().zip(areas.iter()) {
         draw_panel(panel, area).with_context(|| format!("drawing panel '{}'", panel.title))?;
     }
-    root.present()
-        .with_context(|| format!("writing {}", path.display()))?;
+    root.present().with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
@@ -72,18 +63,10 @@ fn draw_panel(panel: &Panel, area: &DrawingArea<BitMapBackend<'_>, plotters::coo
         .x_label_area_size(40)
         .y_label_area_size(64)
         .build_cartesian_2d(x_range, y_range)?;
-    chart
-        .configure_mesh()
-        .x_desc(&panel.x_label)
-        .y_desc(&panel.y_label)
-        .draw()?;
+    chart.configure_mesh().x_desc(&panel.x_label).y_desc(&panel.y_label).draw()?;
     for (i, series) in panel.series.iter().enumerate() {
         let color = Palette99::pick(i).to_rgba();
-        let style = if series.dashed {
-            color.stroke_width(1)
-        } else {
-            color.stroke_width(2)
-        };
+        let style = if series.dashed { color.stroke_width(1) } else { color.stroke_width(2) };
         chart
             .draw_series(LineSeries::new(series.points.iter().copied(), style))?
             .label(&series.name)
@@ -100,11 +83,8 @@ fn draw_panel(panel: &Panel, area: &DrawingArea<BitMapBackend<'_>, plotters::coo
 
 /// Axis ranges covering every finite point, padded by 5% so curves do not touch the frame.
 fn bounds(panel: &Panel) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
-    let finite = panel
-        .series
-        .iter()
-        .flat_map(|s| s.points.iter())
-        .filter(|(x, y)| x.is_finite() && y.is_finite());
+    let finite =
+        panel.series.iter().flat_map(|s| s.points.iter()).filter(|(x, y)| x.is_finite() && y.is_finite());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for &(x, y) in finite {
         x0 = x0.min(x);
@@ -116,11 +96,7 @@ fn bounds(panel: &Panel) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
         return (0.0..1.0, 0.0..1.0);
     }
     let pad = |lo: f64, hi: f64| {
-        let span = if hi - lo > 1e-12 {
-            hi - lo
-        } else {
-            lo.abs().max(1.0)
-        };
+        let span = if hi - lo > 1e-12 { hi - lo } else { lo.abs().max(1.0) };
         (lo - 0.05 * span)..(hi + 0.05 * span)
     };
     (pad(x0, x1), pad(y0, y1))

@@ -47,11 +47,7 @@ pub fn parse_tensions(s: &str) -> Result<TendonVector, String> {
     let [l, r] = parts.as_slice() else {
         return Err(format!("expected FL,FR in newtons, got '{s}'"));
     };
-    let parse = |v: &str| {
-        v.trim()
-            .parse::<f64>()
-            .map_err(|_| format!("'{v}' is not a number"))
-    };
+    let parse = |v: &str| v.trim().parse::<f64>().map_err(|_| format!("'{v}' is not a number"));
     let f = TendonVector::new(parse(l)?, parse(r)?);
     xneck_common::analysis::check_tensions(&f).map_err(|e| e.to_string())?;
     Ok(f)
@@ -77,10 +73,7 @@ pub fn parse_joint_range(s: &str) -> Result<std::ops::RangeInclusive<usize>> {
         }
     };
     if lo == 0 || hi > xneck_common::MAX_JOINTS || lo > hi {
-        bail!(
-            "--joints {s}: joint counts must satisfy 1 <= from <= to <= {}",
-            xneck_common::MAX_JOINTS
-        );
+        bail!("--joints {s}: joint counts must satisfy 1 <= from <= to <= {}", xneck_common::MAX_JOINTS);
     }
     Ok(lo..=hi)
 }

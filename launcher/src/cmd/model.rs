@@ -151,10 +151,7 @@ struct ZerosOut {
 }
 
 fn format_complex(values: &[ComplexPair]) -> String {
-    let parts: Vec<String> = values
-        .iter()
-        .map(|[re, im]| format!("{re:.3}{im:+.3}i"))
-        .collect();
+    let parts: Vec<String> = values.iter().map(|[re, im]| format!("{re:.3}{im:+.3}i")).collect();
     parts.join(", ")
 }
 

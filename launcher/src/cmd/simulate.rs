@@ -70,14 +70,8 @@ struct OpenLoopSummary {
 }
 
 fn open_loop(args: OpenLoopArgs) -> Result<()> {
-    anyhow::ensure!(
-        args.duration > 0.0 && args.duration.is_finite(),
-        "--duration must be > 0 s"
-    );
-    anyhow::ensure!(
-        args.dt > 0.0 && args.dt <= args.duration,
-        "--dt must be > 0 and <= --duration"
-    );
+    anyhow::ensure!(args.duration > 0.0 && args.duration.is_finite(), "--duration must be > 0 s");
+    anyhow::ensure!(args.dt > 0.0 && args.dt <= args.duration, "--dt must be > 0 and <= --duration");
     let params = args.arm.load()?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     with_joints!(args.arm.joints, N => {
@@ -153,10 +147,7 @@ fn write_open_loop<const N: usize>(args: &OpenLoopArgs, r: &StepResponse<N>) -> 
         csv: csv_path,
         plot: plot_path,
     };
-    std::fs::write(
-        args.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+    std::fs::write(args.out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }
 

@@ -1,0 +1,80 @@
+//! The `xneck` binary end to end: JSON outputs carry the paper's figures, bad input fails with a
+//! message that names the problem.
+
+use serde_json::Value;
+use std::process::{Command, Output};
+
+fn xneck(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_xneck")).args(args).output().expect("xneck runs")
+}
+
+fn json(args: &[&str]) -> Value {
+    let out = xneck(args);
+    assert!(out.status.success(), "xneck {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("valid JSON")
+}
+
+fn stderr_of_failure(args: &[&str]) -> String {
+    let out = xneck(args);
+    assert!(!out.status.success(), "xneck {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn equilibrium_reproduces_fig2() {
+    let v = json(&["equilibrium", "--joints", "2", "--tension", "20,10", "--json"]);
+    let alpha: Vec<f64> = v["alpha_deg"].as_array().unwrap().iter().map(|a| a.as_f64().unwrap()).collect();
+    assert!((alpha[0] - 14.0).abs() < 1e-4 && (alpha[1] - 12.4).abs() < 1e-4, "{alpha:?}");
+    assert!(v["residual_nm"].as_f64().unwrap() < 1e-10);
+}
+
+#[test]
+fn zeros_give_the_minimum_phase_verdicts() {
+    for (output, expected) in [("alpha1", false), ("alpha2", true), ("gamma", true)] {
+        let v = json(&["zeros", "--joints", "2", "--tension", "20,10", "--output", output, "--json"]);
+        assert_eq!(v["minimum_phase"], expected, "{output}: {v}");
+        assert_eq!(v["zeros_left"].as_array().unwrap().len(), 2);
+        assert_eq!(v["poles"].as_array().unwrap().len(), 4);
+    }
+}
+
+#[test]
+fn stability_table_has_one_row_per_output() {
+    let v = json(&["stability", "--joints", "2..4", "--sweep", "20", "--json"]);
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 3 + 4 + 5);
+    for row in rows {
+        let (n, output) = (row["joints"].as_u64().unwrap(), row["output"].as_str().unwrap());
+        let expected = output == format!("alpha{n}") || output == "gamma";
+        assert_eq!(row["minimum_phase"], expected, "{row}");
+        assert_eq!(row["points"], 20);
+    }
+}
+
+#[test]
+fn open_loop_writes_its_outputs() {
+    let dir = std::env::temp_dir().join(format!("xneck-cli-open-loop-{}", std::process::id()));
+    let out = dir.to_str().unwrap();
+    let v = json(&["simulate", "open-loop", "--duration", "0.5", "--out", out, "--json"]);
+    assert_eq!(v["alpha1_starts_opposite"], true);
+    for file in ["trajectory.csv", "plot.png", "summary.json"] {
+        assert!(dir.join(file).metadata().unwrap().len() > 0, "{file} missing");
+    }
+    let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    assert!(csv.starts_with("time_s,alpha1_rad,alpha2_rad,alpha1_dot_rad_s,alpha2_dot_rad_s"));
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn bad_input_is_named() {
+    let params = std::env::temp_dir().join(format!("xneck-bad-params-{}.toml", std::process::id()));
+    std::fs::write(&params, "diagonal_length_m = 0.04\n").unwrap();
+    let e = stderr_of_failure(&["equilibrium", "--tension", "20,10", "--params", params.to_str().unwrap()]);
+    assert!(e.contains("diagonal_length_m") && e.contains("L > b"), "{e}");
+    std::fs::remove_file(params).unwrap();
+    assert!(stderr_of_failure(&["equilibrium", "--joints", "9", "--tension", "20,10"]).contains("1 to 8"));
+    assert!(stderr_of_failure(&["equilibrium", "--joints", "0", "--tension", "20,10"]).contains("1 to 8"));
+    assert!(stderr_of_failure(&["equilibrium", "--tension", "20,-1"]).contains(">= 0"));
+    assert!(stderr_of_failure(&["zeros", "--tension", "20,10", "--output", "alpha3"]).contains("joint index"));
+    assert!(stderr_of_failure(&["stability", "--joints", "2..9"]).contains("<= 8"));
+}
