@@ -316,6 +316,14 @@ pub fn solve_spd<const N: usize>(mass: JointMatrix<N>, rhs: JointVector<N>) -> J
     }
 }
 
+/// Solves M·X = Z column by column: B = M⁻¹·Z, the accelerations per unit tension.
+pub fn solve_spd_columns<const N: usize>(mass: &JointMatrix<N>, tendon: &SMatrix<f64, N, 2>) -> SMatrix<f64, N, 2> {
+    match mass.cholesky() {
+        Some(chol) => chol.solve(tendon),
+        None => SMatrix::from_element(f64::NAN),
+    }
+}
+
 /// Rotation by +90°: the velocity direction of a point rotating about the origin.
 fn perp(v: Vector2<f64>) -> Vector2<f64> {
     Vector2::new(-v.y, v.x)

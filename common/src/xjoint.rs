@@ -165,6 +165,13 @@ mod tests {
             assert!(((pe - pb).norm() - j.right.v).abs() < 1e-12);
             assert!((((pa + pe) / 2.0) - j.cross_ae_mid.v).norm() < 1e-12);
             assert!((((pb + pd) / 2.0) - j.cross_bd_mid.v).norm() < 1e-12);
+            // The top pivots repeat the base angles (D: φ, E: ψ), so friction counts each rate twice.
+            let angle = |at: Vector2<f64>, p: Vector2<f64>, q: Vector2<f64>| {
+                let (u, v) = (p - at, q - at);
+                (u.x * v.y - u.y * v.x).atan2(u.dot(&v)).abs()
+            };
+            assert!((angle(pa, pb, pe) - angle(pd, pe, pb)).abs() < 1e-12);
+            assert!((angle(pb, pd, pa) - angle(pe, pa, pd)).abs() < 1e-12);
         }
     }
 }

@@ -89,6 +89,10 @@ struct EquilibriumOut {
     gamma_deg: f64,
     residual_nm: f64,
     iterations: usize,
+    /// M(α) at the equilibrium (kg·m²), row by row.
+    mass_matrix: Vec<Vec<f64>>,
+    /// B = M⁻¹Z (1/(kg·m)), rows = joints, columns = [left, right].
+    input_matrix_b: Vec<Vec<f64>>,
 }
 
 fn equilibrium_out<const N: usize>(
@@ -96,7 +100,15 @@ fn equilibrium_out<const N: usize>(
     f: &TendonVector,
 ) -> Result<(EquilibriumOut, JointVector<N>)> {
     let eq = solve(arm, f, &JointVector::zeros())?;
+    let mut d = xneck_common::Dynamics::default();
+    arm.evaluate(&eq.alpha, &JointVector::zeros(), &mut d);
+    let b = xneck_common::arm::solve_spd_columns(&d.mass, &d.tendon);
+    let rows = |m: &dyn Fn(usize, usize) -> f64, cols: usize| -> Vec<Vec<f64>> {
+        (0..N).map(|r| (0..cols).map(|c| m(r, c)).collect()).collect()
+    };
     let out = EquilibriumOut {
+        mass_matrix: rows(&|r, c| d.mass[(r, c)], N),
+        input_matrix_b: rows(&|r, c| b[(r, c)], 2),
         joints: N,
         tensions_n: [f[0], f[1]],
         alpha_deg: eq.alpha.iter().map(|a| a.to_degrees()).collect(),
@@ -119,8 +131,9 @@ pub fn equilibrium(args: EquilibriumArgs) -> Result<()> {
         let (out, _) = equilibrium_out(&TendonArm::<N>::new(params)?, &args.tension)?;
         emit(args.json, &out, || {
             format!(
-                "alpha = {} deg (gamma = {:.4} deg), residual {:.2e} N·m after {} Newton iterations",
-                format_deg(&out.alpha_deg), out.gamma_deg, out.residual_nm, out.iterations
+                "alpha = {} deg (gamma = {:.4} deg), residual {:.2e} N·m after {} Newton iterations\nM = {:?} kg·m²\nB = M⁻¹Z = {:?} 1/(kg·m)",
+                format_deg(&out.alpha_deg), out.gamma_deg, out.residual_nm, out.iterations,
+                out.mass_matrix, out.input_matrix_b
             )
         })
     })
@@ -214,13 +227,17 @@ pub fn stability(args: StabilityArgs) -> Result<()> {
     }
     emit(args.json, &rows, || {
         let mut text = format!(
-            "{:<7} {:<8} {:<14} {:>16} {:>10}\n",
-            "joints", "output", "minimum_phase", "max_zero_real", "points"
+            "{:<7} {:<8} {:<14} {:>16} {:>22}\n",
+            "joints", "output", "minimum_phase", "max_zero_real", "minimum_phase_points"
         );
         for r in &rows {
             text += &format!(
-                "{:<7} {:<8} {:<14} {:>16.4} {:>10}\n",
-                r.joints, r.output, r.minimum_phase, r.max_zero_real, r.points
+                "{:<7} {:<8} {:<14} {:>16.4} {:>22}\n",
+                r.joints,
+                r.output,
+                r.minimum_phase,
+                r.max_zero_real,
+                format!("{}/{}", r.points_minimum_phase, r.points)
             );
         }
         text.trim_end().to_string()
