@@ -317,7 +317,10 @@ pub fn solve_spd<const N: usize>(mass: JointMatrix<N>, rhs: JointVector<N>) -> J
 }
 
 /// Solves M·X = Z column by column: B = M⁻¹·Z, the accelerations per unit tension.
-pub fn solve_spd_columns<const N: usize>(mass: &JointMatrix<N>, tendon: &SMatrix<f64, N, 2>) -> SMatrix<f64, N, 2> {
+pub fn solve_spd_columns<const N: usize>(
+    mass: &JointMatrix<N>,
+    tendon: &SMatrix<f64, N, 2>,
+) -> SMatrix<f64, N, 2> {
     match mass.cholesky() {
         Some(chol) => chol.solve(tendon),
         None => SMatrix::from_element(f64::NAN),

@@ -75,6 +75,8 @@ fn bad_input_is_named() {
     assert!(stderr_of_failure(&["equilibrium", "--joints", "9", "--tension", "20,10"]).contains("1 to 8"));
     assert!(stderr_of_failure(&["equilibrium", "--joints", "0", "--tension", "20,10"]).contains("1 to 8"));
     assert!(stderr_of_failure(&["equilibrium", "--tension", "20,-1"]).contains(">= 0"));
-    assert!(stderr_of_failure(&["zeros", "--tension", "20,10", "--output", "alpha3"]).contains("joint index"));
+    assert!(
+        stderr_of_failure(&["zeros", "--tension", "20,10", "--output", "alpha3"]).contains("joint index")
+    );
     assert!(stderr_of_failure(&["stability", "--joints", "2..9"]).contains("<= 8"));
 }
