@@ -8,8 +8,11 @@ pub mod analysis;
 pub mod arm;
 pub mod calibration;
 mod error;
+pub mod ipc;
+pub mod messages;
 pub mod output;
 pub mod params;
+pub mod services;
 pub mod xjoint;
 
 pub use arm::{Dynamics, JointMatrix, JointVector, TendonArm, TendonVector};

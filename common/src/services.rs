@@ -1,0 +1,132 @@
+//! The one place that owns service names and their quality of service.
+//!
+//! Every name lives under a per-run prefix, `xneck/<run-id>/…`, so concurrent runs and parallel
+//! tests never share a service.
+
+use std::fmt;
+
+/// Characters allowed in a run id (they become part of shared-memory file names).
+fn valid_run_id(id: &str) -> bool {
+    !id.is_empty() && id.len() <= 64 && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
+/// A run id that is not usable in a service name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("invalid run id '{0}': use 1 to 64 characters from [A-Za-z0-9_-]")]
+pub struct InvalidRunId(pub String);
+
+/// Service names of one run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunServices {
+    run_id: String,
+}
+
+/// Buffer of each controller/plant subscriber: only the newest sample matters to a control loop
+/// (an older state is stale), so one slot with safe overflow (the newest replaces the oldest).
+pub const CONTROL_BUFFER: usize = 1;
+/// Buffer the recorder asks for: deep enough to ride out a 1 s stall at 10 kHz without loss.
+pub const RECORDER_BUFFER: usize = 16_384;
+/// Subscribers per stream: the loop partner, the recorder, one spare (a latency probe).
+pub const MAX_SUBSCRIBERS: usize = 3;
+
+impl RunServices {
+    /// Names under `xneck/<run_id>/`.
+    pub fn new(run_id: &str) -> Result<Self, InvalidRunId> {
+        if valid_run_id(run_id) {
+            Ok(Self { run_id: run_id.to_string() })
+        } else {
+            Err(InvalidRunId(run_id.to_string()))
+        }
+    }
+
+    /// The run id.
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    fn name(&self, stream: Stream) -> String {
+        format!("xneck/{}/{}", self.run_id, stream)
+    }
+
+    /// Plant → controller: [`crate::messages::JointState`] (pub/sub and its wake-up event).
+    pub fn joint_state(&self) -> String {
+        self.name(Stream::JointState)
+    }
+
+    /// Controller → plant: [`crate::messages::TensionCommand`].
+    pub fn tension_command(&self) -> String {
+        self.name(Stream::TensionCommand)
+    }
+
+    /// Shaper → controller: [`crate::messages::Reference`].
+    pub fn reference(&self) -> String {
+        self.name(Stream::Reference)
+    }
+
+    /// Shaper → flexible-load plant: [`crate::messages::ToolPoseCommand`].
+    pub fn tool_pose(&self) -> String {
+        self.name(Stream::ToolPose)
+    }
+
+    /// Flexible-load plant → recorder: [`crate::messages::FlexibleLoadState`].
+    pub fn flexible_state(&self) -> String {
+        self.name(Stream::FlexibleState)
+    }
+
+    /// Launcher ↔ processes: [`crate::messages::RunControl`].
+    pub fn control(&self) -> String {
+        self.name(Stream::Control)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Stream {
+    JointState,
+    TensionCommand,
+    Reference,
+    ToolPose,
+    FlexibleState,
+    Control,
+}
+
+impl fmt::Display for Stream {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Stream::JointState => "arm/state",
+            Stream::TensionCommand => "arm/tension",
+            Stream::Reference => "reference",
+            Stream::ToolPose => "tool/pose",
+            Stream::FlexibleState => "tool/load",
+            Stream::Control => "control",
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_live_under_the_run_prefix() {
+        let s = RunServices::new("test-42").unwrap();
+        assert_eq!(s.joint_state(), "xneck/test-42/arm/state");
+        assert_eq!(s.control(), "xneck/test-42/control");
+        let all = [
+            s.joint_state(),
+            s.tension_command(),
+            s.reference(),
+            s.tool_pose(),
+            s.flexible_state(),
+            s.control(),
+        ];
+        let unique: std::collections::BTreeSet<_> = all.iter().collect();
+        assert_eq!(unique.len(), all.len());
+    }
+
+    #[test]
+    fn bad_run_ids_are_refused() {
+        for id in ["", "a/b", "a b", &"x".repeat(65)] {
+            assert!(RunServices::new(id).is_err(), "{id}");
+        }
+    }
+}

@@ -1,0 +1,74 @@
+//! Round trips through real iceoryx2 shared memory, with a unique run id per test.
+
+use std::time::Duration;
+use xneck_common::ipc::{RunNode, WaitStrategy, finish_run, leftover_files};
+use xneck_common::messages::{JointState, TensionCommand};
+use xneck_common::services::{CONTROL_BUFFER, RunServices};
+
+fn unique_run(tag: &str) -> RunServices {
+    RunServices::new(&format!("test-{tag}-{}", std::process::id())).unwrap()
+}
+
+fn echo_round_trips(strategy: WaitStrategy, tag: &str) {
+    let run = unique_run(tag);
+    let answerer_run = run.clone();
+    let rounds = 200u64;
+    let answerer = std::thread::spawn(move || {
+        let node = RunNode::new(&answerer_run, "answerer").unwrap();
+        let states = node.inlet::<JointState>(&answerer_run.joint_state(), CONTROL_BUFFER, strategy).unwrap();
+        let commands = node.outlet::<TensionCommand>(&answerer_run.tension_command()).unwrap();
+        let mut answered = 0;
+        while answered < rounds {
+            let Some(state) = states.receive_within(Duration::from_secs(5)).unwrap() else { break };
+            let reply = TensionCommand {
+                seq: answered,
+                state_seq: state.seq,
+                state_stamp_ns: state.publish_stamp_ns,
+                publish_stamp_ns: 0,
+                tension_n: [state.alpha_rad[0] * 2.0, state.alpha_rad[1] * 3.0],
+                q_rad: 0.0,
+                q_d_rad: 0.0,
+                flags: 0,
+                reserved: 0,
+            };
+            commands.send(reply).unwrap();
+            answered += 1;
+        }
+        answered
+    });
+    {
+        let node = RunNode::new(&run, "asker").unwrap();
+        let states = node.outlet::<JointState>(&run.joint_state()).unwrap();
+        let commands =
+            node.inlet::<TensionCommand>(&run.tension_command(), CONTROL_BUFFER, strategy).unwrap();
+        // The answerer's ports may not exist yet: resend the first state until it answers.
+        let mut seq = 0u64;
+        let mut answered = 0u64;
+        while answered < rounds {
+            let alpha = [seq as f64, -(seq as f64)];
+            states.send(JointState::new(seq, seq as f64 * 1e-3, &alpha, &[0.0, 0.0], [0.0, 0.0])).unwrap();
+            let Some(reply) = commands.receive_within(Duration::from_millis(200)).unwrap() else {
+                assert_eq!(answered, 0, "the answerer stopped answering after {answered} rounds");
+                continue;
+            };
+            assert_eq!(reply.state_seq, seq, "reply answers another state");
+            assert_eq!(reply.tension_n, [alpha[0] * 2.0, alpha[1] * 3.0]);
+            answered += 1;
+            seq += 1;
+        }
+        assert_eq!(answerer.join().unwrap(), rounds);
+    }
+    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "files left behind");
+    assert!(leftover_files(&run).is_empty(), "files left behind: {:?}", leftover_files(&run));
+}
+
+#[test]
+fn event_round_trips_arrive_in_order_and_leave_no_files() {
+    echo_round_trips(WaitStrategy::Event, "event");
+}
+
+#[test]
+fn busy_poll_and_hybrid_round_trips_work_too() {
+    echo_round_trips(WaitStrategy::BusyPoll, "busy");
+    echo_round_trips(WaitStrategy::Hybrid, "hybrid");
+}
