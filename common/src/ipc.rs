@@ -35,9 +35,6 @@ pub enum IpcError {
         /// iceoryx2's message.
         detail: String,
     },
-    /// SIGINT or SIGTERM arrived.
-    #[error("termination requested")]
-    Terminated,
 }
 
 fn setup(what: &str, e: impl Debug) -> IpcError {
@@ -124,14 +121,11 @@ impl RunNode {
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
+            // Termination is the process's business ([`StopFlag`]): one atomic load per tick.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| setup(name, e))?;
         Ok(Self { node, config })
-    }
-
-    /// Sleeps up to `timeout`; `Err(Terminated)` once SIGINT or SIGTERM arrived.
-    pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
-        self.node.wait(timeout).map_err(|_| IpcError::Terminated)
     }
 
     /// Removes the stale resources of dead nodes of this run; returns how many were removed.
@@ -282,5 +276,43 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                 .timed_wait(|_| {}, deadline - now)
                 .map_err(|e| IpcError::Transfer { what: self.name.clone(), detail: format!("{e:?}") })?;
         }
+    }
+}
+
+/// CLOCK_MONOTONIC in nanoseconds: the same clock in every process of one machine, so stamps
+/// taken in two processes can be subtracted. (std's `Instant` reads it too but hides the value.)
+pub fn monotonic_ns() -> u64 {
+    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
+        .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
+        .unwrap_or(0)
+}
+
+/// Set once SIGINT or SIGTERM arrived; checking it is one atomic load (no system call).
+#[derive(Debug, Clone)]
+pub struct StopFlag(std::sync::Arc<std::sync::atomic::AtomicBool>);
+
+impl StopFlag {
+    /// Registers for SIGINT and SIGTERM.
+    pub fn on_termination_signals() -> Result<Self, IpcError> {
+        let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register(signal, flag.clone()).map_err(|e| setup("signal handler", e))?;
+        }
+        Ok(Self(flag))
+    }
+
+    /// A flag no signal sets (tests, in-process runs).
+    pub fn never() -> Self {
+        Self(Default::default())
+    }
+
+    /// Whether termination was requested.
+    pub fn is_set(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Requests termination from inside the process.
+    pub fn set(&self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed)
     }
 }

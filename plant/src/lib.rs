@@ -7,3 +7,4 @@ pub mod arm;
 pub mod flexible;
 pub mod integrate;
 pub mod open_loop;
+pub mod process;

@@ -1,0 +1,281 @@
+//! The plant as a process: publishes the arm's state, applies the tension commands that answer
+//! it. The numeric core ([`crate::arm::ArmPlant`]) knows nothing of this; here it is paced.
+//!
+//! - Lockstep: deterministic, as fast as possible. State k is published, the plant waits for the
+//!   command answering k, holds it over one control period, publishes k+1. The sequence of
+//!   floating-point operations is the in-process one, so results match it bit for bit.
+//! - Real time: the plant is the clock. Tick k happens at an absolute deadline start + k·period;
+//!   the command answering state k−1 must have arrived by then, else the plant holds the last
+//!   command and counts a deadline miss.
+
+use crate::arm::{ArmPlant, DEFAULT_STEP_S};
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+use xneck_common::ipc::{Inlet, IpcError, Outlet, WaitStrategy};
+use xneck_common::messages::{JointState, STATE_HELD_COMMAND, TensionCommand};
+use xneck_common::{ArmParams, TendonArm, TendonVector};
+
+/// How the plant paces itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pacing {
+    /// Wait for each answer; no wall clock in the results.
+    #[default]
+    Lockstep,
+    /// Absolute deadlines at `rate_hz`.
+    RealTime,
+}
+
+/// Settings of the plant process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlantConfig {
+    /// Number of X-joints (1..=8). Default 2.
+    pub joints: usize,
+    /// Lockstep or real time. Default lockstep.
+    pub pacing: Pacing,
+    /// Control rate: states published per second (Hz). Default 1000; 1..=10000.
+    pub rate_hz: f64,
+    /// Integration step (s); the control period must be a whole number of steps. Default 1e-4.
+    pub step_s: f64,
+    /// Simulated duration (s). Default 3.
+    pub duration_s: f64,
+    /// Tensions before the first command (N); the arm starts at rest in their equilibrium.
+    /// Default [10, 10].
+    pub initial_tension_n: [f64; 2],
+    /// Lockstep only: how long to wait for an answer before giving up (ms). Default 2000.
+    pub answer_timeout_ms: f64,
+    /// How the plant waits for commands. Default event.
+    pub wait: WaitStrategy,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self {
+            joints: 2,
+            pacing: Pacing::Lockstep,
+            rate_hz: 1000.0,
+            step_s: DEFAULT_STEP_S,
+            duration_s: 3.0,
+            initial_tension_n: [10.0, 10.0],
+            answer_timeout_ms: 2000.0,
+            wait: WaitStrategy::Event,
+        }
+    }
+}
+
+/// A plant setting that breaks its rule.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid plant setting `{field}`: {rule} (got {value})")]
+pub struct PlantConfigError {
+    /// Field name in the experiment file.
+    pub field: &'static str,
+    /// The rule.
+    pub rule: &'static str,
+    /// Offending value.
+    pub value: f64,
+}
+
+impl PlantConfig {
+    /// Checks every rule; the error names the field.
+    pub fn validate(&self) -> Result<(), PlantConfigError> {
+        let err = |field, rule, value| Err(PlantConfigError { field, rule, value });
+        if xneck_common::params::check_joint_count(self.joints).is_err() {
+            return err("joints", "must be 1..=8", self.joints as f64);
+        }
+        if !(self.rate_hz >= 1.0 && self.rate_hz <= 10_000.0) {
+            return err("rate_hz", "must be within 1..=10000", self.rate_hz);
+        }
+        if !(self.step_s > 0.0 && self.step_s.is_finite()) {
+            return err("step_s", "must be > 0", self.step_s);
+        }
+        let steps = 1.0 / (self.rate_hz * self.step_s);
+        if (steps - steps.round()).abs() > 1e-9 || steps.round() < 1.0 {
+            return err(
+                "step_s",
+                "the control period 1/rate_hz must be a whole number of steps",
+                self.step_s,
+            );
+        }
+        if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
+            return err("duration_s", "must be > 0", self.duration_s);
+        }
+        for f in self.initial_tension_n {
+            if !(f >= 0.0 && f.is_finite()) {
+                return err("initial_tension_n", "tensions must be finite and >= 0", f);
+            }
+        }
+        if !(self.answer_timeout_ms > 0.0 && self.answer_timeout_ms.is_finite()) {
+            return err("answer_timeout_ms", "must be > 0", self.answer_timeout_ms);
+        }
+        Ok(())
+    }
+
+    /// Integration steps per control period.
+    pub fn steps_per_tick(&self) -> usize {
+        (1.0 / (self.rate_hz * self.step_s)).round() as usize
+    }
+
+    /// Control periods in the run.
+    pub fn ticks(&self) -> u64 {
+        (self.duration_s * self.rate_hz).round() as u64
+    }
+}
+
+/// Why the plant stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum PlantError {
+    /// Bad settings.
+    #[error(transparent)]
+    Config(#[from] PlantConfigError),
+    /// The model refused its parameters or found no initial equilibrium.
+    #[error(transparent)]
+    Model(#[from] xneck_common::ModelError),
+    /// Shared memory failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// Lockstep: the controller did not answer in time.
+    #[error("no command answered state {seq} within {timeout_ms} ms")]
+    NoAnswer {
+        /// State left unanswered.
+        seq: u64,
+        /// The configured time-out.
+        timeout_ms: f64,
+    },
+}
+
+/// What one plant run did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct PlantReport {
+    /// States published.
+    pub states_published: u64,
+    /// Commands applied.
+    pub commands_applied: u64,
+    /// Real time: ticks at which no answer to the previous state had arrived (held command).
+    pub deadline_misses: u64,
+    /// Commands that answered an older state, or carried non-finite or negative tensions.
+    pub commands_rejected: u64,
+    /// Final simulated time (s).
+    pub final_time_s: f64,
+    /// Final joint angles (rad).
+    pub final_alpha_rad: Vec<f64>,
+}
+
+/// The plant's ports.
+#[derive(Debug)]
+pub struct PlantPorts {
+    /// Where states go.
+    pub states: Outlet<JointState>,
+    /// Where commands come from.
+    pub commands: Inlet<TensionCommand>,
+}
+
+fn publish<const N: usize>(
+    ports: &PlantPorts,
+    plant: &ArmPlant<N>,
+    seq: u64,
+    applied: &TendonVector,
+    flags: u32,
+) -> Result<(), IpcError> {
+    let s = plant.state();
+    let mut msg = JointState::new(
+        seq,
+        plant.time_s(),
+        s.alpha.as_slice(),
+        s.alpha_dot.as_slice(),
+        [applied[0], applied[1]],
+    );
+    msg.flags = flags;
+    msg.publish_stamp_ns = xneck_common::ipc::monotonic_ns();
+    ports.states.send(msg)
+}
+
+/// Accepts a command only if it answers `seq` and its tensions are finite and ≥ 0.
+fn accept(cmd: &TensionCommand, seq: u64) -> Option<TendonVector> {
+    let valid = cmd.state_seq == seq && cmd.tension_n.iter().all(|f| f.is_finite() && *f >= 0.0);
+    valid.then(|| TendonVector::new(cmd.tension_n[0], cmd.tension_n[1]))
+}
+
+/// Runs the plant for `config.duration_s` of simulated time. `stop` is polled once per tick.
+pub fn run<const N: usize>(
+    config: &PlantConfig,
+    params: ArmParams,
+    ports: &PlantPorts,
+    mut stop: impl FnMut() -> bool,
+) -> Result<PlantReport, PlantError> {
+    config.validate()?;
+    let arm = TendonArm::<N>::new(params)?;
+    let initial = TendonVector::from(config.initial_tension_n);
+    let (mut plant, _) = ArmPlant::at_equilibrium(arm, &initial)?;
+    let mut applied = initial;
+    let mut report = PlantReport::default();
+    let substeps = config.steps_per_tick();
+    let period = Duration::from_secs_f64(1.0 / config.rate_hz);
+    let start = Instant::now();
+    let timeout = Duration::from_secs_f64(config.answer_timeout_ms * 1e-3);
+    let mut flags = 0;
+    for seq in 0..config.ticks() {
+        if stop() {
+            break;
+        }
+        match config.pacing {
+            Pacing::Lockstep => {
+                publish(ports, &plant, seq, &applied, flags)?;
+                report.states_published += 1;
+                loop {
+                    let Some(cmd) = ports.commands.receive_within(timeout)? else {
+                        return Err(PlantError::NoAnswer { seq, timeout_ms: config.answer_timeout_ms });
+                    };
+                    match accept(&cmd, seq) {
+                        Some(f) => {
+                            applied = f;
+                            report.commands_applied += 1;
+                            break;
+                        }
+                        None => report.commands_rejected += 1,
+                    }
+                }
+            }
+            Pacing::RealTime => {
+                if seq > 0 {
+                    let mut answered = false;
+                    while let Some(cmd) = ports.commands.try_receive()? {
+                        match accept(&cmd, seq - 1) {
+                            Some(f) => {
+                                applied = f;
+                                answered = true;
+                            }
+                            None => report.commands_rejected += 1,
+                        }
+                    }
+                    report.commands_applied += u64::from(answered);
+                    report.deadline_misses += u64::from(!answered);
+                    flags = if answered { 0 } else { STATE_HELD_COMMAND };
+                }
+            }
+        }
+        for _ in 0..substeps {
+            plant.step(&applied, config.step_s);
+        }
+        if config.pacing == Pacing::RealTime {
+            sleep_until(start + period * (seq as u32 + 1));
+            publish(ports, &plant, seq + 1, &applied, flags)?;
+            report.states_published += 1;
+        }
+    }
+    report.final_time_s = plant.time_s();
+    report.final_alpha_rad = plant.state().alpha.iter().copied().collect();
+    Ok(report)
+}
+
+/// Sleeps to an absolute deadline; the last 100 µs are spun because the kernel's sleep overshoots.
+fn sleep_until(deadline: Instant) {
+    const SPIN: Duration = Duration::from_micros(100);
+    let now = Instant::now();
+    if deadline > now + SPIN {
+        std::thread::sleep(deadline - now - SPIN);
+    }
+    while Instant::now() < deadline {
+        std::hint::spin_loop();
+    }
+}
