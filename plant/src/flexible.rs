@@ -159,7 +159,13 @@ fn uniform_beam_factors() -> (f64, f64) {
     let (mut i1, mut ix, mut i2) = (0.0, 0.0, 0.0);
     for k in 0..=n {
         let x = k as f64 / n as f64;
-        let w = if k == 0 || k == n { 1.0 } else if k % 2 == 1 { 4.0 } else { 2.0 };
+        let w = if k == 0 || k == n {
+            1.0
+        } else if k % 2 == 1 {
+            4.0
+        } else {
+            2.0
+        };
         let phi = shape(x) / tip;
         i1 += w * phi;
         ix += w * x * phi;
@@ -376,7 +382,10 @@ impl FlexibleLoad {
         let mut buf = [0.0; CHANNELS];
         let mut drive = [0.0; 2];
         self.load_drive(self.root(x, u, &mut buf), &mut drive);
-        for (j, m) in [self.config.load.mode_y, self.config.load.mode_z].iter().enumerate() {
+        for (j, m) in [self.config.load.mode_y, self.config.load.mode_z]
+            .iter()
+            .enumerate()
+        {
             let w = 2.0 * PI * m.freq_hz;
             let k = 2 * CHANNELS + 2 * j;
             dx[k] = x[k + 1];
@@ -393,18 +402,24 @@ impl FlexibleLoad {
             return Err(FlexibleError::NotFinite(*command));
         }
         let start = self.command;
-        let at = |f: f64| -> [f64; CHANNELS] { std::array::from_fn(|i| start[i] + (target[i] - start[i]) * f) };
+        let at =
+            |f: f64| -> [f64; CHANNELS] { std::array::from_fn(|i| start[i] + (target[i] - start[i]) * f) };
         let h = dt / SUBSTEPS as f64;
         let axpy = |x: &State, k: &State, a: f64| -> State { std::array::from_fn(|i| x[i] + a * k[i]) };
         for s in 0..SUBSTEPS {
             let f0 = s as f64 / SUBSTEPS as f64;
-            let (u0, um, u1) = (at(f0), at(f0 + 0.5 / SUBSTEPS as f64), at(f0 + 1.0 / SUBSTEPS as f64));
+            let (u0, um, u1) = (
+                at(f0),
+                at(f0 + 0.5 / SUBSTEPS as f64),
+                at(f0 + 1.0 / SUBSTEPS as f64),
+            );
             let x = self.state;
             let k1 = self.derivative(&x, &u0);
             let k2 = self.derivative(&axpy(&x, &k1, 0.5 * h), &um);
             let k3 = self.derivative(&axpy(&x, &k2, 0.5 * h), &um);
             let k4 = self.derivative(&axpy(&x, &k3, h), &u1);
-            self.state = std::array::from_fn(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
+            self.state =
+                std::array::from_fn(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
         }
         self.command = target;
         self.time_s += dt;

@@ -72,10 +72,10 @@ mod tests {
         // l·θ_y equals the static deflection a/ω² it cancels; along z only the damping term remains.
         assert!((c.length_m * tilt[0] - 1.0 / (w * w)).abs() < 1e-15);
         assert!((c.length_m * tilt[1] - 2.0 * 0.001 * 0.3 / w).abs() < 1e-15);
-        let bad = Compensation {
-            length_m: 0.0,
-            ..c
-        };
-        assert_eq!(bad.validate().unwrap_err().to_string(), "length_m must be > 0 (got 0)");
+        let bad = Compensation { length_m: 0.0, ..c };
+        assert_eq!(
+            bad.validate().unwrap_err().to_string(),
+            "length_m must be > 0 (got 0)"
+        );
     }
 }

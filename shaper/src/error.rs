@@ -84,6 +84,11 @@ pub(crate) fn in_range(field: &'static str, value: f64, min: f64, max: f64) -> R
     if (min..max).contains(&finite(field, value)?) {
         Ok(value)
     } else {
-        Err(ShaperError::OutOfRange { field, value, min, max })
+        Err(ShaperError::OutOfRange {
+            field,
+            value,
+            min,
+            max,
+        })
     }
 }

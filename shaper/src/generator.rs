@@ -101,7 +101,10 @@ impl Shaping {
             return Ok([None; MAX_MODES]);
         }
         let design = |m: &ModeEstimate| Stage::design(self.kind, m, self.fir_periods, self.ei_tolerance);
-        Ok([Some(design(&self.mode)?), self.second_mode.as_ref().map(design).transpose()?])
+        Ok([
+            Some(design(&self.mode)?),
+            self.second_mode.as_ref().map(design).transpose()?,
+        ])
     }
 }
 
@@ -228,18 +231,26 @@ impl<const N: usize> Shaper<N> {
         &self.setup
     }
 
-    fn plan_move(&mut self, input: &ShaperInput<N>) -> Result<(), ShaperError> {
+    /// Designs the stages, loads them into `filters` and plans the profile.
+    fn plan_move(
+        filters: &mut [StageFilter; MAX_MODES],
+        setup: &ShaperSetup,
+        input: &ShaperInput<N>,
+    ) -> Result<Plan<N>, ShaperError> {
         let stages = input.shaping.stages()?;
         for stage in stages.iter().flatten() {
-            if StageFilter::span(stage, self.setup.period_s) > self.filters[0].capacity() {
+            if StageFilter::span(stage, setup.period_s) > filters[0].capacity() {
                 return Err(ShaperError::Capacity {
                     needed_s: stage.duration_s(),
-                    capacity_s: self.setup.max_filter_duration_s,
+                    capacity_s: setup.max_filter_duration_s,
                 });
             }
         }
         let mut delta = [0.0; N];
-        for (d, (t, c)) in delta.iter_mut().zip(input.target_position.iter().zip(&input.current_position)) {
+        for (d, (t, c)) in delta
+            .iter_mut()
+            .zip(input.target_position.iter().zip(&input.current_position))
+        {
             *d = t - c;
         }
         let distance = delta.iter().map(|d| d * d).sum::<f64>().sqrt();
@@ -247,14 +258,14 @@ impl<const N: usize> Shaper<N> {
         let profile = Trapezoid::new(distance, input.max_velocity, input.max_acceleration);
         let mut count = 0;
         let mut duration_s = profile.duration_s();
-        for (filter, stage) in self.filters.iter_mut().zip(stages.iter().flatten()) {
-            filter.load(stage, self.setup.period_s, [0.0; 3]);
+        for (filter, stage) in filters.iter_mut().zip(stages.iter().flatten()) {
+            filter.load(stage, setup.period_s, [0.0; 3]);
             duration_s += stage.duration_s();
             count += 1;
         }
-        let period = self.setup.period_s;
+        let period = setup.period_s;
         let end_s = (profile.duration_s() / period).ceil() * period + (duration_s - profile.duration_s());
-        self.plan = Some(Plan {
+        Ok(Plan {
             input: *input,
             start: input.current_position,
             direction,
@@ -264,22 +275,24 @@ impl<const N: usize> Shaper<N> {
             duration_s,
             end_s,
             finished: false,
-        });
-        Ok(())
+        })
     }
 
     /// Computes the next sample (one period after the previous one) into `output`.
-    pub fn update(&mut self, input: &ShaperInput<N>, output: &mut ShaperOutput<N>) -> Result<Status, ShaperError> {
-        let same = self.plan.as_ref().is_some_and(|p| p.input.same_move(input));
-        if !same {
-            input.validate()?;
-            if self.plan.as_ref().is_some_and(|p| !p.finished) {
-                return Err(ShaperError::MoveInProgress);
+    pub fn update(
+        &mut self,
+        input: &ShaperInput<N>,
+        output: &mut ShaperOutput<N>,
+    ) -> Result<Status, ShaperError> {
+        let plan = match &mut self.plan {
+            Some(plan) if plan.input.same_move(input) => plan,
+            current => {
+                input.validate()?;
+                if current.as_ref().is_some_and(|p| !p.finished) {
+                    return Err(ShaperError::MoveInProgress);
+                }
+                current.insert(Self::plan_move(&mut self.filters, &self.setup, input)?)
             }
-            self.plan_move(input)?;
-        }
-        let Some(plan) = self.plan.as_mut() else {
-            unreachable!("a plan exists once plan_move succeeded")
         };
         output.duration_s = plan.duration_s;
         if !plan.finished {
@@ -323,7 +336,10 @@ mod tests {
             max_acceleration: 2.0,
             shaping: Shaping {
                 kind,
-                mode: ModeEstimate { freq_hz, damping: 0.01 },
+                mode: ModeEstimate {
+                    freq_hz,
+                    damping: 0.01,
+                },
                 ..Shaping::default()
             },
         }
@@ -377,7 +393,10 @@ mod tests {
             max_acceleration: 1.0,
             shaping: Shaping {
                 kind,
-                mode: ModeEstimate { freq_hz: f, damping: 0.0 },
+                mode: ModeEstimate {
+                    freq_hz: f,
+                    damping: 0.0,
+                },
                 ..Shaping::default()
             },
         };
@@ -410,7 +429,10 @@ mod tests {
         );
         bad.target_position[1] = 0.0;
         bad.shaping.mode.freq_hz = 0.0;
-        assert_eq!(shaper.update(&bad, &mut out).unwrap_err().to_string(), "freq_hz must be > 0 (got 0)");
+        assert_eq!(
+            shaper.update(&bad, &mut out).unwrap_err().to_string(),
+            "freq_hz must be > 0 (got 0)"
+        );
         bad.shaping.mode.freq_hz = 2.0;
         bad.shaping.mode.damping = -0.1;
         assert_eq!(
@@ -419,8 +441,17 @@ mod tests {
         );
         bad.shaping.mode.damping = 0.0;
         bad.shaping.mode.freq_hz = 0.1;
-        assert!(matches!(shaper.update(&bad, &mut out), Err(ShaperError::Capacity { .. })));
-        assert!(Shaper::<1>::new(ShaperSetup { period_s: 0.0, ..ShaperSetup::default() }).is_err());
+        assert!(matches!(
+            shaper.update(&bad, &mut out),
+            Err(ShaperError::Capacity { .. })
+        ));
+        assert!(
+            Shaper::<1>::new(ShaperSetup {
+                period_s: 0.0,
+                ..ShaperSetup::default()
+            })
+            .is_err()
+        );
     }
 
     #[test]

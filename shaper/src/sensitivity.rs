@@ -233,7 +233,10 @@ mod tests {
                     let ratio = 0.05 * i as f64;
                     let c = residual_vibration(kind, &design, ratio, actual_xi).unwrap();
                     let s = simulated_residual_vibration(kind, &design, ratio, actual_xi, 400).unwrap();
-                    assert!((c - s).abs() < 0.01, "{kind} ratio {ratio}: closed {c} simulated {s}");
+                    assert!(
+                        (c - s).abs() < 0.01,
+                        "{kind} ratio {ratio}: closed {c} simulated {s}"
+                    );
                 }
             }
         }
@@ -258,7 +261,11 @@ mod tests {
         let w = |k| insensitivity(k, &ONE_HZ, 0.05, 0.0).unwrap().width;
         assert!((w(ShaperKind::Ma) - 0.100).abs() < 0.002, "{}", w(ShaperKind::Ma));
         assert!((w(ShaperKind::Zv) - 0.064).abs() < 0.001, "{}", w(ShaperKind::Zv));
-        assert!((w(ShaperKind::Zvd) - 0.287).abs() < 0.002, "{}", w(ShaperKind::Zvd));
+        assert!(
+            (w(ShaperKind::Zvd) - 0.287).abs() < 0.002,
+            "{}",
+            w(ShaperKind::Zvd)
+        );
         assert!((w(ShaperKind::Ei) - 0.40).abs() < 0.02, "{}", w(ShaperKind::Ei));
         // Singhose's values for the 2- and 3-hump EI at 5%: 0.72 and 0.96.
         assert!((w(ShaperKind::Ei2) - 0.72).abs() < 0.01, "{}", w(ShaperKind::Ei2));

@@ -167,7 +167,11 @@ impl Impulses {
     ///
     /// `ShaperKind::None` yields the identity (one unit impulse); `ShaperKind::Ma` is not an impulse
     /// shaper and yields `None`.
-    pub fn design(kind: ShaperKind, mode: &ModeEstimate, ei_tolerance: f64) -> Result<Option<Self>, ShaperError> {
+    pub fn design(
+        kind: ShaperKind,
+        mode: &ModeEstimate,
+        ei_tolerance: f64,
+    ) -> Result<Option<Self>, ShaperError> {
         mode.validate()?;
         in_range("ei_tolerance", ei_tolerance, 0.0, 0.5)?;
         let xi = mode.damping;
@@ -194,7 +198,10 @@ impl Impulses {
             // cancelled to the same level with damping.
             ShaperKind::Ei => {
                 let v = ei_tolerance;
-                Self::normalised(&[0.25 * (1.0 + v), 0.5 * (1.0 - v) * k, 0.25 * (1.0 + v) * k * k], &half[..3])
+                Self::normalised(
+                    &[0.25 * (1.0 + v), 0.5 * (1.0 - v) * k, 0.25 * (1.0 + v) * k * k],
+                    &half[..3],
+                )
             }
             ShaperKind::Ei2 => {
                 let v2 = ei_tolerance * ei_tolerance;
@@ -208,7 +215,10 @@ impl Impulses {
                 let a1 = (1.0 + 3.0 * v + 2.0 * (2.0 * (v + 1.0) * v).sqrt()) / 16.0;
                 let a2 = 0.25 * (1.0 - v);
                 let a3 = 0.5 * (1.0 + v) - 2.0 * a1;
-                Self::normalised(&[a1, a2 * k, a3 * k * k, a2 * k.powi(3), a1 * k.powi(4)], &half[..5])
+                Self::normalised(
+                    &[a1, a2 * k, a3 * k * k, a2 * k.powi(3), a1 * k.powi(4)],
+                    &half[..5],
+                )
             }
         }))
     }
@@ -265,7 +275,8 @@ impl Stage {
         let t_end = self.duration_s();
         match self {
             Stage::MovingAverage { duration_s } => {
-                let num = Complex::new((-xi * w * t_end).exp(), 0.0) - Complex::from_polar(1.0, -wd * duration_s);
+                let num =
+                    Complex::new((-xi * w * t_end).exp(), 0.0) - Complex::from_polar(1.0, -wd * duration_s);
                 num.norm() / (w * duration_s)
             }
             Stage::Impulses(imp) => imp
@@ -306,7 +317,11 @@ mod tests {
                 let m = mode(2.2, xi);
                 let v = Stage::design(kind, &m, 1, 0.05).unwrap().residual_vibration(&m);
                 // The moving average is exact only for ξ = 0 (eq. 9); with damping it leaves V ≈ ξ.
-                let tol = if kind == ShaperKind::Ma { 1.6 * xi + 1e-12 } else { 1e-9 };
+                let tol = if kind == ShaperKind::Ma {
+                    1.6 * xi + 1e-12
+                } else {
+                    1e-9
+                };
                 assert!(v < tol, "{kind} xi={xi}: V={v}");
             }
         }

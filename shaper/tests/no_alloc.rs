@@ -4,7 +4,9 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use xneck_shaper::{ModeEstimate, Shaper, ShaperInput, ShaperKind, ShaperOutput, ShaperSetup, Shaping, Status};
+use xneck_shaper::{
+    ModeEstimate, Shaper, ShaperInput, ShaperKind, ShaperOutput, ShaperSetup, Shaping, Status,
+};
 
 struct Counting;
 
@@ -60,5 +62,10 @@ fn update_does_not_allocate() {
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(samples > 1000);
-    assert_eq!(after - before, 0, "update allocated {} times in {samples} samples", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "update allocated {} times in {samples} samples",
+        after - before
+    );
 }

@@ -115,7 +115,11 @@ fn sensitivity_report(args: &SensitivityArgs) -> Result<SensitivityReport> {
     let mut deformation = Vec::new();
     for i in 0..=24 {
         let r = 0.7 + 0.025 * i as f64;
-        deformation.push((r, deformation_residual(r), simulated_deformation_residual(r, 0.0)?));
+        deformation.push((
+            r,
+            deformation_residual(r),
+            simulated_deformation_residual(r, 0.0)?,
+        ));
     }
     let deformation_max_abs_difference = deformation.iter().map(|p| (p.1 - p.2).abs()).fold(0.0, f64::max);
     Ok(SensitivityReport {
@@ -154,19 +158,28 @@ fn sensitivity(args: &SensitivityArgs) -> Result<()> {
         for (r, c, s) in report.deformation.iter().step_by(4) {
             println!("  {r:.3}  {c:+.4}  {s:+.4}");
         }
-        println!("max |eq.13 - simulated| = {:.2e}", report.deformation_max_abs_difference);
+        println!(
+            "max |eq.13 - simulated| = {:.2e}",
+            report.deformation_max_abs_difference
+        );
     }
     if let Some(path) = &args.plot {
         let mut vib: Vec<Series> = report
             .shapers
             .iter()
-            .map(|s| Series::new(s.shaper.name(), s.points.iter().map(|p| (p.0, 100.0 * p.1)).collect()))
+            .map(|s| {
+                Series::new(
+                    s.shaper.name(),
+                    s.points.iter().map(|p| (p.0, 100.0 * p.1)).collect(),
+                )
+            })
             .collect();
         vib.push(Series::reference(
             format!("{:.0}%", 100.0 * report.threshold),
             vec![(0.05, 100.0 * report.threshold), (2.0, 100.0 * report.threshold)],
         ));
-        let pct = |f: fn(&(f64, f64, f64)) -> f64| report.deformation.iter().map(|p| (p.0, 100.0 * f(p))).collect();
+        let pct =
+            |f: fn(&(f64, f64, f64)) -> f64| report.deformation.iter().map(|p| (p.0, 100.0 * f(p))).collect();
         let panels = [
             Panel {
                 title: "Residual vibration (closed form)".into(),
@@ -178,7 +191,10 @@ fn sensitivity(args: &SensitivityArgs) -> Result<()> {
                 title: "Deformation compensation: residual deformation (eq. 13)".into(),
                 x_label: "actual / estimated frequency".into(),
                 y_label: "residual deformation [%]".into(),
-                series: vec![Series::new("1 - ratio^2", pct(|p| p.1)), Series::reference("simulated", pct(|p| p.2))],
+                series: vec![
+                    Series::new("1 - ratio^2", pct(|p| p.1)),
+                    Series::reference("simulated", pct(|p| p.2)),
+                ],
             },
         ];
         plot::save_png(path, 1000, &panels)?;
@@ -267,10 +283,30 @@ struct Case {
 }
 
 const CASES: [Case; 4] = [
-    Case { number: 1, name: "acceleration-limited", fir: false, compensation: false },
-    Case { number: 2, name: "compensation only", fir: false, compensation: true },
-    Case { number: 3, name: "jerk-limited (FIR)", fir: true, compensation: false },
-    Case { number: 4, name: "FIR + compensation", fir: true, compensation: true },
+    Case {
+        number: 1,
+        name: "acceleration-limited",
+        fir: false,
+        compensation: false,
+    },
+    Case {
+        number: 2,
+        name: "compensation only",
+        fir: false,
+        compensation: true,
+    },
+    Case {
+        number: 3,
+        name: "jerk-limited (FIR)",
+        fir: true,
+        compensation: false,
+    },
+    Case {
+        number: 4,
+        name: "FIR + compensation",
+        fir: true,
+        compensation: true,
+    },
 ];
 
 /// Everything a Table I run depends on.
@@ -409,7 +445,10 @@ fn run_case(exp: &Experiment, case: Case) -> Result<CaseResult> {
             .map(|o| 1e3 * o.tip_error_norm_m())
             .fold(0.0, f64::max)
     };
-    let elastic = trace.iter().map(|o| 1e3 * o.deflection_m[0].hypot(o.deflection_m[1])).fold(0.0, f64::max);
+    let elastic = trace
+        .iter()
+        .map(|o| 1e3 * o.deflection_m[0].hypot(o.deflection_m[1]))
+        .fold(0.0, f64::max);
     let (deformation_mm, vibration_mm) = (max_mm(true), max_mm(false));
     Ok(CaseResult {
         case,
@@ -450,7 +489,10 @@ struct Table1Report {
 }
 
 fn table1_report(exp: &Experiment, identified: Option<IdentifiedMode>) -> Result<Table1Report> {
-    let mut cases = CASES.iter().map(|c| run_case(exp, *c)).collect::<Result<Vec<_>>>()?;
+    let mut cases = CASES
+        .iter()
+        .map(|c| run_case(exp, *c))
+        .collect::<Result<Vec<_>>>()?;
     let (v1, d1) = (cases[0].vibration_mm, cases[0].deformation_mm);
     for c in &mut cases {
         c.vibration_pct = 100.0 * c.vibration_mm / v1;
@@ -477,7 +519,11 @@ const RECORD_HEADER: [&str; 3] = ["t_s", "tip_error_y_m", "tip_error_z_m"];
 
 /// Writes case 1's residual vibration (after the motion), with optional noise, as CSV.
 fn write_record(path: &Path, case1: &CaseResult, noise_pct: f64, seed: u64) -> Result<()> {
-    let after: Vec<&FlexibleOutput> = case1.trace.iter().filter(|o| o.time_s > case1.motion_end_s).collect();
+    let after: Vec<&FlexibleOutput> = case1
+        .trace
+        .iter()
+        .filter(|o| o.time_s > case1.motion_end_s)
+        .collect();
     let mut y: Vec<f64> = after.iter().map(|o| o.tip_error_m[0]).collect();
     let mut z: Vec<f64> = after.iter().map(|o| o.tip_error_m[1]).collect();
     add_noise(&mut y, noise_pct / 100.0, seed);
@@ -557,7 +603,11 @@ fn table1(args: &Table1Args) -> Result<()> {
             .cases
             .iter()
             .map(|c| {
-                let pts = c.trace.iter().map(|o| (o.time_s, 1e3 * o.tip_error_norm_m())).collect();
+                let pts = c
+                    .trace
+                    .iter()
+                    .map(|o| (o.time_s, 1e3 * o.tip_error_norm_m()))
+                    .collect();
                 Series::new(format!("case {} {}", c.case.number, c.case.name), pts)
             })
             .collect();
@@ -566,7 +616,11 @@ fn table1(args: &Table1Args) -> Result<()> {
             .iter()
             .filter(|c| c.case.compensation)
             .map(|c| {
-                let pts = c.trace.iter().map(|o| (o.time_s, 1e3 * o.tool.tilt_rad[0])).collect();
+                let pts = c
+                    .trace
+                    .iter()
+                    .map(|o| (o.time_s, 1e3 * o.tool.tilt_rad[0]))
+                    .collect();
                 Series::new(format!("case {} tilt y", c.case.number), pts)
             })
             .collect();
@@ -624,7 +678,9 @@ fn identify_csv(path: &Path, time_column: &str, column: &str) -> Result<Identifi
         let rec = rec?;
         let num = |i: usize| -> Result<f64> {
             let s = rec.get(i).unwrap_or("");
-            s.trim().parse().with_context(|| format!("{} row {}: bad number '{s}'", path.display(), line + 2))
+            s.trim()
+                .parse()
+                .with_context(|| format!("{} row {}: bad number '{s}'", path.display(), line + 2))
         };
         t.push(num(ti)?);
         x.push(num(xi)?);
@@ -666,16 +722,36 @@ mod tests {
         let r = report(ServoArg::Default, 0.0);
         let w1 = r.cases[0].w_max_mm;
         assert!((10.0..14.0).contains(&w1), "case 1 w_max {w1} mm");
-        assert!(r.cases[2].vibration_pct <= 5.0, "case 3 vibration {}", r.cases[2].vibration_pct);
-        assert!(r.cases[3].vibration_pct <= 5.0, "case 4 vibration {}", r.cases[3].vibration_pct);
-        assert!(r.cases[3].deformation_pct <= 20.0, "case 4 deformation {}", r.cases[3].deformation_pct);
+        assert!(
+            r.cases[2].vibration_pct <= 5.0,
+            "case 3 vibration {}",
+            r.cases[2].vibration_pct
+        );
+        assert!(
+            r.cases[3].vibration_pct <= 5.0,
+            "case 4 vibration {}",
+            r.cases[3].vibration_pct
+        );
+        assert!(
+            r.cases[3].deformation_pct <= 20.0,
+            "case 4 deformation {}",
+            r.cases[3].deformation_pct
+        );
     }
 
     #[test]
     fn table1_ideal_servo_exact_estimates() {
         let r = report(ServoArg::Ideal, 0.0);
-        assert!(r.cases[3].deformation_pct < 3.0, "case 4 deformation {}", r.cases[3].deformation_pct);
-        assert!(r.cases[3].vibration_pct < 1.0, "case 4 vibration {}", r.cases[3].vibration_pct);
+        assert!(
+            r.cases[3].deformation_pct < 3.0,
+            "case 4 deformation {}",
+            r.cases[3].deformation_pct
+        );
+        assert!(
+            r.cases[3].vibration_pct < 1.0,
+            "case 4 vibration {}",
+            r.cases[3].vibration_pct
+        );
     }
 
     #[test]
@@ -693,9 +769,15 @@ mod tests {
             assert!(r.cases[3].vibration_pct < p.case4_vibration_pct + 1.0);
             // Deformation left by the compensation follows eq. 13 (against case 3).
             let left = r.case4_deformation_vs_case3_pct;
-            assert!((left - p.eq13_residual_deformation_pct.abs()).abs() < 5.0, "{err}%: {left} vs eq. 13");
+            assert!(
+                (left - p.eq13_residual_deformation_pct.abs()).abs() < 5.0,
+                "{err}%: {left} vs eq. 13"
+            );
             if err > 0.0 {
-                assert!(left <= 20.0, "an over-estimate by 10% removes ≥ 80%: left {left}%");
+                assert!(
+                    left <= 20.0,
+                    "an over-estimate by 10% removes ≥ 80%: left {left}%"
+                );
             }
         }
     }
@@ -709,6 +791,10 @@ mod tests {
         write_record(&path, &r.cases[0], 1.0, 3).unwrap();
         let m = identify_csv(&path, "t_s", "tip_error_y_m").unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
-        assert!((m.freq_hz / 2.2 - 1.0).abs() < 0.01, "identified {} Hz", m.freq_hz);
+        assert!(
+            (m.freq_hz / 2.2 - 1.0).abs() < 0.01,
+            "identified {} Hz",
+            m.freq_hz
+        );
     }
 }
