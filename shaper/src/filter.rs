@@ -51,13 +51,21 @@ impl History {
 
     fn push(&mut self, x: Kin) {
         // Branch instead of `%`: an integer division per access would dominate the per-sample cost.
-        self.newest = if self.newest + 1 == self.buf.len() { 0 } else { self.newest + 1 };
+        self.newest = if self.newest + 1 == self.buf.len() {
+            0
+        } else {
+            self.newest + 1
+        };
         self.buf[self.newest] = x;
     }
 
     /// The sample `k` periods back (k = 0: the newest); `k < len`.
     fn back(&self, k: usize) -> Kin {
-        let i = if k <= self.newest { self.newest - k } else { self.newest + self.buf.len() - k };
+        let i = if k <= self.newest {
+            self.newest - k
+        } else {
+            self.newest + self.buf.len() - k
+        };
         self.buf[i]
     }
 }

@@ -7,7 +7,7 @@ use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use xneck_plant::flexible::{
-    BendingMode, FlexibleConfig, FlexibleLoad, FlexibleOutput, LoadModel, ServoConfig, ToolPose,
+    BendingMode, FlexibleConfig, FlexibleLoad, FlexibleOutput, LoadConfig, LoadModel, ServoConfig, ToolPose,
 };
 use xneck_shaper::identify::{IdentifiedMode, add_noise, identify_mode};
 use xneck_shaper::sensitivity::{
@@ -251,10 +251,10 @@ pub struct Table1Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Path acceleration limit of the move, m/s².
-    #[arg(long, default_value_t = DEFAULT_ACCEL_M_S2)]
+    #[arg(long, default_value_t = DEFAULT_ACCEL_M_S2, allow_negative_numbers = true)]
     max_accel_m_s2: f64,
     /// Path velocity limit of the move, m/s.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     max_velocity_m_s: f64,
     /// Print JSON to stdout instead of text.
     #[arg(long)]
@@ -331,7 +331,7 @@ impl Experiment {
                     ServoArg::Ideal => ServoConfig::ideal(),
                     ServoArg::Default => ServoConfig::default(),
                 },
-                load: xneck_plant::flexible::LoadConfig {
+                load: LoadConfig {
                     model: match load {
                         LoadArg::TipMass => LoadModel::TipMass,
                         LoadArg::UniformBeam => LoadModel::UniformBeam,
