@@ -256,6 +256,9 @@ pub struct Table1Args {
     /// Path velocity limit of the move, m/s.
     #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     max_velocity_m_s: f64,
+    /// Controller (shaper and plant step) period, s.
+    #[arg(long, default_value_t = PERIOD_S)]
+    period_s: f64,
     /// Print JSON to stdout instead of text.
     #[arg(long)]
     json: bool,
@@ -562,6 +565,7 @@ fn table1(args: &Table1Args) -> Result<()> {
         participation_estimate: args.participation_estimate,
         max_accel_m_s2: args.max_accel_m_s2,
         max_velocity_m_s: args.max_velocity_m_s,
+        period_s: args.period_s,
         ..Experiment::new(args.servo, args.load, estimate)
     };
     let report = table1_report(&exp, identified)?;
@@ -796,5 +800,17 @@ mod tests {
             "identified {} Hz",
             m.freq_hz
         );
+    }
+
+    #[test]
+    fn configs_take_defaults_and_refuse_unknown_fields() {
+        let s: Shaping = serde_json::from_str(r#"{"kind": "zvd", "mode": {"freq_hz": 3.0}}"#).unwrap();
+        assert_eq!(s.kind, ShaperKind::Zvd);
+        assert_eq!(s.mode.damping, 0.001);
+        assert_eq!(s.fir_periods, 1);
+        assert!(serde_json::from_str::<Shaping>(r#"{"kind": "zv", "freq": 3.0}"#).is_err());
+        let c: FlexibleConfig = serde_json::from_str(r#"{"servo": {"kind": "ideal"}}"#).unwrap();
+        assert_eq!(c.servo.bandwidth_hz, 15.0);
+        assert!(serde_json::from_str::<Compensation>(r#"{"length": 0.25}"#).is_err());
     }
 }
