@@ -33,12 +33,6 @@ pub enum ShaperError {
         /// Exclusive upper bound.
         max: f64,
     },
-    /// The chosen shaper needs a mode estimate and none was given.
-    #[error("shaping.modes must hold at least one mode estimate for shaper '{shaper}'")]
-    NoMode {
-        /// Shaper name.
-        shaper: &'static str,
-    },
     /// The filters need more history than the buffers allocated at set-up.
     #[error(
         "the shaping filters need {needed_s:.4} s of history but setup.max_filter_duration_s is \
