@@ -60,11 +60,7 @@ pub enum FlexibleError {
 }
 
 fn positive(field: &'static str, value: f64) -> Result<(), FlexibleError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(FlexibleError::NotPositive { field, value })
-    }
+    if value.is_finite() && value > 0.0 { Ok(()) } else { Err(FlexibleError::NotPositive { field, value }) }
 }
 
 /// Tool servo kind.
@@ -92,21 +88,14 @@ pub struct ServoConfig {
 
 impl Default for ServoConfig {
     fn default() -> Self {
-        Self {
-            kind: ServoKind::SecondOrder,
-            bandwidth_hz: 15.0,
-            damping: 0.7,
-        }
+        Self { kind: ServoKind::SecondOrder, bandwidth_hz: 15.0, damping: 0.7 }
     }
 }
 
 impl ServoConfig {
     /// The ideal servo.
     pub fn ideal() -> Self {
-        Self {
-            kind: ServoKind::Ideal,
-            ..Self::default()
-        }
+        Self { kind: ServoKind::Ideal, ..Self::default() }
     }
 }
 
@@ -122,10 +111,7 @@ pub struct BendingMode {
 
 impl Default for BendingMode {
     fn default() -> Self {
-        Self {
-            freq_hz: 2.2,
-            damping: 0.001,
-        }
+        Self { freq_hz: 2.2, damping: 0.001 }
     }
 }
 
@@ -178,16 +164,10 @@ impl LoadModel {
     /// The participation factors for a load of length `length_m`.
     pub fn participation(self, length_m: f64) -> Participation {
         match self {
-            LoadModel::TipMass => Participation {
-                translation: 1.0,
-                rotation_m: length_m,
-            },
+            LoadModel::TipMass => Participation { translation: 1.0, rotation_m: length_m },
             LoadModel::UniformBeam => {
                 let (t, r) = uniform_beam_factors();
-                Participation {
-                    translation: t,
-                    rotation_m: r * length_m,
-                }
+                Participation { translation: t, rotation_m: r * length_m }
             }
         }
     }
@@ -240,10 +220,7 @@ impl FlexibleConfig {
         ] {
             positive(f, m.freq_hz)?;
             if !(0.0..1.0).contains(&m.damping) {
-                return Err(FlexibleError::Damping {
-                    field: d,
-                    value: m.damping,
-                });
+                return Err(FlexibleError::Damping { field: d, value: m.damping });
             }
         }
         Ok(())
@@ -272,10 +249,7 @@ impl ToolPose {
     }
 
     fn from_channels(c: &[f64]) -> Self {
-        Self {
-            position_m: [c[0], c[1], c[2]],
-            tilt_rad: [c[3], c[4]],
-        }
+        Self { position_m: [c[0], c[1], c[2]], tilt_rad: [c[3], c[4]] }
     }
 }
 
@@ -326,13 +300,8 @@ impl FlexibleLoad {
     pub fn new(config: FlexibleConfig, initial: ToolPose) -> Result<Self, FlexibleError> {
         config.validate()?;
         let participation = config.load.model.participation(config.load.length_m);
-        let mut plant = Self {
-            config,
-            participation,
-            command: initial.channels(),
-            state: [0.0; STATES],
-            time_s: 0.0,
-        };
+        let mut plant =
+            Self { config, participation, command: initial.channels(), state: [0.0; STATES], time_s: 0.0 };
         let c = plant.command;
         for (i, ci) in c.iter().enumerate() {
             plant.state[2 * i] = *ci;
@@ -352,10 +321,7 @@ impl FlexibleLoad {
     /// The rest position of z per direction for root pose channels `c`: L_t·y_j + L_r·θ_j.
     fn load_drive(&self, c: &[f64], out: &mut [f64; 2]) {
         let p = self.participation;
-        *out = [
-            p.translation * c[1] + p.rotation_m * c[3],
-            p.translation * c[2] + p.rotation_m * c[4],
-        ];
+        *out = [p.translation * c[1] + p.rotation_m * c[3], p.translation * c[2] + p.rotation_m * c[4]];
     }
 
     /// The root pose channels for state `x` and interpolated command `u`.
@@ -382,10 +348,7 @@ impl FlexibleLoad {
         let mut buf = [0.0; CHANNELS];
         let mut drive = [0.0; 2];
         self.load_drive(self.root(x, u, &mut buf), &mut drive);
-        for (j, m) in [self.config.load.mode_y, self.config.load.mode_z]
-            .iter()
-            .enumerate()
-        {
+        for (j, m) in [self.config.load.mode_y, self.config.load.mode_z].iter().enumerate() {
             let w = 2.0 * PI * m.freq_hz;
             let k = 2 * CHANNELS + 2 * j;
             dx[k] = x[k + 1];
@@ -408,11 +371,7 @@ impl FlexibleLoad {
         let axpy = |x: &State, k: &State, a: f64| -> State { std::array::from_fn(|i| x[i] + a * k[i]) };
         for s in 0..SUBSTEPS {
             let f0 = s as f64 / SUBSTEPS as f64;
-            let (u0, um, u1) = (
-                at(f0),
-                at(f0 + 0.5 / SUBSTEPS as f64),
-                at(f0 + 1.0 / SUBSTEPS as f64),
-            );
+            let (u0, um, u1) = (at(f0), at(f0 + 0.5 / SUBSTEPS as f64), at(f0 + 1.0 / SUBSTEPS as f64));
             let x = self.state;
             let k1 = self.derivative(&x, &u0);
             let k2 = self.derivative(&axpy(&x, &k1, 0.5 * h), &um);
@@ -434,10 +393,7 @@ impl FlexibleLoad {
         let mut drive = [0.0; 2];
         self.load_drive(root, &mut drive);
         let l = self.config.load.length_m;
-        let q = [
-            self.state[2 * CHANNELS] - drive[0],
-            self.state[2 * CHANNELS + 2] - drive[1],
-        ];
+        let q = [self.state[2 * CHANNELS] - drive[0], self.state[2 * CHANNELS + 2] - drive[1]];
         let e = [l * tool.tilt_rad[0] + q[0], l * tool.tilt_rad[1] + q[1]];
         let p = tool.position_m;
         FlexibleOutput {
@@ -455,10 +411,7 @@ mod tests {
     use super::*;
 
     fn pose(y: f64, tilt: f64) -> ToolPose {
-        ToolPose {
-            position_m: [0.0, y, 0.0],
-            tilt_rad: [tilt, 0.0],
-        }
+        ToolPose { position_m: [0.0, y, 0.0], tilt_rad: [tilt, 0.0] }
     }
 
     #[test]
@@ -474,10 +427,7 @@ mod tests {
     /// by Y makes the tip oscillate about Y with amplitude Y at ω_d, decaying as e^(−ξωt).
     #[test]
     fn pure_translation_follows_eq_4() {
-        let cfg = FlexibleConfig {
-            servo: ServoConfig::ideal(),
-            ..FlexibleConfig::default()
-        };
+        let cfg = FlexibleConfig { servo: ServoConfig::ideal(), ..FlexibleConfig::default() };
         let mut plant = FlexibleLoad::new(cfg, pose(0.0, 0.0)).unwrap();
         let (w, xi): (f64, f64) = (2.0 * PI * 2.2, 0.001);
         let wd = w * (1.0 - xi * xi).sqrt();

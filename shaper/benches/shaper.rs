@@ -13,10 +13,7 @@ fn bench_axis<const N: usize>(c: &mut Criterion, kind: ShaperKind) {
         target_position: [0.6; N],
         max_velocity: 0.5,
         max_acceleration: 1.2,
-        shaping: Shaping {
-            kind,
-            ..Shaping::default()
-        },
+        shaping: Shaping { kind, ..Shaping::default() },
     };
     c.bench_function(&format!("update/{}d/{kind}", N), |b| {
         b.iter(|| {

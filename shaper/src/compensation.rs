@@ -53,10 +53,7 @@ impl Compensation {
             let w = m.omega_rad_s();
             self.translation_participation * (2.0 * m.damping * w * v + a) / (self.length_m * w * w)
         };
-        [
-            one(&self.mode_y, velocity[1], acceleration[1]),
-            one(&self.mode_z, velocity[2], acceleration[2]),
-        ]
+        [one(&self.mode_y, velocity[1], acceleration[1]), one(&self.mode_z, velocity[2], acceleration[2])]
     }
 }
 
@@ -73,9 +70,6 @@ mod tests {
         assert!((c.length_m * tilt[0] - 1.0 / (w * w)).abs() < 1e-15);
         assert!((c.length_m * tilt[1] - 2.0 * 0.001 * 0.3 / w).abs() < 1e-15);
         let bad = Compensation { length_m: 0.0, ..c };
-        assert_eq!(
-            bad.validate().unwrap_err().to_string(),
-            "length_m must be > 0 (got 0)"
-        );
+        assert_eq!(bad.validate().unwrap_err().to_string(), "length_m must be > 0 (got 0)");
     }
 }

@@ -57,20 +57,12 @@ pub enum ShaperError {
 
 /// Checks that `value` is finite.
 pub(crate) fn finite(field: &'static str, value: f64) -> Result<f64, ShaperError> {
-    if value.is_finite() {
-        Ok(value)
-    } else {
-        Err(ShaperError::NotFinite { field, value })
-    }
+    if value.is_finite() { Ok(value) } else { Err(ShaperError::NotFinite { field, value }) }
 }
 
 /// Checks that `value` is finite and strictly positive.
 pub(crate) fn positive(field: &'static str, value: f64) -> Result<f64, ShaperError> {
-    if finite(field, value)? > 0.0 {
-        Ok(value)
-    } else {
-        Err(ShaperError::NotPositive { field, value })
-    }
+    if finite(field, value)? > 0.0 { Ok(value) } else { Err(ShaperError::NotPositive { field, value }) }
 }
 
 /// Checks that `value` is finite and in `[min, max)`.
@@ -78,11 +70,6 @@ pub(crate) fn in_range(field: &'static str, value: f64, min: f64, max: f64) -> R
     if (min..max).contains(&finite(field, value)?) {
         Ok(value)
     } else {
-        Err(ShaperError::OutOfRange {
-            field,
-            value,
-            min,
-            max,
-        })
+        Err(ShaperError::OutOfRange { field, value, min, max })
     }
 }

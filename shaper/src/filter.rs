@@ -39,10 +39,7 @@ struct History {
 
 impl History {
     fn new(len: usize, fill: Kin) -> Self {
-        Self {
-            buf: vec![fill; len.max(1)],
-            newest: 0,
-        }
+        Self { buf: vec![fill; len.max(1)], newest: 0 }
     }
 
     fn fill(&mut self, x: Kin) {
@@ -51,21 +48,13 @@ impl History {
 
     fn push(&mut self, x: Kin) {
         // Branch instead of `%`: an integer division per access would dominate the per-sample cost.
-        self.newest = if self.newest + 1 == self.buf.len() {
-            0
-        } else {
-            self.newest + 1
-        };
+        self.newest = if self.newest + 1 == self.buf.len() { 0 } else { self.newest + 1 };
         self.buf[self.newest] = x;
     }
 
     /// The sample `k` periods back (k = 0: the newest); `k < len`.
     fn back(&self, k: usize) -> Kin {
-        let i = if k <= self.newest {
-            self.newest - k
-        } else {
-            self.newest + self.buf.len() - k
-        };
+        let i = if k <= self.newest { self.newest - k } else { self.newest + self.buf.len() - k };
         self.buf[i]
     }
 }
@@ -74,18 +63,9 @@ impl History {
 #[derive(Debug, Clone)]
 enum Kernel {
     /// `taps[i] = (amplitude, whole periods of delay, fraction of a period)` for `i < len`.
-    Impulses {
-        taps: [(f64, usize, f64); MAX_IMPULSES],
-        len: usize,
-    },
+    Impulses { taps: [(f64, usize, f64); MAX_IMPULSES], len: usize },
     /// T_j = (whole + frac)·T_e; `sum` is the sum of (x_j + x_{j−1}) over the `whole` newest intervals.
-    MovingAverage {
-        whole: usize,
-        frac: f64,
-        sum: Kin,
-        period_s: f64,
-        duration_s: f64,
-    },
+    MovingAverage { whole: usize, frac: f64, sum: Kin, period_s: f64, duration_s: f64 },
 }
 
 /// One stage running on a sampled signal.
@@ -108,10 +88,7 @@ impl StageFilter {
     /// Allocates a filter able to run any stage of duration ≤ `capacity` samples; loads `stage`.
     pub fn new(stage: &Stage, period_s: f64, capacity: usize, rest: Kin) -> Self {
         let mut f = Self {
-            kernel: Kernel::Impulses {
-                taps: [(0.0, 0, 0.0); MAX_IMPULSES],
-                len: 0,
-            },
+            kernel: Kernel::Impulses { taps: [(0.0, 0, 0.0); MAX_IMPULSES], len: 0 },
             history: History::new(capacity.max(Self::span(stage, period_s)), rest),
             steady: 0,
             span: 0,
@@ -138,10 +115,7 @@ impl StageFilter {
                     let d = t / period_s;
                     *tap = (*a, d.floor() as usize, d - d.floor());
                 }
-                self.kernel = Kernel::Impulses {
-                    taps,
-                    len: imp.amplitudes().len(),
-                };
+                self.kernel = Kernel::Impulses { taps, len: imp.amplitudes().len() };
             }
             Stage::MovingAverage { duration_s } => {
                 let d = duration_s / period_s;
@@ -164,11 +138,7 @@ impl StageFilter {
 
     /// Feeds one sample, returns the filtered one.
     pub fn push(&mut self, x: Kin) -> Kin {
-        self.steady = if x == self.history.back(0) {
-            self.steady + 1
-        } else {
-            0
-        };
+        self.steady = if x == self.history.back(0) { self.steady + 1 } else { 0 };
         self.history.push(x);
         let settled = self.settled();
         let h = &self.history;
@@ -177,17 +147,11 @@ impl StageFilter {
                 if settled {
                     return x;
                 }
-                taps[..*len].iter().fold([0.0; 3], |acc, &(a, m, f)| {
-                    add(acc, scale(lerp(h.back(m), h.back(m + 1), f), a))
-                })
+                taps[..*len]
+                    .iter()
+                    .fold([0.0; 3], |acc, &(a, m, f)| add(acc, scale(lerp(h.back(m), h.back(m + 1), f), a)))
             }
-            Kernel::MovingAverage {
-                whole,
-                frac,
-                sum,
-                period_s,
-                duration_s,
-            } => {
+            Kernel::MovingAverage { whole, frac, sum, period_s, duration_s } => {
                 let m = *whole;
                 if settled {
                     // Re-anchor the running sum so rounding never accumulates across moves.
@@ -195,10 +159,7 @@ impl StageFilter {
                     return x;
                 }
                 if m > 0 {
-                    *sum = add(
-                        *sum,
-                        add(add(x, h.back(1)), scale(add(h.back(m), h.back(m + 1)), -1.0)),
-                    );
+                    *sum = add(*sum, add(add(x, h.back(1)), scale(add(h.back(m), h.back(m + 1)), -1.0)));
                 }
                 // Trapezoid over the last `frac` of the interval from sample m+1 to sample m back.
                 let edge = lerp(h.back(m), h.back(m + 1), *frac);
@@ -234,10 +195,7 @@ mod tests {
 
     #[test]
     fn impulse_taps_interpolate_fractional_delays() {
-        let m = ModeEstimate {
-            freq_hz: 2.3,
-            damping: 0.0,
-        };
+        let m = ModeEstimate { freq_hz: 2.3, damping: 0.0 };
         let Stage::Impulses(imp) = Stage::design(ShaperKind::Zv, &m, 1, 0.05).unwrap() else {
             panic!("ZV is an impulse shaper")
         };

@@ -23,10 +23,7 @@ pub struct ShaperSetup {
 
 impl Default for ShaperSetup {
     fn default() -> Self {
-        Self {
-            period_s: 0.004,
-            max_filter_duration_s: 2.0,
-        }
+        Self { period_s: 0.004, max_filter_duration_s: 2.0 }
     }
 }
 
@@ -70,10 +67,7 @@ impl Default for Shaping {
 impl Shaping {
     /// Unshaped: the acceleration-limited profile.
     pub fn none() -> Self {
-        Self {
-            kind: ShaperKind::None,
-            ..Self::default()
-        }
+        Self { kind: ShaperKind::None, ..Self::default() }
     }
 
     /// Checks the modes, `fir_periods ≥ 1` and `ei_tolerance` in [0, 0.5).
@@ -85,10 +79,7 @@ impl Shaping {
             }
         }
         if self.fir_periods == 0 {
-            return Err(ShaperError::NotPositive {
-                field: "fir_periods",
-                value: 0.0,
-            });
+            return Err(ShaperError::NotPositive { field: "fir_periods", value: 0.0 });
         }
         in_range("ei_tolerance", self.ei_tolerance, 0.0, 0.5)?;
         Ok(())
@@ -101,10 +92,7 @@ impl Shaping {
             return Ok([None; MAX_MODES]);
         }
         let design = |m: &ModeEstimate| Stage::design(self.kind, m, self.fir_periods, self.ei_tolerance);
-        Ok([
-            Some(design(&self.mode)?),
-            self.second_mode.as_ref().map(design).transpose()?,
-        ])
+        Ok([Some(design(&self.mode)?), self.second_mode.as_ref().map(design).transpose()?])
     }
 }
 
@@ -214,16 +202,10 @@ impl<const N: usize> Shaper<N> {
     /// Allocates the filter buffers for stages up to `setup.max_filter_duration_s`.
     pub fn new(setup: ShaperSetup) -> Result<Self, ShaperError> {
         setup.validate()?;
-        let probe = Stage::MovingAverage {
-            duration_s: setup.max_filter_duration_s,
-        };
+        let probe = Stage::MovingAverage { duration_s: setup.max_filter_duration_s };
         let capacity = StageFilter::span(&probe, setup.period_s);
         let filter = StageFilter::new(&probe, setup.period_s, capacity, [0.0; 3]);
-        Ok(Self {
-            setup,
-            filters: [filter.clone(), filter],
-            plan: None,
-        })
+        Ok(Self { setup, filters: [filter.clone(), filter], plan: None })
     }
 
     /// The set-up this generator was built with.
@@ -247,10 +229,7 @@ impl<const N: usize> Shaper<N> {
             }
         }
         let mut delta = [0.0; N];
-        for (d, (t, c)) in delta
-            .iter_mut()
-            .zip(input.target_position.iter().zip(&input.current_position))
-        {
+        for (d, (t, c)) in delta.iter_mut().zip(input.target_position.iter().zip(&input.current_position)) {
             *d = t - c;
         }
         let distance = delta.iter().map(|d| d * d).sum::<f64>().sqrt();
@@ -334,14 +313,7 @@ mod tests {
             target_position: target,
             max_velocity: 0.5,
             max_acceleration: 2.0,
-            shaping: Shaping {
-                kind,
-                mode: ModeEstimate {
-                    freq_hz,
-                    damping: 0.01,
-                },
-                ..Shaping::default()
-            },
+            shaping: Shaping { kind, mode: ModeEstimate { freq_hz, damping: 0.01 }, ..Shaping::default() },
         }
     }
 
@@ -391,14 +363,7 @@ mod tests {
             target_position: [0.6],
             max_velocity: 0.5,
             max_acceleration: 1.0,
-            shaping: Shaping {
-                kind,
-                mode: ModeEstimate {
-                    freq_hz: f,
-                    damping: 0.0,
-                },
-                ..Shaping::default()
-            },
+            shaping: Shaping { kind, mode: ModeEstimate { freq_hz: f, damping: 0.0 }, ..Shaping::default() },
         };
         let (raw, _) = run(&one_d(ShaperKind::None));
         let (fir, _) = run(&one_d(ShaperKind::Ma));
@@ -429,10 +394,7 @@ mod tests {
         );
         bad.target_position[1] = 0.0;
         bad.shaping.mode.freq_hz = 0.0;
-        assert_eq!(
-            shaper.update(&bad, &mut out).unwrap_err().to_string(),
-            "freq_hz must be > 0 (got 0)"
-        );
+        assert_eq!(shaper.update(&bad, &mut out).unwrap_err().to_string(), "freq_hz must be > 0 (got 0)");
         bad.shaping.mode.freq_hz = 2.0;
         bad.shaping.mode.damping = -0.1;
         assert_eq!(
@@ -441,17 +403,8 @@ mod tests {
         );
         bad.shaping.mode.damping = 0.0;
         bad.shaping.mode.freq_hz = 0.1;
-        assert!(matches!(
-            shaper.update(&bad, &mut out),
-            Err(ShaperError::Capacity { .. })
-        ));
-        assert!(
-            Shaper::<1>::new(ShaperSetup {
-                period_s: 0.0,
-                ..ShaperSetup::default()
-            })
-            .is_err()
-        );
+        assert!(matches!(shaper.update(&bad, &mut out), Err(ShaperError::Capacity { .. })));
+        assert!(Shaper::<1>::new(ShaperSetup { period_s: 0.0, ..ShaperSetup::default() }).is_err());
     }
 
     #[test]

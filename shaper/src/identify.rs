@@ -44,11 +44,7 @@ fn fit(t: &[f64], x: &[f64], sigma: f64, wd: f64) -> (f64, f64) {
     let Some(coef) = m.lu().solve(&rhs) else {
         return (f64::INFINITY, 0.0);
     };
-    let sse = t
-        .iter()
-        .zip(x)
-        .map(|(&ti, &xi)| (xi - basis(ti).dot(&coef)).powi(2))
-        .sum();
+    let sse = t.iter().zip(x).map(|(&ti, &xi)| (xi - basis(ti).dot(&coef)).powi(2)).sum();
     (sse, coef[0].hypot(coef[1]))
 }
 

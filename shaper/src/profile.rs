@@ -20,18 +20,8 @@ impl Trapezoid {
     pub fn new(distance: f64, max_velocity: f64, max_acceleration: f64) -> Self {
         let peak_velocity = max_velocity.min((distance * max_acceleration).sqrt());
         let accel_s = peak_velocity / max_acceleration;
-        let cruise_s = if peak_velocity > 0.0 {
-            (distance / peak_velocity - accel_s).max(0.0)
-        } else {
-            0.0
-        };
-        Self {
-            distance,
-            accel: max_acceleration,
-            peak_velocity,
-            accel_s,
-            cruise_s,
-        }
+        let cruise_s = if peak_velocity > 0.0 { (distance / peak_velocity - accel_s).max(0.0) } else { 0.0 };
+        Self { distance, accel: max_acceleration, peak_velocity, accel_s, cruise_s }
     }
 
     /// Total duration, s.

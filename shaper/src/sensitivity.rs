@@ -57,10 +57,7 @@ impl ModeStepper {
 
 fn actual_mode(design: &ModeEstimate, ratio: f64, actual_damping: f64) -> Result<ModeEstimate, ShaperError> {
     positive("ratio", ratio)?;
-    let m = ModeEstimate {
-        freq_hz: design.freq_hz * ratio,
-        damping: actual_damping,
-    };
+    let m = ModeEstimate { freq_hz: design.freq_hz * ratio, damping: actual_damping };
     m.validate()?;
     Ok(m)
 }
@@ -133,11 +130,7 @@ pub fn insensitivity(
     let v = |r: f64| residual_vibration(kind, design, r, actual_damping);
     let threshold = threshold + 1e-9;
     if v(1.0)? > threshold {
-        return Ok(Insensitivity {
-            low: 1.0,
-            high: 1.0,
-            width: 0.0,
-        });
+        return Ok(Insensitivity { low: 1.0, high: 1.0, width: 0.0 });
     }
     let edge = |dir: f64| -> Result<f64, ShaperError> {
         let step = 1e-3;
@@ -157,11 +150,7 @@ pub fn insensitivity(
         Ok(inside)
     };
     let (low, high) = (edge(-1.0)?, edge(1.0)?);
-    Ok(Insensitivity {
-        low,
-        high,
-        width: high - low,
-    })
+    Ok(Insensitivity { low, high, width: high - low })
 }
 
 /// Eq. 13: residual deformation fraction Δw/w_n = 1 − ratio² left by a compensation computed with a
@@ -176,10 +165,7 @@ pub fn deformation_residual(ratio: f64) -> f64 {
 /// Returns the mean tip deformation (tip minus tool), over four whole periods of the actual mode once the
 /// acceleration is constant, divided by the same mean without compensation.
 pub fn simulated_deformation_residual(ratio: f64, damping: f64) -> Result<f64, ShaperError> {
-    let estimate = ModeEstimate {
-        freq_hz: 1.0,
-        damping,
-    };
+    let estimate = ModeEstimate { freq_hz: 1.0, damping };
     let actual = actual_mode(&estimate, ratio, damping)?;
     let samples_per_period = 2000.0;
     let h = 1.0 / (estimate.freq_hz.max(actual.freq_hz) * samples_per_period);
@@ -216,27 +202,18 @@ pub fn simulated_deformation_residual(ratio: f64, damping: f64) -> Result<f64, S
 mod tests {
     use super::*;
 
-    const ONE_HZ: ModeEstimate = ModeEstimate {
-        freq_hz: 1.0,
-        damping: 0.0,
-    };
+    const ONE_HZ: ModeEstimate = ModeEstimate { freq_hz: 1.0, damping: 0.0 };
 
     #[test]
     fn closed_form_and_simulation_agree_within_one_percent() {
         for kind in ShaperKind::ALL {
             for (design_xi, actual_xi) in [(0.0, 0.0), (0.05, 0.05), (0.0, 0.02)] {
-                let design = ModeEstimate {
-                    freq_hz: 1.0,
-                    damping: design_xi,
-                };
+                let design = ModeEstimate { freq_hz: 1.0, damping: design_xi };
                 for i in 1..=40 {
                     let ratio = 0.05 * i as f64;
                     let c = residual_vibration(kind, &design, ratio, actual_xi).unwrap();
                     let s = simulated_residual_vibration(kind, &design, ratio, actual_xi, 400).unwrap();
-                    assert!(
-                        (c - s).abs() < 0.01,
-                        "{kind} ratio {ratio}: closed {c} simulated {s}"
-                    );
+                    assert!((c - s).abs() < 0.01, "{kind} ratio {ratio}: closed {c} simulated {s}");
                 }
             }
         }
@@ -261,11 +238,7 @@ mod tests {
         let w = |k| insensitivity(k, &ONE_HZ, 0.05, 0.0).unwrap().width;
         assert!((w(ShaperKind::Ma) - 0.100).abs() < 0.002, "{}", w(ShaperKind::Ma));
         assert!((w(ShaperKind::Zv) - 0.064).abs() < 0.001, "{}", w(ShaperKind::Zv));
-        assert!(
-            (w(ShaperKind::Zvd) - 0.287).abs() < 0.002,
-            "{}",
-            w(ShaperKind::Zvd)
-        );
+        assert!((w(ShaperKind::Zvd) - 0.287).abs() < 0.002, "{}", w(ShaperKind::Zvd));
         assert!((w(ShaperKind::Ei) - 0.40).abs() < 0.02, "{}", w(ShaperKind::Ei));
         // Singhose's values for the 2- and 3-hump EI at 5%: 0.72 and 0.96.
         assert!((w(ShaperKind::Ei2) - 0.72).abs() < 0.01, "{}", w(ShaperKind::Ei2));

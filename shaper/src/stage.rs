@@ -96,10 +96,7 @@ pub struct ModeEstimate {
 
 impl Default for ModeEstimate {
     fn default() -> Self {
-        Self {
-            freq_hz: 2.2,
-            damping: 0.001,
-        }
+        Self { freq_hz: 2.2, damping: 0.001 }
     }
 }
 
@@ -134,11 +131,8 @@ impl Impulses {
     /// Builds a sequence from relative amplitudes (normalised here to sum to 1) and times.
     fn normalised(amplitudes: &[f64], times_s: &[f64]) -> Self {
         let sum: f64 = amplitudes.iter().sum();
-        let mut out = Self {
-            amplitudes: [0.0; MAX_IMPULSES],
-            times_s: [0.0; MAX_IMPULSES],
-            len: amplitudes.len(),
-        };
+        let mut out =
+            Self { amplitudes: [0.0; MAX_IMPULSES], times_s: [0.0; MAX_IMPULSES], len: amplitudes.len() };
         for (i, (a, t)) in amplitudes.iter().zip(times_s).enumerate() {
             out.amplitudes[i] = a / sum;
             out.times_s[i] = *t;
@@ -215,10 +209,7 @@ impl Impulses {
                 let a1 = (1.0 + 3.0 * v + 2.0 * (2.0 * (v + 1.0) * v).sqrt()) / 16.0;
                 let a2 = 0.25 * (1.0 - v);
                 let a3 = 0.5 * (1.0 + v) - 2.0 * a1;
-                Self::normalised(
-                    &[a1, a2 * k, a3 * k * k, a2 * k.powi(3), a1 * k.powi(4)],
-                    &half[..5],
-                )
+                Self::normalised(&[a1, a2 * k, a3 * k * k, a2 * k.powi(3), a1 * k.powi(4)], &half[..5])
             }
         }))
     }
@@ -245,16 +236,11 @@ impl Stage {
         ei_tolerance: f64,
     ) -> Result<Self, ShaperError> {
         if fir_periods == 0 {
-            return Err(ShaperError::NotPositive {
-                field: "fir_periods",
-                value: 0.0,
-            });
+            return Err(ShaperError::NotPositive { field: "fir_periods", value: 0.0 });
         }
         Ok(match Impulses::design(kind, mode, ei_tolerance)? {
             Some(imp) => Stage::Impulses(imp),
-            None => Stage::MovingAverage {
-                duration_s: f64::from(fir_periods) / mode.freq_hz,
-            },
+            None => Stage::MovingAverage { duration_s: f64::from(fir_periods) / mode.freq_hz },
         })
     }
 
@@ -317,11 +303,7 @@ mod tests {
                 let m = mode(2.2, xi);
                 let v = Stage::design(kind, &m, 1, 0.05).unwrap().residual_vibration(&m);
                 // The moving average is exact only for ξ = 0 (eq. 9); with damping it leaves V ≈ ξ.
-                let tol = if kind == ShaperKind::Ma {
-                    1.6 * xi + 1e-12
-                } else {
-                    1e-9
-                };
+                let tol = if kind == ShaperKind::Ma { 1.6 * xi + 1e-12 } else { 1e-9 };
                 assert!(v < tol, "{kind} xi={xi}: V={v}");
             }
         }

@@ -39,10 +39,7 @@ fn update_does_not_allocate() {
         shaping: Shaping {
             kind: ShaperKind::Ma,
             mode: ModeEstimate::default(),
-            second_mode: Some(ModeEstimate {
-                freq_hz: 3.1,
-                damping: 0.01,
-            }),
+            second_mode: Some(ModeEstimate { freq_hz: 3.1, damping: 0.01 }),
             ..Shaping::default()
         },
     };
@@ -62,10 +59,5 @@ fn update_does_not_allocate() {
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(samples > 1000);
-    assert_eq!(
-        after - before,
-        0,
-        "update allocated {} times in {samples} samples",
-        after - before
-    );
+    assert_eq!(after - before, 0, "update allocated {} times in {samples} samples", after - before);
 }

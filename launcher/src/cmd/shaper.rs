@@ -89,10 +89,7 @@ struct SensitivityReport {
 }
 
 fn sensitivity_report(args: &SensitivityArgs) -> Result<SensitivityReport> {
-    let design = ModeEstimate {
-        freq_hz: 1.0,
-        damping: args.damping,
-    };
+    let design = ModeEstimate { freq_hz: 1.0, damping: args.damping };
     let ratios: Vec<f64> = (5..=200).map(|i| i as f64 / 100.0).collect();
     let mut shapers = Vec::new();
     for &kind in &args.shapers {
@@ -115,11 +112,7 @@ fn sensitivity_report(args: &SensitivityArgs) -> Result<SensitivityReport> {
     let mut deformation = Vec::new();
     for i in 0..=24 {
         let r = 0.7 + 0.025 * i as f64;
-        deformation.push((
-            r,
-            deformation_residual(r),
-            simulated_deformation_residual(r, 0.0)?,
-        ));
+        deformation.push((r, deformation_residual(r), simulated_deformation_residual(r, 0.0)?));
     }
     let deformation_max_abs_difference = deformation.iter().map(|p| (p.1 - p.2).abs()).fold(0.0, f64::max);
     Ok(SensitivityReport {
@@ -158,21 +151,13 @@ fn sensitivity(args: &SensitivityArgs) -> Result<()> {
         for (r, c, s) in report.deformation.iter().step_by(4) {
             println!("  {r:.3}  {c:+.4}  {s:+.4}");
         }
-        println!(
-            "max |eq.13 - simulated| = {:.2e}",
-            report.deformation_max_abs_difference
-        );
+        println!("max |eq.13 - simulated| = {:.2e}", report.deformation_max_abs_difference);
     }
     if let Some(path) = &args.plot {
         let mut vib: Vec<Series> = report
             .shapers
             .iter()
-            .map(|s| {
-                Series::new(
-                    s.shaper.name(),
-                    s.points.iter().map(|p| (p.0, 100.0 * p.1)).collect(),
-                )
-            })
+            .map(|s| Series::new(s.shaper.name(), s.points.iter().map(|p| (p.0, 100.0 * p.1)).collect()))
             .collect();
         vib.push(Series::reference(
             format!("{:.0}%", 100.0 * report.threshold),
@@ -286,30 +271,10 @@ struct Case {
 }
 
 const CASES: [Case; 4] = [
-    Case {
-        number: 1,
-        name: "acceleration-limited",
-        fir: false,
-        compensation: false,
-    },
-    Case {
-        number: 2,
-        name: "compensation only",
-        fir: false,
-        compensation: true,
-    },
-    Case {
-        number: 3,
-        name: "jerk-limited (FIR)",
-        fir: true,
-        compensation: false,
-    },
-    Case {
-        number: 4,
-        name: "FIR + compensation",
-        fir: true,
-        compensation: true,
-    },
+    Case { number: 1, name: "acceleration-limited", fir: false, compensation: false },
+    Case { number: 2, name: "compensation only", fir: false, compensation: true },
+    Case { number: 3, name: "jerk-limited (FIR)", fir: true, compensation: false },
+    Case { number: 4, name: "FIR + compensation", fir: true, compensation: true },
 ];
 
 /// Everything a Table I run depends on.
@@ -384,10 +349,7 @@ struct CaseResult {
 }
 
 fn run_case(exp: &Experiment, case: Case) -> Result<CaseResult> {
-    let setup = ShaperSetup {
-        period_s: exp.period_s,
-        ..ShaperSetup::default()
-    };
+    let setup = ShaperSetup { period_s: exp.period_s, ..ShaperSetup::default() };
     let mut shaper = Shaper::<3>::new(setup)?;
     let input = ShaperInput {
         current_position: [0.0; 3],
@@ -395,10 +357,7 @@ fn run_case(exp: &Experiment, case: Case) -> Result<CaseResult> {
         max_velocity: exp.max_velocity_m_s,
         max_acceleration: exp.max_accel_m_s2,
         shaping: if case.fir {
-            Shaping {
-                mode: exp.estimate,
-                ..Shaping::default()
-            }
+            Shaping { mode: exp.estimate, ..Shaping::default() }
         } else {
             Shaping::none()
         },
@@ -417,19 +376,10 @@ fn run_case(exp: &Experiment, case: Case) -> Result<CaseResult> {
     let mut tilt_max: f64 = 0.0;
     loop {
         let status = shaper.update(&input, &mut out)?;
-        let tilt = if case.compensation {
-            comp.tilt_rad(out.new_velocity, out.new_acceleration)
-        } else {
-            [0.0; 2]
-        };
+        let tilt =
+            if case.compensation { comp.tilt_rad(out.new_velocity, out.new_acceleration) } else { [0.0; 2] };
         tilt_max = tilt_max.max(tilt[0].hypot(tilt[1]));
-        plant.step(
-            &ToolPose {
-                position_m: out.new_position,
-                tilt_rad: tilt,
-            },
-            exp.period_s,
-        )?;
+        plant.step(&ToolPose { position_m: out.new_position, tilt_rad: tilt }, exp.period_s)?;
         let now = plant.output();
         trace.push(now);
         if status == Status::Finished && motion_end_s.is_none() {
@@ -448,10 +398,7 @@ fn run_case(exp: &Experiment, case: Case) -> Result<CaseResult> {
             .map(|o| 1e3 * o.tip_error_norm_m())
             .fold(0.0, f64::max)
     };
-    let elastic = trace
-        .iter()
-        .map(|o| 1e3 * o.deflection_m[0].hypot(o.deflection_m[1]))
-        .fold(0.0, f64::max);
+    let elastic = trace.iter().map(|o| 1e3 * o.deflection_m[0].hypot(o.deflection_m[1])).fold(0.0, f64::max);
     let (deformation_mm, vibration_mm) = (max_mm(true), max_mm(false));
     Ok(CaseResult {
         case,
@@ -492,10 +439,7 @@ struct Table1Report {
 }
 
 fn table1_report(exp: &Experiment, identified: Option<IdentifiedMode>) -> Result<Table1Report> {
-    let mut cases = CASES
-        .iter()
-        .map(|c| run_case(exp, *c))
-        .collect::<Result<Vec<_>>>()?;
+    let mut cases = CASES.iter().map(|c| run_case(exp, *c)).collect::<Result<Vec<_>>>()?;
     let (v1, d1) = (cases[0].vibration_mm, cases[0].deformation_mm);
     for c in &mut cases {
         c.vibration_pct = 100.0 * c.vibration_mm / v1;
@@ -522,11 +466,7 @@ const RECORD_HEADER: [&str; 3] = ["t_s", "tip_error_y_m", "tip_error_z_m"];
 
 /// Writes case 1's residual vibration (after the motion), with optional noise, as CSV.
 fn write_record(path: &Path, case1: &CaseResult, noise_pct: f64, seed: u64) -> Result<()> {
-    let after: Vec<&FlexibleOutput> = case1
-        .trace
-        .iter()
-        .filter(|o| o.time_s > case1.motion_end_s)
-        .collect();
+    let after: Vec<&FlexibleOutput> = case1.trace.iter().filter(|o| o.time_s > case1.motion_end_s).collect();
     let mut y: Vec<f64> = after.iter().map(|o| o.tip_error_m[0]).collect();
     let mut z: Vec<f64> = after.iter().map(|o| o.tip_error_m[1]).collect();
     add_noise(&mut y, noise_pct / 100.0, seed);
@@ -545,21 +485,9 @@ fn table1(args: &Table1Args) -> Result<()> {
     let (estimate, identified) = match &args.estimates_from {
         Some(path) => {
             let m = identify_csv(path, "t_s", "tip_error_y_m")?;
-            (
-                ModeEstimate {
-                    freq_hz: m.freq_hz,
-                    damping: m.damping,
-                },
-                Some(m),
-            )
+            (ModeEstimate { freq_hz: m.freq_hz, damping: m.damping }, Some(m))
         }
-        None => (
-            ModeEstimate {
-                freq_hz: truth.freq_hz * (1.0 + args.freq_error / 100.0),
-                ..truth
-            },
-            None,
-        ),
+        None => (ModeEstimate { freq_hz: truth.freq_hz * (1.0 + args.freq_error / 100.0), ..truth }, None),
     };
     let exp = Experiment {
         participation_estimate: args.participation_estimate,
@@ -607,11 +535,7 @@ fn table1(args: &Table1Args) -> Result<()> {
             .cases
             .iter()
             .map(|c| {
-                let pts = c
-                    .trace
-                    .iter()
-                    .map(|o| (o.time_s, 1e3 * o.tip_error_norm_m()))
-                    .collect();
+                let pts = c.trace.iter().map(|o| (o.time_s, 1e3 * o.tip_error_norm_m())).collect();
                 Series::new(format!("case {} {}", c.case.number, c.case.name), pts)
             })
             .collect();
@@ -620,11 +544,7 @@ fn table1(args: &Table1Args) -> Result<()> {
             .iter()
             .filter(|c| c.case.compensation)
             .map(|c| {
-                let pts = c
-                    .trace
-                    .iter()
-                    .map(|o| (o.time_s, 1e3 * o.tool.tilt_rad[0]))
-                    .collect();
+                let pts = c.trace.iter().map(|o| (o.time_s, 1e3 * o.tool.tilt_rad[0])).collect();
                 Series::new(format!("case {} tilt y", c.case.number), pts)
             })
             .collect();
@@ -682,9 +602,7 @@ fn identify_csv(path: &Path, time_column: &str, column: &str) -> Result<Identifi
         let rec = rec?;
         let num = |i: usize| -> Result<f64> {
             let s = rec.get(i).unwrap_or("");
-            s.trim()
-                .parse()
-                .with_context(|| format!("{} row {}: bad number '{s}'", path.display(), line + 2))
+            s.trim().parse().with_context(|| format!("{} row {}: bad number '{s}'", path.display(), line + 2))
         };
         t.push(num(ti)?);
         x.push(num(xi)?);
@@ -714,10 +632,7 @@ mod tests {
 
     fn report(servo: ServoArg, freq_error_pct: f64) -> Table1Report {
         let truth = ModeEstimate::default();
-        let estimate = ModeEstimate {
-            freq_hz: truth.freq_hz * (1.0 + freq_error_pct / 100.0),
-            ..truth
-        };
+        let estimate = ModeEstimate { freq_hz: truth.freq_hz * (1.0 + freq_error_pct / 100.0), ..truth };
         table1_report(&Experiment::new(servo, LoadArg::TipMass, estimate), None).unwrap()
     }
 
@@ -726,36 +641,16 @@ mod tests {
         let r = report(ServoArg::Default, 0.0);
         let w1 = r.cases[0].w_max_mm;
         assert!((10.0..14.0).contains(&w1), "case 1 w_max {w1} mm");
-        assert!(
-            r.cases[2].vibration_pct <= 5.0,
-            "case 3 vibration {}",
-            r.cases[2].vibration_pct
-        );
-        assert!(
-            r.cases[3].vibration_pct <= 5.0,
-            "case 4 vibration {}",
-            r.cases[3].vibration_pct
-        );
-        assert!(
-            r.cases[3].deformation_pct <= 20.0,
-            "case 4 deformation {}",
-            r.cases[3].deformation_pct
-        );
+        assert!(r.cases[2].vibration_pct <= 5.0, "case 3 vibration {}", r.cases[2].vibration_pct);
+        assert!(r.cases[3].vibration_pct <= 5.0, "case 4 vibration {}", r.cases[3].vibration_pct);
+        assert!(r.cases[3].deformation_pct <= 20.0, "case 4 deformation {}", r.cases[3].deformation_pct);
     }
 
     #[test]
     fn table1_ideal_servo_exact_estimates() {
         let r = report(ServoArg::Ideal, 0.0);
-        assert!(
-            r.cases[3].deformation_pct < 3.0,
-            "case 4 deformation {}",
-            r.cases[3].deformation_pct
-        );
-        assert!(
-            r.cases[3].vibration_pct < 1.0,
-            "case 4 vibration {}",
-            r.cases[3].vibration_pct
-        );
+        assert!(r.cases[3].deformation_pct < 3.0, "case 4 deformation {}", r.cases[3].deformation_pct);
+        assert!(r.cases[3].vibration_pct < 1.0, "case 4 vibration {}", r.cases[3].vibration_pct);
     }
 
     #[test]
@@ -773,15 +668,9 @@ mod tests {
             assert!(r.cases[3].vibration_pct < p.case4_vibration_pct + 1.0);
             // Deformation left by the compensation follows eq. 13 (against case 3).
             let left = r.case4_deformation_vs_case3_pct;
-            assert!(
-                (left - p.eq13_residual_deformation_pct.abs()).abs() < 5.0,
-                "{err}%: {left} vs eq. 13"
-            );
+            assert!((left - p.eq13_residual_deformation_pct.abs()).abs() < 5.0, "{err}%: {left} vs eq. 13");
             if err > 0.0 {
-                assert!(
-                    left <= 20.0,
-                    "an over-estimate by 10% removes ≥ 80%: left {left}%"
-                );
+                assert!(left <= 20.0, "an over-estimate by 10% removes ≥ 80%: left {left}%");
             }
         }
     }
@@ -795,11 +684,7 @@ mod tests {
         write_record(&path, &r.cases[0], 1.0, 3).unwrap();
         let m = identify_csv(&path, "t_s", "tip_error_y_m").unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
-        assert!(
-            (m.freq_hz / 2.2 - 1.0).abs() < 0.01,
-            "identified {} Hz",
-            m.freq_hz
-        );
+        assert!((m.freq_hz / 2.2 - 1.0).abs() < 0.01, "identified {} Hz", m.freq_hz);
     }
 
     #[test]
