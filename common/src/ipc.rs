@@ -7,7 +7,7 @@
 //! polling) unless the [`WaitStrategy`] says otherwise.
 
 use crate::services::{MAX_SUBSCRIBERS, RECORDER_BUFFER, RunServices};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -115,6 +115,8 @@ pub struct RunNode {
 impl RunNode {
     /// Creates the node `name` in `run` after removing what dead nodes of the same run left behind.
     pub fn new(run: &RunServices, name: &str) -> Result<Self, IpcError> {
+        // iceoryx2 warns about running without a config file; that is intended here.
+        set_log_level_from_env_or(LogLevel::Error);
         let config = run_config(run)?;
         remove_dead_nodes(&config);
         let node_name = NodeName::new(name).map_err(|e| setup(name, e))?;
@@ -143,6 +145,7 @@ impl RunNode {
             publisher: pubsub.publisher_builder().create().map_err(|e| setup(service, e))?,
             notifier: event.notifier_builder().create().map_err(|e| setup(service, e))?,
             name: service.to_string(),
+            service: pubsub,
         })
     }
 
@@ -163,21 +166,16 @@ impl RunNode {
             listener: event.listener_builder().create().map_err(|e| setup(service, e))?,
             name: service.to_string(),
             strategy,
+            service: pubsub,
         })
     }
 
     /// Both sides open the same QoS, so whichever process comes first creates the service.
-    #[allow(clippy::type_complexity)]
     fn open<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,
         service: &str,
-    ) -> Result<
-        (
-            iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
-            iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
-        ),
-        IpcError,
-    > {
+    ) -> Result<(PubSubService<T>, iceoryx2::service::port_factory::event::PortFactory<ipc::Service>), IpcError>
+    {
         let name = ServiceName::new(service).map_err(|e| setup(service, e))?;
         let pubsub = self
             .node
@@ -213,15 +211,23 @@ fn remove_dead_nodes(config: &Config) -> usize {
     removed
 }
 
+type PubSubService<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+
 /// Publisher and the notifier that wakes its readers.
 #[derive(Debug)]
 pub struct Outlet<T: Debug + Copy + ZeroCopySend + 'static> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     name: String,
+    service: PubSubService<T>,
 }
 
 impl<T: Debug + Copy + ZeroCopySend + 'static> Outlet<T> {
+    /// Subscribers currently connected to this stream (recorder included).
+    pub fn readers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+
     /// Publishes `value` and wakes the readers. Allocates nothing.
     pub fn send(&self, value: T) -> Result<(), IpcError> {
         let transfer =
@@ -240,9 +246,15 @@ pub struct Inlet<T: Debug + Copy + ZeroCopySend + 'static> {
     listener: Listener<ipc::Service>,
     name: String,
     strategy: WaitStrategy,
+    service: PubSubService<T>,
 }
 
 impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
+    /// Publishers currently connected to this stream.
+    pub fn writers(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
+    }
+
     /// The oldest unread sample, if any, without waiting.
     pub fn try_receive(&self) -> Result<Option<T>, IpcError> {
         match self.subscriber.receive() {
@@ -251,7 +263,8 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         }
     }
 
-    /// The next sample, waiting up to `timeout` by the inlet's strategy; `None` on time-out.
+    /// The next sample, waiting up to `timeout` by the inlet's strategy; `None` on time-out or
+    /// when a signal interrupted the wait.
     pub fn receive_within(&self, timeout: Duration) -> Result<Option<T>, IpcError> {
         let deadline = Instant::now() + timeout;
         let spin_until = match self.strategy {
@@ -272,9 +285,14 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                 continue;
             }
             // Wake-ups can be for a sample already consumed; loop re-checks the subscriber.
-            self.listener
-                .timed_wait(|_| {}, deadline - now)
-                .map_err(|e| IpcError::Transfer { what: self.name.clone(), detail: format!("{e:?}") })?;
+            match self.listener.timed_wait(|_| {}, deadline - now) {
+                Ok(_) => {}
+                // A signal ends the wait early so the caller can look at its stop flag.
+                Err(ListenerWaitError::InterruptSignal) => return Ok(None),
+                Err(e) => {
+                    return Err(IpcError::Transfer { what: self.name.clone(), detail: format!("{e:?}") });
+                }
+            }
         }
     }
 }

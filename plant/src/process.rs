@@ -134,6 +134,12 @@ pub enum PlantError {
     /// Shared memory failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// No controller connected within the answer time-out.
+    #[error("no controller connected to the tension-command stream within {timeout_ms} ms")]
+    NoController {
+        /// The configured time-out.
+        timeout_ms: f64,
+    },
     /// Lockstep: the controller did not answer in time.
     #[error("no command answered state {seq} within {timeout_ms} ms")]
     NoAnswer {
@@ -213,6 +219,7 @@ pub fn run<const N: usize>(
     let period = Duration::from_secs_f64(1.0 / config.rate_hz);
     let start = Instant::now();
     let timeout = Duration::from_secs_f64(config.answer_timeout_ms * 1e-3);
+    wait_for_controller(ports, timeout, &mut stop)?;
     let mut flags = 0;
     for seq in 0..config.ticks() {
         if stop() {
@@ -224,6 +231,9 @@ pub fn run<const N: usize>(
                 report.states_published += 1;
                 loop {
                     let Some(cmd) = ports.commands.receive_within(timeout)? else {
+                        if stop() {
+                            break;
+                        }
                         return Err(PlantError::NoAnswer { seq, timeout_ms: config.answer_timeout_ms });
                     };
                     match accept(&cmd, seq) {
@@ -266,6 +276,23 @@ pub fn run<const N: usize>(
     report.final_time_s = plant.time_s();
     report.final_alpha_rad = plant.state().alpha.iter().copied().collect();
     Ok(report)
+}
+
+/// Waits until a controller is connected: a process creates its inlets before its outlets, so a
+/// command publisher means the controller's state subscriber exists and state 0 is not lost.
+fn wait_for_controller(
+    ports: &PlantPorts,
+    timeout: Duration,
+    stop: &mut impl FnMut() -> bool,
+) -> Result<(), PlantError> {
+    let give_up = Instant::now() + timeout;
+    while ports.commands.writers() == 0 || ports.states.readers() == 0 {
+        if Instant::now() > give_up || stop() {
+            return Err(PlantError::NoController { timeout_ms: timeout.as_secs_f64() * 1e3 });
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(())
 }
 
 /// Sleeps to an absolute deadline; the last 100 µs are spun because the kernel's sleep overshoots.

@@ -1,0 +1,140 @@
+//! The plant process loop over real shared memory, answered by a stand-in controller that holds
+//! constant tensions: lockstep reproduces the in-process simulation bit for bit, real time
+//! accounts for every tick, the binary exits cleanly on SIGTERM and leaves no files.
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use xneck_common::ipc::{RunNode, WaitStrategy, finish_run};
+use xneck_common::messages::{JointState, TensionCommand};
+use xneck_common::services::{CONTROL_BUFFER, RunServices};
+use xneck_common::{ArmParams, TendonArm, TendonVector};
+use xneck_plant::arm::ArmPlant;
+use xneck_plant::process::{self, Pacing, PlantConfig, PlantPorts, PlantReport};
+
+const STEP_TENSIONS: [f64; 2] = [20.0, 10.0];
+
+fn unique_run(tag: &str) -> RunServices {
+    RunServices::new(&format!("plant-{tag}-{}", std::process::id())).unwrap()
+}
+
+/// Answers every state with [`STEP_TENSIONS`] until `states` states were answered or none comes.
+fn answer_states(run: &RunServices, states: u64) -> u64 {
+    let node = RunNode::new(run, "stand-in-controller").unwrap();
+    let inlet = node.inlet::<JointState>(&run.joint_state(), CONTROL_BUFFER, WaitStrategy::Event).unwrap();
+    let outlet = node.outlet::<TensionCommand>(&run.tension_command()).unwrap();
+    let mut answered = 0;
+    while answered < states {
+        let Some(state) = inlet.receive_within(Duration::from_secs(5)).unwrap() else { break };
+        outlet
+            .send(TensionCommand {
+                seq: answered,
+                state_seq: state.seq,
+                state_stamp_ns: state.publish_stamp_ns,
+                publish_stamp_ns: xneck_common::ipc::monotonic_ns(),
+                tension_n: STEP_TENSIONS,
+                q_rad: 0.0,
+                q_d_rad: 0.0,
+                flags: 0,
+                reserved: 0,
+            })
+            .unwrap();
+        answered += 1;
+    }
+    answered
+}
+
+fn run_plant(run: &RunServices, config: &PlantConfig) -> PlantReport {
+    let node = RunNode::new(run, "plant").unwrap();
+    let ports = PlantPorts {
+        states: node.outlet(&run.joint_state()).unwrap(),
+        commands: node.inlet(&run.tension_command(), CONTROL_BUFFER, config.wait).unwrap(),
+    };
+    process::run::<2>(config, ArmParams::default(), &ports, || false).unwrap()
+}
+
+#[test]
+fn lockstep_matches_the_in_process_simulation_bit_for_bit() {
+    let run = unique_run("lockstep");
+    let config = PlantConfig { duration_s: 0.5, ..PlantConfig::default() };
+    let ticks = config.ticks();
+    let answerer = {
+        let run = run.clone();
+        std::thread::spawn(move || answer_states(&run, ticks))
+    };
+    let report = run_plant(&run, &config);
+    assert_eq!(answerer.join().unwrap(), ticks);
+    assert_eq!(
+        (report.states_published, report.commands_applied, report.commands_rejected),
+        (ticks, ticks, 0)
+    );
+
+    // The same experiment in one process: 10 RK4 steps per 1 ms command.
+    let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
+    let (mut plant, _) =
+        ArmPlant::at_equilibrium(arm, &TendonVector::from(config.initial_tension_n)).unwrap();
+    for _ in 0..ticks * config.steps_per_tick() as u64 {
+        plant.step(&TendonVector::from(STEP_TENSIONS), config.step_s);
+    }
+    let expected: Vec<u64> = plant.state().alpha.iter().map(|a| a.to_bits()).collect();
+    let got: Vec<u64> = report.final_alpha_rad.iter().map(|a| a.to_bits()).collect();
+    assert_eq!(got, expected, "lockstep run differs from the in-process run");
+    assert!(report.final_alpha_rad[0].abs() > 0.01, "the arm did not move");
+    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new());
+}
+
+#[test]
+fn real_time_accounts_for_every_tick() {
+    let run = unique_run("realtime");
+    let config = PlantConfig { duration_s: 0.3, pacing: Pacing::RealTime, ..PlantConfig::default() };
+    let ticks = config.ticks();
+    let answerer = {
+        let run = run.clone();
+        std::thread::spawn(move || answer_states(&run, ticks))
+    };
+    let report = run_plant(&run, &config);
+    answerer.join().unwrap();
+    assert_eq!(report.states_published, ticks);
+    // Every tick after the first either applied an answer or counted a miss (no timing asserted).
+    assert_eq!(report.commands_applied + report.deadline_misses, ticks - 1);
+    assert!(report.commands_applied > 0);
+    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new());
+}
+
+#[test]
+fn binary_stops_on_sigterm_and_leaves_no_files() {
+    let run = unique_run("binary");
+    let config_path = std::env::temp_dir().join(format!("{}.toml", run.run_id()));
+    std::fs::write(&config_path, "duration_s = 1000.0\nanswer_timeout_ms = 60000.0\n").unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_xneck-plant"))
+        .args(["--run-id", run.run_id(), "--config", config_path.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Answer a few states so the loop is really running, then ask it to stop.
+    assert_eq!(answer_states(&run, 50), 50);
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM)
+        .unwrap();
+    let output = child.wait_with_output().unwrap();
+    assert!(output.status.success(), "plant exited with {}", output.status);
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert!(report["states_published"].as_u64().unwrap() >= 50);
+    std::fs::remove_file(config_path).unwrap();
+    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new());
+}
+
+#[test]
+fn bad_settings_name_the_field() {
+    let bad = [
+        (PlantConfig { rate_hz: 0.0, ..PlantConfig::default() }, "rate_hz"),
+        (PlantConfig { rate_hz: 3000.0, ..PlantConfig::default() }, "whole number"),
+        (PlantConfig { joints: 9, ..PlantConfig::default() }, "joints"),
+        (PlantConfig { initial_tension_n: [f64::NAN, 1.0], ..PlantConfig::default() }, "initial_tension_n"),
+        (PlantConfig { duration_s: -1.0, ..PlantConfig::default() }, "duration_s"),
+    ];
+    for (config, field) in bad {
+        let e = config.validate().unwrap_err().to_string();
+        assert!(e.contains(field), "{e}");
+    }
+    let e = toml::from_str::<PlantConfig>("rate = 5").unwrap_err().to_string();
+    assert!(e.contains("unknown field"), "{e}");
+}
