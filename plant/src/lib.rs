@@ -1,9 +1,11 @@
-//! Plant simulators: the n-X tendon arm ([`arm`]) and the flexible load ([`flexible`]).
+//! Plant simulators: the n-X tendon arm ([`arm`]) and the flexible load ([`flexible`]), and the
+//! arm in closed loop with the computed-torque controller ([`closed_loop`]).
 //!
 //! Everything here steps on an injected `dt`; nothing reads the wall clock.
 #![warn(missing_docs)]
 
 pub mod arm;
+pub mod closed_loop;
 pub mod flexible;
 pub mod integrate;
 pub mod open_loop;

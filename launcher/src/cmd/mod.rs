@@ -57,6 +57,46 @@ pub fn parse_tensions(s: &str) -> Result<TendonVector, String> {
     Ok(f)
 }
 
+/// Writes one CSV file: a header, then one row of numbers per record.
+pub fn write_csv(path: &Path, header: &[String], rows: impl IntoIterator<Item = Vec<f64>>) -> Result<()> {
+    let mut w = csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
+    w.write_record(header)?;
+    for row in rows {
+        w.write_record(row.iter().map(|v| v.to_string()))?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Writes `value` as pretty JSON to `path`.
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(value)?)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Column names `prefix1suffix`..`prefixNsuffix`, one per joint.
+pub fn joint_columns(joints: usize, prefix: &str, suffix: &str) -> impl Iterator<Item = String> {
+    (1..=joints).map(move |i| format!("{prefix}{i}{suffix}"))
+}
+
+/// Radians to degrees, element by element.
+pub fn degrees(v: impl IntoIterator<Item = f64>) -> Vec<f64> {
+    v.into_iter().map(f64::to_degrees).collect()
+}
+
+/// Checks a simulated duration and step: both > 0 and finite, step ≤ duration.
+pub fn check_duration(duration_s: f64, step_s: f64) -> Result<()> {
+    anyhow::ensure!(
+        duration_s > 0.0 && duration_s.is_finite(),
+        "--duration must be > 0 s"
+    );
+    anyhow::ensure!(
+        step_s > 0.0 && step_s <= duration_s,
+        "--dt must be > 0 and <= --duration"
+    );
+    Ok(())
+}
+
 /// Prints `value` as pretty JSON when `json`, else the human text.
 pub fn emit(json: bool, value: &impl Serialize, human: impl FnOnce() -> String) -> Result<()> {
     if json {

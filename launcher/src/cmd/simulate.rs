@@ -1,6 +1,6 @@
 //! `xneck simulate ...`: time-domain experiments, written to a results directory.
 
-use super::{ArmArgs, emit, parse_tensions};
+use super::{ArmArgs, check_duration, degrees, emit, joint_columns, parse_tensions, write_csv, write_json};
 use crate::plot::{Panel, Series, save_png};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
@@ -70,14 +70,7 @@ struct OpenLoopSummary {
 }
 
 fn open_loop(args: OpenLoopArgs) -> Result<()> {
-    anyhow::ensure!(
-        args.duration > 0.0 && args.duration.is_finite(),
-        "--duration must be > 0 s"
-    );
-    anyhow::ensure!(
-        args.dt > 0.0 && args.dt <= args.duration,
-        "--dt must be > 0 and <= --duration"
-    );
+    check_duration(args.duration, args.dt)?;
     let params = args.arm.load()?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     with_joints!(args.arm.joints, N => {
@@ -93,10 +86,6 @@ fn open_loop(args: OpenLoopArgs) -> Result<()> {
             )
         })
     })
-}
-
-fn degrees(v: impl IntoIterator<Item = f64>) -> Vec<f64> {
-    v.into_iter().map(f64::to_degrees).collect()
 }
 
 fn write_open_loop<const N: usize>(args: &OpenLoopArgs, r: &StepResponse<N>) -> Result<OpenLoopSummary> {
@@ -153,25 +142,19 @@ fn write_open_loop<const N: usize>(args: &OpenLoopArgs, r: &StepResponse<N>) -> 
         csv: csv_path,
         plot: plot_path,
     };
-    std::fs::write(
-        args.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+    write_json(&args.out.join("summary.json"), &summary)?;
     Ok(summary)
 }
 
 fn write_trajectory_csv<const N: usize>(path: &Path, r: &StepResponse<N>) -> Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut header = vec!["time_s".to_string()];
-    header.extend((1..=N).map(|i| format!("alpha{i}_rad")));
-    header.extend((1..=N).map(|i| format!("alpha{i}_dot_rad_s")));
-    w.write_record(&header)?;
-    for s in &r.samples {
+    let header: Vec<String> = std::iter::once("time_s".to_string())
+        .chain(joint_columns(N, "alpha", "_rad"))
+        .chain(joint_columns(N, "alpha", "_dot_rad_s"))
+        .collect();
+    let rows = r.samples.iter().map(|s| {
         let mut row = vec![s.time_s];
-        row.extend(s.state.alpha.iter());
-        row.extend(s.state.alpha_dot.iter());
-        w.write_record(row.iter().map(|v| v.to_string()))?;
-    }
-    w.flush()?;
-    Ok(())
+        row.extend(s.state.alpha.iter().chain(s.state.alpha_dot.iter()));
+        row
+    });
+    write_csv(path, &header, rows)
 }

@@ -1,0 +1,112 @@
+//! Controller settings, read from TOML: output row, PID gains, tension limits and rate.
+
+use crate::ControllerError;
+use serde::{Deserialize, Serialize};
+use xneck_common::{JointVector, Output};
+
+/// Typed controller configuration. Missing keys take their defaults, unknown keys are errors.
+///
+/// The default gains place the three closed-loop poles of the output error,
+/// s³ + kd·s² + kp·s + ki = (s + 50)³, at −50 rad/s. Softer gains track a one-second move as
+/// well with a perfect model, but with the controller's spring stiffness 10 % too high the
+/// lightly damped zero dynamics of α₂ (≈ −4 ± 23i rad/s) starts to oscillate and grow below
+/// about (s + 40)³ (docs/reproduction-ctc.md, model-error study).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Controlled output q = J·α: `alpha<i>`, `gamma` or `row:J1,...,JN`. Default `gamma`.
+    pub output: String,
+    /// kp: proportional gain on e = q_d − q (1/s²). Default 7500.
+    pub kp_per_s2: f64,
+    /// kd: derivative gain on ė (1/s). Default 150.
+    pub kd_per_s: f64,
+    /// ki: integral gain on ∫e dt (1/s³). Default 125000; the error loop is stable for
+    /// ki < kp·kd (Routh).
+    pub ki_per_s3: f64,
+    /// f_min: smallest tension the distribution keeps in both tendons (N). Default 10, as in the
+    /// paper's experiments.
+    pub f_min_n: f64,
+    /// f_max: saturation of each tendon tension (N), > f_min. Default 50.
+    pub f_max_n: f64,
+    /// Control rate (Hz): the tensions are held constant for 1/rate_hz. Default 1000.
+    pub rate_hz: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            output: "gamma".into(),
+            kp_per_s2: 7500.0,
+            kd_per_s: 150.0,
+            ki_per_s3: 125_000.0,
+            f_min_n: 10.0,
+            f_max_n: 50.0,
+            rate_hz: 1000.0,
+        }
+    }
+}
+
+impl ControllerConfig {
+    /// Parses and validates a TOML configuration.
+    pub fn from_toml(text: &str) -> Result<Self, ControllerError> {
+        let config: Self = toml::from_str(text).map_err(|e| ControllerError::Config(e.to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The resolved configuration as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("plain struct of numbers and a string always serializes")
+    }
+
+    /// Checks every numeric rule; the error names the first field that breaks one. The output
+    /// row is checked by [`ControllerConfig::row`], which needs the joint count.
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        let fields = [
+            ("kp_per_s2", self.kp_per_s2),
+            ("kd_per_s", self.kd_per_s),
+            ("ki_per_s3", self.ki_per_s3),
+            ("f_min_n", self.f_min_n),
+            ("f_max_n", self.f_max_n),
+            ("rate_hz", self.rate_hz),
+        ];
+        for (field, value) in fields {
+            let broken = if !value.is_finite() {
+                Some("must be finite")
+            } else if value < 0.0 {
+                Some("must be >= 0")
+            } else {
+                None
+            };
+            if let Some(rule) = broken {
+                return Err(ControllerError::InvalidSetting { field, rule, value });
+            }
+        }
+        let rules = [
+            (
+                "f_max_n",
+                self.f_max_n,
+                self.f_max_n > self.f_min_n,
+                "must be > f_min_n (no tension pair would fit between the limits)",
+            ),
+            ("rate_hz", self.rate_hz, self.rate_hz > 0.0, "must be > 0"),
+        ];
+        for (field, value, ok, rule) in rules {
+            if !ok {
+                return Err(ControllerError::InvalidSetting { field, rule, value });
+            }
+        }
+        Ok(())
+    }
+
+    /// The row J of `output` for an N-joint arm: right length, finite, not all zeros.
+    pub fn row<const N: usize>(&self) -> Result<JointVector<N>, ControllerError> {
+        let output: Output = self.output.parse().map_err(ControllerError::Output)?;
+        output.row::<N>().map_err(ControllerError::Output)
+    }
+
+    /// Control period 1/rate_hz (s).
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}

@@ -1,0 +1,147 @@
+//! The computed-torque control law of eqs. 7–9 on one output q = J·α.
+
+use crate::distribution::{Distribution, TensionLimits, TensionStatus, distribute};
+use crate::reference::ReferenceSample;
+use crate::{ControllerConfig, ControllerError};
+use xneck_common::{Dynamics, JointVector, TendonArm, TendonVector};
+
+/// PID gains of eq. 7.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Gains {
+    kp: f64,
+    kd: f64,
+    ki: f64,
+}
+
+/// What one control step computed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    /// Measured output q = J·α (rad).
+    pub q: f64,
+    /// Tracking error e = q_d − q (rad).
+    pub error: f64,
+    /// Closed-loop acceleration w of eq. 7 (rad/s²).
+    pub w: f64,
+    /// w_c of eq. 9: w plus the model's compensation (rad/s²).
+    pub w_c: f64,
+    /// JB = J·M⁻¹·Z as [JB_L, JB_R] (rad/(s²·N)).
+    pub jb: TendonVector,
+    /// The tension distribution, with the commanded tensions and whether a limit was hit.
+    pub distribution: Distribution,
+}
+
+impl ControlOutput {
+    /// The commanded tensions [f_L, f_R] (N).
+    pub fn tensions(&self) -> TendonVector {
+        self.distribution.tensions
+    }
+
+    /// A tension limit changed the command (f_max reached, or w_c out of reach above f_min).
+    pub fn saturated(&self) -> bool {
+        self.distribution.saturated()
+    }
+}
+
+/// Computed-torque controller of one output of the N-joint arm. Its model may differ from the
+/// plant's (model-error studies). [`ComputedTorque::step`] allocates nothing and takes no lock.
+#[derive(Debug, Clone)]
+pub struct ComputedTorque<const N: usize> {
+    model: TendonArm<N>,
+    row: JointVector<N>,
+    gains: Gains,
+    limits: TensionLimits,
+    period_s: f64,
+    /// ∫e dt (rad·s).
+    integral: f64,
+    /// Sign of the part of w_c the last command could not deliver (0 when it was exact): the
+    /// integral is frozen while the error would push it further that way (anti-windup).
+    windup: f64,
+    scratch: Dynamics<N>,
+}
+
+impl<const N: usize> ComputedTorque<N> {
+    /// A controller for `config.output` using `model` for the compensation and B = M⁻¹Z.
+    pub fn new(model: TendonArm<N>, config: &ControllerConfig) -> Result<Self, ControllerError> {
+        config.validate()?;
+        Ok(Self {
+            model,
+            row: config.row::<N>()?,
+            gains: Gains {
+                kp: config.kp_per_s2,
+                kd: config.kd_per_s,
+                ki: config.ki_per_s3,
+            },
+            limits: TensionLimits {
+                min_n: config.f_min_n,
+                max_n: config.f_max_n,
+            },
+            period_s: config.period_s(),
+            integral: 0.0,
+            windup: 0.0,
+            scratch: Dynamics::default(),
+        })
+    }
+
+    /// The output row J.
+    pub fn row(&self) -> &JointVector<N> {
+        &self.row
+    }
+
+    /// Sampling period (s): the command is meant to be held that long.
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
+    /// The tension limits in force.
+    pub fn limits(&self) -> &TensionLimits {
+        &self.limits
+    }
+
+    /// The model the controller computes with.
+    pub fn model(&self) -> &TendonArm<N> {
+        &self.model
+    }
+
+    /// One control step from the measured state and the reference at the same instant.
+    pub fn step(
+        &mut self,
+        alpha: &JointVector<N>,
+        alpha_dot: &JointVector<N>,
+        reference: &ReferenceSample,
+    ) -> ControlOutput {
+        let q = self.row.dot(alpha);
+        let error = reference.position - q;
+        let error_rate = reference.velocity - self.row.dot(alpha_dot);
+        if error * self.windup <= 0.0 {
+            self.integral += error * self.period_s;
+        }
+        let Gains { kp, kd, ki } = self.gains;
+        let w = reference.acceleration + kp * error + kd * error_rate + ki * self.integral;
+
+        self.model.evaluate(alpha, alpha_dot, &mut self.scratch);
+        let (jb, drift) = match self.scratch.mass.cholesky() {
+            Some(chol) => {
+                let input = chol.solve(&self.scratch.tendon);
+                let drift = chol.solve(&self.scratch.passive_torque());
+                (input.tr_mul(&self.row), self.row.dot(&drift))
+            }
+            // Only a non-finite state (a diverged run) gets here; the distribution then holds
+            // the tensions at the floor.
+            None => (TendonVector::from_element(f64::NAN), f64::NAN),
+        };
+        let w_c = w + drift;
+        let distribution = distribute(&jb, w_c, &self.limits);
+        self.windup = match distribution.status {
+            TensionStatus::Exact => 0.0,
+            _ => (w_c - jb.dot(&distribution.tensions)).signum(),
+        };
+        ControlOutput {
+            q,
+            error,
+            w,
+            w_c,
+            jb,
+            distribution,
+        }
+    }
+}
