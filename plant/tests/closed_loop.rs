@@ -138,28 +138,53 @@ fn closed_loop_verdicts_agree_with_zeros() {
     check::<6>();
 }
 
-/// The controller's model off by ±10 % in the masses or the spring stiffness: the stable outputs
-/// stay stable (the integral removes the steady error of a wrong stiffness), α₁ stays unstable.
-#[test]
-fn model_error_keeps_the_verdicts() {
+/// The controller's model off by `scale` in the masses, the spring stiffness, or both.
+fn model_errors(scale: f64) -> [ArmParams; 3] {
     let nominal = ArmParams::default();
-    for scale in [0.9, 1.1] {
-        let variants = [
-            ArmParams {
-                top_bar_mass_kg: nominal.top_bar_mass_kg * scale,
-                diagonal_mass_kg: nominal.diagonal_mass_kg * scale,
-                ..nominal
-            },
-            ArmParams {
-                spring_stiffness_n_per_m: nominal.spring_stiffness_n_per_m * scale,
-                ..nominal
-            },
-        ];
-        for model in variants {
-            for (output, stable) in [("alpha1", false), ("alpha2", true), ("gamma", true)] {
-                let s = run::<2>(output, nominal, model).summary;
-                assert_eq!(s.stable, stable, "{output}, model {model:?}: {s:?}");
+    let masses = ArmParams {
+        top_bar_mass_kg: nominal.top_bar_mass_kg * scale,
+        diagonal_mass_kg: nominal.diagonal_mass_kg * scale,
+        ..nominal
+    };
+    let stiffness = ArmParams {
+        spring_stiffness_n_per_m: nominal.spring_stiffness_n_per_m * scale,
+        ..nominal
+    };
+    let both = ArmParams {
+        spring_stiffness_n_per_m: stiffness.spring_stiffness_n_per_m,
+        ..masses
+    };
+    [masses, stiffness, both]
+}
+
+/// The controller's model off by ±10 % in the masses and/or the spring stiffness: on the 2-X arm
+/// the stable outputs stay stable (the integral removes the steady error of a wrong stiffness)
+/// and α₁ stays unstable.
+#[test]
+fn model_error_keeps_the_verdicts_2x() {
+    for model in [0.9, 1.1].into_iter().flat_map(model_errors) {
+        for (output, stable) in [("alpha1", false), ("alpha2", true), ("gamma", true)] {
+            let s = run::<2>(output, ArmParams::default(), model).summary;
+            assert_eq!(s.stable, stable, "{output}, model {model:?}: {s:?}");
+        }
+    }
+}
+
+/// The same for 3..6 joints, on the stable outputs (the last joint and γ) with masses and
+/// stiffness both off by ±10 %.
+#[test]
+fn model_error_keeps_the_stable_outputs_stable() {
+    fn check<const N: usize>() {
+        for scale in [0.9, 1.1] {
+            let model = model_errors(scale)[2];
+            for output in [Output::Joint(N), Output::Gamma] {
+                let s = run::<N>(&output.to_string(), ArmParams::default(), model).summary;
+                assert!(s.stable, "{N} joints, {output}, scale {scale}: {s:?}");
             }
         }
     }
+    check::<3>();
+    check::<4>();
+    check::<5>();
+    check::<6>();
 }

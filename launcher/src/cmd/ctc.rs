@@ -13,7 +13,7 @@ use xneck_common::{ArmParams, Output, TendonArm, with_joints};
 use xneck_controller::{ComputedTorque, ControllerConfig};
 use xneck_plant::arm::DEFAULT_STEP_S;
 use xneck_plant::closed_loop::{
-    ClosedLoopRun, ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest,
+    ClosedLoopRun, ClosedLoopSample, ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest,
 };
 
 /// Static points behind the zeros verdict printed next to each closed-loop verdict: the same
@@ -318,22 +318,44 @@ fn plot_run<const N: usize>(path: &Path, config: &ControllerConfig, run: &Closed
         limit("f_max", config.f_max_n),
     ];
     let verdict = if run.summary.stable { "stable" } else { "unstable" };
-    save_png(
-        path,
-        1000,
-        &[
-            Panel {
-                title: format!("Computed-torque control of {} ({N}-X): {verdict}", config.output),
-                x_label: "time (s)".into(),
-                y_label: "angle (deg)".into(),
-                series: angles,
-            },
-            Panel {
-                title: "Tendon tensions".into(),
-                x_label: "time (s)".into(),
-                y_label: "tension (N)".into(),
-                series: tensions,
-            },
-        ],
-    )
+    let mut panels = vec![
+        Panel {
+            title: format!("Computed-torque control of {} ({N}-X): {verdict}", config.output),
+            x_label: "time (s)".into(),
+            y_label: "angle (deg)".into(),
+            series: angles,
+        },
+        Panel {
+            title: "Tendon tensions".into(),
+            x_label: "time (s)".into(),
+            y_label: "tension (N)".into(),
+            series: tensions,
+        },
+    ];
+    // Saturated runs: zoom on q before and just after the first saturation, where an unstable
+    // output first follows its reference and then turns away.
+    if let Some(first) = run.summary.first_saturation_s {
+        let zoom = (2.0 * first).max(0.05);
+        let early = |value: &dyn Fn(&&ClosedLoopSample<N>) -> f64| -> Vec<(f64, f64)> {
+            samples
+                .iter()
+                .filter(|s| s.time_s <= zoom)
+                .map(|s| (s.time_s, value(s)))
+                .collect()
+        };
+        panels.push(Panel {
+            title: format!(
+                "First {:.0} ms: the tensions first saturate at {:.3} s",
+                zoom * 1e3,
+                first
+            ),
+            x_label: "time (s)".into(),
+            y_label: "angle (deg)".into(),
+            series: vec![
+                Series::new(format!("q = {}", config.output), early(&|s| s.q.to_degrees())),
+                Series::reference("desired", early(&|s| s.reference.position.to_degrees())),
+            ],
+        });
+    }
+    save_png(path, 1000, &panels)
 }
