@@ -332,10 +332,10 @@ fn plot_run<const N: usize>(path: &Path, config: &ControllerConfig, run: &Closed
             series: tensions,
         },
     ];
-    // Saturated runs: zoom on q before and just after the first saturation, where an unstable
-    // output first follows its reference and then turns away.
+    // Saturated runs: zoom on q until the first saturation, where an unstable output first
+    // follows its reference and then turns away.
     if let Some(first) = run.summary.first_saturation_s {
-        let zoom = (2.0 * first).max(0.05);
+        let zoom = first.max(0.05);
         let early = |value: &dyn Fn(&&ClosedLoopSample<N>) -> f64| -> Vec<(f64, f64)> {
             samples
                 .iter()
@@ -344,11 +344,7 @@ fn plot_run<const N: usize>(path: &Path, config: &ControllerConfig, run: &Closed
                 .collect()
         };
         panels.push(Panel {
-            title: format!(
-                "First {:.0} ms: the tensions first saturate at {:.3} s",
-                zoom * 1e3,
-                first
-            ),
+            title: format!("Until the tensions first saturate ({first:.3} s)"),
             x_label: "time (s)".into(),
             y_label: "angle (deg)".into(),
             series: vec![
