@@ -14,11 +14,7 @@ fn bench_joints<const N: usize>(c: &mut Criterion) {
     // A state in motion, away from the symmetric rest, so that every term is non-trivial.
     let alpha = JointVector::<N>::from_fn(|i, _| 0.1 + 0.02 * i as f64);
     let alpha_dot = JointVector::<N>::from_fn(|i, _| 0.3 - 0.1 * i as f64);
-    let reference = ReferenceSample {
-        position: 0.2,
-        velocity: 0.1,
-        acceleration: 0.5,
-    };
+    let reference = ReferenceSample { position: 0.2, velocity: 0.1, acceleration: 0.5 };
     c.bench_function(&format!("ctc_step_n{N}"), |b| {
         b.iter(|| controller.step(black_box(&alpha), black_box(&alpha_dot), black_box(&reference)))
     });

@@ -66,15 +66,8 @@ impl<const N: usize> ComputedTorque<N> {
         Ok(Self {
             model,
             row: config.row::<N>()?,
-            gains: Gains {
-                kp: config.kp_per_s2,
-                kd: config.kd_per_s,
-                ki: config.ki_per_s3,
-            },
-            limits: TensionLimits {
-                min_n: config.f_min_n,
-                max_n: config.f_max_n,
-            },
+            gains: Gains { kp: config.kp_per_s2, kd: config.kd_per_s, ki: config.ki_per_s3 },
+            limits: TensionLimits { min_n: config.f_min_n, max_n: config.f_max_n },
             period_s: config.period_s(),
             integral: 0.0,
             windup: 0.0,
@@ -135,13 +128,6 @@ impl<const N: usize> ComputedTorque<N> {
             TensionStatus::Exact => 0.0,
             _ => (w_c - jb.dot(&distribution.tensions)).signum(),
         };
-        ControlOutput {
-            q,
-            error,
-            w,
-            w_c,
-            jb,
-            distribution,
-        }
+        ControlOutput { q, error, w, w_c, jb, distribution }
     }
 }

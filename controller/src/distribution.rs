@@ -100,17 +100,8 @@ pub fn distribute(jb: &TendonVector, w_c: f64, limits: &TensionLimits) -> Distri
     let lambda = lowest;
     let exact = particular + null * lambda;
     let tensions = exact.map(|f| f.min(limits.max_n));
-    let status = if tensions == exact {
-        TensionStatus::Exact
-    } else {
-        TensionStatus::CappedAtMax
-    };
-    Distribution {
-        tensions,
-        lambda,
-        null_direction: null,
-        status,
-    }
+    let status = if tensions == exact { TensionStatus::Exact } else { TensionStatus::CappedAtMax };
+    Distribution { tensions, lambda, null_direction: null, status }
 }
 
 #[cfg(test)]
@@ -118,10 +109,7 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    const LIMITS: TensionLimits = TensionLimits {
-        min_n: 10.0,
-        max_n: 60.0,
-    };
+    const LIMITS: TensionLimits = TensionLimits { min_n: 10.0, max_n: 60.0 };
 
     /// The paper's α₁ row at the Fig. 2 point: B_1L < 0 < B_1R.
     #[test]

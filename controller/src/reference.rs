@@ -61,20 +61,9 @@ mod tests {
 
     #[test]
     fn quintic_is_rest_to_rest_and_its_derivatives_are_consistent() {
-        let q = Quintic {
-            from: 0.1,
-            to: -0.3,
-            start_s: 0.5,
-            duration_s: 2.0,
-        };
+        let q = Quintic { from: 0.1, to: -0.3, start_s: 0.5, duration_s: 2.0 };
         for t in [0.0, 0.5] {
-            assert_eq!(
-                q.sample(t),
-                ReferenceSample {
-                    position: 0.1,
-                    ..Default::default()
-                }
-            );
+            assert_eq!(q.sample(t), ReferenceSample { position: 0.1, ..Default::default() });
         }
         let end = q.sample(2.5);
         assert!((end.position + 0.3).abs() < 1e-15 && end.velocity == 0.0 && end.acceleration.abs() < 1e-15);

@@ -49,12 +49,7 @@ fn steps_allocate<const N: usize>(output: &str) -> usize {
     };
     let mut controller =
         ComputedTorque::<N>::new(TendonArm::new(ArmParams::default()).unwrap(), &config).unwrap();
-    let reference = Quintic {
-        from: 0.0,
-        to: 0.5,
-        start_s: 0.0,
-        duration_s: 0.5,
-    };
+    let reference = Quintic { from: 0.0, to: 0.5, start_s: 0.0, duration_s: 0.5 };
     let mut saturated = 0;
     let before = allocations();
     for k in 0..2000 {

@@ -124,19 +124,11 @@ pub fn simulate<const N: usize>(
     let period = controller.period_s();
     let dt = settings.plant_step_s;
     if !(dt > 0.0 && dt <= period) {
-        return Err(invalid(
-            "plant_step_s",
-            "must be > 0 and <= the control period",
-            dt,
-        ));
+        return Err(invalid("plant_step_s", "must be > 0 and <= the control period", dt));
     }
     let substeps = (period / dt).round();
     if ((substeps * dt - period) / period).abs() > 1e-9 {
-        return Err(invalid(
-            "plant_step_s",
-            "must divide the control period 1/rate_hz",
-            dt,
-        ));
+        return Err(invalid("plant_step_s", "must divide the control period 1/rate_hz", dt));
     }
     let window_start = settings.duration_s - settings.criterion.window_s;
     if !(settings.criterion.window_s > 0.0 && window_start >= reference.settle_time_s()) {
@@ -183,12 +175,7 @@ fn summarize<const N: usize>(
 ) -> RunSummary<N> {
     let error = |s: &ClosedLoopSample<N>| (s.reference.position - s.q).abs();
     let physical = |s: &ClosedLoopSample<N>| {
-        let finite = s
-            .state
-            .alpha_dot
-            .iter()
-            .chain(s.tensions.iter())
-            .all(|v| v.is_finite());
+        let finite = s.state.alpha_dot.iter().chain(s.tensions.iter()).all(|v| v.is_finite());
         // NaN fails the comparison, so this also requires finite angles.
         finite && s.state.alpha.iter().all(|a| a.abs() < criterion.joint_limit_rad)
     };
@@ -204,9 +191,8 @@ fn summarize<const N: usize>(
     let first_saturation_s = samples.iter().find(|s| s.saturated).map(|s| s.time_s);
     let band_rad = (criterion.band_fraction * move_span).max(criterion.band_floor_rad);
     let tensions = samples.iter().flat_map(|s| s.tensions.iter().copied());
-    let tension_range_n = tensions.fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], f| {
-        [lo.min(f), hi.max(f)]
-    });
+    let tension_range_n =
+        tensions.fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], f| [lo.min(f), hi.max(f)]);
     let stable = !diverged && !saturated_in_window && window_max_error_rad <= band_rad;
     RunSummary {
         stable,
@@ -243,11 +229,7 @@ pub fn rest_to_rest<const N: usize>(
     experiment: &RestToRest,
 ) -> Result<ClosedLoopRun<N>, ControllerError> {
     if !(experiment.move_time_s > 0.0 && experiment.move_time_s.is_finite()) {
-        return Err(invalid(
-            "move_time_s",
-            "must be > 0 and finite",
-            experiment.move_time_s,
-        ));
+        return Err(invalid("move_time_s", "must be > 0 and finite", experiment.move_time_s));
     }
     let rest = TendonVector::from_element(controller.limits().min_n);
     let (mut plant, start) = ArmPlant::at_equilibrium(arm, &rest)?;

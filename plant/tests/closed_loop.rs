@@ -24,17 +24,9 @@ fn experiment() -> RestToRest {
 }
 
 fn run<const N: usize>(output: &str, plant: ArmParams, model: ArmParams) -> ClosedLoopRun<N> {
-    let config = ControllerConfig {
-        output: output.into(),
-        ..ControllerConfig::default()
-    };
+    let config = ControllerConfig { output: output.into(), ..ControllerConfig::default() };
     let mut controller = ComputedTorque::new(TendonArm::<N>::new(model).unwrap(), &config).unwrap();
-    rest_to_rest(
-        TendonArm::<N>::new(plant).unwrap(),
-        &mut controller,
-        &experiment(),
-    )
-    .unwrap()
+    rest_to_rest(TendonArm::<N>::new(plant).unwrap(), &mut controller, &experiment()).unwrap()
 }
 
 fn nominal<const N: usize>(output: &str) -> ClosedLoopRun<N> {
@@ -48,16 +40,9 @@ fn fig6_alpha2_tracks() {
     let s = &r.summary;
     assert!(s.stable, "{s:?}");
     assert!(!s.saturated, "{s:?}");
-    assert!(
-        s.max_error_rad.to_degrees() < 0.05,
-        "max error {} deg",
-        s.max_error_rad.to_degrees()
-    );
+    assert!(s.max_error_rad.to_degrees() < 0.05, "max error {} deg", s.max_error_rad.to_degrees());
     assert!((s.final_alpha[1].to_degrees() - TARGET_DEG).abs() < 0.01, "{s:?}");
-    assert!(
-        s.tension_range_n[0] >= 10.0 - 1e-9 && s.tension_range_n[1] < 50.0,
-        "{s:?}"
-    );
+    assert!(s.tension_range_n[0] >= 10.0 - 1e-9 && s.tension_range_n[1] < 50.0, "{s:?}");
     // Every command keeps one tendon at the 10 N floor (minimum tension).
     assert!(r.samples.iter().all(|k| (k.tensions.min() - 10.0).abs() < 1e-9));
     // α₁ settles: at rest at the end.
@@ -77,27 +62,13 @@ fn fig7_alpha1_diverges_until_saturation() {
     // the zero at ≈ +77 1/s makes the reversal come within about a tenth of a second.
     let before: Vec<_> = r.samples.iter().filter(|k| k.time_s < first_saturation).collect();
     let peak = before.iter().map(|k| k.q).fold(f64::MIN, f64::max);
-    assert!(
-        peak.to_degrees() > 0.02,
-        "peak before saturation {} deg",
-        peak.to_degrees()
-    );
-    assert!(
-        before.iter().all(|k| k.tensions[0] <= k.tensions[1] + 1e-9),
-        "the right tendon pulls"
-    );
+    assert!(peak.to_degrees() > 0.02, "peak before saturation {} deg", peak.to_degrees());
+    assert!(before.iter().all(|k| k.tensions[0] <= k.tensions[1] + 1e-9), "the right tendon pulls");
     let early = before.iter().find(|k| k.time_s >= 0.05).unwrap();
-    assert!(
-        (early.reference.position - early.q).abs().to_degrees() < 0.01,
-        "tracks at first"
-    );
+    assert!((early.reference.position - early.q).abs().to_degrees() < 0.01, "tracks at first");
     // ...then the other way, far past the start.
     let last = r.samples.last().unwrap();
-    assert!(
-        last.q.to_degrees() < -TARGET_DEG,
-        "final alpha1 {} deg",
-        last.q.to_degrees()
-    );
+    assert!(last.q.to_degrees() < -TARGET_DEG, "final alpha1 {} deg", last.q.to_degrees());
     assert!(s.saturated_in_window, "{s:?}");
     assert!(s.max_error_rad.to_degrees() > 2.0 * TARGET_DEG, "{s:?}");
 }
@@ -108,10 +79,7 @@ fn fig8_gamma_tracks() {
     let s = nominal::<2>("gamma").summary;
     assert!(s.stable && !s.saturated, "{s:?}");
     assert!(s.max_error_rad.to_degrees() < 0.05, "{s:?}");
-    assert!(
-        (s.final_alpha.sum().to_degrees() - TARGET_DEG).abs() < 0.01,
-        "{s:?}"
-    );
+    assert!((s.final_alpha.sum().to_degrees() - TARGET_DEG).abs() < 0.01, "{s:?}");
 }
 
 /// §6: for 2..6 joints only the last joint and γ are stable in closed loop, the same verdicts as
@@ -123,10 +91,7 @@ fn closed_loop_verdicts_agree_with_zeros() {
         let table = stability_table(&arm, &tension_sweep(50)).unwrap();
         for (row, output) in table.iter().zip(Output::all_named(N)) {
             let s = nominal::<N>(&output.to_string()).summary;
-            assert_eq!(
-                s.stable, row.minimum_phase,
-                "{N} joints, {output}: {s:?} vs {row:?}"
-            );
+            assert_eq!(s.stable, row.minimum_phase, "{N} joints, {output}: {s:?} vs {row:?}");
             let expected = output == Output::Joint(N) || output == Output::Gamma;
             assert_eq!(s.stable, expected, "{N} joints, {output}: {s:?}");
         }
@@ -146,14 +111,9 @@ fn model_errors(scale: f64) -> [ArmParams; 3] {
         diagonal_mass_kg: nominal.diagonal_mass_kg * scale,
         ..nominal
     };
-    let stiffness = ArmParams {
-        spring_stiffness_n_per_m: nominal.spring_stiffness_n_per_m * scale,
-        ..nominal
-    };
-    let both = ArmParams {
-        spring_stiffness_n_per_m: stiffness.spring_stiffness_n_per_m,
-        ..masses
-    };
+    let stiffness =
+        ArmParams { spring_stiffness_n_per_m: nominal.spring_stiffness_n_per_m * scale, ..nominal };
+    let both = ArmParams { spring_stiffness_n_per_m: stiffness.spring_stiffness_n_per_m, ..masses };
     [masses, stiffness, both]
 }
 

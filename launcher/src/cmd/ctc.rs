@@ -34,10 +34,7 @@ impl FromStr for OutputChoice {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "all" => Ok(Self::All),
-            _ => s
-                .parse()
-                .map(Self::One)
-                .map_err(|e: xneck_common::ModelError| e.to_string()),
+            _ => s.parse().map(Self::One).map_err(|e: xneck_common::ModelError| e.to_string()),
         }
     }
 }
@@ -136,15 +133,8 @@ pub fn run(args: CtcArgs) -> Result<()> {
     let all = matches!(args.output, Some(OutputChoice::All));
     let mut summaries = Vec::new();
     for output in &outputs {
-        let config = ControllerConfig {
-            output: output.to_string(),
-            ..base_config.clone()
-        };
-        let out_dir = if all {
-            args.out.join(output.to_string())
-        } else {
-            args.out.clone()
-        };
+        let config = ControllerConfig { output: output.to_string(), ..base_config.clone() };
+        let out_dir = if all { args.out.join(output.to_string()) } else { args.out.clone() };
         std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
         let summary: Result<CtcSummary> = with_joints!(args.arm.joints, N => {
             run_one::<N>(&args, &config, plant_params, controller_params, &out_dir)
@@ -175,11 +165,7 @@ pub fn run(args: CtcArgs) -> Result<()> {
         }
         text + &format!("wrote {}", args.out.display())
     };
-    if all {
-        emit(args.json, &summaries, human)
-    } else {
-        emit(args.json, &summaries[0], human)
-    }
+    if all { emit(args.json, &summaries, human) } else { emit(args.json, &summaries[0], human) }
 }
 
 fn run_one<const N: usize>(
@@ -274,40 +260,20 @@ fn plot_run<const N: usize>(path: &Path, config: &ControllerConfig, run: &Closed
     let samples: Vec<_> = run
         .samples
         .iter()
-        .take_while(|s| {
-            s.state
-                .alpha
-                .iter()
-                .chain(s.tensions.iter())
-                .all(|v| v.is_finite())
-        })
+        .take_while(|s| s.state.alpha.iter().chain(s.tensions.iter()).all(|v| v.is_finite()))
         .collect();
     let curve = |name: String, value: &dyn Fn(usize) -> f64| {
-        Series::new(
-            name,
-            (0..samples.len())
-                .map(|k| (samples[k].time_s, value(k)))
-                .collect(),
-        )
+        Series::new(name, (0..samples.len()).map(|k| (samples[k].time_s, value(k))).collect())
     };
     let mut angles: Vec<Series> = (0..N)
-        .map(|i| {
-            curve(format!("alpha{}", i + 1), &|k| {
-                samples[k].state.alpha[i].to_degrees()
-            })
-        })
+        .map(|i| curve(format!("alpha{}", i + 1), &|k| samples[k].state.alpha[i].to_degrees()))
         .collect();
     if !config.output.starts_with("alpha") {
-        angles.push(curve(format!("q = {}", config.output), &|k| {
-            samples[k].q.to_degrees()
-        }));
+        angles.push(curve(format!("q = {}", config.output), &|k| samples[k].q.to_degrees()));
     }
     angles.push(Series::reference(
         format!("{} desired", config.output),
-        samples
-            .iter()
-            .map(|s| (s.time_s, s.reference.position.to_degrees()))
-            .collect(),
+        samples.iter().map(|s| (s.time_s, s.reference.position.to_degrees())).collect(),
     ));
     let span = [samples.first(), samples.last()].map(|s| s.map_or(0.0, |s| s.time_s));
     let limit = |name: &str, value: f64| Series::reference(name, vec![(span[0], value), (span[1], value)]);
@@ -337,11 +303,7 @@ fn plot_run<const N: usize>(path: &Path, config: &ControllerConfig, run: &Closed
     if let Some(first) = run.summary.first_saturation_s {
         let zoom = first.max(0.05);
         let early = |value: &dyn Fn(&&ClosedLoopSample<N>) -> f64| -> Vec<(f64, f64)> {
-            samples
-                .iter()
-                .filter(|s| s.time_s <= zoom)
-                .map(|s| (s.time_s, value(s)))
-                .collect()
+            samples.iter().filter(|s| s.time_s <= zoom).map(|s| (s.time_s, value(s))).collect()
         };
         panels.push(Panel {
             title: format!("Until the tensions first saturate ({first:.3} s)"),

@@ -47,11 +47,7 @@ pub fn parse_tensions(s: &str) -> Result<TendonVector, String> {
     let [l, r] = parts.as_slice() else {
         return Err(format!("expected FL,FR in newtons, got '{s}'"));
     };
-    let parse = |v: &str| {
-        v.trim()
-            .parse::<f64>()
-            .map_err(|_| format!("'{v}' is not a number"))
-    };
+    let parse = |v: &str| v.trim().parse::<f64>().map_err(|_| format!("'{v}' is not a number"));
     let f = TendonVector::new(parse(l)?, parse(r)?);
     xneck_common::analysis::check_tensions(&f).map_err(|e| e.to_string())?;
     Ok(f)
@@ -86,14 +82,8 @@ pub fn degrees(v: impl IntoIterator<Item = f64>) -> Vec<f64> {
 
 /// Checks a simulated duration and step: both > 0 and finite, step ≤ duration.
 pub fn check_duration(duration_s: f64, step_s: f64) -> Result<()> {
-    anyhow::ensure!(
-        duration_s > 0.0 && duration_s.is_finite(),
-        "--duration must be > 0 s"
-    );
-    anyhow::ensure!(
-        step_s > 0.0 && step_s <= duration_s,
-        "--dt must be > 0 and <= --duration"
-    );
+    anyhow::ensure!(duration_s > 0.0 && duration_s.is_finite(), "--duration must be > 0 s");
+    anyhow::ensure!(step_s > 0.0 && step_s <= duration_s, "--dt must be > 0 and <= --duration");
     Ok(())
 }
 
@@ -117,10 +107,7 @@ pub fn parse_joint_range(s: &str) -> Result<std::ops::RangeInclusive<usize>> {
         }
     };
     if lo == 0 || hi > xneck_common::MAX_JOINTS || lo > hi {
-        bail!(
-            "--joints {s}: joint counts must satisfy 1 <= from <= to <= {}",
-            xneck_common::MAX_JOINTS
-        );
+        bail!("--joints {s}: joint counts must satisfy 1 <= from <= to <= {}", xneck_common::MAX_JOINTS);
     }
     Ok(lo..=hi)
 }
