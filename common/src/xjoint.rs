@@ -116,6 +116,10 @@ mod tests {
     const B: f64 = 0.05;
     const L: f64 = 0.1;
 
+    /// A jet and the function that reads its value off a joint, to difference it.
+    type ScalarCase = (&'static str, Jet<f64>, fn(&XJoint) -> f64);
+    type VectorCase = (Jet<Vector2<f64>>, fn(&XJoint) -> Vector2<f64>);
+
     fn fd<F: Fn(f64) -> f64>(f: F, a: f64) -> (f64, f64) {
         let h = 1e-4;
         ((f(a + h) - f(a - h)) / (2.0 * h), (f(a + h) - 2.0 * f(a) + f(a - h)) / (h * h))
@@ -125,7 +129,7 @@ mod tests {
     fn derivatives_match_finite_differences() {
         for &a in &[-1.2, -0.4, 0.0, 0.3, 1.1] {
             let j = XJoint::at(a, B, L);
-            let scalars: [(&str, Jet<f64>, fn(&XJoint) -> f64); 4] = [
+            let scalars: [ScalarCase; 4] = [
                 ("left", j.left, |x| x.left.v),
                 ("right", j.right, |x| x.right.v),
                 ("ae", j.cross_ae_angle(), |x| x.cross_ae_angle().v),
@@ -136,7 +140,7 @@ mod tests {
                 assert!((jet.d1 - d1).abs() < 1e-7, "{name} d1 at {a}: {} vs {d1}", jet.d1);
                 assert!((jet.d2 - d2).abs() < 1e-5, "{name} d2 at {a}: {} vs {d2}", jet.d2);
             }
-            let vectors: [(Jet<Vector2<f64>>, fn(&XJoint) -> Vector2<f64>); 3] = [
+            let vectors: [VectorCase; 3] = [
                 (j.top_centre, |x| x.top_centre.v),
                 (j.cross_ae_mid, |x| x.cross_ae_mid.v),
                 (j.cross_bd_mid, |x| x.cross_bd_mid.v),
