@@ -74,14 +74,6 @@ impl ArmParams {
             ("pulley_radius_m", self.pulley_radius_m),
             ("pivot_friction_nm_s_per_rad", self.pivot_friction_nm_s_per_rad),
         ];
-        for (field, value) in fields {
-            if !value.is_finite() {
-                return Err(ModelError::InvalidParameter { field, rule: "must be finite", value });
-            }
-            if value < 0.0 {
-                return Err(ModelError::InvalidParameter { field, rule: "must be >= 0", value });
-            }
-        }
         let rules = [
             ("bar_length_m", self.bar_length_m, self.bar_length_m > 0.0, "must be > 0"),
             (
@@ -97,13 +89,32 @@ impl ArmParams {
                 "must be > 0 (the mass matrix must be positive definite)",
             ),
         ];
-        for (field, value, ok, rule) in rules {
-            if !ok {
-                return Err(ModelError::InvalidParameter { field, rule, value });
-            }
+        match first_broken_rule(&fields, &rules) {
+            Some((field, rule, value)) => Err(ModelError::InvalidParameter { field, rule, value }),
+            None => Ok(()),
         }
-        Ok(())
     }
+}
+
+/// A broken rule: the field's name as written in its TOML file, the rule, the offending value.
+pub type BrokenRule = (&'static str, &'static str, f64);
+
+/// The first broken rule of a validated config: every one of `fields` must be finite and ≥ 0,
+/// then every `(field, value, holds, rule)` of `rules` must hold.
+pub fn first_broken_rule(
+    fields: &[(&'static str, f64)],
+    rules: &[(&'static str, f64, bool, &'static str)],
+) -> Option<BrokenRule> {
+    let basic = fields.iter().find_map(|&(field, value)| {
+        if !value.is_finite() {
+            Some((field, "must be finite", value))
+        } else if value < 0.0 {
+            Some((field, "must be >= 0", value))
+        } else {
+            None
+        }
+    });
+    basic.or_else(|| rules.iter().find(|r| !r.2).map(|&(field, value, _, rule)| (field, rule, value)))
 }
 
 /// Checks a joint count against the supported range 1..=[`crate::MAX_JOINTS`].

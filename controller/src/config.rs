@@ -2,6 +2,7 @@
 
 use crate::ControllerError;
 use serde::{Deserialize, Serialize};
+use xneck_common::params::first_broken_rule;
 use xneck_common::{JointVector, Output};
 
 /// Typed controller configuration. Missing keys take their defaults, unknown keys are errors.
@@ -70,18 +71,6 @@ impl ControllerConfig {
             ("f_max_n", self.f_max_n),
             ("rate_hz", self.rate_hz),
         ];
-        for (field, value) in fields {
-            let broken = if !value.is_finite() {
-                Some("must be finite")
-            } else if value < 0.0 {
-                Some("must be >= 0")
-            } else {
-                None
-            };
-            if let Some(rule) = broken {
-                return Err(ControllerError::InvalidSetting { field, rule, value });
-            }
-        }
         let rules = [
             (
                 "f_max_n",
@@ -91,12 +80,10 @@ impl ControllerConfig {
             ),
             ("rate_hz", self.rate_hz, self.rate_hz > 0.0, "must be > 0"),
         ];
-        for (field, value, ok, rule) in rules {
-            if !ok {
-                return Err(ControllerError::InvalidSetting { field, rule, value });
-            }
+        match first_broken_rule(&fields, &rules) {
+            Some((field, rule, value)) => Err(ControllerError::InvalidSetting { field, rule, value }),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     /// The row J of `output` for an N-joint arm: right length, finite, not all zeros.
