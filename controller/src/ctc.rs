@@ -131,3 +131,50 @@ impl<const N: usize> ComputedTorque<N> {
         ControlOutput { q, error, w, w_c, jb, distribution }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use xneck_common::ArmParams;
+
+    /// Holds the arm at rest at α = 0 while the reference sits 0.2 rad above: a persistent
+    /// error. Returns w over `steps` control steps and whether the last one was saturated.
+    fn persistent_error(f_max_n: f64, steps: usize) -> (Vec<f64>, bool) {
+        let config = ControllerConfig { output: "alpha2".into(), f_max_n, ..ControllerConfig::default() };
+        let mut controller =
+            ComputedTorque::<2>::new(TendonArm::new(ArmParams::default()).unwrap(), &config).unwrap();
+        let reference = ReferenceSample { position: 0.2, ..ReferenceSample::default() };
+        let zero = JointVector::zeros();
+        let outputs: Vec<_> = (0..steps).map(|_| controller.step(&zero, &zero, &reference)).collect();
+        (outputs.iter().map(|o| o.w).collect(), outputs.last().unwrap().saturated())
+    }
+
+    #[test]
+    fn integral_is_frozen_while_the_tensions_cannot_follow() {
+        // Unsaturated: ∫e grows by e·T every step, so w grows by ki·e·T.
+        let (w, saturated) = persistent_error(1.0e6, 50);
+        assert!(!saturated);
+        let growth = 125_000.0 * 0.2 * 1e-3;
+        assert!(w.windows(2).all(|p| (p[1] - p[0] - growth).abs() < 1e-9), "{w:?}");
+        // Capped at f_max: after the first (saturated) step the integral stops, w stays put.
+        let (w, saturated) = persistent_error(12.0, 50);
+        assert!(saturated);
+        assert!(w[1..].iter().all(|v| *v == w[1]), "{w:?}");
+    }
+
+    #[test]
+    fn matched_model_gets_the_requested_output_acceleration() {
+        // With the controller's model equal to the plant, J·α̈ = w whenever the tensions are free.
+        let arm = TendonArm::<3>::new(ArmParams::default()).unwrap();
+        let config = ControllerConfig { output: "gamma".into(), ..ControllerConfig::default() };
+        let mut controller = ComputedTorque::new(arm.clone(), &config).unwrap();
+        let alpha = JointVector::<3>::new(0.1, -0.05, 0.2);
+        let alpha_dot = JointVector::<3>::new(0.3, 0.1, -0.2);
+        let reference = ReferenceSample { position: 0.3, velocity: 0.2, acceleration: 1.0 };
+        let out = controller.step(&alpha, &alpha_dot, &reference);
+        assert!(!out.saturated());
+        let accel = arm.acceleration(&alpha, &alpha_dot, &out.tensions(), &mut Dynamics::default());
+        assert!((controller.row().dot(&accel) - out.w).abs() < 1e-9 * out.w.abs().max(1.0));
+        assert!((out.tensions().min() - 10.0).abs() < 1e-9);
+    }
+}

@@ -114,7 +114,7 @@ pub fn run(args: CtcArgs) -> Result<()> {
     check_duration(args.duration, args.dt)?;
     let plant_params = args.arm.load()?;
     let controller_params = match &args.controller_params {
-        Some(_) => load_params(args.controller_params.as_deref())?,
+        Some(path) => load_params(Some(path))?,
         None => plant_params,
     };
     let base_config = match &args.controller {
