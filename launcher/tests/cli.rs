@@ -80,3 +80,60 @@ fn bad_input_is_named() {
     );
     assert!(stderr_of_failure(&["stability", "--joints", "2..9"]).contains("<= 8"));
 }
+
+#[test]
+fn ctc_writes_its_outputs_and_verdicts() {
+    let dir = std::env::temp_dir().join(format!("xneck-cli-ctc-{}", std::process::id()));
+    let out = dir.to_str().unwrap();
+    let v = json(&[
+        "simulate",
+        "ctc",
+        "--joints",
+        "2",
+        "--output",
+        "all",
+        "--duration",
+        "2.5",
+        "--out",
+        out,
+        "--json",
+    ]);
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    for row in rows {
+        for key in ["rms_error_deg", "max_error_deg", "min_tension_n", "max_tension_n"] {
+            assert!(row[key].is_f64(), "{key} missing: {row}");
+        }
+        assert_eq!(row["final_alpha_deg"].as_array().unwrap().len(), 2);
+        assert_eq!(row["stable"], row["zeros_minimum_phase"], "{row}");
+        assert_eq!(row["stable"], row["output"] != "alpha1", "{row}");
+        assert_eq!(row["saturated"], row["output"] == "alpha1", "{row}");
+        let output = row["output"].as_str().unwrap();
+        for file in ["trajectory.csv", "plot.png", "summary.json"] {
+            assert!(dir.join(output).join(file).metadata().unwrap().len() > 0, "{output}/{file} missing");
+        }
+    }
+    let csv = std::fs::read_to_string(dir.join("gamma/trajectory.csv")).unwrap();
+    assert!(csv.starts_with(
+        "time_s,alpha1_rad,alpha2_rad,alpha1_dot_rad_s,alpha2_dot_rad_s,q_rad,q_d_rad,f_left_n,f_right_n,saturated"
+    ));
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn ctc_bad_settings_are_named() {
+    let config = std::env::temp_dir().join(format!("xneck-bad-ctc-{}.toml", std::process::id()));
+    std::fs::write(&config, "f_min_n = 30.0\nf_max_n = 20.0\n").unwrap();
+    let e = stderr_of_failure(&["simulate", "ctc", "--controller", config.to_str().unwrap()]);
+    assert!(e.contains("f_max_n") && e.contains("must be > f_min_n"), "{e}");
+    std::fs::write(&config, "kd_per_s = -1.0\n").unwrap();
+    let e = stderr_of_failure(&["simulate", "ctc", "--controller", config.to_str().unwrap()]);
+    assert!(e.contains("kd_per_s") && e.contains(">= 0"), "{e}");
+    std::fs::remove_file(config).unwrap();
+    let e = stderr_of_failure(&["simulate", "ctc", "--output", "row:1,0,0"]);
+    assert!(e.contains("row length must equal joints"), "{e}");
+    let e = stderr_of_failure(&["simulate", "ctc", "--output", "row:0,0"]);
+    assert!(e.contains("all zeros"), "{e}");
+    let e = stderr_of_failure(&["simulate", "ctc", "--duration", "1.5"]);
+    assert!(e.contains("duration_s") && e.contains("stability window"), "{e}");
+}
