@@ -9,3 +9,4 @@ pub mod closed_loop;
 pub mod flexible;
 pub mod integrate;
 pub mod open_loop;
+pub mod process;
