@@ -10,6 +10,7 @@ mod config;
 pub mod ctc;
 pub mod distribution;
 mod error;
+pub mod process;
 pub mod reference;
 
 pub use config::ControllerConfig;

@@ -1,2 +1,59 @@
-//! Integration tests that launch the real xneck processes live in `tests/tests/`.
+//! Helpers for the tests in `tests/tests/` that launch the real xneck processes: finding (and
+//! building once) the process binaries, unique run ids, and a hard time-out on every child.
 #![warn(missing_docs)]
+
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// The process binaries and the packages that own them.
+const BINARIES: [(&str, &str); 2] =
+    [("xneck-plant", "xneck-plant"), ("xneck-controller", "xneck-controller")];
+
+/// Path of process binary `name` in this test's target directory; all of them are built once
+/// per test process (cargo builds a package's binaries only for that package's own tests).
+pub fn binary(name: &str) -> PathBuf {
+    static BUILT: OnceLock<PathBuf> = OnceLock::new();
+    let dir = BUILT.get_or_init(|| {
+        let exe = std::env::current_exe().expect("test executable path");
+        // target/<profile>/deps/<test> → target/<profile>
+        let dir = exe.parent().and_then(|d| d.parent()).expect("target dir").to_path_buf();
+        let profile = dir.file_name().and_then(|p| p.to_str()).unwrap_or("debug").to_string();
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.args(["build", "--quiet", "--profile", if profile == "debug" { "dev" } else { &profile }]);
+        for (bin, package) in BINARIES {
+            cmd.args(["-p", package, "--bin", bin]);
+        }
+        let status = cmd.status().expect("cargo runs");
+        assert!(status.success(), "building the process binaries failed");
+        dir
+    });
+    dir.join(name)
+}
+
+/// A run id no other test (or concurrent test run) uses.
+pub fn unique_run_id(tag: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("t-{tag}-{}-{nanos}", std::process::id())
+}
+
+/// Waits for `child` at most `limit`; kills it (and fails the test) past that.
+pub fn wait_with_timeout(child: &mut Child, limit: Duration, name: &str) -> ExitStatus {
+    let give_up = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().expect("child status") {
+            return status;
+        }
+        if Instant::now() > give_up {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{name} did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
