@@ -89,11 +89,17 @@ pub fn leftover_files(run: &RunServices) -> Vec<PathBuf> {
     found
 }
 
-/// Ends a run's iceoryx2 domain once every process of the run has exited: removes the domain's
+/// Ends a run's iceoryx2 domain once every process of the run has exited: removes what dead
+/// processes left, then the domain's
 /// node counter (iceoryx2 keeps that 16-byte segment on purpose, one per file prefix, so a
 /// per-run prefix would otherwise leave one behind per run) and returns any other file of the
 /// run still present — a leak, or a process that is still alive.
 pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
+    // A process killed with SIGKILL leaves its node and ports behind: iceoryx2 removes them once
+    // it can tell the owner is dead.
+    if let Ok(config) = run_config(run) {
+        remove_dead_nodes(&config);
+    }
     let suffix = Config::global_config().global.node.global_mgmt_suffix.to_string();
     let (counter, other): (Vec<PathBuf>, Vec<PathBuf>) =
         leftover_files(run).into_iter().partition(|p| p.to_string_lossy().ends_with(&suffix));

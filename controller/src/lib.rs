@@ -11,6 +11,7 @@ pub mod ctc;
 pub mod distribution;
 mod error;
 pub mod process;
+pub mod process_cli;
 pub mod reference;
 
 pub use config::ControllerConfig;

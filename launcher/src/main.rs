@@ -34,6 +34,14 @@ enum Command {
     /// Trajectory shaping: sensitivity curves, Table I, identification.
     #[command(subcommand)]
     Shaper(cmd::shaper::ShaperCmd),
+    /// Launch the process set (plant, controller) for an experiment; the default one without a file.
+    Run(cmd::run::RunArgs),
+    /// The plant process (started by `xneck run`).
+    #[command(name = "__plant", hide = true)]
+    PlantProcess(xneck_plant::process_cli::PlantArgs),
+    /// The controller process (started by `xneck run`).
+    #[command(name = "__controller", hide = true)]
+    ControllerProcess(xneck_controller::process_cli::ControllerArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -49,5 +57,8 @@ fn main() -> anyhow::Result<()> {
         Command::Stability(a) => cmd::model::stability(a),
         Command::Simulate(c) => cmd::simulate::run(c),
         Command::Shaper(c) => cmd::shaper::run(c),
+        Command::Run(a) => cmd::run::run(a),
+        Command::PlantProcess(a) => xneck_plant::process_cli::main(a),
+        Command::ControllerProcess(a) => xneck_controller::process_cli::main(a),
     }
 }

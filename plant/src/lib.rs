@@ -10,3 +10,4 @@ pub mod flexible;
 pub mod integrate;
 pub mod open_loop;
 pub mod process;
+pub mod process_cli;

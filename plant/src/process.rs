@@ -159,7 +159,9 @@ pub struct PlantReport {
     pub commands_applied: u64,
     /// Real time: ticks at which no answer to the previous state had arrived (held command).
     pub deadline_misses: u64,
-    /// Commands that answered an older state, or carried non-finite or negative tensions.
+    /// Answers to an earlier state that arrived after their deadline (real time).
+    pub late_answers: u64,
+    /// Commands with non-finite or negative tensions, or answering a state not yet published.
     pub commands_rejected: u64,
     /// Final simulated time (s).
     pub final_time_s: f64,
@@ -196,10 +198,20 @@ fn publish<const N: usize>(
     ports.states.send(msg)
 }
 
-/// Accepts a command only if it answers `seq` and its tensions are finite and ≥ 0.
-fn accept(cmd: &TensionCommand, seq: u64) -> Option<TendonVector> {
-    let valid = cmd.state_seq == seq && cmd.tension_n.iter().all(|f| f.is_finite() && *f >= 0.0);
-    valid.then(|| TendonVector::new(cmd.tension_n[0], cmd.tension_n[1]))
+/// Sorts a command: the answer to `seq` with finite, non-negative tensions is applied (and
+/// counted); a late answer to an earlier state and an invalid one are counted and dropped.
+fn sort(cmd: &TensionCommand, seq: u64, report: &mut PlantReport) -> Option<TendonVector> {
+    let valid = cmd.tension_n.iter().all(|f| f.is_finite() && *f >= 0.0);
+    if !valid || cmd.state_seq > seq {
+        report.commands_rejected += 1;
+        None
+    } else if cmd.state_seq < seq {
+        report.late_answers += 1;
+        None
+    } else {
+        report.commands_applied += 1;
+        Some(TendonVector::new(cmd.tension_n[0], cmd.tension_n[1]))
+    }
 }
 
 /// Runs the plant for `config.duration_s` of simulated time. `stop` is polled once per tick.
@@ -217,61 +229,53 @@ pub fn run<const N: usize>(
     let mut report = PlantReport::default();
     let substeps = config.steps_per_tick();
     let period = Duration::from_secs_f64(1.0 / config.rate_hz);
-    let start = Instant::now();
     let timeout = Duration::from_secs_f64(config.answer_timeout_ms * 1e-3);
     wait_for_controller(ports, timeout, &mut stop)?;
-    let mut flags = 0;
+    // Tick 0: every later tick is an absolute deadline from here (no drift from late wake-ups).
+    let start = Instant::now();
+    publish(ports, &plant, 0, &applied, 0)?;
+    report.states_published += 1;
     for seq in 0..config.ticks() {
         if stop() {
             break;
         }
+        let mut flags = 0;
         match config.pacing {
-            Pacing::Lockstep => {
-                publish(ports, &plant, seq, &applied, flags)?;
-                report.states_published += 1;
-                loop {
-                    let Some(cmd) = ports.commands.receive_within(timeout)? else {
-                        if stop() {
-                            break;
-                        }
-                        return Err(PlantError::NoAnswer { seq, timeout_ms: config.answer_timeout_ms });
-                    };
-                    match accept(&cmd, seq) {
-                        Some(f) => {
-                            applied = f;
-                            report.commands_applied += 1;
-                            break;
-                        }
-                        None => report.commands_rejected += 1,
+            Pacing::Lockstep => loop {
+                let Some(cmd) = ports.commands.receive_within(timeout)? else {
+                    if stop() {
+                        break;
                     }
+                    return Err(PlantError::NoAnswer { seq, timeout_ms: config.answer_timeout_ms });
+                };
+                if let Some(f) = sort(&cmd, seq, &mut report) {
+                    applied = f;
+                    break;
                 }
-            }
+            },
             Pacing::RealTime => {
-                if seq > 0 {
-                    let mut answered = false;
-                    while let Some(cmd) = ports.commands.try_receive()? {
-                        match accept(&cmd, seq - 1) {
-                            Some(f) => {
-                                applied = f;
-                                answered = true;
-                            }
-                            None => report.commands_rejected += 1,
-                        }
+                // The controller has until the next tick to answer state `seq`.
+                sleep_until(start + period * (seq as u32 + 1));
+                let mut answer = None;
+                while let Some(cmd) = ports.commands.try_receive()? {
+                    answer = sort(&cmd, seq, &mut report).or(answer);
+                }
+                match answer {
+                    Some(f) => applied = f,
+                    None => {
+                        report.deadline_misses += 1;
+                        flags = STATE_HELD_COMMAND;
                     }
-                    report.commands_applied += u64::from(answered);
-                    report.deadline_misses += u64::from(!answered);
-                    flags = if answered { 0 } else { STATE_HELD_COMMAND };
                 }
             }
         }
+        // Simulated time advances over the period the answer is applied to, so a real-time run
+        // without misses computes exactly what the lockstep run computes.
         for _ in 0..substeps {
             plant.step(&applied, config.step_s);
         }
-        if config.pacing == Pacing::RealTime {
-            sleep_until(start + period * (seq as u32 + 1));
-            publish(ports, &plant, seq + 1, &applied, flags)?;
-            report.states_published += 1;
-        }
+        publish(ports, &plant, seq + 1, &applied, flags)?;
+        report.states_published += 1;
     }
     report.final_time_s = plant.time_s();
     report.final_alpha_rad = plant.state().alpha.iter().copied().collect();

@@ -65,7 +65,7 @@ fn lockstep_matches_the_in_process_simulation_bit_for_bit() {
     assert_eq!(answerer.join().unwrap(), ticks);
     assert_eq!(
         (report.states_published, report.commands_applied, report.commands_rejected),
-        (ticks, ticks, 0)
+        (ticks + 1, ticks, 0)
     );
 
     // The same experiment in one process: 10 RK4 steps per 1 ms command.
@@ -93,9 +93,9 @@ fn real_time_accounts_for_every_tick() {
     };
     let report = run_plant(&run, &config);
     answerer.join().unwrap();
-    assert_eq!(report.states_published, ticks);
-    // Every tick after the first either applied an answer or counted a miss (no timing asserted).
-    assert_eq!(report.commands_applied + report.deadline_misses, ticks - 1);
+    assert_eq!(report.states_published, ticks + 1);
+    // Every tick either applied the answer to the previous state or counted a miss (no timing asserted).
+    assert_eq!(report.commands_applied + report.deadline_misses, ticks);
     assert!(report.commands_applied > 0);
     assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new());
 }

@@ -2,6 +2,7 @@
 
 pub mod ctc;
 pub mod model;
+pub mod run;
 pub mod shaper;
 pub mod simulate;
 

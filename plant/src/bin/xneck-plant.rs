@@ -1,56 +1,5 @@
-//! `xneck-plant`: the simulated n-X arm as a process. Parses its settings, builds its ports and
-//! hands over to the testable [`xneck_plant::process::run`].
+//! `xneck-plant`: the simulated n-X arm as a process (see [`xneck_plant::process_cli`]).
 
-use anyhow::{Context, Result};
-use clap::Parser;
-use std::path::PathBuf;
-use xneck_common::ipc::{RunNode, StopFlag};
-use xneck_common::services::{CONTROL_BUFFER, RunServices};
-use xneck_common::with_joints;
-use xneck_plant::process::{PlantConfig, PlantPorts, run};
-
-#[derive(Debug, Parser)]
-#[command(name = "xneck-plant", about = "Simulated n-X tendon arm publishing its state over iceoryx2")]
-struct Args {
-    /// Run id: every service lives under xneck/<run-id>/.
-    #[arg(long)]
-    run_id: String,
-    /// Plant settings (TOML, keys of PlantConfig); defaults otherwise.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Arm parameters (TOML, as printed by `xneck params`); defaults otherwise.
-    #[arg(long)]
-    params: Option<PathBuf>,
-}
-
-fn read_toml<T: serde::de::DeserializeOwned + Default>(path: Option<&PathBuf>) -> Result<T> {
-    match path {
-        None => Ok(T::default()),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("in {}", p.display()))
-        }
-    }
-}
-
-fn main() -> Result<()> {
-    let args = Args::parse();
-    let config: PlantConfig = read_toml(args.config.as_ref())?;
-    config.validate()?;
-    let params = match &args.params {
-        None => xneck_common::ArmParams::default(),
-        Some(p) => xneck_common::ArmParams::from_toml(&std::fs::read_to_string(p)?)?,
-    };
-    let services = RunServices::new(&args.run_id)?;
-    let node = RunNode::new(&services, "plant")?;
-    let ports = PlantPorts {
-        states: node.outlet(&services.joint_state())?,
-        commands: node.inlet(&services.tension_command(), CONTROL_BUFFER, config.wait)?,
-    };
-    // SIGINT/SIGTERM end the loop at the next tick; dropping the node removes its resources.
-    let stop_flag = StopFlag::on_termination_signals()?;
-    let stop = || stop_flag.is_set();
-    let report = with_joints!(config.joints, N => run::<N>(&config, params, &ports, stop).map_err(anyhow::Error::from))?;
-    println!("{}", serde_json::to_string(&report)?);
-    Ok(())
+fn main() -> anyhow::Result<()> {
+    xneck_plant::process_cli::main(clap::Parser::parse())
 }
