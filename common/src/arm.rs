@@ -147,10 +147,11 @@ impl<const N: usize> TendonArm<N> {
             // Four pivots: two turn at the rate of φ (bar A→E), two at the rate of ψ (bar B→D).
             out.damping[k] = p.pivot_friction_nm_s_per_rad * 2.0 * (phi.d1 * phi.d1 + psi.d1 * psi.d1);
             out.friction[k] = out.damping[k] * alpha_dot[k];
-            chain.enter_joint(k, &g, alpha_dot[k]);
+            chain.enter_joint(&g, alpha_dot[k]);
             chain.add_body(k, &g.top_centre, &top_angle, top, out);
             chain.add_body(k, &g.cross_ae_mid, &phi, cross, out);
             chain.add_body(k, &g.cross_bd_mid, &psi, cross, out);
+            chain.flush_joint(k, out);
             chain.leave_joint(k, &g);
         }
         for i in 0..N {
@@ -216,6 +217,12 @@ struct Inertia {
 
 /// Kinematic state carried up the chain while M and c are accumulated (Kane's form:
 /// M = Σ m·JᵀJ + I·JθᵀJθ, c = Σ m·Jᵀ(J̇α̇) + I·Jθᵀ(J̇θα̇)).
+///
+/// For a body at world point P beyond frame i, column i of its Jacobian is
+/// R_{i}·C_i' + perp(P − o_i) = a_i + perp(P) with a_i = R_{i}·C_i' − perp(o_i) fixed per frame.
+/// So the three bodies of a joint enter the columns of earlier joints only through a few sums
+/// (mass, first moments, second moment, inertia), and each joint costs O(k²) once instead of
+/// once per body; the Gram matrix a_i·a_j is filled as frames are reached.
 #[derive(Debug)]
 struct ChainWalk<const N: usize> {
     /// R_k of the current joint's base bar, composed from each joint's cos α, sin α.
@@ -226,12 +233,25 @@ struct ChainWalk<const N: usize> {
     rate: f64,
     /// α̇_k of the current joint.
     joint_rate: f64,
-    /// Origins of the bars above each joint, and the direction R_j·C_j' along which α_j moves it.
-    bar_origin: [Vector2<f64>; N],
-    translate: [Vector2<f64>; N],
-    /// Scratch Jacobian of the current body (linear columns, angular columns).
-    jac: [Vector2<f64>; N],
-    jac_angle: [f64; N],
+    /// a_i of every frame reached so far, and their Gram matrix a_i·a_j.
+    lever: [Vector2<f64>; N],
+    gram: JointMatrix<N>,
+    /// R_k·C_k' of the current joint (how α_k moves the next frame's origin).
+    translate: Vector2<f64>,
+    /// Sums over the current joint's bodies (see the type's doc).
+    sums: BodySums,
+}
+
+/// Per-joint sums: Σm, Σm·perp(P), Σ(m|P|² + I), Σm·J_k, Σ(m·perp(P)·J_k + I·β'), Σm·a, Σ(m·perp(P)·a + I·β̈).
+#[derive(Debug, Default, Clone, Copy)]
+struct BodySums {
+    mass: f64,
+    moment: Vector2<f64>,
+    second: f64,
+    col_k: Vector2<f64>,
+    col_k_scalar: f64,
+    accel: Vector2<f64>,
+    accel_scalar: f64,
 }
 
 impl<const N: usize> Default for ChainWalk<N> {
@@ -242,22 +262,24 @@ impl<const N: usize> Default for ChainWalk<N> {
             origin_accel: Vector2::zeros(),
             rate: 0.0,
             joint_rate: 0.0,
-            bar_origin: [Vector2::zeros(); N],
-            translate: [Vector2::zeros(); N],
-            jac: [Vector2::zeros(); N],
-            jac_angle: [0.0; N],
+            lever: [Vector2::zeros(); N],
+            gram: JointMatrix::zeros(),
+            translate: Vector2::zeros(),
+            sums: BodySums::default(),
         }
     }
 }
 
 impl<const N: usize> ChainWalk<N> {
     #[inline(always)]
-    fn enter_joint(&mut self, k: usize, g: &XJoint, joint_rate: f64) {
+    fn enter_joint(&mut self, g: &XJoint, joint_rate: f64) {
         self.joint_rate = joint_rate;
-        self.translate[k] = self.rot * g.top_centre.d1;
+        self.translate = self.rot * g.top_centre.d1;
+        self.sums = BodySums::default();
     }
 
-    /// Adds the body at `offset` (in joint k's base frame) whose angle rates are `angle`.
+    /// Adds the body at `offset` (in joint k's base frame) whose angle rates are `angle`: its own
+    /// column-k terms go straight into M and c, the rest into the joint's sums.
     #[inline(always)]
     fn add_body(
         &mut self,
@@ -269,24 +291,38 @@ impl<const N: usize> ChainWalk<N> {
     ) {
         let (rot, rate, rate_k) = (self.rot, self.rate, self.joint_rate);
         let world = rot * offset.v;
-        let position = self.origin + world;
-        for j in 0..k {
-            self.jac[j] = self.translate[j] + perp(position - self.bar_origin[j]);
-            self.jac_angle[j] = 1.0;
-        }
-        self.jac[k] = rot * offset.d1;
-        self.jac_angle[k] = angle.d1;
+        let turn = perp(self.origin + world);
+        let col_k = rot * offset.d1;
         // Acceleration of the body for α̈ = 0 (the velocity-product part, J̇·α̇).
         let accel = self.origin_accel - world * (rate * rate)
-            + perp(self.jac[k]) * (2.0 * rate * rate_k)
+            + perp(col_k) * (2.0 * rate * rate_k)
             + (rot * offset.d2) * (rate_k * rate_k);
         let angular_accel = angle.d2 * rate_k * rate_k;
-        for i in 0..=k {
-            let (ji, ai) = (self.jac[i], self.jac_angle[i]);
-            out.coriolis[i] += body.mass * ji.dot(&accel) + body.rotational * ai * angular_accel;
+        let (m, inertia) = (body.mass, body.rotational);
+        out.mass[(k, k)] += m * col_k.norm_squared() + inertia * angle.d1 * angle.d1;
+        out.coriolis[k] += m * col_k.dot(&accel) + inertia * angle.d1 * angular_accel;
+        let s = &mut self.sums;
+        s.mass += m;
+        s.moment += turn * m;
+        s.second += m * turn.norm_squared() + inertia;
+        s.col_k += col_k * m;
+        s.col_k_scalar += m * turn.dot(&col_k) + inertia * angle.d1;
+        s.accel += accel * m;
+        s.accel_scalar += m * turn.dot(&accel) + inertia * angular_accel;
+    }
+
+    /// Adds the joint's sums to the columns of the earlier joints (lower triangle of M).
+    #[inline(always)]
+    fn flush_joint(&mut self, k: usize, out: &mut Dynamics<N>) {
+        let s = self.sums;
+        for i in 0..k {
+            let a_i = self.lever[i];
+            out.mass[(k, i)] += a_i.dot(&s.col_k) + s.col_k_scalar;
+            out.coriolis[i] += a_i.dot(&s.accel) + s.accel_scalar;
+            let moment_i = a_i.dot(&s.moment);
             for j in 0..=i {
                 out.mass[(i, j)] +=
-                    body.mass * ji.dot(&self.jac[j]) + body.rotational * ai * self.jac_angle[j];
+                    s.mass * self.gram[(i, j)] + moment_i + self.lever[j].dot(&s.moment) + s.second;
             }
         }
     }
@@ -297,10 +333,14 @@ impl<const N: usize> ChainWalk<N> {
         let (rate, rate_k) = (self.rate, self.joint_rate);
         let world_offset = self.rot * g.top_centre.v;
         self.origin_accel += -world_offset * (rate * rate)
-            + perp(self.translate[k]) * (2.0 * rate * rate_k)
+            + perp(self.translate) * (2.0 * rate * rate_k)
             + (self.rot * g.top_centre.d2) * (rate_k * rate_k);
         self.origin += world_offset;
-        self.bar_origin[k] = self.origin;
+        self.lever[k] = self.translate - perp(self.origin);
+        for j in 0..=k {
+            let dot = self.lever[k].dot(&self.lever[j]);
+            self.gram[(k, j)] = dot;
+        }
         let (cos, sin) = g.cos_sin;
         self.rot *= Rotation2::from_matrix_unchecked(Matrix2::new(cos, -sin, sin, cos));
         self.rate += rate_k;
