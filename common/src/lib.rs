@@ -12,6 +12,7 @@ pub mod ipc;
 pub mod messages;
 pub mod output;
 pub mod params;
+pub mod realtime;
 pub mod services;
 pub mod xjoint;
 

@@ -39,6 +39,8 @@ pub struct ControllerProcessConfig {
     pub reference: MoveConfig,
     /// How the controller waits for states. Default event.
     pub wait: WaitStrategy,
+    /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
+    pub realtime: xneck_common::realtime::RealtimeOptions,
 }
 
 /// The controller's ports. Create `states` before `commands`: the plant takes a command
@@ -60,6 +62,8 @@ pub struct ControllerReport {
     pub saturated_commands: u64,
     /// States refused (wrong joint count, non-finite values).
     pub states_rejected: u64,
+    /// The real-time settings granted (set by the process wrapper).
+    pub realtime: xneck_common::realtime::RealtimeGranted,
 }
 
 /// Answers states until `stop()` or until no state arrives for `idle` after the first one.

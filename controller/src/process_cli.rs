@@ -57,10 +57,15 @@ pub fn main(args: ControllerArgs) -> Result<()> {
     };
     let stop_flag = StopFlag::on_termination_signals()?;
     let idle = Duration::from_millis(args.idle_ms);
-    let report = with_joints!(args.joints, N => {
+    let granted = xneck_common::realtime::apply(&config.realtime);
+    for warning in &granted.warnings {
+        eprintln!("xneck-controller: warning: {warning}; continuing without it");
+    }
+    let mut report = with_joints!(args.joints, N => {
         let mut ctc = ComputedTorque::<N>::new(TendonArm::new(params)?, &config.controller)?;
         run(&mut ctc, &config.reference, &ports, idle, || stop_flag.is_set()).map_err(anyhow::Error::from)
     })?;
+    report.realtime = granted;
     println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }

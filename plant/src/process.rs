@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use xneck_common::ipc::{Inlet, IpcError, Outlet, WaitStrategy};
 use xneck_common::messages::{JointState, STATE_HELD_COMMAND, TensionCommand};
+use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_common::{ArmParams, TendonArm, TendonVector};
 
 /// How the plant paces itself.
@@ -47,6 +48,8 @@ pub struct PlantConfig {
     pub answer_timeout_ms: f64,
     /// How the plant waits for commands. Default event.
     pub wait: WaitStrategy,
+    /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
+    pub realtime: RealtimeOptions,
 }
 
 impl Default for PlantConfig {
@@ -60,6 +63,7 @@ impl Default for PlantConfig {
             initial_tension_n: [10.0, 10.0],
             answer_timeout_ms: 2000.0,
             wait: WaitStrategy::Event,
+            realtime: RealtimeOptions::default(),
         }
     }
 }
@@ -167,6 +171,8 @@ pub struct PlantReport {
     pub final_time_s: f64,
     /// Final joint angles (rad).
     pub final_alpha_rad: Vec<f64>,
+    /// The real-time settings granted (set by the process wrapper).
+    pub realtime: RealtimeGranted,
 }
 
 /// The plant's ports.

@@ -50,7 +50,12 @@ pub fn main(args: PlantArgs) -> Result<()> {
     // SIGINT/SIGTERM end the loop at the next tick; dropping the node removes its resources.
     let stop_flag = StopFlag::on_termination_signals()?;
     let stop = || stop_flag.is_set();
-    let report = with_joints!(config.joints, N => run::<N>(&config, params, &ports, stop).map_err(anyhow::Error::from))?;
+    let granted = xneck_common::realtime::apply(&config.realtime);
+    for warning in &granted.warnings {
+        eprintln!("xneck-plant: warning: {warning}; continuing without it");
+    }
+    let mut report = with_joints!(config.joints, N => run::<N>(&config, params, &ports, stop).map_err(anyhow::Error::from))?;
+    report.realtime = granted;
     println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }

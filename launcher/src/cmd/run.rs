@@ -35,6 +35,8 @@ pub struct Experiment {
     pub controller: ControllerConfig,
     /// The reference move.
     pub reference: MoveConfig,
+    /// Real-time settings of the controller process (the plant's are in `[plant.realtime]`).
+    pub controller_realtime: xneck_common::realtime::RealtimeOptions,
 }
 
 impl Experiment {
@@ -110,6 +112,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         controller: experiment.controller.clone(),
         reference: experiment.reference,
         wait: experiment.wait,
+        realtime: experiment.controller_realtime,
     };
     let plant_toml = out.join("plant.toml");
     let controller_toml = out.join("controller.toml");
