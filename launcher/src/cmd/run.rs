@@ -184,8 +184,9 @@ fn spawn(name: &'static str, out: &Path, args: &[&str]) -> Result<Supervised> {
     Ok(Supervised { name, child, report_path, status: None })
 }
 
-/// Waits for every child. The first one to fail, a Ctrl-C, or the time limit stops the others
-/// (SIGTERM, then SIGKILL after 2 s). Returns the name of the first failed process.
+/// Waits for every child. The end of the plant's run (any child exiting), the first failure, a
+/// Ctrl-C, or the time limit stops the others (SIGTERM, then SIGKILL after 2 s). Returns the name
+/// of the first failed process.
 fn supervise(children: &mut [Supervised], stop: &StopFlag, limit: Duration) -> Option<&'static str> {
     let started = Instant::now();
     let mut failed = None;
@@ -203,7 +204,8 @@ fn supervise(children: &mut [Supervised], stop: &StopFlag, limit: Duration) -> O
         if children.iter().all(|c| c.status.is_some()) {
             return failed;
         }
-        let must_stop = failed.is_some() || stop.is_set() || started.elapsed() > limit;
+        let one_finished = children.iter().any(|c| c.status.is_some());
+        let must_stop = one_finished || stop.is_set() || started.elapsed() > limit;
         if must_stop && terminating_since.is_none() {
             terminating_since = Some(Instant::now());
             for c in children.iter().filter(|c| c.status.is_none()) {
