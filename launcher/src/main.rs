@@ -1,7 +1,9 @@
 //! `xneck`: the command-line tool of the xneck workspace.
 
 mod cmd;
-mod plot;
+
+// Subcommands reach the PNG helper as `crate::plot`.
+use xneck_launcher::plot;
 
 use clap::{Parser, Subcommand};
 

@@ -1,0 +1,5 @@
+//! Library side of the `xneck` tool: the pieces that the binary's subcommands and the
+//! integration tests share.
+
+pub mod plot;
+pub mod recorder;

@@ -1,0 +1,335 @@
+//! The recorder: subscribes to every stream of a run and writes `results/<run-id>/`.
+//!
+//! - one CSV per stream that published (`joint_state.csv`, `tension_command.csv`, …),
+//! - `run.mcap` (JSON messages with a JSON schema per channel; Foxglove Studio opens it),
+//! - `angles.png`, `tensions.png`, `latency.png`,
+//! - `summary.json` ([`RecordSummary`]): samples and sequence gaps per stream, round trips, period
+//!   jitter, deadline misses.
+//!
+//! Rows are flushed to the files every [`RecorderConfig::flush_interval`] (MCAP: a closed chunk),
+//! so whatever process dies later — another one or the recorder itself — the samples recorded
+//! before the last flush are on disk. See `docs/recording.md`.
+
+mod fields;
+mod mcap_file;
+mod plots;
+mod sequence;
+mod stats;
+mod stream;
+
+pub use sequence::Segment;
+pub use stats::{LatencySummary, PeriodJitter, RoundTrip};
+
+use fields::Recorded;
+use mcap_file::McapFile;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use stream::{Sinks, StreamRecorder};
+use xneck_common::ipc::{IpcError, RunNode, WaitStrategy};
+use xneck_common::messages::{FlexibleLoadState, JointState, Reference, TensionCommand, ToolPoseCommand};
+use xneck_common::services::RunServices;
+
+/// What stopped the recorder from writing its record.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    /// Subscribing or receiving failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// A file or directory could not be created or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Writing a CSV file failed.
+    #[error("writing {path}: {source}")]
+    Csv {
+        /// The CSV file.
+        path: PathBuf,
+        /// The csv crate's error.
+        source: csv::Error,
+    },
+    /// Writing the MCAP file failed.
+    #[error("writing {path}: {source}")]
+    Mcap {
+        /// The MCAP file.
+        path: PathBuf,
+        /// The mcap crate's error.
+        source: mcap::McapError,
+    },
+    /// Drawing a PNG failed.
+    #[error("plotting {path}: {detail}")]
+    Plot {
+        /// The PNG file.
+        path: PathBuf,
+        /// What the plot helper said.
+        detail: String,
+    },
+    /// Writing `summary.json` failed.
+    #[error("writing {path}: {source}")]
+    Json {
+        /// The summary file.
+        path: PathBuf,
+        /// serde_json's error.
+        source: serde_json::Error,
+    },
+}
+
+/// Settings of a recorder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecorderConfig {
+    /// The plant's nominal tick period (real time), for period jitter; `None` in lockstep.
+    pub nominal_period: Option<Duration>,
+    /// How [`Recorder::run`] waits for the next command.
+    pub wait: WaitStrategy,
+    /// How often buffered rows are pushed to the files.
+    pub flush_interval: Duration,
+    /// Longest wait for a command before the other streams are drained anyway.
+    pub idle_wake: Duration,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        Self {
+            nominal_period: None,
+            wait: WaitStrategy::Event,
+            flush_interval: Duration::from_millis(100),
+            idle_wake: Duration::from_millis(10),
+        }
+    }
+}
+
+/// One stream in `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StreamSummary {
+    /// Service name, also the MCAP topic.
+    pub topic: String,
+    /// CSV file name, if the stream published.
+    pub csv: Option<PathBuf>,
+    /// Samples recorded.
+    pub samples: u64,
+    /// Sequence numbers that never arrived, over all segments.
+    pub missing: u64,
+    /// Publisher restarts seen (a sequence number that went backward).
+    pub restarts: usize,
+    /// One segment per publisher life.
+    pub segments: Vec<Segment>,
+}
+
+/// `summary.json`: what was recorded and the loop statistics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RecordSummary {
+    /// The run id.
+    pub run_id: String,
+    /// No sequence number is missing from any stream.
+    pub complete: bool,
+    /// First to last sample read by the recorder (s, monotonic clock).
+    pub duration_s: f64,
+    /// Simulated time of the first and last joint state (s).
+    pub sim_time_s: Option<[f64; 2]>,
+    /// Per stream, keyed by file stem.
+    pub streams: BTreeMap<&'static str, StreamSummary>,
+    /// State → command round trips.
+    pub round_trip: RoundTrip,
+    /// Deviation of the plant's tick intervals from the nominal period (real time only).
+    pub period_jitter: Option<PeriodJitter>,
+    /// States flagged `STATE_HELD_COMMAND`: ticks without an answer in time.
+    pub deadline_misses: u64,
+    /// States flagged `STATE_SAFE_MODE`.
+    pub safe_mode_states: u64,
+    /// Every file written, relative to the run directory.
+    pub files: Vec<PathBuf>,
+}
+
+/// Records one run; see the module documentation.
+#[derive(Debug)]
+pub struct Recorder {
+    run_id: String,
+    out_dir: PathBuf,
+    config: RecorderConfig,
+    states: StreamRecorder<JointState>,
+    commands: StreamRecorder<TensionCommand>,
+    references: StreamRecorder<Reference>,
+    tool_poses: StreamRecorder<ToolPoseCommand>,
+    flexible_states: StreamRecorder<FlexibleLoadState>,
+    mcap: McapFile,
+    text: String,
+    stats: stats::LoopStats,
+    trace: plots::StateTrace,
+    arrivals_ns: Option<[u64; 2]>,
+    sim_time_s: Option<[f64; 2]>,
+    last_flush: Instant,
+    // Declared last: dropped after the ports it created.
+    _node: RunNode,
+}
+
+/// The MCAP file name in the run directory.
+pub const MCAP_FILE: &str = "run.mcap";
+/// The summary file name in the run directory.
+pub const SUMMARY_FILE: &str = "summary.json";
+
+impl Recorder {
+    /// Subscribes to every stream of `run` and writes into `out_dir` (created if missing;
+    /// normally `results/<run-id>`). Subscribe before the publishers start: samples published
+    /// earlier are not delivered (and show up as gaps).
+    pub fn new(run: &RunServices, out_dir: &Path, config: RecorderConfig) -> Result<Self, RecorderError> {
+        std::fs::create_dir_all(out_dir)
+            .map_err(|source| RecorderError::Io { path: out_dir.to_path_buf(), source })?;
+        let node = RunNode::new(run, "recorder")?;
+        let wait = config.wait;
+        let mcap = McapFile::create(&out_dir.join(MCAP_FILE))?;
+        Ok(Self {
+            run_id: run.run_id().to_string(),
+            out_dir: out_dir.to_path_buf(),
+            states: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
+            commands: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
+            references: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
+            tool_poses: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
+            flexible_states: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
+            mcap,
+            text: String::new(),
+            stats: stats::LoopStats::new(config.nominal_period),
+            trace: plots::StateTrace::default(),
+            arrivals_ns: None,
+            sim_time_s: None,
+            last_flush: Instant::now(),
+            config,
+            _node: node,
+        })
+    }
+
+    /// Records every waiting sample of every stream without blocking; flushes when due.
+    /// Returns the number of samples recorded.
+    pub fn poll(&mut self) -> Result<u64, RecorderError> {
+        let Self { states, commands, references, tool_poses, flexible_states, stats, trace, .. } = self;
+        let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text };
+        let (sim_time, arrivals) = (&mut self.sim_time_s, &mut self.arrivals_ns);
+        let mut count = states.drain(&mut sinks, |s, arrival| {
+            on_state(stats, trace, sim_time, s);
+            note_arrival(arrivals, arrival);
+        })?;
+        count += commands.drain(&mut sinks, |c, arrival| {
+            stats.on_command(c, arrival);
+            note_arrival(arrivals, arrival);
+        })?;
+        count += references.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
+        count += tool_poses.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
+        count += flexible_states.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
+        if self.last_flush.elapsed() >= self.config.flush_interval {
+            self.flush()?;
+        }
+        Ok(count)
+    }
+
+    /// Records until `stop()` returns true, then takes what was published before the stop.
+    /// Wakes on every tension command (its arrival stamp is then the moment it became readable,
+    /// see [`RoundTrip::delivery`]) or after [`RecorderConfig::idle_wake`] without one.
+    pub fn run(&mut self, stop: impl Fn() -> bool) -> Result<(), RecorderError> {
+        while !stop() {
+            let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text };
+            let (stats, arrivals) = (&mut self.stats, &mut self.arrivals_ns);
+            self.commands.wait_for_one(self.config.idle_wake, &mut sinks, |c, arrival| {
+                stats.on_command(c, arrival);
+                note_arrival(arrivals, arrival);
+            })?;
+            self.poll()?;
+        }
+        self.poll()?;
+        self.flush()
+    }
+
+    /// Pushes every buffered row to its file; MCAP closes its current chunk.
+    pub fn flush(&mut self) -> Result<(), RecorderError> {
+        self.states.flush()?;
+        self.commands.flush()?;
+        self.references.flush()?;
+        self.tool_poses.flush()?;
+        self.flexible_states.flush()?;
+        self.mcap.flush()?;
+        self.last_flush = Instant::now();
+        Ok(())
+    }
+
+    /// Takes the last samples, closes the files, draws the plots and writes `summary.json`.
+    pub fn finish(mut self) -> Result<RecordSummary, RecorderError> {
+        self.poll()?;
+        self.flush()?;
+        self.mcap.finish()?;
+        let mut files = vec![PathBuf::from(MCAP_FILE)];
+        if self.trace.len() > 0 {
+            for (name, save) in [
+                ("angles.png", plots::StateTrace::save_angles as fn(&_, &Path) -> _),
+                ("tensions.png", plots::StateTrace::save_tensions),
+            ] {
+                save(&self.trace, &self.out_dir.join(name))?;
+                files.push(name.into());
+            }
+        }
+        let (answer, delivery) = (self.stats.answer_histogram(), self.stats.delivery_histogram());
+        if !answer.is_empty() {
+            plots::save_latency(&self.out_dir.join("latency.png"), answer, delivery)?;
+            files.push("latency.png".into());
+        }
+        let streams = BTreeMap::from([
+            (JointState::STREAM, summarize_stream(&self.states)),
+            (TensionCommand::STREAM, summarize_stream(&self.commands)),
+            (Reference::STREAM, summarize_stream(&self.references)),
+            (ToolPoseCommand::STREAM, summarize_stream(&self.tool_poses)),
+            (FlexibleLoadState::STREAM, summarize_stream(&self.flexible_states)),
+        ]);
+        files.extend(streams.values().filter_map(|s| s.csv.clone()));
+        files.push(SUMMARY_FILE.into());
+        let summary = RecordSummary {
+            run_id: self.run_id.clone(),
+            complete: streams.values().all(|s| s.missing == 0),
+            duration_s: self.arrivals_ns.map_or(0.0, |[first, last]| (last - first) as f64 * 1e-9),
+            sim_time_s: self.sim_time_s,
+            streams,
+            round_trip: self.stats.round_trip(),
+            period_jitter: self.stats.period_jitter(),
+            deadline_misses: self.stats.deadline_misses(),
+            safe_mode_states: self.stats.safe_mode_states(),
+            files,
+        };
+        let path = self.out_dir.join(SUMMARY_FILE);
+        let file = File::create(&path).map_err(|source| RecorderError::Io { path: path.clone(), source })?;
+        serde_json::to_writer_pretty(BufWriter::new(file), &summary)
+            .map_err(|source| RecorderError::Json { path, source })?;
+        Ok(summary)
+    }
+}
+
+fn summarize_stream<T: Recorded>(stream: &StreamRecorder<T>) -> StreamSummary {
+    let sequence = stream.sequence();
+    StreamSummary {
+        topic: stream.topic().to_string(),
+        csv: stream.csv_path().and_then(Path::file_name).map(PathBuf::from),
+        samples: sequence.samples(),
+        missing: sequence.missing(),
+        restarts: sequence.restarts(),
+        segments: sequence.segments().to_vec(),
+    }
+}
+
+fn on_state(
+    stats: &mut stats::LoopStats,
+    trace: &mut plots::StateTrace,
+    sim_time: &mut Option<[f64; 2]>,
+    state: &JointState,
+) {
+    stats.on_state(state);
+    trace.push(state);
+    let first = sim_time.map_or(state.sim_time_s, |[first, _]| first);
+    *sim_time = Some([first, state.sim_time_s]);
+}
+
+fn note_arrival(arrivals: &mut Option<[u64; 2]>, arrival_ns: u64) {
+    let first = arrivals.map_or(arrival_ns, |[first, _]| first);
+    *arrivals = Some([first, arrival_ns]);
+}

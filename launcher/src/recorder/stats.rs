@@ -1,0 +1,250 @@
+//! Loop statistics from the recorded stamps: state→command round trips, the plant's period
+//! jitter and its deadline misses. Latencies go into HDR histograms (3 significant digits).
+
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::time::Duration;
+use xneck_common::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
+
+/// Percentiles of one latency distribution, in microseconds (to HDR precision).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LatencySummary {
+    /// Values recorded.
+    pub samples: u64,
+    /// Median.
+    pub p50_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+    /// 99.9th percentile.
+    pub p999_us: f64,
+    /// Largest value.
+    pub max_us: f64,
+    /// Mean.
+    pub mean_us: f64,
+}
+
+/// Longest latency or interval tracked (ns); longer ones count as this (a stall, anyway).
+const HIGHEST_TRACKED_NS: u64 = 60_000_000_000;
+
+/// A nanosecond histogram from 1 ns to a minute at 3 significant digits (~0.2 MB).
+pub fn nanosecond_histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, HIGHEST_TRACKED_NS, 3).expect("valid HDR bounds and precision")
+}
+
+/// The summary of `histogram`, or `None` when it is empty.
+pub fn summarize(histogram: &Histogram<u64>) -> Option<LatencySummary> {
+    let us = |ns: u64| ns as f64 * 1e-3;
+    (!histogram.is_empty()).then(|| LatencySummary {
+        samples: histogram.len(),
+        p50_us: us(histogram.value_at_quantile(0.5)),
+        p99_us: us(histogram.value_at_quantile(0.99)),
+        p999_us: us(histogram.value_at_quantile(0.999)),
+        max_us: us(histogram.max()),
+        mean_us: histogram.mean() * 1e-3,
+    })
+}
+
+/// Round trips of one run, as written to `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RoundTrip {
+    /// `publish_stamp_ns − state_stamp_ns` of each command: state published → answer published.
+    pub answer: Option<LatencySummary>,
+    /// Recorder's arrival stamp − `state_stamp_ns`: state published → answer readable by a
+    /// subscriber (includes the recorder's own wake-up).
+    pub delivery: Option<LatencySummary>,
+    /// Commands whose stamps were missing (0) or out of order, left out of both.
+    pub unstamped: u64,
+}
+
+/// Deviation of the plant's tick intervals from the nominal period.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PeriodJitter {
+    /// The nominal period (µs).
+    pub nominal_period_us: f64,
+    /// |interval − period| over successive states (µs).
+    pub deviation: Option<LatencySummary>,
+    /// Longest interval between successive states (µs).
+    pub longest_interval_us: f64,
+}
+
+/// Accumulates the loop statistics sample by sample.
+#[derive(Debug)]
+pub struct LoopStats {
+    answer: Histogram<u64>,
+    delivery: Histogram<u64>,
+    unstamped: u64,
+    nominal_period_ns: Option<u64>,
+    jitter: Histogram<u64>,
+    longest_interval_ns: u64,
+    previous_state: Option<(u64, u64)>,
+    deadline_misses: u64,
+    safe_mode_states: u64,
+}
+
+impl LoopStats {
+    /// Statistics for a plant ticking at `nominal_period` (`None`: lockstep, no jitter).
+    pub fn new(nominal_period: Option<Duration>) -> Self {
+        Self {
+            answer: nanosecond_histogram(),
+            delivery: nanosecond_histogram(),
+            unstamped: 0,
+            nominal_period_ns: nominal_period.map(|p| p.as_nanos() as u64),
+            jitter: nanosecond_histogram(),
+            longest_interval_ns: 0,
+            previous_state: None,
+            deadline_misses: 0,
+            safe_mode_states: 0,
+        }
+    }
+
+    /// One joint state.
+    pub fn on_state(&mut self, state: &JointState) {
+        self.deadline_misses += u64::from(state.flags & STATE_HELD_COMMAND != 0);
+        self.safe_mode_states += u64::from(state.flags & STATE_SAFE_MODE != 0);
+        // Only successive ticks of one publisher life measure one period.
+        if let Some((seq, stamp)) = self.previous_state
+            && state.seq == seq + 1
+            && state.publish_stamp_ns >= stamp
+        {
+            let interval = state.publish_stamp_ns - stamp;
+            self.longest_interval_ns = self.longest_interval_ns.max(interval);
+            if let Some(period) = self.nominal_period_ns {
+                self.jitter.saturating_record(interval.abs_diff(period));
+            }
+        }
+        self.previous_state = Some((state.seq, state.publish_stamp_ns));
+    }
+
+    /// One tension command, read by the recorder at `arrival_ns`.
+    pub fn on_command(&mut self, command: &TensionCommand, arrival_ns: u64) {
+        let sent = command.state_stamp_ns;
+        if sent == 0 || command.publish_stamp_ns < sent || arrival_ns < command.publish_stamp_ns {
+            self.unstamped += 1;
+            return;
+        }
+        self.answer.saturating_record(command.publish_stamp_ns - sent);
+        self.delivery.saturating_record(arrival_ns - sent);
+    }
+
+    /// States that carried [`STATE_HELD_COMMAND`].
+    pub fn deadline_misses(&self) -> u64 {
+        self.deadline_misses
+    }
+
+    /// States that carried [`STATE_SAFE_MODE`].
+    pub fn safe_mode_states(&self) -> u64 {
+        self.safe_mode_states
+    }
+
+    /// The answer-time histogram (for the latency plot).
+    pub fn answer_histogram(&self) -> &Histogram<u64> {
+        &self.answer
+    }
+
+    /// The delivery histogram (for the latency plot).
+    pub fn delivery_histogram(&self) -> &Histogram<u64> {
+        &self.delivery
+    }
+
+    /// Round-trip figures.
+    pub fn round_trip(&self) -> RoundTrip {
+        RoundTrip {
+            answer: summarize(&self.answer),
+            delivery: summarize(&self.delivery),
+            unstamped: self.unstamped,
+        }
+    }
+
+    /// Jitter figures, when a nominal period was given.
+    pub fn period_jitter(&self) -> Option<PeriodJitter> {
+        self.nominal_period_ns.map(|period| PeriodJitter {
+            nominal_period_us: period as f64 * 1e-3,
+            deviation: summarize(&self.jitter),
+            longest_interval_us: self.longest_interval_ns as f64 * 1e-3,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn command(state_stamp_ns: u64, publish_stamp_ns: u64) -> TensionCommand {
+        TensionCommand {
+            seq: 0,
+            state_seq: 0,
+            state_stamp_ns,
+            publish_stamp_ns,
+            tension_n: [0.0; 2],
+            q_rad: 0.0,
+            q_d_rad: 0.0,
+            flags: 0,
+            reserved: 0,
+        }
+    }
+
+    fn state(seq: u64, stamp: u64, flags: u32) -> JointState {
+        let mut s = JointState::new(seq, 0.0, &[0.0], &[0.0], [0.0; 2]);
+        s.publish_stamp_ns = stamp;
+        s.flags = flags;
+        s
+    }
+
+    /// Within HDR's 3 significant digits.
+    fn close(actual: f64, expected: f64) -> bool {
+        (actual - expected).abs() <= expected * 1e-3 + 1e-9
+    }
+
+    #[test]
+    fn answer_percentiles_of_known_latencies() {
+        let mut stats = LoopStats::new(None);
+        // Answers taking 1, 2, …, 1000 µs, read 5 µs after being published.
+        for i in 1..=1000u64 {
+            let sent = 1_000_000_000 + i * 10_000_000;
+            stats.on_command(&command(sent, sent + i * 1000), sent + i * 1000 + 5000);
+        }
+        let rt = stats.round_trip();
+        let answer = rt.answer.unwrap();
+        assert_eq!(answer.samples, 1000);
+        assert!(close(answer.p50_us, 500.0), "{answer:?}");
+        assert!(close(answer.p99_us, 990.0), "{answer:?}");
+        assert!(close(answer.p999_us, 999.0), "{answer:?}");
+        assert!(close(answer.max_us, 1000.0), "{answer:?}");
+        assert!(close(answer.mean_us, 500.5), "{answer:?}");
+        let delivery = rt.delivery.unwrap();
+        assert!(close(delivery.p50_us, 505.0) && close(delivery.max_us, 1005.0), "{delivery:?}");
+        assert_eq!(rt.unstamped, 0);
+    }
+
+    #[test]
+    fn unstamped_commands_are_counted_not_measured() {
+        let mut stats = LoopStats::new(None);
+        stats.on_command(&command(0, 10), 20);
+        stats.on_command(&command(50, 40), 60);
+        let rt = stats.round_trip();
+        assert_eq!((rt.answer, rt.unstamped), (None, 2));
+    }
+
+    #[test]
+    fn jitter_measures_successive_ticks_only() {
+        let mut stats = LoopStats::new(Some(Duration::from_micros(1000)));
+        // Ticks 0..=3 at 1000, 1010, 990 µs intervals; then a restart (seq 0) far later.
+        let stamps = [0u64, 1_000_000, 2_010_000, 3_000_000];
+        for (seq, stamp) in stamps.iter().enumerate() {
+            stats.on_state(&state(seq as u64, *stamp, 0));
+        }
+        stats.on_state(&state(0, 90_000_000, STATE_HELD_COMMAND));
+        stats.on_state(&state(2, 92_000_000, STATE_HELD_COMMAND | STATE_SAFE_MODE));
+        let jitter = stats.period_jitter().unwrap();
+        let deviation = jitter.deviation.unwrap();
+        assert_eq!(deviation.samples, 3);
+        assert!(close(deviation.max_us, 10.0) && close(deviation.p50_us, 10.0), "{deviation:?}");
+        assert!(close(jitter.longest_interval_us, 1010.0));
+        assert_eq!((stats.deadline_misses(), stats.safe_mode_states()), (2, 1));
+    }
+
+    #[test]
+    fn lockstep_has_no_jitter() {
+        assert_eq!(LoopStats::new(None).period_jitter(), None);
+    }
+}
