@@ -247,3 +247,40 @@ fn run_records_until_stopped_and_keeps_what_came_before_the_stop() {
     assert!(summary.complete);
     assert_no_leftovers(&run);
 }
+
+/// Set in the child process of the crash test: the run id it publishes into before it dies.
+const CRASHING_PUBLISHER: &str = "XNECK_TEST_CRASHING_PUBLISHER";
+
+#[test]
+fn a_publisher_that_dies_loses_nothing_already_recorded() {
+    if let Ok(run_id) = std::env::var(CRASHING_PUBLISHER) {
+        let run = RunServices::new(&run_id).unwrap();
+        let node = RunNode::new(&run, "crashing").unwrap();
+        send_all(&node.outlet(&run.joint_state()).unwrap(), 0..200, state);
+        // Wait until the parent has read everything, then die like SIGKILL: no destructor runs.
+        let _ = std::io::Read::read_to_end(&mut std::io::stdin(), &mut Vec::new());
+        std::process::abort();
+    }
+    let (run, dir) = unique_run("crash");
+    let mut recorder = Recorder::new(&run, &dir, RecorderConfig::default()).unwrap();
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "a_publisher_that_dies_loses_nothing_already_recorded"])
+        .env(CRASHING_PUBLISHER, run.run_id())
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    poll_until(&mut recorder, 200);
+    drop(child.stdin.take());
+    assert!(!child.wait().unwrap().success(), "the publisher should have died");
+    // The recorder goes on after the crash; what it had read is all in the files.
+    recorder.poll().unwrap();
+    let summary = recorder.finish().unwrap();
+    assert!(summary.complete);
+    assert_eq!(summary.streams["joint_state"].samples, 200);
+    assert_eq!(csv_rows(&dir.join("joint_state.csv")).1, 200);
+    // The dead node's files are cleaned by the next node of the run, as at a restart.
+    drop(RunNode::new(&run, "cleaner").unwrap());
+    assert_no_leftovers(&run);
+}

@@ -26,8 +26,8 @@ impl McapFile {
     pub fn create(path: &Path) -> Result<Self, RecorderError> {
         let file =
             File::create(path).map_err(|source| RecorderError::Io { path: path.to_path_buf(), source })?;
+        // Default options: chunked, indexed, no compression (this build has neither zstd nor lz4).
         let writer = mcap::WriteOptions::new()
-            .profile("xneck")
             .create(BufWriter::new(file))
             .map_err(|source| RecorderError::Mcap { path: path.to_path_buf(), source })?;
         Ok(Self { writer, path: path.to_path_buf() })

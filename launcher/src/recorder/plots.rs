@@ -68,7 +68,7 @@ impl StateTrace {
             y_label: "alpha (deg)".into(),
             series,
         };
-        save(path, panel)
+        save(path, &[panel])
     }
 
     /// `tensions.png`: the applied tensions over simulated time.
@@ -81,18 +81,19 @@ impl StateTrace {
             y_label: "tension (N)".into(),
             series: series.collect(),
         };
-        save(path, panel)
+        save(path, &[panel])
     }
 }
 
-/// Draws one panel; the plot helper's error becomes the recorder's, naming the file.
-fn save(path: &Path, panel: Panel) -> Result<(), RecorderError> {
-    save_png(path, 960, &[panel])
+/// Draws `panels` into one PNG; the plot helper's error becomes the recorder's, naming the file.
+fn save(path: &Path, panels: &[Panel]) -> Result<(), RecorderError> {
+    save_png(path, 960, panels)
         .map_err(|e| RecorderError::Plot { path: path.to_path_buf(), detail: format!("{e:#}") })
 }
 
-/// The histogram as a step curve of counts over latency (µs).
-fn histogram_curve(name: &str, histogram: &Histogram<u64>, bin_ns: u64) -> Series {
+/// A histogram panel: counts over latency (µs) as a step curve on [`HISTOGRAM_BINS`] bins.
+fn histogram_panel(title: &str, histogram: &Histogram<u64>) -> Panel {
+    let bin_ns = histogram.max().div_ceil(HISTOGRAM_BINS).max(1);
     let mut points = Vec::new();
     let mut low_us = 0.0;
     for bin in histogram.iter_linear(bin_ns) {
@@ -101,29 +102,30 @@ fn histogram_curve(name: &str, histogram: &Histogram<u64>, bin_ns: u64) -> Serie
         points.extend([(low_us, count), (high_us, count)]);
         low_us = high_us;
     }
-    Series::new(name, points)
+    Panel {
+        title: title.into(),
+        x_label: "latency (us)".into(),
+        y_label: "commands per bin".into(),
+        series: vec![Series::new("commands", points)],
+    }
 }
 
-/// `latency.png`: answer time and delivery histograms on common bins.
+/// `latency.png`: the answer-time histogram and, below it, the delivery histogram (each on its
+/// own scale: delivery adds the recorder's wake-up).
 pub fn save_latency(
     path: &Path,
     answer: &Histogram<u64>,
     delivery: &Histogram<u64>,
 ) -> Result<(), RecorderError> {
-    let largest = answer.max().max(delivery.max()).max(1);
-    let bin_ns = largest.div_ceil(HISTOGRAM_BINS).max(1);
-    let series = [("answer (controller)", answer), ("delivery (recorder)", delivery)]
-        .into_iter()
-        .filter(|(_, h)| !h.is_empty())
-        .map(|(name, h)| histogram_curve(name, h, bin_ns))
-        .collect();
-    let panel = Panel {
-        title: "State -> command round trip".into(),
-        x_label: "latency (us)".into(),
-        y_label: "commands per bin".into(),
-        series,
-    };
-    save(path, panel)
+    let panels: Vec<Panel> = [
+        ("State published -> command published (controller answer)", answer),
+        ("State published -> command read by the recorder (delivery)", delivery),
+    ]
+    .into_iter()
+    .filter(|(_, h)| !h.is_empty())
+    .map(|(title, h)| histogram_panel(title, h))
+    .collect();
+    save(path, &panels)
 }
 
 #[cfg(test)]
