@@ -29,7 +29,7 @@ fn state(seq: u64) -> JointState {
     let mut s =
         JointState::new(seq, seq as f64 * 1e-3, &[0.01 * seq as f64, -0.02], &[0.5, 0.25], [20.0, 10.0]);
     s.publish_stamp_ns = 1_000_000 + seq * 1_000_000 + (seq % 2) * 2_000;
-    s.flags = if seq % 100 == 0 { STATE_HELD_COMMAND } else { 0 };
+    s.flags = if seq.is_multiple_of(100) { STATE_HELD_COMMAND } else { 0 };
     s
 }
 
@@ -91,7 +91,8 @@ fn send_all<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend>(
 fn csv_rows(path: &Path) -> (Vec<String>, usize) {
     let mut reader = csv::Reader::from_path(path).unwrap();
     let header = reader.headers().unwrap().iter().map(String::from).collect();
-    (header, reader.records().map(|r| r.unwrap()).count())
+    let rows = reader.records().inspect(|r| assert!(r.is_ok(), "{r:?}")).count();
+    (header, rows)
 }
 
 fn close(actual: f64, expected: f64) -> bool {
@@ -228,7 +229,7 @@ fn run_records_until_stopped_and_keeps_what_came_before_the_stop() {
             for seq in 0..300 {
                 states.send(state(seq)).unwrap();
                 commands.send(command(seq)).unwrap();
-                if seq % 50 == 0 {
+                if seq.is_multiple_of(50) {
                     std::thread::sleep(Duration::from_millis(2));
                 }
             }

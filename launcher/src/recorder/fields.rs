@@ -44,7 +44,9 @@ pub trait Recorded: Debug + Copy + ZeroCopySend + 'static {
     /// Sequence number (0 first for each publisher life).
     fn seq(&self) -> u64;
     /// The publisher's monotonic stamp, for payloads that carry one.
-    fn publish_stamp_ns(&self) -> Option<u64>;
+    fn publish_stamp_ns(&self) -> Option<u64> {
+        None
+    }
     /// Active joints, for payloads with joint arrays (the CSV width is fixed by the first sample).
     fn joints(&self) -> usize {
         0
@@ -58,18 +60,25 @@ fn active(joints: usize) -> usize {
     joints.min(xneck_common::MAX_JOINTS)
 }
 
+/// The part of a [`Recorded`] impl that only names things: stream, schema, service, seq field.
+macro_rules! identity {
+    ($stream:literal, $schema:literal, $service:ident) => {
+        const STREAM: &'static str = $stream;
+        const SCHEMA: &'static str = $schema;
+        fn service(run: &RunServices) -> String {
+            run.$service()
+        }
+        fn seq(&self) -> u64 {
+            self.seq
+        }
+    };
+}
+
 const LEFT_RIGHT: Suffixes = Suffixes::Named(&["l", "r"]);
 const XYZ: Suffixes = Suffixes::Named(&["x", "y", "z"]);
 
 impl Recorded for JointState {
-    const STREAM: &'static str = "joint_state";
-    const SCHEMA: &'static str = "xneck.JointState";
-    fn service(run: &RunServices) -> String {
-        run.joint_state()
-    }
-    fn seq(&self) -> u64 {
-        self.seq
-    }
+    identity!("joint_state", "xneck.JointState", joint_state);
     fn publish_stamp_ns(&self) -> Option<u64> {
         Some(self.publish_stamp_ns)
     }
@@ -90,14 +99,7 @@ impl Recorded for JointState {
 }
 
 impl Recorded for TensionCommand {
-    const STREAM: &'static str = "tension_command";
-    const SCHEMA: &'static str = "xneck.TensionCommand";
-    fn service(run: &RunServices) -> String {
-        run.tension_command()
-    }
-    fn seq(&self) -> u64 {
-        self.seq
-    }
+    identity!("tension_command", "xneck.TensionCommand", tension_command);
     fn publish_stamp_ns(&self) -> Option<u64> {
         Some(self.publish_stamp_ns)
     }
@@ -114,17 +116,7 @@ impl Recorded for TensionCommand {
 }
 
 impl Recorded for Reference {
-    const STREAM: &'static str = "reference";
-    const SCHEMA: &'static str = "xneck.Reference";
-    fn service(run: &RunServices) -> String {
-        run.reference()
-    }
-    fn seq(&self) -> u64 {
-        self.seq
-    }
-    fn publish_stamp_ns(&self) -> Option<u64> {
-        None
-    }
+    identity!("reference", "xneck.Reference", reference);
     fn visit(&self, _joints: usize, sink: &mut impl FieldSink) {
         sink.field("seq", FieldValue::Integer(self.seq));
         sink.field("time_s", FieldValue::Number(self.time_s));
@@ -136,17 +128,7 @@ impl Recorded for Reference {
 }
 
 impl Recorded for ToolPoseCommand {
-    const STREAM: &'static str = "tool_pose";
-    const SCHEMA: &'static str = "xneck.ToolPoseCommand";
-    fn service(run: &RunServices) -> String {
-        run.tool_pose()
-    }
-    fn seq(&self) -> u64 {
-        self.seq
-    }
-    fn publish_stamp_ns(&self) -> Option<u64> {
-        None
-    }
+    identity!("tool_pose", "xneck.ToolPoseCommand", tool_pose);
     fn visit(&self, _joints: usize, sink: &mut impl FieldSink) {
         sink.field("seq", FieldValue::Integer(self.seq));
         sink.field("time_s", FieldValue::Number(self.time_s));
@@ -156,14 +138,7 @@ impl Recorded for ToolPoseCommand {
 }
 
 impl Recorded for FlexibleLoadState {
-    const STREAM: &'static str = "flexible_state";
-    const SCHEMA: &'static str = "xneck.FlexibleLoadState";
-    fn service(run: &RunServices) -> String {
-        run.flexible_state()
-    }
-    fn seq(&self) -> u64 {
-        self.seq
-    }
+    identity!("flexible_state", "xneck.FlexibleLoadState", flexible_state);
     fn publish_stamp_ns(&self) -> Option<u64> {
         Some(self.publish_stamp_ns)
     }
