@@ -11,7 +11,7 @@ use xneck_common::messages::{
     FlexibleLoadState, JointState, Reference, STATE_HELD_COMMAND, TensionCommand, ToolPoseCommand,
 };
 use xneck_common::services::RunServices;
-use xneck_launcher::recorder::{RecordSummary, Recorder, RecorderConfig};
+use xneck_launcher::recorder::{RecordSummary, Recorder, RecorderConfig, RecorderThread};
 
 fn unique_run(tag: &str) -> (RunServices, PathBuf) {
     let run = RunServices::new(&format!("rec-{tag}-{}", std::process::id())).unwrap();
@@ -246,6 +246,25 @@ fn run_records_until_stopped_and_keeps_what_came_before_the_stop() {
         assert_eq!(summary.streams[stream].samples, 300, "{stream}");
     }
     assert!(summary.complete);
+    assert_no_leftovers(&run);
+}
+
+#[test]
+fn a_recorder_thread_takes_everything_published_before_finish() {
+    let (run, dir) = unique_run("thread");
+    let recorder = RecorderThread::start(&run, &dir, RecorderConfig::default()).unwrap();
+    let node = RunNode::new(&run, "plant").unwrap();
+    let states = node.outlet(&run.joint_state()).unwrap();
+    let commands = node.outlet(&run.tension_command()).unwrap();
+    for seq in 0..1000 {
+        states.send(state(seq)).unwrap();
+        commands.send(command(seq)).unwrap();
+    }
+    let summary = recorder.finish().unwrap();
+    assert!(summary.complete);
+    assert_eq!(summary.streams["joint_state"].samples, 1000);
+    assert_eq!(summary.streams["tension_command"].samples, 1000);
+    drop((states, commands, node));
     assert_no_leftovers(&run);
 }
 

@@ -27,6 +27,9 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use stream::{Sinks, StreamRecorder};
 use xneck_common::ipc::{IpcError, RunNode, WaitStrategy};
@@ -71,6 +74,9 @@ pub enum RecorderError {
         /// What the plot helper said.
         detail: String,
     },
+    /// The recorder's thread panicked (a bug); what it had flushed is on disk.
+    #[error("the recorder thread panicked")]
+    ThreadPanicked,
     /// Writing `summary.json` failed.
     #[error("writing {path}: {source}")]
     Json {
@@ -302,6 +308,51 @@ impl Recorder {
         serde_json::to_writer_pretty(BufWriter::new(file), &summary)
             .map_err(|source| RecorderError::Json { path, source })?;
         Ok(summary)
+    }
+}
+
+/// A [`Recorder`] running [`Recorder::run`] on a thread of its own. (iceoryx2 ports stay on the
+/// thread that created them, so the recorder is created there.)
+#[derive(Debug)]
+pub struct RecorderThread {
+    stop: Arc<AtomicBool>,
+    /// `None` only if the recorder could not be created, and then `start` returned the error.
+    handle: JoinHandle<Option<Result<RecordSummary, RecorderError>>>,
+}
+
+impl RecorderThread {
+    /// Starts recording; returns once every stream is subscribed (start the publishers after).
+    pub fn start(run: &RunServices, out_dir: &Path, config: RecorderConfig) -> Result<Self, RecorderError> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (subscribed_tx, subscribed_rx) = std::sync::mpsc::channel();
+        let (run, out_dir, thread_stop) = (run.clone(), out_dir.to_path_buf(), stop.clone());
+        let handle = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                let mut recorder = match Recorder::new(&run, &out_dir, config) {
+                    Ok(recorder) => recorder,
+                    Err(e) => {
+                        let _ = subscribed_tx.send(Err(e));
+                        return None;
+                    }
+                };
+                let _ = subscribed_tx.send(Ok(()));
+                Some(recorder.run(|| thread_stop.load(Ordering::Acquire)).and_then(|()| recorder.finish()))
+            })
+            .map_err(|source| RecorderError::Io { path: "recorder thread".into(), source })?;
+        match subscribed_rx.recv() {
+            Ok(Ok(())) => Ok(Self { stop, handle }),
+            Ok(Err(e)) => Err(e),
+            Err(_) => Err(RecorderError::ThreadPanicked),
+        }
+    }
+
+    /// Stops the recorder after it has taken what was published so far (stop it before the
+    /// publishers exit: see `docs/recording.md`) and returns the summary it wrote.
+    pub fn finish(self) -> Result<RecordSummary, RecorderError> {
+        // Release: the samples sent before this store are visible to the final drain.
+        self.stop.store(true, Ordering::Release);
+        self.handle.join().ok().flatten().unwrap_or(Err(RecorderError::ThreadPanicked))
     }
 }
 
