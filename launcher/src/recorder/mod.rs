@@ -25,7 +25,7 @@ use mcap_file::McapFile;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Write as _};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -220,10 +220,7 @@ impl Recorder {
             on_state(stats, trace, sim_time, s);
             note_arrival(arrivals, arrival);
         })?;
-        count += commands.drain(&mut sinks, |c, arrival| {
-            stats.on_command(c, arrival);
-            note_arrival(arrivals, arrival);
-        })?;
+        count += commands.drain(&mut sinks, |c, arrival| on_command(stats, arrivals, c, arrival))?;
         count += references.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
         count += tool_poses.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
         count += flexible_states.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
@@ -241,8 +238,7 @@ impl Recorder {
             let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text };
             let (stats, arrivals) = (&mut self.stats, &mut self.arrivals_ns);
             self.commands.wait_for_one(self.config.idle_wake, &mut sinks, |c, arrival| {
-                stats.on_command(c, arrival);
-                note_arrival(arrivals, arrival);
+                on_command(stats, arrivals, c, arrival)
             })?;
             self.poll()?;
         }
@@ -304,9 +300,11 @@ impl Recorder {
             files,
         };
         let path = self.out_dir.join(SUMMARY_FILE);
-        let file = File::create(&path).map_err(|source| RecorderError::Io { path: path.clone(), source })?;
-        serde_json::to_writer_pretty(BufWriter::new(file), &summary)
-            .map_err(|source| RecorderError::Json { path, source })?;
+        let io_error = |source| RecorderError::Io { path: path.clone(), source };
+        let mut out = BufWriter::new(File::create(&path).map_err(io_error)?);
+        serde_json::to_writer_pretty(&mut out, &summary)
+            .map_err(|source| RecorderError::Json { path: path.clone(), source })?;
+        out.flush().map_err(io_error)?;
         Ok(summary)
     }
 }
@@ -378,6 +376,16 @@ fn on_state(
     trace.push(state);
     let first = sim_time.map_or(state.sim_time_s, |[first, _]| first);
     *sim_time = Some([first, state.sim_time_s]);
+}
+
+fn on_command(
+    stats: &mut stats::LoopStats,
+    arrivals: &mut Option<[u64; 2]>,
+    command: &TensionCommand,
+    arrival_ns: u64,
+) {
+    stats.on_command(command, arrival_ns);
+    note_arrival(arrivals, arrival_ns);
 }
 
 fn note_arrival(arrivals: &mut Option<[u64; 2]>, arrival_ns: u64) {
