@@ -66,6 +66,9 @@ pub fn main(args: ControllerArgs) -> Result<()> {
         run(&mut ctc, &config.reference, &ports, idle, || stop_flag.is_set()).map_err(anyhow::Error::from)
     })?;
     report.realtime = granted;
+    // iceoryx2 drops the samples a subscriber has not read yet once their publisher is gone: give
+    // the recorder a moment to drain before the ports go away.
+    std::thread::sleep(std::time::Duration::from_millis(100));
     println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }

@@ -56,6 +56,9 @@ pub fn main(args: PlantArgs) -> Result<()> {
     }
     let mut report = with_joints!(config.joints, N => run::<N>(&config, params, &ports, stop).map_err(anyhow::Error::from))?;
     report.realtime = granted;
+    // iceoryx2 drops the samples a subscriber has not read yet once their publisher is gone: give
+    // the recorder a moment to drain before the ports go away.
+    std::thread::sleep(std::time::Duration::from_millis(100));
     println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }

@@ -16,7 +16,8 @@ use xneck_common::ipc::{StopFlag, WaitStrategy, finish_run};
 use xneck_common::services::RunServices;
 use xneck_controller::ControllerConfig;
 use xneck_controller::process::{ControllerProcessConfig, MoveConfig};
-use xneck_plant::process::PlantConfig;
+use xneck_launcher::recorder::{RecordSummary, RecorderConfig, RecorderThread};
+use xneck_plant::process::{Pacing, PlantConfig};
 
 /// The experiment `xneck run` uses without an argument.
 const DEFAULT_EXPERIMENT: &str = include_str!("../../../experiments/default.toml");
@@ -83,6 +84,11 @@ struct RunSummary {
     processes: Vec<ProcessOutcome>,
     /// Shared-memory files of the run still present after every process exited (should be none).
     leftover_files: Vec<PathBuf>,
+    /// Every joint state the plant published is in the record (recorder gap-free and its count
+    /// equal to the plant's `states_published`).
+    record_complete: bool,
+    /// The recorder's summary: streams, sequence gaps, round-trip and jitter statistics, files.
+    record: Option<RecordSummary>,
 }
 
 struct Supervised {
@@ -120,6 +126,16 @@ pub fn run(args: RunArgs) -> Result<()> {
     std::fs::write(&controller_toml, toml::to_string(&controller_config)?)?;
 
     let stop = StopFlag::on_termination_signals()?;
+    let recorder = RecorderThread::start(
+        &services,
+        &out,
+        RecorderConfig {
+            nominal_period: (plant_config.pacing == Pacing::RealTime)
+                .then(|| Duration::from_secs_f64(1.0 / plant_config.rate_hz)),
+            wait: experiment.wait,
+            ..RecorderConfig::default()
+        },
+    )?;
     eprintln!(
         "run {run_id}: {} ({:?}, {} Hz, {} s) from {source}",
         experiment.name, plant_config.pacing, plant_config.rate_hz, plant_config.duration_s
@@ -136,6 +152,14 @@ pub fn run(args: RunArgs) -> Result<()> {
     ];
     let failed =
         supervise(&mut children, &stop, Duration::from_secs_f64(plant_config.duration_s * 20.0 + 60.0));
+    // After the processes: their 100 ms linger lets the recorder drain every stream first.
+    let record = match recorder.finish() {
+        Ok(record) => Some(record),
+        Err(e) => {
+            eprintln!("recorder: {e}");
+            None
+        }
+    };
     let leftover_files = finish_run(&services);
     let processes: Vec<ProcessOutcome> = children
         .iter()
@@ -156,8 +180,24 @@ pub fn run(args: RunArgs) -> Result<()> {
         (None, true) => "interrupted",
         (None, false) => "completed",
     };
-    let summary =
-        RunSummary { run_id, experiment, outcome, failed_process: failed, processes, leftover_files };
+    let published = processes
+        .iter()
+        .find(|p| p.name == "plant")
+        .and_then(|p| p.report.as_ref())
+        .and_then(|r| r["states_published"].as_u64());
+    let record_complete = record
+        .as_ref()
+        .is_some_and(|r| r.complete && r.streams.get("joint_state").map(|s| s.samples) == published);
+    let summary = RunSummary {
+        run_id,
+        experiment,
+        outcome,
+        failed_process: failed,
+        processes,
+        leftover_files,
+        record_complete,
+        record,
+    };
     let json = serde_json::to_string_pretty(&summary)?;
     std::fs::write(out.join("summary.json"), &json)?;
     println!("{json}");
