@@ -11,14 +11,21 @@ use std::time::{Duration, Instant};
 const BINARIES: [(&str, &str); 2] =
     [("xneck-plant", "xneck-plant"), ("xneck-controller", "xneck-controller")];
 
-/// Path of process binary `name` in this test's target directory; all of them are built once
-/// per test process (cargo builds a package's binaries only for that package's own tests).
+/// Path of process binary `name` in this test's target directory.
+///
+/// `cargo test --workspace` / `cargo nextest run --workspace` already build them (the plant and
+/// controller packages have integration tests, so cargo builds their binaries). Only when one is
+/// missing (e.g. `-p xneck-tests` alone) are they built here, once per test process — with the
+/// features of those packages alone, which can mean a long rebuild of dependencies.
 pub fn binary(name: &str) -> PathBuf {
     static BUILT: OnceLock<PathBuf> = OnceLock::new();
     let dir = BUILT.get_or_init(|| {
         let exe = std::env::current_exe().expect("test executable path");
         // target/<profile>/deps/<test> → target/<profile>
         let dir = exe.parent().and_then(|d| d.parent()).expect("target dir").to_path_buf();
+        if BINARIES.iter().all(|(bin, _)| dir.join(bin).is_file()) {
+            return dir;
+        }
         let profile = dir.file_name().and_then(|p| p.to_str()).unwrap_or("debug").to_string();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
