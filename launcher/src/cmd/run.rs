@@ -66,29 +66,39 @@ pub struct RunArgs {
     results: PathBuf,
 }
 
+/// How one process of the run ended.
 #[derive(Debug, Serialize)]
-struct ProcessOutcome {
-    name: &'static str,
-    exit: String,
-    success: bool,
-    report: Option<serde_json::Value>,
+pub struct ProcessOutcome {
+    /// Role: plant, controller, shaper.
+    pub name: &'static str,
+    /// Exit status as the OS reports it.
+    pub exit: String,
+    /// Exit code 0.
+    pub success: bool,
+    /// The JSON report the process printed, if it got that far.
+    pub report: Option<serde_json::Value>,
 }
 
+/// `results/<run-id>/summary.json`.
 #[derive(Debug, Serialize)]
-struct RunSummary {
-    run_id: String,
-    experiment: Experiment,
-    outcome: &'static str,
+pub struct RunSummary {
+    /// The run id (also the results directory's name).
+    pub run_id: String,
+    /// The experiment as run, defaults filled in.
+    pub experiment: Experiment,
+    /// completed, interrupted or failed.
+    pub outcome: &'static str,
     /// The first process that failed, if any.
-    failed_process: Option<&'static str>,
-    processes: Vec<ProcessOutcome>,
+    pub failed_process: Option<&'static str>,
+    /// Every process, in start order.
+    pub processes: Vec<ProcessOutcome>,
     /// Shared-memory files of the run still present after every process exited (should be none).
-    leftover_files: Vec<PathBuf>,
+    pub leftover_files: Vec<PathBuf>,
     /// Every joint state the plant published is in the record (recorder gap-free and its count
     /// equal to the plant's `states_published`).
-    record_complete: bool,
+    pub record_complete: bool,
     /// The recorder's summary: streams, sequence gaps, round-trip and jitter statistics, files.
-    record: Option<RecordSummary>,
+    pub record: Option<RecordSummary>,
 }
 
 struct Supervised {
@@ -108,10 +118,22 @@ pub fn run(args: RunArgs) -> Result<()> {
         ),
     };
     let experiment = Experiment::from_toml(&text).with_context(|| format!("in experiment {source}"))?;
+    let (out, summary) = execute(experiment, &source, &args.results)?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    eprintln!("wrote {}", out.join("summary.json").display());
+    if let Some(name) = summary.failed_process {
+        bail!("process '{name}' failed; see {}", out.display());
+    }
+    Ok(())
+}
+
+/// Launches, supervises and records one run of `experiment` under `results/<run-id>/`; returns
+/// that directory and the summary written there. A failed process is in the summary, not an error.
+pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(PathBuf, RunSummary)> {
     let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
     let run_id = format!("{}-{stamp}-{}", experiment.name, std::process::id());
     let services = RunServices::new(&run_id)?;
-    let out = args.results.join(&run_id);
+    let out = results.join(&run_id);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let plant_config = PlantConfig { wait: experiment.wait, ..experiment.plant.clone() };
     let controller_config = ControllerProcessConfig {
@@ -198,14 +220,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         record_complete,
         record,
     };
-    let json = serde_json::to_string_pretty(&summary)?;
-    std::fs::write(out.join("summary.json"), &json)?;
-    println!("{json}");
-    eprintln!("wrote {}", out.join("summary.json").display());
-    if let Some(name) = failed {
-        bail!("process '{name}' failed; see {}", out.display());
-    }
-    Ok(())
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    Ok((out, summary))
 }
 
 fn path(p: &Path) -> &str {
