@@ -6,7 +6,7 @@
 //! other run. Sending and receiving allocate nothing; waiting blocks on the listener (no busy
 //! polling) unless the [`WaitStrategy`] says otherwise.
 
-use crate::services::{MAX_SUBSCRIBERS, RECORDER_BUFFER, RunServices};
+use crate::services::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, RECORDER_BUFFER, RunServices};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -111,6 +111,58 @@ pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
     other
 }
 
+/// Cleans what crashed earlier runs left behind (any run id, not only the caller's): a run whose
+/// files are all older than `min_age` and that has no live node is over, so every file of it is
+/// removed (after iceoryx2's own dead-node cleanup). A run with a younger file is skipped: it
+/// may be starting right now (a node being created can look dead for a moment). Returns the
+/// run ids whose files were removed.
+pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
+    let root = PathBuf::from(Config::global_config().global.root_path().to_string());
+    let mut candidates = std::collections::BTreeSet::new();
+    let mut stack = vec![PathBuf::from("/dev/shm"), root];
+    while let Some(dir) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for entry in entries.flatten() {
+            if entry.path().is_dir() {
+                stack.push(entry.path());
+                continue;
+            }
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let Some(rest) = name.strip_prefix("xneck_") else { continue };
+            // The run id ends at one of the underscores; every split that is a valid id is tried
+            // (a wrong one matches no node and leaves the files alone).
+            for (i, _) in rest.match_indices('_') {
+                if let Ok(run) = RunServices::new(&rest[..i]) {
+                    candidates.insert(run.run_id().to_string());
+                }
+            }
+        }
+    }
+    let young = |p: &PathBuf| {
+        std::fs::metadata(p)
+            .and_then(|m| m.modified())
+            .map_or(true, |t| t.elapsed().unwrap_or_default() < min_age)
+    };
+    let mut cleaned = Vec::new();
+    for id in candidates {
+        let Ok(run) = RunServices::new(&id) else { continue };
+        let Ok(config) = run_config(&run) else { continue };
+        if leftover_files(&run).iter().any(young) {
+            continue;
+        }
+        let mut removed = remove_dead_nodes(&config) > 0;
+        if live_nodes(&config) == 0 {
+            for file in leftover_files(&run) {
+                removed |= std::fs::remove_file(file).is_ok();
+            }
+        }
+        if removed {
+            cleaned.push(id);
+        }
+    }
+    cleaned
+}
+
 /// One process's node in a run.
 #[derive(Debug)]
 pub struct RunNode {
@@ -194,14 +246,25 @@ impl RunNode {
             .history_size(0)
             .subscriber_max_buffer_size(RECORDER_BUFFER)
             .max_subscribers(MAX_SUBSCRIBERS)
-            // One spare publisher slot: a restarted process joins before its dead twin is cleaned.
-            .max_publishers(2)
+            .max_publishers(MAX_PUBLISHERS)
             .open_or_create()
             .map_err(|e| setup(service, e))?;
         let event =
             self.node.service_builder(&name).event().open_or_create().map_err(|e| setup(service, e))?;
         Ok((pubsub, event))
     }
+}
+
+fn live_nodes(config: &Config) -> usize {
+    let mut alive = 0;
+    let _ = Node::<ipc::Service>::list(config, |state| {
+        // Anything not known to be dead counts as alive: never delete what might be in use.
+        if !matches!(state, NodeState::Dead(_)) {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    });
+    alive
 }
 
 fn remove_dead_nodes(config: &Config) -> usize {

@@ -7,11 +7,13 @@
 pub mod analysis;
 pub mod arm;
 pub mod calibration;
+pub mod control;
 mod error;
 pub mod ipc;
 pub mod messages;
 pub mod output;
 pub mod params;
+pub mod process;
 pub mod realtime;
 pub mod services;
 pub mod xjoint;

@@ -74,13 +74,15 @@ pub const REFERENCE_FINISHED: u32 = 1 << 0;
 
 /// Shaper → controller: the reference of the controlled output at one time.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("xneck::Reference.v1")]
+#[type_name("xneck::Reference.v2")]
 #[repr(C)]
 pub struct Reference {
-    /// Sample number.
+    /// Sample number: the `seq` of the joint state it is for.
     pub seq: u64,
     /// Time the sample is for (s, simulated clock).
     pub time_s: f64,
+    /// Monotonic clock when published (ns).
+    pub publish_stamp_ns: u64,
     /// q_d (rad), q̇_d (rad/s), q̈_d (rad/s²).
     pub q_d: f64,
     /// q̇_d (rad/s).
@@ -176,6 +178,25 @@ pub struct RunControl {
     pub reserved: u32,
 }
 
+impl ProcessRole {
+    /// Lower-case name, as in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            ProcessRole::Launcher => "launcher",
+            ProcessRole::Plant => "plant",
+            ProcessRole::Controller => "controller",
+            ProcessRole::Shaper => "shaper",
+            ProcessRole::Recorder => "recorder",
+        }
+    }
+}
+
+impl std::fmt::Display for ProcessRole {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl RunControl {
     /// A message from `sender`.
     pub fn new(seq: u64, command: RunCommand, sender: ProcessRole, detail: u32) -> Self {
@@ -232,7 +253,7 @@ mod tests {
     fn layouts_are_fixed() {
         assert_eq!(size_of::<JointState>(), 8 * 3 + 4 * 2 + 8 * 8 * 2 + 16);
         assert_eq!(size_of::<TensionCommand>(), 8 * 4 + 16 + 16 + 8);
-        assert_eq!(size_of::<Reference>(), 8 * 5 + 8);
+        assert_eq!(size_of::<Reference>(), 8 * 6 + 8);
         assert_eq!(size_of::<RunControl>(), 24);
     }
 

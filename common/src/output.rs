@@ -46,6 +46,14 @@ impl Output {
     }
 }
 
+impl Output {
+    /// q = J·α for the joint angles `alpha` (any supported joint count), computed as the
+    /// controller computes it (same operations, same bits).
+    pub fn value(&self, alpha: &[f64]) -> Result<f64, ModelError> {
+        crate::with_joints!(alpha.len(), N => self.row::<N>().map(|row| row.dot(&JointVector::<N>::from_column_slice(alpha))))
+    }
+}
+
 impl fmt::Display for Output {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -24,10 +24,22 @@ pub struct RunServices {
 /// Buffer of each controller/plant subscriber: only the newest sample matters to a control loop
 /// (an older state is stale), so one slot with safe overflow (the newest replaces the oldest).
 pub const CONTROL_BUFFER: usize = 1;
+/// Buffer of the controller's reference subscriber: the shaper publishes up to its lead (at most
+/// [`MAX_REFERENCE_LEAD`]) samples ahead of the plant, none may be overwritten before use.
+pub const REFERENCE_BUFFER: usize = 64;
+/// Largest lead of the shaper over the plant (samples).
+pub const MAX_REFERENCE_LEAD: u64 = 32;
 /// Buffer the recorder asks for: deep enough to ride out a 1 s stall at 10 kHz without loss.
 pub const RECORDER_BUFFER: usize = 16_384;
-/// Subscribers per stream: the loop partner, the recorder, one spare (a latency probe).
-pub const MAX_SUBSCRIBERS: usize = 3;
+/// Subscribers per stream: the loop partners (a state goes to the controller and the shaper), the
+/// recorder, one spare (a latency probe).
+pub const MAX_SUBSCRIBERS: usize = 4;
+/// Publishers per stream: the status stream has one per process; a restarted process also joins
+/// before its dead twin is cleaned.
+pub const MAX_PUBLISHERS: usize = 8;
+/// Buffer of the run-control and status subscribers: a handful of messages per run, none may be
+/// lost (every process's Ready must reach the launcher).
+pub const CONTROL_MESSAGES: usize = 16;
 
 impl RunServices {
     /// Names under `xneck/<run_id>/`.
@@ -73,9 +85,14 @@ impl RunServices {
         self.name(Stream::FlexibleState)
     }
 
-    /// Launcher ↔ processes: [`crate::messages::RunControl`].
+    /// Launcher → processes: [`crate::messages::RunControl`] (start, stop).
     pub fn control(&self) -> String {
         self.name(Stream::Control)
+    }
+
+    /// Processes → launcher: [`crate::messages::RunControl`] (ready, fault).
+    pub fn status(&self) -> String {
+        self.name(Stream::Status)
     }
 }
 
@@ -87,6 +104,7 @@ enum Stream {
     ToolPose,
     FlexibleState,
     Control,
+    Status,
 }
 
 impl fmt::Display for Stream {
@@ -98,6 +116,7 @@ impl fmt::Display for Stream {
             Stream::ToolPose => "tool/pose",
             Stream::FlexibleState => "tool/load",
             Stream::Control => "control",
+            Stream::Status => "status",
         })
     }
 }
@@ -118,6 +137,7 @@ mod tests {
             s.tool_pose(),
             s.flexible_state(),
             s.control(),
+            s.status(),
         ];
         let unique: std::collections::BTreeSet<_> = all.iter().collect();
         assert_eq!(unique.len(), all.len());

@@ -1,56 +1,79 @@
 //! The controller as a process: answers every joint state with a tension command. The control
 //! law ([`crate::ComputedTorque`]) knows nothing of this module.
 //!
-//! The reference is the rest-to-rest quintic of [`MoveConfig`], timed by the state's sequence
-//! number (t = seq / rate), so a lockstep run computes exactly what the in-process simulation
-//! computes. (The shaper process will publish references instead; not built yet.)
+//! The reference comes from the shaper process: the sample with the state's `seq` (the shaper
+//! publishes ahead of the plant). A state whose reference has not arrived within
+//! [`ControllerProcessConfig::reference_wait_ms`] is answered with the last reference held (and
+//! counted); lockstep runs wait long enough that this never happens, so they compute exactly
+//! what the in-process simulation computes.
 
-use crate::reference::{Quintic, Reference};
+use crate::reference::ReferenceSample;
 use crate::{ComputedTorque, ControllerConfig};
 use serde::{Deserialize, Serialize};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use xneck_common::JointVector;
 use xneck_common::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
-use xneck_common::messages::{COMMAND_SATURATED, JointState, TensionCommand};
-
-/// The reference move: from the output's value in the first state to `target_deg`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct MoveConfig {
-    /// Final value of the controlled output (deg). Default 10.
-    pub target_deg: f64,
-    /// Length of the quintic move from t = 0 (s). Default 1.
-    pub move_time_s: f64,
-}
-
-impl Default for MoveConfig {
-    fn default() -> Self {
-        Self { target_deg: 10.0, move_time_s: 1.0 }
-    }
-}
+use xneck_common::messages::{COMMAND_SATURATED, JointState, Reference, TensionCommand};
+use xneck_common::services::REFERENCE_BUFFER;
 
 /// Settings of the controller process.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControllerProcessConfig {
     /// The control law.
     pub controller: ControllerConfig,
-    /// The reference move.
-    pub reference: MoveConfig,
+    /// Longest wait for the reference of a state before answering with the last one (ms).
+    /// Default 2000 (lockstep); `xneck run` uses a quarter period in real time.
+    pub reference_wait_ms: f64,
     /// How the controller waits for states. Default event.
     pub wait: WaitStrategy,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
     pub realtime: xneck_common::realtime::RealtimeOptions,
 }
 
-/// The controller's ports. Create `states` before `commands`: the plant takes a command
+impl Default for ControllerProcessConfig {
+    fn default() -> Self {
+        Self {
+            controller: ControllerConfig::default(),
+            reference_wait_ms: 2000.0,
+            wait: WaitStrategy::Event,
+            realtime: Default::default(),
+        }
+    }
+}
+
+impl ControllerProcessConfig {
+    /// Checks every rule; the error names the field.
+    pub fn validate(&self) -> Result<(), crate::ControllerError> {
+        self.controller.validate()?;
+        if !(self.reference_wait_ms >= 0.0 && self.reference_wait_ms <= 60_000.0) {
+            return Err(crate::ControllerError::InvalidSetting {
+                field: "reference_wait_ms",
+                rule: "must be within 0..=60000",
+                value: self.reference_wait_ms,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The controller's ports. Create the inlets before `commands`: the plant takes a command
 /// publisher as proof that the state subscriber exists.
 #[derive(Debug)]
 pub struct ControllerPorts {
     /// Where states come from.
     pub states: Inlet<JointState>,
+    /// Where references come from (buffer [`REFERENCE_BUFFER`]).
+    pub references: Inlet<Reference>,
     /// Where commands go.
     pub commands: Outlet<TensionCommand>,
+}
+
+impl ControllerPorts {
+    /// Every port has its partner: a plant, a shaper and a state consumer of the commands.
+    pub fn connected(&self) -> bool {
+        self.states.writers() > 0 && self.references.writers() > 0 && self.commands.readers() > 0
+    }
 }
 
 /// What one controller run did.
@@ -62,24 +85,85 @@ pub struct ControllerReport {
     pub saturated_commands: u64,
     /// States refused (wrong joint count, non-finite values).
     pub states_rejected: u64,
+    /// States answered with the last reference held because theirs had not arrived.
+    pub reference_misses: u64,
+    /// References refused (non-finite values).
+    pub references_rejected: u64,
     /// The real-time settings granted (set by the process wrapper).
     pub realtime: xneck_common::realtime::RealtimeGranted,
+}
+
+/// The references received and not yet used, by sequence number. Fixed size, no allocation.
+#[derive(Debug)]
+struct ReferenceWindow {
+    slots: [Option<Reference>; REFERENCE_BUFFER],
+    held: Option<ReferenceSample>,
+}
+
+impl ReferenceWindow {
+    fn insert(&mut self, r: Reference, report: &mut ControllerReport) {
+        if [r.q_d, r.q_d_dot, r.q_d_dd, r.time_s].iter().all(|v| v.is_finite()) {
+            self.slots[r.seq as usize % REFERENCE_BUFFER] = Some(r);
+        } else {
+            report.references_rejected += 1;
+        }
+    }
+
+    fn take(&mut self, seq: u64) -> Option<ReferenceSample> {
+        let slot = &mut self.slots[seq as usize % REFERENCE_BUFFER];
+        let r = slot.filter(|r| r.seq == seq)?;
+        *slot = None;
+        let sample = ReferenceSample { position: r.q_d, velocity: r.q_d_dot, acceleration: r.q_d_dd };
+        self.held = Some(sample);
+        Some(sample)
+    }
+
+    /// The reference of state `seq`, waiting for it up to `wait`; else the last one held (or,
+    /// before any, rest at `q`).
+    fn reference_for(
+        &mut self,
+        seq: u64,
+        q: f64,
+        references: &Inlet<Reference>,
+        wait: Duration,
+        report: &mut ControllerReport,
+    ) -> Result<ReferenceSample, IpcError> {
+        let give_up = Instant::now() + wait;
+        loop {
+            while let Some(r) = references.try_receive()? {
+                self.insert(r, report);
+            }
+            if let Some(sample) = self.take(seq) {
+                return Ok(sample);
+            }
+            let now = Instant::now();
+            let next = if now < give_up { references.receive_within(give_up - now)? } else { None };
+            match next {
+                Some(r) => self.insert(r, report),
+                None if Instant::now() >= give_up => {
+                    report.reference_misses += 1;
+                    return Ok(self.held.unwrap_or(ReferenceSample { position: q, ..Default::default() }));
+                }
+                None => {}
+            }
+        }
+    }
 }
 
 /// Answers states until `stop()` or until no state arrives for `idle` after the first one.
 pub fn run<const N: usize>(
     controller: &mut ComputedTorque<N>,
-    reference_move: &MoveConfig,
+    reference_wait: Duration,
     ports: &ControllerPorts,
     idle: Duration,
     mut stop: impl FnMut() -> bool,
 ) -> Result<ControllerReport, IpcError> {
     let mut report = ControllerReport::default();
-    let mut reference: Option<Quintic> = None;
-    let period = controller.period_s();
+    let mut window = ReferenceWindow { slots: [None; REFERENCE_BUFFER], held: None };
+    let mut answered_any = false;
     while !stop() {
         let Some(state) = ports.states.receive_within(idle)? else {
-            if reference.is_some() {
+            if answered_any {
                 break;
             }
             continue;
@@ -92,14 +176,8 @@ pub fn run<const N: usize>(
         }
         let alpha = JointVector::<N>::from_fn(|i, _| state.alpha_rad[i]);
         let alpha_dot = JointVector::<N>::from_fn(|i, _| state.alpha_dot_rad_s[i]);
-        let quintic = *reference.get_or_insert(Quintic {
-            from: controller.row().dot(&alpha),
-            to: reference_move.target_deg.to_radians(),
-            start_s: 0.0,
-            duration_s: reference_move.move_time_s,
-        });
-        // Time from the sequence number, as the in-process loop does (no accumulated rounding).
-        let wanted = quintic.sample(state.seq as f64 * period);
+        let q = controller.row().dot(&alpha);
+        let wanted = window.reference_for(state.seq, q, &ports.references, reference_wait, &mut report)?;
         let out = controller.step(&alpha, &alpha_dot, &wanted);
         let tensions = out.tensions();
         ports.commands.send(TensionCommand {
@@ -114,6 +192,7 @@ pub fn run<const N: usize>(
             reserved: 0,
         })?;
         report.commands_sent += 1;
+        answered_any = true;
         report.saturated_commands += u64::from(out.saturated());
     }
     Ok(report)

@@ -1,13 +1,15 @@
 //! Command line of the controller process, shared by the `xneck-controller` binary and `xneck run`.
 
 use crate::ComputedTorque;
-use crate::process::{ControllerPorts, ControllerProcessConfig, run};
+use crate::process::{ControllerPorts, ControllerProcessConfig, ControllerReport, run};
 use anyhow::{Context, Result};
 use clap::Parser;
 use std::path::PathBuf;
 use std::time::Duration;
-use xneck_common::ipc::{RunNode, StopFlag};
-use xneck_common::services::{CONTROL_BUFFER, RunServices};
+use xneck_common::control::Handshake;
+use xneck_common::messages::ProcessRole;
+use xneck_common::process::{ProcessArgs, ProcessContext, read_toml};
+use xneck_common::services::{CONTROL_BUFFER, REFERENCE_BUFFER};
 use xneck_common::{ArmParams, TendonArm, with_joints};
 
 /// Command line of the controller process.
@@ -17,13 +19,13 @@ use xneck_common::{ArmParams, TendonArm, with_joints};
     about = "Computed-torque controller answering joint states over iceoryx2"
 )]
 pub struct ControllerArgs {
-    /// Run id: every service lives under xneck/<run-id>/.
-    #[arg(long)]
-    pub run_id: String,
+    /// Run, supervision.
+    #[command(flatten)]
+    pub process: ProcessArgs,
     /// Number of X-joints of the arm (1..=8).
     #[arg(long, default_value_t = 2)]
     pub joints: usize,
-    /// Controller settings (TOML: [controller], [reference], wait); defaults otherwise.
+    /// Controller settings (TOML: [controller], reference_wait_ms, wait); defaults otherwise.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// The controller's own model parameters (TOML, as `xneck params` prints); defaults otherwise.
@@ -36,39 +38,31 @@ pub struct ControllerArgs {
 
 /// Runs the controller process with `args`; prints its report as JSON on stdout.
 pub fn main(args: ControllerArgs) -> Result<()> {
-    let config: ControllerProcessConfig = match &args.config {
-        None => ControllerProcessConfig::default(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("in {}", p.display()))?
-        }
-    };
-    config.controller.validate()?;
+    let config: ControllerProcessConfig = read_toml(args.config.as_deref())?;
+    config.validate()?;
     let params = match &args.params {
         None => ArmParams::default(),
         Some(p) => ArmParams::from_toml(&std::fs::read_to_string(p)?)
             .with_context(|| format!("in {}", p.display()))?,
     };
-    let services = RunServices::new(&args.run_id)?;
-    let node = RunNode::new(&services, "controller")?;
+    let mut context = ProcessContext::new(&args.process, ProcessRole::Controller)?;
+    let services = &context.services;
     let ports = ControllerPorts {
-        states: node.inlet(&services.joint_state(), CONTROL_BUFFER, config.wait)?,
-        commands: node.outlet(&services.tension_command())?,
+        states: context.node.inlet(&services.joint_state(), CONTROL_BUFFER, config.wait)?,
+        references: context.node.inlet(&services.reference(), REFERENCE_BUFFER, config.wait)?,
+        commands: context.node.outlet(&services.tension_command())?,
     };
-    let stop_flag = StopFlag::on_termination_signals()?;
-    let idle = Duration::from_millis(args.idle_ms);
-    let granted = xneck_common::realtime::apply(&config.realtime);
-    for warning in &granted.warnings {
-        eprintln!("xneck-controller: warning: {warning}; continuing without it");
+    let granted = context.apply_realtime(&config.realtime);
+    if context.begin(|| ports.connected())? == Handshake::Stopped {
+        return Ok(context.finish(&ControllerReport { realtime: granted, ..Default::default() })?);
     }
-    let mut report = with_joints!(args.joints, N => {
+    let idle = Duration::from_millis(args.idle_ms);
+    let reference_wait = Duration::from_secs_f64(config.reference_wait_ms * 1e-3);
+    let result = with_joints!(args.joints, N => {
         let mut ctc = ComputedTorque::<N>::new(TendonArm::new(params)?, &config.controller)?;
-        run(&mut ctc, &config.reference, &ports, idle, || stop_flag.is_set()).map_err(anyhow::Error::from)
-    })?;
+        run(&mut ctc, reference_wait, &ports, idle, || context.should_stop()).map_err(anyhow::Error::from)
+    });
+    let mut report = result.inspect_err(|_| context.report_fault(1))?;
     report.realtime = granted;
-    // iceoryx2 drops the samples a subscriber has not read yet once their publisher is gone: give
-    // the recorder a moment to drain before the ports go away.
-    std::thread::sleep(std::time::Duration::from_millis(100));
-    println!("{}", serde_json::to_string(&report)?);
-    Ok(())
+    Ok(context.finish(&report)?)
 }

@@ -36,7 +36,7 @@ enum Command {
     /// Trajectory shaping: sensitivity curves, Table I, identification.
     #[command(subcommand)]
     Shaper(cmd::shaper::ShaperCmd),
-    /// Launch the process set (plant, controller) for an experiment; the default one without a file.
+    /// Launch the process set (plant, controller, shaper) for an experiment; the default one without a file.
     Run(cmd::run::RunArgs),
     /// The plant process (started by `xneck run`).
     #[command(name = "__plant", hide = true)]
@@ -44,6 +44,9 @@ enum Command {
     /// The controller process (started by `xneck run`).
     #[command(name = "__controller", hide = true)]
     ControllerProcess(xneck_controller::process_cli::ControllerArgs),
+    /// The shaper process (started by `xneck run`).
+    #[command(name = "__shaper", hide = true)]
+    ShaperProcess(xneck_shaper::process_cli::ShaperArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -62,5 +65,6 @@ fn main() -> anyhow::Result<()> {
         Command::Run(a) => cmd::run::run(a),
         Command::PlantProcess(a) => xneck_plant::process_cli::main(a),
         Command::ControllerProcess(a) => xneck_controller::process_cli::main(a),
+        Command::ShaperProcess(a) => xneck_shaper::process_cli::main(a),
     }
 }

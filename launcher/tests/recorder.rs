@@ -50,7 +50,16 @@ fn command(seq: u64) -> TensionCommand {
 }
 
 fn reference(seq: u64) -> Reference {
-    Reference { seq, time_s: seq as f64, q_d: 0.1, q_d_dot: 0.0, q_d_dd: 0.0, flags: 0, reserved: 0 }
+    Reference {
+        seq,
+        time_s: seq as f64,
+        publish_stamp_ns: 0,
+        q_d: 0.1,
+        q_d_dot: 0.0,
+        q_d_dd: 0.0,
+        flags: 0,
+        reserved: 0,
+    }
 }
 
 fn tool_pose(seq: u64) -> ToolPoseCommand {

@@ -99,3 +99,60 @@ fn killed_controller_is_named_and_leaves_no_files() {
     assert!(xneck_files_in_dev_shm(s["run_id"].as_str().unwrap()).is_empty());
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
+    let run = xneck_common::services::RunServices::new(&format!("stale-{}", std::process::id())).unwrap();
+    // A plant alone waits for its controller; killing it leaves its node and ports behind.
+    let mut orphan = Command::new(env!("CARGO_BIN_EXE_xneck"))
+        .args(["__plant", "--run-id", run.run_id(), "--ready-timeout-ms", "60000"])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let give_up = Instant::now() + Duration::from_secs(30);
+    while xneck_common::ipc::leftover_files(&run).len() < 3 {
+        assert!(Instant::now() < give_up, "the plant never created its ports");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    orphan.kill().unwrap();
+    orphan.wait().unwrap();
+    let left = xneck_common::ipc::leftover_files(&run);
+    // Age them past the launcher's guard for runs that may be starting.
+    let old = std::time::SystemTime::now() - Duration::from_secs(3600);
+    for file in &left {
+        std::fs::File::options().write(true).open(file).unwrap().set_modified(old).unwrap();
+    }
+
+    let dir = results_dir("stale");
+    let (ok, s) = summary(start(&experiment(&dir, "lockstep", 0.2, 2000.0), &dir));
+    assert!(ok, "{s}");
+    let cleaned: Vec<&str> =
+        s["stale_runs_cleaned"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect();
+    assert!(cleaned.contains(&run.run_id()), "{cleaned:?} (files were {left:?})");
+    assert_eq!(xneck_common::ipc::leftover_files(&run), Vec::<PathBuf>::new());
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn short_real_time_run_completes_with_a_full_record() {
+    let dir = results_dir("rt");
+    let (ok, s) = summary(start(&experiment(&dir, "real-time", 0.5, 2000.0), &dir));
+    assert!(ok, "{s}");
+    assert_eq!(s["outcome"], "completed");
+    assert_eq!(s["record_complete"], true, "{s}");
+    let record = &s["record"];
+    assert_eq!(record["streams"]["joint_state"]["samples"], 501);
+    assert_eq!(record["streams"]["joint_state"]["missing"], 0);
+    // Every reference the shaper published is in the record, too.
+    let shaper = s["processes"].as_array().unwrap().iter().find(|p| p["name"] == "shaper").unwrap();
+    assert_eq!(record["streams"]["reference"]["samples"], shaper["report"]["references_published"]);
+    for file in ["run.mcap", "joint_state.csv", "tension_command.csv", "reference.csv", "angles.png"] {
+        let path = dir.join(s["run_id"].as_str().unwrap()).join(file);
+        assert!(path.is_file(), "{} missing", path.display());
+    }
+    for p in s["processes"].as_array().unwrap() {
+        assert!(p["success"].as_bool().unwrap() && p["cpu_user_s"].as_f64().unwrap() >= 0.0, "{p}");
+    }
+    assert!(xneck_files_in_dev_shm(s["run_id"].as_str().unwrap()).is_empty());
+    std::fs::remove_dir_all(dir).unwrap();
+}

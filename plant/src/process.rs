@@ -184,6 +184,14 @@ pub struct PlantPorts {
     pub commands: Inlet<TensionCommand>,
 }
 
+impl PlantPorts {
+    /// Every port has its partner. A process creates its inlets before its outlets, so a
+    /// command publisher means the controller's state subscriber exists and state 0 is not lost.
+    pub fn connected(&self) -> bool {
+        self.commands.writers() > 0 && self.states.readers() > 0
+    }
+}
+
 fn publish<const N: usize>(
     ports: &PlantPorts,
     plant: &ArmPlant<N>,
@@ -288,15 +296,14 @@ pub fn run<const N: usize>(
     Ok(report)
 }
 
-/// Waits until a controller is connected: a process creates its inlets before its outlets, so a
-/// command publisher means the controller's state subscriber exists and state 0 is not lost.
+/// Waits until a controller is connected ([`PlantPorts::connected`]).
 fn wait_for_controller(
     ports: &PlantPorts,
     timeout: Duration,
     stop: &mut impl FnMut() -> bool,
 ) -> Result<(), PlantError> {
     let give_up = Instant::now() + timeout;
-    while ports.commands.writers() == 0 || ports.states.readers() == 0 {
+    while !ports.connected() {
         if Instant::now() > give_up || stop() {
             return Err(PlantError::NoController { timeout_ms: timeout.as_secs_f64() * 1e3 });
         }

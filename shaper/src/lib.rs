@@ -3,7 +3,8 @@
 //! impulse shapers with damping (ZV, ZVD, MZV, EI, 2- and 3-hump EI), deformation compensation
 //! (eq. 7, 10), sensitivity analysis (Figs. 5–6, eq. 13) and mode identification.
 //!
-//! Pure numerics: no I/O, no clock, no allocation per sample once a [`Shaper`] is built. See
+//! Pure numerics (the process wrapper is [`process`]): no I/O, no clock, no allocation per sample
+//! once a [`Shaper`] is built. See
 //! `docs/shaping.md` for the model, definitions and measured figures.
 #![warn(missing_docs)]
 
@@ -12,7 +13,10 @@ pub mod error;
 pub mod filter;
 pub mod generator;
 pub mod identify;
+pub mod process;
+pub mod process_cli;
 pub mod profile;
+pub mod reference;
 pub mod sensitivity;
 pub mod stage;
 

@@ -8,13 +8,17 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 /// The process binaries and the packages that own them.
-const BINARIES: [(&str, &str); 2] =
-    [("xneck-plant", "xneck-plant"), ("xneck-controller", "xneck-controller")];
+const BINARIES: [(&str, &str); 4] = [
+    ("xneck", "xneck-launcher"),
+    ("xneck-plant", "xneck-plant"),
+    ("xneck-controller", "xneck-controller"),
+    ("xneck-shaper", "xneck-shaper"),
+];
 
 /// Path of process binary `name` in this test's target directory.
 ///
-/// `cargo test --workspace` / `cargo nextest run --workspace` already build them (the plant and
-/// controller packages have integration tests, so cargo builds their binaries). Only when one is
+/// `cargo test --workspace` / `cargo nextest run --workspace` already build them (their packages
+/// have integration tests, so cargo builds their binaries). Only when one is
 /// missing (e.g. `-p xneck-tests` alone) are they built here, once per test process — with the
 /// features of those packages alone, which can mean a long rebuild of dependencies.
 pub fn binary(name: &str) -> PathBuf {

@@ -1,96 +1,75 @@
-//! The real plant and controller processes in lockstep reproduce the in-process closed loop
-//! bit for bit, for a stable output (α₂) and for the diverging one (α₁).
+//! `xneck run` in lockstep — plant, controller and shaper as separate processes over iceoryx2 —
+//! reproduces the in-process run of the same experiment bit for bit, for the default
+//! experiment (α₂, jerk-limited reference: stable) and for α₁ (non-minimum phase: not stable).
 
+use serde_json::Value;
 use std::process::{Command, Stdio};
 use std::time::Duration;
-use xneck_common::ipc::finish_run;
-use xneck_common::services::RunServices;
-use xneck_common::{ArmParams, Output, TendonArm};
-use xneck_controller::{ComputedTorque, ControllerConfig};
-use xneck_plant::arm::DEFAULT_STEP_S;
-use xneck_plant::closed_loop::{ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest};
+use xneck_common::ArmParams;
+use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
 
-const DURATION_S: f64 = 3.0;
-const TARGET_DEG: f64 = 10.0;
-const MOVE_S: f64 = 1.0;
-
-fn in_process(output: &Output) -> (Vec<u64>, bool) {
-    let config = ControllerConfig { output: output.to_string(), ..ControllerConfig::default() };
-    let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
-    let mut ctc = ComputedTorque::new(arm.clone(), &config).unwrap();
-    let experiment = RestToRest {
-        target_rad: TARGET_DEG.to_radians(),
-        move_time_s: MOVE_S,
-        settings: ClosedLoopSettings {
-            duration_s: DURATION_S,
-            plant_step_s: DEFAULT_STEP_S,
-            criterion: StabilityCriterion::default(),
-        },
-    };
-    let run = rest_to_rest(arm, &mut ctc, &experiment).unwrap();
-    (run.summary.final_alpha.iter().map(|a| a.to_bits()).collect(), run.summary.saturated)
+/// `text` with the plant in lockstep, under a test-unique name.
+fn lockstep(text: &str, tag: &str) -> String {
+    let mut doc: toml::Table = text.parse().unwrap();
+    doc["name"] = toml::Value::String(unique_run_id(tag));
+    doc["plant"].as_table_mut().unwrap().insert("pacing".into(), "lockstep".into());
+    doc.to_string()
 }
 
-fn process_set(output: &Output, tag: &str) -> (Vec<u64>, serde_json::Value) {
-    let run_id = unique_run_id(tag);
-    let dir = std::env::temp_dir().join(&run_id);
+/// Runs `experiment` through `xneck run`; returns the summary.
+fn process_set(experiment: &str, tag: &str) -> Value {
+    let dir = std::env::temp_dir().join(unique_run_id(tag));
     std::fs::create_dir_all(&dir).unwrap();
-    let f_min = ControllerConfig::default().f_min_n;
-    let plant_toml = dir.join("plant.toml");
-    std::fs::write(
-        &plant_toml,
-        format!("duration_s = {DURATION_S}\ninitial_tension_n = [{f_min:?}, {f_min:?}]\n"),
-    )
-    .unwrap();
-    let controller_toml = dir.join("controller.toml");
-    std::fs::write(
-        &controller_toml,
-        format!("[controller]\noutput = \"{output}\"\n[reference]\ntarget_deg = {TARGET_DEG:?}\nmove_time_s = {MOVE_S:?}\n"),
-    )
-    .unwrap();
-    let spawn = |name: &str, config: &std::path::Path| {
-        Command::new(binary(name))
-            .args(["--run-id", &run_id, "--config", config.to_str().unwrap()])
-            .args(if name == "xneck-controller" { vec!["--idle-ms", "500"] } else { vec![] })
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
-    let mut controller = spawn("xneck-controller", &controller_toml);
-    let mut plant = spawn("xneck-plant", &plant_toml);
-    let limit = Duration::from_secs(120);
-    let plant_status = wait_with_timeout(&mut plant, limit, "xneck-plant");
-    let controller_status = wait_with_timeout(&mut controller, limit, "xneck-controller");
-    assert!(plant_status.success() && controller_status.success(), "{plant_status} / {controller_status}");
-    let mut report = String::new();
-    std::io::Read::read_to_string(&mut plant.stdout.take().unwrap(), &mut report).unwrap();
-    let report: serde_json::Value = serde_json::from_str(&report).unwrap();
-    let alpha =
-        report["final_alpha_rad"].as_array().unwrap().iter().map(|a| a.as_f64().unwrap().to_bits()).collect();
-    let run = RunServices::new(&run_id).unwrap();
-    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "shared-memory files left behind");
+    let file = dir.join("experiment.toml");
+    std::fs::write(&file, experiment).unwrap();
+    let mut child = Command::new(binary("xneck"))
+        .args(["run", file.to_str().unwrap(), "--results", dir.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let status = wait_with_timeout(&mut child, Duration::from_secs(180), "xneck run");
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
+    let summary: Value = serde_json::from_str(&out).expect("summary JSON on stdout");
+    assert!(status.success(), "{summary}");
     std::fs::remove_dir_all(dir).unwrap();
-    (alpha, report)
+    summary
+}
+
+fn bits(values: impl IntoIterator<Item = f64>) -> Vec<u64> {
+    values.into_iter().map(f64::to_bits).collect()
+}
+
+/// The process-set run equals the in-process run; returns the in-process outcome.
+fn check(text: &str, tag: &str) -> xneck_launcher::experiment::OfflineRun {
+    let text = lockstep(text, tag);
+    let offline = Experiment::from_toml(&text).unwrap().offline(ArmParams::default()).unwrap();
+    let summary = process_set(&text, tag);
+    assert_eq!(summary["outcome"], "completed", "{summary}");
+    assert_eq!(summary["record_complete"], true, "{summary}");
+    assert_eq!(summary["leftover_files"].as_array().unwrap().len(), 0, "{summary}");
+    let plant = summary["processes"].as_array().unwrap().iter().find(|p| p["name"] == "plant").unwrap();
+    let got =
+        bits(plant["report"]["final_alpha_rad"].as_array().unwrap().iter().map(|a| a.as_f64().unwrap()));
+    assert_eq!(got, bits(offline.final_alpha_rad.iter().copied()), "process set differs from in-process");
+    let controller =
+        summary["processes"].as_array().unwrap().iter().find(|p| p["name"] == "controller").unwrap();
+    assert_eq!(controller["report"]["reference_misses"], 0);
+    offline
 }
 
 #[test]
-fn alpha2_lockstep_run_equals_the_in_process_run() {
-    let output = Output::Joint(2);
-    let (expected, saturated) = in_process(&output);
-    assert!(!saturated);
-    let (got, report) = process_set(&output, "alpha2");
-    assert_eq!(got, expected, "process set {report} differs from the in-process run");
-    assert_eq!(report["commands_applied"], (DURATION_S * 1000.0) as u64);
+fn default_experiment_in_lockstep_equals_the_in_process_run() {
+    let outcome = check(DEFAULT_EXPERIMENT, "default");
+    assert!(outcome.stable && !outcome.saturated, "{outcome:?}");
 }
 
 #[test]
-fn alpha1_lockstep_run_diverges_exactly_like_the_in_process_run() {
-    let output = Output::Joint(1);
-    let (expected, saturated) = in_process(&output);
-    assert!(saturated, "alpha1 must saturate in process");
-    let (got, report) = process_set(&output, "alpha1");
-    assert_eq!(got, expected, "process set {report} differs from the in-process run");
-    // Diverged: α₁ ends far from its 10° target, on the other side.
-    assert!(f64::from_bits(got[0]) < 0.0);
+fn alpha1_experiment_in_lockstep_equals_the_in_process_run() {
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../experiments/ctc_alpha1.toml"))
+            .unwrap();
+    let outcome = check(&text, "alpha1");
+    assert!(!outcome.stable, "alpha1 is not minimum phase: {outcome:?}");
 }

@@ -1,60 +1,25 @@
-//! `xneck run [EXPERIMENT.toml]`: launches the process set (plant and controller, each its own
-//! process over iceoryx2), supervises it, stops it cleanly on Ctrl-C, and writes
-//! `results/<run-id>/`.
+//! `xneck run [EXPERIMENT.toml]`: launches the process set (plant, controller, shaper, each its
+//! own process over iceoryx2), starts it once every port is connected, shows progress,
+//! supervises it, stops it cleanly on Ctrl-C, and writes `results/<run-id>/`.
 //!
 //! The processes are this same executable started with hidden subcommands (`__plant`,
-//! `__controller`), so a single `cargo run` builds everything a run needs; the standalone
-//! `xneck-plant` and `xneck-controller` binaries run the same code.
+//! `__controller`, `__shaper`), so a single `cargo run` builds everything a run needs; the
+//! standalone `xneck-plant`, `xneck-controller` and `xneck-shaper` binaries run the same code.
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
+use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
-use xneck_common::ipc::{StopFlag, WaitStrategy, finish_run};
+use xneck_common::control::Conductor;
+use xneck_common::ipc::{StopFlag, clean_stale_runs, finish_run};
+use xneck_common::messages::ProcessRole;
 use xneck_common::services::RunServices;
-use xneck_controller::ControllerConfig;
-use xneck_controller::process::{ControllerProcessConfig, MoveConfig};
-use xneck_launcher::recorder::{RecordSummary, RecorderConfig, RecorderThread};
+pub use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
+use xneck_launcher::recorder::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
 use xneck_plant::process::{Pacing, PlantConfig};
-
-/// The experiment `xneck run` uses without an argument.
-const DEFAULT_EXPERIMENT: &str = include_str!("../../../experiments/default.toml");
-
-/// One experiment file: what each process runs.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Experiment {
-    /// Short name; the run id starts with it.
-    pub name: String,
-    /// How every process waits for its input. Default event.
-    pub wait: WaitStrategy,
-    /// The plant process.
-    pub plant: PlantConfig,
-    /// The control law.
-    pub controller: ControllerConfig,
-    /// The reference move.
-    pub reference: MoveConfig,
-    /// Real-time settings of the controller process (the plant's are in `[plant.realtime]`).
-    pub controller_realtime: xneck_common::realtime::RealtimeOptions,
-}
-
-impl Experiment {
-    /// Parses and validates; errors name the field.
-    pub fn from_toml(text: &str) -> Result<Self> {
-        let experiment: Self = toml::from_str(text)?;
-        experiment.plant.validate()?;
-        experiment.controller.validate()?;
-        if experiment.name.is_empty() || RunServices::new(&experiment.name).is_err() {
-            bail!("invalid `name` '{}': use 1 to 40 characters from [A-Za-z0-9_-]", experiment.name);
-        }
-        if experiment.name.len() > 40 {
-            bail!("invalid `name`: at most 40 characters (it prefixes the run id)");
-        }
-        Ok(experiment)
-    }
-}
 
 /// Options of `xneck run`.
 #[derive(Debug, Args)]
@@ -64,6 +29,10 @@ pub struct RunArgs {
     /// Parent directory of the run's results.
     #[arg(long, default_value = "results")]
     results: PathBuf,
+    /// Run the experiment in this process instead (no IPC, no wall clock; what a lockstep run
+    /// of the process set reproduces bit for bit) and print its outcome as JSON.
+    #[arg(long)]
+    offline: bool,
 }
 
 /// How one process of the run ended.
@@ -75,6 +44,10 @@ pub struct ProcessOutcome {
     pub exit: String,
     /// Exit code 0.
     pub success: bool,
+    /// CPU time the process spent in user mode (s).
+    pub cpu_user_s: f64,
+    /// CPU time the process spent in the kernel (s).
+    pub cpu_system_s: f64,
     /// The JSON report the process printed, if it got that far.
     pub report: Option<serde_json::Value>,
 }
@@ -88,12 +61,16 @@ pub struct RunSummary {
     pub experiment: Experiment,
     /// completed, interrupted or failed.
     pub outcome: &'static str,
-    /// The first process that failed, if any.
+    /// The first process that failed (or never got ready), if any.
     pub failed_process: Option<&'static str>,
+    /// What went wrong, if anything did.
+    pub error: Option<String>,
     /// Every process, in start order.
     pub processes: Vec<ProcessOutcome>,
     /// Shared-memory files of the run still present after every process exited (should be none).
     pub leftover_files: Vec<PathBuf>,
+    /// Runs of crashed earlier launches whose files were cleaned before this one started.
+    pub stale_runs_cleaned: Vec<String>,
     /// Every joint state the plant published is in the record (recorder gap-free and its count
     /// equal to the plant's `states_published`).
     pub record_complete: bool,
@@ -102,10 +79,11 @@ pub struct RunSummary {
 }
 
 struct Supervised {
-    name: &'static str,
+    role: ProcessRole,
     child: Child,
     report_path: PathBuf,
     status: Option<ExitStatus>,
+    cpu_s: [f64; 2],
 }
 
 /// Runs one experiment.
@@ -118,6 +96,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         ),
     };
     let experiment = Experiment::from_toml(&text).with_context(|| format!("in experiment {source}"))?;
+    if args.offline {
+        let outcome = experiment.offline(xneck_common::ArmParams::default())?;
+        println!("{}", serde_json::to_string_pretty(&outcome)?);
+        return Ok(());
+    }
     let (out, summary) = execute(experiment, &source, &args.results)?;
     println!("{}", serde_json::to_string_pretty(&summary)?);
     eprintln!("wrote {}", out.join("summary.json").display());
@@ -130,22 +113,22 @@ pub fn run(args: RunArgs) -> Result<()> {
 /// Launches, supervises and records one run of `experiment` under `results/<run-id>/`; returns
 /// that directory and the summary written there. A failed process is in the summary, not an error.
 pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(PathBuf, RunSummary)> {
+    experiment.validate()?;
+    let stale_runs_cleaned = clean_stale_runs(Duration::from_secs(10));
+    for id in &stale_runs_cleaned {
+        eprintln!("cleaned the shared memory left by crashed run {id}");
+    }
     let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
     let run_id = format!("{}-{stamp}-{}", experiment.name, std::process::id());
     let services = RunServices::new(&run_id)?;
     let out = results.join(&run_id);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let plant_config = PlantConfig { wait: experiment.wait, ..experiment.plant.clone() };
-    let controller_config = ControllerProcessConfig {
-        controller: experiment.controller.clone(),
-        reference: experiment.reference,
-        wait: experiment.wait,
-        realtime: experiment.controller_realtime,
-    };
-    let plant_toml = out.join("plant.toml");
-    let controller_toml = out.join("controller.toml");
-    std::fs::write(&plant_toml, toml::to_string(&plant_config)?)?;
-    std::fs::write(&controller_toml, toml::to_string(&controller_config)?)?;
+    let plant_config = experiment.plant_config();
+    let configs = [
+        (ProcessRole::Shaper, toml::to_string(&experiment.shaper_config())?),
+        (ProcessRole::Controller, toml::to_string(&experiment.controller_config())?),
+        (ProcessRole::Plant, toml::to_string(&plant_config)?),
+    ];
 
     let stop = StopFlag::on_termination_signals()?;
     let recorder = RecorderThread::start(
@@ -158,22 +141,58 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
             ..RecorderConfig::default()
         },
     )?;
+    // Before the processes: no Ready may be missed.
+    let mut conductor = Conductor::new(&services)?;
     eprintln!(
         "run {run_id}: {} ({:?}, {} Hz, {} s) from {source}",
         experiment.name, plant_config.pacing, plant_config.rate_hz, plant_config.duration_s
     );
-    let joints = plant_config.joints.to_string();
-    // Inlets before outlets: start the controller first so the plant finds it connected.
-    let mut children = vec![
-        spawn(
-            "controller",
-            &out,
-            &["__controller", "--run-id", &run_id, "--joints", &joints, "--config", path(&controller_toml)],
-        )?,
-        spawn("plant", &out, &["__plant", "--run-id", &run_id, "--config", path(&plant_toml)])?,
-    ];
-    let failed =
-        supervise(&mut children, &stop, Duration::from_secs_f64(plant_config.duration_s * 20.0 + 60.0));
+    let mut children = Vec::new();
+    for (role, config) in &configs {
+        let path = out.join(format!("{role}.toml"));
+        std::fs::write(&path, config)?;
+        children.push(spawn(*role, &out, &run_id, &path, &experiment)?);
+    }
+    let timeout = Duration::from_millis(experiment.ready_timeout_ms);
+    let roles: Vec<ProcessRole> = children.iter().map(|c| c.role).collect();
+    let mut error = None;
+    let mut abandon = || {
+        reap(&mut children);
+        stop.is_set() || children.iter().any(|c| c.status.is_some())
+    };
+    let failed = match conductor.wait_ready(&roles, timeout, &mut abandon) {
+        Ok(()) => {
+            conductor.start()?;
+            let limit = Duration::from_secs_f64(plant_config.duration_s * 20.0 + 60.0);
+            supervise(&mut children, &mut conductor, &stop, limit, &recorder.progress(), &plant_config)
+        }
+        Err(e) => {
+            eprintln!("{e}: stopping the run");
+            // A process that died while the others waited is the one to name.
+            let failed = children
+                .iter()
+                .find(|c| c.status.is_some_and(|s| !s.success()))
+                .map(|c| c.role.name())
+                .or_else(|| match &e {
+                    xneck_common::control::ControlError::NotReady { missing, .. } => {
+                        missing.first().map(|r| r.name())
+                    }
+                    _ => None,
+                });
+            error = Some(e.to_string());
+            let _ = conductor.stop();
+            shut_down(&mut children);
+            failed
+        }
+    };
+    if let Some(name) = failed
+        && error.is_none()
+    {
+        error = Some(format!("the {name} process exited with an error"));
+    }
+    for (role, code) in conductor.faults() {
+        eprintln!("the {role} process reported fault {code}");
+    }
     // After the processes: their 100 ms linger lets the recorder drain every stream first.
     let record = match recorder.finish() {
         Ok(record) => Some(record),
@@ -182,15 +201,18 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
             None
         }
     };
+    drop(conductor);
     let leftover_files = finish_run(&services);
     let processes: Vec<ProcessOutcome> = children
         .iter()
         .map(|c| {
-            let status = c.status.expect("supervise waits for every child");
+            let status = c.status.expect("every child is reaped");
             ProcessOutcome {
-                name: c.name,
+                name: c.role.name(),
                 exit: status.to_string(),
                 success: status.success(),
+                cpu_user_s: c.cpu_s[0],
+                cpu_system_s: c.cpu_s[1],
                 report: std::fs::read_to_string(&c.report_path)
                     .ok()
                     .and_then(|t| serde_json::from_str(&t).ok()),
@@ -215,8 +237,10 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
         experiment,
         outcome,
         failed_process: failed,
+        error,
         processes,
         leftover_files,
+        stale_runs_cleaned,
         record_complete,
         record,
     };
@@ -224,59 +248,156 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
     Ok((out, summary))
 }
 
-fn path(p: &Path) -> &str {
-    p.to_str().expect("results paths are UTF-8")
-}
-
-fn spawn(name: &'static str, out: &Path, args: &[&str]) -> Result<Supervised> {
-    let report_path = out.join(format!("{name}_report.json"));
+fn spawn(
+    role: ProcessRole,
+    out: &Path,
+    run_id: &str,
+    config: &Path,
+    experiment: &Experiment,
+) -> Result<Supervised> {
+    let report_path = out.join(format!("{role}_report.json"));
     let stdout = std::fs::File::create(&report_path)?;
-    let child = Command::new(std::env::current_exe()?)
-        .args(args)
+    let mut command = Command::new(std::env::current_exe()?);
+    command
+        .arg(format!("__{role}"))
+        .args(["--run-id", run_id, "--supervised", "--config"])
+        .arg(config)
+        .args(["--ready-timeout-ms", &experiment.ready_timeout_ms.to_string()]);
+    if role == ProcessRole::Controller {
+        command.args(["--joints", &experiment.plant.joints.to_string()]);
+    }
+    let child = command
         .stdout(Stdio::from(stdout))
         .stderr(Stdio::inherit())
         .spawn()
-        .with_context(|| format!("starting the {name} process"))?;
-    Ok(Supervised { name, child, report_path, status: None })
+        .with_context(|| format!("starting the {role} process"))?;
+    Ok(Supervised { role, child, report_path, status: None, cpu_s: [0.0; 2] })
+}
+
+/// CPU time of the reaped children so far, [user, system] (s).
+fn children_cpu_s() -> [f64; 2] {
+    use nix::sys::resource::{UsageWho, getrusage};
+    getrusage(UsageWho::RUSAGE_CHILDREN).map_or([0.0; 2], |u| {
+        let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
+        [s(u.user_time()), s(u.system_time())]
+    })
+}
+
+/// Reaps the children that exited (their CPU time is the growth of the reaped children's
+/// total across the reap); returns the first one that failed in this call.
+fn reap(children: &mut [Supervised]) -> Option<ProcessRole> {
+    let mut failed = None;
+    for c in children.iter_mut().filter(|c| c.status.is_none()) {
+        let before = children_cpu_s();
+        if let Ok(Some(status)) = c.child.try_wait() {
+            let after = children_cpu_s();
+            c.cpu_s = [after[0] - before[0], after[1] - before[1]];
+            c.status = Some(status);
+            if !status.success() && failed.is_none() {
+                failed = Some(c.role);
+            }
+        }
+    }
+    failed
 }
 
 /// Waits for every child. The end of the plant's run (any child exiting), the first failure, a
-/// Ctrl-C, or the time limit stops the others (SIGTERM, then SIGKILL after 2 s). Returns the name
-/// of the first failed process.
-fn supervise(children: &mut [Supervised], stop: &StopFlag, limit: Duration) -> Option<&'static str> {
+/// Ctrl-C, or the time limit stops the others: the stop message, then SIGTERM after 2 s, then
+/// SIGKILL after 2 s more. Shows progress meanwhile. Returns the first failed process.
+fn supervise(
+    children: &mut [Supervised],
+    conductor: &mut Conductor,
+    stop: &StopFlag,
+    limit: Duration,
+    progress: &RecordProgress,
+    plant: &PlantConfig,
+) -> Option<&'static str> {
     let started = Instant::now();
     let mut failed = None;
-    let mut terminating_since: Option<Instant> = None;
+    let mut stopping_since: Option<Instant> = None;
+    let mut shown = Progress::new();
     loop {
-        for c in children.iter_mut().filter(|c| c.status.is_none()) {
-            if let Ok(Some(status)) = c.child.try_wait() {
-                c.status = Some(status);
-                if !status.success() && failed.is_none() && terminating_since.is_none() {
-                    eprintln!("{} exited with {status}: stopping the others", c.name);
-                    failed = Some(c.name);
-                }
-            }
+        if let Some(role) = reap(children)
+            && stopping_since.is_none()
+        {
+            eprintln!("the {role} process exited with an error: stopping the others");
+            failed = Some(role.name());
         }
         if children.iter().all(|c| c.status.is_some()) {
+            shown.finish();
             return failed;
         }
         let one_finished = children.iter().any(|c| c.status.is_some());
-        let must_stop = one_finished || stop.is_set() || started.elapsed() > limit;
-        if must_stop && terminating_since.is_none() {
-            terminating_since = Some(Instant::now());
-            for c in children.iter().filter(|c| c.status.is_none()) {
-                signal(&c.child, nix::sys::signal::Signal::SIGTERM);
-            }
+        if stopping_since.is_none() && (one_finished || stop.is_set() || started.elapsed() > limit) {
+            stopping_since = Some(Instant::now());
+            let _ = conductor.stop();
         }
-        if terminating_since.is_some_and(|t| t.elapsed() > Duration::from_secs(2)) {
-            for c in children.iter().filter(|c| c.status.is_none()) {
-                signal(&c.child, nix::sys::signal::Signal::SIGKILL);
-            }
+        match stopping_since.map(|t| t.elapsed()) {
+            Some(t) if t > Duration::from_secs(4) => signal_all(children, nix::sys::signal::Signal::SIGKILL),
+            Some(t) if t > Duration::from_secs(2) => signal_all(children, nix::sys::signal::Signal::SIGTERM),
+            _ => {}
+        }
+        shown.show(progress, plant);
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Stops every child still running (after a failed start) and reaps them.
+fn shut_down(children: &mut [Supervised]) {
+    let since = Instant::now();
+    while children.iter().any(|c| c.status.is_none()) {
+        reap(children);
+        if since.elapsed() > Duration::from_secs(4) {
+            signal_all(children, nix::sys::signal::Signal::SIGKILL);
+        } else if since.elapsed() > Duration::from_secs(2) {
+            signal_all(children, nix::sys::signal::Signal::SIGTERM);
         }
         std::thread::sleep(Duration::from_millis(10));
     }
 }
 
-fn signal(child: &Child, signal: nix::sys::signal::Signal) {
-    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), signal);
+fn signal_all(children: &[Supervised], signal: nix::sys::signal::Signal) {
+    for c in children.iter().filter(|c| c.status.is_none()) {
+        let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(c.child.id() as i32), signal);
+    }
+}
+
+/// The progress line on stderr: rewritten in place on a terminal, a line a second otherwise.
+struct Progress {
+    last: Instant,
+    terminal: bool,
+    printed: bool,
+}
+
+impl Progress {
+    fn new() -> Self {
+        Self { last: Instant::now(), terminal: std::io::stderr().is_terminal(), printed: false }
+    }
+
+    fn show(&mut self, progress: &RecordProgress, plant: &PlantConfig) {
+        let every = if self.terminal { Duration::from_millis(200) } else { Duration::from_secs(1) };
+        if self.last.elapsed() < every {
+            return;
+        }
+        self.last = Instant::now();
+        let line = format!(
+            "  t = {:6.2} / {:.2} s   states {:>7}   deadline misses {}",
+            progress.sim_time_s(),
+            plant.duration_s,
+            progress.states(),
+            progress.deadline_misses()
+        );
+        if self.terminal {
+            eprint!("\r{line}");
+        } else {
+            eprintln!("{line}");
+        }
+        self.printed = true;
+    }
+
+    fn finish(&self) {
+        if self.terminal && self.printed {
+            eprintln!();
+        }
+    }
 }

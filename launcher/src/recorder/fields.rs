@@ -120,6 +120,7 @@ impl Recorded for Reference {
     fn visit(&self, _joints: usize, sink: &mut impl FieldSink) {
         sink.field("seq", FieldValue::Integer(self.seq));
         sink.field("time_s", FieldValue::Number(self.time_s));
+        sink.field("publish_stamp_ns", FieldValue::Integer(self.publish_stamp_ns));
         sink.field("q_d", FieldValue::Number(self.q_d));
         sink.field("q_d_dot", FieldValue::Number(self.q_d_dot));
         sink.field("q_d_dd", FieldValue::Number(self.q_d_dd));

@@ -153,6 +153,37 @@ pub struct RecordSummary {
     pub files: Vec<PathBuf>,
 }
 
+/// Live counters of a recording, for a progress display (read from any thread).
+#[derive(Debug, Default)]
+pub struct RecordProgress {
+    states: std::sync::atomic::AtomicU64,
+    sim_time_bits: std::sync::atomic::AtomicU64,
+    deadline_misses: std::sync::atomic::AtomicU64,
+}
+
+impl RecordProgress {
+    /// Joint states recorded so far.
+    pub fn states(&self) -> u64 {
+        self.states.load(Ordering::Relaxed)
+    }
+
+    /// Simulated time of the newest joint state (s).
+    pub fn sim_time_s(&self) -> f64 {
+        f64::from_bits(self.sim_time_bits.load(Ordering::Relaxed))
+    }
+
+    /// States flagged as deadline misses so far.
+    pub fn deadline_misses(&self) -> u64 {
+        self.deadline_misses.load(Ordering::Relaxed)
+    }
+
+    fn update(&self, states: u64, sim_time_s: f64, deadline_misses: u64) {
+        self.states.store(states, Ordering::Relaxed);
+        self.sim_time_bits.store(sim_time_s.to_bits(), Ordering::Relaxed);
+        self.deadline_misses.store(deadline_misses, Ordering::Relaxed);
+    }
+}
+
 /// Records one run; see the module documentation.
 #[derive(Debug)]
 pub struct Recorder {
@@ -171,6 +202,7 @@ pub struct Recorder {
     arrivals_ns: Option<[u64; 2]>,
     sim_time_s: Option<[f64; 2]>,
     last_flush: Instant,
+    progress: Arc<RecordProgress>,
     // Declared last: dropped after the ports it created.
     _node: RunNode,
 }
@@ -205,6 +237,7 @@ impl Recorder {
             arrivals_ns: None,
             sim_time_s: None,
             last_flush: Instant::now(),
+            progress: Arc::default(),
             config,
             _node: node,
         })
@@ -224,6 +257,8 @@ impl Recorder {
         count += references.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
         count += tool_poses.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
         count += flexible_states.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
+        let sim_time = self.sim_time_s.map_or(0.0, |[_, last]| last);
+        self.progress.update(self.states.sequence().samples(), sim_time, self.stats.deadline_misses());
         if self.last_flush.elapsed() >= self.config.flush_interval {
             self.flush()?;
         }
@@ -256,6 +291,11 @@ impl Recorder {
         self.mcap.flush()?;
         self.last_flush = Instant::now();
         Ok(())
+    }
+
+    /// The live counters of this recording.
+    pub fn progress(&self) -> Arc<RecordProgress> {
+        self.progress.clone()
     }
 
     /// Takes the last samples, closes the files, draws the plots and writes `summary.json`.
@@ -314,6 +354,7 @@ impl Recorder {
 #[derive(Debug)]
 pub struct RecorderThread {
     stop: Arc<AtomicBool>,
+    progress: Arc<RecordProgress>,
     /// `None` only if the recorder could not be created, and then `start` returned the error.
     handle: JoinHandle<Option<Result<RecordSummary, RecorderError>>>,
 }
@@ -334,15 +375,20 @@ impl RecorderThread {
                         return None;
                     }
                 };
-                let _ = subscribed_tx.send(Ok(()));
+                let _ = subscribed_tx.send(Ok(recorder.progress()));
                 Some(recorder.run(|| thread_stop.load(Ordering::Acquire)).and_then(|()| recorder.finish()))
             })
             .map_err(|source| RecorderError::Io { path: "recorder thread".into(), source })?;
         match subscribed_rx.recv() {
-            Ok(Ok(())) => Ok(Self { stop, handle }),
+            Ok(Ok(progress)) => Ok(Self { stop, progress, handle }),
             Ok(Err(e)) => Err(e),
             Err(_) => Err(RecorderError::ThreadPanicked),
         }
+    }
+
+    /// The live counters of the recording.
+    pub fn progress(&self) -> Arc<RecordProgress> {
+        self.progress.clone()
     }
 
     /// Stops the recorder after it has taken what was published so far (stop it before the

@@ -1,0 +1,183 @@
+//! Experiment files: what each process of a run does, validated as a whole, and the same
+//! experiment in one process ([`Experiment::offline`]): no IPC, no wall clock, deterministic —
+//! a lockstep run of the process set reproduces it bit for bit.
+
+use anyhow::{Result, bail};
+use serde::{Deserialize, Serialize};
+use xneck_common::ipc::WaitStrategy;
+use xneck_common::realtime::RealtimeOptions;
+use xneck_common::services::RunServices;
+use xneck_common::{ArmParams, Output, TendonArm, TendonVector, with_joints};
+use xneck_controller::process::ControllerProcessConfig;
+use xneck_controller::{ComputedTorque, ControllerConfig};
+use xneck_plant::arm::ArmPlant;
+use xneck_plant::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
+use xneck_plant::process::{Pacing, PlantConfig};
+use xneck_shaper::process::ShaperProcessConfig;
+use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
+
+/// The experiment `xneck run` uses without an argument.
+pub const DEFAULT_EXPERIMENT: &str = include_str!("../../experiments/default.toml");
+
+/// Settings of the shaper process (the move itself is `[reference]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShaperSection {
+    /// Reference samples published ahead of the plant (1..=32). Default 8.
+    pub lead: u64,
+    /// CPU pinning, locked memory, SCHED_FIFO of the shaper process. Default none.
+    pub realtime: RealtimeOptions,
+}
+
+impl Default for ShaperSection {
+    fn default() -> Self {
+        Self { lead: ShaperProcessConfig::default().lead, realtime: RealtimeOptions::default() }
+    }
+}
+
+/// One experiment file: what each process runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Experiment {
+    /// Short name; the run id starts with it.
+    pub name: String,
+    /// How every process waits for its input. Default event.
+    pub wait: WaitStrategy,
+    /// How long the processes may take to connect and report ready (ms). Default 10000.
+    pub ready_timeout_ms: u64,
+    /// The plant process.
+    pub plant: PlantConfig,
+    /// The control law.
+    pub controller: ControllerConfig,
+    /// The reference move the shaper publishes.
+    pub reference: ReferenceConfig,
+    /// The shaper process.
+    pub shaper: ShaperSection,
+    /// Real-time settings of the controller process (the plant's are in `[plant.realtime]`).
+    pub controller_realtime: RealtimeOptions,
+}
+
+impl Default for Experiment {
+    fn default() -> Self {
+        Self {
+            name: String::new(),
+            wait: WaitStrategy::default(),
+            ready_timeout_ms: 10_000,
+            plant: PlantConfig::default(),
+            controller: ControllerConfig::default(),
+            reference: ReferenceConfig::default(),
+            shaper: ShaperSection::default(),
+            controller_realtime: RealtimeOptions::default(),
+        }
+    }
+}
+
+impl Experiment {
+    /// Parses and validates; errors name the field.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let experiment: Self = toml::from_str(text)?;
+        experiment.validate()?;
+        Ok(experiment)
+    }
+
+    /// Checks every section and the rules between them; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        self.plant.validate()?;
+        self.controller_config().validate()?;
+        self.shaper_config().validate()?;
+        if self.name.is_empty() || self.name.len() > 40 || RunServices::new(&self.name).is_err() {
+            bail!("invalid `name` '{}': use 1 to 40 characters from [A-Za-z0-9_-]", self.name);
+        }
+        if self.controller.rate_hz != self.plant.rate_hz {
+            bail!(
+                "invalid `controller.rate_hz` {}: must equal `plant.rate_hz` {} (one command per state)",
+                self.controller.rate_hz,
+                self.plant.rate_hz
+            );
+        }
+        if !(100..=600_000).contains(&self.ready_timeout_ms) {
+            bail!("invalid `ready_timeout_ms` {}: must be within 100..=600000", self.ready_timeout_ms);
+        }
+        Ok(())
+    }
+
+    /// What the plant process runs.
+    pub fn plant_config(&self) -> PlantConfig {
+        PlantConfig { wait: self.wait, ..self.plant.clone() }
+    }
+
+    /// What the controller process runs. In real time a reference later than a quarter period
+    /// is not waited for (the shaper runs ahead; it is late only when starved).
+    pub fn controller_config(&self) -> ControllerProcessConfig {
+        let reference_wait_ms = match self.plant.pacing {
+            Pacing::Lockstep => self.plant.answer_timeout_ms,
+            Pacing::RealTime => 250.0 / self.plant.rate_hz,
+        };
+        ControllerProcessConfig {
+            controller: self.controller.clone(),
+            reference_wait_ms,
+            wait: self.wait,
+            realtime: self.controller_realtime,
+        }
+    }
+
+    /// What the shaper process runs.
+    pub fn shaper_config(&self) -> ShaperProcessConfig {
+        ShaperProcessConfig {
+            output: self.controller.output.clone(),
+            rate_hz: self.plant.rate_hz,
+            lead: self.shaper.lead,
+            reference: self.reference,
+            wait: self.wait,
+            realtime: self.shaper.realtime,
+        }
+    }
+}
+
+/// What an in-process run of an experiment gave.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OfflineRun {
+    /// The controlled output stayed in its band after the move, without saturation.
+    pub stable: bool,
+    /// Left the joint range or went non-finite.
+    pub diverged: bool,
+    /// RMS of q_d − q over the run (rad).
+    pub rms_error_rad: f64,
+    /// Some command hit a tension limit.
+    pub saturated: bool,
+    /// Joint angles at the end (rad).
+    pub final_alpha_rad: Vec<f64>,
+}
+
+impl Experiment {
+    /// Runs the experiment in this process: the plant at rest in the equilibrium of
+    /// `plant.initial_tension_n`, the controller answering each state with the reference the
+    /// shaper would publish for it. `params` is the arm of plant and controller.
+    pub fn offline(&self, params: ArmParams) -> Result<OfflineRun> {
+        self.validate()?;
+        let output: Output = self.controller.output.parse()?;
+        with_joints!(self.plant.joints, N => {
+            let arm = TendonArm::<N>::new(params)?;
+            let mut controller = ComputedTorque::new(arm.clone(), &self.controller)?;
+            let initial = TendonVector::from(self.plant.initial_tension_n);
+            let (mut plant, start) = ArmPlant::at_equilibrium(arm, &initial)?;
+            let from = output.value(start.alpha.as_slice())?;
+            let track = ReferenceTrack::new(&self.reference, from, 1.0 / self.plant.rate_hz)?;
+            let reference = SampledReference::record(track, self.plant.duration_s)?;
+            let settings = ClosedLoopSettings {
+                duration_s: self.plant.duration_s,
+                plant_step_s: self.plant.step_s,
+                criterion: StabilityCriterion::default(),
+            };
+            let run = simulate(&mut plant, &mut controller, &reference, &settings)?;
+            let s = run.summary;
+            Ok(OfflineRun {
+                stable: s.stable,
+                diverged: s.diverged,
+                rms_error_rad: s.rms_error_rad,
+                saturated: s.saturated,
+                final_alpha_rad: s.final_alpha.iter().copied().collect(),
+            })
+        })
+    }
+}

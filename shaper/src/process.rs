@@ -1,0 +1,169 @@
+//! The shaper as a process: publishes the reference of the controlled output, a fixed number of
+//! samples ahead of the plant, so the controller never waits for it.
+//!
+//! The plant is the clock: on joint state k the shaper publishes every sample up to k + lead
+//! (sample j is for t = j·T). The move is planned from the output's value in the first state.
+//! Sample values depend only on their index, never on when a state arrived, so lockstep and
+//! real-time runs publish the same references — the ones [`crate::reference::SampledReference`]
+//! replays in process.
+
+use crate::error::ShaperError;
+use crate::reference::{ReferenceConfig, ReferenceTrack};
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+use xneck_common::Output;
+use xneck_common::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
+use xneck_common::messages::{JointState, REFERENCE_FINISHED, Reference};
+use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
+use xneck_common::services::MAX_REFERENCE_LEAD;
+
+/// Settings of the shaper process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShaperProcessConfig {
+    /// The controlled output the reference is for (`alpha1`, `alpha2`, `gamma`, `row:…`).
+    /// Default alpha2.
+    pub output: String,
+    /// Control rate: one reference sample per period (Hz). Default 1000.
+    pub rate_hz: f64,
+    /// Samples published ahead of the newest state (1..=32). Default 8.
+    pub lead: u64,
+    /// The move.
+    pub reference: ReferenceConfig,
+    /// How the shaper waits for states. Default event.
+    pub wait: WaitStrategy,
+    /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
+    pub realtime: RealtimeOptions,
+}
+
+impl Default for ShaperProcessConfig {
+    fn default() -> Self {
+        Self {
+            output: "alpha2".into(),
+            rate_hz: 1000.0,
+            lead: 8,
+            reference: ReferenceConfig::default(),
+            wait: WaitStrategy::Event,
+            realtime: RealtimeOptions::default(),
+        }
+    }
+}
+
+/// Why the shaper process stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum ShaperProcessError {
+    /// A setting breaks its rule.
+    #[error("invalid shaper setting `{field}`: {rule}")]
+    Setting {
+        /// Field name.
+        field: &'static str,
+        /// The rule.
+        rule: String,
+    },
+    /// The move could not be planned.
+    #[error(transparent)]
+    Shaper(#[from] ShaperError),
+    /// Shared memory failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+impl ShaperProcessConfig {
+    /// Checks every rule; the error names the field.
+    pub fn validate(&self) -> Result<Output, ShaperProcessError> {
+        let setting = |field, rule: String| Err(ShaperProcessError::Setting { field, rule });
+        let output: Output = match self.output.parse() {
+            Ok(o) => o,
+            Err(e) => return setting("output", format!("{e}")),
+        };
+        if !(self.rate_hz >= 1.0 && self.rate_hz <= 10_000.0) {
+            return setting("rate_hz", format!("must be within 1..=10000 (got {})", self.rate_hz));
+        }
+        if !(1..=MAX_REFERENCE_LEAD).contains(&self.lead) {
+            return setting("lead", format!("must be 1..={MAX_REFERENCE_LEAD} (got {})", self.lead));
+        }
+        self.reference.validate()?;
+        Ok(output)
+    }
+}
+
+/// The shaper's ports.
+#[derive(Debug)]
+pub struct ShaperPorts {
+    /// The plant's states (the clock).
+    pub states: Inlet<JointState>,
+    /// Where references go.
+    pub references: Outlet<Reference>,
+}
+
+/// What one shaper run did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ShaperReport {
+    /// Reference samples published.
+    pub references_published: u64,
+    /// States that advanced the shaper.
+    pub states_seen: u64,
+    /// States refused (wrong joint count, non-finite angles).
+    pub states_rejected: u64,
+    /// When the planned move comes to rest (s).
+    pub settle_time_s: Option<f64>,
+    /// The real-time settings granted (set by the process wrapper).
+    pub realtime: RealtimeGranted,
+}
+
+/// Publishes references until `stop()` or until no state arrives for `idle` after the first.
+pub fn run(
+    config: &ShaperProcessConfig,
+    ports: &ShaperPorts,
+    idle: Duration,
+    mut stop: impl FnMut() -> bool,
+) -> Result<ShaperReport, ShaperProcessError> {
+    let output = config.validate()?;
+    let period = 1.0 / config.rate_hz;
+    let mut report = ShaperReport::default();
+    let mut track: Option<ReferenceTrack> = None;
+    let mut next_seq = 0;
+    while !stop() {
+        let Some(state) = ports.states.receive_within(idle)? else {
+            if track.is_some() {
+                break;
+            }
+            continue;
+        };
+        let joints = (state.joints as usize).min(state.alpha_rad.len());
+        let alpha = &state.alpha_rad[..joints];
+        let q = match output.value(alpha) {
+            Ok(q) if q.is_finite() => q,
+            _ => {
+                report.states_rejected += 1;
+                continue;
+            }
+        };
+        report.states_seen += 1;
+        let track = match &mut track {
+            Some(t) => t,
+            None => {
+                let planned = ReferenceTrack::new(&config.reference, q, period)?;
+                report.settle_time_s = Some(planned.settle_time_s());
+                track.insert(planned)
+            }
+        };
+        while next_seq <= state.seq + config.lead {
+            let sample = track.next_sample()?;
+            let time_s = next_seq as f64 * period;
+            ports.references.send(Reference {
+                seq: next_seq,
+                time_s,
+                publish_stamp_ns: monotonic_ns(),
+                q_d: sample.position,
+                q_d_dot: sample.velocity,
+                q_d_dd: sample.acceleration,
+                flags: if time_s >= track.settle_time_s() { REFERENCE_FINISHED } else { 0 },
+                reserved: 0,
+            })?;
+            next_seq += 1;
+            report.references_published += 1;
+        }
+    }
+    Ok(report)
+}

@@ -1,0 +1,46 @@
+//! Command line of the shaper process, shared by the `xneck-shaper` binary and `xneck run`.
+
+use crate::process::{ShaperPorts, ShaperProcessConfig, run};
+use anyhow::Result;
+use clap::Parser;
+use std::path::PathBuf;
+use std::time::Duration;
+use xneck_common::control::Handshake;
+use xneck_common::messages::ProcessRole;
+use xneck_common::process::{ProcessArgs, ProcessContext, read_toml};
+use xneck_common::services::CONTROL_BUFFER;
+
+/// Command line of the shaper process.
+#[derive(Debug, Clone, Parser)]
+#[command(name = "xneck-shaper", about = "Reference trajectories for the controlled output over iceoryx2")]
+pub struct ShaperArgs {
+    /// Run, supervision.
+    #[command(flatten)]
+    pub process: ProcessArgs,
+    /// Shaper settings (TOML, keys of ShaperProcessConfig); defaults otherwise.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Exit when no state arrived for this long after the first one (ms).
+    #[arg(long, default_value_t = 2000)]
+    pub idle_ms: u64,
+}
+
+/// Runs the shaper process with `args`; prints its report as JSON on stdout.
+pub fn main(args: ShaperArgs) -> Result<()> {
+    let config: ShaperProcessConfig = read_toml(args.config.as_deref())?;
+    config.validate()?;
+    let mut context = ProcessContext::new(&args.process, ProcessRole::Shaper)?;
+    let services = &context.services;
+    let ports = ShaperPorts {
+        states: context.node.inlet(&services.joint_state(), CONTROL_BUFFER, config.wait)?,
+        references: context.node.outlet(&services.reference())?,
+    };
+    let granted = context.apply_realtime(&config.realtime);
+    if context.begin(|| ports.states.writers() > 0 && ports.references.readers() > 0)? == Handshake::Stopped {
+        return Ok(context.finish(&crate::process::ShaperReport { realtime: granted, ..Default::default() })?);
+    }
+    let result = run(&config, &ports, Duration::from_millis(args.idle_ms), || context.should_stop());
+    let mut report = result.inspect_err(|_| context.report_fault(1))?;
+    report.realtime = granted;
+    Ok(context.finish(&report)?)
+}
