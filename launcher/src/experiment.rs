@@ -5,6 +5,7 @@
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use xneck_common::ipc::WaitStrategy;
+use xneck_common::messages::ProcessRole;
 use xneck_common::realtime::RealtimeOptions;
 use xneck_common::services::RunServices;
 use xneck_common::{ArmParams, Output, TendonArm, TendonVector, with_joints};
@@ -12,6 +13,7 @@ use xneck_controller::process::ControllerProcessConfig;
 use xneck_controller::{ComputedTorque, ControllerConfig};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
+use xneck_plant::open_loop::tension_step;
 use xneck_plant::process::{Pacing, PlantConfig};
 use xneck_shaper::process::ShaperProcessConfig;
 use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
@@ -35,12 +37,37 @@ impl Default for ShaperSection {
     }
 }
 
+/// What kind of experiment, hence which processes run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExperimentKind {
+    /// Computed-torque control of one output: plant, controller, shaper.
+    #[default]
+    ComputedTorque,
+    /// A tension step with no controller (`plant.open_loop_tension_n`): the plant alone.
+    OpenLoop,
+}
+
+impl ExperimentKind {
+    /// The processes of the run, in start order (inlets before outlets: the plant last).
+    pub fn processes(self) -> &'static [ProcessRole] {
+        match self {
+            ExperimentKind::ComputedTorque => {
+                &[ProcessRole::Shaper, ProcessRole::Controller, ProcessRole::Plant]
+            }
+            ExperimentKind::OpenLoop => &[ProcessRole::Plant],
+        }
+    }
+}
+
 /// One experiment file: what each process runs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Experiment {
     /// Short name; the run id starts with it.
     pub name: String,
+    /// computed-torque (default) or open-loop.
+    pub kind: ExperimentKind,
     /// How every process waits for its input. Default event.
     pub wait: WaitStrategy,
     /// How long the processes may take to connect and report ready (ms). Default 10000.
@@ -61,6 +88,7 @@ impl Default for Experiment {
     fn default() -> Self {
         Self {
             name: String::new(),
+            kind: ExperimentKind::default(),
             wait: WaitStrategy::default(),
             ready_timeout_ms: 10_000,
             plant: PlantConfig::default(),
@@ -94,6 +122,10 @@ impl Experiment {
                 self.controller.rate_hz,
                 self.plant.rate_hz
             );
+        }
+        let open_loop = self.kind == ExperimentKind::OpenLoop;
+        if open_loop != self.plant.open_loop_tension_n.is_some() {
+            bail!("`kind = \"open-loop\"` and `plant.open_loop_tension_n` go together: set both or neither");
         }
         if !(100..=600_000).contains(&self.ready_timeout_ms) {
             bail!("invalid `ready_timeout_ms` {}: must be within 100..=600000", self.ready_timeout_ms);
@@ -134,9 +166,9 @@ impl Experiment {
     }
 }
 
-/// What an in-process run of an experiment gave.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct OfflineRun {
+/// The closed-loop verdict of an in-process run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ClosedLoopVerdict {
     /// The controlled output stayed in its band after the move, without saturation.
     pub stable: bool,
     /// Left the joint range or went non-finite.
@@ -145,21 +177,34 @@ pub struct OfflineRun {
     pub rms_error_rad: f64,
     /// Some command hit a tension limit.
     pub saturated: bool,
+}
+
+/// What an in-process run of an experiment gave.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OfflineRun {
     /// Joint angles at the end (rad).
     pub final_alpha_rad: Vec<f64>,
+    /// Computed-torque experiments only.
+    pub closed_loop: Option<ClosedLoopVerdict>,
 }
 
 impl Experiment {
     /// Runs the experiment in this process: the plant at rest in the equilibrium of
-    /// `plant.initial_tension_n`, the controller answering each state with the reference the
-    /// shaper would publish for it. `params` is the arm of plant and controller.
+    /// `plant.initial_tension_n`, then either the open-loop tensions or the controller
+    /// answering each state with the reference the shaper would publish for it. `params` is
+    /// the arm of plant and controller.
     pub fn offline(&self, params: ArmParams) -> Result<OfflineRun> {
         self.validate()?;
-        let output: Output = self.controller.output.parse()?;
         with_joints!(self.plant.joints, N => {
             let arm = TendonArm::<N>::new(params)?;
-            let mut controller = ComputedTorque::new(arm.clone(), &self.controller)?;
             let initial = TendonVector::from(self.plant.initial_tension_n);
+            if let Some(f) = self.plant.open_loop_tension_n {
+                let r = tension_step(&arm, &initial, &TendonVector::from(f), self.plant.duration_s, self.plant.step_s, usize::MAX)?;
+                let last = r.samples.last().expect("the final sample");
+                return Ok(OfflineRun { final_alpha_rad: last.state.alpha.iter().copied().collect(), closed_loop: None });
+            }
+            let output: Output = self.controller.output.parse()?;
+            let mut controller = ComputedTorque::new(arm.clone(), &self.controller)?;
             let (mut plant, start) = ArmPlant::at_equilibrium(arm, &initial)?;
             let from = output.value(start.alpha.as_slice())?;
             let track = ReferenceTrack::new(&self.reference, from, 1.0 / self.plant.rate_hz)?;
@@ -169,14 +214,15 @@ impl Experiment {
                 plant_step_s: self.plant.step_s,
                 criterion: StabilityCriterion::default(),
             };
-            let run = simulate(&mut plant, &mut controller, &reference, &settings)?;
-            let s = run.summary;
+            let s = simulate(&mut plant, &mut controller, &reference, &settings)?.summary;
             Ok(OfflineRun {
-                stable: s.stable,
-                diverged: s.diverged,
-                rms_error_rad: s.rms_error_rad,
-                saturated: s.saturated,
                 final_alpha_rad: s.final_alpha.iter().copied().collect(),
+                closed_loop: Some(ClosedLoopVerdict {
+                    stable: s.stable,
+                    diverged: s.diverged,
+                    rms_error_rad: s.rms_error_rad,
+                    saturated: s.saturated,
+                }),
             })
         })
     }

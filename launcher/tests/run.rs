@@ -118,9 +118,10 @@ fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
     orphan.wait().unwrap();
     let left = xneck_common::ipc::leftover_files(&run);
     // Age them past the launcher's guard for runs that may be starting.
-    let old = std::time::SystemTime::now() - Duration::from_secs(3600);
+    let old = nix::sys::time::TimeVal::new(1_000_000_000, 0);
     for file in &left {
-        std::fs::File::options().write(true).open(file).unwrap().set_modified(old).unwrap();
+        // Some are sockets: set the times by path, not through an open file.
+        nix::sys::stat::utimes(file, &old, &old).unwrap();
     }
 
     let dir = results_dir("stale");

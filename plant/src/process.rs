@@ -44,6 +44,9 @@ pub struct PlantConfig {
     /// Tensions before the first command (N); the arm starts at rest in their equilibrium.
     /// Default [10, 10].
     pub initial_tension_n: [f64; 2],
+    /// Open loop: apply these tensions [f_L, f_R] (N) from t = 0 on and take no commands (no
+    /// controller in the run; the paper's Fig. 2 step). Default none.
+    pub open_loop_tension_n: Option<[f64; 2]>,
     /// Lockstep only: how long to wait for an answer before giving up (ms). Default 2000.
     pub answer_timeout_ms: f64,
     /// How the plant waits for commands. Default event.
@@ -61,6 +64,7 @@ impl Default for PlantConfig {
             step_s: DEFAULT_STEP_S,
             duration_s: 3.0,
             initial_tension_n: [10.0, 10.0],
+            open_loop_tension_n: None,
             answer_timeout_ms: 2000.0,
             wait: WaitStrategy::Event,
             realtime: RealtimeOptions::default(),
@@ -107,6 +111,11 @@ impl PlantConfig {
         for f in self.initial_tension_n {
             if !(f >= 0.0 && f.is_finite()) {
                 return err("initial_tension_n", "tensions must be finite and >= 0", f);
+            }
+        }
+        for f in self.open_loop_tension_n.into_iter().flatten() {
+            if !(f >= 0.0 && f.is_finite()) {
+                return err("open_loop_tension_n", "tensions must be finite and >= 0", f);
             }
         }
         if !(self.answer_timeout_ms > 0.0 && self.answer_timeout_ms.is_finite()) {
@@ -187,8 +196,9 @@ pub struct PlantPorts {
 impl PlantPorts {
     /// Every port has its partner. A process creates its inlets before its outlets, so a
     /// command publisher means the controller's state subscriber exists and state 0 is not lost.
-    pub fn connected(&self) -> bool {
-        self.commands.writers() > 0 && self.states.readers() > 0
+    /// In open loop only the states need a reader (the recorder).
+    pub fn connected(&self, config: &PlantConfig) -> bool {
+        (config.open_loop_tension_n.is_some() || self.commands.writers() > 0) && self.states.readers() > 0
     }
 }
 
@@ -244,7 +254,7 @@ pub fn run<const N: usize>(
     let substeps = config.steps_per_tick();
     let period = Duration::from_secs_f64(1.0 / config.rate_hz);
     let timeout = Duration::from_secs_f64(config.answer_timeout_ms * 1e-3);
-    wait_for_controller(ports, timeout, &mut stop)?;
+    wait_for_controller(config, ports, timeout, &mut stop)?;
     // Tick 0: every later tick is an absolute deadline from here (no drift from late wake-ups).
     let start = Instant::now();
     publish(ports, &plant, 0, &applied, 0)?;
@@ -254,8 +264,13 @@ pub fn run<const N: usize>(
             break;
         }
         let mut flags = 0;
-        match config.pacing {
-            Pacing::Lockstep => loop {
+        match (config.pacing, config.open_loop_tension_n) {
+            (Pacing::Lockstep, Some(f)) => applied = TendonVector::from(f),
+            (Pacing::RealTime, Some(f)) => {
+                sleep_until(start + period * (seq as u32 + 1));
+                applied = TendonVector::from(f);
+            }
+            (Pacing::Lockstep, None) => loop {
                 let Some(cmd) = ports.commands.receive_within(timeout)? else {
                     if stop() {
                         break;
@@ -267,7 +282,7 @@ pub fn run<const N: usize>(
                     break;
                 }
             },
-            Pacing::RealTime => {
+            (Pacing::RealTime, None) => {
                 // The controller has until the next tick to answer state `seq`.
                 sleep_until(start + period * (seq as u32 + 1));
                 let mut answer = None;
@@ -298,12 +313,13 @@ pub fn run<const N: usize>(
 
 /// Waits until a controller is connected ([`PlantPorts::connected`]).
 fn wait_for_controller(
+    config: &PlantConfig,
     ports: &PlantPorts,
     timeout: Duration,
     stop: &mut impl FnMut() -> bool,
 ) -> Result<(), PlantError> {
     let give_up = Instant::now() + timeout;
-    while !ports.connected() {
+    while !ports.connected(config) {
         if Instant::now() > give_up || stop() {
             return Err(PlantError::NoController { timeout_ms: timeout.as_secs_f64() * 1e3 });
         }

@@ -40,7 +40,7 @@ pub fn main(args: PlantArgs) -> Result<()> {
         commands: context.node.inlet(&services.tension_command(), CONTROL_BUFFER, config.wait)?,
     };
     let granted = context.apply_realtime(&config.realtime);
-    if context.begin(|| ports.connected())? == Handshake::Stopped {
+    if context.begin(|| ports.connected(&config))? == Handshake::Stopped {
         return Ok(context.finish(&PlantReport { realtime: granted, ..Default::default() })?);
     }
     let result = with_joints!(config.joints, N => {

@@ -124,11 +124,18 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
     let out = results.join(&run_id);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let plant_config = experiment.plant_config();
-    let configs = [
-        (ProcessRole::Shaper, toml::to_string(&experiment.shaper_config())?),
-        (ProcessRole::Controller, toml::to_string(&experiment.controller_config())?),
-        (ProcessRole::Plant, toml::to_string(&plant_config)?),
-    ];
+    let mut configs = Vec::new();
+    for role in experiment.kind.processes() {
+        configs.push((
+            *role,
+            match role {
+                ProcessRole::Shaper => toml::to_string(&experiment.shaper_config())?,
+                ProcessRole::Controller => toml::to_string(&experiment.controller_config())?,
+                ProcessRole::Plant => toml::to_string(&plant_config)?,
+                other => bail!("no process runs the {other} role"),
+            },
+        ));
+    }
 
     let stop = StopFlag::on_termination_signals()?;
     let recorder = RecorderThread::start(
