@@ -1,0 +1,5 @@
+//! `xneck-bridge`: a device on UDP as the run's plant (see [`xneck_bridge::process_cli`]).
+
+fn main() -> anyhow::Result<()> {
+    xneck_bridge::process_cli::main(clap::Parser::parse())
+}

@@ -1,0 +1,6 @@
+//! `xneck-fake-device`: the simulated arm behind the UDP device protocol (see
+//! [`xneck_bridge::fake_device_cli`]).
+
+fn main() -> anyhow::Result<()> {
+    xneck_bridge::fake_device_cli::main(clap::Parser::parse())
+}
