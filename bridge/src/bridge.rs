@@ -2,9 +2,10 @@
 //! the device out. Bus-independent: the device is any [`DeviceLink`].
 //!
 //! One thread, following the protocol's rhythm: drain what the device sent (publishing each new
-//! state), then wait for the controller's answer to the newest state (in slices of one device
-//! period, so a re-sent state is seen), then wait for the device again. Nothing here allocates,
-//! locks or logs per cycle.
+//! state), then wait for the controller's answer to the newest state (or the watchdog's
+//! deadline) for at most one device period at a time, so states keep being published while the
+//! controller is slow or silent, then wait for the device again. Nothing here allocates, locks
+//! or logs per cycle.
 //!
 //! - A state newer than the last published one is published (gaps counted); the same one again
 //!   (device re-send or duplicate) re-sends the answer already given, if any, so a lost command
@@ -372,7 +373,7 @@ pub fn run<L: DeviceLink>(
                 let now = Instant::now();
                 if now >= deadline {
                     b.on_silence(p, link)?;
-                } else if let Some(c) = ports.commands.receive_within((deadline - now).min(slice))? {
+                } else if let Some(c) = wait_for_command(&ports.commands, deadline.min(now + slice))? {
                     b.on_command(&c, link)?;
                 }
             }
@@ -401,6 +402,41 @@ pub fn run<L: DeviceLink>(
         report.final_alpha_rad = s.state.alpha_rad[..s.state.joints as usize].to_vec();
     }
     Ok(report)
+}
+
+/// The listener's timed wait rounds its time-out up to the kernel's tick (measured: any
+/// time-out below 8 ms took 8 ms here), far too coarse for a watchdog of a few periods.
+const COARSE_WAIT: Duration = Duration::from_millis(10);
+/// Poll interval of the last [`COARSE_WAIT`] before a deadline.
+const FINE_POLL: Duration = Duration::from_micros(20);
+/// A controller usually answers within this: spin, not sleep (a sleep costs the timer slack).
+const SPIN: Duration = Duration::from_micros(50);
+
+/// The next command, waiting until `deadline`: on the listener (woken by the controller's notify)
+/// while the deadline is far, then polling, so the deadline is kept to tens of microseconds.
+fn wait_for_command(
+    commands: &Inlet<TensionCommand>,
+    deadline: Instant,
+) -> Result<Option<TensionCommand>, IpcError> {
+    let spin_until = Instant::now() + SPIN;
+    loop {
+        if let Some(c) = commands.try_receive()? {
+            return Ok(Some(c));
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Ok(None);
+        }
+        if left > COARSE_WAIT {
+            if let Some(c) = commands.receive_within(left - COARSE_WAIT)? {
+                return Ok(Some(c));
+            }
+        } else if Instant::now() < spin_until {
+            std::hint::spin_loop();
+        } else {
+            std::thread::sleep(left.min(FINE_POLL));
+        }
+    }
 }
 
 /// Waits until a controller is connected (as the sim plant does, so state 0 is not lost).

@@ -54,10 +54,12 @@ pub struct ImpairmentCounts {
     pub corrupted: u64,
     /// Packets held back behind the next one.
     pub reordered: u64,
-    /// Copies released (offered − lost + duplicated).
+    /// Copies released: offered − lost + duplicated − overflowed − in_flight.
     pub released: u64,
     /// Copies dropped because the delay line was full (a latency too long for the rate).
     pub overflowed: u64,
+    /// Copies still delayed or held back for reordering when the counts were taken.
+    pub in_flight: u64,
 }
 
 /// SplitMix64: tiny, seedable, the same sequence on every platform and build.
@@ -128,7 +130,7 @@ impl Impairer {
 
     /// What was done so far.
     pub fn counts(&self) -> ImpairmentCounts {
-        self.counts
+        ImpairmentCounts { in_flight: self.queued as u64 + u64::from(self.held.is_some()), ..self.counts }
     }
 
     /// Offers `packet` (at most [`MAX_PACKET_BYTES`]; longer ones are cut) at time `now`.
@@ -279,6 +281,7 @@ mod tests {
         got.extend(drain(&mut imp, now));
         let c = imp.counts();
         assert_eq!(c.released, c.offered - c.lost + c.duplicated);
+        assert_eq!((c.in_flight, c.overflowed), (0, 0));
         assert_eq!(got.len() as u64, c.released);
         assert!(c.lost > 100 && c.duplicated > 100 && c.corrupted > 100 && c.reordered > 30, "{c:?}");
     }

@@ -1,0 +1,137 @@
+//! Shared by the bridge's tests: the in-process reference run, and the fake device, the bridge
+//! and the controller on threads of this process, linked over loopback UDP and iceoryx2.
+#![allow(dead_code)]
+
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+use xneck_bridge::bridge::{self, BridgePorts, BridgeReport};
+use xneck_bridge::config::UdpPlantConfig;
+use xneck_bridge::device::{self, FakeDeviceConfig, FakeDeviceReport};
+use xneck_bridge::link::UdpLink;
+use xneck_common::ipc::{RunNode, WaitStrategy, finish_run};
+use xneck_common::services::{CONTROL_BUFFER, RunServices};
+use xneck_common::{ArmParams, Output, TendonArm};
+use xneck_controller::process::{ControllerPorts, ControllerReport, MoveConfig};
+use xneck_controller::{ComputedTorque, ControllerConfig};
+use xneck_plant::arm::DEFAULT_STEP_S;
+use xneck_plant::closed_loop::{ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest};
+
+pub const TARGET_DEG: f64 = 10.0;
+pub const MOVE_S: f64 = 1.0;
+
+/// Final joint angles (as bits) of the sim plant's in-process run of the rest-to-rest move.
+pub fn in_process_final_alpha(output: &Output, duration_s: f64) -> Vec<u64> {
+    let config = ControllerConfig { output: output.to_string(), ..ControllerConfig::default() };
+    let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
+    let mut ctc = ComputedTorque::new(arm.clone(), &config).unwrap();
+    let experiment = RestToRest {
+        target_rad: TARGET_DEG.to_radians(),
+        move_time_s: MOVE_S,
+        settings: ClosedLoopSettings {
+            duration_s,
+            plant_step_s: DEFAULT_STEP_S,
+            criterion: StabilityCriterion::default(),
+        },
+    };
+    let run = rest_to_rest(arm, &mut ctc, &experiment).unwrap();
+    run.summary.final_alpha.iter().map(|a| a.to_bits()).collect()
+}
+
+pub fn bits(values: &[f64]) -> Vec<u64> {
+    values.iter().map(|a| a.to_bits()).collect()
+}
+
+pub fn unique_run(tag: &str) -> RunServices {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos();
+    RunServices::new(&format!("b-{tag}-{}-{nanos}", std::process::id())).unwrap()
+}
+
+/// Two loopback sockets on ports the system picked: (device's, bridge's).
+pub fn socket_pair() -> (UdpSocket, UdpSocket) {
+    (UdpSocket::bind("127.0.0.1:0").unwrap(), UdpSocket::bind("127.0.0.1:0").unwrap())
+}
+
+/// Settings the three threads share.
+pub struct Set {
+    pub device: FakeDeviceConfig,
+    pub bridge: UdpPlantConfig,
+    pub output: Output,
+}
+
+pub struct Reports {
+    pub device: FakeDeviceReport,
+    pub bridge: BridgeReport,
+    pub controller: ControllerReport,
+}
+
+/// Generous limit for one in-process set (the machine is shared with other builds).
+const LIMIT: Duration = Duration::from_secs(90);
+
+/// The real controller (`xneck_controller::process::run`) on a thread.
+pub fn spawn_controller(run: &RunServices, output: &Output) -> std::thread::JoinHandle<ControllerReport> {
+    let run = run.clone();
+    let output = output.to_string();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let handle = std::thread::spawn(move || {
+        let node = RunNode::new(&run, "controller").unwrap();
+        let ports = ControllerPorts {
+            states: node.inlet(&run.joint_state(), CONTROL_BUFFER, WaitStrategy::Event).unwrap(),
+            commands: node.outlet(&run.tension_command()).unwrap(),
+        };
+        ready_tx.send(()).unwrap();
+        let config = ControllerConfig { output, ..ControllerConfig::default() };
+        let mut ctc =
+            ComputedTorque::<2>::new(TendonArm::new(ArmParams::default()).unwrap(), &config).unwrap();
+        let reference = MoveConfig { target_deg: TARGET_DEG, move_time_s: MOVE_S };
+        let give_up = Instant::now() + LIMIT;
+        xneck_controller::process::run(&mut ctc, &reference, &ports, Duration::from_millis(500), || {
+            Instant::now() > give_up
+        })
+        .unwrap()
+    });
+    ready_rx.recv_timeout(Duration::from_secs(30)).expect("controller ports ready");
+    handle
+}
+
+/// The bridge on a thread, on `socket`, talking to `device`.
+pub fn spawn_bridge(
+    run: &RunServices,
+    config: &UdpPlantConfig,
+    socket: UdpSocket,
+    device: SocketAddr,
+) -> std::thread::JoinHandle<BridgeReport> {
+    let (run, config) = (run.clone(), config.clone());
+    std::thread::spawn(move || {
+        let node = RunNode::new(&run, "plant").unwrap();
+        let commands = node.inlet(&run.tension_command(), CONTROL_BUFFER, config.wait).unwrap();
+        let ports = BridgePorts { states: node.outlet(&run.joint_state()).unwrap(), commands };
+        let mut link = UdpLink::from_socket(socket, device).unwrap();
+        let give_up = Instant::now() + LIMIT;
+        bridge::run(&config.settings().unwrap(), &mut link, &ports, || Instant::now() > give_up).unwrap()
+    })
+}
+
+/// Device, bridge and controller in this process; returns their reports once all ended, after
+/// checking the run left no shared-memory files.
+pub fn run_set(run: &RunServices, set: &Set) -> Reports {
+    let (device_socket, bridge_socket) = socket_pair();
+    let device_addr = device_socket.local_addr().unwrap();
+    let bridge_addr = bridge_socket.local_addr().unwrap();
+    let controller = spawn_controller(run, &set.output);
+    let bridge = spawn_bridge(run, &set.bridge, bridge_socket, device_addr);
+    let give_up = Instant::now() + LIMIT;
+    let device = device::run::<2>(&set.device, ArmParams::default(), device_socket, bridge_addr, || {
+        Instant::now() > give_up
+    })
+    .unwrap();
+    let bridge = bridge.join().unwrap();
+    let controller = controller.join().unwrap();
+    assert_eq!(finish_run(run), Vec::<std::path::PathBuf>::new(), "shared-memory files left behind");
+    Reports { device, bridge, controller }
+}
+
+/// The fake device's settings for the rest-to-rest experiment (the sim plant's start).
+pub fn device_config(duration_s: f64) -> FakeDeviceConfig {
+    let f_min = ControllerConfig::default().f_min_n;
+    FakeDeviceConfig { duration_s, initial_tension_n: [f_min, f_min], ..FakeDeviceConfig::default() }
+}

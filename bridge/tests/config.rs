@@ -1,0 +1,85 @@
+//! Every settings rule of the bridge and of the fake device names its field.
+
+use xneck_bridge::config::UdpPlantConfig;
+use xneck_bridge::device::FakeDeviceConfig;
+use xneck_bridge::impair::Impairment;
+
+#[test]
+fn defaults_are_valid_and_round_trip_through_toml() {
+    let bridge = UdpPlantConfig::default();
+    bridge.validate().unwrap();
+    assert_eq!(toml::from_str::<UdpPlantConfig>(&toml::to_string(&bridge).unwrap()).unwrap(), bridge);
+    let limited = UdpPlantConfig { slew_limit_n_per_s: Some(500.0), ..UdpPlantConfig::default() };
+    assert_eq!(toml::from_str::<UdpPlantConfig>(&toml::to_string(&limited).unwrap()).unwrap(), limited);
+    let device = FakeDeviceConfig::default();
+    device.validate().unwrap();
+    assert_eq!(toml::from_str::<FakeDeviceConfig>(&toml::to_string(&device).unwrap()).unwrap(), device);
+}
+
+#[test]
+fn bridge_rules_name_their_field() {
+    let d = UdpPlantConfig::default;
+    let bad = [
+        (UdpPlantConfig { joints: 0, ..d() }, "joints"),
+        (UdpPlantConfig { joints: 9, ..d() }, "joints"),
+        (UdpPlantConfig { bind_address: "localhost".into(), ..d() }, "bind_address"),
+        (UdpPlantConfig { port: 0, ..d() }, "port"),
+        (UdpPlantConfig { device_address: "127.0.0.1".into(), ..d() }, "device_address"),
+        (UdpPlantConfig { device_address: "127.0.0.1:0".into(), ..d() }, "device_address"),
+        (UdpPlantConfig { device_period_ms: 0.0, ..d() }, "device_period_ms"),
+        (UdpPlantConfig { device_period_ms: f64::NAN, ..d() }, "device_period_ms"),
+        (UdpPlantConfig { connect_timeout_ms: -1.0, ..d() }, "connect_timeout_ms"),
+        (UdpPlantConfig { idle_timeout_ms: 0.0, ..d() }, "idle_timeout_ms"),
+        (UdpPlantConfig { hello_interval_ms: f64::INFINITY, ..d() }, "hello_interval_ms"),
+        (UdpPlantConfig { watchdog_periods: 0, ..d() }, "watchdog_periods"),
+        (UdpPlantConfig { f_min_n: -1.0, ..d() }, "f_min_n"),
+        (UdpPlantConfig { f_max_n: 0.0, ..d() }, "f_max_n"),
+        (UdpPlantConfig { safe_tension_n: [5.0, 200.0], ..d() }, "safe_tension_n"),
+        (UdpPlantConfig { f_min_n: 20.0, ..d() }, "safe_tension_n"),
+        (UdpPlantConfig { slew_limit_n_per_s: Some(0.0), ..d() }, "slew_limit_n_per_s"),
+    ];
+    for (config, field) in bad {
+        let e = config.validate().unwrap_err();
+        assert_eq!(e.field, field, "{e}");
+        assert!(e.to_string().contains(field), "{e}");
+    }
+    let e = toml::from_str::<UdpPlantConfig>("prot = 5").unwrap_err().to_string();
+    assert!(e.contains("unknown field"), "{e}");
+    let e = toml::from_str::<UdpPlantConfig>("out_of_range = \"wrap\"").unwrap_err().to_string();
+    assert!(e.contains("unknown variant"), "{e}");
+}
+
+#[test]
+fn fake_device_rules_name_their_field() {
+    let d = FakeDeviceConfig::default;
+    let lossy = |p| Impairment { loss_probability: p, ..Impairment::default() };
+    let bad = [
+        (FakeDeviceConfig { joints: 9, ..d() }, "joints"),
+        (FakeDeviceConfig { rate_hz: 0.0, ..d() }, "rate_hz"),
+        (FakeDeviceConfig { rate_hz: 3000.0, ..d() }, "step_s"),
+        (FakeDeviceConfig { duration_s: 0.0, ..d() }, "duration_s"),
+        (FakeDeviceConfig { initial_tension_n: [f64::NAN, 1.0], ..d() }, "initial_tension_n"),
+        (FakeDeviceConfig { bind_address: "::x".into(), ..d() }, "bind_address"),
+        (FakeDeviceConfig { port: 0, ..d() }, "port"),
+        (FakeDeviceConfig { host_address: "nowhere".into(), ..d() }, "host_address"),
+        (FakeDeviceConfig { host_timeout_ms: 0.0, ..d() }, "host_timeout_ms"),
+        (FakeDeviceConfig { resend_timeout_ms: f64::NAN, ..d() }, "resend_timeout_ms"),
+        (FakeDeviceConfig { watchdog_periods: 0, ..d() }, "watchdog_periods"),
+        (FakeDeviceConfig { safe_tension_n: [-1.0, 1.0], ..d() }, "safe_tension_n"),
+        (FakeDeviceConfig { impair_send: lossy(1.5), ..d() }, "impair_send"),
+        (FakeDeviceConfig { impair_receive: lossy(-0.1), ..d() }, "impair_receive"),
+        (
+            FakeDeviceConfig { impair_send: Impairment { latency_ms: -1.0, ..Impairment::default() }, ..d() },
+            "impair_send",
+        ),
+    ];
+    for (config, field) in bad {
+        let e = config.validate().unwrap_err();
+        assert_eq!(e.field, field, "{e}");
+    }
+    let e = FakeDeviceConfig { impair_receive: lossy(2.0), ..d() }.validate().unwrap_err().to_string();
+    assert!(e.contains("loss_probability"), "{e}");
+    let e =
+        toml::from_str::<FakeDeviceConfig>("[impair_send]\nlos_probability = 0.1").unwrap_err().to_string();
+    assert!(e.contains("unknown field"), "{e}");
+}
