@@ -159,6 +159,8 @@ pub enum ProcessRole {
     Shaper = 4,
     /// The recorder.
     Recorder = 5,
+    /// A device behind a bridge (the fake device; it speaks UDP, not this protocol).
+    Device = 6,
 }
 
 /// Launcher ↔ processes: readiness, start, stop, faults.
@@ -187,6 +189,7 @@ impl ProcessRole {
             ProcessRole::Controller => "controller",
             ProcessRole::Shaper => "shaper",
             ProcessRole::Recorder => "recorder",
+            ProcessRole::Device => "device",
         }
     }
 }
@@ -218,6 +221,7 @@ impl RunControl {
             ProcessRole::Controller,
             ProcessRole::Shaper,
             ProcessRole::Recorder,
+            ProcessRole::Device,
         ]
         .into_iter()
         .find(|r| *r as u32 == self.sender)

@@ -7,10 +7,10 @@
 //! [`ProcessContext::finish`].
 
 use crate::control::{ControlError, Handshake, ProcessControl};
-use crate::ipc::{IpcError, RunNode, StopFlag};
-use crate::messages::ProcessRole;
+use crate::ipc::{Inlet, IpcError, Outlet, RunNode, StopFlag, WaitStrategy};
+use crate::messages::{JointState, ProcessRole, TensionCommand};
 use crate::realtime::{RealtimeGranted, RealtimeOptions};
-use crate::services::{InvalidRunId, RunServices};
+use crate::services::{CONTROL_BUFFER, InvalidRunId, RunServices};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -143,5 +143,47 @@ impl ProcessContext {
         let json = serde_json::to_string(report).map_err(|e| ProcessError::Report(e.to_string()))?;
         println!("{json}");
         Ok(())
+    }
+}
+
+/// The ports of whatever plays the plant — the simulator or a bridge to hardware: it publishes
+/// joint states and consumes the tension commands that answer them. That is the whole contract.
+#[derive(Debug)]
+pub struct PlantPorts {
+    /// Where states go.
+    pub states: Outlet<JointState>,
+    /// Where commands come from.
+    pub commands: Inlet<TensionCommand>,
+}
+
+impl PlantPorts {
+    /// Opens both on `node` (the command inlet first, as every process creates inlets first).
+    pub fn open(node: &RunNode, run: &RunServices, wait: WaitStrategy) -> Result<Self, IpcError> {
+        let commands = node.inlet(&run.tension_command(), CONTROL_BUFFER, wait)?;
+        Ok(Self { states: node.outlet(&run.joint_state())?, commands })
+    }
+
+    /// Every port has its partner. A controller creates its inlets before its outlets, so a
+    /// command publisher means its state subscriber exists and state 0 is not lost. Without
+    /// commands (open loop) only the states need a reader.
+    pub fn connected(&self, needs_commands: bool) -> bool {
+        (!needs_commands || self.commands.writers() > 0) && self.states.readers() > 0
+    }
+
+    /// Waits until [`Self::connected`]; false after `timeout` or once `stop()` is true.
+    pub fn wait_connected(
+        &self,
+        needs_commands: bool,
+        timeout: Duration,
+        stop: &mut impl FnMut() -> bool,
+    ) -> bool {
+        let give_up = Instant::now() + timeout;
+        while !self.connected(needs_commands) {
+            if Instant::now() > give_up || stop() {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        true
     }
 }

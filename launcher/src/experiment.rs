@@ -4,6 +4,8 @@
 
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
+use xneck_bridge::config::UdpPlantConfig;
+use xneck_bridge::device::FakeDeviceConfig;
 use xneck_common::ipc::WaitStrategy;
 use xneck_common::messages::ProcessRole;
 use xneck_common::realtime::RealtimeOptions;
@@ -14,7 +16,7 @@ use xneck_controller::{ComputedTorque, ControllerConfig};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
 use xneck_plant::open_loop::tension_step;
-use xneck_plant::process::{Pacing, PlantConfig};
+use xneck_plant::process::{Pacing, PlantConfig, PlantKind};
 use xneck_shaper::process::ShaperProcessConfig;
 use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
 
@@ -48,18 +50,6 @@ pub enum ExperimentKind {
     OpenLoop,
 }
 
-impl ExperimentKind {
-    /// The processes of the run, in start order (inlets before outlets: the plant last).
-    pub fn processes(self) -> &'static [ProcessRole] {
-        match self {
-            ExperimentKind::ComputedTorque => {
-                &[ProcessRole::Shaper, ProcessRole::Controller, ProcessRole::Plant]
-            }
-            ExperimentKind::OpenLoop => &[ProcessRole::Plant],
-        }
-    }
-}
-
 /// One experiment file: what each process runs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -82,6 +72,26 @@ pub struct Experiment {
     pub shaper: ShaperSection,
     /// Real-time settings of the controller process (the plant's are in `[plant.realtime]`).
     pub controller_realtime: RealtimeOptions,
+    /// `plant.kind = "udp"`: the bridge's link (addresses, watchdog, tension limits). Its
+    /// `joints`, `device_period_ms` and `wait` come from `[plant]` and `wait`.
+    pub bridge: UdpPlantConfig,
+    /// `plant.kind = "udp"`: run the fake device too, with these settings (impairments, seed,
+    /// watchdog). Its arm and pacing keys come from `[plant]`, its addresses from `[bridge]`.
+    /// Default: none (a real device is on the other end).
+    pub fake_device: Option<FakeDeviceConfig>,
+}
+
+/// One process `xneck run` starts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Launch {
+    /// Its role (named in reports).
+    pub role: ProcessRole,
+    /// The hidden `xneck` subcommand that runs it.
+    pub subcommand: &'static str,
+    /// Its settings file (TOML).
+    pub config: String,
+    /// Takes part in the ready/start/stop protocol (the fake device speaks only UDP).
+    pub supervised: bool,
 }
 
 impl Default for Experiment {
@@ -96,6 +106,8 @@ impl Default for Experiment {
             reference: ReferenceConfig::default(),
             shaper: ShaperSection::default(),
             controller_realtime: RealtimeOptions::default(),
+            bridge: UdpPlantConfig::default(),
+            fake_device: None,
         }
     }
 }
@@ -127,6 +139,17 @@ impl Experiment {
         if open_loop != self.plant.open_loop_tension_n.is_some() {
             bail!("`kind = \"open-loop\"` and `plant.open_loop_tension_n` go together: set both or neither");
         }
+        if self.plant.kind == PlantKind::Udp {
+            if open_loop {
+                bail!(
+                    "`kind = \"open-loop\"` needs `plant.kind = \"sim\"` (the bridge forwards commands only)"
+                );
+            }
+            self.bridge_config().validate().map_err(|e| anyhow::anyhow!("in [bridge]: {e}"))?;
+            if let Some(device) = self.fake_device_config()? {
+                device.validate().map_err(|e| anyhow::anyhow!("in [fake_device]: {e}"))?;
+            }
+        }
         if !(100..=600_000).contains(&self.ready_timeout_ms) {
             bail!("invalid `ready_timeout_ms` {}: must be within 100..=600000", self.ready_timeout_ms);
         }
@@ -151,6 +174,76 @@ impl Experiment {
             wait: self.wait,
             realtime: self.controller_realtime,
         }
+    }
+
+    /// What the bridge runs (`plant.kind = "udp"`).
+    pub fn bridge_config(&self) -> UdpPlantConfig {
+        UdpPlantConfig {
+            joints: self.plant.joints,
+            device_period_ms: 1e3 / self.plant.rate_hz,
+            wait: self.wait,
+            ..self.bridge.clone()
+        }
+    }
+
+    /// What the fake device runs, if the experiment has one: the arm and pacing of `[plant]`,
+    /// the addresses the bridge expects.
+    pub fn fake_device_config(&self) -> Result<Option<FakeDeviceConfig>> {
+        let Some(device) = &self.fake_device else { return Ok(None) };
+        let bridge = self.bridge_config();
+        let at = bridge.device_socket_addr().map_err(|e| anyhow::anyhow!("in [bridge]: {e}"))?;
+        let p = &self.plant;
+        Ok(Some(FakeDeviceConfig {
+            joints: p.joints,
+            pacing: p.pacing,
+            rate_hz: p.rate_hz,
+            step_s: p.step_s,
+            duration_s: p.duration_s,
+            initial_tension_n: p.initial_tension_n,
+            bind_address: at.ip().to_string(),
+            port: at.port(),
+            host_address: format!("{}:{}", bridge.bind_address, bridge.port),
+            ..device.clone()
+        }))
+    }
+
+    /// The processes of a run, in start order: inlets before outlets, so the plant (or the
+    /// bridge) comes after its partners; a fake device first, as it waits for the bridge.
+    pub fn launches(&self) -> Result<Vec<Launch>> {
+        let supervised = |role, subcommand, config| Launch { role, subcommand, config, supervised: true };
+        let mut launches = Vec::new();
+        if self.plant.kind == PlantKind::Udp
+            && let Some(device) = self.fake_device_config()?
+        {
+            let config = toml::to_string(&device)?;
+            launches.push(Launch {
+                role: ProcessRole::Device,
+                subcommand: "__fake-device",
+                config,
+                supervised: false,
+            });
+        }
+        if self.kind == ExperimentKind::ComputedTorque {
+            launches.push(supervised(
+                ProcessRole::Shaper,
+                "__shaper",
+                toml::to_string(&self.shaper_config())?,
+            ));
+            launches.push(supervised(
+                ProcessRole::Controller,
+                "__controller",
+                toml::to_string(&self.controller_config())?,
+            ));
+        }
+        launches.push(match self.plant.kind {
+            PlantKind::Sim => {
+                supervised(ProcessRole::Plant, "__plant", toml::to_string(&self.plant_config())?)
+            }
+            PlantKind::Udp => {
+                supervised(ProcessRole::Plant, "__bridge", toml::to_string(&self.bridge_config())?)
+            }
+        });
+        Ok(launches)
     }
 
     /// What the shaper process runs.

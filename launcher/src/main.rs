@@ -44,6 +44,12 @@ enum Command {
     /// The controller process (started by `xneck run`).
     #[command(name = "__controller", hide = true)]
     ControllerProcess(xneck_controller::process_cli::ControllerArgs),
+    /// The bridge to a UDP device, playing the plant (started by `xneck run`).
+    #[command(name = "__bridge", hide = true)]
+    BridgeProcess(xneck_bridge::process_cli::BridgeArgs),
+    /// The fake device behind the bridge (started by `xneck run`).
+    #[command(name = "__fake-device", hide = true)]
+    FakeDeviceProcess(xneck_bridge::fake_device_cli::FakeDeviceArgs),
     /// The shaper process (started by `xneck run`).
     #[command(name = "__shaper", hide = true)]
     ShaperProcess(xneck_shaper::process_cli::ShaperArgs),
@@ -66,5 +72,7 @@ fn main() -> anyhow::Result<()> {
         Command::PlantProcess(a) => xneck_plant::process_cli::main(a),
         Command::ControllerProcess(a) => xneck_controller::process_cli::main(a),
         Command::ShaperProcess(a) => xneck_shaper::process_cli::main(a),
+        Command::BridgeProcess(a) => xneck_bridge::process_cli::main(a),
+        Command::FakeDeviceProcess(a) => xneck_bridge::fake_device_cli::main(a),
     }
 }

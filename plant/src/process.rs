@@ -11,8 +11,9 @@
 use crate::arm::{ArmPlant, DEFAULT_STEP_S};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
-use xneck_common::ipc::{Inlet, IpcError, Outlet, WaitStrategy};
+use xneck_common::ipc::{IpcError, WaitStrategy};
 use xneck_common::messages::{JointState, STATE_HELD_COMMAND, TensionCommand};
+pub use xneck_common::process::PlantPorts;
 use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_common::{ArmParams, TendonArm, TendonVector};
 
@@ -27,10 +28,23 @@ pub enum Pacing {
     RealTime,
 }
 
+/// What plays the plant in an experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlantKind {
+    /// This simulator.
+    #[default]
+    Sim,
+    /// A device on UDP behind `xneck-bridge` (settings in the experiment's `[bridge]`).
+    Udp,
+}
+
 /// Settings of the plant process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlantConfig {
+    /// sim (this simulator) or udp (a device behind the bridge). Default sim.
+    pub kind: PlantKind,
     /// Number of X-joints (1..=8). Default 2.
     pub joints: usize,
     /// Lockstep or real time. Default lockstep.
@@ -58,6 +72,7 @@ pub struct PlantConfig {
 impl Default for PlantConfig {
     fn default() -> Self {
         Self {
+            kind: PlantKind::Sim,
             joints: 2,
             pacing: Pacing::Lockstep,
             rate_hz: 1000.0,
@@ -184,24 +199,6 @@ pub struct PlantReport {
     pub realtime: RealtimeGranted,
 }
 
-/// The plant's ports.
-#[derive(Debug)]
-pub struct PlantPorts {
-    /// Where states go.
-    pub states: Outlet<JointState>,
-    /// Where commands come from.
-    pub commands: Inlet<TensionCommand>,
-}
-
-impl PlantPorts {
-    /// Every port has its partner. A process creates its inlets before its outlets, so a
-    /// command publisher means the controller's state subscriber exists and state 0 is not lost.
-    /// In open loop only the states need a reader (the recorder).
-    pub fn connected(&self, config: &PlantConfig) -> bool {
-        (config.open_loop_tension_n.is_some() || self.commands.writers() > 0) && self.states.readers() > 0
-    }
-}
-
 fn publish<const N: usize>(
     ports: &PlantPorts,
     plant: &ArmPlant<N>,
@@ -254,7 +251,9 @@ pub fn run<const N: usize>(
     let substeps = config.steps_per_tick();
     let period = Duration::from_secs_f64(1.0 / config.rate_hz);
     let timeout = Duration::from_secs_f64(config.answer_timeout_ms * 1e-3);
-    wait_for_controller(config, ports, timeout, &mut stop)?;
+    if !ports.wait_connected(config.open_loop_tension_n.is_none(), timeout, &mut stop) {
+        return Err(PlantError::NoController { timeout_ms: config.answer_timeout_ms });
+    }
     // Tick 0: every later tick is an absolute deadline from here (no drift from late wake-ups).
     let start = Instant::now();
     publish(ports, &plant, 0, &applied, 0)?;
@@ -309,23 +308,6 @@ pub fn run<const N: usize>(
     report.final_time_s = plant.time_s();
     report.final_alpha_rad = plant.state().alpha.iter().copied().collect();
     Ok(report)
-}
-
-/// Waits until a controller is connected ([`PlantPorts::connected`]).
-fn wait_for_controller(
-    config: &PlantConfig,
-    ports: &PlantPorts,
-    timeout: Duration,
-    stop: &mut impl FnMut() -> bool,
-) -> Result<(), PlantError> {
-    let give_up = Instant::now() + timeout;
-    while !ports.connected(config) {
-        if Instant::now() > give_up || stop() {
-            return Err(PlantError::NoController { timeout_ms: timeout.as_secs_f64() * 1e3 });
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    Ok(())
 }
 
 /// Sleeps to an absolute deadline; the last 100 µs are spun because the kernel's sleep overshoots.

@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use xneck_common::control::Handshake;
 use xneck_common::messages::ProcessRole;
 use xneck_common::process::{ProcessArgs, ProcessContext, read_toml};
-use xneck_common::services::CONTROL_BUFFER;
 use xneck_common::with_joints;
 
 /// Command line of the plant process.
@@ -34,13 +33,9 @@ pub fn main(args: PlantArgs) -> Result<()> {
         Some(p) => xneck_common::ArmParams::from_toml(&std::fs::read_to_string(p)?)?,
     };
     let mut context = ProcessContext::new(&args.process, ProcessRole::Plant)?;
-    let services = &context.services;
-    let ports = PlantPorts {
-        states: context.node.outlet(&services.joint_state())?,
-        commands: context.node.inlet(&services.tension_command(), CONTROL_BUFFER, config.wait)?,
-    };
+    let ports = PlantPorts::open(&context.node, &context.services, config.wait)?;
     let granted = context.apply_realtime(&config.realtime);
-    if context.begin(|| ports.connected(&config))? == Handshake::Stopped {
+    if context.begin(|| ports.connected(config.open_loop_tension_n.is_none()))? == Handshake::Stopped {
         return Ok(context.finish(&PlantReport { realtime: granted, ..Default::default() })?);
     }
     let result = with_joints!(config.joints, N => {

@@ -1,7 +1,8 @@
 //! `xneck run` in lockstep — plant, controller and shaper as separate processes over iceoryx2 —
 //! reproduces the in-process run of the same experiment bit for bit, for the default
 //! experiment (α₂, jerk-limited reference: stable), for α₁ (non-minimum phase: not stable) and
-//! for the open-loop tension step (the plant alone).
+//! for the open-loop tension step (the plant alone), and for the default experiment with the
+//! plant swapped for the fake device behind the UDP bridge.
 
 use serde_json::Value;
 use std::process::{Command, Stdio};
@@ -91,4 +92,24 @@ fn open_loop_experiment_in_lockstep_equals_the_in_process_step() {
     for (got, want) in outcome.final_alpha_rad.iter().zip([14.0, 12.4]) {
         assert!((got.to_degrees() - want).abs() < 0.05, "{} vs {want}", got.to_degrees());
     }
+}
+
+/// A UDP port free right now (the system picks it, then releases it for the process to bind).
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+#[test]
+fn default_experiment_through_the_udp_bridge_equals_the_in_process_run() {
+    let (bridge_port, device_port) = (free_port(), free_port());
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../experiments/ctc_alpha2_udp.toml"))
+            .unwrap();
+    let mut doc: toml::Table = text.parse().unwrap();
+    let bridge = doc["bridge"].as_table_mut().unwrap();
+    bridge.insert("port".into(), i64::from(bridge_port).into());
+    bridge.insert("device_address".into(), format!("127.0.0.1:{device_port}").into());
+    // f64 crosses the protocol unchanged: the same bits as the simulated plant in process.
+    let outcome = check(&doc.to_string(), "udp", 0).closed_loop.unwrap();
+    assert!(outcome.stable, "{outcome:?}");
 }

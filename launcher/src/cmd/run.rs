@@ -17,7 +17,7 @@ use xneck_common::control::Conductor;
 use xneck_common::ipc::{StopFlag, clean_stale_runs, finish_run};
 use xneck_common::messages::ProcessRole;
 use xneck_common::services::RunServices;
-pub use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
+pub use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment, Launch};
 use xneck_launcher::recorder::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
 use xneck_plant::process::{Pacing, PlantConfig};
 
@@ -124,19 +124,7 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
     let out = results.join(&run_id);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let plant_config = experiment.plant_config();
-    let mut configs = Vec::new();
-    for role in experiment.kind.processes() {
-        configs.push((
-            *role,
-            match role {
-                ProcessRole::Shaper => toml::to_string(&experiment.shaper_config())?,
-                ProcessRole::Controller => toml::to_string(&experiment.controller_config())?,
-                ProcessRole::Plant => toml::to_string(&plant_config)?,
-                other => bail!("no process runs the {other} role"),
-            },
-        ));
-    }
-
+    let launches = experiment.launches()?;
     let stop = StopFlag::on_termination_signals()?;
     let recorder = RecorderThread::start(
         &services,
@@ -155,13 +143,13 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
         experiment.name, plant_config.pacing, plant_config.rate_hz, plant_config.duration_s
     );
     let mut children = Vec::new();
-    for (role, config) in &configs {
-        let path = out.join(format!("{role}.toml"));
-        std::fs::write(&path, config)?;
-        children.push(spawn(*role, &out, &run_id, &path, &experiment)?);
+    for launch in &launches {
+        let path = out.join(format!("{}.toml", launch.role));
+        std::fs::write(&path, &launch.config)?;
+        children.push(spawn(launch, &out, &run_id, &path, &experiment)?);
     }
     let timeout = Duration::from_millis(experiment.ready_timeout_ms);
-    let roles: Vec<ProcessRole> = children.iter().map(|c| c.role).collect();
+    let roles: Vec<ProcessRole> = launches.iter().filter(|l| l.supervised).map(|l| l.role).collect();
     let mut error = None;
     let mut abandon = || {
         reap(&mut children);
@@ -256,20 +244,21 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
 }
 
 fn spawn(
-    role: ProcessRole,
+    launch: &Launch,
     out: &Path,
     run_id: &str,
     config: &Path,
     experiment: &Experiment,
 ) -> Result<Supervised> {
+    let role = launch.role;
     let report_path = out.join(format!("{role}_report.json"));
     let stdout = std::fs::File::create(&report_path)?;
     let mut command = Command::new(std::env::current_exe()?);
-    command
-        .arg(format!("__{role}"))
-        .args(["--run-id", run_id, "--supervised", "--config"])
-        .arg(config)
-        .args(["--ready-timeout-ms", &experiment.ready_timeout_ms.to_string()]);
+    command.arg(launch.subcommand).arg("--config").arg(config);
+    if launch.supervised {
+        let timeout = experiment.ready_timeout_ms.to_string();
+        command.args(["--run-id", run_id, "--supervised", "--ready-timeout-ms", &timeout]);
+    }
     if role == ProcessRole::Controller {
         command.args(["--joints", &experiment.plant.joints.to_string()]);
     }
@@ -308,8 +297,8 @@ fn reap(children: &mut [Supervised]) -> Option<ProcessRole> {
     failed
 }
 
-/// Waits for every child. The end of the plant's run (any child exiting), the first failure, a
-/// Ctrl-C, or the time limit stops the others: the stop message, then SIGTERM after 2 s, then
+/// Waits for every child. The end of the plant's run, the first failure, a Ctrl-C, or the time
+/// limit stops the others: the stop message, then SIGTERM after 2 s, then
 /// SIGKILL after 2 s more. Shows progress meanwhile. Returns the first failed process.
 fn supervise(
     children: &mut [Supervised],
@@ -334,8 +323,12 @@ fn supervise(
             shown.finish();
             return failed;
         }
-        let one_finished = children.iter().any(|c| c.status.is_some());
-        if stopping_since.is_none() && (one_finished || stop.is_set() || started.elapsed() > limit) {
+        // The plant's end is the run's end (a device behind a bridge ends first; the bridge
+        // notices its silence and ends after it).
+        let plant_finished = children.iter().any(|c| c.role == ProcessRole::Plant && c.status.is_some());
+        if stopping_since.is_none()
+            && (plant_finished || failed.is_some() || stop.is_set() || started.elapsed() > limit)
+        {
             stopping_since = Some(Instant::now());
             let _ = conductor.stop();
         }
