@@ -17,7 +17,7 @@
 //!   tensions go out (answering that state, and every later one the controller leaves
 //!   unanswered for half a period), until a valid command returns.
 
-use crate::config::{BridgeSettings, ConfigError, RangePolicy};
+use crate::config::{BridgeSettings, ConfigError};
 use crate::link::{DeviceCommand, DeviceLink, DeviceState, LinkCounters, LinkError};
 use crate::protocol::{COMMAND_HOST_SAFE, CommandPayload, STATE_HELD_COMMAND, STATE_SAFE_MODE};
 use serde::Serialize;
@@ -25,6 +25,7 @@ use std::time::{Duration, Instant};
 use xneck_common::ipc::{Inlet, IpcError, monotonic_ns};
 use xneck_common::messages::{self, JointState, TensionCommand};
 use xneck_common::realtime::RealtimeGranted;
+use xneck_plant::guard::Admission;
 
 /// Why the bridge stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -228,24 +229,14 @@ impl Bridge<'_> {
             r.commands_rejected_stale += 1;
             return Ok(());
         };
-        if !c.tension_n.iter().all(|f| f.is_finite()) {
-            r.commands_rejected_non_finite += 1;
-            return Ok(());
+        let admission = self.settings.limits.admit(c.tension_n);
+        match admission {
+            Admission::NonFinite => r.commands_rejected_non_finite += 1,
+            Admission::OutOfRange => r.commands_rejected_out_of_range += 1,
+            Admission::Clamped(_) => r.commands_clamped += 1,
+            Admission::Accepted(_) => {}
         }
-        let (lo, hi) = (self.settings.f_min_n, self.settings.f_max_n);
-        let mut f = c.tension_n;
-        if f.iter().any(|v| *v < lo || *v > hi) {
-            match self.settings.out_of_range {
-                RangePolicy::Reject => {
-                    r.commands_rejected_out_of_range += 1;
-                    return Ok(());
-                }
-                RangePolicy::Clamp => {
-                    r.commands_clamped += 1;
-                    f = f.map(|v| v.clamp(lo, hi));
-                }
-            }
-        }
+        let Some(f) = admission.tensions() else { return Ok(()) };
         self.send(pending.seq, f, 0, link)?;
         self.report.commands_forwarded += 1;
         if self.tripped {
@@ -275,20 +266,14 @@ impl Bridge<'_> {
         flags: u32,
         link: &mut impl DeviceLink,
     ) -> Result<(), BridgeError> {
-        if let Some(rate) = self.settings.slew_limit_n_per_s {
-            let reference = match (self.last_sent, self.newest) {
-                (Some(c), _) => c.command.tension_n,
-                (None, Some(s)) => s.state.tension_n,
-                (None, None) => f,
-            };
-            let step = rate * self.settings.device_period.as_secs_f64();
-            let (lo, hi) = (self.settings.f_min_n, self.settings.f_max_n);
-            let limited =
-                [0, 1].map(|i| (reference[i] + (f[i] - reference[i]).clamp(-step, step)).clamp(lo, hi));
-            if limited != f {
-                self.report.commands_slew_limited += 1;
-                f = limited;
-            }
+        let from = match (self.last_sent, self.newest) {
+            (Some(c), _) => c.command.tension_n,
+            (None, Some(s)) => s.state.tension_n,
+            (None, None) => f,
+        };
+        if let Some(limited) = self.settings.limits.slew(from, f, self.settings.device_period.as_secs_f64()) {
+            self.report.commands_slew_limited += 1;
+            f = limited;
         }
         let command = DeviceCommand {
             seq: self.next_wire_seq,

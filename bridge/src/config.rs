@@ -23,16 +23,8 @@ pub(crate) fn broken(field: &'static str, rule: &'static str, value: impl ToStri
     ConfigError { field, rule, value: value.to_string() }
 }
 
-/// What the bridge does with a tension outside [f_min_n, f_max_n].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum RangePolicy {
-    /// Clip it to the range and send (counted).
-    #[default]
-    Clamp,
-    /// Drop the command (counted); the watchdog covers the silence if it lasts.
-    Reject,
-}
+pub use xneck_plant::guard::RangePolicy;
+use xneck_plant::guard::TensionLimits;
 
 /// Settings of the bridge to a device speaking the UDP protocol of [`crate::protocol`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -156,21 +148,8 @@ impl UdpPlantConfig {
         if self.watchdog_periods == 0 {
             return Err(broken("watchdog_periods", "must be >= 1", self.watchdog_periods));
         }
-        if !(self.f_min_n >= 0.0 && self.f_min_n.is_finite()) {
-            return Err(broken("f_min_n", "must be finite and >= 0", self.f_min_n));
-        }
-        if !(self.f_max_n > self.f_min_n && self.f_max_n.is_finite()) {
-            return Err(broken("f_max_n", "must be finite and > f_min_n", self.f_max_n));
-        }
-        for f in self.safe_tension_n {
-            if !(f >= self.f_min_n && f <= self.f_max_n) {
-                return Err(broken("safe_tension_n", "must be within [f_min_n, f_max_n]", f));
-            }
-        }
-        if let Some(s) = self.slew_limit_n_per_s
-            && !(s > 0.0 && s.is_finite())
-        {
-            return Err(broken("slew_limit_n_per_s", "must be finite and > 0 (omit it for no limit)", s));
+        if let Err((field, rule, value)) = self.limits().validate(self.safe_tension_n) {
+            return Err(broken(field, rule, value));
         }
         let ms = |v: f64| Duration::from_secs_f64(v * 1e-3);
         Ok(BridgeSettings {
@@ -181,11 +160,18 @@ impl UdpPlantConfig {
             hello_interval: ms(self.hello_interval_ms),
             watchdog_periods: self.watchdog_periods,
             safe_tension_n: self.safe_tension_n,
+            limits: self.limits(),
+        })
+    }
+
+    /// The range and slew rules applied to commands.
+    pub fn limits(&self) -> TensionLimits {
+        TensionLimits {
             f_min_n: self.f_min_n,
             f_max_n: self.f_max_n,
             out_of_range: self.out_of_range,
             slew_limit_n_per_s: self.slew_limit_n_per_s,
-        })
+        }
     }
 }
 
@@ -206,12 +192,6 @@ pub struct BridgeSettings {
     pub watchdog_periods: u32,
     /// Tensions the host watchdog sends (N).
     pub safe_tension_n: [f64; 2],
-    /// Smallest tension sent (N).
-    pub f_min_n: f64,
-    /// Largest tension sent (N).
-    pub f_max_n: f64,
-    /// Clamp or reject out-of-range tensions.
-    pub out_of_range: RangePolicy,
-    /// Largest change per second (N/s).
-    pub slew_limit_n_per_s: Option<f64>,
+    /// Range (clamp or reject) and slew rate of the tensions sent.
+    pub limits: TensionLimits,
 }

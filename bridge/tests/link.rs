@@ -88,8 +88,10 @@ fn lockstep_through_an_impaired_link_equals_the_in_process_run() {
         "every valid state is published once or counted as a repeat: {summary}"
     );
     assert!(b.states_duplicate > 0 && b.commands_retransmitted > 0, "{summary}");
-    // Bridge → device: the same on the way back.
-    assert_eq!(d.decode_errors.total(), rx.corrupted, "{summary}");
+    // Bridge → device: the same on the way back, but for copies still held back (delayed or
+    // reordered) when the device ended.
+    let undecoded = rx.corrupted - d.decode_errors.total();
+    assert!(d.decode_errors.total() <= rx.corrupted && undecoded <= rx.in_flight, "{summary}");
     assert!(rx.offered <= b.link.packets_sent, "{summary}");
     // Only answers sent after the device finished can be missing (a repeat of the final state).
     assert!(b.link.packets_sent - rx.offered <= 4, "{summary}");
@@ -135,7 +137,9 @@ fn real_time_through_a_lossy_link_accounts_for_every_tick() {
     assert!(d.late_commands_applied > 0, "{summary}");
     let (tx, rx) = (d.injected.send, d.injected.receive);
     assert_eq!(b.link.decode_errors.total(), tx.corrupted, "{summary}");
-    assert_eq!(d.decode_errors.total(), rx.corrupted, "{summary}");
+    // Copies still held back (delayed, reordered) when the device ended were never decoded.
+    let undecoded = rx.corrupted - d.decode_errors.total();
+    assert!(d.decode_errors.total() <= rx.corrupted && undecoded <= rx.in_flight, "{summary}");
     // No re-sends in real time: a state is published unless it was lost or corrupted.
     let last = b.last_state_seq.unwrap();
     assert_eq!(b.states_published + b.states_missing, last + 1, "{summary}");

@@ -62,6 +62,10 @@ pub struct Experiment {
     pub wait: WaitStrategy,
     /// How long the processes may take to connect and report ready (ms). Default 10000.
     pub ready_timeout_ms: u64,
+    /// never (default) or on-failure: restart a controller or shaper that dies.
+    pub restart: RestartPolicy,
+    /// Restarts allowed per run with `restart = "on-failure"`. Default 3.
+    pub max_restarts: u32,
     /// The plant process.
     pub plant: PlantConfig,
     /// The control law.
@@ -79,6 +83,19 @@ pub struct Experiment {
     /// watchdog). Its arm and pacing keys come from `[plant]`, its addresses from `[bridge]`.
     /// Default: none (a real device is on the other end).
     pub fake_device: Option<FakeDeviceConfig>,
+}
+
+/// What `xneck run` does when the controller or the shaper dies during a run (the plant is
+/// the clock: its end is the run's end).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Stop the run; the summary names the process.
+    #[default]
+    Never,
+    /// Start it again (up to `max_restarts` times); the plant's watchdog holds safe tensions
+    /// meanwhile.
+    OnFailure,
 }
 
 /// One process `xneck run` starts.
@@ -101,6 +118,8 @@ impl Default for Experiment {
             kind: ExperimentKind::default(),
             wait: WaitStrategy::default(),
             ready_timeout_ms: 10_000,
+            restart: RestartPolicy::Never,
+            max_restarts: 3,
             plant: PlantConfig::default(),
             controller: ControllerConfig::default(),
             reference: ReferenceConfig::default(),

@@ -34,13 +34,38 @@ fn xneck_files_in_dev_shm(run_id: &str) -> Vec<String> {
 }
 
 fn experiment(dir: &Path, pacing: &str, duration_s: f64, timeout_ms: f64) -> PathBuf {
+    experiment_with(
+        dir,
+        "",
+        &format!("pacing = \"{pacing}\"\nduration_s = {duration_s:?}\nanswer_timeout_ms = {timeout_ms:?}\n"),
+    )
+}
+
+/// An experiment with `top` keys and `plant` keys added.
+fn experiment_with(dir: &Path, top: &str, plant: &str) -> PathBuf {
     std::fs::create_dir_all(dir).unwrap();
     let path = dir.join("experiment.toml");
-    let text = format!(
-        "name = \"test\"\n[plant]\npacing = \"{pacing}\"\nduration_s = {duration_s:?}\nanswer_timeout_ms = {timeout_ms:?}\n[controller]\noutput = \"alpha2\"\n"
-    );
+    let text = format!("name = \"test\"\n{top}[plant]\n{plant}[controller]\noutput = \"alpha2\"\n");
     std::fs::write(&path, text).unwrap();
     path
+}
+
+/// Waits for the launcher's child running `subcommand`, then for `after`.
+fn child_pid(launcher: &Child, subcommand: &str, after: Duration) -> i32 {
+    let give_up = Instant::now() + Duration::from_secs(30);
+    let pid = loop {
+        if let Some(pid) = child_running(launcher.id(), subcommand) {
+            break pid;
+        }
+        assert!(Instant::now() < give_up, "{subcommand} never started");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(after);
+    pid
+}
+
+fn process<'a>(summary: &'a Value, name: &str) -> &'a Value {
+    summary["processes"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap()
 }
 
 #[test]
@@ -155,5 +180,118 @@ fn short_real_time_run_completes_with_a_full_record() {
         assert!(p["success"].as_bool().unwrap() && p["cpu_user_s"].as_f64().unwrap() >= 0.0, "{p}");
     }
     assert!(xneck_files_in_dev_shm(s["run_id"].as_str().unwrap()).is_empty());
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn a_killed_controller_is_restarted_while_the_plant_holds_safe_tensions() {
+    let dir = results_dir("restart");
+    let file = experiment_with(
+        &dir,
+        "restart = \"on-failure\"\n",
+        "pacing = \"real-time\"\nduration_s = 3.0\nwatchdog_periods = 5\nsafe_tension_n = [12.0, 12.0]\n",
+    );
+    let launcher = start(&file, &dir);
+    let controller = child_pid(&launcher, "__controller", Duration::from_millis(800));
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(controller), nix::sys::signal::Signal::SIGKILL)
+        .unwrap();
+    let (ok, s) = summary(launcher);
+    assert!(ok, "{s}");
+    assert_eq!(s["outcome"], "completed", "{s}");
+    let c = process(&s, "controller");
+    assert_eq!(c["restarts"], 1, "{c}");
+    assert!(c["earlier_exits"][0].as_str().unwrap().contains("signal: 9"), "{c}");
+    let plant = &process(&s, "plant")["report"];
+    // Safe tensions within 5 missed periods of the fault, control again after the restart.
+    assert!(plant["watchdog_trips"].as_u64().unwrap() >= 1, "{plant}");
+    assert_eq!(plant["watchdog_recoveries"], plant["watchdog_trips"], "{plant}");
+    assert!(plant["safe_mode_ticks"].as_u64().unwrap() >= 1, "{plant}");
+    assert!(
+        plant["commands_applied"].as_u64().unwrap() > plant["safe_mode_ticks"].as_u64().unwrap(),
+        "{plant}"
+    );
+    // Every sample is in the record, the safe-mode states flagged; the restarted controller's
+    // commands are a second segment of the command stream.
+    assert_eq!(s["record_complete"], true, "{s}");
+    assert_eq!(s["record"]["safe_mode_states"], plant["safe_mode_ticks"], "{s}");
+    assert_eq!(s["record"]["streams"]["tension_command"]["restarts"], 1, "{s}");
+    assert_eq!(s["leftover_files"].as_array().unwrap().len(), 0, "{s}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn a_killed_plant_stops_the_others_cleanly() {
+    let dir = results_dir("plantkill");
+    let launcher = start(&experiment(&dir, "real-time", 60.0, 500.0), &dir);
+    let plant = child_pid(&launcher, "__plant", Duration::from_millis(500));
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(plant), nix::sys::signal::Signal::SIGKILL).unwrap();
+    let (ok, s) = summary(launcher);
+    assert!(!ok, "{s}");
+    assert_eq!(s["failed_process"], "plant", "{s}");
+    for name in ["controller", "shaper"] {
+        let p = process(&s, name);
+        assert_eq!(p["success"], true, "{p}");
+        assert!(p["report"].is_object(), "{name} left no report: {p}");
+    }
+    assert_eq!(s["leftover_files"].as_array().unwrap().len(), 0, "{s}");
+    assert!(xneck_files_in_dev_shm(s["run_id"].as_str().unwrap()).is_empty());
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn ctrl_c_interrupts_the_run_cleanly() {
+    let dir = results_dir("sigint");
+    let launcher = start(&experiment(&dir, "real-time", 60.0, 500.0), &dir);
+    child_pid(&launcher, "__plant", Duration::from_millis(800));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(launcher.id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let (ok, s) = summary(launcher);
+    assert!(ok, "{s}");
+    assert_eq!(s["outcome"], "interrupted", "{s}");
+    assert_eq!(s["record_complete"], true, "{s}");
+    for p in s["processes"].as_array().unwrap() {
+        assert_eq!(p["success"], true, "{p}");
+    }
+    assert_eq!(s["leftover_files"].as_array().unwrap().len(), 0, "{s}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn bad_experiment_files_are_refused_with_the_field_and_the_rule() {
+    let dir = results_dir("bad");
+    for (top, plant, expected) in [
+        ("", "joints = 9\n", "`joints`: must be 1..=8"),
+        ("", "rate_hz = 0.0\n", "`rate_hz`: must be within 1..=10000"),
+        ("", "f_min_n = 60.0\nf_max_n = 50.0\n", "`f_max_n`: must be finite and > f_min_n"),
+        ("", "watchdog_periods = 0\n", "`watchdog_periods`: must be >= 1"),
+        ("", "colour = 1\n", "unknown field `colour`"),
+        ("bogus = 1\n", "", "unknown field `bogus`"),
+        ("ready_timeout_ms = 1\n", "", "`ready_timeout_ms` 1: must be within 100..=600000"),
+        ("kind = \"open-loop\"\n", "", "`plant.open_loop_tension_n` go together"),
+    ] {
+        let file = experiment_with(&dir, top, plant);
+        let out = Command::new(env!("CARGO_BIN_EXE_xneck"))
+            .args(["run", file.to_str().unwrap(), "--results", dir.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(expected), "{top}{plant}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+    // The arm's own rules (here L ≤ b) come from the parameter check.
+    let params = dir.join("params.toml");
+    std::fs::write(&params, "bar_length_m = 0.1\ndiagonal_length_m = 0.05\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_xneck"))
+        .args(["params", "--params", params.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("`diagonal_length_m`: must be > bar_length_m"),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(dir).unwrap();
 }

@@ -9,10 +9,11 @@
 //!   command and counts a deadline miss.
 
 use crate::arm::{ArmPlant, DEFAULT_STEP_S};
+use crate::guard::{Admission, RangePolicy, TensionLimits, Watchdog, WatchdogEvent};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use xneck_common::ipc::{IpcError, WaitStrategy};
-use xneck_common::messages::{JointState, STATE_HELD_COMMAND, TensionCommand};
+use xneck_common::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
 pub use xneck_common::process::PlantPorts;
 use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_common::{ArmParams, TendonArm, TendonVector};
@@ -63,6 +64,19 @@ pub struct PlantConfig {
     pub open_loop_tension_n: Option<[f64; 2]>,
     /// Lockstep only: how long to wait for an answer before giving up (ms). Default 2000.
     pub answer_timeout_ms: f64,
+    /// Smallest tension applied (N), ≥ 0. Default 0.
+    pub f_min_n: f64,
+    /// Largest tension applied (N), > f_min_n. Default 100.
+    pub f_max_n: f64,
+    /// Commanded tensions outside [f_min_n, f_max_n]: clamp or reject (counted). Default clamp.
+    pub out_of_range: RangePolicy,
+    /// Largest tension change per second (N/s), applied per control period. Default none.
+    pub slew_limit_n_per_s: Option<f64>,
+    /// Real time: consecutive periods without a valid command before the watchdog applies
+    /// `safe_tension_n` (≥ 1); it resumes with the next valid command. Default 50.
+    pub watchdog_periods: u32,
+    /// Tensions the watchdog applies (N), within [f_min_n, f_max_n]. Default [10, 10].
+    pub safe_tension_n: [f64; 2],
     /// How the plant waits for commands. Default event.
     pub wait: WaitStrategy,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
@@ -81,6 +95,12 @@ impl Default for PlantConfig {
             initial_tension_n: [10.0, 10.0],
             open_loop_tension_n: None,
             answer_timeout_ms: 2000.0,
+            f_min_n: 0.0,
+            f_max_n: 100.0,
+            out_of_range: RangePolicy::Clamp,
+            slew_limit_n_per_s: None,
+            watchdog_periods: 50,
+            safe_tension_n: [10.0, 10.0],
             wait: WaitStrategy::Event,
             realtime: RealtimeOptions::default(),
         }
@@ -136,7 +156,23 @@ impl PlantConfig {
         if !(self.answer_timeout_ms > 0.0 && self.answer_timeout_ms.is_finite()) {
             return err("answer_timeout_ms", "must be > 0", self.answer_timeout_ms);
         }
+        if self.watchdog_periods == 0 {
+            return err("watchdog_periods", "must be >= 1", 0.0);
+        }
+        if let Err((field, rule, value)) = self.limits().validate(self.safe_tension_n) {
+            return err(field, rule, value);
+        }
         Ok(())
+    }
+
+    /// The range and slew rules applied to commands.
+    pub fn limits(&self) -> TensionLimits {
+        TensionLimits {
+            f_min_n: self.f_min_n,
+            f_max_n: self.f_max_n,
+            out_of_range: self.out_of_range,
+            slew_limit_n_per_s: self.slew_limit_n_per_s,
+        }
     }
 
     /// Integration steps per control period.
@@ -189,8 +225,24 @@ pub struct PlantReport {
     pub deadline_misses: u64,
     /// Answers to an earlier state that arrived after their deadline (real time).
     pub late_answers: u64,
-    /// Commands with non-finite or negative tensions, or answering a state not yet published.
+    /// Commands answering a state not yet published.
     pub commands_rejected: u64,
+    /// Commands with a NaN or infinite tension (dropped).
+    pub commands_non_finite: u64,
+    /// Commands outside [f_min_n, f_max_n]: clipped (`out_of_range = "clamp"`)...
+    pub commands_clamped: u64,
+    /// ... or dropped (`out_of_range = "reject"`).
+    pub commands_out_of_range: u64,
+    /// Commands the slew-rate limit held back.
+    pub commands_slew_limited: u64,
+    /// Times the watchdog applied the safe tensions (real time).
+    pub watchdog_trips: u64,
+    /// Times valid commands came back after a trip.
+    pub watchdog_recoveries: u64,
+    /// Ticks run on the safe tensions.
+    pub safe_mode_ticks: u64,
+    /// The state at which the watchdog first tripped.
+    pub first_fault_seq: Option<u64>,
     /// Final simulated time (s).
     pub final_time_s: f64,
     /// Final joint angles (rad).
@@ -219,20 +271,46 @@ fn publish<const N: usize>(
     ports.states.send(msg)
 }
 
-/// Sorts a command: the answer to `seq` with finite, non-negative tensions is applied (and
-/// counted); a late answer to an earlier state and an invalid one are counted and dropped.
-fn sort(cmd: &TensionCommand, seq: u64, report: &mut PlantReport) -> Option<TendonVector> {
-    let valid = cmd.tension_n.iter().all(|f| f.is_finite() && *f >= 0.0);
-    if !valid || cmd.state_seq > seq {
+/// Sorts a command: the answer to `seq` within the limits (or clamped to them) is applied and
+/// counted; an answer to a state not yet published, a late answer to an earlier one, a
+/// non-finite one and (with `reject`) an out-of-range one are counted and dropped.
+fn sort(
+    cmd: &TensionCommand,
+    seq: u64,
+    limits: &TensionLimits,
+    report: &mut PlantReport,
+) -> Option<[f64; 2]> {
+    if cmd.state_seq > seq {
         report.commands_rejected += 1;
-        None
-    } else if cmd.state_seq < seq {
-        report.late_answers += 1;
-        None
-    } else {
-        report.commands_applied += 1;
-        Some(TendonVector::new(cmd.tension_n[0], cmd.tension_n[1]))
+        return None;
     }
+    if cmd.state_seq < seq {
+        report.late_answers += 1;
+        return None;
+    }
+    let admission = limits.admit(cmd.tension_n);
+    match admission {
+        Admission::NonFinite => report.commands_non_finite += 1,
+        Admission::OutOfRange => report.commands_out_of_range += 1,
+        Admission::Clamped(_) => report.commands_clamped += 1,
+        Admission::Accepted(_) => {}
+    }
+    let f = admission.tensions()?;
+    report.commands_applied += 1;
+    Some(f)
+}
+
+/// `f` limited in its change from `applied` over one period (counted when it was).
+fn slew(
+    limits: &TensionLimits,
+    applied: &TendonVector,
+    f: [f64; 2],
+    period: Duration,
+    report: &mut PlantReport,
+) -> TendonVector {
+    let limited = limits.slew([applied[0], applied[1]], f, period.as_secs_f64());
+    report.commands_slew_limited += u64::from(limited.is_some());
+    TendonVector::from(limited.unwrap_or(f))
 }
 
 /// Runs the plant for `config.duration_s` of simulated time. `stop` is polled once per tick.
@@ -248,6 +326,8 @@ pub fn run<const N: usize>(
     let (mut plant, _) = ArmPlant::at_equilibrium(arm, &initial)?;
     let mut applied = initial;
     let mut report = PlantReport::default();
+    let limits = config.limits();
+    let mut watchdog = Watchdog::new(config.watchdog_periods);
     let substeps = config.steps_per_tick();
     let period = Duration::from_secs_f64(1.0 / config.rate_hz);
     let timeout = Duration::from_secs_f64(config.answer_timeout_ms * 1e-3);
@@ -276,8 +356,8 @@ pub fn run<const N: usize>(
                     }
                     return Err(PlantError::NoAnswer { seq, timeout_ms: config.answer_timeout_ms });
                 };
-                if let Some(f) = sort(&cmd, seq, &mut report) {
-                    applied = f;
+                if let Some(f) = sort(&cmd, seq, &limits, &mut report) {
+                    applied = slew(&limits, &applied, f, period, &mut report);
                     break;
                 }
             },
@@ -286,13 +366,27 @@ pub fn run<const N: usize>(
                 sleep_until(start + period * (seq as u32 + 1));
                 let mut answer = None;
                 while let Some(cmd) = ports.commands.try_receive()? {
-                    answer = sort(&cmd, seq, &mut report).or(answer);
+                    answer = sort(&cmd, seq, &limits, &mut report).or(answer);
                 }
                 match answer {
-                    Some(f) => applied = f,
+                    Some(f) => {
+                        if watchdog.answered() == WatchdogEvent::Recovered {
+                            report.watchdog_recoveries += 1;
+                        }
+                        applied = slew(&limits, &applied, f, period, &mut report);
+                    }
                     None => {
                         report.deadline_misses += 1;
                         flags = STATE_HELD_COMMAND;
+                        if watchdog.missed() == WatchdogEvent::Tripped {
+                            report.watchdog_trips += 1;
+                            report.first_fault_seq.get_or_insert(seq);
+                        }
+                        if watchdog.tripped() {
+                            applied = TendonVector::from(config.safe_tension_n);
+                            flags |= STATE_SAFE_MODE;
+                            report.safe_mode_ticks += 1;
+                        }
                     }
                 }
             }

@@ -17,7 +17,7 @@ use xneck_common::control::Conductor;
 use xneck_common::ipc::{StopFlag, clean_stale_runs, finish_run};
 use xneck_common::messages::ProcessRole;
 use xneck_common::services::RunServices;
-pub use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment, Launch};
+pub use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment, Launch, RestartPolicy};
 use xneck_launcher::recorder::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
 use xneck_plant::process::{Pacing, PlantConfig};
 
@@ -46,8 +46,13 @@ pub struct ProcessOutcome {
     pub success: bool,
     /// CPU time the process spent in user mode (s).
     pub cpu_user_s: f64,
-    /// CPU time the process spent in the kernel (s).
+    /// CPU time the process spent in the kernel (s). (The kernel splits a process's CPU time
+    /// into user and system by tick sampling: the split is approximate, the sum is not.)
     pub cpu_system_s: f64,
+    /// Times the launcher started it again after it died (`restart = "on-failure"`).
+    pub restarts: u32,
+    /// Exit statuses of its earlier lives, oldest first.
+    pub earlier_exits: Vec<String>,
     /// The JSON report the process printed, if it got that far.
     pub report: Option<serde_json::Value>,
 }
@@ -84,6 +89,8 @@ struct Supervised {
     report_path: PathBuf,
     status: Option<ExitStatus>,
     cpu_s: [f64; 2],
+    restarts: u32,
+    earlier_exits: Vec<String>,
 }
 
 /// Runs one experiment.
@@ -159,7 +166,15 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
         Ok(()) => {
             conductor.start()?;
             let limit = Duration::from_secs_f64(plant_config.duration_s * 20.0 + 60.0);
-            supervise(&mut children, &mut conductor, &stop, limit, &recorder.progress(), &plant_config)
+            let mut restarter = Restarter {
+                experiment: &experiment,
+                launches: &launches,
+                out: &out,
+                run_id: &run_id,
+                left: experiment.max_restarts,
+            };
+            let progress = recorder.progress();
+            supervise(&mut children, &mut conductor, &stop, limit, &progress, &plant_config, &mut restarter)
         }
         Err(e) => {
             eprintln!("{e}: stopping the run");
@@ -208,6 +223,8 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
                 success: status.success(),
                 cpu_user_s: c.cpu_s[0],
                 cpu_system_s: c.cpu_s[1],
+                restarts: c.restarts,
+                earlier_exits: c.earlier_exits.clone(),
                 report: std::fs::read_to_string(&c.report_path)
                     .ok()
                     .and_then(|t| serde_json::from_str(&t).ok()),
@@ -267,7 +284,15 @@ fn spawn(
         .stderr(Stdio::inherit())
         .spawn()
         .with_context(|| format!("starting the {role} process"))?;
-    Ok(Supervised { role, child, report_path, status: None, cpu_s: [0.0; 2] })
+    Ok(Supervised {
+        role,
+        child,
+        report_path,
+        status: None,
+        cpu_s: [0.0; 2],
+        restarts: 0,
+        earlier_exits: Vec::new(),
+    })
 }
 
 /// CPU time of the reaped children so far, [user, system] (s).
@@ -287,7 +312,8 @@ fn reap(children: &mut [Supervised]) -> Option<ProcessRole> {
         let before = children_cpu_s();
         if let Ok(Some(status)) = c.child.try_wait() {
             let after = children_cpu_s();
-            c.cpu_s = [after[0] - before[0], after[1] - before[1]];
+            // Summed over the process's lives (a restarted one has several).
+            c.cpu_s = [c.cpu_s[0] + after[0] - before[0], c.cpu_s[1] + after[1] - before[1]];
             c.status = Some(status);
             if !status.success() && failed.is_none() {
                 failed = Some(c.role);
@@ -307,6 +333,7 @@ fn supervise(
     limit: Duration,
     progress: &RecordProgress,
     plant: &PlantConfig,
+    restarter: &mut Restarter,
 ) -> Option<&'static str> {
     let started = Instant::now();
     let mut failed = None;
@@ -316,8 +343,11 @@ fn supervise(
         if let Some(role) = reap(children)
             && stopping_since.is_none()
         {
-            eprintln!("the {role} process exited with an error: stopping the others");
-            failed = Some(role.name());
+            let child = children.iter_mut().find(|c| c.role == role).expect("a reaped child");
+            if !restarter.restart(child, conductor) {
+                eprintln!("the {role} process exited with an error: stopping the others");
+                failed = Some(role.name());
+            }
         }
         if children.iter().all(|c| c.status.is_some()) {
             shown.finish();
@@ -339,6 +369,40 @@ fn supervise(
         }
         shown.show(progress, plant);
         std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Starts a dead controller or shaper again, per the experiment's restart policy.
+struct Restarter<'a> {
+    experiment: &'a Experiment,
+    launches: &'a [Launch],
+    out: &'a Path,
+    run_id: &'a str,
+    left: u32,
+}
+
+impl Restarter<'_> {
+    /// Restarts `child` (just reaped, failed) and starts it once it is ready; false if the
+    /// policy does not allow it or the new process does not get ready.
+    fn restart(&mut self, child: &mut Supervised, conductor: &mut Conductor) -> bool {
+        let restartable = matches!(child.role, ProcessRole::Controller | ProcessRole::Shaper);
+        if self.experiment.restart != RestartPolicy::OnFailure || self.left == 0 || !restartable {
+            return false;
+        }
+        let Some(launch) = self.launches.iter().find(|l| l.role == child.role) else { return false };
+        let exit = child.status.map(|s| s.to_string()).unwrap_or_default();
+        let config = self.out.join(format!("{}.toml", child.role));
+        let Ok(new) = spawn(launch, self.out, self.run_id, &config, self.experiment) else { return false };
+        self.left -= 1;
+        eprintln!("the {} process died ({exit}): restarted it ({} left)", child.role, self.left);
+        child.earlier_exits.push(exit);
+        child.restarts += 1;
+        child.child = new.child;
+        child.status = None;
+        let timeout = Duration::from_millis(self.experiment.ready_timeout_ms);
+        // The others run on meanwhile (the plant's watchdog holds safe tensions); a second
+        // start message is ignored by the processes already running.
+        conductor.wait_ready(&[child.role], timeout, || false).is_ok() && conductor.start().is_ok()
     }
 }
 
