@@ -85,6 +85,8 @@ pub struct ControllerReport {
     pub saturated_commands: u64,
     /// States refused (wrong joint count, non-finite values).
     pub states_rejected: u64,
+    /// States older than (or repeating) one already answered, dropped.
+    pub states_out_of_order: u64,
     /// States answered with the last reference held because theirs had not arrived.
     pub reference_misses: u64,
     /// References refused (non-finite values).
@@ -160,10 +162,10 @@ pub fn run<const N: usize>(
 ) -> Result<ControllerReport, IpcError> {
     let mut report = ControllerReport::default();
     let mut window = ReferenceWindow { slots: [None; REFERENCE_BUFFER], held: None };
-    let mut answered_any = false;
+    let mut last_answered: Option<u64> = None;
     while !stop() {
         let Some(state) = ports.states.receive_within(idle)? else {
-            if answered_any {
+            if last_answered.is_some() {
                 break;
             }
             continue;
@@ -172,6 +174,10 @@ pub fn run<const N: usize>(
             && state.alpha_rad.iter().chain(state.alpha_dot_rad_s.iter()).all(|v| v.is_finite());
         if !valid {
             report.states_rejected += 1;
+            continue;
+        }
+        if last_answered.is_some_and(|last| state.seq <= last) {
+            report.states_out_of_order += 1;
             continue;
         }
         let alpha = JointVector::<N>::from_fn(|i, _| state.alpha_rad[i]);
@@ -192,7 +198,7 @@ pub fn run<const N: usize>(
             reserved: 0,
         })?;
         report.commands_sent += 1;
-        answered_any = true;
+        last_answered = Some(state.seq);
         report.saturated_commands += u64::from(out.saturated());
     }
     Ok(report)
