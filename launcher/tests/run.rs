@@ -103,20 +103,14 @@ fn child_running(parent: u32, subcommand: &str) -> Option<i32> {
 fn killed_controller_is_named_and_leaves_no_files() {
     let dir = results_dir("kill");
     let launcher = start(&experiment(&dir, "real-time", 60.0, 500.0), &dir);
-    let give_up = Instant::now() + Duration::from_secs(30);
-    let controller = loop {
-        if let Some(pid) = child_running(launcher.id(), "__controller") {
-            break pid;
-        }
-        assert!(Instant::now() < give_up, "controller never started");
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    std::thread::sleep(Duration::from_millis(500));
+    let controller = child_pid(&launcher, "__controller", Duration::from_millis(500));
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(controller), nix::sys::signal::Signal::SIGKILL)
         .unwrap();
     let (ok, s) = summary(launcher);
     assert!(!ok, "the run must fail: {s}");
     assert_eq!(s["outcome"], "failed");
+    // What was published up to the fault and after it is all in the record.
+    assert_eq!(s["record_complete"], true, "{s}");
     assert_eq!(s["failed_process"], "controller", "{s}");
     let controller = s["processes"].as_array().unwrap().iter().find(|p| p["name"] == "controller").unwrap();
     assert!(controller["exit"].as_str().unwrap().contains("signal: 9"), "{controller}");
