@@ -100,9 +100,9 @@ pub struct Reference {
 #[type_name("xneck::ToolPoseCommand.v1")]
 #[repr(C)]
 pub struct ToolPoseCommand {
-    /// Sample number.
+    /// Sample number: the plant applies it over tick `seq` (from state `seq` to `seq + 1`).
     pub seq: u64,
-    /// Time the pose is for (s).
+    /// Time the pose is for (s): the plant reaches it at the end of tick `seq`, (seq + 1)·T.
     pub time_s: f64,
     /// Tool position (m), world x, y, z.
     pub position_m: [f64; 3],
@@ -129,6 +129,19 @@ pub struct FlexibleLoadState {
     pub tip_position_m: [f64; 3],
     /// Deflection w in the two transverse directions (m).
     pub deflection_m: [f64; 2],
+}
+
+/// The small-angle rotation vector (about world x, y, z, rad) of a tool tilt `[θ_y, θ_z]` (the
+/// flexible-load convention: about z by θ_y, then about y by −θ_z): `[0, −θ_z, θ_y]`. Exact in
+/// both directions (a negation), so a tilt survives the trip through the messages bit for bit.
+pub fn rotation_from_tilt(tilt_rad: [f64; 2]) -> [f64; 3] {
+    [0.0, -tilt_rad[1], tilt_rad[0]]
+}
+
+/// The tilt `[θ_y, θ_z]` of a small-angle rotation vector (its x component, a roll about the
+/// load axis, does not tilt the load); the inverse of [`rotation_from_tilt`].
+pub fn tilt_from_rotation(rotation_rad: [f64; 3]) -> [f64; 2] {
+    [rotation_rad[2], -rotation_rad[1]]
 }
 
 /// What a run-control message asks or reports.
@@ -255,6 +268,12 @@ mod tests {
         assert_eq!(size_of::<TensionCommand>(), 8 * 4 + 16 + 16 + 8);
         assert_eq!(size_of::<Reference>(), 8 * 6 + 8);
         assert_eq!(size_of::<RunControl>(), 24);
+    }
+
+    #[test]
+    fn tilts_round_trip_through_the_rotation_vector() {
+        let tilt = [0.1f64.sqrt(), -1e-300];
+        assert_eq!(tilt_from_rotation(rotation_from_tilt(tilt)), tilt);
     }
 
     #[test]

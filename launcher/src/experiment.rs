@@ -2,7 +2,8 @@
 //! experiment in one process ([`Experiment::offline`]): no IPC, no wall clock, deterministic —
 //! a lockstep run of the process set reproduces it bit for bit.
 
-use anyhow::{Result, bail};
+use crate::table1::{self, CaseFigures, RunLength};
+use anyhow::{Context as _, Result, bail};
 use serde::{Deserialize, Serialize};
 use xneck_common::ipc::WaitStrategy;
 use xneck_common::messages::ProcessRole;
@@ -14,9 +15,10 @@ use xneck_controller::{ComputedTorque, ControllerConfig};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
 use xneck_plant::open_loop::tension_step;
-use xneck_plant::process::{Pacing, PlantConfig};
-use xneck_shaper::process::ShaperProcessConfig;
+use xneck_plant::process::{Pacing, PlantConfig, PlantModel};
+use xneck_shaper::process::{ShaperMode, ShaperProcessConfig};
 use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
+use xneck_shaper::tool_move::ToolMoveConfig;
 
 /// The experiment `xneck run` uses without an argument.
 pub const DEFAULT_EXPERIMENT: &str = include_str!("../../experiments/default.toml");
@@ -46,6 +48,9 @@ pub enum ExperimentKind {
     ComputedTorque,
     /// A tension step with no controller (`plant.open_loop_tension_n`): the plant alone.
     OpenLoop,
+    /// A shaped tool move on the flexible load (Table I, `plant.model = "flexible-load"`,
+    /// `[tool_move]`): the shaper in tool-pose mode and the flexible plant, no controller.
+    FlexibleLoad,
 }
 
 impl ExperimentKind {
@@ -56,6 +61,7 @@ impl ExperimentKind {
                 &[ProcessRole::Shaper, ProcessRole::Controller, ProcessRole::Plant]
             }
             ExperimentKind::OpenLoop => &[ProcessRole::Plant],
+            ExperimentKind::FlexibleLoad => &[ProcessRole::Shaper, ProcessRole::Plant],
         }
     }
 }
@@ -66,7 +72,7 @@ impl ExperimentKind {
 pub struct Experiment {
     /// Short name; the run id starts with it.
     pub name: String,
-    /// computed-torque (default) or open-loop.
+    /// computed-torque (default), open-loop or flexible-load.
     pub kind: ExperimentKind,
     /// How every process waits for its input. Default event.
     pub wait: WaitStrategy,
@@ -78,6 +84,8 @@ pub struct Experiment {
     pub controller: ControllerConfig,
     /// The reference move the shaper publishes.
     pub reference: ReferenceConfig,
+    /// The tool move the shaper publishes (flexible-load only). Default Table I's case 1.
+    pub tool_move: ToolMoveConfig,
     /// The shaper process.
     pub shaper: ShaperSection,
     /// Real-time settings of the controller process (the plant's are in `[plant.realtime]`).
@@ -94,6 +102,7 @@ impl Default for Experiment {
             plant: PlantConfig::default(),
             controller: ControllerConfig::default(),
             reference: ReferenceConfig::default(),
+            tool_move: ToolMoveConfig::default(),
             shaper: ShaperSection::default(),
             controller_realtime: RealtimeOptions::default(),
         }
@@ -116,7 +125,16 @@ impl Experiment {
         if self.name.is_empty() || self.name.len() > 40 || RunServices::new(&self.name).is_err() {
             bail!("invalid `name` '{}': use 1 to 40 characters from [A-Za-z0-9_-]", self.name);
         }
-        if self.controller.rate_hz != self.plant.rate_hz {
+        let flexible = self.kind == ExperimentKind::FlexibleLoad;
+        if flexible != (self.plant.model == PlantModel::FlexibleLoad) {
+            bail!(
+                "`kind = \"flexible-load\"` and `plant.model = \"flexible-load\"` go together: set both or neither"
+            );
+        }
+        if flexible {
+            self.plant.flexible.validate().context("in `plant.flexible`")?;
+        }
+        if !flexible && self.controller.rate_hz != self.plant.rate_hz {
             bail!(
                 "invalid `controller.rate_hz` {}: must equal `plant.rate_hz` {} (one command per state)",
                 self.controller.rate_hz,
@@ -156,10 +174,15 @@ impl Experiment {
     /// What the shaper process runs.
     pub fn shaper_config(&self) -> ShaperProcessConfig {
         ShaperProcessConfig {
+            mode: match self.kind {
+                ExperimentKind::FlexibleLoad => ShaperMode::ToolPose,
+                _ => ShaperMode::Reference,
+            },
             output: self.controller.output.clone(),
             rate_hz: self.plant.rate_hz,
             lead: self.shaper.lead,
             reference: self.reference,
+            tool_move: self.tool_move,
             wait: self.wait,
             realtime: self.shaper.realtime,
         }
@@ -179,29 +202,72 @@ pub struct ClosedLoopVerdict {
     pub saturated: bool,
 }
 
+/// What an in-process run of a flexible-load experiment gave: the final state the plant
+/// process reports and the case figures of Table I.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FlexibleOutcome {
+    /// w_max, vibration, deformation, … over the run.
+    pub figures: CaseFigures,
+    /// Final simulated time (s).
+    pub final_time_s: f64,
+    /// Final actual tool position (m).
+    pub final_tool_position_m: [f64; 3],
+    /// Final actual tool tilt `[θ_y, θ_z]` (rad).
+    pub final_tilt_rad: [f64; 2],
+    /// Final load tip position (m).
+    pub final_tip_m: [f64; 3],
+    /// Final elastic tip deflection along y and z (m).
+    pub final_deflection_m: [f64; 2],
+}
+
 /// What an in-process run of an experiment gave.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OfflineRun {
-    /// Joint angles at the end (rad).
+    /// Joint angles at the end (rad); empty for the flexible load.
     pub final_alpha_rad: Vec<f64>,
     /// Computed-torque experiments only.
     pub closed_loop: Option<ClosedLoopVerdict>,
+    /// Flexible-load experiments only.
+    pub flexible: Option<FlexibleOutcome>,
 }
 
 impl Experiment {
     /// Runs the experiment in this process: the plant at rest in the equilibrium of
     /// `plant.initial_tension_n`, then either the open-loop tensions or the controller
     /// answering each state with the reference the shaper would publish for it. `params` is
-    /// the arm of plant and controller.
+    /// the arm of plant and controller. A flexible-load experiment steps the tool move on the
+    /// flexible load from rest at the origin for the run's ticks ([`crate::table1::simulate`]).
     pub fn offline(&self, params: ArmParams) -> Result<OfflineRun> {
         self.validate()?;
+        if self.kind == ExperimentKind::FlexibleLoad {
+            let period_s = 1.0 / self.plant.rate_hz;
+            let run = table1::simulate(
+                &self.plant.flexible,
+                &self.tool_move,
+                period_s,
+                RunLength::Ticks(self.plant.ticks()),
+            )?;
+            let last = run.trace.last().context("the run has no tick: raise `plant.duration_s`")?;
+            return Ok(OfflineRun {
+                final_alpha_rad: Vec::new(),
+                closed_loop: None,
+                flexible: Some(FlexibleOutcome {
+                    figures: run.figures,
+                    final_time_s: last.time_s,
+                    final_tool_position_m: last.tool.position_m,
+                    final_tilt_rad: last.tool.tilt_rad,
+                    final_tip_m: last.tip_m,
+                    final_deflection_m: last.deflection_m,
+                }),
+            });
+        }
         with_joints!(self.plant.joints, N => {
             let arm = TendonArm::<N>::new(params)?;
             let initial = TendonVector::from(self.plant.initial_tension_n);
             if let Some(f) = self.plant.open_loop_tension_n {
                 let r = tension_step(&arm, &initial, &TendonVector::from(f), self.plant.duration_s, self.plant.step_s, usize::MAX)?;
                 let last = r.samples.last().expect("the final sample");
-                return Ok(OfflineRun { final_alpha_rad: last.state.alpha.iter().copied().collect(), closed_loop: None });
+                return Ok(OfflineRun { final_alpha_rad: last.state.alpha.iter().copied().collect(), closed_loop: None, flexible: None });
             }
             let output: Output = self.controller.output.parse()?;
             let mut controller = ComputedTorque::new(arm.clone(), &self.controller)?;
@@ -223,6 +289,7 @@ impl Experiment {
                     rms_error_rad: s.rms_error_rad,
                     saturated: s.saturated,
                 }),
+                flexible: None,
             })
         })
     }

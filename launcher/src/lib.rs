@@ -4,3 +4,4 @@
 pub mod experiment;
 pub mod plot;
 pub mod recorder;
+pub mod table1;

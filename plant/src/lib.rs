@@ -7,6 +7,7 @@
 pub mod arm;
 pub mod closed_loop;
 pub mod flexible;
+pub mod flexible_process;
 pub mod integrate;
 pub mod open_loop;
 pub mod process;

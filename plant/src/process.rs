@@ -9,6 +9,7 @@
 //!   command and counts a deadline miss.
 
 use crate::arm::{ArmPlant, DEFAULT_STEP_S};
+use crate::flexible::FlexibleConfig;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use xneck_common::ipc::{Inlet, IpcError, Outlet, WaitStrategy};
@@ -27,10 +28,27 @@ pub enum Pacing {
     RealTime,
 }
 
+/// Which plant the process simulates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlantModel {
+    /// The n-X tendon arm: publishes `JointState`, applies `TensionCommand`s.
+    #[default]
+    Arm,
+    /// The flexible load on a tool servo ([`crate::flexible`], `[plant.flexible]`): publishes
+    /// `FlexibleLoadState`, applies `ToolPoseCommand`s ([`crate::flexible_process`]).
+    FlexibleLoad,
+}
+
 /// Settings of the plant process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlantConfig {
+    /// arm (default) or flexible-load. The arm-only settings (`joints`, `step_s`, the tensions)
+    /// are ignored by the flexible load, which steps once per period on dt = 1/rate_hz.
+    pub model: PlantModel,
+    /// The flexible load (model = "flexible-load" only). Default the paper's beam on a 15 Hz servo.
+    pub flexible: FlexibleConfig,
     /// Number of X-joints (1..=8). Default 2.
     pub joints: usize,
     /// Lockstep or real time. Default lockstep.
@@ -58,6 +76,8 @@ pub struct PlantConfig {
 impl Default for PlantConfig {
     fn default() -> Self {
         Self {
+            model: PlantModel::Arm,
+            flexible: FlexibleConfig::default(),
             joints: 2,
             pacing: Pacing::Lockstep,
             rate_hz: 1000.0,
@@ -118,6 +138,9 @@ impl PlantConfig {
                 return err("open_loop_tension_n", "tensions must be finite and >= 0", f);
             }
         }
+        if let (PlantModel::FlexibleLoad, Some(f)) = (self.model, self.open_loop_tension_n) {
+            return err("open_loop_tension_n", "must be unset with model = \"flexible-load\"", f[0]);
+        }
         if !(self.answer_timeout_ms > 0.0 && self.answer_timeout_ms.is_finite()) {
             return err("answer_timeout_ms", "must be > 0", self.answer_timeout_ms);
         }
@@ -150,6 +173,23 @@ pub enum PlantError {
     /// No controller connected within the answer time-out.
     #[error("no controller connected to the tension-command stream within {timeout_ms} ms")]
     NoController {
+        /// The configured time-out.
+        timeout_ms: f64,
+    },
+    /// The flexible load refused its settings or a command.
+    #[error(transparent)]
+    Flexible(#[from] crate::flexible::FlexibleError),
+    /// No shaper connected to the tool-pose stream within the answer time-out.
+    #[error("no shaper connected to the tool-pose stream within {timeout_ms} ms")]
+    NoToolPoses {
+        /// The configured time-out.
+        timeout_ms: f64,
+    },
+    /// Lockstep: the tool pose for a tick did not arrive in time.
+    #[error("no tool pose for tick {seq} arrived within {timeout_ms} ms")]
+    NoPose {
+        /// The tick left without its pose.
+        seq: u64,
         /// The configured time-out.
         timeout_ms: f64,
     },
@@ -329,7 +369,7 @@ fn wait_for_controller(
 }
 
 /// Sleeps to an absolute deadline; the last 100 µs are spun because the kernel's sleep overshoots.
-fn sleep_until(deadline: Instant) {
+pub(crate) fn sleep_until(deadline: Instant) {
     const SPIN: Duration = Duration::from_micros(100);
     let now = Instant::now();
     if deadline > now + SPIN {

@@ -19,6 +19,8 @@ pub mod profile;
 pub mod reference;
 pub mod sensitivity;
 pub mod stage;
+pub mod tool_move;
+pub mod tool_process;
 
 pub use compensation::Compensation;
 pub use error::ShaperError;

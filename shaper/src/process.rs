@@ -9,6 +9,7 @@
 
 use crate::error::ShaperError;
 use crate::reference::{ReferenceConfig, ReferenceTrack};
+use crate::tool_move::ToolMoveConfig;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 use xneck_common::Output;
@@ -17,10 +18,24 @@ use xneck_common::messages::{JointState, REFERENCE_FINISHED, Reference};
 use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_common::services::MAX_REFERENCE_LEAD;
 
+/// What the shaper process publishes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ShaperMode {
+    /// References of the controlled output (`reference`) to the controller, on joint states.
+    #[default]
+    Reference,
+    /// Tool poses of a shaped move (`tool_move`) to the flexible-load plant, on its states
+    /// ([`crate::tool_process`]).
+    ToolPose,
+}
+
 /// Settings of the shaper process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ShaperProcessConfig {
+    /// reference (default) or tool-pose.
+    pub mode: ShaperMode,
     /// The controlled output the reference is for (`alpha1`, `alpha2`, `gamma`, `row:…`).
     /// Default alpha2.
     pub output: String,
@@ -28,8 +43,10 @@ pub struct ShaperProcessConfig {
     pub rate_hz: f64,
     /// Samples published ahead of the newest state (1..=32). Default 8.
     pub lead: u64,
-    /// The move.
+    /// The move (mode reference).
     pub reference: ReferenceConfig,
+    /// The tool move (mode tool-pose). Default Table I's case 1.
+    pub tool_move: ToolMoveConfig,
     /// How the shaper waits for states. Default event.
     pub wait: WaitStrategy,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
@@ -39,10 +56,12 @@ pub struct ShaperProcessConfig {
 impl Default for ShaperProcessConfig {
     fn default() -> Self {
         Self {
+            mode: ShaperMode::Reference,
             output: "alpha2".into(),
             rate_hz: 1000.0,
             lead: 8,
             reference: ReferenceConfig::default(),
+            tool_move: ToolMoveConfig::default(),
             wait: WaitStrategy::Event,
             realtime: RealtimeOptions::default(),
         }
@@ -82,7 +101,10 @@ impl ShaperProcessConfig {
         if !(1..=MAX_REFERENCE_LEAD).contains(&self.lead) {
             return setting("lead", format!("must be 1..={MAX_REFERENCE_LEAD} (got {})", self.lead));
         }
-        self.reference.validate()?;
+        match self.mode {
+            ShaperMode::Reference => self.reference.validate()?,
+            ShaperMode::ToolPose => self.tool_move.validate()?,
+        }
         Ok(output)
     }
 }
@@ -99,7 +121,7 @@ pub struct ShaperPorts {
 /// What one shaper run did.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct ShaperReport {
-    /// Reference samples published.
+    /// Reference samples (tool poses in tool-pose mode) published.
     pub references_published: u64,
     /// States that advanced the shaper.
     pub states_seen: u64,

@@ -1,13 +1,14 @@
 //! `xneck run` in lockstep — plant, controller and shaper as separate processes over iceoryx2 —
 //! reproduces the in-process run of the same experiment bit for bit, for the default
 //! experiment (α₂, jerk-limited reference: stable), for α₁ (non-minimum phase: not stable) and
-//! for the open-loop tension step (the plant alone).
+//! for the open-loop tension step (the plant alone), and for the four flexible-load cases of
+//! Table I (shaper in tool-pose mode and the flexible plant).
 
 use serde_json::Value;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 use xneck_common::ArmParams;
-use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
+use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment, FlexibleOutcome};
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
 
 /// `text` with the plant in lockstep, under a test-unique name.
@@ -38,6 +39,19 @@ fn process_set(experiment: &str, tag: &str) -> Value {
     summary
 }
 
+/// The plant's report of a run that completed, recorded every state and left no file behind.
+fn plant_report(summary: &Value) -> Value {
+    assert_eq!(summary["outcome"], "completed", "{summary}");
+    assert_eq!(summary["record_complete"], true, "{summary}");
+    assert_eq!(summary["leftover_files"].as_array().unwrap().len(), 0, "{summary}");
+    let plant = summary["processes"].as_array().unwrap().iter().find(|p| p["name"] == "plant").unwrap();
+    plant["report"].clone()
+}
+
+fn numbers(array: &Value) -> impl Iterator<Item = f64> + '_ {
+    array.as_array().unwrap().iter().map(|a| a.as_f64().unwrap())
+}
+
 fn bits(values: impl IntoIterator<Item = f64>) -> Vec<u64> {
     values.into_iter().map(f64::to_bits).collect()
 }
@@ -48,12 +62,8 @@ fn check(text: &str, tag: &str, ulps: u64) -> xneck_launcher::experiment::Offlin
     let text = lockstep(text, tag);
     let offline = Experiment::from_toml(&text).unwrap().offline(ArmParams::default()).unwrap();
     let summary = process_set(&text, tag);
-    assert_eq!(summary["outcome"], "completed", "{summary}");
-    assert_eq!(summary["record_complete"], true, "{summary}");
-    assert_eq!(summary["leftover_files"].as_array().unwrap().len(), 0, "{summary}");
-    let plant = summary["processes"].as_array().unwrap().iter().find(|p| p["name"] == "plant").unwrap();
-    let got =
-        bits(plant["report"]["final_alpha_rad"].as_array().unwrap().iter().map(|a| a.as_f64().unwrap()));
+    let plant = plant_report(&summary);
+    let got = bits(numbers(&plant["final_alpha_rad"]));
     let expected = bits(offline.final_alpha_rad.iter().copied());
     let apart = got.iter().zip(&expected).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
     assert!(apart <= ulps, "process set differs from in-process by {apart} ulp: {got:?} vs {expected:?}");
@@ -84,11 +94,47 @@ fn alpha1_experiment_in_lockstep_equals_the_in_process_run() {
 fn open_loop_experiment_in_lockstep_equals_the_in_process_step() {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../experiments/open_loop.toml"))
         .unwrap();
-    // Not bit for bit: the `xneck run` plant ends 1 ulp away from the in-process step (and from
-    // the same binary started by hand, which matches exactly); cause not found yet.
-    let outcome = check(&text, "open-loop", 2);
+    // Bit for bit since serde_json parses floats exactly (`float_roundtrip`): the 1-ulp
+    // difference seen before was the launcher re-reading the plant's JSON report.
+    let outcome = check(&text, "open-loop", 0);
     // Fig. 2: the step [10, 10] → [20, 10] N settles at [14.0°, 12.4°].
     for (got, want) in outcome.final_alpha_rad.iter().zip([14.0, 12.4]) {
         assert!((got.to_degrees() - want).abs() < 0.05, "{} vs {want}", got.to_degrees());
     }
+}
+
+/// Table I case `n` as a lockstep process set (shaper in tool-pose mode, flexible plant): its
+/// final state equals the in-process twin's bit for bit; returns the twin's outcome.
+fn table1_case(n: u8) -> FlexibleOutcome {
+    let path = format!("{}/../experiments/table1_case{n}.toml", env!("CARGO_MANIFEST_DIR"));
+    let tag = format!("table1-case{n}");
+    let text = lockstep(&std::fs::read_to_string(path).unwrap(), &tag);
+    let experiment = Experiment::from_toml(&text).unwrap();
+    let offline = experiment.offline(ArmParams::default()).unwrap().flexible.unwrap();
+    let summary = process_set(&text, &tag);
+    let plant = plant_report(&summary);
+    assert_eq!(plant["states_published"], experiment.plant.ticks() + 1, "{plant}");
+    assert_eq!(plant["commands_applied"], experiment.plant.ticks(), "{plant}");
+    assert_eq!(plant["deadline_misses"], 0);
+    assert_eq!(plant["late_answers"], 0);
+    assert_eq!(summary["record"]["streams"]["tool_pose"]["missing"], 0, "{summary}");
+    let field = |name: &str| bits(numbers(&plant[name]));
+    assert_eq!(plant["final_time_s"].as_f64().unwrap().to_bits(), offline.final_time_s.to_bits());
+    assert_eq!(field("final_tool_position_m"), bits(offline.final_tool_position_m), "case {n}");
+    assert_eq!(field("final_tilt_rad"), bits(offline.final_tilt_rad), "case {n}");
+    assert_eq!(field("final_tip_m"), bits(offline.final_tip_m), "case {n}");
+    assert_eq!(field("final_deflection_m"), bits(offline.final_deflection_m), "case {n}");
+    offline
+}
+
+#[test]
+fn table1_cases_in_lockstep_equal_the_in_process_runs_and_keep_the_order_of_table_1() {
+    let [c1, c2, c3, c4] = [1, 2, 3, 4].map(|n| table1_case(n).figures);
+    // Case 1 is the paper's 12.3 mm reference; the FIR removes the residual vibration, the
+    // compensation the deformation during the move.
+    assert!((10.0..14.0).contains(&c1.w_max_mm), "{c1:?}");
+    assert!(c3.vibration_mm < 0.05 * c1.vibration_mm, "{c3:?} vs {c1:?}");
+    assert!(c4.deformation_mm < c3.deformation_mm, "{c4:?} vs {c3:?}");
+    assert!(c4.deformation_mm < 0.2 * c1.deformation_mm, "{c4:?} vs {c1:?}");
+    assert!(c2.deformation_mm < c1.deformation_mm, "{c2:?} vs {c1:?}");
 }

@@ -17,7 +17,7 @@ use xneck_common::control::Conductor;
 use xneck_common::ipc::{StopFlag, clean_stale_runs, finish_run};
 use xneck_common::messages::ProcessRole;
 use xneck_common::services::RunServices;
-pub use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
+pub use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment, ExperimentKind};
 use xneck_launcher::recorder::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
 use xneck_plant::process::{Pacing, PlantConfig};
 
@@ -71,8 +71,8 @@ pub struct RunSummary {
     pub leftover_files: Vec<PathBuf>,
     /// Runs of crashed earlier launches whose files were cleaned before this one started.
     pub stale_runs_cleaned: Vec<String>,
-    /// Every joint state the plant published is in the record (recorder gap-free and its count
-    /// equal to the plant's `states_published`).
+    /// Every state the plant published (joint states; load states for the flexible load) is in
+    /// the record (recorder gap-free and its count equal to the plant's `states_published`).
     pub record_complete: bool,
     /// The recorder's summary: streams, sequence gaps, round-trip and jitter statistics, files.
     pub record: Option<RecordSummary>,
@@ -236,9 +236,14 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
         .find(|p| p.name == "plant")
         .and_then(|p| p.report.as_ref())
         .and_then(|r| r["states_published"].as_u64());
+    // The plant's state stream: joint states of the arm, load states of the flexible load.
+    let state_stream = match experiment.kind {
+        ExperimentKind::FlexibleLoad => "flexible_state",
+        _ => "joint_state",
+    };
     let record_complete = record
         .as_ref()
-        .is_some_and(|r| r.complete && r.streams.get("joint_state").map(|s| s.samples) == published);
+        .is_some_and(|r| r.complete && r.streams.get(state_stream).map(|s| s.samples) == published);
     let summary = RunSummary {
         run_id,
         experiment,

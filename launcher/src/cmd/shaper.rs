@@ -6,17 +6,20 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
+use xneck_launcher::table1::{self, RunLength};
 use xneck_plant::flexible::{
-    BendingMode, FlexibleConfig, FlexibleLoad, FlexibleOutput, LoadConfig, LoadModel, ServoConfig, ToolPose,
+    BendingMode, FlexibleConfig, FlexibleOutput, LoadConfig, LoadModel, ServoConfig,
 };
 use xneck_shaper::identify::{IdentifiedMode, add_noise, identify_mode};
 use xneck_shaper::sensitivity::{
     Insensitivity, deformation_residual, insensitivity, residual_vibration, simulated_deformation_residual,
     simulated_residual_vibration,
 };
-use xneck_shaper::{
-    Compensation, ModeEstimate, Shaper, ShaperInput, ShaperKind, ShaperOutput, ShaperSetup, Shaping, Status,
+use xneck_shaper::tool_move::{
+    TABLE1_CASES, TABLE1_MAX_ACCEL_M_S2, TABLE1_MAX_VELOCITY_M_S, TABLE1_PERIOD_S, TABLE1_TARGET_M,
+    Table1Case, ToolMoveConfig,
 };
+use xneck_shaper::{ModeEstimate, ShaperKind};
 
 /// Trajectory-shaping analyses.
 #[derive(Debug, Subcommand)]
@@ -236,13 +239,13 @@ pub struct Table1Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Path acceleration limit of the move, m/s².
-    #[arg(long, default_value_t = DEFAULT_ACCEL_M_S2, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = TABLE1_MAX_ACCEL_M_S2, allow_negative_numbers = true)]
     max_accel_m_s2: f64,
     /// Path velocity limit of the move, m/s.
-    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = TABLE1_MAX_VELOCITY_M_S, allow_negative_numbers = true)]
     max_velocity_m_s: f64,
     /// Controller (shaper and plant step) period, s.
-    #[arg(long, default_value_t = PERIOD_S)]
+    #[arg(long, default_value_t = TABLE1_PERIOD_S)]
     period_s: f64,
     /// Print JSON to stdout instead of text.
     #[arg(long)]
@@ -252,30 +255,8 @@ pub struct Table1Args {
     plot: Option<PathBuf>,
 }
 
-/// Chosen so that case 1 has w_max ≈ 12 mm with the default servo, like the paper's 12.3 mm.
-const DEFAULT_ACCEL_M_S2: f64 = 1.0;
-/// The move: from the origin to here, m (load along x, so the y and z components bend it).
-const TARGET_M: [f64; 3] = [0.3, 0.6, 0.3];
-/// The paper's controller period, s.
-const PERIOD_S: f64 = 0.004;
 /// Simulated time after the commanded motion ends, s (≈ 13 periods of the 2.2 Hz mode).
 const SETTLE_S: f64 = 6.0;
-
-/// One Table I case: which feedforward stages are on.
-#[derive(Debug, Clone, Copy, Serialize)]
-struct Case {
-    number: u8,
-    name: &'static str,
-    fir: bool,
-    compensation: bool,
-}
-
-const CASES: [Case; 4] = [
-    Case { number: 1, name: "acceleration-limited", fir: false, compensation: false },
-    Case { number: 2, name: "compensation only", fir: false, compensation: true },
-    Case { number: 3, name: "jerk-limited (FIR)", fir: true, compensation: false },
-    Case { number: 4, name: "FIR + compensation", fir: true, compensation: true },
-];
 
 /// Everything a Table I run depends on.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -309,10 +290,10 @@ impl Experiment {
             },
             estimate,
             participation_estimate: 1.0,
-            target_m: TARGET_M,
-            max_velocity_m_s: 0.5,
-            max_accel_m_s2: DEFAULT_ACCEL_M_S2,
-            period_s: PERIOD_S,
+            target_m: TABLE1_TARGET_M,
+            max_velocity_m_s: TABLE1_MAX_VELOCITY_M_S,
+            max_accel_m_s2: TABLE1_MAX_ACCEL_M_S2,
+            period_s: TABLE1_PERIOD_S,
             settle_s: SETTLE_S,
         }
     }
@@ -327,7 +308,7 @@ impl Experiment {
 /// Figures of one case.
 #[derive(Debug, Clone, Serialize)]
 struct CaseResult {
-    case: Case,
+    case: Table1Case,
     /// Largest tip error, mm.
     w_max_mm: f64,
     /// Largest tip error after the commanded motion ends, mm.
@@ -348,69 +329,27 @@ struct CaseResult {
     trace: Vec<FlexibleOutput>,
 }
 
-fn run_case(exp: &Experiment, case: Case) -> Result<CaseResult> {
-    let setup = ShaperSetup { period_s: exp.period_s, ..ShaperSetup::default() };
-    let mut shaper = Shaper::<3>::new(setup)?;
-    let input = ShaperInput {
-        current_position: [0.0; 3],
-        target_position: exp.target_m,
-        max_velocity: exp.max_velocity_m_s,
-        max_acceleration: exp.max_accel_m_s2,
-        shaping: if case.fir {
-            Shaping { mode: exp.estimate, ..Shaping::default() }
-        } else {
-            Shaping::none()
-        },
+fn run_case(exp: &Experiment, case: Table1Case) -> Result<CaseResult> {
+    let tool_move = ToolMoveConfig {
+        target_m: exp.target_m,
+        max_velocity_m_s: exp.max_velocity_m_s,
+        max_accel_m_s2: exp.max_accel_m_s2,
+        ..case.tool_move(exp.estimate, exp.plant.load.length_m, exp.participation_estimate)
     };
-    let comp = Compensation {
-        length_m: exp.plant.load.length_m,
-        mode_y: exp.estimate,
-        mode_z: exp.estimate,
-        translation_participation: exp.participation_estimate,
-    };
-    comp.validate()?;
-    let mut plant = FlexibleLoad::new(exp.plant, ToolPose::default())?;
-    let mut out = ShaperOutput::default();
-    let mut trace = Vec::new();
-    let mut motion_end_s = None;
-    let mut tilt_max: f64 = 0.0;
-    loop {
-        let status = shaper.update(&input, &mut out)?;
-        let tilt =
-            if case.compensation { comp.tilt_rad(out.new_velocity, out.new_acceleration) } else { [0.0; 2] };
-        tilt_max = tilt_max.max(tilt[0].hypot(tilt[1]));
-        plant.step(&ToolPose { position_m: out.new_position, tilt_rad: tilt }, exp.period_s)?;
-        let now = plant.output();
-        trace.push(now);
-        if status == Status::Finished && motion_end_s.is_none() {
-            motion_end_s = Some(now.time_s);
-        }
-        // The shaper's clock stops at Finished; the plant's goes on.
-        if motion_end_s.is_some_and(|end| now.time_s >= end + exp.settle_s) {
-            break;
-        }
-    }
-    let end = motion_end_s.unwrap_or_default();
-    let max_mm = |during: bool| {
-        trace
-            .iter()
-            .filter(|o| (o.time_s <= end) == during)
-            .map(|o| 1e3 * o.tip_error_norm_m())
-            .fold(0.0, f64::max)
-    };
-    let elastic = trace.iter().map(|o| 1e3 * o.deflection_m[0].hypot(o.deflection_m[1])).fold(0.0, f64::max);
-    let (deformation_mm, vibration_mm) = (max_mm(true), max_mm(false));
+    let run =
+        table1::simulate(&exp.plant, &tool_move, exp.period_s, RunLength::SettleAfterMotion(exp.settle_s))?;
+    let f = run.figures;
     Ok(CaseResult {
         case,
-        w_max_mm: deformation_mm.max(vibration_mm),
-        vibration_mm,
-        deformation_mm,
+        w_max_mm: f.w_max_mm,
+        vibration_mm: f.vibration_mm,
+        deformation_mm: f.deformation_mm,
         vibration_pct: 100.0,
         deformation_pct: 100.0,
-        elastic_max_mm: elastic,
-        tilt_max_mrad: 1e3 * tilt_max,
-        motion_end_s: end,
-        trace,
+        elastic_max_mm: f.elastic_max_mm,
+        tilt_max_mrad: f.tilt_max_mrad,
+        motion_end_s: f.motion_end_s,
+        trace: run.trace,
     })
 }
 
@@ -439,7 +378,7 @@ struct Table1Report {
 }
 
 fn table1_report(exp: &Experiment, identified: Option<IdentifiedMode>) -> Result<Table1Report> {
-    let mut cases = CASES.iter().map(|c| run_case(exp, *c)).collect::<Result<Vec<_>>>()?;
+    let mut cases = TABLE1_CASES.iter().map(|c| run_case(exp, *c)).collect::<Result<Vec<_>>>()?;
     let (v1, d1) = (cases[0].vibration_mm, cases[0].deformation_mm);
     for c in &mut cases {
         c.vibration_pct = 100.0 * c.vibration_mm / v1;
@@ -629,6 +568,7 @@ fn identify(args: &IdentifyArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use xneck_shaper::{Compensation, Shaping};
 
     fn report(servo: ServoArg, freq_error_pct: f64) -> Table1Report {
         let truth = ModeEstimate::default();

@@ -137,7 +137,7 @@ pub struct RecordSummary {
     pub complete: bool,
     /// First to last sample read by the recorder (s, monotonic clock).
     pub duration_s: f64,
-    /// Simulated time of the first and last joint state (s).
+    /// Simulated time of the first and last plant state, joint or flexible-load (s).
     pub sim_time_s: Option<[f64; 2]>,
     /// Per stream, keyed by file stem.
     pub streams: BTreeMap<&'static str, StreamSummary>,
@@ -256,9 +256,15 @@ impl Recorder {
         count += commands.drain(&mut sinks, |c, arrival| on_command(stats, arrivals, c, arrival))?;
         count += references.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
         count += tool_poses.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
-        count += flexible_states.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
+        count += flexible_states.drain(&mut sinks, |s, arrival| {
+            let first = sim_time.map_or(s.sim_time_s, |[first, _]| first);
+            *sim_time = Some([first, s.sim_time_s]);
+            note_arrival(arrivals, arrival);
+        })?;
         let sim_time = self.sim_time_s.map_or(0.0, |[_, last]| last);
-        self.progress.update(self.states.sequence().samples(), sim_time, self.stats.deadline_misses());
+        // One of the two state streams carries the run (arm or flexible load).
+        let states = self.states.sequence().samples() + self.flexible_states.sequence().samples();
+        self.progress.update(states, sim_time, self.stats.deadline_misses());
         if self.last_flush.elapsed() >= self.config.flush_interval {
             self.flush()?;
         }

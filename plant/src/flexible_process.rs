@@ -1,0 +1,202 @@
+//! The flexible load as a process (`[plant] model = "flexible-load"`): publishes the tool and
+//! beam state each tick, applies the tool pose commanded for that tick. The numeric core
+//! ([`crate::flexible::FlexibleLoad`]) knows nothing of this; here it is paced, as the arm is in
+//! [`crate::process`]: the plant is the clock.
+//!
+//! - Tick k steps the load over one period dt = 1/rate_hz from state k to state k+1 with the
+//!   pose whose `seq` is k (the shaper publishes poses ahead of the states, so it is usually
+//!   queued already). Lockstep waits for it; the sequence of floating-point operations is then
+//!   the in-process one (`xneck shaper table1`, `Experiment::offline`) and results match it bit
+//!   for bit.
+//! - Real time: tick k happens at the absolute deadline start + (k+1)·period; a pose for k not
+//!   there by then is a deadline miss and the last pose is held.
+//!
+//! Poses are taken in order: one for an earlier tick is late (counted, dropped), one for a later
+//! tick is kept for that tick. Nothing on the tick path allocates, locks or logs.
+
+use crate::flexible::{FlexibleLoad, ToolPose};
+use crate::process::{Pacing, PlantConfig, PlantError, sleep_until};
+use serde::Serialize;
+use std::time::{Duration, Instant};
+use xneck_common::ipc::{Inlet, IpcError, Outlet, monotonic_ns};
+use xneck_common::messages::{FlexibleLoadState, ToolPoseCommand, rotation_from_tilt, tilt_from_rotation};
+use xneck_common::realtime::RealtimeGranted;
+
+/// The flexible plant's ports.
+#[derive(Debug)]
+pub struct FlexiblePorts {
+    /// Where the tool and beam states go.
+    pub states: Outlet<FlexibleLoadState>,
+    /// Where the tool poses come from (buffered: the shaper runs ahead).
+    pub commands: Inlet<ToolPoseCommand>,
+}
+
+impl FlexiblePorts {
+    /// Every port has its partner (a pose publisher means the shaper's state subscriber exists,
+    /// since processes create inlets before outlets, so state 0 is not lost).
+    pub fn connected(&self) -> bool {
+        self.commands.writers() > 0 && self.states.readers() > 0
+    }
+}
+
+/// What one flexible-plant run did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct FlexiblePlantReport {
+    /// States published (state 0 included).
+    pub states_published: u64,
+    /// Poses applied.
+    pub commands_applied: u64,
+    /// Real time: ticks whose pose had not arrived by the deadline (the last pose held).
+    pub deadline_misses: u64,
+    /// Poses for an earlier tick that arrived after it (dropped).
+    pub late_answers: u64,
+    /// Poses with a non-finite component (dropped).
+    pub commands_rejected: u64,
+    /// Final simulated time (s).
+    pub final_time_s: f64,
+    /// Final actual tool position (m).
+    pub final_tool_position_m: [f64; 3],
+    /// Final actual tool tilt `[θ_y, θ_z]` (rad).
+    pub final_tilt_rad: [f64; 2],
+    /// Final load tip position (m).
+    pub final_tip_m: [f64; 3],
+    /// Final elastic tip deflection along y and z (m).
+    pub final_deflection_m: [f64; 2],
+    /// The real-time settings granted (set by the process wrapper).
+    pub realtime: RealtimeGranted,
+}
+
+/// What a received pose is for.
+enum Sorted {
+    /// The pose of this tick.
+    Apply(ToolPose),
+    /// For a later tick: keep it.
+    Later,
+    /// Late or invalid (counted).
+    Dropped,
+}
+
+fn sort(cmd: &ToolPoseCommand, seq: u64, report: &mut FlexiblePlantReport) -> Sorted {
+    let finite = cmd.position_m.iter().chain(&cmd.orientation_rad).all(|v| v.is_finite());
+    if !finite {
+        report.commands_rejected += 1;
+        Sorted::Dropped
+    } else if cmd.seq < seq {
+        report.late_answers += 1;
+        Sorted::Dropped
+    } else if cmd.seq > seq {
+        Sorted::Later
+    } else {
+        report.commands_applied += 1;
+        Sorted::Apply(ToolPose {
+            position_m: cmd.position_m,
+            tilt_rad: tilt_from_rotation(cmd.orientation_rad),
+        })
+    }
+}
+
+fn publish(ports: &FlexiblePorts, plant: &FlexibleLoad, seq: u64) -> Result<(), IpcError> {
+    let o = plant.output();
+    ports.states.send(FlexibleLoadState {
+        seq,
+        sim_time_s: o.time_s,
+        publish_stamp_ns: monotonic_ns(),
+        tool_position_m: o.tool.position_m,
+        tool_orientation_rad: rotation_from_tilt(o.tool.tilt_rad),
+        tip_position_m: o.tip_m,
+        deflection_m: o.deflection_m,
+    })
+}
+
+/// Runs the flexible load for `config.duration_s` of simulated time from rest at the origin.
+/// `stop` is polled once per tick (and while waiting in lockstep).
+pub fn run(
+    config: &PlantConfig,
+    ports: &FlexiblePorts,
+    mut stop: impl FnMut() -> bool,
+) -> Result<FlexiblePlantReport, PlantError> {
+    config.validate()?;
+    let mut plant = FlexibleLoad::new(config.flexible, ToolPose::default())?;
+    let mut applied = ToolPose::default();
+    let mut report = FlexiblePlantReport::default();
+    let dt = 1.0 / config.rate_hz;
+    let period = Duration::from_secs_f64(dt);
+    let timeout = Duration::from_secs_f64(config.answer_timeout_ms * 1e-3);
+    let give_up = Instant::now() + timeout;
+    while !ports.connected() {
+        if Instant::now() > give_up || stop() {
+            return Err(PlantError::NoToolPoses { timeout_ms: config.answer_timeout_ms });
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let mut pending: Option<ToolPoseCommand> = None;
+    let start = Instant::now();
+    publish(ports, &plant, 0)?;
+    report.states_published += 1;
+    for seq in 0..config.ticks() {
+        if stop() {
+            break;
+        }
+        match config.pacing {
+            Pacing::Lockstep => loop {
+                let cmd = match pending.take() {
+                    Some(cmd) => cmd,
+                    None => match ports.commands.receive_within(timeout)? {
+                        Some(cmd) => cmd,
+                        None if stop() => break,
+                        None => return Err(PlantError::NoPose { seq, timeout_ms: config.answer_timeout_ms }),
+                    },
+                };
+                match sort(&cmd, seq, &mut report) {
+                    Sorted::Apply(pose) => {
+                        applied = pose;
+                        break;
+                    }
+                    // In lockstep every pose comes in order: a later one means this one is lost.
+                    Sorted::Later => {
+                        return Err(PlantError::NoPose { seq, timeout_ms: config.answer_timeout_ms });
+                    }
+                    Sorted::Dropped => {}
+                }
+            },
+            Pacing::RealTime => {
+                sleep_until(start + period * (seq as u32 + 1));
+                let mut answer = None;
+                loop {
+                    let cmd = match pending.take() {
+                        Some(cmd) => cmd,
+                        None => match ports.commands.try_receive()? {
+                            Some(cmd) => cmd,
+                            None => break,
+                        },
+                    };
+                    match sort(&cmd, seq, &mut report) {
+                        Sorted::Apply(pose) => {
+                            answer = Some(pose);
+                            break;
+                        }
+                        Sorted::Later => {
+                            pending = Some(cmd);
+                            break;
+                        }
+                        Sorted::Dropped => {}
+                    }
+                }
+                match answer {
+                    Some(pose) => applied = pose,
+                    None => report.deadline_misses += 1,
+                }
+            }
+        }
+        plant.step(&applied, dt)?;
+        publish(ports, &plant, seq + 1)?;
+        report.states_published += 1;
+    }
+    let o = plant.output();
+    report.final_time_s = o.time_s;
+    report.final_tool_position_m = o.tool.position_m;
+    report.final_tilt_rad = o.tool.tilt_rad;
+    report.final_tip_m = o.tip_m;
+    report.final_deflection_m = o.deflection_m;
+    Ok(report)
+}
