@@ -112,8 +112,8 @@ pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
 }
 
 /// Cleans what crashed earlier runs left behind (any run id, not only the caller's): a run whose
-/// files are all older than `min_age` and that has no live node is over, so every file of it is
-/// removed (after iceoryx2's own dead-node cleanup). A run with a younger file is skipped: it
+/// files are all older than `min_age`, with dead nodes and no live one, is over, so every file
+/// of it is removed (after iceoryx2's own dead-node cleanup). A run with a younger file is skipped: it
 /// may be starting right now (a node being created can look dead for a moment). Returns the
 /// run ids whose files were removed.
 pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
@@ -150,15 +150,14 @@ pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
         if leftover_files(&run).iter().any(young) {
             continue;
         }
-        let mut removed = remove_dead_nodes(&config) > 0;
-        if live_nodes(&config) == 0 {
-            for file in leftover_files(&run) {
-                removed |= std::fs::remove_file(file).is_ok();
-            }
+        // Only a run with dead nodes and no live one is over. A candidate that is not a run
+        // id (a longer split of a live run's file names) has no node at all: never touched.
+        let Some(NodeCount { alive: 0, dead: 1.. }) = count_nodes(&config) else { continue };
+        remove_dead_nodes(&config);
+        for file in leftover_files(&run) {
+            let _ = std::fs::remove_file(file);
         }
-        if removed {
-            cleaned.push(id);
-        }
+        cleaned.push(id);
     }
     cleaned
 }
@@ -255,16 +254,25 @@ impl RunNode {
     }
 }
 
-fn live_nodes(config: &Config) -> usize {
-    let mut alive = 0;
-    let _ = Node::<ipc::Service>::list(config, |state| {
+#[derive(Debug, Clone, Copy)]
+struct NodeCount {
+    alive: usize,
+    dead: usize,
+}
+
+/// The nodes of a run; `None` if they cannot be listed (then nothing may be deleted).
+fn count_nodes(config: &Config) -> Option<NodeCount> {
+    let mut count = NodeCount { alive: 0, dead: 0 };
+    Node::<ipc::Service>::list(config, |state| {
         // Anything not known to be dead counts as alive: never delete what might be in use.
-        if !matches!(state, NodeState::Dead(_)) {
-            alive += 1;
+        match state {
+            NodeState::Dead(_) => count.dead += 1,
+            _ => count.alive += 1,
         }
         CallbackProgression::Continue
-    });
-    alive
+    })
+    .ok()?;
+    Some(count)
 }
 
 fn remove_dead_nodes(config: &Config) -> usize {

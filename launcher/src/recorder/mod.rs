@@ -137,7 +137,8 @@ pub struct RecordSummary {
     pub complete: bool,
     /// First to last sample read by the recorder (s, monotonic clock).
     pub duration_s: f64,
-    /// Simulated time of the first and last joint state (s).
+    /// Simulated time of the first and last plant state (s): the joint states', or the
+    /// flexible-load states' when no joint state was recorded.
     pub sim_time_s: Option<[f64; 2]>,
     /// Per stream, keyed by file stem.
     pub streams: BTreeMap<&'static str, StreamSummary>,
@@ -201,6 +202,7 @@ pub struct Recorder {
     trace: plots::StateTrace,
     arrivals_ns: Option<[u64; 2]>,
     sim_time_s: Option<[f64; 2]>,
+    load_sim_time_s: Option<[f64; 2]>,
     last_flush: Instant,
     progress: Arc<RecordProgress>,
     // Declared last: dropped after the ports it created.
@@ -236,6 +238,7 @@ impl Recorder {
             trace: plots::StateTrace::default(),
             arrivals_ns: None,
             sim_time_s: None,
+            load_sim_time_s: None,
             last_flush: Instant::now(),
             progress: Arc::default(),
             config,
@@ -249,6 +252,7 @@ impl Recorder {
         let Self { states, commands, references, tool_poses, flexible_states, stats, trace, .. } = self;
         let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text };
         let (sim_time, arrivals) = (&mut self.sim_time_s, &mut self.arrivals_ns);
+        let load_sim_time = &mut self.load_sim_time_s;
         let mut count = states.drain(&mut sinks, |s, arrival| {
             on_state(stats, trace, sim_time, s);
             note_arrival(arrivals, arrival);
@@ -256,9 +260,15 @@ impl Recorder {
         count += commands.drain(&mut sinks, |c, arrival| on_command(stats, arrivals, c, arrival))?;
         count += references.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
         count += tool_poses.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
-        count += flexible_states.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
-        let sim_time = self.sim_time_s.map_or(0.0, |[_, last]| last);
-        self.progress.update(self.states.sequence().samples(), sim_time, self.stats.deadline_misses());
+        count += flexible_states.drain(&mut sinks, |s, arrival| {
+            let first = load_sim_time.map_or(s.sim_time_s, |[first, _]| first);
+            *load_sim_time = Some([first, s.sim_time_s]);
+            note_arrival(arrivals, arrival);
+        })?;
+        let sim_time = self.plant_sim_time_s().map_or(0.0, |[_, last]| last);
+        // One of the two state streams carries the run (arm or flexible load).
+        let states = self.states.sequence().samples() + self.flexible_states.sequence().samples();
+        self.progress.update(states, sim_time, self.stats.deadline_misses());
         if self.last_flush.elapsed() >= self.config.flush_interval {
             self.flush()?;
         }
@@ -291,6 +301,11 @@ impl Recorder {
         self.mcap.flush()?;
         self.last_flush = Instant::now();
         Ok(())
+    }
+
+    /// The plant's simulated time span: the arm's, else the flexible load's.
+    fn plant_sim_time_s(&self) -> Option<[f64; 2]> {
+        self.sim_time_s.or(self.load_sim_time_s)
     }
 
     /// The live counters of this recording.
@@ -331,7 +346,7 @@ impl Recorder {
             run_id: self.run_id.clone(),
             complete: streams.values().all(|s| s.missing == 0),
             duration_s: self.arrivals_ns.map_or(0.0, |[first, last]| (last - first) as f64 * 1e-9),
-            sim_time_s: self.sim_time_s,
+            sim_time_s: self.plant_sim_time_s(),
             streams,
             round_trip: self.stats.round_trip(),
             period_jitter: self.stats.period_jitter(),
