@@ -5,15 +5,28 @@
 //! files of a run can be found, checked for leaks and cleaned after a crash without touching any
 //! other run. Sending and receiving allocate nothing; waiting blocks on the listener (no busy
 //! polling) unless the [`WaitStrategy`] says otherwise.
+//!
+//! Waiter flags ([`WaitStrategy::WaiterFlag`], [`WaitStrategy::Predictive`]): a reader that may
+//! block announces it on a small side stream of its service (`<service>/waiters`) before it
+//! blocks, and announces that it spins again when it stops blocking. A writer skips the notify
+//! (a `sendto` on iceoryx2's event socket, and a wake-up of nobody) while every reader of its
+//! stream is known to spin. The protocol is the futex one: the reader publishes "waiting", then
+//! re-checks its subscriber; the writer publishes the sample, then reads the flags; a SeqCst fence
+//! on each side between the two steps means at least one of them sees the other, so a sample is
+//! never left without a wake-up. A reader the writer has not heard from (or any reader of another
+//! strategy) is always notified.
 
 use crate::services::{MAX_SUBSCRIBERS, RECORDER_BUFFER, RunServices};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use std::cell::Cell;
 use std::fmt::Debug;
 use std::path::PathBuf;
+use std::sync::atomic::{Ordering, fence};
 use std::time::{Duration, Instant};
 
 /// Failures of the IPC layer, with the service they concern.
@@ -52,10 +65,81 @@ pub enum WaitStrategy {
     BusyPoll,
     /// Spin for up to 50 µs, then block on the listener.
     Hybrid,
+    /// Like [`Self::Hybrid`], but the reader announces when it blocks (a waiter flag) and writers
+    /// skip the notify while it spins: no system call on either side when the sample comes
+    /// within the spin.
+    WaiterFlag,
+    /// Waiter flag, and the reader predicts the next sample from the last inter-arrival times:
+    /// it blocks (flag set, so an early sample still wakes it) until shortly before the sample
+    /// is due, then spins (flag clear, no notify) until it comes or the spin runs out. Low
+    /// latency of a spinning reader for periodic streams without burning the whole period.
+    Predictive,
 }
 
-/// How long [`WaitStrategy::Hybrid`] spins before it blocks.
+impl WaitStrategy {
+    /// Every strategy, in the order of the documentation.
+    pub const ALL: [WaitStrategy; 5] =
+        [Self::Event, Self::BusyPoll, Self::Hybrid, Self::WaiterFlag, Self::Predictive];
+
+    /// The name used in configuration files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Event => "event",
+            Self::BusyPoll => "busy-poll",
+            Self::Hybrid => "hybrid",
+            Self::WaiterFlag => "waiter-flag",
+            Self::Predictive => "predictive",
+        }
+    }
+
+    /// The strategy called `name` (as [`Self::name`] gives it).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    fn uses_waiter_flag(self) -> bool {
+        matches!(self, Self::WaiterFlag | Self::Predictive)
+    }
+}
+
+/// How long [`WaitStrategy::Hybrid`] and [`WaitStrategy::WaiterFlag`] spin before they block.
 const HYBRID_SPIN: Duration = Duration::from_micros(50);
+/// [`WaitStrategy::Predictive`]: how early before the predicted sample the reader stops
+/// blocking (covers the timer wake-up's overshoot on a loaded or virtualized machine).
+const PREDICT_MARGIN: Duration = Duration::from_micros(100);
+/// [`WaitStrategy::Predictive`]: how long past the predicted time the reader keeps spinning.
+const PREDICT_SPIN_AFTER: Duration = Duration::from_micros(100);
+/// Predictions from intervals longer than this are not made (a stream that paused).
+const PREDICT_MAX_INTERVAL: Duration = Duration::from_secs(1);
+/// Longest single block of a waiter-flag reader: a safety net, should the protocol ever lose a
+/// wake-up (counted by [`Inlet::timed_out_with_sample`]).
+const WAITER_SAFETY_NET: Duration = Duration::from_millis(10);
+/// Waiter-flag readers one writer keeps track of (every reader of a stream, with room to spare).
+const WAITER_SLOTS: usize = MAX_SUBSCRIBERS + 1;
+
+/// A reader's announcement on `<service>/waiters`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("xneck::WaiterFlag.v1")]
+#[repr(C)]
+struct WaiterFlag {
+    /// Process id << 32 | the reader's number in its process (never 0).
+    reader: u64,
+    /// [`SPINNING`], [`WAITING`] or [`LEFT`].
+    state: u32,
+    reserved: u32,
+}
+
+const SPINNING: u32 = 0;
+const WAITING: u32 = 1;
+const LEFT: u32 = 2;
+
+/// Numbers the waiter-flag readers of one process.
+static NEXT_READER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+/// The side stream of `service` that carries its readers' waiter flags.
+fn waiters_service(service: &str) -> String {
+    format!("{service}/waiters")
+}
 
 /// The iceoryx2 file prefix of a run: every file the run creates starts with it.
 pub fn file_prefix(run: &RunServices) -> String {
@@ -116,6 +200,7 @@ pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
 pub struct RunNode {
     node: Node<ipc::Service>,
     config: Config,
+    depth: usize,
 }
 
 impl RunNode {
@@ -133,7 +218,15 @@ impl RunNode {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| setup(name, e))?;
-        Ok(Self { node, config })
+        Ok(Self { node, config, depth: RECORDER_BUFFER })
+    }
+
+    /// Streams this node creates or opens allow subscriber buffers of at most `depth` samples
+    /// (default [`RECORDER_BUFFER`]; every process of a stream must use the same). Shared memory
+    /// is sized for it: large payloads without a recorder (the transport benchmark) want 1.
+    pub fn with_stream_depth(mut self, depth: usize) -> Self {
+        self.depth = depth;
+        self
     }
 
     /// Removes the stale resources of dead nodes of this run; returns how many were removed.
@@ -147,9 +240,17 @@ impl RunNode {
         service: &str,
     ) -> Result<Outlet<T>, IpcError> {
         let (pubsub, event) = self.open::<T>(service)?;
+        let waiters = self.open_waiters(service)?;
         Ok(Outlet {
             publisher: pubsub.publisher_builder().create().map_err(|e| setup(service, e))?,
             notifier: event.notifier_builder().create().map_err(|e| setup(service, e))?,
+            waiters: waiters
+                .subscriber_builder()
+                .buffer_size(WAITER_BUFFER)
+                .create()
+                .map_err(|e| setup(service, e))?,
+            known_readers: Cell::new([(0, SPINNING); WAITER_SLOTS]),
+            notifies_skipped: Cell::new(0),
             name: service.to_string(),
             service: pubsub,
         })
@@ -163,7 +264,19 @@ impl RunNode {
         strategy: WaitStrategy,
     ) -> Result<Inlet<T>, IpcError> {
         let (pubsub, event) = self.open::<T>(service)?;
-        Ok(Inlet {
+        let flag = if strategy.uses_waiter_flag() {
+            Some(self.open_waiters(service)?.publisher_builder().create().map_err(|e| setup(service, e))?)
+        } else {
+            None
+        };
+        let reader = (u64::from(std::process::id()) << 32)
+            | (NEXT_READER.fetch_add(1, Ordering::Relaxed) & 0xffff_ffff);
+        let inlet = Inlet {
+            flag,
+            reader,
+            announced: Cell::new(None),
+            arrivals: Cell::new([None; 3]),
+            timed_out_with_sample: Cell::new(0),
             subscriber: pubsub
                 .subscriber_builder()
                 .buffer_size(buffer)
@@ -173,7 +286,11 @@ impl RunNode {
             name: service.to_string(),
             strategy,
             service: pubsub,
-        })
+        };
+        // Registered as spinning: a reader that only polls (the real-time plant) never needs a
+        // notify; one that blocks says so first.
+        inlet.announce(SPINNING)?;
+        Ok(inlet)
     }
 
     /// Both sides open the same QoS, so whichever process comes first creates the service.
@@ -192,7 +309,7 @@ impl RunNode {
             // gaps) a sign of a stalled recorder rather than normal operation.
             .enable_safe_overflow(true)
             .history_size(0)
-            .subscriber_max_buffer_size(RECORDER_BUFFER)
+            .subscriber_max_buffer_size(self.depth)
             .max_subscribers(MAX_SUBSCRIBERS)
             // One spare publisher slot: a restarted process joins before its dead twin is cleaned.
             .max_publishers(2)
@@ -202,7 +319,28 @@ impl RunNode {
             self.node.service_builder(&name).event().open_or_create().map_err(|e| setup(service, e))?;
         Ok((pubsub, event))
     }
+
+    /// The waiter-flag side stream of `service`: every waiter-flag reader publishes, the writer
+    /// subscribes. Its files carry the run's prefix like every other service of the run.
+    fn open_waiters(&self, service: &str) -> Result<PubSubService<WaiterFlag>, IpcError> {
+        let side = waiters_service(service);
+        let name = ServiceName::new(&side).map_err(|e| setup(&side, e))?;
+        self.node
+            .service_builder(&name)
+            .publish_subscribe::<WaiterFlag>()
+            .enable_safe_overflow(true)
+            // A writer that comes later still learns each reader's current state.
+            .history_size(1)
+            .subscriber_max_buffer_size(WAITER_BUFFER)
+            .max_subscribers(2)
+            .max_publishers(WAITER_SLOTS + 1)
+            .open_or_create()
+            .map_err(|e| setup(&side, e))
+    }
 }
+
+/// Announcements a writer buffers between two sends (only the newest per reader matters).
+const WAITER_BUFFER: usize = 16;
 
 fn remove_dead_nodes(config: &Config) -> usize {
     let mut removed = 0;
@@ -224,6 +362,11 @@ type PubSubService<T> = iceoryx2::service::port_factory::publish_subscribe::Port
 pub struct Outlet<T: Debug + Copy + ZeroCopySend + 'static> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
+    /// The waiter flags of this stream's waiter-flag readers.
+    waiters: Subscriber<ipc::Service, WaiterFlag, ()>,
+    /// (reader, state) of every waiter-flag reader heard from; reader 0 is a free slot.
+    known_readers: Cell<[(u64, u32); WAITER_SLOTS]>,
+    notifies_skipped: Cell<u64>,
     name: String,
     service: PubSubService<T>,
 }
@@ -234,20 +377,64 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Outlet<T> {
         self.service.dynamic_config().number_of_subscribers()
     }
 
-    /// Publishes `value` and wakes the readers. Allocates nothing.
+    /// Publishes `value` and wakes the readers, unless every reader is a waiter-flag reader
+    /// known to spin (module documentation). Allocates nothing.
     pub fn send(&self, value: T) -> Result<(), IpcError> {
         let transfer =
             |e: &dyn Debug| IpcError::Transfer { what: self.name.clone(), detail: format!("{e:?}") };
         let sample = self.publisher.loan_uninit().map_err(|e| transfer(&e))?;
         sample.write_payload(value).send().map_err(|e| transfer(&e))?;
-        self.notifier.notify().map_err(|e| transfer(&e))?;
+        // Sample published before the flags are read (pairs with the reader's fence).
+        fence(Ordering::SeqCst);
+        if self.must_notify().map_err(|e| transfer(&e))? {
+            self.notifier.notify().map_err(|e| transfer(&e))?;
+        } else {
+            self.notifies_skipped.set(self.notifies_skipped.get() + 1);
+        }
         Ok(())
+    }
+
+    /// Sends whose notify was skipped because every reader was spinning.
+    pub fn notifies_skipped(&self) -> u64 {
+        self.notifies_skipped.get()
+    }
+
+    /// Takes the newest announcements; true unless every reader is known to spin.
+    fn must_notify(&self) -> Result<bool, iceoryx2::port::ReceiveError> {
+        let mut known = self.known_readers.get();
+        while let Some(flag) = self.waiters.receive()? {
+            let flag = *flag.payload();
+            let slot = known.iter().position(|(r, _)| *r == flag.reader);
+            match (slot, flag.state) {
+                (Some(i), LEFT) => known[i] = (0, SPINNING),
+                (Some(i), state) => known[i].1 = state,
+                (None, LEFT) => {}
+                // More flag readers than slots: one stays unknown, and is always notified.
+                (None, state) => {
+                    if let Some(free) = known.iter().position(|(r, _)| *r == 0) {
+                        known[free] = (flag.reader, state);
+                    }
+                }
+            }
+        }
+        self.known_readers.set(known);
+        let flagged = known.iter().filter(|(r, _)| *r != 0).count();
+        let waiting = known.iter().any(|(r, state)| *r != 0 && *state == WAITING);
+        Ok(waiting || self.readers() > flagged)
     }
 }
 
 /// Subscriber and the listener it waits on.
 #[derive(Debug)]
 pub struct Inlet<T: Debug + Copy + ZeroCopySend + 'static> {
+    /// Waiter-flag strategies: where this reader announces that it blocks or spins.
+    flag: Option<Publisher<ipc::Service, WaiterFlag, ()>>,
+    reader: u64,
+    /// The state last announced (None: nothing yet).
+    announced: Cell<Option<u32>>,
+    /// The last three arrival times (newest first), for [`WaitStrategy::Predictive`].
+    arrivals: Cell<[Option<Instant>; 3]>,
+    timed_out_with_sample: Cell<u64>,
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
     name: String,
@@ -263,6 +450,17 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
 
     /// The oldest unread sample, if any, without waiting.
     pub fn try_receive(&self) -> Result<Option<T>, IpcError> {
+        if let Some(flag) = &self.flag {
+            // Hands this reader's flag (history of one) to a writer that connected since.
+            flag.update_connections().map_err(|e| IpcError::Transfer {
+                what: waiters_service(&self.name),
+                detail: format!("{e:?}"),
+            })?;
+        }
+        self.poll()
+    }
+
+    fn poll(&self) -> Result<Option<T>, IpcError> {
         match self.subscriber.receive() {
             Ok(sample) => Ok(sample.map(|s| *s.payload())),
             Err(e) => Err(IpcError::Transfer { what: self.name.clone(), detail: format!("{e:?}") }),
@@ -272,26 +470,53 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
     /// The next sample, waiting up to `timeout` by the inlet's strategy; `None` on time-out or
     /// when a signal interrupted the wait.
     pub fn receive_within(&self, timeout: Duration) -> Result<Option<T>, IpcError> {
-        let deadline = Instant::now() + timeout;
-        let spin_until = match self.strategy {
-            WaitStrategy::Event => Instant::now(),
-            WaitStrategy::BusyPoll => deadline,
-            WaitStrategy::Hybrid => (Instant::now() + HYBRID_SPIN).min(deadline),
+        let start = Instant::now();
+        let deadline = start + timeout;
+        // Phases: block until `wake_at` (predictive only), spin until `spin_until`, then block.
+        let (wake_at, spin_until) = match self.strategy {
+            WaitStrategy::Event => (start, start),
+            WaitStrategy::BusyPoll => (start, deadline),
+            WaitStrategy::Hybrid | WaitStrategy::WaiterFlag => (start, start + HYBRID_SPIN),
+            WaitStrategy::Predictive => match self.predicted_arrival() {
+                Some(due) => (due.checked_sub(PREDICT_MARGIN).unwrap_or(start), due + PREDICT_SPIN_AFTER),
+                None => (start, start + HYBRID_SPIN),
+            },
         };
+        let (wake_at, spin_until) = (wake_at.min(deadline), spin_until.min(deadline));
         loop {
-            if let Some(value) = self.try_receive()? {
+            if let Some(value) = self.poll()? {
+                self.on_arrival();
                 return Ok(Some(value));
             }
             let now = Instant::now();
             if now >= deadline {
                 return Ok(None);
             }
-            if now < spin_until {
+            if now >= wake_at && now < spin_until {
+                self.announce(SPINNING)?;
                 std::hint::spin_loop();
                 continue;
             }
+            if self.flag.is_some() && self.announced.get() != Some(WAITING) {
+                self.announce(WAITING)?;
+                // Flag published before the subscriber is re-checked (pairs with the writer's).
+                fence(Ordering::SeqCst);
+                continue;
+            }
+            let until = if now < wake_at { wake_at } else { deadline };
+            let mut wait = until - now;
+            if self.flag.is_some() {
+                wait = wait.min(WAITER_SAFETY_NET);
+            }
             // Wake-ups can be for a sample already consumed; loop re-checks the subscriber.
-            match self.listener.timed_wait(|_| {}, deadline - now) {
+            match self.listener.timed_wait(|_| {}, wait) {
+                Ok(0) if self.flag.is_some() && until > now + WAITER_SAFETY_NET => {
+                    // The safety net ended the wait, not a notify: a sample now present was
+                    // published without a wake-up reaching us (should not happen).
+                    if self.subscriber.has_samples().unwrap_or(false) {
+                        self.timed_out_with_sample.set(self.timed_out_with_sample.get() + 1);
+                    }
+                }
                 Ok(_) => {}
                 // A signal ends the wait early so the caller can look at its stop flag.
                 Err(ListenerWaitError::InterruptSignal) => return Ok(None),
@@ -299,6 +524,61 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                     return Err(IpcError::Transfer { what: self.name.clone(), detail: format!("{e:?}") });
                 }
             }
+        }
+    }
+
+    /// The strategy this inlet waits by.
+    pub fn strategy(&self) -> WaitStrategy {
+        self.strategy
+    }
+
+    /// Waiter-flag readers: blocks the safety net (not a notify) ended with a sample waiting
+    /// — lost wake-ups. Zero unless the waiter-flag protocol is broken.
+    pub fn timed_out_with_sample(&self) -> u64 {
+        self.timed_out_with_sample.get()
+    }
+
+    /// Publishes the reader's state on its waiter flag when it changed (waiter-flag strategies).
+    fn announce(&self, state: u32) -> Result<(), IpcError> {
+        let Some(flag) = &self.flag else { return Ok(()) };
+        if self.announced.get() == Some(state) {
+            return Ok(());
+        }
+        let transfer = |e: &dyn Debug| IpcError::Transfer {
+            what: waiters_service(&self.name),
+            detail: format!("{e:?}"),
+        };
+        let sample = flag.loan_uninit().map_err(|e| transfer(&e))?;
+        sample
+            .write_payload(WaiterFlag { reader: self.reader, state, reserved: 0 })
+            .send()
+            .map_err(|e| transfer(&e))?;
+        self.announced.set(Some(state));
+        Ok(())
+    }
+
+    fn on_arrival(&self) {
+        if self.strategy == WaitStrategy::Predictive {
+            let [last, before, _] = self.arrivals.get();
+            self.arrivals.set([Some(Instant::now()), last, before]);
+        }
+    }
+
+    /// The last arrival plus the shorter of the last two intervals (one late sample does not
+    /// push the prediction late).
+    fn predicted_arrival(&self) -> Option<Instant> {
+        let [Some(last), Some(before), Some(first)] = self.arrivals.get() else { return None };
+        let interval = (last - before).min(before - first);
+        (interval <= PREDICT_MAX_INTERVAL).then(|| last + interval)
+    }
+}
+
+impl<T: Debug + Copy + ZeroCopySend + 'static> Drop for Inlet<T> {
+    /// A waiter-flag reader says goodbye, so writers stop counting it.
+    fn drop(&mut self) {
+        if self.announced.get().is_some() {
+            self.announced.set(None);
+            let _ = self.announce(LEFT);
         }
     }
 }

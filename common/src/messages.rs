@@ -17,7 +17,9 @@ pub const STATE_HELD_COMMAND: u32 = 1 << 0;
 pub const STATE_SAFE_MODE: u32 = 1 << 1;
 
 /// Plant → controller, recorder: the arm's state at one tick.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+///
+/// `Pod` (no padding, checked by the derive): the same bytes can go over a socket.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("xneck::JointState.v1")]
 #[repr(C)]
 pub struct JointState {
@@ -44,8 +46,8 @@ pub const COMMAND_SATURATED: u32 = 1 << 0;
 /// Command flag: the minimum-tension distribution could not hold f_min.
 pub const COMMAND_BELOW_MIN: u32 = 1 << 1;
 
-/// Controller → plant, recorder: the tensions answering one state.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+/// Controller → plant, recorder: the tensions answering one state (`Pod`, like [`JointState`]).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("xneck::TensionCommand.v1")]
 #[repr(C)]
 pub struct TensionCommand {

@@ -72,3 +72,47 @@ fn busy_poll_and_hybrid_round_trips_work_too() {
     echo_round_trips(WaitStrategy::BusyPoll, "busy");
     echo_round_trips(WaitStrategy::Hybrid, "hybrid");
 }
+
+#[test]
+fn waiter_flag_and_predictive_round_trips_work_and_leave_no_files() {
+    echo_round_trips(WaitStrategy::WaiterFlag, "flag");
+    echo_round_trips(WaitStrategy::Predictive, "predict");
+}
+
+/// The writer skips the notify exactly while its only reader is known to spin, and notifies
+/// once the reader has announced that it blocks; a reader of another strategy is always notified.
+#[test]
+fn waiter_flag_skips_the_notify_only_while_every_reader_spins() {
+    let run = unique_run("skip");
+    {
+        let node = RunNode::new(&run, "one").unwrap();
+        let states = node.outlet::<JointState>(&run.joint_state()).unwrap();
+        let flagged =
+            node.inlet::<JointState>(&run.joint_state(), CONTROL_BUFFER, WaitStrategy::WaiterFlag).unwrap();
+        let state = |seq| JointState::new(seq, 0.0, &[0.0], &[0.0], [0.0, 0.0]);
+        // Registered as spinning at creation: no notify.
+        states.send(state(0)).unwrap();
+        assert_eq!(states.notifies_skipped(), 1);
+        assert_eq!(flagged.try_receive().unwrap().map(|s| s.seq), Some(0));
+        // Nothing comes: the reader spins, announces that it blocks, times out.
+        assert!(flagged.receive_within(Duration::from_millis(2)).unwrap().is_none());
+        states.send(state(1)).unwrap();
+        assert_eq!(states.notifies_skipped(), 1, "a blocked reader must be notified");
+        assert_eq!(flagged.receive_within(Duration::from_millis(100)).unwrap().map(|s| s.seq), Some(1));
+        assert_eq!(flagged.timed_out_with_sample(), 0);
+        // The blocked reader leaves; a new one registers as spinning: skipped again.
+        drop(flagged);
+        let spinning =
+            node.inlet::<JointState>(&run.joint_state(), CONTROL_BUFFER, WaitStrategy::WaiterFlag).unwrap();
+        states.send(state(2)).unwrap();
+        assert_eq!(states.notifies_skipped(), 2);
+        assert_eq!(spinning.try_receive().unwrap().map(|s| s.seq), Some(2));
+        // A reader that announces nothing (event strategy): every send notifies.
+        let plain =
+            node.inlet::<JointState>(&run.joint_state(), CONTROL_BUFFER, WaitStrategy::Event).unwrap();
+        states.send(state(3)).unwrap();
+        assert_eq!(states.notifies_skipped(), 2);
+        assert_eq!(plain.receive_within(Duration::from_millis(100)).unwrap().map(|s| s.seq), Some(3));
+    }
+    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "files left behind");
+}

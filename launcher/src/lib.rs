@@ -1,5 +1,6 @@
 //! Library side of the `xneck` tool: the pieces that the binary's subcommands and the
 //! integration tests share.
 
+pub mod bench;
 pub mod plot;
 pub mod recorder;

@@ -38,6 +38,12 @@ enum Command {
     Shaper(cmd::shaper::ShaperCmd),
     /// Launch the process set (plant, controller) for an experiment; the default one without a file.
     Run(cmd::run::RunArgs),
+    /// Latency benchmarks: the bare transport ping-pong, the process set in real time.
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCmd),
+    /// The answering side of `xneck bench`'s ping-pong.
+    #[command(name = "__bench-echo", hide = true)]
+    BenchEcho(cmd::bench::EchoArgs),
     /// The plant process (started by `xneck run`).
     #[command(name = "__plant", hide = true)]
     PlantProcess(xneck_plant::process_cli::PlantArgs),
@@ -60,6 +66,8 @@ fn main() -> anyhow::Result<()> {
         Command::Simulate(c) => cmd::simulate::run(c),
         Command::Shaper(c) => cmd::shaper::run(c),
         Command::Run(a) => cmd::run::run(a),
+        Command::Bench(c) => cmd::bench::run(c),
+        Command::BenchEcho(a) => cmd::bench::echo(a),
         Command::PlantProcess(a) => xneck_plant::process_cli::main(a),
         Command::ControllerProcess(a) => xneck_controller::process_cli::main(a),
     }

@@ -1,5 +1,6 @@
 //! One module per `xneck` subcommand family, plus the argument types they share.
 
+pub mod bench;
 pub mod ctc;
 pub mod model;
 pub mod run;

@@ -1,0 +1,512 @@
+//! The report files of `xneck bench`: `bench.json` (everything), `bench.md` (the tables) and PNG
+//! plots (latency CCDFs on log axes, round trip and period jitter over time).
+
+use super::latency::{LatencyVariant, Overhead};
+use super::transport::{Mode, VariantResult};
+use super::{BenchError, Distribution, Machine};
+use plotters::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// One target of the issue, as measured (never asserted).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TargetCheck {
+    /// The target.
+    pub target: String,
+    /// What was measured, with the variant.
+    pub measured: String,
+    /// Met, missed, or `None` when this run did not measure it.
+    pub met: Option<bool>,
+}
+
+/// Everything one `xneck bench` invocation measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// `transport` or `latency`.
+    pub kind: String,
+    /// Where and how.
+    pub machine: Machine,
+    /// Real-time scheduling: what was asked and what was granted, in words.
+    pub realtime: String,
+    /// Statements every reader needs (corrections applied, what a figure includes).
+    pub notes: Vec<String>,
+    /// The bare ping-pong variants.
+    pub transport: Vec<VariantResult>,
+    /// The real runs (`xneck bench latency`).
+    pub latency: Vec<LatencyVariant>,
+    /// xneck's loop over the bare ping-pong.
+    pub overhead: Vec<Overhead>,
+    /// The issue's targets, measured.
+    pub targets: Vec<TargetCheck>,
+    /// Files written beside `bench.json`.
+    pub files: Vec<PathBuf>,
+}
+
+fn p(d: &Option<Distribution>, f: impl Fn(&super::Percentiles) -> f64) -> String {
+    d.as_ref().map_or("–".into(), |d| fmt_us(f(&d.percentiles)))
+}
+
+/// Microseconds with 3 significant digits.
+pub fn fmt_us(v: f64) -> String {
+    if v >= 100.0 {
+        format!("{v:.0}")
+    } else if v >= 10.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+fn opt_us(v: Option<f64>) -> String {
+    v.map_or("–".into(), fmt_us)
+}
+
+/// The markdown of `report`.
+pub fn markdown(report: &BenchReport) -> String {
+    let m = &report.machine;
+    let mut s = String::new();
+    let _ = writeln!(s, "# xneck bench {} — {}\n", report.kind, m.started_utc);
+    let _ = writeln!(s, "Command: `{}`\n", m.command);
+    let _ = writeln!(
+        s,
+        "Machine: {} cores ({}), kernel {}, CPU governor {}, load average at start {} / at end {}. {}\n",
+        m.cores,
+        m.cpu_model.as_deref().unwrap_or("model unknown"),
+        m.kernel,
+        m.governor.as_deref().unwrap_or("not exposed"),
+        m.load_average_start,
+        m.load_average_end,
+        report.realtime
+    );
+    for note in &report.notes {
+        let _ = writeln!(s, "- {note}");
+    }
+    if !report.transport.is_empty() {
+        let _ = writeln!(s, "\n## Bare ping-pong (JointState → TensionCommand)\n");
+        let _ = writeln!(
+            s,
+            "Round trip in µs (periodic: coordinated-omission corrected; `raw p99.9` without); forward and \
+             return one-way p50 in µs; CPU in % of one core while measuring (ping thread / echo process).\n"
+        );
+        let _ = writeln!(
+            s,
+            "| transport | mode | bytes | exchanges | p50 | p90 | p99 | p99.9 | p99.99 | max | raw p99.9 | fwd p50 | ret p50 | lost | CPU ping/echo | notifies skipped |"
+        );
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        for v in &report.transport {
+            if let Some(why) = &v.skipped {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | skipped: {why} |||||||||||||",
+                    v.transport.name(),
+                    v.mode.label(),
+                    v.message_bytes.0
+                );
+                continue;
+            }
+            let cpu = |c: &super::CpuTime| {
+                if v.measured_s > 0.0 {
+                    format!("{:.0}", (c.user_s + c.system_s) / v.measured_s * 100.0)
+                } else {
+                    "–".into()
+                }
+            };
+            let _ = writeln!(
+                s,
+                "| {} | {} | {}/{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} |",
+                v.transport.name(),
+                v.mode.label(),
+                v.message_bytes.0,
+                v.message_bytes.1,
+                v.exchanges,
+                p(&v.round_trip, |x| x.p50_us),
+                p(&v.round_trip, |x| x.p90_us),
+                p(&v.round_trip, |x| x.p99_us),
+                p(&v.round_trip, |x| x.p999_us),
+                p(&v.round_trip, |x| x.p9999_us),
+                p(&v.round_trip, |x| x.max_us),
+                if v.coordinated_omission_corrected {
+                    p(&v.round_trip_uncorrected, |x| x.p999_us)
+                } else {
+                    "=".into()
+                },
+                p(&v.forward, |x| x.p50_us),
+                p(&v.back, |x| x.p50_us),
+                v.lost,
+                cpu(&v.ping_cpu),
+                cpu(&v.echo.cpu),
+                v.ping_notifies_skipped,
+                v.echo.notifies_skipped,
+            );
+        }
+    }
+    if !report.latency.is_empty() {
+        let _ = writeln!(s, "\n## The process set (plant, controller, recorder) in real time\n");
+        let _ = writeln!(
+            s,
+            "Round trip: state published → answer read by the recorder; answer: state published → answer \
+             published (controller wake-up + read + control step); jitter: |tick interval − period| of the \
+             plant's states. µs; CPU s (user+system) per process over the whole run.\n"
+        );
+        let _ = writeln!(
+            s,
+            "| rate | strategy | states | misses | miss % | RT p50 | RT p99 | RT p99.9 | RT max | answer p50 | answer p99.9 | jitter p50 | jitter p99.9 | jitter max | CPU s (user+sys) |"
+        );
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        for v in &report.latency {
+            let cpu: Vec<String> = v
+                .processes
+                .iter()
+                .map(|c| match (c.cpu_user_s, c.cpu_system_s) {
+                    (Some(u), Some(sys)) => format!("{} {:.2}+{:.2}", c.name, u, sys),
+                    _ => format!("{} not reported", c.name),
+                })
+                .collect();
+            let rt =
+                |f: fn(&super::latency::RecorderPercentiles) -> f64| opt_us(v.round_trip.as_ref().map(f));
+            let an = |f: fn(&super::latency::RecorderPercentiles) -> f64| opt_us(v.answer.as_ref().map(f));
+            let ji =
+                |f: fn(&super::latency::RecorderPercentiles) -> f64| opt_us(v.period_jitter.as_ref().map(f));
+            let _ = writeln!(
+                s,
+                "| {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                v.rate_hz,
+                v.strategy.name(),
+                v.states_published.map_or("–".into(), |n| n.to_string()),
+                v.deadline_misses.map_or("–".into(), |n| n.to_string()),
+                v.deadline_miss_ratio.map_or("–".into(), |r| format!("{:.3}", r * 100.0)),
+                rt(|x| x.p50_us),
+                rt(|x| x.p99_us),
+                rt(|x| x.p999_us),
+                rt(|x| x.max_us),
+                an(|x| x.p50_us),
+                an(|x| x.p999_us),
+                ji(|x| x.p50_us),
+                ji(|x| x.p999_us),
+                ji(|x| x.max_us),
+                cpu.join(", "),
+            );
+        }
+    }
+    if !report.overhead.is_empty() {
+        let _ = writeln!(s, "\n## xneck's loop over the bare ping-pong (p50 round trip, same run)\n");
+        let _ = writeln!(s, "| rate | strategy | bare µs | xneck µs | overhead |");
+        let _ = writeln!(s, "|---|---|---|---|---|");
+        for o in &report.overhead {
+            let _ = writeln!(
+                s,
+                "| {} Hz | {} | {} | {} | {:+.0} % |",
+                o.rate_hz,
+                o.strategy.name(),
+                fmt_us(o.bare_p50_us),
+                fmt_us(o.xneck_p50_us),
+                o.overhead_percent
+            );
+        }
+    }
+    if !report.targets.is_empty() {
+        let _ = writeln!(s, "\n## Targets (measured, not asserted)\n");
+        let _ = writeln!(s, "| target | measured | verdict |");
+        let _ = writeln!(s, "|---|---|---|");
+        for t in &report.targets {
+            let verdict = match t.met {
+                Some(true) => "met",
+                Some(false) => "**missed**",
+                None => "not measured",
+            };
+            let _ = writeln!(s, "| {} | {} | {verdict} |", t.target, t.measured);
+        }
+    }
+    if !report.files.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nPlots: {}",
+            report.files.iter().map(|f| format!("`{}`", f.display())).collect::<Vec<_>>().join(", ")
+        );
+    }
+    s
+}
+
+/// A curve on a log-y chart.
+#[derive(Debug, Clone)]
+pub struct Curve {
+    /// Legend text.
+    pub name: String,
+    /// Points.
+    pub points: Vec<(f64, f64)>,
+    /// Draw dots instead of a line (time series).
+    pub dots: bool,
+}
+
+/// One panel with a log y axis (and a log x axis when `log_x`).
+#[derive(Debug, Clone)]
+pub struct LogPanel {
+    /// Title.
+    pub title: String,
+    /// X label.
+    pub x_label: String,
+    /// Y label.
+    pub y_label: String,
+    /// Log x axis.
+    pub log_x: bool,
+    /// Curves.
+    pub curves: Vec<Curve>,
+}
+
+fn range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+    for v in values.filter(|v| v.is_finite() && (!log || *v > 0.0)) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if lo > hi {
+        return (1.0, 10.0);
+    }
+    if log {
+        (lo / 1.3, hi * 1.3)
+    } else {
+        let pad = ((hi - lo) * 0.03).max(1e-9);
+        (lo - pad, hi + pad)
+    }
+}
+
+macro_rules! draw_curves {
+    ($chart:expr, $panel:expr) => {{
+        let chart = &mut $chart;
+        chart.configure_mesh().x_desc(&$panel.x_label).y_desc(&$panel.y_label).draw()?;
+        for (i, c) in $panel.curves.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            let pts = c.points.iter().copied().filter(|(x, y)| *y > 0.0 && (!$panel.log_x || *x > 0.0));
+            if c.dots {
+                chart
+                    .draw_series(pts.map(|p| Circle::new(p, 1, color.filled())))?
+                    .label(&c.name)
+                    .legend(move |(x, y)| Circle::new((x + 9, y), 3, color.filled()));
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts, color.stroke_width(2)))?
+                    .label(&c.name)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+    }};
+}
+
+fn draw_log_panel<'a>(
+    panel: &LogPanel,
+    area: &DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>,
+) -> Result<(), Box<dyn std::error::Error + 'a>> {
+    let (x0, x1) = range(panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)), panel.log_x);
+    let (y0, y1) = range(panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)), true);
+    let mut builder = ChartBuilder::on(area);
+    builder.caption(&panel.title, ("sans-serif", 18)).margin(12).x_label_area_size(40).y_label_area_size(70);
+    if panel.log_x {
+        let mut chart = builder.build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())?;
+        draw_curves!(chart, panel);
+    } else {
+        let mut chart = builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
+        draw_curves!(chart, panel);
+    }
+    Ok(())
+}
+
+/// Writes `panels` stacked vertically into a PNG.
+pub fn save_log_png(path: &Path, width: u32, panels: &[LogPanel]) -> Result<(), BenchError> {
+    let err = |e: String| BenchError::Report(format!("{}: {e}", path.display()));
+    let root = BitMapBackend::new(path, (width, 380 * panels.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1)).iter()) {
+        draw_log_panel(panel, area).map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
+
+/// CCDF panels of the natural-size variants, one per mode; a timeline of the fastest periodic
+/// mode; p50/p99.9 against payload size when several sizes ran. Returns the files written.
+pub fn transport_plots(dir: &Path, variants: &[VariantResult]) -> Result<Vec<PathBuf>, BenchError> {
+    let mut files = Vec::new();
+    let natural: Vec<&VariantResult> =
+        variants.iter().filter(|v| v.payload_size == 0 && v.round_trip.is_some()).collect();
+    let mut modes: Vec<Mode> = Vec::new();
+    for v in &natural {
+        if !modes.contains(&v.mode) {
+            modes.push(v.mode);
+        }
+    }
+    let panels: Vec<LogPanel> = modes
+        .iter()
+        .map(|mode| LogPanel {
+            title: format!(
+                "round trip, {}{}",
+                mode.label(),
+                if matches!(mode, Mode::Periodic { .. }) { " (CO-corrected)" } else { "" }
+            ),
+            x_label: "round trip (µs)".into(),
+            y_label: "fraction of round trips above".into(),
+            log_x: true,
+            curves: natural
+                .iter()
+                .filter(|v| v.mode == *mode)
+                .map(|v| Curve {
+                    name: v.transport.name(),
+                    points: v.round_trip.as_ref().map(|d| d.ccdf.clone()).unwrap_or_default(),
+                    dots: false,
+                })
+                .collect(),
+        })
+        .collect();
+    if !panels.is_empty() {
+        let path = dir.join("transport_ccdf.png");
+        save_log_png(&path, 1000, &panels)?;
+        files.push(path);
+    }
+    let fastest = modes
+        .iter()
+        .filter_map(|m| match m {
+            Mode::Periodic { rate_hz } => Some(*rate_hz),
+            Mode::BackToBack => None,
+        })
+        .fold(None, |best: Option<f64>, r| Some(best.map_or(r, |b| b.max(r))));
+    if let Some(rate) = fastest {
+        let panels: Vec<LogPanel> = natural
+            .iter()
+            .filter(|v| v.mode == Mode::Periodic { rate_hz: rate })
+            .map(|v| LogPanel {
+                title: format!("{} at {rate} Hz: round trip of each ping", v.transport.name()),
+                x_label: "time since the first measured ping (s)".into(),
+                y_label: "round trip (µs)".into(),
+                log_x: false,
+                curves: vec![Curve {
+                    name: v.transport.name(),
+                    points: v.series.iter().map(|(t, rt)| (t * 1e-6, *rt)).collect(),
+                    dots: true,
+                }],
+            })
+            .collect();
+        let path = dir.join("transport_timeline.png");
+        save_log_png(&path, 1000, &panels)?;
+        files.push(path);
+    }
+    let sizes: Vec<usize> = {
+        let mut s: Vec<usize> = variants.iter().map(|v| v.payload_size).collect();
+        s.sort_unstable();
+        s.dedup();
+        s
+    };
+    if sizes.len() > 1 {
+        let mode = variants[0].mode;
+        let mut curves = Vec::new();
+        let mut names: Vec<String> = Vec::new();
+        for v in variants {
+            if !names.contains(&v.transport.name()) {
+                names.push(v.transport.name());
+            }
+        }
+        for name in &names {
+            for (label, f) in [("p50", 0usize), ("p99.9", 1)] {
+                let points = variants
+                    .iter()
+                    .filter(|v| v.transport.name() == *name && v.mode == mode)
+                    .filter_map(|v| {
+                        let d = v.round_trip.as_ref()?;
+                        let y = if f == 0 { d.percentiles.p50_us } else { d.percentiles.p999_us };
+                        Some((v.message_bytes.0 as f64, y))
+                    })
+                    .collect();
+                curves.push(Curve { name: format!("{name} {label}"), points, dots: false });
+            }
+        }
+        let path = dir.join("transport_sizes.png");
+        save_log_png(
+            &path,
+            1000,
+            &[LogPanel {
+                title: format!("round trip against payload size, {}", mode.label()),
+                x_label: "state message size (B)".into(),
+                y_label: "round trip (µs)".into(),
+                log_x: true,
+                curves,
+            }],
+        )?;
+        files.push(path);
+    }
+    Ok(files)
+}
+
+/// CCDF points of the real runs (from the recorder's percentiles, per rate) and the plant's
+/// period jitter over time at the highest rate.
+pub fn latency_plots(dir: &Path, runs: &[LatencyVariant]) -> Result<Vec<PathBuf>, BenchError> {
+    let mut files = Vec::new();
+    let mut rates: Vec<f64> = Vec::new();
+    for r in runs {
+        if !rates.contains(&r.rate_hz) {
+            rates.push(r.rate_hz);
+        }
+    }
+    let panels: Vec<LogPanel> = rates
+        .iter()
+        .map(|rate| LogPanel {
+            title: format!("xneck loop round trip at {rate} Hz (recorder percentiles p50, p99, p99.9, max)"),
+            x_label: "round trip (µs)".into(),
+            y_label: "fraction of round trips above".into(),
+            log_x: true,
+            curves: runs
+                .iter()
+                .filter(|r| r.rate_hz == *rate)
+                .filter_map(|r| {
+                    let q = r.round_trip.as_ref()?;
+                    let floor = 1.0 / q.samples.max(1) as f64;
+                    Some(Curve {
+                        name: r.strategy.name().into(),
+                        points: vec![
+                            (q.p50_us, 0.5),
+                            (q.p99_us, 0.01),
+                            (q.p999_us, 0.001),
+                            (q.max_us, floor),
+                        ],
+                        dots: false,
+                    })
+                })
+                .collect(),
+        })
+        .collect();
+    if !panels.is_empty() {
+        let path = dir.join("latency_ccdf.png");
+        save_log_png(&path, 1000, &panels)?;
+        files.push(path);
+    }
+    if let Some(top) = rates.iter().copied().reduce(f64::max) {
+        let panels: Vec<crate::plot::Panel> = runs
+            .iter()
+            .filter(|r| r.rate_hz == top && !r.jitter_series.is_empty())
+            .map(|r| crate::plot::Panel {
+                title: format!("plant tick interval − period at {top} Hz, {}", r.strategy.name()),
+                x_label: "time (s)".into(),
+                y_label: "interval − period (µs)".into(),
+                series: vec![crate::plot::Series::new(r.strategy.name(), r.jitter_series.clone())],
+            })
+            .collect();
+        if !panels.is_empty() {
+            let path = dir.join("latency_jitter.png");
+            crate::plot::save_png(&path, 1000, &panels).map_err(|e| BenchError::Report(format!("{e:#}")))?;
+            files.push(path);
+        }
+    }
+    Ok(files)
+}
+
+/// Writes `bench.json`, `bench.md` (and the plots already listed in `report.files`) into `dir`.
+pub fn write(dir: &Path, report: &BenchReport) -> Result<(), BenchError> {
+    let json = serde_json::to_string_pretty(report).map_err(|e| BenchError::Report(e.to_string()))?;
+    std::fs::write(dir.join("bench.json"), json).map_err(BenchError::io("writing bench.json"))?;
+    std::fs::write(dir.join("bench.md"), markdown(report)).map_err(BenchError::io("writing bench.md"))?;
+    Ok(())
+}

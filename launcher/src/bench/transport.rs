@@ -1,0 +1,951 @@
+//! The bare transport ping-pong: no model, no controller. The pinging side (this process)
+//! publishes a [`JointState`]; a separate answering process (this executable's hidden
+//! `__bench-echo` subcommand, [`echo_main`]) answers each with a [`TensionCommand`] echoing the
+//! state's stamp. Transports: iceoryx2 through xneck's own IPC layer with each
+//! [`WaitStrategy`], UDP on loopback and a Unix datagram socket (the same struct bytes).
+//!
+//! Stamps (CLOCK_MONOTONIC, one clock for both processes): t0 when the ping is sent, t1 when the
+//! echo sends its answer, t2 when the answer is read back. Round trip t2 − t0, forward one-way
+//! t1 − t0 (includes the echo's wake-up), return one-way t2 − t1.
+//!
+//! Modes: back to back (the next ping as soon as the answer is in) and periodic (pings at
+//! absolute deadlines start + k·period, the pinging side sleeping with `clock_nanosleep`
+//! TIMER_ABSTIME in between). Periodic round trips are recorded with the coordinated-omission
+//! correction (`record_correct` with the period): a round trip longer than the period delays the
+//! pings after it, and the correction adds the latencies those pings would have seen.
+//!
+//! The measuring loops allocate nothing, take no lock and log nothing: histograms and the
+//! time series are allocated before the first ping.
+
+use super::{BenchError, CpuTime, Distribution, histogram};
+use bytemuck::Zeroable;
+use hdrhistogram::Histogram;
+use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
+use std::fmt::Debug;
+use std::io::ErrorKind;
+use std::net::UdpSocket;
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use xneck_common::ipc::{Inlet, Outlet, RunNode, StopFlag, WaitStrategy, finish_run, monotonic_ns};
+use xneck_common::messages::{JointState, TensionCommand};
+use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
+use xneck_common::services::{CONTROL_BUFFER, RunServices};
+
+/// A transport under test.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(into = "String", try_from = "String")]
+pub enum Transport {
+    /// iceoryx2 shared memory through `xneck_common::ipc`, both sides waiting by the strategy.
+    Iceoryx2(WaitStrategy),
+    /// UDP datagrams on 127.0.0.1, blocking receives.
+    Udp,
+    /// Unix datagram sockets, blocking receives.
+    Unix,
+}
+
+impl Transport {
+    /// Every transport: the iceoryx2 strategies, then the sockets.
+    pub fn all() -> Vec<Transport> {
+        WaitStrategy::ALL.into_iter().map(Self::Iceoryx2).chain([Self::Udp, Self::Unix]).collect()
+    }
+
+    /// `iceoryx2/<strategy>`, `udp` or `unix`.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Iceoryx2(s) => format!("iceoryx2/{}", s.name()),
+            Self::Udp => "udp".into(),
+            Self::Unix => "unix".into(),
+        }
+    }
+
+    /// Parses [`Self::name`].
+    pub fn from_name(name: &str) -> Result<Self, BenchError> {
+        match name {
+            "udp" => Ok(Self::Udp),
+            "unix" => Ok(Self::Unix),
+            other => other
+                .strip_prefix("iceoryx2/")
+                .and_then(WaitStrategy::from_name)
+                .map(Self::Iceoryx2)
+                .ok_or_else(|| {
+                    let known: Vec<String> = Self::all().iter().map(Self::name).collect();
+                    BenchError::Option(format!("unknown transport '{other}' (known: {})", known.join(", ")))
+                }),
+        }
+    }
+}
+
+impl From<Transport> for String {
+    fn from(t: Transport) -> Self {
+        t.name()
+    }
+}
+
+impl TryFrom<String> for Transport {
+    type Error = BenchError;
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        Self::from_name(&s)
+    }
+}
+
+/// How pings are paced.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "mode")]
+pub enum Mode {
+    /// The next ping as soon as the answer is in.
+    BackToBack,
+    /// Pings at absolute deadlines, `rate_hz` per second.
+    Periodic {
+        /// Pings per second.
+        rate_hz: f64,
+    },
+}
+
+impl Mode {
+    /// `back-to-back` or `<rate> Hz`.
+    pub fn label(&self) -> String {
+        match self {
+            Self::BackToBack => "back-to-back".into(),
+            Self::Periodic { rate_hz } => format!("{rate_hz} Hz"),
+        }
+    }
+}
+
+/// Payload sizes (bytes, each direction) the ping-pong can pad to; 0 = the messages as they
+/// are (176 B state, 72 B command). Padding is a fixed-size array after the message.
+pub const PAYLOAD_SIZES: [usize; 6] = [0, 256, 1024, 4096, 16_384, 65_536];
+
+/// Largest UDP payload on IPv4.
+const UDP_MAX_PAYLOAD: usize = 65_507;
+
+/// The (state, command) message sizes for a requested payload size.
+pub fn message_sizes(size: usize) -> (usize, usize) {
+    let natural = (size_of::<JointState>(), size_of::<TensionCommand>());
+    (size.max(natural.0), size.max(natural.1))
+}
+
+/// What to run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TransportPlan {
+    /// Transports, in order.
+    pub transports: Vec<Transport>,
+    /// Modes, in order (each transport runs each mode).
+    pub modes: Vec<Mode>,
+    /// Payload sizes, each one of [`PAYLOAD_SIZES`].
+    pub sizes: Vec<usize>,
+    /// Measured time per variant.
+    pub duration: Duration,
+    /// Unmeasured time before it (same mode): caches, connections, waiter-flag registration.
+    pub warmup: Duration,
+    /// Real-time settings of the pinging side (this process's thread).
+    pub ping_realtime: RealtimeOptions,
+    /// Real-time settings of the answering process.
+    pub echo_realtime: RealtimeOptions,
+    /// Where the Unix sockets live (a short path; removed after each variant).
+    pub socket_dir: PathBuf,
+}
+
+impl TransportPlan {
+    /// Checks the sizes and rates.
+    pub fn validate(&self) -> Result<(), BenchError> {
+        for size in &self.sizes {
+            if !PAYLOAD_SIZES.contains(size) {
+                return Err(BenchError::Option(format!("payload size {size}: use one of {PAYLOAD_SIZES:?}")));
+            }
+        }
+        for mode in &self.modes {
+            if let Mode::Periodic { rate_hz } = mode
+                && !(*rate_hz >= 1.0 && *rate_hz <= 100_000.0)
+            {
+                return Err(BenchError::Option(format!("rate {rate_hz} Hz: use 1..=100000")));
+            }
+        }
+        if self.transports.is_empty() || self.modes.is_empty() || self.sizes.is_empty() {
+            return Err(BenchError::Option("nothing to run: no transport, mode or size".into()));
+        }
+        Ok(())
+    }
+}
+
+/// The echo process's side of a variant (passed to it as JSON).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EchoSpec {
+    /// Transport.
+    pub transport: Transport,
+    /// Payload size (one of [`PAYLOAD_SIZES`]).
+    pub size: usize,
+    /// iceoryx2: the run id of the variant's services.
+    pub run_id: String,
+    /// Sockets: the pinging side's address (UDP `ip:port`) or socket path.
+    pub peer: String,
+    /// Unix socket: the echo's own path.
+    pub own: String,
+    /// Real-time settings.
+    pub realtime: RealtimeOptions,
+}
+
+/// What the echo process reports on stdout when it ends.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct EchoReport {
+    /// Pings answered (warm-up included).
+    pub echoed: u64,
+    /// The real-time settings granted.
+    pub realtime: RealtimeGranted,
+    /// CPU time of the echo process while measuring (from the first measured ping to the end).
+    pub cpu: CpuTime,
+    /// iceoryx2: answers sent without a notify (waiter-flag strategies).
+    pub notifies_skipped: u64,
+    /// iceoryx2 waiter-flag strategies: blocks ended by the safety net with a sample waiting.
+    pub lost_wakeups: u64,
+}
+
+/// One variant's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VariantResult {
+    /// Transport.
+    pub transport: Transport,
+    /// Mode.
+    #[serde(flatten)]
+    pub mode: Mode,
+    /// Requested payload size (0 = natural).
+    pub payload_size: usize,
+    /// Bytes of the state and command messages as sent.
+    pub message_bytes: (usize, usize),
+    /// Why the variant did not run (e.g. the payload exceeds UDP's datagram limit).
+    pub skipped: Option<String>,
+    /// Measured exchanges.
+    pub exchanges: u64,
+    /// Pings whose answer did not come within 1 s.
+    pub lost: u64,
+    /// Measured time (s).
+    pub measured_s: f64,
+    /// Round trip t2 − t0; periodic: coordinated-omission corrected.
+    pub round_trip: Option<Distribution>,
+    /// Periodic: the round trips as measured, without the correction.
+    pub round_trip_uncorrected: Option<Distribution>,
+    /// Whether `round_trip` is coordinated-omission corrected.
+    pub coordinated_omission_corrected: bool,
+    /// Forward one-way t1 − t0 (ping sent → answer being sent).
+    pub forward: Option<Distribution>,
+    /// Return one-way t2 − t1.
+    pub back: Option<Distribution>,
+    /// Periodic: how late the pinging side woke for its deadline.
+    pub send_lateness: Option<Distribution>,
+    /// Real-time settings granted to the pinging side.
+    pub ping_realtime: RealtimeGranted,
+    /// The echo process's report.
+    pub echo: EchoReport,
+    /// CPU time of the pinging thread while measuring.
+    pub ping_cpu: CpuTime,
+    /// iceoryx2: pings sent without a notify.
+    pub ping_notifies_skipped: u64,
+    /// iceoryx2: shared-memory files of the variant left after both sides ended (should be none).
+    pub leftover_files: Vec<PathBuf>,
+    /// (µs since the first measured ping, round trip µs) of the first measured exchanges (at
+    /// most [`SERIES_CAPACITY`]); not in `bench.json` (plots only).
+    #[serde(skip)]
+    pub series: Vec<(f64, f64)>,
+}
+
+/// Exchanges kept in a variant's time series.
+pub const SERIES_CAPACITY: usize = 200_000;
+/// `JointState.flags` of a measured ping (the echo starts its CPU clock at the first).
+const MEASURING: u32 = 1 << 31;
+/// `JointState.seq` that ends the echo process.
+const STOP_SEQ: u64 = u64::MAX;
+/// `TensionCommand.seq` of the echo's hello on sockets.
+const HELLO_SEQ: u64 = u64::MAX - 1;
+/// How long the pinging side waits for one answer before counting it lost.
+const ANSWER_TIMEOUT: Duration = Duration::from_secs(1);
+/// How long the echo waits without a ping before it gives up (the pinging side died).
+const ECHO_IDLE: Duration = Duration::from_secs(20);
+
+/// State and command padded to a fixed size (`PAD` bytes after the message).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+pub struct Padded<T: Debug + Copy + ZeroCopySend, const PAD: usize> {
+    /// The message.
+    pub msg: T,
+    /// Zeros.
+    pub pad: [u8; PAD],
+}
+
+/// Calls `$f::<STATE_PAD, COMMAND_PAD>($args)` for a payload size of [`PAYLOAD_SIZES`].
+macro_rules! with_padding {
+    ($size:expr, $f:ident($($arg:expr),*)) => {
+        match $size {
+            256 => $f::<{ 256 - size_of::<JointState>() }, { 256 - size_of::<TensionCommand>() }>($($arg),*),
+            1024 => $f::<{ 1024 - size_of::<JointState>() }, { 1024 - size_of::<TensionCommand>() }>($($arg),*),
+            4096 => $f::<{ 4096 - size_of::<JointState>() }, { 4096 - size_of::<TensionCommand>() }>($($arg),*),
+            16_384 => $f::<{ 16_384 - size_of::<JointState>() }, { 16_384 - size_of::<TensionCommand>() }>($($arg),*),
+            65_536 => $f::<{ 65_536 - size_of::<JointState>() }, { 65_536 - size_of::<TensionCommand>() }>($($arg),*),
+            _ => $f::<0, 0>($($arg),*),
+        }
+    };
+}
+
+/// Counters a link keeps.
+#[derive(Debug, Clone, Copy, Default)]
+struct LinkStats {
+    notifies_skipped: u64,
+    lost_wakeups: u64,
+}
+
+/// The pinging side of a transport.
+trait PingLink {
+    fn send(&mut self, state: &JointState) -> Result<(), BenchError>;
+    fn receive(&mut self, timeout: Duration) -> Result<Option<TensionCommand>, BenchError>;
+    fn stats(&self) -> LinkStats;
+}
+
+/// The answering side of a transport.
+trait EchoLink {
+    fn receive(&mut self, timeout: Duration) -> Result<Option<JointState>, BenchError>;
+    fn send(&mut self, command: &TensionCommand) -> Result<(), BenchError>;
+    fn stats(&self) -> LinkStats;
+}
+
+struct IcePing<const SP: usize, const CP: usize> {
+    states: Outlet<Padded<JointState, SP>>,
+    commands: Inlet<Padded<TensionCommand, CP>>,
+    value: Padded<JointState, SP>,
+}
+
+impl<const SP: usize, const CP: usize> PingLink for IcePing<SP, CP> {
+    fn send(&mut self, state: &JointState) -> Result<(), BenchError> {
+        self.value.msg = *state;
+        Ok(self.states.send(self.value)?)
+    }
+    fn receive(&mut self, timeout: Duration) -> Result<Option<TensionCommand>, BenchError> {
+        Ok(self.commands.receive_within(timeout)?.map(|p| p.msg))
+    }
+    fn stats(&self) -> LinkStats {
+        LinkStats {
+            notifies_skipped: self.states.notifies_skipped(),
+            lost_wakeups: self.commands.timed_out_with_sample(),
+        }
+    }
+}
+
+struct IceEcho<const SP: usize, const CP: usize> {
+    states: Inlet<Padded<JointState, SP>>,
+    commands: Outlet<Padded<TensionCommand, CP>>,
+    value: Padded<TensionCommand, CP>,
+}
+
+impl<const SP: usize, const CP: usize> EchoLink for IceEcho<SP, CP> {
+    fn receive(&mut self, timeout: Duration) -> Result<Option<JointState>, BenchError> {
+        Ok(self.states.receive_within(timeout)?.map(|p| p.msg))
+    }
+    fn send(&mut self, command: &TensionCommand) -> Result<(), BenchError> {
+        self.value.msg = *command;
+        Ok(self.commands.send(self.value)?)
+    }
+    fn stats(&self) -> LinkStats {
+        LinkStats {
+            notifies_skipped: self.commands.notifies_skipped(),
+            lost_wakeups: self.states.timed_out_with_sample(),
+        }
+    }
+}
+
+/// A connected datagram socket of either kind with its fixed buffers.
+enum Socket {
+    Udp(UdpSocket),
+    Unix(UnixDatagram),
+}
+
+impl Socket {
+    fn send(&self, bytes: &[u8]) -> std::io::Result<usize> {
+        match self {
+            Self::Udp(s) => s.send(bytes),
+            Self::Unix(s) => s.send(bytes),
+        }
+    }
+    fn recv(&self, buf: &mut [u8]) -> std::io::Result<usize> {
+        match self {
+            Self::Udp(s) => s.recv(buf),
+            Self::Unix(s) => s.recv(buf),
+        }
+    }
+    fn set_read_timeout(&self, t: Duration) -> std::io::Result<()> {
+        match self {
+            Self::Udp(s) => s.set_read_timeout(Some(t)),
+            Self::Unix(s) => s.set_read_timeout(Some(t)),
+        }
+    }
+}
+
+/// Sends `msg`'s bytes padded with zeros to the buffer's length; receives into a buffer of the
+/// other direction's length.
+struct SocketLink {
+    socket: Socket,
+    out: Vec<u8>,
+    input: Vec<u8>,
+}
+
+impl SocketLink {
+    fn new(socket: Socket, out_len: usize, in_len: usize, timeout: Duration) -> Result<Self, BenchError> {
+        // One read time-out for the whole variant: no system call per receive to set it.
+        socket.set_read_timeout(timeout).map_err(BenchError::io("socket read time-out"))?;
+        Ok(Self { socket, out: vec![0; out_len], input: vec![0; in_len] })
+    }
+
+    fn send_pod<T: bytemuck::Pod>(&mut self, msg: &T) -> Result<(), BenchError> {
+        let bytes = bytemuck::bytes_of(msg);
+        self.out[..bytes.len()].copy_from_slice(bytes);
+        self.socket.send(&self.out).map_err(BenchError::io("socket send"))?;
+        Ok(())
+    }
+
+    fn receive_pod<T: bytemuck::Pod>(&mut self) -> Result<Option<T>, BenchError> {
+        match self.socket.recv(&mut self.input) {
+            Ok(n) if n >= size_of::<T>() => {
+                Ok(Some(bytemuck::pod_read_unaligned(&self.input[..size_of::<T>()])))
+            }
+            Ok(n) => Err(BenchError::Echo(format!("short datagram of {n} bytes"))),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
+                ) =>
+            {
+                Ok(None)
+            }
+            Err(e) => Err(BenchError::Io { what: "socket receive".into(), source: e }),
+        }
+    }
+}
+
+impl PingLink for SocketLink {
+    fn send(&mut self, state: &JointState) -> Result<(), BenchError> {
+        self.send_pod(state)
+    }
+    fn receive(&mut self, _timeout: Duration) -> Result<Option<TensionCommand>, BenchError> {
+        self.receive_pod()
+    }
+    fn stats(&self) -> LinkStats {
+        LinkStats::default()
+    }
+}
+
+impl EchoLink for SocketLink {
+    fn receive(&mut self, _timeout: Duration) -> Result<Option<JointState>, BenchError> {
+        self.receive_pod()
+    }
+    fn send(&mut self, command: &TensionCommand) -> Result<(), BenchError> {
+        self.send_pod(command)
+    }
+    fn stats(&self) -> LinkStats {
+        LinkStats::default()
+    }
+}
+
+/// Runs every variant of `plan`, calling `progress` after each; `stop` (Ctrl-C) ends early.
+pub fn run_plan(
+    plan: &TransportPlan,
+    stop: &StopFlag,
+    mut progress: impl FnMut(&VariantResult),
+) -> Result<Vec<VariantResult>, BenchError> {
+    plan.validate()?;
+    std::fs::create_dir_all(&plan.socket_dir).map_err(BenchError::io("creating the socket directory"))?;
+    let ping_realtime = xneck_common::realtime::apply(&plan.ping_realtime);
+    let mut results = Vec::new();
+    let mut n = 0;
+    'all: for &size in &plan.sizes {
+        for &transport in &plan.transports {
+            for &mode in &plan.modes {
+                if stop.is_set() {
+                    break 'all;
+                }
+                n += 1;
+                let result = run_variant(plan, transport, mode, size, n, &ping_realtime, stop)?;
+                progress(&result);
+                results.push(result);
+            }
+        }
+    }
+    let _ = std::fs::remove_dir(&plan.socket_dir);
+    Ok(results)
+}
+
+struct Spawned {
+    child: std::process::Child,
+}
+
+impl Spawned {
+    fn start(spec: &EchoSpec) -> Result<Self, BenchError> {
+        let exe = std::env::current_exe().map_err(BenchError::io("locating this executable"))?;
+        let json = serde_json::to_string(spec).map_err(|e| BenchError::Echo(e.to_string()))?;
+        let child = Command::new(exe)
+            .args(["__bench-echo", "--spec", &json])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(BenchError::io("starting the echo process"))?;
+        Ok(Self { child })
+    }
+
+    /// Waits for the echo to end (it was sent the stop ping) and reads its report.
+    fn finish(mut self) -> Result<EchoReport, BenchError> {
+        let give_up = Instant::now() + Duration::from_secs(5);
+        loop {
+            match self.child.try_wait().map_err(BenchError::io("waiting for the echo process"))? {
+                Some(_) => break,
+                None if Instant::now() > give_up => {
+                    let _ = self.child.kill();
+                    let _ = self.child.wait();
+                    return Err(BenchError::Echo("did not end within 5 s of the stop ping".into()));
+                }
+                None => std::thread::sleep(Duration::from_millis(5)),
+            }
+        }
+        let mut text = String::new();
+        use std::io::Read as _;
+        if let Some(mut out) = self.child.stdout.take() {
+            out.read_to_string(&mut text).map_err(BenchError::io("reading the echo report"))?;
+        }
+        let status = self.child.wait().map_err(BenchError::io("waiting for the echo process"))?;
+        if !status.success() {
+            return Err(BenchError::Echo(format!("exited with {status}")));
+        }
+        serde_json::from_str(text.trim()).map_err(|e| BenchError::Echo(format!("report '{text}': {e}")))
+    }
+
+    fn kill(mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn run_variant(
+    plan: &TransportPlan,
+    transport: Transport,
+    mode: Mode,
+    size: usize,
+    n: usize,
+    ping_realtime: &RealtimeGranted,
+    stop: &StopFlag,
+) -> Result<VariantResult, BenchError> {
+    let sizes = message_sizes(size);
+    let mut result = VariantResult {
+        transport,
+        mode,
+        payload_size: size,
+        message_bytes: sizes,
+        skipped: None,
+        exchanges: 0,
+        lost: 0,
+        measured_s: 0.0,
+        round_trip: None,
+        round_trip_uncorrected: None,
+        coordinated_omission_corrected: matches!(mode, Mode::Periodic { .. }),
+        forward: None,
+        back: None,
+        send_lateness: None,
+        ping_realtime: ping_realtime.clone(),
+        echo: EchoReport::default(),
+        ping_cpu: CpuTime::default(),
+        ping_notifies_skipped: 0,
+        leftover_files: Vec::new(),
+        series: Vec::new(),
+    };
+    if transport == Transport::Udp && sizes.0.max(sizes.1) > UDP_MAX_PAYLOAD {
+        result.skipped = Some(format!("{} B exceeds UDP's datagram limit of {UDP_MAX_PAYLOAD} B", sizes.0));
+        return Ok(result);
+    }
+    let run_id = format!("bench-{}-{n}", std::process::id());
+    let mut spec = EchoSpec {
+        transport,
+        size,
+        run_id: run_id.clone(),
+        peer: String::new(),
+        own: String::new(),
+        realtime: plan.echo_realtime,
+    };
+    let mut recorder = Recording::new(mode, plan.duration);
+    match transport {
+        Transport::Iceoryx2(strategy) => {
+            let services = RunServices::new(&run_id).map_err(|e| BenchError::Option(e.to_string()))?;
+            let outcome =
+                with_padding!(size, ice_ping(&services, strategy, &spec, plan, &mut recorder, stop));
+            // Both sides have ended (or been killed): the run's files must all be gone.
+            result.leftover_files = finish_run(&services);
+            let (echo, stats) = outcome?;
+            result.echo = echo;
+            result.ping_notifies_skipped = stats.notifies_skipped;
+            result.echo.lost_wakeups += stats.lost_wakeups;
+        }
+        Transport::Udp | Transport::Unix => {
+            let (socket, own_path) = match transport {
+                Transport::Udp => {
+                    let s = UdpSocket::bind("127.0.0.1:0").map_err(BenchError::io("binding UDP"))?;
+                    spec.peer = s.local_addr().map_err(BenchError::io("UDP address"))?.to_string();
+                    (Socket::Udp(s), None)
+                }
+                _ => {
+                    let own = plan.socket_dir.join(format!("p{n}.sock"));
+                    let _ = std::fs::remove_file(&own);
+                    let s = UnixDatagram::bind(&own).map_err(BenchError::io("binding the Unix socket"))?;
+                    spec.peer = own.display().to_string();
+                    spec.own = plan.socket_dir.join(format!("e{n}.sock")).display().to_string();
+                    (Socket::Unix(s), Some(own))
+                }
+            };
+            let outcome = socket_ping(socket, &spec, sizes, plan, &mut recorder, stop);
+            if let Some(path) = own_path {
+                let _ = std::fs::remove_file(path);
+            }
+            let _ = std::fs::remove_file(&spec.own);
+            result.echo = outcome?;
+        }
+    }
+    recorder.finish(&mut result);
+    Ok(result)
+}
+
+fn ice_ping<const SP: usize, const CP: usize>(
+    services: &RunServices,
+    strategy: WaitStrategy,
+    spec: &EchoSpec,
+    plan: &TransportPlan,
+    recording: &mut Recording,
+    stop: &StopFlag,
+) -> Result<(EchoReport, LinkStats), BenchError> {
+    let node = RunNode::new(services, "bench-ping")?.with_stream_depth(CONTROL_BUFFER);
+    // Inlet first (the plant's convention): the echo's answers have a reader when it starts.
+    let commands =
+        node.inlet::<Padded<TensionCommand, CP>>(&services.tension_command(), CONTROL_BUFFER, strategy)?;
+    let states = node.outlet::<Padded<JointState, SP>>(&services.joint_state())?;
+    let echo = Spawned::start(spec)?;
+    let give_up = Instant::now() + Duration::from_secs(10);
+    while commands.writers() == 0 || states.readers() == 0 {
+        if Instant::now() > give_up || stop.is_set() {
+            echo.kill();
+            return Err(BenchError::Echo("did not connect within 10 s".into()));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let value = Padded { msg: JointState::zeroed(), pad: [0; SP] };
+    let mut link = IcePing { states, commands, value };
+    let measured = ping_loop(&mut link, plan, recording, stop);
+    let stats = link.stats();
+    let stopped = link.send(&stop_ping());
+    match (measured, stopped) {
+        (Ok(()), Ok(())) => Ok((echo.finish()?, stats)),
+        (Err(e), _) | (_, Err(e)) => {
+            echo.kill();
+            Err(e)
+        }
+    }
+}
+
+fn socket_ping(
+    socket: Socket,
+    spec: &EchoSpec,
+    sizes: (usize, usize),
+    plan: &TransportPlan,
+    recording: &mut Recording,
+    stop: &StopFlag,
+) -> Result<EchoReport, BenchError> {
+    let echo = Spawned::start(spec)?;
+    // The echo's hello tells its address; from then on the socket talks to it only.
+    socket.set_read_timeout(Duration::from_secs(10)).map_err(BenchError::io("socket read time-out"))?;
+    let mut hello = vec![0; sizes.1];
+    let connected = match &socket {
+        Socket::Udp(s) => s.recv_from(&mut hello).and_then(|(_, from)| s.connect(from)),
+        Socket::Unix(s) => s.recv_from(&mut hello).and_then(|(_, from)| match from.as_pathname() {
+            Some(path) => s.connect(path),
+            None => Err(std::io::Error::other("the echo's socket has no path")),
+        }),
+    };
+    if let Err(e) = connected {
+        echo.kill();
+        return Err(BenchError::Echo(format!("no hello from the echo process: {e}")));
+    }
+    let mut link = SocketLink::new(socket, sizes.0, sizes.1, ANSWER_TIMEOUT)?;
+    let measured = ping_loop(&mut link, plan, recording, stop);
+    let stopped = PingLink::send(&mut link, &stop_ping());
+    match (measured, stopped) {
+        (Ok(()), Ok(())) => echo.finish(),
+        (Err(e), _) | (_, Err(e)) => {
+            echo.kill();
+            Err(e)
+        }
+    }
+}
+
+fn stop_ping() -> JointState {
+    JointState { seq: STOP_SEQ, ..JointState::zeroed() }
+}
+
+/// The histograms and series of one variant, allocated before its first ping.
+struct Recording {
+    mode: Mode,
+    duration: Duration,
+    round_trip: Histogram<u64>,
+    uncorrected: Histogram<u64>,
+    forward: Histogram<u64>,
+    back: Histogram<u64>,
+    lateness: Histogram<u64>,
+    series: Vec<(f64, f64)>,
+    exchanges: u64,
+    lost: u64,
+    measured_ns: u64,
+    cpu: CpuTime,
+}
+
+impl Recording {
+    fn new(mode: Mode, duration: Duration) -> Self {
+        let expected = match mode {
+            Mode::Periodic { rate_hz } => (duration.as_secs_f64() * rate_hz) as usize + 1,
+            Mode::BackToBack => SERIES_CAPACITY,
+        };
+        Self {
+            mode,
+            duration,
+            round_trip: histogram(),
+            uncorrected: histogram(),
+            forward: histogram(),
+            back: histogram(),
+            lateness: histogram(),
+            series: Vec::with_capacity(expected.min(SERIES_CAPACITY)),
+            exchanges: 0,
+            lost: 0,
+            measured_ns: 0,
+            cpu: CpuTime::default(),
+        }
+    }
+
+    fn finish(self, result: &mut VariantResult) {
+        let periodic = matches!(self.mode, Mode::Periodic { .. });
+        result.exchanges = self.exchanges;
+        result.lost = self.lost;
+        result.measured_s = self.measured_ns as f64 * 1e-9;
+        result.round_trip = Distribution::of(&self.round_trip);
+        result.round_trip_uncorrected = periodic.then(|| Distribution::of(&self.uncorrected)).flatten();
+        result.forward = Distribution::of(&self.forward);
+        result.back = Distribution::of(&self.back);
+        result.send_lateness = periodic.then(|| Distribution::of(&self.lateness)).flatten();
+        result.ping_cpu = self.cpu;
+        result.series = self.series;
+    }
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute; signals resume the sleep).
+fn sleep_until_ns(deadline_ns: u64) {
+    use nix::time::{ClockId, ClockNanosleepFlags, clock_nanosleep};
+    let ts =
+        nix::sys::time::TimeSpec::new((deadline_ns / 1_000_000_000) as _, (deadline_ns % 1_000_000_000) as _);
+    while let Err(nix::errno::Errno::EINTR) =
+        clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts)
+    {}
+}
+
+/// Warm-up, then the measured pings. No allocation, lock or log inside the loop.
+fn ping_loop(
+    link: &mut impl PingLink,
+    plan: &TransportPlan,
+    rec: &mut Recording,
+    stop: &StopFlag,
+) -> Result<(), BenchError> {
+    let period_ns = match rec.mode {
+        Mode::Periodic { rate_hz } => Some((1e9 / rate_hz).round() as u64),
+        Mode::BackToBack => None,
+    };
+    let mut state = JointState::new(0, 0.0, &[0.0; 2], &[0.0; 2], [0.0; 2]);
+    let start = monotonic_ns() + 1_000_000;
+    let measure_from = start + plan.warmup.as_nanos() as u64;
+    let end = measure_from + rec.duration.as_nanos() as u64;
+    let mut cpu_start = None;
+    let mut seq = 0u64;
+    loop {
+        if stop.is_set() {
+            break;
+        }
+        let deadline = match period_ns {
+            Some(p) => {
+                let d = start + seq * p;
+                if d >= end {
+                    break;
+                }
+                sleep_until_ns(d);
+                d
+            }
+            None => 0,
+        };
+        let t0 = monotonic_ns();
+        if period_ns.is_none() && t0 >= end {
+            break;
+        }
+        // Periodic: a ping belongs to the measurement by its deadline (a late pinging side does
+        // not add pings); back to back by its send time.
+        let measuring = if period_ns.is_some() { deadline >= measure_from } else { t0 >= measure_from };
+        if measuring && cpu_start.is_none() {
+            cpu_start = Some((CpuTime::thread(), t0));
+        }
+        state.seq = seq;
+        state.publish_stamp_ns = t0;
+        state.flags = if measuring { MEASURING } else { 0 };
+        link.send(&state)?;
+        let answer = loop {
+            match link.receive(ANSWER_TIMEOUT)? {
+                Some(c) if c.state_seq == seq => break Some(c),
+                Some(_) => continue, // a late answer to an earlier (lost) ping
+                None => break None,
+            }
+        };
+        let t2 = monotonic_ns();
+        seq += 1;
+        if !measuring {
+            continue;
+        }
+        let Some(answer) = answer else {
+            rec.lost += 1;
+            continue;
+        };
+        rec.exchanges += 1;
+        let rt = t2.saturating_sub(t0).max(1);
+        rec.uncorrected.saturating_record(rt);
+        match period_ns {
+            Some(p) => {
+                let _ = rec.round_trip.record_correct(rt, p);
+                rec.lateness.saturating_record(t0.saturating_sub(deadline).max(1));
+            }
+            None => rec.round_trip.saturating_record(rt),
+        }
+        let t1 = answer.publish_stamp_ns.clamp(t0, t2);
+        rec.forward.saturating_record((t1 - t0).max(1));
+        rec.back.saturating_record((t2 - t1).max(1));
+        if rec.series.len() < rec.series.capacity() {
+            let since = t0 - cpu_start.map_or(t0, |(_, s)| s);
+            rec.series.push((since as f64 * 1e-3, rt as f64 * 1e-3));
+        }
+    }
+    if let Some((cpu, t)) = cpu_start {
+        rec.cpu = CpuTime::thread().since(cpu);
+        rec.measured_ns = monotonic_ns() - t;
+    }
+    Ok(())
+}
+
+/// The echo process: answers pings until the stop ping; prints an [`EchoReport`] as JSON.
+pub fn echo_main(spec_json: &str) -> Result<(), BenchError> {
+    let spec: EchoSpec =
+        serde_json::from_str(spec_json).map_err(|e| BenchError::Option(format!("echo spec: {e}")))?;
+    let stop = StopFlag::on_termination_signals()?;
+    let granted = xneck_common::realtime::apply(&spec.realtime);
+    let mut report = match spec.transport {
+        Transport::Iceoryx2(strategy) => {
+            let services = RunServices::new(&spec.run_id).map_err(|e| BenchError::Option(e.to_string()))?;
+            with_padding!(spec.size, ice_echo(&services, strategy, &stop))?
+        }
+        Transport::Udp | Transport::Unix => {
+            let sizes = message_sizes(spec.size);
+            let socket = match spec.transport {
+                Transport::Udp => {
+                    let s = UdpSocket::bind("127.0.0.1:0").map_err(BenchError::io("binding UDP"))?;
+                    s.connect(&spec.peer).map_err(BenchError::io("connecting UDP"))?;
+                    Socket::Udp(s)
+                }
+                _ => {
+                    let _ = std::fs::remove_file(&spec.own);
+                    let s =
+                        UnixDatagram::bind(&spec.own).map_err(BenchError::io("binding the Unix socket"))?;
+                    s.connect(&spec.peer).map_err(BenchError::io("connecting the Unix socket"))?;
+                    Socket::Unix(s)
+                }
+            };
+            let mut link = SocketLink::new(socket, sizes.1, sizes.0, Duration::from_millis(100))?;
+            EchoLink::send(&mut link, &TensionCommand { seq: HELLO_SEQ, ..TensionCommand::zeroed() })?;
+            let report = echo_loop(&mut link, &stop)?;
+            if !spec.own.is_empty() {
+                let _ = std::fs::remove_file(&spec.own);
+            }
+            report
+        }
+    };
+    report.realtime = granted;
+    println!("{}", serde_json::to_string(&report).map_err(|e| BenchError::Report(e.to_string()))?);
+    Ok(())
+}
+
+fn ice_echo<const SP: usize, const CP: usize>(
+    services: &RunServices,
+    strategy: WaitStrategy,
+    stop: &StopFlag,
+) -> Result<EchoReport, BenchError> {
+    let node = RunNode::new(services, "bench-echo")?.with_stream_depth(CONTROL_BUFFER);
+    let states = node.inlet::<Padded<JointState, SP>>(&services.joint_state(), CONTROL_BUFFER, strategy)?;
+    let commands = node.outlet::<Padded<TensionCommand, CP>>(&services.tension_command())?;
+    let value = Padded { msg: TensionCommand::zeroed(), pad: [0; CP] };
+    let mut link = IceEcho { states, commands, value };
+    echo_loop(&mut link, stop)
+}
+
+/// Answers every ping at once. No allocation, lock or log per ping.
+fn echo_loop(link: &mut impl EchoLink, stop: &StopFlag) -> Result<EchoReport, BenchError> {
+    let mut report = EchoReport::default();
+    let mut cpu_start = None;
+    let mut idle_since: Option<Instant> = None;
+    let mut command = TensionCommand::zeroed();
+    while !stop.is_set() {
+        let Some(state) = link.receive(Duration::from_millis(100))? else {
+            let since = *idle_since.get_or_insert_with(Instant::now);
+            if since.elapsed() > ECHO_IDLE {
+                return Err(BenchError::Echo(format!("no ping for {} s", ECHO_IDLE.as_secs())));
+            }
+            continue;
+        };
+        idle_since = None;
+        if state.seq == STOP_SEQ {
+            break;
+        }
+        if state.flags & MEASURING != 0 && cpu_start.is_none() {
+            cpu_start = Some(CpuTime::process());
+        }
+        command.seq = report.echoed;
+        command.state_seq = state.seq;
+        command.state_stamp_ns = state.publish_stamp_ns;
+        command.publish_stamp_ns = monotonic_ns();
+        link.send(&command)?;
+        report.echoed += 1;
+    }
+    if let Some(cpu) = cpu_start {
+        report.cpu = CpuTime::process().since(cpu);
+    }
+    let stats = link.stats();
+    report.notifies_skipped = stats.notifies_skipped;
+    report.lost_wakeups = stats.lost_wakeups;
+    Ok(report)
+}
+
+/// The directory for a benchmark's Unix sockets: short (socket paths are limited to 107 bytes).
+pub fn default_socket_dir() -> PathBuf {
+    Path::new("/tmp").join(format!("xneck-bench-{}", std::process::id()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transport_names_round_trip() {
+        for t in Transport::all() {
+            assert_eq!(Transport::from_name(&t.name()).unwrap(), t);
+        }
+        assert!(Transport::from_name("iceoryx2/nope").is_err());
+        assert_eq!(Transport::all().len(), 7);
+    }
+
+    #[test]
+    fn padded_sizes_have_no_hidden_bytes() {
+        assert_eq!(size_of::<Padded<JointState, { 1024 - size_of::<JointState>() }>>(), 1024);
+        assert_eq!(size_of::<Padded<TensionCommand, { 65_536 - size_of::<TensionCommand>() }>>(), 65_536);
+        assert_eq!(message_sizes(0), (176, 72));
+        assert_eq!(message_sizes(256), (256, 256));
+    }
+}

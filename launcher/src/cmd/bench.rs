@@ -1,0 +1,442 @@
+//! `xneck bench transport` (the bare ping-pong) and `xneck bench latency` (the real process set
+//! in real time, with the bare ping-pong and UDP in the same invocation). Both write
+//! `results/bench-<stamp>/bench.{json,md}` and PNG plots; see `docs/benchmarks.md`.
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use xneck_common::ipc::{StopFlag, WaitStrategy};
+use xneck_common::realtime::RealtimeOptions;
+use xneck_launcher::bench::latency::{LatencyVariant, overheads};
+use xneck_launcher::bench::report::{self, BenchReport, TargetCheck, fmt_us};
+use xneck_launcher::bench::transport::{self, Mode, Transport, TransportPlan, VariantResult};
+use xneck_launcher::bench::{Machine, seconds, unix_seconds};
+
+/// The experiment the latency benchmark starts from (rate, duration and wait strategy replaced).
+const DEFAULT_EXPERIMENT: &str = include_str!("../../../experiments/default.toml");
+
+/// `xneck bench …`
+#[derive(Debug, Subcommand)]
+pub enum BenchCmd {
+    /// Bare two-process ping-pong (JointState → TensionCommand) over iceoryx2 with each wait
+    /// strategy, UDP loopback and a Unix datagram socket.
+    Transport(TransportArgs),
+    /// The real process set in real time per rate and wait strategy, with the bare ping-pong
+    /// (iceoryx2 and UDP) at the same rates in the same invocation.
+    Latency(LatencyArgs),
+}
+
+/// Real-time options of both benchmarks.
+#[derive(Debug, Clone, Args)]
+pub struct RealtimeArgs {
+    /// Pin the pinging side (transport) or the plant (latency) to this CPU.
+    #[arg(long)]
+    ping_cpu: Option<usize>,
+    /// Pin the answering side (transport) or the controller (latency) to this CPU.
+    #[arg(long)]
+    echo_cpu: Option<usize>,
+    /// SCHED_FIFO priority for both sides (1..=99); refused without privilege (reported).
+    #[arg(long)]
+    fifo: Option<u8>,
+    /// mlockall on both sides.
+    #[arg(long)]
+    lock_memory: bool,
+}
+
+impl RealtimeArgs {
+    fn options(&self) -> (RealtimeOptions, RealtimeOptions) {
+        let side = |cpu| RealtimeOptions { cpu, lock_memory: self.lock_memory, fifo_priority: self.fifo };
+        (side(self.ping_cpu), side(self.echo_cpu))
+    }
+}
+
+/// Options of `xneck bench transport`.
+#[derive(Debug, Args)]
+pub struct TransportArgs {
+    /// Measured seconds per variant.
+    #[arg(long, default_value_t = 2.0)]
+    duration: f64,
+    /// Unmeasured warm-up seconds before each variant.
+    #[arg(long, default_value_t = 0.3)]
+    warmup: f64,
+    /// Periodic rates (Hz), comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1000.0, 2000.0, 5000.0, 10000.0])]
+    rates: Vec<f64>,
+    /// Leave out the back-to-back mode.
+    #[arg(long)]
+    no_back_to_back: bool,
+    /// Transports (iceoryx2/event, iceoryx2/busy-poll, iceoryx2/hybrid, iceoryx2/waiter-flag,
+    /// iceoryx2/predictive, udp, unix), comma-separated; all by default.
+    #[arg(long, value_delimiter = ',')]
+    transports: Vec<String>,
+    /// Payload sizes in bytes per direction (0 = the messages as they are; else one of 256,
+    /// 1024, 4096, 16384, 65536), comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [0usize])]
+    sizes: Vec<usize>,
+    #[command(flatten)]
+    realtime: RealtimeArgs,
+    /// Parent directory of the results.
+    #[arg(long, default_value = "results")]
+    results: PathBuf,
+}
+
+/// Options of `xneck bench latency`.
+#[derive(Debug, Args)]
+pub struct LatencyArgs {
+    /// Seconds per real run.
+    #[arg(long, default_value_t = 5.0)]
+    duration: f64,
+    /// Control rates (Hz), comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1000.0, 2000.0, 5000.0, 10000.0])]
+    rates: Vec<f64>,
+    /// Wait strategies, comma-separated; all by default.
+    #[arg(long, value_delimiter = ',')]
+    strategies: Vec<String>,
+    /// Measured seconds per bare ping-pong variant.
+    #[arg(long, default_value_t = 2.0)]
+    transport_duration: f64,
+    #[command(flatten)]
+    realtime: RealtimeArgs,
+    /// Parent directory of the results.
+    #[arg(long, default_value = "results")]
+    results: PathBuf,
+}
+
+/// Runs a bench subcommand.
+pub fn run(cmd: BenchCmd) -> Result<()> {
+    match cmd {
+        BenchCmd::Transport(a) => transport_cmd(a),
+        BenchCmd::Latency(a) => latency_cmd(a),
+    }
+}
+
+fn out_dir(results: &Path) -> Result<PathBuf> {
+    let dir = results.join(format!("bench-{}-{}", unix_seconds(), std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
+}
+
+fn progress(v: &VariantResult) {
+    match (&v.skipped, &v.round_trip) {
+        (Some(why), _) => eprintln!("  {:<22} {:<13} skipped: {why}", v.transport.name(), v.mode.label()),
+        (None, Some(rt)) => eprintln!(
+            "  {:<22} {:<13} {:>6} B  round trip p50 {:>7} µs  p99.9 {:>8} µs  max {:>8} µs  ({} exchanges, {} lost)",
+            v.transport.name(),
+            v.mode.label(),
+            v.message_bytes.0,
+            fmt_us(rt.percentiles.p50_us),
+            fmt_us(rt.percentiles.p999_us),
+            fmt_us(rt.percentiles.max_us),
+            v.exchanges,
+            v.lost
+        ),
+        (None, None) => eprintln!("  {:<22} {:<13} no exchange measured", v.transport.name(), v.mode.label()),
+    }
+}
+
+/// "RT scheduling: …" from what each side was granted.
+fn realtime_text(
+    asked: &RealtimeArgs,
+    granted: &[(String, xneck_common::realtime::RealtimeGranted)],
+) -> String {
+    if asked.fifo.is_none() && !asked.lock_memory && asked.ping_cpu.is_none() && asked.echo_cpu.is_none() {
+        return "Real-time scheduling: not requested (normal scheduler, no pinning, memory not locked)."
+            .into();
+    }
+    let mut parts = Vec::new();
+    for (who, g) in granted {
+        let fifo = g.fifo_priority.map_or("no SCHED_FIFO".to_string(), |p| format!("SCHED_FIFO {p}"));
+        let cpu = g.cpu.map_or("not pinned".to_string(), |c| format!("CPU {c}"));
+        let lock = if g.memory_locked { "memory locked" } else { "memory not locked" };
+        let warn = if g.warnings.is_empty() {
+            String::new()
+        } else {
+            format!(" (refused: {})", g.warnings.join("; "))
+        };
+        parts.push(format!("{who}: {fifo}, {cpu}, {lock}{warn}"));
+    }
+    parts.dedup();
+    format!("Real-time settings granted — {}.", parts.join("; "))
+}
+
+fn transport_notes() -> Vec<String> {
+    vec![
+        "Round trip = ping sent → answer read back, both stamped with CLOCK_MONOTONIC (`xneck_common::ipc::monotonic_ns`); forward = ping sent → echo sending its answer (includes the echo's wake-up); return = that → answer read.".into(),
+        "Periodic modes: the pinging side sleeps to absolute deadlines (clock_nanosleep TIMER_ABSTIME) and round trips are recorded with HdrHistogram's coordinated-omission correction (`record_correct` with the period); `raw` columns are without it.".into(),
+        "iceoryx2 variants go through xneck's IPC layer (`Outlet::send` copies the payload into shared memory and notifies per the wait strategy; `Inlet::receive_within` waits by it), both sides using the same strategy. Sockets use blocking receives.".into(),
+        "Percentiles have HdrHistogram's 3 significant digits.".into(),
+    ]
+}
+
+fn plan_from(args: &TransportArgs) -> Result<TransportPlan> {
+    let transports = if args.transports.is_empty() {
+        Transport::all()
+    } else {
+        args.transports.iter().map(|t| Transport::from_name(t)).collect::<Result<_, _>>()?
+    };
+    let mut modes = Vec::new();
+    if !args.no_back_to_back {
+        modes.push(Mode::BackToBack);
+    }
+    modes.extend(args.rates.iter().map(|&rate_hz| Mode::Periodic { rate_hz }));
+    let (ping_realtime, echo_realtime) = args.realtime.options();
+    Ok(TransportPlan {
+        transports,
+        modes,
+        sizes: args.sizes.clone(),
+        duration: seconds(args.duration, "--duration")?,
+        warmup: if args.warmup == 0.0 { Duration::ZERO } else { seconds(args.warmup, "--warmup")? },
+        ping_realtime,
+        echo_realtime,
+        socket_dir: transport::default_socket_dir(),
+    })
+}
+
+fn granted_of(results: &[VariantResult]) -> Vec<(String, xneck_common::realtime::RealtimeGranted)> {
+    results
+        .iter()
+        .take(1)
+        .flat_map(|v| {
+            [
+                ("ping side".to_string(), v.ping_realtime.clone()),
+                ("echo side".into(), v.echo.realtime.clone()),
+            ]
+        })
+        .collect()
+}
+
+/// The best iceoryx2 strategy at `rate` against UDP, from the natural-size periodic variants.
+fn transport_targets(results: &[VariantResult], rate: f64) -> Vec<TargetCheck> {
+    let at = |t: &VariantResult| t.payload_size == 0 && t.mode == Mode::Periodic { rate_hz: rate };
+    let best = results
+        .iter()
+        .filter(|v| at(v) && matches!(v.transport, Transport::Iceoryx2(_)))
+        .filter_map(|v| Some((v, v.round_trip.as_ref()?.percentiles.clone())))
+        .min_by(|a, b| a.1.p50_us.total_cmp(&b.1.p50_us));
+    let udp = results
+        .iter()
+        .find(|v| at(v) && v.transport == Transport::Udp)
+        .and_then(|v| v.round_trip.as_ref())
+        .map(|d| d.percentiles.p50_us);
+    let Some((v, q)) = best else {
+        return vec![TargetCheck {
+            target: format!("best iceoryx2 strategy at {rate} Hz: round trip p50 ≤ 12 µs, p99.9 ≤ 100 µs"),
+            measured: "no iceoryx2 variant at this rate in this run".into(),
+            met: None,
+        }];
+    };
+    let name = v.transport.name();
+    vec![
+        TargetCheck {
+            target: format!("best iceoryx2 strategy at {rate} Hz: round trip p50 ≤ 12 µs"),
+            measured: format!("{name}: p50 {} µs", fmt_us(q.p50_us)),
+            met: Some(q.p50_us <= 12.0),
+        },
+        TargetCheck {
+            target: format!("same strategy at {rate} Hz: round trip p99.9 ≤ 100 µs (CO-corrected)"),
+            measured: format!("{name}: p99.9 {} µs", fmt_us(q.p999_us)),
+            met: Some(q.p999_us <= 100.0),
+        },
+        match udp {
+            Some(u) => TargetCheck {
+                target: format!("same strategy ≥ 2× lower p50 than UDP loopback at {rate} Hz, same run"),
+                measured: format!(
+                    "UDP p50 {} µs / {name} p50 {} µs = {:.2}×",
+                    fmt_us(u),
+                    fmt_us(q.p50_us),
+                    u / q.p50_us
+                ),
+                met: Some(u / q.p50_us >= 2.0),
+            },
+            None => TargetCheck {
+                target: format!("≥ 2× lower p50 than UDP loopback at {rate} Hz"),
+                measured: "UDP not run".into(),
+                met: None,
+            },
+        },
+    ]
+}
+
+fn transport_cmd(args: TransportArgs) -> Result<()> {
+    let plan = plan_from(&args)?;
+    plan.validate()?;
+    let mut machine = Machine::describe();
+    let dir = out_dir(&args.results)?;
+    let stop = StopFlag::on_termination_signals()?;
+    eprintln!(
+        "bench transport: {} transports × {} modes × {} sizes, {} s each → {}",
+        plan.transports.len(),
+        plan.modes.len(),
+        plan.sizes.len(),
+        args.duration,
+        dir.display()
+    );
+    let results = transport::run_plan(&plan, &stop, progress)?;
+    machine.finish();
+    let files = report::transport_plots(&dir, &results)?;
+    let top = args.rates.iter().copied().reduce(f64::max);
+    let report = BenchReport {
+        kind: "transport".into(),
+        machine,
+        realtime: realtime_text(&args.realtime, &granted_of(&results)),
+        notes: transport_notes(),
+        targets: top.map(|r| transport_targets(&results, r)).unwrap_or_default(),
+        transport: results,
+        latency: Vec::new(),
+        overhead: Vec::new(),
+        files: files.iter().filter_map(|f| f.file_name().map(PathBuf::from)).collect(),
+    };
+    report::write(&dir, &report)?;
+    println!("{}", report::markdown(&report));
+    eprintln!("wrote {}", dir.join("bench.json").display());
+    Ok(())
+}
+
+fn latency_cmd(args: LatencyArgs) -> Result<()> {
+    let strategies: Vec<WaitStrategy> = if args.strategies.is_empty() {
+        WaitStrategy::ALL.to_vec()
+    } else {
+        args.strategies
+            .iter()
+            .map(|s| WaitStrategy::from_name(s).with_context(|| format!("unknown wait strategy '{s}'")))
+            .collect::<Result<_>>()?
+    };
+    let duration_s = seconds(args.duration, "--duration")?.as_secs_f64();
+    let mut machine = Machine::describe();
+    let dir = out_dir(&args.results)?;
+    let stop = StopFlag::on_termination_signals()?;
+    let (plant_rt, controller_rt) = args.realtime.options();
+
+    // The bare ping-pong at the same rates, with the same strategies, and UDP: same invocation.
+    let transports: Vec<Transport> =
+        strategies.iter().map(|s| Transport::Iceoryx2(*s)).chain([Transport::Udp]).collect();
+    let plan = TransportPlan {
+        transports,
+        modes: args.rates.iter().map(|&rate_hz| Mode::Periodic { rate_hz }).collect(),
+        sizes: vec![0],
+        duration: seconds(args.transport_duration, "--transport-duration")?,
+        warmup: Duration::from_millis(300),
+        ping_realtime: plant_rt,
+        echo_realtime: controller_rt,
+        socket_dir: transport::default_socket_dir(),
+    };
+    eprintln!("bench latency → {}\nbare ping-pong:", dir.display());
+    let bare = transport::run_plan(&plan, &stop, progress)?;
+
+    eprintln!("process set ({} s per run):", duration_s);
+    let runs_dir = dir.join("runs");
+    let mut runs = Vec::new();
+    'all: for &rate in &args.rates {
+        for &strategy in &strategies {
+            if stop.is_set() {
+                break 'all;
+            }
+            let mut experiment = crate::cmd::run::Experiment::from_toml(DEFAULT_EXPERIMENT)?;
+            experiment.name = format!("bench-{}-{}", strategy.name(), rate as u64);
+            experiment.wait = strategy;
+            experiment.plant.rate_hz = rate;
+            experiment.plant.duration_s = duration_s;
+            experiment.plant.realtime = plant_rt;
+            experiment.controller.rate_hz = rate;
+            experiment.controller_realtime = controller_rt;
+            experiment.plant.validate()?;
+            experiment.controller.validate()?;
+            let (run_dir, summary) = crate::cmd::run::execute(experiment, "xneck bench latency", &runs_dir)?;
+            let value = serde_json::to_value(&summary)?;
+            let mut v = LatencyVariant::from_summary(&value, &run_dir, rate, strategy);
+            v.load_jitter_series();
+            eprintln!(
+                "  {:>6} Hz {:<12} {}: round trip p50 {} µs p99.9 {} µs, deadline misses {} of {}",
+                rate,
+                strategy.name(),
+                v.outcome,
+                v.round_trip.as_ref().map_or("–".into(), |q| fmt_us(q.p50_us)),
+                v.round_trip.as_ref().map_or("–".into(), |q| fmt_us(q.p999_us)),
+                v.deadline_misses.map_or("–".into(), |n| n.to_string()),
+                v.states_published.map_or("–".into(), |n| n.to_string()),
+            );
+            runs.push(v);
+        }
+    }
+    machine.finish();
+    let overhead = overheads(&runs, &bare);
+    let top = args.rates.iter().copied().reduce(f64::max);
+    let mut targets = Vec::new();
+    if let Some(top) = top {
+        let at_top: Vec<&LatencyVariant> = runs.iter().filter(|r| r.rate_hz == top).collect();
+        for r in &at_top {
+            targets.push(TargetCheck {
+                target: format!(
+                    "{top} Hz, all processes, {duration_s} s: deadline misses < 0.1 % ({})",
+                    r.strategy.name()
+                ),
+                measured: match (r.deadline_misses, r.states_published, r.deadline_miss_ratio) {
+                    (Some(m), Some(n), Some(q)) => format!("{m} of {n} = {:.3} %", q * 100.0),
+                    _ => "not reported".into(),
+                },
+                met: r.deadline_miss_ratio.map(|q| q < 0.001),
+            });
+        }
+        targets.extend(transport_targets(&bare, top));
+        for o in overhead.iter().filter(|o| o.rate_hz == top) {
+            targets.push(TargetCheck {
+                target: format!(
+                    "loop overhead over the bare ping-pong ≤ 20 % at p50 ({top} Hz, {})",
+                    o.strategy.name()
+                ),
+                measured: format!(
+                    "{} vs {} µs = {:+.0} %",
+                    fmt_us(o.xneck_p50_us),
+                    fmt_us(o.bare_p50_us),
+                    o.overhead_percent
+                ),
+                met: Some(o.overhead_percent <= 20.0),
+            });
+        }
+    }
+    let mut notes = transport_notes();
+    notes.push(format!(
+        "Process set: the embedded default experiment (2-X arm, computed-torque control of alpha2) with plant.rate_hz = controller.rate_hz = the rate, plant.duration_s = {duration_s}, and `wait` = the strategy for plant, controller and recorder; each run's files are under `runs/`."
+    ));
+    notes.push("Loop round trip = state published → the answering command read by the recorder (a third process waiting on the command stream with the same strategy); the plant itself reads the answer only at its next tick.".into());
+    notes.push("Overhead compares that round trip's p50 with the bare iceoryx2 ping-pong's p50 at the same rate and strategy, measured in this invocation.".into());
+    let mut files = report::transport_plots(&dir, &bare)?;
+    files.extend(report::latency_plots(&dir, &runs)?);
+    let mut granted = granted_of(&bare);
+    if let Some(r) = runs.first() {
+        for p in &r.processes {
+            if let Some(g) = p.realtime.as_ref().and_then(|g| serde_json::from_value(g.clone()).ok()) {
+                granted.push((p.name.clone(), g));
+            }
+        }
+    }
+    let report = BenchReport {
+        kind: "latency".into(),
+        machine,
+        realtime: realtime_text(&args.realtime, &granted),
+        notes,
+        transport: bare,
+        latency: runs,
+        overhead,
+        targets,
+        files: files.iter().filter_map(|f| f.file_name().map(PathBuf::from)).collect(),
+    };
+    report::write(&dir, &report)?;
+    println!("{}", report::markdown(&report));
+    eprintln!("wrote {}", dir.join("bench.json").display());
+    Ok(())
+}
+
+/// Options of the hidden echo process.
+#[derive(Debug, Args)]
+pub struct EchoArgs {
+    /// The variant, as JSON ([`transport::EchoSpec`]).
+    #[arg(long)]
+    spec: String,
+}
+
+/// The answering side of the ping-pong (started by `xneck bench`).
+pub fn echo(args: EchoArgs) -> Result<()> {
+    Ok(transport::echo_main(&args.spec)?)
+}
