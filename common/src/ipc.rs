@@ -105,10 +105,12 @@ impl WaitStrategy {
 /// How long [`WaitStrategy::Hybrid`] and [`WaitStrategy::WaiterFlag`] spin before they block.
 const HYBRID_SPIN: Duration = Duration::from_micros(50);
 /// [`WaitStrategy::Predictive`]: how early before the predicted sample the reader stops
-/// blocking (covers the timer wake-up's overshoot on a loaded or virtualized machine).
-const PREDICT_MARGIN: Duration = Duration::from_micros(100);
+/// blocking (covers a timer wake-up's overshoot). Short enough that at 10 kHz the reader still
+/// blocks for most of the period: a SCHED_FIFO reader that spins the whole period is throttled by
+/// the kernel (sched_rt_runtime_us, 95 %) for tens of milliseconds every second.
+const PREDICT_MARGIN: Duration = Duration::from_micros(30);
 /// [`WaitStrategy::Predictive`]: how long past the predicted time the reader keeps spinning.
-const PREDICT_SPIN_AFTER: Duration = Duration::from_micros(100);
+const PREDICT_SPIN_AFTER: Duration = Duration::from_micros(30);
 /// Predictions from intervals longer than this are not made (a stream that paused).
 const PREDICT_MAX_INTERVAL: Duration = Duration::from_secs(1);
 /// Longest single block of a waiter-flag reader: a safety net, should the protocol ever lose a
