@@ -70,9 +70,10 @@ pub enum WaitStrategy {
     /// within the spin.
     WaiterFlag,
     /// Waiter flag, and the reader predicts the next sample from the last inter-arrival times:
-    /// it blocks (flag set, so an early sample still wakes it) until shortly before the sample
-    /// is due, then spins (flag clear, no notify) until it comes or the spin runs out. Low
-    /// latency of a spinning reader for periodic streams without burning the whole period.
+    /// it sleeps on a timer until shortly before the sample is due (flag clear: no notify; an
+    /// early sample waits until the reader wakes), then spins until it comes, then blocks with
+    /// the flag set. Low latency of a spinning reader for periodic streams, no system call on
+    /// the writer's side, without burning the whole period.
     Predictive,
 }
 
@@ -104,13 +105,16 @@ impl WaitStrategy {
 
 /// How long [`WaitStrategy::Hybrid`] and [`WaitStrategy::WaiterFlag`] spin before they block.
 const HYBRID_SPIN: Duration = Duration::from_micros(50);
-/// [`WaitStrategy::Predictive`]: how early before the predicted sample the reader stops
-/// blocking (covers a timer wake-up's overshoot). Short enough that at 10 kHz the reader still
-/// blocks for most of the period: a SCHED_FIFO reader that spins the whole period is throttled by
-/// the kernel (sched_rt_runtime_us, 95 %) for tens of milliseconds every second.
-const PREDICT_MARGIN: Duration = Duration::from_micros(30);
+/// [`WaitStrategy::Predictive`]: how early before the predicted sample the reader wakes from
+/// its sleep (covers the timer's overshoot: 50 µs is the default timer slack of a normal
+/// thread). Short enough that at 10 kHz the reader still sleeps for part of the period: a
+/// SCHED_FIFO reader that spins the whole period is throttled by the kernel
+/// (sched_rt_runtime_us, 95 %) for tens of milliseconds every second.
+const PREDICT_MARGIN: Duration = Duration::from_micros(50);
 /// [`WaitStrategy::Predictive`]: how long past the predicted time the reader keeps spinning.
-const PREDICT_SPIN_AFTER: Duration = Duration::from_micros(30);
+const PREDICT_SPIN_AFTER: Duration = Duration::from_micros(20);
+/// [`WaitStrategy::Predictive`]: longest sleep between two looks at the subscriber.
+const PREDICT_SLEEP_SLICE: Duration = Duration::from_micros(50);
 /// Predictions from intervals longer than this are not made (a stream that paused).
 const PREDICT_MAX_INTERVAL: Duration = Duration::from_secs(1);
 /// Longest single block of a waiter-flag reader: a safety net, should the protocol ever lose a
@@ -497,6 +501,15 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             if now >= wake_at && now < spin_until {
                 self.announce(SPINNING)?;
                 std::hint::spin_loop();
+                continue;
+            }
+            if now < wake_at {
+                // Predictive: sleep on a precise timer (the listener's time-out has the kernel
+                // tick's resolution), flagged as not needing a notify, in slices: a sample that
+                // comes early waits at most one slice. (Sleeping to `wake_at` in one go let
+                // delayed arrivals lengthen the predicted interval until the stream crawled.)
+                self.announce(SPINNING)?;
+                std::thread::sleep((wake_at - now).min(PREDICT_SLEEP_SLICE));
                 continue;
             }
             if self.flag.is_some() && self.announced.get() != Some(WAITING) {
