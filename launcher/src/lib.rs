@@ -1,6 +1,7 @@
 //! Library side of the `xneck` tool: the pieces that the binary's subcommands and the
 //! integration tests share.
 
+pub mod bench;
 pub mod experiment;
 pub mod plot;
 pub mod recorder;
