@@ -3,27 +3,11 @@
 //! up without this module changing), and their comparison with the bare ping-pong.
 
 use super::transport::{Mode, Transport, VariantResult};
+use crate::recorder::LatencySummary;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use xneck_common::ipc::WaitStrategy;
-
-/// Percentiles as the recorder writes them (µs).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RecorderPercentiles {
-    /// Values.
-    pub samples: u64,
-    /// Median.
-    pub p50_us: f64,
-    /// 99th percentile.
-    pub p99_us: f64,
-    /// 99.9th percentile.
-    pub p999_us: f64,
-    /// Largest.
-    pub max_us: f64,
-    /// Mean.
-    pub mean_us: f64,
-}
 
 /// CPU time of one process of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,11 +45,11 @@ pub struct LatencyVariant {
     /// `deadline_misses / states_published`.
     pub deadline_miss_ratio: Option<f64>,
     /// State published → answer published (the controller's wake-up, read and compute).
-    pub answer: Option<RecorderPercentiles>,
+    pub answer: Option<LatencySummary>,
     /// State published → answer read by the recorder: the loop's round trip.
-    pub round_trip: Option<RecorderPercentiles>,
+    pub round_trip: Option<LatencySummary>,
     /// |tick interval − period| of the plant's published states.
-    pub period_jitter: Option<RecorderPercentiles>,
+    pub period_jitter: Option<LatencySummary>,
     /// Longest interval between two states (µs).
     pub longest_interval_us: Option<f64>,
     /// Every state in the record.
@@ -79,7 +63,7 @@ pub struct LatencyVariant {
     pub jitter_series: Vec<(f64, f64)>,
 }
 
-fn percentiles(v: &Value) -> Option<RecorderPercentiles> {
+fn percentiles(v: &Value) -> Option<LatencySummary> {
     serde_json::from_value(v.clone()).ok()
 }
 

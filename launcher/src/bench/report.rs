@@ -163,11 +163,9 @@ pub fn markdown(report: &BenchReport) -> String {
                     _ => format!("{} not reported", c.name),
                 })
                 .collect();
-            let rt =
-                |f: fn(&super::latency::RecorderPercentiles) -> f64| opt_us(v.round_trip.as_ref().map(f));
-            let an = |f: fn(&super::latency::RecorderPercentiles) -> f64| opt_us(v.answer.as_ref().map(f));
-            let ji =
-                |f: fn(&super::latency::RecorderPercentiles) -> f64| opt_us(v.period_jitter.as_ref().map(f));
+            let rt = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.round_trip.as_ref().map(f));
+            let an = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.answer.as_ref().map(f));
+            let ji = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.period_jitter.as_ref().map(f));
             let _ = writeln!(
                 s,
                 "| {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",

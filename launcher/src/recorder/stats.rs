@@ -7,7 +7,7 @@ use std::time::Duration;
 use xneck_common::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
 
 /// Percentiles of one latency distribution, in microseconds (to HDR precision).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct LatencySummary {
     /// Values recorded.
     pub samples: u64,
