@@ -596,21 +596,48 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                 wait = wait.min(WAITER_SAFETY_NET);
             }
             // Wake-ups can be for a sample already consumed; loop re-checks the subscriber.
-            match self.listener.timed_wait(|_| {}, wait) {
-                Ok(0) if self.flag.is_some() && until > now + WAITER_SAFETY_NET => {
+            match self.block(wait)? {
+                Blocked::TimedOut if self.flag.is_some() && until > now + WAITER_SAFETY_NET => {
                     // The safety net ended the wait, not a notify: a sample now present was
                     // published without a wake-up reaching us (should not happen).
                     if self.subscriber.has_samples().unwrap_or(false) {
                         self.timed_out_with_sample.set(self.timed_out_with_sample.get() + 1);
                     }
                 }
-                Ok(_) => {}
+                Blocked::Notified | Blocked::TimedOut => {}
                 // A signal ends the wait early so the caller can look at its stop flag.
-                Err(ListenerWaitError::InterruptSignal) => return Ok(None),
-                Err(e) => {
-                    return Err(IpcError::Transfer { what: self.name.clone(), detail: format!("{e:?}") });
-                }
+                Blocked::Interrupted => return Ok(None),
             }
+        }
+    }
+
+    /// Blocks on the listener's socket for up to `wait`, then takes its notifications.
+    ///
+    /// `ppoll` sleeps on a high-resolution timer; the listener's own `timed_wait` sets
+    /// `SO_RCVTIMEO`, which the kernel counts in scheduler ticks (4 ms at HZ = 250), so a reader
+    /// with a deadline a period away would wake milliseconds late when no sample comes. The
+    /// socket stays non-blocking, which also saves the `fcntl` and `setsockopt` of each wait.
+    #[allow(unsafe_code)] // borrowing the listener's descriptor for the duration of the poll
+    fn block(&self, wait: Duration) -> Result<Blocked, IpcError> {
+        use nix::poll::{PollFd, PollFlags, ppoll};
+        let transfer = |detail: String| IpcError::Transfer { what: self.name.clone(), detail };
+        // SAFETY: the listener owns the descriptor and outlives this call.
+        let fd =
+            unsafe { std::os::fd::BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle()) };
+        let mut fds = [PollFd::new(fd, PollFlags::POLLIN)];
+        let ready = match ppoll(&mut fds, Some(wait.into()), None) {
+            Ok(ready) => ready,
+            Err(nix::errno::Errno::EINTR) => return Ok(Blocked::Interrupted),
+            Err(e) => return Err(transfer(format!("ppoll: {e}"))),
+        };
+        if ready == 0 {
+            return Ok(Blocked::TimedOut);
+        }
+        match self.listener.try_wait(|_| {}) {
+            Ok(0) => Ok(Blocked::TimedOut),
+            Ok(_) => Ok(Blocked::Notified),
+            Err(ListenerWaitError::InterruptSignal) => Ok(Blocked::Interrupted),
+            Err(e) => Err(transfer(format!("{e:?}"))),
         }
     }
 
@@ -668,6 +695,16 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Drop for Inlet<T> {
             let _ = self.announce(LEFT);
         }
     }
+}
+
+/// How [`Inlet::block`] ended.
+enum Blocked {
+    /// A notification came.
+    Notified,
+    /// The time was up (or the socket woke without a notification to take).
+    TimedOut,
+    /// A signal ended the wait.
+    Interrupted,
 }
 
 /// CLOCK_MONOTONIC in nanoseconds: the same clock in every process of one machine, so stamps

@@ -20,7 +20,7 @@ pub const STATE_SAFE_MODE: u32 = 1 << 1;
 ///
 /// `Pod` (no padding, checked by the derive): the same bytes can go over a socket.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
-#[type_name("xneck::JointState.v1")]
+#[type_name("xneck::JointState.v2")]
 #[repr(C)]
 pub struct JointState {
     /// Tick number, 0 first; gaps prove a lost sample.
@@ -29,6 +29,10 @@ pub struct JointState {
     pub sim_time_s: f64,
     /// Monotonic clock when published (ns).
     pub publish_stamp_ns: u64,
+    /// Monotonic clock when the plant received the answer to the previous state (ns): with
+    /// that state's `publish_stamp_ns`, the loop's round trip. 0: no answer in time, or the
+    /// plant role does not measure it.
+    pub answer_received_ns: u64,
     /// Active joints; entries past it are zero.
     pub joints: u32,
     /// `STATE_*` flags.
@@ -250,6 +254,7 @@ impl JointState {
             seq,
             sim_time_s,
             publish_stamp_ns: 0,
+            answer_received_ns: 0,
             joints: alpha.len() as u32,
             flags: 0,
             alpha_rad: [0.0; MAX_JOINTS],
@@ -270,7 +275,7 @@ mod tests {
     /// The layouts are a wire contract: sizes change only with a version bump.
     #[test]
     fn layouts_are_fixed() {
-        assert_eq!(size_of::<JointState>(), 8 * 3 + 4 * 2 + 8 * 8 * 2 + 16);
+        assert_eq!(size_of::<JointState>(), 8 * 4 + 4 * 2 + 8 * 8 * 2 + 16);
         assert_eq!(size_of::<TensionCommand>(), 8 * 4 + 16 + 16 + 8);
         assert_eq!(size_of::<Reference>(), 8 * 6 + 8);
         assert_eq!(size_of::<RunControl>(), 24);

@@ -69,6 +69,28 @@ pub fn apply(options: &RealtimeOptions) -> RealtimeGranted {
     granted
 }
 
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute: a late wake-up does not
+/// shift the next deadline; signals resume the sleep). The last `spin` before the deadline is
+/// busy-waited, since a timer fires late by the scheduler's wake-up latency.
+pub fn sleep_until_ns(deadline_ns: u64, spin: std::time::Duration) {
+    use nix::time::{ClockId, ClockNanosleepFlags, clock_nanosleep};
+    let wake_ns = deadline_ns.saturating_sub(spin.as_nanos() as u64);
+    let ts = nix::sys::time::TimeSpec::new((wake_ns / 1_000_000_000) as _, (wake_ns % 1_000_000_000) as _);
+    while let Err(nix::errno::Errno::EINTR) =
+        clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts)
+    {}
+    while crate::ipc::monotonic_ns() < deadline_ns {
+        std::hint::spin_loop();
+    }
+}
+
+/// Sets the calling thread's timer slack to 1 µs (a normal thread's default is 50 µs, by which
+/// the kernel may delay every sleep of a thread that keeps a period of 100 µs).
+pub fn precise_timers() {
+    // PR_SET_TIMERSLACK cannot fail for a valid value; a refusal would only leave the default.
+    let _ = nix::sys::prctl::set_timerslack(1_000);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -83,5 +105,15 @@ mod tests {
         let granted = apply(&RealtimeOptions { cpu: Some(100_000), ..Default::default() });
         assert_eq!(granted.cpu, None);
         assert_eq!(granted.warnings.len(), 1, "{:?}", granted.warnings);
+    }
+
+    #[test]
+    fn sleeps_to_the_deadline_and_not_before() {
+        precise_timers();
+        for spin_us in [0, 30] {
+            let deadline = crate::ipc::monotonic_ns() + 2_000_000;
+            sleep_until_ns(deadline, std::time::Duration::from_micros(spin_us));
+            assert!(crate::ipc::monotonic_ns() >= deadline, "woke before the deadline (spin {spin_us} µs)");
+        }
     }
 }

@@ -145,8 +145,8 @@ fn every_stream_reaches_csv_mcap_plots_and_summary() {
         let (header, rows) = csv_rows(&dir.join(format!("{stream}.csv")));
         assert_eq!(rows as u64, n, "{stream}.csv rows");
         if stream == "joint_state" {
-            // 5 scalars, α and α̇ for the 2 active joints, f_L and f_R.
-            assert_eq!(header.len(), 5 + 2 + 2 + 2, "{header:?}");
+            // 6 scalars, α and α̇ for the 2 active joints, f_L and f_R.
+            assert_eq!(header.len(), 6 + 2 + 2 + 2, "{header:?}");
             assert!(header.contains(&"alpha_rad_2".to_string()) && !header.contains(&"alpha_rad_3".into()));
         }
     }

@@ -15,7 +15,7 @@
 //! tick is kept for that tick. Nothing on the tick path allocates, locks or logs.
 
 use crate::flexible::{FlexibleLoad, ToolPose};
-use crate::process::{Pacing, PlantConfig, PlantError, sleep_until};
+use crate::process::{Pacing, PlantConfig, PlantError, TickClock};
 use serde::Serialize;
 use std::time::{Duration, Instant};
 use xneck_common::ipc::{Inlet, IpcError, Outlet, monotonic_ns};
@@ -130,7 +130,7 @@ pub fn run(
         std::thread::sleep(Duration::from_millis(1));
     }
     let mut pending: Option<ToolPoseCommand> = None;
-    let start = Instant::now();
+    let clock = TickClock::start(period);
     publish(ports, &plant, 0)?;
     report.states_published += 1;
     for seq in 0..config.ticks() {
@@ -160,7 +160,7 @@ pub fn run(
                 }
             },
             Pacing::RealTime => {
-                sleep_until(start + period * (seq as u32 + 1));
+                clock.sleep_until(seq + 1);
                 let mut answer = None;
                 loop {
                     let cmd = match pending.take() {

@@ -12,8 +12,8 @@ use crate::arm::{ArmPlant, DEFAULT_STEP_S};
 use crate::flexible::FlexibleConfig;
 use crate::guard::{Admission, RangePolicy, TensionLimits, Watchdog, WatchdogEvent};
 use serde::{Deserialize, Serialize};
-use std::time::{Duration, Instant};
-use xneck_common::ipc::{IpcError, WaitStrategy};
+use std::time::Duration;
+use xneck_common::ipc::{IpcError, WaitStrategy, monotonic_ns};
 use xneck_common::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
 pub use xneck_common::process::PlantPorts;
 use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
@@ -297,6 +297,7 @@ fn publish<const N: usize>(
     seq: u64,
     applied: &TendonVector,
     flags: u32,
+    answer_received_ns: u64,
 ) -> Result<(), IpcError> {
     let s = plant.state();
     let mut msg = JointState::new(
@@ -307,7 +308,8 @@ fn publish<const N: usize>(
         [applied[0], applied[1]],
     );
     msg.flags = flags;
-    msg.publish_stamp_ns = xneck_common::ipc::monotonic_ns();
+    msg.answer_received_ns = answer_received_ns;
+    msg.publish_stamp_ns = monotonic_ns();
     ports.states.send(msg)
 }
 
@@ -374,19 +376,19 @@ pub fn run<const N: usize>(
     if !ports.wait_connected(config.open_loop_tension_n.is_none(), timeout, &mut stop) {
         return Err(PlantError::NoController { timeout_ms: config.answer_timeout_ms });
     }
-    // Tick 0: every later tick is an absolute deadline from here (no drift from late wake-ups).
-    let start = Instant::now();
-    publish(ports, &plant, 0, &applied, 0)?;
+    let clock = TickClock::start(period);
+    publish(ports, &plant, 0, &applied, 0, 0)?;
     report.states_published += 1;
     for seq in 0..config.ticks() {
         if stop() {
             break;
         }
         let mut flags = 0;
+        let mut answer_received_ns = 0;
         match (config.pacing, config.open_loop_tension_n) {
             (Pacing::Lockstep, Some(f)) => applied = TendonVector::from(f),
             (Pacing::RealTime, Some(f)) => {
-                sleep_until(start + period * (seq as u32 + 1));
+                clock.sleep_until(seq + 1);
                 applied = TendonVector::from(f);
             }
             (Pacing::Lockstep, None) => loop {
@@ -402,11 +404,31 @@ pub fn run<const N: usize>(
                 }
             },
             (Pacing::RealTime, None) => {
-                // The controller has until the next tick to answer state `seq`.
-                sleep_until(start + period * (seq as u32 + 1));
+                // The controller has until the next tick to answer state `seq`. The plant waits
+                // for the answer by the run's strategy, so the loop's round trip ends where it
+                // is stamped, then sleeps out the tick; answers that come later in the tick are
+                // taken at the tick (the newest one applies).
                 let mut answer = None;
+                while answer.is_none() {
+                    let left_ns = clock.wait_end_ns(seq + 1).saturating_sub(monotonic_ns());
+                    if left_ns == 0 {
+                        break;
+                    }
+                    let Some(cmd) = ports.commands.receive_within(Duration::from_nanos(left_ns))? else {
+                        break;
+                    };
+                    answer = sort(&cmd, seq, &limits, &mut report);
+                    if answer.is_some() {
+                        answer_received_ns = monotonic_ns();
+                    }
+                }
+                clock.sleep_until(seq + 1);
                 while let Some(cmd) = ports.commands.try_receive()? {
-                    answer = sort(&cmd, seq, &limits, &mut report).or(answer);
+                    let later = sort(&cmd, seq, &limits, &mut report);
+                    if later.is_some() && answer.is_none() {
+                        answer_received_ns = monotonic_ns();
+                    }
+                    answer = later.or(answer);
                 }
                 match answer {
                     Some(f) => {
@@ -436,7 +458,7 @@ pub fn run<const N: usize>(
         for _ in 0..substeps {
             plant.step(&applied, config.step_s);
         }
-        publish(ports, &plant, seq + 1, &applied, flags)?;
+        publish(ports, &plant, seq + 1, &applied, flags, answer_received_ns)?;
         report.states_published += 1;
     }
     report.final_time_s = plant.time_s();
@@ -444,14 +466,39 @@ pub fn run<const N: usize>(
     Ok(report)
 }
 
-/// Sleeps to an absolute deadline; the last 100 µs are spun because the kernel's sleep overshoots.
-pub(crate) fn sleep_until(deadline: Instant) {
-    const SPIN: Duration = Duration::from_micros(100);
-    let now = Instant::now();
-    if deadline > now + SPIN {
-        std::thread::sleep(deadline - now - SPIN);
+/// The real-time plant's tick deadlines, absolute from tick 0 (a late wake-up does not shift
+/// the ticks after it).
+pub(crate) struct TickClock {
+    start_ns: u64,
+    period_ns: u64,
+    spin: Duration,
+}
+
+impl TickClock {
+    /// Longest busy-wait before a tick: covers the timer's wake-up latency.
+    const MAX_SPIN: Duration = Duration::from_micros(50);
+
+    /// Tick 0 is now. Sets this thread's timer slack to 1 µs (a period may be 100 µs).
+    pub(crate) fn start(period: Duration) -> Self {
+        xneck_common::realtime::precise_timers();
+        // A quarter period at most: a SCHED_FIFO thread that spins most of every period is
+        // stopped by the kernel's RT throttle (sched_rt_runtime_us) for tens of ms a second.
+        let spin = Self::MAX_SPIN.min(period / 4);
+        Self { start_ns: monotonic_ns(), period_ns: period.as_nanos() as u64, spin }
     }
-    while Instant::now() < deadline {
-        std::hint::spin_loop();
+
+    /// CLOCK_MONOTONIC at tick `k` (ns).
+    pub(crate) fn deadline_ns(&self, k: u64) -> u64 {
+        self.start_ns + k * self.period_ns
+    }
+
+    /// Until when a wait for a message may block before tick `k`: its spin begins there.
+    pub(crate) fn wait_end_ns(&self, k: u64) -> u64 {
+        self.deadline_ns(k).saturating_sub(self.spin.as_nanos() as u64)
+    }
+
+    /// Sleeps until tick `k`.
+    pub(crate) fn sleep_until(&self, k: u64) {
+        xneck_common::realtime::sleep_until_ns(self.deadline_ns(k), self.spin);
     }
 }

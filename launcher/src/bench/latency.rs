@@ -46,8 +46,10 @@ pub struct LatencyVariant {
     pub deadline_miss_ratio: Option<f64>,
     /// State published → answer published (the controller's wake-up, read and compute).
     pub answer: Option<LatencySummary>,
-    /// State published → answer read by the recorder: the loop's round trip.
+    /// State published → its answer received by the plant: the loop's round trip.
     pub round_trip: Option<LatencySummary>,
+    /// State published → answer read by the recorder (adds the recorder's own wake-up).
+    pub delivery: Option<LatencySummary>,
     /// |tick interval − period| of the plant's published states.
     pub period_jitter: Option<LatencySummary>,
     /// Longest interval between two states (µs).
@@ -107,7 +109,8 @@ impl LatencyVariant {
                 _ => None,
             },
             answer: percentiles(&record["round_trip"]["answer"]),
-            round_trip: percentiles(&record["round_trip"]["delivery"]),
+            round_trip: percentiles(&record["round_trip"]["at_plant"]),
+            delivery: percentiles(&record["round_trip"]["delivery"]),
             period_jitter: percentiles(&record["period_jitter"]["deviation"]),
             longest_interval_us: record["period_jitter"]["longest_interval_us"].as_f64(),
             record_complete: summary["record_complete"].as_bool().unwrap_or(false),
@@ -190,6 +193,7 @@ mod tests {
             ],
             "record": {
                 "round_trip": {
+                    "at_plant": {"samples": 1998, "p50_us": 12.0, "p99_us": 22.0, "p999_us": 32.0, "max_us": 42.0, "mean_us": 13.0},
                     "answer": {"samples": 2000, "p50_us": 10.0, "p99_us": 20.0, "p999_us": 30.0, "max_us": 40.0, "mean_us": 11.0},
                     "delivery": {"samples": 2000, "p50_us": 15.0, "p99_us": 25.0, "p999_us": 35.0, "max_us": 45.0, "mean_us": 16.0}
                 },
@@ -199,7 +203,8 @@ mod tests {
         let v = LatencyVariant::from_summary(&summary, Path::new("r"), 1000.0, WaitStrategy::Event);
         assert_eq!(v.deadline_misses, Some(2));
         assert!((v.deadline_miss_ratio.unwrap() - 2.0 / 2001.0).abs() < 1e-12);
-        assert_eq!(v.round_trip.as_ref().unwrap().p50_us, 15.0);
+        assert_eq!(v.round_trip.as_ref().unwrap().p50_us, 12.0);
+        assert_eq!(v.delivery.as_ref().unwrap().p50_us, 15.0);
         assert_eq!(v.processes[0].source, "summary");
         assert_eq!(v.processes[1].source, "not reported");
         assert_eq!(v.duration_s, 2.0);

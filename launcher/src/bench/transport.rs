@@ -31,7 +31,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use xneck_common::ipc::{Inlet, Outlet, RunNode, StopFlag, WaitStrategy, finish_run, monotonic_ns};
 use xneck_common::messages::{JointState, TensionCommand};
-use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
+use xneck_common::realtime::{RealtimeGranted, RealtimeOptions, sleep_until_ns};
 use xneck_common::services::{CONTROL_BUFFER, RunServices};
 
 /// A transport under test.
@@ -735,16 +735,6 @@ impl Recording {
     }
 }
 
-/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute; signals resume the sleep).
-fn sleep_until_ns(deadline_ns: u64) {
-    use nix::time::{ClockId, ClockNanosleepFlags, clock_nanosleep};
-    let ts =
-        nix::sys::time::TimeSpec::new((deadline_ns / 1_000_000_000) as _, (deadline_ns % 1_000_000_000) as _);
-    while let Err(nix::errno::Errno::EINTR) =
-        clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts)
-    {}
-}
-
 /// Warm-up, then the measured pings. No allocation, lock or log inside the loop.
 fn ping_loop(
     link: &mut impl PingLink,
@@ -772,7 +762,8 @@ fn ping_loop(
                 if d >= end {
                     break;
                 }
-                sleep_until_ns(d);
+                // Timer only: the pinging side does not spin (its lateness is measured).
+                sleep_until_ns(d, Duration::ZERO);
                 d
             }
             None => 0,
@@ -945,7 +936,7 @@ mod tests {
     fn padded_sizes_have_no_hidden_bytes() {
         assert_eq!(size_of::<Padded<JointState, { 1024 - size_of::<JointState>() }>>(), 1024);
         assert_eq!(size_of::<Padded<TensionCommand, { 65_536 - size_of::<TensionCommand>() }>>(), 65_536);
-        assert_eq!(message_sizes(0), (176, 72));
+        assert_eq!(message_sizes(0), (184, 72));
         assert_eq!(message_sizes(256), (256, 256));
     }
 }

@@ -90,6 +90,7 @@ impl Recorded for JointState {
         sink.field("seq", FieldValue::Integer(self.seq));
         sink.field("sim_time_s", FieldValue::Number(self.sim_time_s));
         sink.field("publish_stamp_ns", FieldValue::Integer(self.publish_stamp_ns));
+        sink.field("answer_received_ns", FieldValue::Integer(self.answer_received_ns));
         sink.field("joints", FieldValue::Integer(self.joints.into()));
         sink.field("flags", FieldValue::Integer(self.flags.into()));
         sink.field("alpha_rad", FieldValue::Numbers(&self.alpha_rad[..n], Suffixes::Joint));
@@ -272,6 +273,7 @@ mod tests {
                 "seq",
                 "sim_time_s",
                 "publish_stamp_ns",
+                "answer_received_ns",
                 "joints",
                 "flags",
                 "alpha_rad_1",
@@ -298,7 +300,7 @@ mod tests {
         let cells: Vec<&str> = line.trim_end().split(',').collect();
         assert_eq!(cells.len(), csv_header(&sample, 1).len());
         assert_eq!(cells[1].parse::<f64>().unwrap(), 0.1 + 0.2);
-        assert_eq!(cells[5].parse::<f64>().unwrap(), 1.0 / 3.0);
+        assert_eq!(cells[6].parse::<f64>().unwrap(), 1.0 / 3.0);
     }
 
     #[test]

@@ -328,9 +328,9 @@ impl Recorder {
                 files.push(name.into());
             }
         }
-        let (answer, delivery) = (self.stats.answer_histogram(), self.stats.delivery_histogram());
-        if !answer.is_empty() {
-            plots::save_latency(&self.out_dir.join("latency.png"), answer, delivery)?;
+        let histograms = self.stats.latency_histograms();
+        if histograms.iter().any(|(_, h)| !h.is_empty()) {
+            plots::save_latency(&self.out_dir.join("latency.png"), &histograms)?;
             files.push("latency.png".into());
         }
         let streams = BTreeMap::from([

@@ -110,21 +110,14 @@ fn histogram_panel(title: &str, histogram: &Histogram<u64>) -> Panel {
     }
 }
 
-/// `latency.png`: the answer-time histogram and, below it, the delivery histogram (each on its
-/// own scale: delivery adds the recorder's wake-up).
-pub fn save_latency(
-    path: &Path,
-    answer: &Histogram<u64>,
-    delivery: &Histogram<u64>,
-) -> Result<(), RecorderError> {
-    let panels: Vec<Panel> = [
-        ("State published -> command published (controller answer)", answer),
-        ("State published -> command read by the recorder (delivery)", delivery),
-    ]
-    .into_iter()
-    .filter(|(_, h)| !h.is_empty())
-    .map(|(title, h)| histogram_panel(title, h))
-    .collect();
+/// `latency.png`: one panel per non-empty histogram, each on its own scale (delivery adds the
+/// recorder's wake-up, so it sits to the right of the others).
+pub fn save_latency(path: &Path, histograms: &[(&str, &Histogram<u64>)]) -> Result<(), RecorderError> {
+    let panels: Vec<Panel> = histograms
+        .iter()
+        .filter(|(_, h)| !h.is_empty())
+        .map(|(title, h)| histogram_panel(title, h))
+        .collect();
     save(path, &panels)
 }
 

@@ -47,6 +47,10 @@ pub fn summarize(histogram: &Histogram<u64>) -> Option<LatencySummary> {
 /// Round trips of one run, as written to `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RoundTrip {
+    /// `answer_received_ns` of each state − the previous state's `publish_stamp_ns`: state
+    /// published → its answer received by the plant, the loop's round trip (a real-time plant
+    /// measures it; states without an answer in time are deadline misses and not in it).
+    pub at_plant: Option<LatencySummary>,
     /// `publish_stamp_ns − state_stamp_ns` of each command: state published → answer published.
     pub answer: Option<LatencySummary>,
     /// Recorder's arrival stamp − `state_stamp_ns`: state published → answer readable by a
@@ -70,6 +74,7 @@ pub struct PeriodJitter {
 /// Accumulates the loop statistics sample by sample.
 #[derive(Debug)]
 pub struct LoopStats {
+    at_plant: Histogram<u64>,
     answer: Histogram<u64>,
     delivery: Histogram<u64>,
     unstamped: u64,
@@ -85,6 +90,7 @@ impl LoopStats {
     /// Statistics for a plant ticking at `nominal_period` (`None`: lockstep, no jitter).
     pub fn new(nominal_period: Option<Duration>) -> Self {
         Self {
+            at_plant: nanosecond_histogram(),
             answer: nanosecond_histogram(),
             delivery: nanosecond_histogram(),
             unstamped: 0,
@@ -108,6 +114,9 @@ impl LoopStats {
         {
             let interval = state.publish_stamp_ns - stamp;
             self.longest_interval_ns = self.longest_interval_ns.max(interval);
+            if state.answer_received_ns != 0 && state.answer_received_ns >= stamp {
+                self.at_plant.saturating_record(state.answer_received_ns - stamp);
+            }
             if let Some(period) = self.nominal_period_ns {
                 self.jitter.saturating_record(interval.abs_diff(period));
             }
@@ -136,19 +145,19 @@ impl LoopStats {
         self.safe_mode_states
     }
 
-    /// The answer-time histogram (for the latency plot).
-    pub fn answer_histogram(&self) -> &Histogram<u64> {
-        &self.answer
-    }
-
-    /// The delivery histogram (for the latency plot).
-    pub fn delivery_histogram(&self) -> &Histogram<u64> {
-        &self.delivery
+    /// The latency histograms with their titles, loop round trip first (for the latency plot).
+    pub fn latency_histograms(&self) -> [(&'static str, &Histogram<u64>); 3] {
+        [
+            ("State published -> answer received by the plant (loop round trip)", &self.at_plant),
+            ("State published -> command published (controller answer)", &self.answer),
+            ("State published -> command read by the recorder (delivery)", &self.delivery),
+        ]
     }
 
     /// Round-trip figures.
     pub fn round_trip(&self) -> RoundTrip {
         RoundTrip {
+            at_plant: summarize(&self.at_plant),
             answer: summarize(&self.answer),
             delivery: summarize(&self.delivery),
             unstamped: self.unstamped,
@@ -241,6 +250,26 @@ mod tests {
         assert!(close(deviation.max_us, 10.0) && close(deviation.p50_us, 10.0), "{deviation:?}");
         assert!(close(jitter.longest_interval_us, 1010.0));
         assert_eq!((stats.deadline_misses(), stats.safe_mode_states()), (2, 1));
+    }
+
+    #[test]
+    fn the_plant_round_trip_pairs_each_answer_with_the_state_it_answers() {
+        let mut stats = LoopStats::new(Some(Duration::from_micros(100)));
+        // State k published at k·100 µs; the answer to it received 20 + k µs later, carried by
+        // state k + 1. State 3 carries no answer (a miss), and after a gap nothing is paired.
+        for seq in 0..6u64 {
+            let mut s = state(seq, 1_000_000 + seq * 100_000, 0);
+            if seq > 0 && seq != 3 {
+                s.answer_received_ns = 1_000_000 + (seq - 1) * 100_000 + (20 + seq - 1) * 1000;
+            }
+            stats.on_state(&s);
+        }
+        let mut after_gap = state(9, 1_900_000, 0);
+        after_gap.answer_received_ns = 1_850_000;
+        stats.on_state(&after_gap);
+        let at_plant = stats.round_trip().at_plant.unwrap();
+        assert_eq!(at_plant.samples, 4, "{at_plant:?}");
+        assert!(close(at_plant.p50_us, 21.0) && close(at_plant.max_us, 24.0), "{at_plant:?}");
     }
 
     #[test]
