@@ -326,28 +326,25 @@ impl RunNode {
         } else {
             None
         };
-        let reader = (u64::from(std::process::id()) << 32)
-            | (NEXT_READER.fetch_add(1, Ordering::Relaxed) & 0xffff_ffff);
-        let inlet = Inlet {
-            flag,
-            reader,
-            announced: Cell::new(None),
-            arrivals: Cell::new([None; 3]),
-            timed_out_with_sample: Cell::new(0),
-            subscriber: pubsub
-                .subscriber_builder()
-                .buffer_size(buffer)
-                .create()
-                .map_err(|e| setup(service, e))?,
-            listener: event.listener_builder().create().map_err(|e| setup(service, e))?,
-            name: service.to_string(),
-            strategy,
-            service: pubsub,
-        };
-        // Registered as spinning: a reader that only polls (the real-time plant) never needs a
-        // notify; one that blocks says so first.
+        let listener = Box::new(event.listener_builder().create().map_err(|e| setup(service, e))?);
+        let inlet = Inlet::new(service, pubsub, buffer, Waker::Listener { listener, strategy }, flag)?;
+        // Registered as spinning: a reader that only polls never needs a notify; one that
+        // blocks says so first.
         inlet.announce(SPINNING)?;
         Ok(inlet)
+    }
+
+    /// A reader on `service` that no writer ever wakes: it has no listener, so a notify costs
+    /// nothing on its account, and it looks at its subscriber every `every` while it waits.
+    /// For readers that keep their own pace (the recorder, the shaper in real time).
+    pub fn polled_inlet<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        service: &str,
+        buffer: usize,
+        every: Duration,
+    ) -> Result<Inlet<T>, IpcError> {
+        let (pubsub, _) = self.open::<T>(service)?;
+        Inlet::new(service, pubsub, buffer, Waker::Polled { every }, None)
     }
 
     /// Both sides open the same QoS, so whichever process comes first creates the service.
@@ -502,7 +499,16 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Outlet<T> {
     }
 }
 
-/// Subscriber and the listener it waits on.
+/// How an [`Inlet`] waits.
+#[derive(Debug)]
+enum Waker {
+    /// On the stream's event listener, by the strategy.
+    Listener { listener: Box<Listener<ipc::Service>>, strategy: WaitStrategy },
+    /// Sleeping `every` between looks at the subscriber (no listener).
+    Polled { every: Duration },
+}
+
+/// Subscriber and how it waits for the next sample.
 #[derive(Debug)]
 pub struct Inlet<T: Debug + Copy + ZeroCopySend + 'static> {
     /// Waiter-flag strategies: where this reader announces that it blocks or spins.
@@ -514,13 +520,37 @@ pub struct Inlet<T: Debug + Copy + ZeroCopySend + 'static> {
     arrivals: Cell<[Option<Instant>; 3]>,
     timed_out_with_sample: Cell<u64>,
     subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    waker: Waker,
     name: String,
-    strategy: WaitStrategy,
     service: PubSubService<T>,
 }
 
 impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
+    fn new(
+        service: &str,
+        pubsub: PubSubService<T>,
+        buffer: usize,
+        waker: Waker,
+        flag: Option<Publisher<ipc::Service, WaiterFlag, ()>>,
+    ) -> Result<Self, IpcError> {
+        Ok(Self {
+            flag,
+            reader: (u64::from(std::process::id()) << 32)
+                | (NEXT_READER.fetch_add(1, Ordering::Relaxed) & 0xffff_ffff),
+            announced: Cell::new(None),
+            arrivals: Cell::new([None; 3]),
+            timed_out_with_sample: Cell::new(0),
+            subscriber: pubsub
+                .subscriber_builder()
+                .buffer_size(buffer)
+                .create()
+                .map_err(|e| setup(service, e))?,
+            waker,
+            name: service.to_string(),
+            service: pubsub,
+        })
+    }
+
     /// Publishers currently connected to this stream.
     pub fn writers(&self) -> usize {
         self.service.dynamic_config().number_of_publishers()
@@ -550,8 +580,21 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
     pub fn receive_within(&self, timeout: Duration) -> Result<Option<T>, IpcError> {
         let start = Instant::now();
         let deadline = start + timeout;
+        let (listener, strategy) = match &self.waker {
+            Waker::Listener { listener, strategy } => (listener, *strategy),
+            Waker::Polled { every } => loop {
+                if let Some(value) = self.poll()? {
+                    return Ok(Some(value));
+                }
+                let now = Instant::now();
+                if now >= deadline {
+                    return Ok(None);
+                }
+                std::thread::sleep((*every).min(deadline - now));
+            },
+        };
         // Phases: block until `wake_at` (predictive only), spin until `spin_until`, then block.
-        let (wake_at, spin_until) = match self.strategy {
+        let (wake_at, spin_until) = match strategy {
             WaitStrategy::Event => (start, start),
             WaitStrategy::BusyPoll => (start, deadline),
             WaitStrategy::Hybrid | WaitStrategy::WaiterFlag => (start, start + HYBRID_SPIN),
@@ -596,7 +639,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                 wait = wait.min(WAITER_SAFETY_NET);
             }
             // Wake-ups can be for a sample already consumed; loop re-checks the subscriber.
-            match self.block(wait)? {
+            match self.block(listener, wait)? {
                 Blocked::TimedOut if self.flag.is_some() && until > now + WAITER_SAFETY_NET => {
                     // The safety net ended the wait, not a notify: a sample now present was
                     // published without a wake-up reaching us (should not happen).
@@ -618,12 +661,11 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
     /// with a deadline a period away would wake milliseconds late when no sample comes. The
     /// socket stays non-blocking, which also saves the `fcntl` and `setsockopt` of each wait.
     #[allow(unsafe_code)] // borrowing the listener's descriptor for the duration of the poll
-    fn block(&self, wait: Duration) -> Result<Blocked, IpcError> {
+    fn block(&self, listener: &Listener<ipc::Service>, wait: Duration) -> Result<Blocked, IpcError> {
         use nix::poll::{PollFd, PollFlags, ppoll};
         let transfer = |detail: String| IpcError::Transfer { what: self.name.clone(), detail };
         // SAFETY: the listener owns the descriptor and outlives this call.
-        let fd =
-            unsafe { std::os::fd::BorrowedFd::borrow_raw(self.listener.file_descriptor().native_handle()) };
+        let fd = unsafe { std::os::fd::BorrowedFd::borrow_raw(listener.file_descriptor().native_handle()) };
         let mut fds = [PollFd::new(fd, PollFlags::POLLIN)];
         let ready = match ppoll(&mut fds, Some(wait.into()), None) {
             Ok(ready) => ready,
@@ -633,17 +675,12 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         if ready == 0 {
             return Ok(Blocked::TimedOut);
         }
-        match self.listener.try_wait(|_| {}) {
+        match listener.try_wait(|_| {}) {
             Ok(0) => Ok(Blocked::TimedOut),
             Ok(_) => Ok(Blocked::Notified),
             Err(ListenerWaitError::InterruptSignal) => Ok(Blocked::Interrupted),
             Err(e) => Err(transfer(format!("{e:?}"))),
         }
-    }
-
-    /// The strategy this inlet waits by.
-    pub fn strategy(&self) -> WaitStrategy {
-        self.strategy
     }
 
     /// Waiter-flag readers: blocks the safety net (not a notify) ended with a sample waiting
@@ -672,7 +709,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
     }
 
     fn on_arrival(&self) {
-        if self.strategy == WaitStrategy::Predictive {
+        if matches!(self.waker, Waker::Listener { strategy: WaitStrategy::Predictive, .. }) {
             let [last, before, _] = self.arrivals.get();
             self.arrivals.set([Some(Instant::now()), last, before]);
         }

@@ -116,3 +116,52 @@ fn waiter_flag_skips_the_notify_only_while_every_reader_spins() {
     }
     assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "files left behind");
 }
+
+#[test]
+fn a_polled_reader_takes_every_sample_and_times_out_on_time() {
+    let run = unique_run("polled");
+    {
+        let node = RunNode::new(&run, "polled").unwrap();
+        let states = node.outlet::<JointState>(&run.joint_state()).unwrap();
+        let reader =
+            node.polled_inlet::<JointState>(&run.joint_state(), 16, Duration::from_millis(1)).unwrap();
+        let start = std::time::Instant::now();
+        assert_eq!(reader.receive_within(Duration::from_millis(20)).unwrap(), None);
+        assert!(start.elapsed() >= Duration::from_millis(20), "gave up early: {:?}", start.elapsed());
+        for seq in 0..5 {
+            states.send(JointState::new(seq, 0.0, &[0.0], &[0.0], [0.0; 2])).unwrap();
+        }
+        let seqs: Vec<u64> = std::iter::from_fn(|| reader.receive_within(Duration::from_millis(50)).unwrap())
+            .take(5)
+            .map(|s| s.seq)
+            .collect();
+        assert_eq!(seqs, [0, 1, 2, 3, 4]);
+    }
+    finish_run(&run);
+    assert!(leftover_files(&run).is_empty(), "files left behind: {:?}", leftover_files(&run));
+}
+
+#[test]
+fn an_event_reader_times_out_within_a_period_not_a_kernel_tick() {
+    // The listener's own timed wait rounds up to the scheduler tick (4 ms at HZ = 250); the
+    // inlet's must end close to its time-out, or a plant waiting for an answer misses ticks.
+    let run = unique_run("timeout");
+    {
+        let node = RunNode::new(&run, "timeout").unwrap();
+        let _states = node.outlet::<JointState>(&run.joint_state()).unwrap();
+        let reader = node.inlet::<JointState>(&run.joint_state(), 1, WaitStrategy::Event).unwrap();
+        // The shortest of several waits: a shared machine may preempt any single one.
+        let shortest = (0..20)
+            .map(|_| {
+                let start = std::time::Instant::now();
+                assert_eq!(reader.receive_within(Duration::from_micros(200)).unwrap(), None);
+                start.elapsed()
+            })
+            .min()
+            .unwrap();
+        assert!(shortest >= Duration::from_micros(200), "woke early: {shortest:?}");
+        assert!(shortest < Duration::from_millis(2), "a 200 µs wait took {shortest:?}");
+    }
+    finish_run(&run);
+    assert!(leftover_files(&run).is_empty(), "files left behind: {:?}", leftover_files(&run));
+}

@@ -297,6 +297,12 @@ impl Experiment {
             reference: self.reference,
             tool_move: self.tool_move,
             wait: self.wait,
+            poll_states_us: match (self.kind, self.plant.pacing) {
+                (ExperimentKind::ComputedTorque, Pacing::RealTime) => {
+                    (self.shaper.lead as f64 / self.plant.rate_hz / 2.0 * 1e6) as u64
+                }
+                _ => 0,
+            },
             realtime: self.shaper.realtime,
         }
     }

@@ -156,7 +156,7 @@ fn every_stream_reaches_csv_mcap_plots_and_summary() {
     assert_eq!(answer.samples, 500);
     assert!(close(answer.p50_us, 5.0) && close(answer.p99_us, 10.0), "{answer:?}");
     assert!(close(answer.p999_us, 10.0) && close(answer.max_us, 10.0), "{answer:?}");
-    assert_eq!(summary.round_trip.delivery.as_ref().unwrap().samples, 500);
+    assert_eq!(summary.round_trip.record_lag.as_ref().unwrap().samples, 500);
     let jitter = summary.period_jitter.as_ref().unwrap().deviation.as_ref().unwrap();
     assert_eq!(jitter.samples, 499);
     assert!(close(jitter.p50_us, 2.0) && close(jitter.max_us, 2.0), "{jitter:?}");

@@ -49,6 +49,11 @@ pub struct ShaperProcessConfig {
     pub tool_move: ToolMoveConfig,
     /// How the shaper waits for states. Default event.
     pub wait: WaitStrategy,
+    /// Mode reference: look at the state stream every this many µs instead of waking on each
+    /// state (no writer then spends a notify on the shaper). At most lead / rate_hz / 2, so
+    /// the published samples stay ahead of the controller. Default 0: wake on each state
+    /// (lockstep needs it; `xneck run` sets lead / rate_hz / 2 for real-time runs).
+    pub poll_states_us: u64,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
     pub realtime: RealtimeOptions,
 }
@@ -63,6 +68,7 @@ impl Default for ShaperProcessConfig {
             reference: ReferenceConfig::default(),
             tool_move: ToolMoveConfig::default(),
             wait: WaitStrategy::Event,
+            poll_states_us: 0,
             realtime: RealtimeOptions::default(),
         }
     }
@@ -100,6 +106,16 @@ impl ShaperProcessConfig {
         }
         if !(1..=MAX_REFERENCE_LEAD).contains(&self.lead) {
             return setting("lead", format!("must be 1..={MAX_REFERENCE_LEAD} (got {})", self.lead));
+        }
+        let longest_poll_us = self.lead as f64 / self.rate_hz / 2.0 * 1e6;
+        if self.poll_states_us as f64 > longest_poll_us {
+            return setting(
+                "poll_states_us",
+                format!(
+                    "must be at most lead / rate_hz / 2 = {longest_poll_us:.0} µs (got {})",
+                    self.poll_states_us
+                ),
+            );
         }
         match self.mode {
             ShaperMode::Reference => self.reference.validate()?,
@@ -188,4 +204,27 @@ pub fn run(
         }
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rule_of(config: ShaperProcessConfig) -> String {
+        match config.validate() {
+            Err(ShaperProcessError::Setting { field, rule }) => format!("{field}: {rule}"),
+            other => panic!("expected a setting error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn settings_out_of_their_range_are_named() {
+        let d = ShaperProcessConfig::default;
+        assert!(rule_of(ShaperProcessConfig { lead: 0, ..d() }).starts_with("lead: must be 1..=32"));
+        assert!(rule_of(ShaperProcessConfig { rate_hz: 0.5, ..d() }).starts_with("rate_hz:"));
+        // lead 8 at 1 kHz: the shaper must look at least every 4 ms.
+        let late = rule_of(ShaperProcessConfig { poll_states_us: 4001, ..d() });
+        assert_eq!(late, "poll_states_us: must be at most lead / rate_hz / 2 = 4000 µs (got 4001)");
+        assert!(ShaperProcessConfig { poll_states_us: 4000, ..d() }.validate().is_ok());
+    }
 }

@@ -37,7 +37,14 @@ pub fn main(args: ShaperArgs) -> Result<()> {
     }
     let services = &context.services;
     let ports = ShaperPorts {
-        states: context.node.inlet(&services.joint_state(), CONTROL_BUFFER, config.wait)?,
+        states: match config.poll_states_us {
+            0 => context.node.inlet(&services.joint_state(), CONTROL_BUFFER, config.wait)?,
+            us => context.node.polled_inlet(
+                &services.joint_state(),
+                CONTROL_BUFFER,
+                Duration::from_micros(us),
+            )?,
+        },
         references: context.node.outlet(&services.reference())?,
     };
     let granted = context.apply_realtime(&config.realtime);

@@ -48,8 +48,8 @@ pub struct LatencyVariant {
     pub answer: Option<LatencySummary>,
     /// State published → its answer received by the plant: the loop's round trip.
     pub round_trip: Option<LatencySummary>,
-    /// State published → answer read by the recorder (adds the recorder's own wake-up).
-    pub delivery: Option<LatencySummary>,
+    /// State published → answer read by the recorder (how far the record lags the loop).
+    pub record_lag: Option<LatencySummary>,
     /// |tick interval − period| of the plant's published states.
     pub period_jitter: Option<LatencySummary>,
     /// Longest interval between two states (µs).
@@ -110,7 +110,7 @@ impl LatencyVariant {
             },
             answer: percentiles(&record["round_trip"]["answer"]),
             round_trip: percentiles(&record["round_trip"]["at_plant"]),
-            delivery: percentiles(&record["round_trip"]["delivery"]),
+            record_lag: percentiles(&record["round_trip"]["record_lag"]),
             period_jitter: percentiles(&record["period_jitter"]["deviation"]),
             longest_interval_us: record["period_jitter"]["longest_interval_us"].as_f64(),
             record_complete: summary["record_complete"].as_bool().unwrap_or(false),
@@ -195,7 +195,7 @@ mod tests {
                 "round_trip": {
                     "at_plant": {"samples": 1998, "p50_us": 12.0, "p99_us": 22.0, "p999_us": 32.0, "max_us": 42.0, "mean_us": 13.0},
                     "answer": {"samples": 2000, "p50_us": 10.0, "p99_us": 20.0, "p999_us": 30.0, "max_us": 40.0, "mean_us": 11.0},
-                    "delivery": {"samples": 2000, "p50_us": 15.0, "p99_us": 25.0, "p999_us": 35.0, "max_us": 45.0, "mean_us": 16.0}
+                    "record_lag": {"samples": 2000, "p50_us": 15.0, "p99_us": 25.0, "p999_us": 35.0, "max_us": 45.0, "mean_us": 16.0}
                 },
                 "period_jitter": {"deviation": {"samples": 2000, "p50_us": 1.0, "p99_us": 2.0, "p999_us": 3.0, "max_us": 4.0, "mean_us": 1.1}, "longest_interval_us": 1004.0}
             }
@@ -204,7 +204,7 @@ mod tests {
         assert_eq!(v.deadline_misses, Some(2));
         assert!((v.deadline_miss_ratio.unwrap() - 2.0 / 2001.0).abs() < 1e-12);
         assert_eq!(v.round_trip.as_ref().unwrap().p50_us, 12.0);
-        assert_eq!(v.delivery.as_ref().unwrap().p50_us, 15.0);
+        assert_eq!(v.record_lag.as_ref().unwrap().p50_us, 15.0);
         assert_eq!(v.processes[0].source, "summary");
         assert_eq!(v.processes[1].source, "not reported");
         assert_eq!(v.duration_s, 2.0);

@@ -399,7 +399,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     notes.push(format!(
         "Process set: the embedded default experiment (2-X arm, computed-torque control of alpha2) with plant.rate_hz = controller.rate_hz = the rate, plant.duration_s = {duration_s}, and `wait` = the strategy for plant, controller and recorder; each run's files are under `runs/`."
     ));
-    notes.push("Loop round trip = state published → its answer received by the plant, which waits for it by the same strategy and stamps it into its next state (`answer_received_ns`); ticks without an answer in time are deadline misses, counted apart. The recorder's reading of the same commands (`delivery`) adds its own wake-up and is in each run's summary.".into());
+    notes.push("Loop round trip = state published → its answer received by the plant, which waits for it by the same strategy and stamps it into its next state (`answer_received_ns`); ticks without an answer in time are deadline misses, counted apart. The recorder polls its streams every millisecond (no writer notifies it); how far it lags is each run's `record_lag`.".into());
     notes.push("Overhead compares that round trip's p50 with the bare iceoryx2 ping-pong's p50 at the same rate and strategy, measured in this invocation.".into());
     let mut files = report::transport_plots(&dir, &bare)?;
     files.extend(report::latency_plots(&dir, &runs)?);

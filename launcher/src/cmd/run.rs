@@ -139,7 +139,6 @@ pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(
         RecorderConfig {
             nominal_period: (plant_config.pacing == Pacing::RealTime)
                 .then(|| Duration::from_secs_f64(1.0 / plant_config.rate_hz)),
-            wait: experiment.wait,
             ..RecorderConfig::default()
         },
     )?;

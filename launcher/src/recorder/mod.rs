@@ -32,7 +32,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use stream::{Sinks, StreamRecorder};
-use xneck_common::ipc::{IpcError, RunNode, WaitStrategy};
+use xneck_common::ipc::{IpcError, RunNode};
 use xneck_common::messages::{FlexibleLoadState, JointState, Reference, TensionCommand, ToolPoseCommand};
 use xneck_common::services::RunServices;
 
@@ -92,21 +92,19 @@ pub enum RecorderError {
 pub struct RecorderConfig {
     /// The plant's nominal tick period (real time), for period jitter; `None` in lockstep.
     pub nominal_period: Option<Duration>,
-    /// How [`Recorder::run`] waits for the next command.
-    pub wait: WaitStrategy,
     /// How often buffered rows are pushed to the files.
     pub flush_interval: Duration,
-    /// Longest wait for a command before the other streams are drained anyway.
-    pub idle_wake: Duration,
+    /// How often [`Recorder::run`] drains the streams. The recorder has no listeners, so no
+    /// writer spends a notify on it; its buffers (16384 samples) hold 1.6 s at 10 kHz.
+    pub poll_interval: Duration,
 }
 
 impl Default for RecorderConfig {
     fn default() -> Self {
         Self {
             nominal_period: None,
-            wait: WaitStrategy::Event,
             flush_interval: Duration::from_millis(100),
-            idle_wake: Duration::from_millis(10),
+            poll_interval: Duration::from_millis(1),
         }
     }
 }
@@ -222,16 +220,16 @@ impl Recorder {
         std::fs::create_dir_all(out_dir)
             .map_err(|source| RecorderError::Io { path: out_dir.to_path_buf(), source })?;
         let node = RunNode::new(run, "recorder")?;
-        let wait = config.wait;
+        let every = config.poll_interval;
         let mcap = McapFile::create(&out_dir.join(MCAP_FILE))?;
         Ok(Self {
             run_id: run.run_id().to_string(),
             out_dir: out_dir.to_path_buf(),
-            states: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
-            commands: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
-            references: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
-            tool_poses: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
-            flexible_states: StreamRecorder::subscribe(&node, run, out_dir, wait)?,
+            states: StreamRecorder::subscribe(&node, run, out_dir, every)?,
+            commands: StreamRecorder::subscribe(&node, run, out_dir, every)?,
+            references: StreamRecorder::subscribe(&node, run, out_dir, every)?,
+            tool_poses: StreamRecorder::subscribe(&node, run, out_dir, every)?,
+            flexible_states: StreamRecorder::subscribe(&node, run, out_dir, every)?,
             mcap,
             text: String::new(),
             stats: stats::LoopStats::new(config.nominal_period),
@@ -276,15 +274,10 @@ impl Recorder {
     }
 
     /// Records until `stop()` returns true, then takes what was published before the stop.
-    /// Wakes on every tension command (its arrival stamp is then the moment it became readable,
-    /// see [`RoundTrip::delivery`]) or after [`RecorderConfig::idle_wake`] without one.
+    /// Drains every stream each [`RecorderConfig::poll_interval`].
     pub fn run(&mut self, stop: impl Fn() -> bool) -> Result<(), RecorderError> {
         while !stop() {
-            let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text };
-            let (stats, arrivals) = (&mut self.stats, &mut self.arrivals_ns);
-            self.commands.wait_for_one(self.config.idle_wake, &mut sinks, |c, arrival| {
-                on_command(stats, arrivals, c, arrival)
-            })?;
+            std::thread::sleep(self.config.poll_interval);
             self.poll()?;
         }
         self.poll()?;

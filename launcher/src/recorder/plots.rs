@@ -110,8 +110,8 @@ fn histogram_panel(title: &str, histogram: &Histogram<u64>) -> Panel {
     }
 }
 
-/// `latency.png`: one panel per non-empty histogram, each on its own scale (delivery adds the
-/// recorder's wake-up, so it sits to the right of the others).
+/// `latency.png`: one panel per non-empty histogram, each on its own scale (the record lag is
+/// about the recorder's poll interval, far to the right of the loop's latencies).
 pub fn save_latency(path: &Path, histograms: &[(&str, &Histogram<u64>)]) -> Result<(), RecorderError> {
     let panels: Vec<Panel> = histograms
         .iter()

@@ -53,9 +53,9 @@ pub struct RoundTrip {
     pub at_plant: Option<LatencySummary>,
     /// `publish_stamp_ns − state_stamp_ns` of each command: state published → answer published.
     pub answer: Option<LatencySummary>,
-    /// Recorder's arrival stamp − `state_stamp_ns`: state published → answer readable by a
-    /// subscriber (includes the recorder's own wake-up).
-    pub delivery: Option<LatencySummary>,
+    /// Recorder's arrival stamp − `state_stamp_ns`: how far the record lags the loop (the
+    /// recorder drains its streams every `poll_interval`, so this is mostly that interval).
+    pub record_lag: Option<LatencySummary>,
     /// Commands whose stamps were missing (0) or out of order, left out of both.
     pub unstamped: u64,
 }
@@ -76,7 +76,7 @@ pub struct PeriodJitter {
 pub struct LoopStats {
     at_plant: Histogram<u64>,
     answer: Histogram<u64>,
-    delivery: Histogram<u64>,
+    record_lag: Histogram<u64>,
     unstamped: u64,
     nominal_period_ns: Option<u64>,
     jitter: Histogram<u64>,
@@ -92,7 +92,7 @@ impl LoopStats {
         Self {
             at_plant: nanosecond_histogram(),
             answer: nanosecond_histogram(),
-            delivery: nanosecond_histogram(),
+            record_lag: nanosecond_histogram(),
             unstamped: 0,
             nominal_period_ns: nominal_period.map(|p| p.as_nanos() as u64),
             jitter: nanosecond_histogram(),
@@ -132,7 +132,7 @@ impl LoopStats {
             return;
         }
         self.answer.saturating_record(command.publish_stamp_ns - sent);
-        self.delivery.saturating_record(arrival_ns - sent);
+        self.record_lag.saturating_record(arrival_ns - sent);
     }
 
     /// States that carried [`STATE_HELD_COMMAND`].
@@ -150,7 +150,7 @@ impl LoopStats {
         [
             ("State published -> answer received by the plant (loop round trip)", &self.at_plant),
             ("State published -> command published (controller answer)", &self.answer),
-            ("State published -> command read by the recorder (delivery)", &self.delivery),
+            ("State published -> command read by the recorder (record lag)", &self.record_lag),
         ]
     }
 
@@ -159,7 +159,7 @@ impl LoopStats {
         RoundTrip {
             at_plant: summarize(&self.at_plant),
             answer: summarize(&self.answer),
-            delivery: summarize(&self.delivery),
+            record_lag: summarize(&self.record_lag),
             unstamped: self.unstamped,
         }
     }
@@ -220,8 +220,8 @@ mod tests {
         assert!(close(answer.p999_us, 999.0), "{answer:?}");
         assert!(close(answer.max_us, 1000.0), "{answer:?}");
         assert!(close(answer.mean_us, 500.5), "{answer:?}");
-        let delivery = rt.delivery.unwrap();
-        assert!(close(delivery.p50_us, 505.0) && close(delivery.max_us, 1005.0), "{delivery:?}");
+        let lag = rt.record_lag.unwrap();
+        assert!(close(lag.p50_us, 505.0) && close(lag.max_us, 1005.0), "{lag:?}");
         assert_eq!(rt.unstamped, 0);
     }
 

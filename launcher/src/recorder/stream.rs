@@ -9,7 +9,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use xneck_common::ipc::{Inlet, RunNode, WaitStrategy, monotonic_ns};
+use xneck_common::ipc::{Inlet, RunNode, monotonic_ns};
 use xneck_common::services::{RECORDER_BUFFER, RunServices};
 
 /// Files and channel of a stream, opened at its first sample (a stream that never publishes
@@ -41,16 +41,17 @@ pub struct Sinks<'a> {
 }
 
 impl<T: Recorded> StreamRecorder<T> {
-    /// Subscribes to `T`'s service of `run`; the CSV goes to `out_dir/<stream>.csv`.
+    /// Subscribes to `T`'s service of `run` (polled every `every`: no writer wakes the
+    /// recorder); the CSV goes to `out_dir/<stream>.csv`.
     pub fn subscribe(
         node: &RunNode,
         run: &RunServices,
         out_dir: &Path,
-        wait: WaitStrategy,
+        every: Duration,
     ) -> Result<Self, RecorderError> {
         let topic = T::service(run);
         Ok(Self {
-            inlet: node.inlet::<T>(&topic, RECORDER_BUFFER, wait)?,
+            inlet: node.polled_inlet::<T>(&topic, RECORDER_BUFFER, every)?,
             topic,
             csv_path: out_dir.join(format!("{}.csv", T::STREAM)),
             opened: None,
@@ -70,19 +71,6 @@ impl<T: Recorded> StreamRecorder<T> {
             count += 1;
         }
         Ok(count)
-    }
-
-    /// Waits up to `timeout` for one sample (by the inlet's wait strategy) and records it.
-    pub fn wait_for_one(
-        &mut self,
-        timeout: Duration,
-        sinks: &mut Sinks<'_>,
-        mut on_sample: impl FnMut(&T, u64),
-    ) -> Result<(), RecorderError> {
-        if let Some(sample) = self.inlet.receive_within(timeout)? {
-            self.record(sinks, &sample, &mut on_sample)?;
-        }
-        Ok(())
     }
 
     fn record(
