@@ -3,6 +3,7 @@
 
 use super::RecorderError;
 use super::fields::{Recorded, json_schema};
+use super::yielding::InPieces;
 use mcap::records::MessageHeader;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -11,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 /// The MCAP writer and its path (for error messages).
 pub struct McapFile {
-    writer: mcap::Writer<BufWriter<File>>,
+    writer: mcap::Writer<BufWriter<InPieces<File>>>,
     path: PathBuf,
 }
 
@@ -28,7 +29,7 @@ impl McapFile {
             File::create(path).map_err(|source| RecorderError::Io { path: path.to_path_buf(), source })?;
         // Default options: chunked, indexed, no compression (this build has neither zstd nor lz4).
         let writer = mcap::WriteOptions::new()
-            .create(BufWriter::new(file))
+            .create(BufWriter::new(InPieces(file)))
             .map_err(|source| RecorderError::Mcap { path: path.to_path_buf(), source })?;
         Ok(Self { writer, path: path.to_path_buf() })
     }

@@ -16,6 +16,7 @@ mod plots;
 mod sequence;
 mod stats;
 mod stream;
+mod yielding;
 
 pub use sequence::Segment;
 pub use stats::{LatencySummary, PeriodJitter, RoundTrip};

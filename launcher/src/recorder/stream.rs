@@ -4,6 +4,7 @@ use super::RecorderError;
 use super::fields::{Recorded, csv_header, to_json, write_csv_row};
 use super::mcap_file::McapFile;
 use super::sequence::SequenceLog;
+use super::yielding::{InPieces, give_way};
 use mcap::records::MessageHeader;
 use std::fs::File;
 use std::io::BufWriter;
@@ -16,7 +17,7 @@ use xneck_common::services::{RECORDER_BUFFER, RunServices};
 /// leaves no empty file, and the CSV width follows the first sample's joint count).
 #[derive(Debug)]
 struct Opened {
-    csv: csv::Writer<BufWriter<File>>,
+    csv: csv::Writer<BufWriter<InPieces<File>>>,
     joints: usize,
     channel: u16,
 }
@@ -69,6 +70,7 @@ impl<T: Recorded> StreamRecorder<T> {
         while let Some(sample) = self.inlet.try_receive()? {
             self.record(sinks, &sample, &mut on_sample)?;
             count += 1;
+            give_way();
         }
         Ok(count)
     }
@@ -103,7 +105,7 @@ impl<T: Recorded> StreamRecorder<T> {
         let joints = first.joints();
         let file = File::create(&self.csv_path)
             .map_err(|source| RecorderError::Io { path: self.csv_path.clone(), source })?;
-        let mut csv = csv::Writer::from_writer(BufWriter::new(file));
+        let mut csv = csv::Writer::from_writer(BufWriter::new(InPieces(file)));
         csv.write_record(csv_header(first, joints))
             .map_err(|source| RecorderError::Csv { path: self.csv_path.clone(), source })?;
         let channel = sinks.mcap.add_channel(&self.topic, first)?;
