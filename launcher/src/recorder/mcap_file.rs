@@ -22,13 +22,18 @@ impl std::fmt::Debug for McapFile {
     }
 }
 
+/// Target size of an MCAP chunk: closed in tens of µs.
+const CHUNK_BYTES: u64 = 64 * 1024;
+
 impl McapFile {
     /// Creates (or truncates) the file.
     pub fn create(path: &Path) -> Result<Self, RecorderError> {
         let file =
             File::create(path).map_err(|source| RecorderError::Io { path: path.to_path_buf(), source })?;
-        // Default options: chunked, indexed, no compression (this build has neither zstd nor lz4).
+        // Chunked, indexed, no compression (this build has neither zstd nor lz4). Small chunks:
+        // closing one (its CRC and index) is a stretch of work without a yield.
         let writer = mcap::WriteOptions::new()
+            .chunk_size(Some(CHUNK_BYTES))
             .create(BufWriter::new(InPieces(file)))
             .map_err(|source| RecorderError::Mcap { path: path.to_path_buf(), source })?;
         Ok(Self { writer, path: path.to_path_buf() })
