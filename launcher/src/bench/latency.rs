@@ -1,4 +1,4 @@
-//! `xneck bench latency`: figures of real runs of the process set (plant, controller, recorder),
+//! `xneck bench latency`: figures of real runs of the process set (plant, controller, shaper),
 //! read from a run's `summary.json` (as a JSON value, so fields a newer launcher adds are picked
 //! up without this module changing), and their comparison with the bare ping-pong.
 

@@ -142,10 +142,11 @@ pub fn markdown(report: &BenchReport) -> String {
         }
     }
     if !report.latency.is_empty() {
-        let _ = writeln!(s, "\n## The process set (plant, controller, recorder) in real time\n");
+        let _ = writeln!(s, "\n## The process set (plant, controller, shaper, recorder) in real time\n");
         let _ = writeln!(
             s,
-            "Round trip: state published → answer read by the recorder; answer: state published → answer \
+            "Round trip: state published → its answer received by the plant (ticks without one in time are \
+             the misses, not in it); answer: state published → answer \
              published (controller wake-up + read + control step); jitter: |tick interval − period| of the \
              plant's states. µs; CPU s (user+system) per process over the whole run.\n"
         );
