@@ -342,6 +342,30 @@ fn sort(
     Some(f)
 }
 
+/// Waits up to `answer_timeout_ms` for the answer to state `seq` (lockstep, and tick 0 in real
+/// time); `None` when `stop()` ended the wait.
+fn wait_for_answer(
+    ports: &PlantPorts,
+    seq: u64,
+    limits: &TensionLimits,
+    report: &mut PlantReport,
+    stop: &mut impl FnMut() -> bool,
+    config: &PlantConfig,
+) -> Result<Option<[f64; 2]>, PlantError> {
+    let timeout = Duration::from_secs_f64(config.answer_timeout_ms * 1e-3);
+    loop {
+        let Some(cmd) = ports.commands.receive_within(timeout)? else {
+            if stop() {
+                return Ok(None);
+            }
+            return Err(PlantError::NoAnswer { seq, timeout_ms: config.answer_timeout_ms });
+        };
+        if let Some(f) = sort(&cmd, seq, limits, report) {
+            return Ok(Some(f));
+        }
+    }
+}
+
 /// `f` limited in its change from `applied` over one period (counted when it was).
 fn slew(
     limits: &TensionLimits,
@@ -376,9 +400,17 @@ pub fn run<const N: usize>(
     if !ports.wait_connected(config.open_loop_tension_n.is_none(), timeout, &mut stop) {
         return Err(PlantError::NoController { timeout_ms: config.answer_timeout_ms });
     }
-    let clock = TickClock::start(period);
+    let mut clock = TickClock::start(period);
     publish(ports, &plant, 0, &applied, 0, 0)?;
     report.states_published += 1;
+    // Real time, closed loop: tick 0 waits for its answer as in lockstep (the controller's and
+    // the shaper's first cycle is start-up, not a deadline), and the clock starts when it comes.
+    let mut primed = None;
+    if config.pacing == Pacing::RealTime && config.open_loop_tension_n.is_none() {
+        primed =
+            wait_for_answer(ports, 0, &limits, &mut report, &mut stop, config)?.map(|f| (f, monotonic_ns()));
+        clock = TickClock::start(period);
+    }
     for seq in 0..config.ticks() {
         if stop() {
             break;
@@ -391,24 +423,20 @@ pub fn run<const N: usize>(
                 clock.sleep_until(seq + 1);
                 applied = TendonVector::from(f);
             }
-            (Pacing::Lockstep, None) => loop {
-                let Some(cmd) = ports.commands.receive_within(timeout)? else {
-                    if stop() {
-                        break;
-                    }
-                    return Err(PlantError::NoAnswer { seq, timeout_ms: config.answer_timeout_ms });
-                };
-                if let Some(f) = sort(&cmd, seq, &limits, &mut report) {
+            (Pacing::Lockstep, None) => {
+                if let Some(f) = wait_for_answer(ports, seq, &limits, &mut report, &mut stop, config)? {
                     applied = slew(&limits, &applied, f, period, &mut report);
-                    break;
                 }
-            },
+            }
             (Pacing::RealTime, None) => {
                 // The controller has until the next tick to answer state `seq`. The plant waits
                 // for the answer by the run's strategy, so the loop's round trip ends where it
                 // is stamped, then sleeps out the tick; answers that come later in the tick are
                 // taken at the tick (the newest one applies).
                 let mut answer = None;
+                if let Some((f, at_ns)) = primed.take() {
+                    (answer, answer_received_ns) = (Some(f), at_ns);
+                }
                 while answer.is_none() {
                     let left_ns = clock.wait_end_ns(seq + 1).saturating_sub(monotonic_ns());
                     if left_ns == 0 {

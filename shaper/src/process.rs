@@ -30,6 +30,10 @@ pub enum ShaperMode {
     ToolPose,
 }
 
+/// How long one wait for the first state lasts (a polled state stream is looked at this often
+/// until the move is planned).
+const FIRST_STATE_WAIT: Duration = Duration::from_micros(10);
+
 /// Settings of the shaper process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -162,7 +166,9 @@ pub fn run(
     let mut track: Option<ReferenceTrack> = None;
     let mut next_seq = 0;
     while !stop() {
-        let Some(state) = ports.states.receive_within(idle)? else {
+        // Until the first state, short waits: the first `lead` samples are due at once.
+        let wait = if track.is_some() { idle } else { FIRST_STATE_WAIT };
+        let Some(state) = ports.states.receive_within(wait)? else {
             if track.is_some() {
                 break;
             }

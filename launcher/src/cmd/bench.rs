@@ -207,55 +207,44 @@ fn granted_of(results: &[VariantResult]) -> Vec<(String, xneck_common::realtime:
 }
 
 /// The best iceoryx2 strategy at `rate` against UDP, from the natural-size periodic variants.
+/// The transport target, checked for every iceoryx2 strategy at `rate`: the best one
+/// must have p50 ≤ 12 µs and p99.9 ≤ 100 µs (CO-corrected) and a p50 at least 2× under UDP's
+/// in the same run. One row per strategy, so a low p50 with a millisecond tail is not "best".
 fn transport_targets(results: &[VariantResult], rate: f64) -> Vec<TargetCheck> {
     let at = |t: &VariantResult| t.payload_size == 0 && t.mode == Mode::Periodic { rate_hz: rate };
-    let best = results
-        .iter()
-        .filter(|v| at(v) && matches!(v.transport, Transport::Iceoryx2(_)))
-        .filter_map(|v| Some((v, v.round_trip.as_ref()?.percentiles.clone())))
-        .min_by(|a, b| a.1.p50_us.total_cmp(&b.1.p50_us));
     let udp = results
         .iter()
         .find(|v| at(v) && v.transport == Transport::Udp)
         .and_then(|v| v.round_trip.as_ref())
         .map(|d| d.percentiles.p50_us);
-    let Some((v, q)) = best else {
+    let checks: Vec<TargetCheck> = results
+        .iter()
+        .filter(|v| at(v) && matches!(v.transport, Transport::Iceoryx2(_)))
+        .filter_map(|v| Some((v.transport.name(), v.round_trip.as_ref()?.percentiles.clone())))
+        .map(|(name, q)| {
+            let ratio = udp.map(|u| u / q.p50_us);
+            TargetCheck {
+                target: format!(
+                    "{name} at {rate} Hz: round trip p50 ≤ 12 µs, p99.9 ≤ 100 µs (CO-corrected), p50 ≥ 2× under UDP"
+                ),
+                measured: format!(
+                    "p50 {} µs, p99.9 {} µs, UDP p50 / p50 = {}",
+                    fmt_us(q.p50_us),
+                    fmt_us(q.p999_us),
+                    ratio.map_or("UDP not run".into(), |r| format!("{r:.2}×"))
+                ),
+                met: ratio.map(|r| q.p50_us <= 12.0 && q.p999_us <= 100.0 && r >= 2.0),
+            }
+        })
+        .collect();
+    if checks.is_empty() {
         return vec![TargetCheck {
             target: format!("best iceoryx2 strategy at {rate} Hz: round trip p50 ≤ 12 µs, p99.9 ≤ 100 µs"),
             measured: "no iceoryx2 variant at this rate in this run".into(),
             met: None,
         }];
-    };
-    let name = v.transport.name();
-    vec![
-        TargetCheck {
-            target: format!("best iceoryx2 strategy at {rate} Hz: round trip p50 ≤ 12 µs"),
-            measured: format!("{name}: p50 {} µs", fmt_us(q.p50_us)),
-            met: Some(q.p50_us <= 12.0),
-        },
-        TargetCheck {
-            target: format!("same strategy at {rate} Hz: round trip p99.9 ≤ 100 µs (CO-corrected)"),
-            measured: format!("{name}: p99.9 {} µs", fmt_us(q.p999_us)),
-            met: Some(q.p999_us <= 100.0),
-        },
-        match udp {
-            Some(u) => TargetCheck {
-                target: format!("same strategy ≥ 2× lower p50 than UDP loopback at {rate} Hz, same run"),
-                measured: format!(
-                    "UDP p50 {} µs / {name} p50 {} µs = {:.2}×",
-                    fmt_us(u),
-                    fmt_us(q.p50_us),
-                    u / q.p50_us
-                ),
-                met: Some(u / q.p50_us >= 2.0),
-            },
-            None => TargetCheck {
-                target: format!("≥ 2× lower p50 than UDP loopback at {rate} Hz"),
-                measured: "UDP not run".into(),
-                met: None,
-            },
-        },
-    ]
+    }
+    checks
 }
 
 fn transport_cmd(args: TransportArgs) -> Result<()> {
@@ -342,6 +331,9 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
             experiment.controller_realtime = controller_rt;
             experiment.plant.validate()?;
             experiment.controller.validate()?;
+            // Earlier runs' files are still dirty in the page cache; the kernel's writeback of
+            // them (non-preemptible here) stalled a pinned SCHED_FIFO plant for 20 ms. Flush now.
+            nix::unistd::sync();
             let (run_dir, summary) = crate::cmd::run::execute(experiment, "xneck bench latency", &runs_dir)?;
             let value = serde_json::to_value(&summary)?;
             let mut v = LatencyVariant::from_summary(&value, &run_dir, rate, strategy);
