@@ -36,6 +36,9 @@ pub struct ControllerArgs {
     pub idle_ms: u64,
 }
 
+/// How often a controller missing a reference looks for it again.
+const REFERENCE_POLL: Duration = Duration::from_micros(5);
+
 /// Runs the controller process with `args`; prints its report as JSON on stdout.
 pub fn main(args: ControllerArgs) -> Result<()> {
     let config: ControllerProcessConfig = read_toml(args.config.as_deref())?;
@@ -49,7 +52,9 @@ pub fn main(args: ControllerArgs) -> Result<()> {
     let services = &context.services;
     let ports = ControllerPorts {
         states: context.node.inlet(&services.joint_state(), CONTROL_BUFFER, config.wait)?,
-        references: context.node.inlet(&services.reference(), REFERENCE_BUFFER, config.wait)?,
+        // The shaper runs ahead: references are waited for only when one is missing, so no
+        // listener (the shaper spends no notify) and a short look-again interval.
+        references: context.node.polled_inlet(&services.reference(), REFERENCE_BUFFER, REFERENCE_POLL)?,
         commands: context.node.outlet(&services.tension_command())?,
     };
     let granted = context.apply_realtime(&config.realtime);
