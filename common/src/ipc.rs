@@ -314,6 +314,7 @@ impl RunNode {
     }
 
     /// A reader on `service` keeping the `buffer` newest samples (older ones are overwritten).
+    /// A [`WaitStrategy::Predictive`] reader sets the calling thread's timer slack to 1 µs.
     pub fn inlet<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,
         service: &str,
@@ -321,6 +322,11 @@ impl RunNode {
         strategy: WaitStrategy,
     ) -> Result<Inlet<T>, IpcError> {
         let (pubsub, event) = self.open::<T>(service)?;
+        if strategy == WaitStrategy::Predictive {
+            // Its sleep phase is timer slices of 50 µs: a normal thread's 50 µs timer slack
+            // would double each one (measured: p50 85–110 µs instead of 3 µs).
+            crate::realtime::precise_timers();
+        }
         let flag = if strategy.uses_waiter_flag() {
             Some(self.open_waiters(service)?.publisher_builder().create().map_err(|e| setup(service, e))?)
         } else {

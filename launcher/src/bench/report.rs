@@ -453,7 +453,7 @@ pub fn latency_plots(dir: &Path, runs: &[LatencyVariant]) -> Result<Vec<PathBuf>
     let panels: Vec<LogPanel> = rates
         .iter()
         .map(|rate| LogPanel {
-            title: format!("xneck loop round trip at {rate} Hz (recorder percentiles p50, p99, p99.9, max)"),
+            title: format!("xneck loop round trip at {rate} Hz, answered ticks (p50, p99, p99.9, max)"),
             x_label: "round trip (µs)".into(),
             y_label: "fraction of round trips above".into(),
             log_x: true,
