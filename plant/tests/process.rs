@@ -101,6 +101,54 @@ fn real_time_accounts_for_every_tick() {
 }
 
 #[test]
+fn real_time_starts_when_the_first_answer_comes() {
+    // The first answer comes 50 periods late (a controller still starting up): tick 0 waits for
+    // it, so state 1 is computed with it, carries its arrival stamp and is not a miss.
+    let run = unique_run("primed");
+    let config = PlantConfig { duration_s: 0.1, pacing: Pacing::RealTime, ..PlantConfig::default() };
+    let answerer = {
+        let run = run.clone();
+        std::thread::spawn(move || {
+            let node = RunNode::new(&run, "slow-starter").unwrap();
+            let inlet = node.inlet::<JointState>(&run.joint_state(), 16, WaitStrategy::Event).unwrap();
+            let outlet = node.outlet::<TensionCommand>(&run.tension_command()).unwrap();
+            let mut state_1 = None;
+            while let Some(state) = inlet.receive_within(Duration::from_secs(5)).unwrap() {
+                if state.seq == 0 {
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                if state.seq == 1 {
+                    state_1 = Some(state);
+                }
+                let answer = TensionCommand {
+                    seq: state.seq,
+                    state_seq: state.seq,
+                    state_stamp_ns: state.publish_stamp_ns,
+                    publish_stamp_ns: xneck_common::ipc::monotonic_ns(),
+                    tension_n: STEP_TENSIONS,
+                    q_rad: 0.0,
+                    q_d_rad: 0.0,
+                    flags: 0,
+                    reserved: 0,
+                };
+                outlet.send(answer).unwrap();
+                if state_1.is_some() {
+                    break;
+                }
+            }
+            state_1
+        })
+    };
+    let report = run_plant(&run, &config);
+    let state_1 = answerer.join().unwrap().expect("state 1 was published");
+    assert_eq!(state_1.flags & xneck_common::messages::STATE_HELD_COMMAND, 0, "tick 1 missed its answer");
+    assert_eq!(state_1.tension_n, STEP_TENSIONS, "state 1 was not computed with the first answer");
+    assert!(state_1.answer_received_ns > 0, "no arrival stamp for the first answer");
+    assert_eq!(report.states_published, config.ticks() + 1);
+    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new());
+}
+
+#[test]
 fn binary_stops_on_sigterm_and_leaves_no_files() {
     let run = unique_run("binary");
     let config_path = std::env::temp_dir().join(format!("{}.toml", run.run_id()));
