@@ -342,7 +342,8 @@ impl RunNode {
 
     /// A reader on `service` that no writer ever wakes: it has no listener, so a notify costs
     /// nothing on its account, and it looks at its subscriber every `every` while it waits.
-    /// For readers that keep their own pace (the recorder, the shaper in real time).
+    /// For readers that keep their own pace (the recorder, the controller's references, the
+    /// shaper's states in real time).
     pub fn polled_inlet<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,
         service: &str,

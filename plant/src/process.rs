@@ -400,7 +400,6 @@ pub fn run<const N: usize>(
     if !ports.wait_connected(config.open_loop_tension_n.is_none(), timeout, &mut stop) {
         return Err(PlantError::NoController { timeout_ms: config.answer_timeout_ms });
     }
-    let mut clock = TickClock::start(period);
     publish(ports, &plant, 0, &applied, 0, 0)?;
     report.states_published += 1;
     // Real time, closed loop: tick 0 waits for its answer as in lockstep (the controller's and
@@ -409,8 +408,8 @@ pub fn run<const N: usize>(
     if config.pacing == Pacing::RealTime && config.open_loop_tension_n.is_none() {
         primed =
             wait_for_answer(ports, 0, &limits, &mut report, &mut stop, config)?.map(|f| (f, monotonic_ns()));
-        clock = TickClock::start(period);
     }
+    let clock = TickClock::start(period);
     for seq in 0..config.ticks() {
         if stop() {
             break;

@@ -17,6 +17,21 @@ fn unique_run(tag: &str) -> RunServices {
     RunServices::new(&format!("plant-{tag}-{}", std::process::id())).unwrap()
 }
 
+/// Command number `seq` answering `state` with [`STEP_TENSIONS`].
+fn step_answer(seq: u64, state: &JointState) -> TensionCommand {
+    TensionCommand {
+        seq,
+        state_seq: state.seq,
+        state_stamp_ns: state.publish_stamp_ns,
+        publish_stamp_ns: xneck_common::ipc::monotonic_ns(),
+        tension_n: STEP_TENSIONS,
+        q_rad: 0.0,
+        q_d_rad: 0.0,
+        flags: 0,
+        reserved: 0,
+    }
+}
+
 /// Answers every state with [`STEP_TENSIONS`] until `states` states were answered or none comes.
 fn answer_states(run: &RunServices, states: u64) -> u64 {
     let node = RunNode::new(run, "stand-in-controller").unwrap();
@@ -25,19 +40,7 @@ fn answer_states(run: &RunServices, states: u64) -> u64 {
     let mut answered = 0;
     while answered < states {
         let Some(state) = inlet.receive_within(Duration::from_secs(5)).unwrap() else { break };
-        outlet
-            .send(TensionCommand {
-                seq: answered,
-                state_seq: state.seq,
-                state_stamp_ns: state.publish_stamp_ns,
-                publish_stamp_ns: xneck_common::ipc::monotonic_ns(),
-                tension_n: STEP_TENSIONS,
-                q_rad: 0.0,
-                q_d_rad: 0.0,
-                flags: 0,
-                reserved: 0,
-            })
-            .unwrap();
+        outlet.send(step_answer(answered, &state)).unwrap();
         answered += 1;
     }
     answered
@@ -120,18 +123,7 @@ fn real_time_starts_when_the_first_answer_comes() {
                 if state.seq == 1 {
                     state_1 = Some(state);
                 }
-                let answer = TensionCommand {
-                    seq: state.seq,
-                    state_seq: state.seq,
-                    state_stamp_ns: state.publish_stamp_ns,
-                    publish_stamp_ns: xneck_common::ipc::monotonic_ns(),
-                    tension_n: STEP_TENSIONS,
-                    q_rad: 0.0,
-                    q_d_rad: 0.0,
-                    flags: 0,
-                    reserved: 0,
-                };
-                outlet.send(answer).unwrap();
+                outlet.send(step_answer(state.seq, &state)).unwrap();
                 if state_1.is_some() {
                     break;
                 }
