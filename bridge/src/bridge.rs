@@ -22,10 +22,10 @@ use crate::link::{DeviceCommand, DeviceLink, DeviceState, LinkCounters, LinkErro
 use crate::protocol::{COMMAND_HOST_SAFE, CommandPayload, STATE_HELD_COMMAND, STATE_SAFE_MODE};
 use serde::Serialize;
 use std::time::{Duration, Instant};
-use xneck_common::ipc::{Inlet, IpcError, monotonic_ns};
-use xneck_common::messages::{self, JointState, TensionCommand};
-use xneck_common::realtime::RealtimeGranted;
 use xneck_plant::guard::Admission;
+use xneck_runtime::ipc::{Inlet, IpcError, monotonic_ns};
+use xneck_runtime::messages::{self, JointState, TensionCommand};
+use xneck_runtime::realtime::RealtimeGranted;
 
 /// Why the bridge stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -131,7 +131,7 @@ pub struct BridgeReport {
 }
 
 /// The bridge's ports: those of the plant role (the command inlet is created first).
-pub use xneck_common::process::PlantPorts as BridgePorts;
+pub use xneck_runtime::process::PlantPorts as BridgePorts;
 
 /// The newest published state still waiting for its answer.
 #[derive(Debug, Clone, Copy)]

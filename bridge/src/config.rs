@@ -4,8 +4,8 @@
 use serde::{Deserialize, Serialize};
 use std::net::{IpAddr, SocketAddr};
 use std::time::Duration;
-use xneck_common::ipc::WaitStrategy;
-use xneck_common::realtime::RealtimeOptions;
+use xneck_runtime::ipc::WaitStrategy;
+use xneck_runtime::realtime::RealtimeOptions;
 
 /// A setting that breaks its rule.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

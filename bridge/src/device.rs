@@ -21,10 +21,10 @@ use crate::protocol::{
 use serde::{Deserialize, Serialize};
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
-use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_common::{ArmParams, TendonArm, TendonVector};
 use xneck_plant::arm::{ArmPlant, DEFAULT_STEP_S};
 use xneck_plant::process::{Pacing, PlantConfig};
+use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
 
 /// Settings of the fake device.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

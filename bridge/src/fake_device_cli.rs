@@ -4,9 +4,9 @@ use crate::device::{FakeDeviceConfig, run};
 use anyhow::{Context, Result};
 use clap::Parser;
 use std::path::PathBuf;
-use xneck_common::ipc::StopFlag;
-use xneck_common::process::read_toml;
 use xneck_common::with_joints;
+use xneck_runtime::ipc::StopFlag;
+use xneck_runtime::process::read_toml;
 
 /// Command line of the fake device.
 #[derive(Debug, Clone, Parser)]
@@ -36,7 +36,7 @@ pub fn main(args: FakeDeviceArgs) -> Result<()> {
     let socket = std::net::UdpSocket::bind(local).with_context(|| format!("binding UDP {local}"))?;
     let host = config.host_socket()?;
     let stop_flag = StopFlag::on_termination_signals()?;
-    let granted = xneck_common::realtime::apply(&config.realtime);
+    let granted = xneck_runtime::realtime::apply(&config.realtime);
     for warning in &granted.warnings {
         eprintln!("xneck-fake-device: warning: {warning}; continuing without it");
     }

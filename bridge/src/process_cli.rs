@@ -6,9 +6,9 @@ use crate::link::UdpLink;
 use anyhow::{Context, Result};
 use clap::Parser;
 use std::path::PathBuf;
-use xneck_common::control::Handshake;
-use xneck_common::messages::ProcessRole;
-use xneck_common::process::{ProcessArgs, ProcessContext, read_toml};
+use xneck_runtime::control::Handshake;
+use xneck_runtime::messages::ProcessRole;
+use xneck_runtime::process::{ProcessArgs, ProcessContext, read_toml};
 
 /// Command line of the bridge process.
 #[derive(Debug, Clone, Parser)]

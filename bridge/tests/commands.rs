@@ -11,9 +11,9 @@ use xneck_bridge::bridge::{self, BridgePorts, BridgeReport};
 use xneck_bridge::config::{RangePolicy, UdpPlantConfig};
 use xneck_bridge::link::{DeviceCommand, DeviceLink, DeviceState, LinkCounters, LinkError};
 use xneck_bridge::protocol::{COMMAND_HOST_SAFE, StatePayload};
-use xneck_common::ipc::{RunNode, WaitStrategy, finish_run};
-use xneck_common::messages::{JointState, TensionCommand};
-use xneck_common::services::{CONTROL_BUFFER, RunServices};
+use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
+use xneck_runtime::messages::{JointState, TensionCommand};
+use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
 
 const STATES: u64 = 8;
 /// The device repeats this state once after it was answered.

@@ -12,10 +12,10 @@ use xneck_bridge::bridge::{BridgeFault, BridgeReport};
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::{self, FakeDeviceConfig, FakeDeviceReport};
 use xneck_common::ArmParams;
-use xneck_common::ipc::{RunNode, WaitStrategy, finish_run};
-use xneck_common::messages::{JointState, STATE_SAFE_MODE, TensionCommand};
-use xneck_common::services::{CONTROL_BUFFER, RunServices};
 use xneck_plant::process::Pacing;
+use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
+use xneck_runtime::messages::{JointState, STATE_SAFE_MODE, TensionCommand};
+use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
 
 const SILENT: std::ops::Range<u64> = 100..300;
 const STRANGER_PACKETS: u64 = 10;

@@ -1,4 +1,6 @@
-//! Shared pieces of xneck: the n-X tendon arm model, its parameters and its analysis.
+//! The pure numeric core of xneck: the n-X tendon arm model, its parameters, its analysis and
+//! calibration, and the references of a controlled output. No IPC, no files, no clocks: the
+//! process layer is `xneck-runtime`.
 //!
 //! The model is generic over the joint count `N` (fixed-size nalgebra types on the real-time
 //! path); [`with_joints!`] turns a runtime count into the right instantiation.
@@ -7,15 +9,10 @@
 pub mod analysis;
 pub mod arm;
 pub mod calibration;
-pub mod control;
 mod error;
-pub mod ipc;
-pub mod messages;
 pub mod output;
 pub mod params;
-pub mod process;
-pub mod realtime;
-pub mod services;
+pub mod reference;
 pub mod xjoint;
 
 pub use arm::{Dynamics, JointMatrix, JointVector, TendonArm, TendonVector};

@@ -3,8 +3,8 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
+use xneck_common::reference::ReferenceSample;
 use xneck_common::{ArmParams, JointVector, TendonArm};
-use xneck_controller::reference::ReferenceSample;
 use xneck_controller::{ComputedTorque, ControllerConfig};
 
 fn bench_joints<const N: usize>(c: &mut Criterion) {

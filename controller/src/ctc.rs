@@ -1,8 +1,8 @@
 //! The computed-torque control law of eqs. 7–9 on one output q = J·α.
 
 use crate::distribution::{Distribution, TensionLimits, TensionStatus, distribute};
-use crate::reference::ReferenceSample;
 use crate::{ControllerConfig, ControllerError};
+use xneck_common::reference::ReferenceSample;
 use xneck_common::{Dynamics, JointVector, TendonArm, TendonVector};
 
 /// PID gains of eq. 7.

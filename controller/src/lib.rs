@@ -12,7 +12,6 @@ pub mod distribution;
 mod error;
 pub mod process;
 pub mod process_cli;
-pub mod reference;
 
 pub use config::ControllerConfig;
 pub use ctc::{ComputedTorque, ControlOutput};

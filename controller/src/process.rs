@@ -7,14 +7,14 @@
 //! counted); lockstep runs wait long enough that this never happens, so they compute exactly
 //! what the in-process simulation computes.
 
-use crate::reference::ReferenceSample;
 use crate::{ComputedTorque, ControllerConfig};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use xneck_common::JointVector;
-use xneck_common::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
-use xneck_common::messages::{COMMAND_SATURATED, JointState, Reference, TensionCommand};
-use xneck_common::services::REFERENCE_BUFFER;
+use xneck_common::reference::ReferenceSample;
+use xneck_runtime::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
+use xneck_runtime::messages::{COMMAND_SATURATED, JointState, Reference, TensionCommand};
+use xneck_runtime::services::REFERENCE_BUFFER;
 
 /// Settings of the controller process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -28,7 +28,7 @@ pub struct ControllerProcessConfig {
     /// How the controller waits for states. Default event.
     pub wait: WaitStrategy,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
-    pub realtime: xneck_common::realtime::RealtimeOptions,
+    pub realtime: xneck_runtime::realtime::RealtimeOptions,
 }
 
 impl Default for ControllerProcessConfig {
@@ -92,7 +92,7 @@ pub struct ControllerReport {
     /// References refused (non-finite values).
     pub references_rejected: u64,
     /// The real-time settings granted (set by the process wrapper).
-    pub realtime: xneck_common::realtime::RealtimeGranted,
+    pub realtime: xneck_runtime::realtime::RealtimeGranted,
 }
 
 /// The references received and not yet used, by sequence number. Fixed size, no allocation.

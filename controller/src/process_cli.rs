@@ -6,11 +6,11 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use std::path::PathBuf;
 use std::time::Duration;
-use xneck_common::control::Handshake;
-use xneck_common::messages::ProcessRole;
-use xneck_common::process::{ProcessArgs, ProcessContext, read_toml};
-use xneck_common::services::{CONTROL_BUFFER, REFERENCE_BUFFER};
 use xneck_common::{ArmParams, TendonArm, with_joints};
+use xneck_runtime::control::Handshake;
+use xneck_runtime::messages::ProcessRole;
+use xneck_runtime::process::{ProcessArgs, ProcessContext, read_toml};
+use xneck_runtime::services::{CONTROL_BUFFER, REFERENCE_BUFFER};
 
 /// Command line of the controller process.
 #[derive(Debug, Clone, Parser)]

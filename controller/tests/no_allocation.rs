@@ -4,8 +4,8 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use xneck_common::reference::{Quintic, Reference};
 use xneck_common::{ArmParams, JointVector, TendonArm};
-use xneck_controller::reference::{Quintic, Reference};
 use xneck_controller::{ComputedTorque, ControllerConfig};
 
 struct Counting;

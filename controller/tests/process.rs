@@ -2,12 +2,12 @@
 //! reference of that state's sequence number, and drops (and counts) what it must not answer.
 
 use std::time::Duration;
-use xneck_common::ipc::{RunNode, WaitStrategy, finish_run};
-use xneck_common::messages::{JointState, Reference, TensionCommand};
-use xneck_common::services::{REFERENCE_BUFFER, RunServices};
 use xneck_common::{ArmParams, TendonArm};
 use xneck_controller::process::{ControllerPorts, run};
 use xneck_controller::{ComputedTorque, ControllerConfig};
+use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
+use xneck_runtime::messages::{JointState, Reference, TensionCommand};
+use xneck_runtime::services::{REFERENCE_BUFFER, RunServices};
 
 fn state(seq: u64, alpha: [f64; 2]) -> JointState {
     JointState::new(seq, seq as f64 * 1e-3, &alpha, &[0.0, 0.0], [10.0, 10.0])

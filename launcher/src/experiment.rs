@@ -2,22 +2,22 @@
 //! experiment in one process ([`Experiment::offline`]): no IPC, no wall clock, deterministic —
 //! a lockstep run of the process set reproduces it bit for bit.
 
-use crate::table1::{self, CaseFigures, RunLength};
 use anyhow::{Context as _, Result, bail};
 use serde::{Deserialize, Serialize};
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::FakeDeviceConfig;
-use xneck_common::ipc::WaitStrategy;
-use xneck_common::messages::ProcessRole;
-use xneck_common::realtime::RealtimeOptions;
-use xneck_common::services::RunServices;
 use xneck_common::{ArmParams, Output, TendonArm, TendonVector, with_joints};
 use xneck_controller::process::ControllerProcessConfig;
 use xneck_controller::{ComputedTorque, ControllerConfig};
+use xneck_offline::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
+use xneck_offline::table1::{self, CaseFigures, RunLength};
 use xneck_plant::arm::ArmPlant;
-use xneck_plant::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
 use xneck_plant::open_loop::tension_step;
 use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel};
+use xneck_runtime::ipc::WaitStrategy;
+use xneck_runtime::messages::ProcessRole;
+use xneck_runtime::realtime::RealtimeOptions;
+use xneck_runtime::services::RunServices;
 use xneck_shaper::process::{ShaperMode, ShaperProcessConfig};
 use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
 use xneck_shaper::tool_move::ToolMoveConfig;
@@ -355,7 +355,7 @@ impl Experiment {
     /// `plant.initial_tension_n`, then either the open-loop tensions or the controller
     /// answering each state with the reference the shaper would publish for it. `params` is
     /// the arm of plant and controller. A flexible-load experiment steps the tool move on the
-    /// flexible load from rest at the origin for the run's ticks ([`crate::table1::simulate`]).
+    /// flexible load from rest at the origin for the run's ticks ([`xneck_offline::table1::simulate`]).
     pub fn offline(&self, params: ArmParams) -> Result<OfflineRun> {
         self.validate()?;
         if self.kind == ExperimentKind::FlexibleLoad {

@@ -5,4 +5,4 @@ pub mod bench;
 pub mod experiment;
 pub mod plot;
 pub mod recorder;
-pub mod table1;
+pub mod supervisor;

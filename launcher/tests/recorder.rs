@@ -6,12 +6,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use xneck_common::ipc::{Outlet, RunNode, finish_run};
-use xneck_common::messages::{
+use xneck_launcher::recorder::{RecordSummary, Recorder, RecorderConfig, RecorderThread};
+use xneck_runtime::ipc::{Outlet, RunNode, finish_run};
+use xneck_runtime::messages::{
     FlexibleLoadState, JointState, Reference, STATE_HELD_COMMAND, TensionCommand, ToolPoseCommand,
 };
-use xneck_common::services::RunServices;
-use xneck_launcher::recorder::{RecordSummary, Recorder, RecorderConfig, RecorderThread};
+use xneck_runtime::services::RunServices;
 
 fn unique_run(tag: &str) -> (RunServices, PathBuf) {
     let run = RunServices::new(&format!("rec-{tag}-{}", std::process::id())).unwrap();

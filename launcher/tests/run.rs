@@ -121,7 +121,7 @@ fn killed_controller_is_named_and_leaves_no_files() {
 
 #[test]
 fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
-    let run = xneck_common::services::RunServices::new(&format!("stale-{}", std::process::id())).unwrap();
+    let run = xneck_runtime::services::RunServices::new(&format!("stale-{}", std::process::id())).unwrap();
     // A plant alone waits for its controller; killing it leaves its node and ports behind.
     let mut orphan = Command::new(env!("CARGO_BIN_EXE_xneck"))
         .args(["__plant", "--run-id", run.run_id(), "--ready-timeout-ms", "60000"])
@@ -129,13 +129,13 @@ fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
         .spawn()
         .unwrap();
     let give_up = Instant::now() + Duration::from_secs(30);
-    while xneck_common::ipc::leftover_files(&run).len() < 3 {
+    while xneck_runtime::ipc::leftover_files(&run).len() < 3 {
         assert!(Instant::now() < give_up, "the plant never created its ports");
         std::thread::sleep(Duration::from_millis(20));
     }
     orphan.kill().unwrap();
     orphan.wait().unwrap();
-    let left = xneck_common::ipc::leftover_files(&run);
+    let left = xneck_runtime::ipc::leftover_files(&run);
     // Age them past the launcher's guard for runs that may be starting.
     let old = nix::sys::time::TimeVal::new(1_000_000_000, 0);
     for file in &left {
@@ -149,7 +149,7 @@ fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
     let cleaned: Vec<&str> =
         s["stale_runs_cleaned"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect();
     assert!(cleaned.contains(&run.run_id()), "{cleaned:?} (files were {left:?})");
-    assert_eq!(xneck_common::ipc::leftover_files(&run), Vec::<PathBuf>::new());
+    assert_eq!(xneck_runtime::ipc::leftover_files(&run), Vec::<PathBuf>::new());
     std::fs::remove_dir_all(dir).unwrap();
 }
 

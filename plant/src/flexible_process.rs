@@ -18,9 +18,9 @@ use crate::flexible::{FlexibleLoad, ToolPose};
 use crate::process::{Pacing, PlantConfig, PlantError, TickClock};
 use serde::Serialize;
 use std::time::{Duration, Instant};
-use xneck_common::ipc::{Inlet, IpcError, Outlet, monotonic_ns};
-use xneck_common::messages::{FlexibleLoadState, ToolPoseCommand, rotation_from_tilt, tilt_from_rotation};
-use xneck_common::realtime::RealtimeGranted;
+use xneck_runtime::ipc::{Inlet, IpcError, Outlet, monotonic_ns};
+use xneck_runtime::messages::{FlexibleLoadState, ToolPoseCommand, rotation_from_tilt, tilt_from_rotation};
+use xneck_runtime::realtime::RealtimeGranted;
 
 /// The flexible plant's ports.
 #[derive(Debug)]

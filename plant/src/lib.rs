@@ -1,11 +1,10 @@
-//! Plant simulators: the n-X tendon arm ([`arm`]) and the flexible load ([`flexible`]), and the
-//! arm in closed loop with the computed-torque controller ([`closed_loop`]).
+//! Plant simulators: the n-X tendon arm ([`arm`]) and the flexible load ([`flexible`]), the
+//! command guard every plant role applies ([`guard`]), and their processes.
 //!
 //! Everything here steps on an injected `dt`; nothing reads the wall clock.
 #![warn(missing_docs)]
 
 pub mod arm;
-pub mod closed_loop;
 pub mod flexible;
 pub mod flexible_process;
 pub mod guard;

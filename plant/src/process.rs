@@ -13,11 +13,11 @@ use crate::flexible::FlexibleConfig;
 use crate::guard::{Admission, RangePolicy, TensionLimits, Watchdog, WatchdogEvent};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
-use xneck_common::ipc::{IpcError, WaitStrategy, monotonic_ns};
-use xneck_common::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
-pub use xneck_common::process::PlantPorts;
-use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_common::{ArmParams, TendonArm, TendonVector};
+use xneck_runtime::ipc::{IpcError, WaitStrategy, monotonic_ns};
+use xneck_runtime::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
+pub use xneck_runtime::process::PlantPorts;
+use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
 
 /// How the plant paces itself.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -507,7 +507,7 @@ impl TickClock {
 
     /// Tick 0 is now. Sets this thread's timer slack to 1 µs (a period may be 100 µs).
     pub(crate) fn start(period: Duration) -> Self {
-        xneck_common::realtime::precise_timers();
+        xneck_runtime::realtime::precise_timers();
         // A quarter period at most: a SCHED_FIFO thread that spins most of every period is
         // stopped by the kernel's RT throttle (sched_rt_runtime_us) for tens of ms a second.
         let spin = Self::MAX_SPIN.min(period / 4);
@@ -526,6 +526,6 @@ impl TickClock {
 
     /// Sleeps until tick `k`.
     pub(crate) fn sleep_until(&self, k: u64) {
-        xneck_common::realtime::sleep_until_ns(self.deadline_ns(k), self.spin);
+        xneck_runtime::realtime::sleep_until_ns(self.deadline_ns(k), self.spin);
     }
 }

@@ -5,11 +5,11 @@ use crate::process::{PlantConfig, PlantModel, PlantPorts, PlantReport, run};
 use anyhow::Result;
 use clap::Parser;
 use std::path::PathBuf;
-use xneck_common::control::Handshake;
-use xneck_common::messages::ProcessRole;
-use xneck_common::process::{ProcessArgs, ProcessContext, read_toml};
-use xneck_common::services::REFERENCE_BUFFER;
 use xneck_common::with_joints;
+use xneck_runtime::control::Handshake;
+use xneck_runtime::messages::ProcessRole;
+use xneck_runtime::process::{ProcessArgs, ProcessContext, read_toml};
+use xneck_runtime::services::REFERENCE_BUFFER;
 
 /// Command line of the plant process.
 #[derive(Debug, Clone, Parser)]

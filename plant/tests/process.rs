@@ -4,12 +4,12 @@
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
-use xneck_common::ipc::{RunNode, WaitStrategy, finish_run};
-use xneck_common::messages::{JointState, TensionCommand};
-use xneck_common::services::{CONTROL_BUFFER, RunServices};
 use xneck_common::{ArmParams, TendonArm, TendonVector};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::process::{self, Pacing, PlantConfig, PlantPorts, PlantReport};
+use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
+use xneck_runtime::messages::{JointState, TensionCommand};
+use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
 
 const STEP_TENSIONS: [f64; 2] = [20.0, 10.0];
 
@@ -23,7 +23,7 @@ fn step_answer(seq: u64, state: &JointState) -> TensionCommand {
         seq,
         state_seq: state.seq,
         state_stamp_ns: state.publish_stamp_ns,
-        publish_stamp_ns: xneck_common::ipc::monotonic_ns(),
+        publish_stamp_ns: xneck_runtime::ipc::monotonic_ns(),
         tension_n: STEP_TENSIONS,
         q_rad: 0.0,
         q_d_rad: 0.0,
@@ -133,7 +133,7 @@ fn real_time_starts_when_the_first_answer_comes() {
     };
     let report = run_plant(&run, &config);
     let state_1 = answerer.join().unwrap().expect("state 1 was published");
-    assert_eq!(state_1.flags & xneck_common::messages::STATE_HELD_COMMAND, 0, "tick 1 missed its answer");
+    assert_eq!(state_1.flags & xneck_runtime::messages::STATE_HELD_COMMAND, 0, "tick 1 missed its answer");
     assert_eq!(state_1.tension_n, STEP_TENSIONS, "state 1 was not computed with the first answer");
     assert!(state_1.answer_received_ns > 0, "no arrival stamp for the first answer");
     assert_eq!(report.states_published, config.ticks() + 1);

@@ -13,10 +13,10 @@ use crate::tool_move::ToolMoveConfig;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 use xneck_common::Output;
-use xneck_common::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
-use xneck_common::messages::{JointState, REFERENCE_FINISHED, Reference};
-use xneck_common::realtime::{RealtimeGranted, RealtimeOptions};
-use xneck_common::services::MAX_REFERENCE_LEAD;
+use xneck_runtime::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
+use xneck_runtime::messages::{JointState, REFERENCE_FINISHED, Reference};
+use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
+use xneck_runtime::services::MAX_REFERENCE_LEAD;
 
 /// What the shaper process publishes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

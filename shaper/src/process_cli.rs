@@ -6,10 +6,10 @@ use anyhow::Result;
 use clap::Parser;
 use std::path::PathBuf;
 use std::time::Duration;
-use xneck_common::control::Handshake;
-use xneck_common::messages::ProcessRole;
-use xneck_common::process::{ProcessArgs, ProcessContext, read_toml};
-use xneck_common::services::CONTROL_BUFFER;
+use xneck_runtime::control::Handshake;
+use xneck_runtime::messages::ProcessRole;
+use xneck_runtime::process::{ProcessArgs, ProcessContext, read_toml};
+use xneck_runtime::services::CONTROL_BUFFER;
 
 /// Command line of the shaper process.
 #[derive(Debug, Clone, Parser)]

@@ -10,7 +10,7 @@ use crate::generator::{Shaper, ShaperInput, ShaperOutput, ShaperSetup, Shaping};
 use crate::profile::Trapezoid;
 use crate::stage::{ModeEstimate, ShaperKind};
 use serde::{Deserialize, Serialize};
-use xneck_controller::reference::{Quintic, Reference, ReferenceSample};
+use xneck_common::reference::{Quintic, Reference, ReferenceSample};
 
 /// The shape of the move.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

@@ -10,8 +10,8 @@
 use crate::process::{ShaperProcessConfig, ShaperProcessError, ShaperReport};
 use crate::tool_move::ToolMove;
 use std::time::Duration;
-use xneck_common::ipc::{Inlet, Outlet};
-use xneck_common::messages::{FlexibleLoadState, ToolPoseCommand, rotation_from_tilt};
+use xneck_runtime::ipc::{Inlet, Outlet};
+use xneck_runtime::messages::{FlexibleLoadState, ToolPoseCommand, rotation_from_tilt};
 
 /// The tool-pose shaper's ports.
 #[derive(Debug)]

@@ -8,13 +8,13 @@ use xneck_bridge::bridge::{self, BridgePorts, BridgeReport};
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::{self, FakeDeviceConfig, FakeDeviceReport};
 use xneck_bridge::link::UdpLink;
-use xneck_common::ipc::{RunNode, WaitStrategy, finish_run};
-use xneck_common::services::{CONTROL_BUFFER, REFERENCE_BUFFER, RunServices};
 use xneck_common::{ArmParams, Output, TendonArm};
 use xneck_controller::process::{ControllerPorts, ControllerReport};
 use xneck_controller::{ComputedTorque, ControllerConfig};
+use xneck_offline::closed_loop::{ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest};
 use xneck_plant::arm::DEFAULT_STEP_S;
-use xneck_plant::closed_loop::{ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest};
+use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
+use xneck_runtime::services::{CONTROL_BUFFER, REFERENCE_BUFFER, RunServices};
 use xneck_shaper::process::{ShaperPorts, ShaperProcessConfig};
 use xneck_shaper::reference::{Profile, ReferenceConfig};
 

@@ -7,7 +7,7 @@ use crate::recorder::LatencySummary;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use xneck_common::ipc::WaitStrategy;
+use xneck_runtime::ipc::WaitStrategy;
 
 /// CPU time of one process of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

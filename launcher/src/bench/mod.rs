@@ -26,7 +26,7 @@ pub enum BenchError {
     },
     /// The iceoryx2 layer.
     #[error(transparent)]
-    Ipc(#[from] xneck_common::ipc::IpcError),
+    Ipc(#[from] xneck_runtime::ipc::IpcError),
     /// The answering process misbehaved (did not start, connect, or report).
     #[error("echo process: {0}")]
     Echo(String),

@@ -29,16 +29,16 @@ use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use xneck_common::ipc::{Inlet, Outlet, RunNode, StopFlag, WaitStrategy, finish_run, monotonic_ns};
-use xneck_common::messages::{JointState, TensionCommand};
-use xneck_common::realtime::{RealtimeGranted, RealtimeOptions, sleep_until_ns};
-use xneck_common::services::{CONTROL_BUFFER, RunServices};
+use xneck_runtime::ipc::{Inlet, Outlet, RunNode, StopFlag, WaitStrategy, finish_run, monotonic_ns};
+use xneck_runtime::messages::{JointState, TensionCommand};
+use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions, sleep_until_ns};
+use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
 
 /// A transport under test.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(into = "String", try_from = "String")]
 pub enum Transport {
-    /// iceoryx2 shared memory through `xneck_common::ipc`, both sides waiting by the strategy.
+    /// iceoryx2 shared memory through `xneck_runtime::ipc`, both sides waiting by the strategy.
     Iceoryx2(WaitStrategy),
     /// UDP datagrams on 127.0.0.1, blocking receives.
     Udp,
@@ -452,7 +452,7 @@ pub fn run_plan(
 ) -> Result<Vec<VariantResult>, BenchError> {
     plan.validate()?;
     std::fs::create_dir_all(&plan.socket_dir).map_err(BenchError::io("creating the socket directory"))?;
-    let ping_realtime = xneck_common::realtime::apply(&plan.ping_realtime);
+    let ping_realtime = xneck_runtime::realtime::apply(&plan.ping_realtime);
     let mut results = Vec::new();
     let mut n = 0;
     'all: for &size in &plan.sizes {
@@ -828,7 +828,7 @@ pub fn echo_main(spec_json: &str) -> Result<(), BenchError> {
     let spec: EchoSpec =
         serde_json::from_str(spec_json).map_err(|e| BenchError::Option(format!("echo spec: {e}")))?;
     let stop = StopFlag::on_termination_signals()?;
-    let granted = xneck_common::realtime::apply(&spec.realtime);
+    let granted = xneck_runtime::realtime::apply(&spec.realtime);
     let mut report = match spec.transport {
         Transport::Iceoryx2(strategy) => {
             let services = RunServices::new(&spec.run_id).map_err(|e| BenchError::Option(e.to_string()))?;

@@ -6,12 +6,12 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use xneck_common::ipc::{StopFlag, WaitStrategy};
-use xneck_common::realtime::RealtimeOptions;
 use xneck_launcher::bench::latency::{LatencyVariant, overheads};
 use xneck_launcher::bench::report::{self, BenchReport, TargetCheck, fmt_us};
 use xneck_launcher::bench::transport::{self, Mode, Transport, TransportPlan, VariantResult};
 use xneck_launcher::bench::{Machine, seconds, unix_seconds};
+use xneck_runtime::ipc::{StopFlag, WaitStrategy};
+use xneck_runtime::realtime::RealtimeOptions;
 
 /// The experiment the latency benchmark starts from (rate, duration and wait strategy replaced).
 const DEFAULT_EXPERIMENT: &str = include_str!("../../../experiments/default.toml");
@@ -138,7 +138,7 @@ fn progress(v: &VariantResult) {
 /// "RT scheduling: …" from what each side was granted.
 fn realtime_text(
     asked: &RealtimeArgs,
-    granted: &[(String, xneck_common::realtime::RealtimeGranted)],
+    granted: &[(String, xneck_runtime::realtime::RealtimeGranted)],
 ) -> String {
     if asked.fifo.is_none() && !asked.lock_memory && asked.ping_cpu.is_none() && asked.echo_cpu.is_none() {
         return "Real-time scheduling: not requested (normal scheduler, no pinning, memory not locked)."
@@ -162,7 +162,7 @@ fn realtime_text(
 
 fn transport_notes() -> Vec<String> {
     vec![
-        "Round trip = ping sent → answer read back, both stamped with CLOCK_MONOTONIC (`xneck_common::ipc::monotonic_ns`); forward = ping sent → echo sending its answer (includes the echo's wake-up); return = that → answer read.".into(),
+        "Round trip = ping sent → answer read back, both stamped with CLOCK_MONOTONIC (`xneck_runtime::ipc::monotonic_ns`); forward = ping sent → echo sending its answer (includes the echo's wake-up); return = that → answer read.".into(),
         "Periodic modes: the pinging side sleeps to absolute deadlines (clock_nanosleep TIMER_ABSTIME) and round trips are recorded with HdrHistogram's coordinated-omission correction (`record_correct` with the period); `raw` columns are without it.".into(),
         "iceoryx2 variants go through xneck's IPC layer (`Outlet::send` copies the payload into shared memory and notifies per the wait strategy; `Inlet::receive_within` waits by it), both sides using the same strategy. Sockets use blocking receives.".into(),
         "Percentiles have HdrHistogram's 3 significant digits.".into(),
@@ -193,7 +193,7 @@ fn plan_from(args: &TransportArgs) -> Result<TransportPlan> {
     })
 }
 
-fn granted_of(results: &[VariantResult]) -> Vec<(String, xneck_common::realtime::RealtimeGranted)> {
+fn granted_of(results: &[VariantResult]) -> Vec<(String, xneck_runtime::realtime::RealtimeGranted)> {
     results
         .iter()
         .take(1)
@@ -321,7 +321,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
             if stop.is_set() {
                 break 'all;
             }
-            let mut experiment = crate::cmd::run::Experiment::from_toml(DEFAULT_EXPERIMENT)?;
+            let mut experiment = xneck_launcher::experiment::Experiment::from_toml(DEFAULT_EXPERIMENT)?;
             experiment.name = format!("bench-{}-{}", strategy.name(), rate as u64);
             experiment.wait = strategy;
             experiment.plant.rate_hz = rate;
@@ -334,7 +334,8 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
             // Earlier runs' files are still dirty in the page cache; the kernel's writeback of
             // them (non-preemptible here) stalled a pinned SCHED_FIFO plant for 20 ms. Flush now.
             nix::unistd::sync();
-            let (run_dir, summary) = crate::cmd::run::execute(experiment, "xneck bench latency", &runs_dir)?;
+            let (run_dir, summary) =
+                xneck_launcher::supervisor::execute(experiment, "xneck bench latency", &runs_dir)?;
             let value = serde_json::to_value(&summary)?;
             let mut v = LatencyVariant::from_summary(&value, &run_dir, rate, strategy);
             v.load_jitter_series();

@@ -11,10 +11,10 @@ use std::str::FromStr;
 use xneck_common::analysis::{stability_table, tension_sweep};
 use xneck_common::{ArmParams, Output, TendonArm, with_joints};
 use xneck_controller::{ComputedTorque, ControllerConfig};
-use xneck_plant::arm::DEFAULT_STEP_S;
-use xneck_plant::closed_loop::{
+use xneck_offline::closed_loop::{
     ClosedLoopRun, ClosedLoopSample, ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest,
 };
+use xneck_plant::arm::DEFAULT_STEP_S;
 
 /// Static points behind the zeros verdict printed next to each closed-loop verdict: the same
 /// Halton sweep as `xneck stability --sweep 100`.

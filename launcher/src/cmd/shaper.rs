@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use xneck_launcher::table1::{self, RunLength};
+use xneck_offline::table1::{self, RunLength};
 use xneck_plant::flexible::{
     BendingMode, FlexibleConfig, FlexibleOutput, LoadConfig, LoadModel, ServoConfig,
 };

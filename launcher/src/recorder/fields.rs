@@ -4,8 +4,8 @@
 use iceoryx2::prelude::ZeroCopySend;
 use serde_json::{Map, Value, json};
 use std::fmt::{Debug, Write as _};
-use xneck_common::messages::{FlexibleLoadState, JointState, Reference, TensionCommand, ToolPoseCommand};
-use xneck_common::services::RunServices;
+use xneck_runtime::messages::{FlexibleLoadState, JointState, Reference, TensionCommand, ToolPoseCommand};
+use xneck_runtime::services::RunServices;
 
 /// How the elements of an array field are named in CSV columns (`<field>_<suffix>`).
 #[derive(Debug, Clone, Copy)]

@@ -33,9 +33,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use stream::{Sinks, StreamRecorder};
-use xneck_common::ipc::{IpcError, RunNode};
-use xneck_common::messages::{FlexibleLoadState, JointState, Reference, TensionCommand, ToolPoseCommand};
-use xneck_common::services::RunServices;
+use xneck_runtime::ipc::{IpcError, RunNode};
+use xneck_runtime::messages::{FlexibleLoadState, JointState, Reference, TensionCommand, ToolPoseCommand};
+use xneck_runtime::services::RunServices;
 
 /// What stopped the recorder from writing its record.
 #[derive(Debug, thiserror::Error)]

@@ -8,7 +8,7 @@ use crate::plot::{Panel, Series, save_png};
 use hdrhistogram::Histogram;
 use std::path::Path;
 use xneck_common::MAX_JOINTS;
-use xneck_common::messages::JointState;
+use xneck_runtime::messages::JointState;
 
 /// Points kept per curve.
 pub const TRACE_POINTS: usize = 4096;

@@ -4,7 +4,7 @@
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::time::Duration;
-use xneck_common::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
+use xneck_runtime::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
 
 /// Percentiles of one latency distribution, in microseconds (to HDR precision).
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]

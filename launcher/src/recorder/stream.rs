@@ -10,8 +10,8 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use xneck_common::ipc::{Inlet, RunNode, monotonic_ns};
-use xneck_common::services::{RECORDER_BUFFER, RunServices};
+use xneck_runtime::ipc::{Inlet, RunNode, monotonic_ns};
+use xneck_runtime::services::{RECORDER_BUFFER, RunServices};
 
 /// Files and channel of a stream, opened at its first sample (a stream that never publishes
 /// leaves no empty file, and the CSV width follows the first sample's joint count).

@@ -4,10 +4,10 @@
 use xneck_common::analysis::{stability_table, tension_sweep};
 use xneck_common::{ArmParams, Output, TendonArm};
 use xneck_controller::{ComputedTorque, ControllerConfig};
-use xneck_plant::arm::DEFAULT_STEP_S;
-use xneck_plant::closed_loop::{
+use xneck_offline::closed_loop::{
     ClosedLoopRun, ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest,
 };
+use xneck_plant::arm::DEFAULT_STEP_S;
 
 const TARGET_DEG: f64 = 10.0;
 

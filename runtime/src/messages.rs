@@ -8,8 +8,8 @@
 //! Time stamps: `sim_time_s` is the plant's simulated time; `*_stamp_ns` are CLOCK_MONOTONIC
 //! nanoseconds (comparable across processes on one machine) used only for latency statistics.
 
-use crate::MAX_JOINTS;
 use iceoryx2::prelude::ZeroCopySend;
+use xneck_common::MAX_JOINTS;
 
 /// Joint-state flag: the plant held the previous command this tick (no answer arrived in time).
 pub const STATE_HELD_COMMAND: u32 = 1 << 0;

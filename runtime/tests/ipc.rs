@@ -1,9 +1,9 @@
 //! Round trips through real iceoryx2 shared memory, with a unique run id per test.
 
 use std::time::Duration;
-use xneck_common::ipc::{RunNode, WaitStrategy, finish_run, leftover_files};
-use xneck_common::messages::{JointState, TensionCommand};
-use xneck_common::services::{CONTROL_BUFFER, RunServices};
+use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run, leftover_files};
+use xneck_runtime::messages::{JointState, TensionCommand};
+use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
 
 fn unique_run(tag: &str) -> RunServices {
     RunServices::new(&format!("test-{tag}-{}", std::process::id())).unwrap()

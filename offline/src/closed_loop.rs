@@ -2,13 +2,13 @@
 //! controller sampled at its own rate with a zero-order hold on the tensions. Deterministic:
 //! time is the step count, nothing reads a clock.
 //!
-//! It lives here rather than in `xneck-controller` because it drives [`ArmPlant`]; the
-//! controller crate stays free of plant code.
+//! It lives here, beside the other offline experiments, so that neither the controller crate
+//! nor the plant crate links the other.
 
-use crate::arm::{ArmPlant, ArmState};
+use xneck_common::reference::{Quintic, Reference, ReferenceSample};
 use xneck_common::{JointVector, TendonArm, TendonVector};
-use xneck_controller::reference::{Quintic, Reference, ReferenceSample};
 use xneck_controller::{ComputedTorque, ControllerError};
+use xneck_plant::arm::{ArmPlant, ArmState};
 
 /// One record per control step: the state measured, the reference, the command then held.
 #[derive(Debug, Clone, Copy, PartialEq)]

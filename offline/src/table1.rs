@@ -3,7 +3,7 @@
 //! and the in-process twin of the flexible-load experiments ([`crate::experiment`]) both run this,
 //! and a lockstep run of the shaper and plant processes reproduces its trace bit for bit.
 
-use anyhow::Result;
+use crate::OfflineError;
 use serde::Serialize;
 use xneck_plant::flexible::{FlexibleConfig, FlexibleLoad, FlexibleOutput, ToolPose};
 use xneck_shaper::tool_move::{ToolMove, ToolMoveConfig};
@@ -50,7 +50,7 @@ pub fn simulate(
     tool_move: &ToolMoveConfig,
     period_s: f64,
     length: RunLength,
-) -> Result<CaseRun> {
+) -> Result<CaseRun, OfflineError> {
     let mut plant = FlexibleLoad::new(*plant, ToolPose::default())?;
     let mut motion = ToolMove::new(tool_move, plant.output().tool.position_m, period_s)?;
     let mut trace = Vec::new();

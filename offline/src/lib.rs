@@ -1,0 +1,28 @@
+//! Offline experiments, in one process and deterministic: the place where the plant meets the
+//! control law. `closed_loop` runs the arm plant under the computed-torque controller (what
+//! `xneck simulate ctc` and the in-process twin of a computed-torque run use); `table1` runs a
+//! tool move on the flexible load (Table I's cases). Neither the plant, the shaper nor the
+//! bridge links the controller: only this crate and the launcher do.
+#![warn(missing_docs)]
+
+pub mod closed_loop;
+pub mod table1;
+
+pub use error::OfflineError;
+
+mod error {
+    use thiserror::Error;
+    use xneck_plant::flexible::FlexibleError;
+    use xneck_shaper::ShaperError;
+
+    /// Why an offline experiment could not run.
+    #[derive(Debug, Clone, PartialEq, Error)]
+    pub enum OfflineError {
+        /// The flexible load refused its settings or a step.
+        #[error(transparent)]
+        Flexible(#[from] FlexibleError),
+        /// The tool move refused its settings.
+        #[error(transparent)]
+        Shaper(#[from] ShaperError),
+    }
+}
