@@ -18,7 +18,99 @@
 use crate::ipc::{Inlet, IpcError, Outlet, RunNode, StopFlag, WaitStrategy};
 use crate::messages::{ProcessRole, RunCommand, RunControl};
 use crate::services::{CONTROL_MESSAGES, RunServices};
+use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
+
+/// Why a process failed: the `detail` of its Fault message, and its exit code.
+///
+/// The codes are part of the run-control protocol (`RunControl.v1`) and of the processes'
+/// command-line contract (`docs/processes.md`); a code this version does not know decodes as
+/// [`FaultCause::Unknown`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum FaultCause {
+    /// Anything not listed below.
+    Other,
+    /// The settings, the parameters or the ports could not be set up.
+    Setup,
+    /// A partner process was missing or silent past its time-out (handshake, lockstep answer).
+    Timeout,
+    /// Shared memory failed while running.
+    Ipc,
+    /// The plant model refused its parameters, found no equilibrium or failed a step.
+    Model,
+    /// The control law refused its model or settings.
+    Controller,
+    /// The shaper could not plan its move.
+    Reference,
+    /// The link to the device failed, or the device stayed silent.
+    DeviceLink,
+    /// The process panicked.
+    Panic,
+    /// A code this version does not know (sent by a newer process).
+    Unknown(u32),
+}
+
+impl FaultCause {
+    /// Every known cause, in code order.
+    pub const KNOWN: [FaultCause; 9] = [
+        FaultCause::Other,
+        FaultCause::Setup,
+        FaultCause::Timeout,
+        FaultCause::Ipc,
+        FaultCause::Model,
+        FaultCause::Controller,
+        FaultCause::Reference,
+        FaultCause::DeviceLink,
+        FaultCause::Panic,
+    ];
+
+    /// The wire code, also the process's exit code (1..=9; never 0, which means success).
+    pub fn code(self) -> u32 {
+        match self {
+            FaultCause::Other => 1,
+            FaultCause::Setup => 2,
+            FaultCause::Timeout => 3,
+            FaultCause::Ipc => 4,
+            FaultCause::Model => 5,
+            FaultCause::Controller => 6,
+            FaultCause::Reference => 7,
+            FaultCause::DeviceLink => 8,
+            FaultCause::Panic => 9,
+            FaultCause::Unknown(code) => code,
+        }
+    }
+
+    /// The cause of wire code `code`; [`FaultCause::Unknown`] for a code not in [`Self::KNOWN`].
+    pub fn from_code(code: u32) -> Self {
+        Self::KNOWN.into_iter().find(|c| c.code() == code).unwrap_or(FaultCause::Unknown(code))
+    }
+
+    /// Lower-case name, as in summary.json.
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultCause::Other => "other",
+            FaultCause::Setup => "setup",
+            FaultCause::Timeout => "timeout",
+            FaultCause::Ipc => "ipc",
+            FaultCause::Model => "model",
+            FaultCause::Controller => "controller",
+            FaultCause::Reference => "reference",
+            FaultCause::DeviceLink => "device-link",
+            FaultCause::Panic => "panic",
+            FaultCause::Unknown(_) => "unknown",
+        }
+    }
+}
+
+impl std::fmt::Display for FaultCause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            FaultCause::Unknown(code) => write!(f, "unknown ({code})"),
+            known => f.write_str(known.name()),
+        }
+    }
+}
 
 /// Why a handshake did not complete.
 #[derive(Debug, thiserror::Error)]
@@ -151,8 +243,8 @@ impl ProcessControl {
     }
 
     /// Tells the launcher this process failed (best effort: it is about to exit anyway).
-    pub fn report_fault(&mut self, code: u32) {
-        let _ = self.send(RunCommand::Fault, code);
+    pub fn report_fault(&mut self, cause: FaultCause) {
+        let _ = self.send(RunCommand::Fault, cause.code());
     }
 }
 
@@ -162,7 +254,7 @@ pub struct Conductor {
     control: Outlet<RunControl>,
     status: Inlet<RunControl>,
     seq: u64,
-    faults: Vec<(ProcessRole, u32)>,
+    faults: Vec<(ProcessRole, FaultCause)>,
     // Declared last: dropped after the ports it created.
     _node: RunNode,
 }
@@ -212,7 +304,7 @@ impl Conductor {
 
     fn note(&mut self, message: &RunControl) {
         if let (Some(RunCommand::Fault), Some(role)) = (message.command(), message.sender()) {
-            self.faults.push((role, message.detail));
+            self.faults.push((role, FaultCause::from_code(message.detail)));
         }
     }
 
@@ -226,8 +318,8 @@ impl Conductor {
         self.send(RunCommand::Stop)
     }
 
-    /// Faults reported so far (role, code), reading any that are waiting.
-    pub fn faults(&mut self) -> &[(ProcessRole, u32)] {
+    /// Faults reported so far (role, cause), reading any that are waiting.
+    pub fn faults(&mut self) -> &[(ProcessRole, FaultCause)] {
         while let Ok(Some(message)) = self.status.try_receive() {
             self.note(&message);
         }
@@ -256,7 +348,7 @@ mod tests {
             while !control.stop_requested() {
                 std::thread::sleep(Duration::from_millis(1));
             }
-            control.report_fault(7);
+            control.report_fault(FaultCause::DeviceLink);
         });
         conductor.wait_ready(&[ProcessRole::Plant], Duration::from_secs(10), || false).unwrap();
         conductor.start().unwrap();
@@ -266,9 +358,31 @@ mod tests {
         while conductor.faults().is_empty() && Instant::now() < give_up {
             std::thread::sleep(Duration::from_millis(1));
         }
-        assert_eq!(conductor.faults(), &[(ProcessRole::Plant, 7)]);
+        assert_eq!(conductor.faults(), &[(ProcessRole::Plant, FaultCause::DeviceLink)]);
         drop(conductor);
         assert!(crate::ipc::finish_run(&services).is_empty());
+    }
+
+    #[test]
+    fn fault_codes_round_trip_and_unknown_codes_decode() {
+        for cause in FaultCause::KNOWN {
+            assert_eq!(FaultCause::from_code(cause.code()), cause);
+            assert_ne!(cause.code(), 0, "0 is success");
+        }
+        assert_eq!(FaultCause::from_code(0), FaultCause::Unknown(0));
+        assert_eq!(FaultCause::from_code(u32::MAX), FaultCause::Unknown(u32::MAX));
+        assert_eq!(FaultCause::Unknown(77).code(), 77);
+    }
+
+    #[test]
+    fn fault_causes_serialize_in_kebab_case() {
+        let json = serde_json::to_string(&[FaultCause::DeviceLink, FaultCause::Unknown(42)]).unwrap();
+        assert_eq!(json, r#"["device-link",{"unknown":42}]"#);
+        for cause in FaultCause::KNOWN {
+            assert_eq!(serde_json::to_string(&cause).unwrap(), format!("\"{}\"", cause.name()));
+        }
+        let back: Vec<FaultCause> = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, [FaultCause::DeviceLink, FaultCause::Unknown(42)]);
     }
 
     #[test]

@@ -131,7 +131,7 @@ impl ProcessContext {
     /// Tells the launcher (if any) that this process failed.
     pub fn report_fault(&mut self, code: u32) {
         if let Some(control) = &mut self.control {
-            control.report_fault(code);
+            control.report_fault(crate::control::FaultCause::from_code(code));
         }
     }
 
