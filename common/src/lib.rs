@@ -10,6 +10,7 @@ pub mod analysis;
 pub mod arm;
 pub mod calibration;
 mod error;
+pub mod inversion;
 pub mod output;
 pub mod params;
 pub mod reference;

@@ -1,0 +1,748 @@
+//! Stable inversion of a non-minimum-phase output through a minimum-phase one.
+//!
+//! The target output y = T·α (α1, say) has right-half-plane zeros, so computed-torque control of
+//! it diverges. A minimum-phase output q = J·α can be controlled; about a static point, with one
+//! tendon b active, both are driven by the same input f_b and
+//!
+//! ```text
+//! y/q = G∞ · Π(s − z_i) / Π(s − p_j)      z_i: zeros of y/f_b, p_j: zeros of q/f_b,
+//! ```
+//!
+//! G∞ = T·B/J·B with B = M⁻¹·Z_b (the ratio of the two high-frequency gains). Its inverse, in
+//! partial fractions, is the map this module filters with:
+//!
+//! ```text
+//! q − q0 = d0·u + Σ_i r_i/(s − z_i)·u,   u = y_d − y0,   d0 = 1/G∞,
+//! r_i = d0·Π_j(z_i − p_j) / Π_{k≠i}(z_i − z_k).
+//! ```
+//!
+//! The modes with Re z_i < 0 run causally; the ones with Re z_i > 0 are solved backwards in time
+//! (the bounded solution x(t) = −∫_t^∞ e^{z(t−τ)}·r·u(τ) dτ), over a preview window of H seconds of
+//! future samples, the future past H taken as held at its last previewed value. That keeps the
+//! steady gain exact (1/G0) and leaves an error that decays as e^{−z₊H}. Everything is
+//! discretized exactly for a piecewise-linear u (first-order-hold integrals).
+//!
+//! [`InversionFilter::push`] allocates nothing; construction and the analysis do.
+
+use crate::analysis::{ComplexPair, Linearization, Tendon, equilibrium, is_minimum_phase, linearize};
+use crate::reference::ReferenceSample;
+use crate::{JointVector, ModelError, TendonArm, TendonVector};
+use nalgebra::{Complex, DMatrix, DVector};
+use serde::Serialize;
+
+/// Zeros closer than this (relative to their size) to each other, or to the imaginary axis,
+/// cannot be split into separate first-order modes.
+const SEPARATION: f64 = 1e-9;
+/// Below |z·h| of this the first-order-hold integrals use their power series, which has no
+/// cancellation.
+const SERIES_BELOW: f64 = 0.5;
+
+/// One first-order mode r/(s − z) of a partial-fraction expansion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mode {
+    /// The pole of the mode (a zero of y/f_b for the inverse map) (1/s).
+    pub root: Complex<f64>,
+    /// Its residue.
+    pub residue: Complex<f64>,
+    /// 1 for a real root; 2 for the representative (Im > 0) of a conjugate pair, whose partner is
+    /// left out: the pair's sum is twice the real part of one.
+    pub weight: f64,
+}
+
+/// d + Σ r_i/(s − z_i), conjugate pairs kept once (see [`Mode::weight`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PartialFraction {
+    /// The direct term d (value at s → ∞).
+    pub direct: f64,
+    /// The first-order modes.
+    pub modes: Vec<Mode>,
+}
+
+impl PartialFraction {
+    /// d + Σ r_i/(s − z_i) at `s`, conjugate partners included.
+    pub fn eval(&self, s: Complex<f64>) -> Complex<f64> {
+        self.modes.iter().fold(Complex::new(self.direct, 0.0), |acc, m| {
+            let term = m.residue / (s - m.root);
+            if m.weight > 1.0 { acc + term + (m.residue.conj() / (s - m.root.conj())) } else { acc + term }
+        })
+    }
+
+    /// The value at s = 0: d − Σ r_i/z_i.
+    pub fn steady_gain(&self) -> f64 {
+        self.eval(Complex::new(0.0, 0.0)).re
+    }
+
+    /// d·Π_j(s − b_j)/Π_i(s − a_i) in partial fractions over the distinct roots `a`.
+    fn from_roots(
+        direct: f64,
+        numerator: &[Complex<f64>],
+        denominator: &[Complex<f64>],
+    ) -> Result<Self, ModelError> {
+        let scale = denominator.iter().chain(numerator).map(|z| z.norm()).fold(1.0, f64::max);
+        let mut modes = Vec::new();
+        for (i, &a) in denominator.iter().enumerate() {
+            if a.re.abs() <= SEPARATION * scale {
+                return Err(ModelError::Singular("zero on the imaginary axis: no stable inverse"));
+            }
+            if a.im < -SEPARATION * scale {
+                continue;
+            }
+            let mut residue = Complex::new(direct, 0.0);
+            for &b in numerator {
+                residue *= a - b;
+            }
+            for (k, &other) in denominator.iter().enumerate() {
+                if k != i {
+                    let gap = a - other;
+                    if gap.norm() <= SEPARATION * scale {
+                        return Err(ModelError::Singular("repeated zeros: no first-order expansion"));
+                    }
+                    residue /= gap;
+                }
+            }
+            let real = a.im.abs() <= SEPARATION * scale;
+            let (root, residue) =
+                if real { (Complex::new(a.re, 0.0), Complex::new(residue.re, 0.0)) } else { (a, residue) };
+            modes.push(Mode { root, residue, weight: if real { 1.0 } else { 2.0 } });
+        }
+        Ok(Self { direct, modes })
+    }
+}
+
+/// The linearized map between the target output y = T·α and the controlled output q = J·α at
+/// one static point, with one tendon active.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InversionMap {
+    /// y at the static point (rad).
+    pub y0: f64,
+    /// q at the static point (rad).
+    pub q0: f64,
+    /// The active tendon b.
+    pub tendon: Tendon,
+    /// G∞ = T·B/J·B, the high-frequency gain of y/q.
+    pub gain_infinity: f64,
+    /// G0 = (T·K⁻¹·Z_b)/(J·K⁻¹·Z_b), the static gain of y/q.
+    pub gain_static: f64,
+    /// Zeros z_i of y/f_b (1/s), sorted by decreasing real part.
+    pub target_zeros: Vec<Complex<f64>>,
+    /// Zeros p_j of q/f_b (1/s), sorted by decreasing real part.
+    pub via_zeros: Vec<Complex<f64>>,
+    /// The inverse q/y = d0 + Σ r_i/(s − z_i), d0 = 1/G∞.
+    pub inverse: PartialFraction,
+    /// The forward y/q = G∞ + Σ ρ_j/(s − p_j) (what the plant does to q).
+    pub forward: PartialFraction,
+}
+
+fn complex(pairs: &[ComplexPair]) -> Vec<Complex<f64>> {
+    pairs.iter().map(|[re, im]| Complex::new(*re, *im)).collect()
+}
+
+impl InversionMap {
+    /// The map of target row `target` through row `via` at the static point `alpha0` of `lin`,
+    /// with tendon `tendon` active.
+    pub fn new<const N: usize>(
+        lin: &Linearization<N>,
+        alpha0: &JointVector<N>,
+        target: &JointVector<N>,
+        via: &JointVector<N>,
+        tendon: Tendon,
+    ) -> Result<Self, ModelError> {
+        if N < 2 {
+            return Err(ModelError::InvalidOutput("via".into(), "inversion needs at least 2 joints"));
+        }
+        let column = lin.tendon.column(tendon_index(tendon)).into_owned();
+        let mass = lin.mass.cholesky().ok_or(ModelError::Singular("mass matrix"))?;
+        let input = mass.solve(&column);
+        let gain_infinity = target.dot(&input) / via.dot(&input);
+        let statics = static_response(lin, tendon)?;
+        let gain_static = target.dot(&statics) / via.dot(&statics);
+        if !(gain_infinity.is_finite()
+            && gain_infinity != 0.0
+            && gain_static.is_finite()
+            && gain_static != 0.0)
+        {
+            return Err(ModelError::Singular("y/q has no finite nonzero gain (T·B or J·B is 0)"));
+        }
+        let target_zeros = complex(&lin.zeros(target, tendon)?);
+        let via_zeros = complex(&lin.zeros(via, tendon)?);
+        let inverse = PartialFraction::from_roots(1.0 / gain_infinity, &via_zeros, &target_zeros)?;
+        let forward = PartialFraction::from_roots(gain_infinity, &target_zeros, &via_zeros)?;
+        Ok(Self {
+            y0: target.dot(alpha0),
+            q0: via.dot(alpha0),
+            tendon,
+            gain_infinity,
+            gain_static,
+            target_zeros,
+            via_zeros,
+            inverse,
+            forward,
+        })
+    }
+
+    /// The map at the static point held by `tensions` (Newton from α = 0), with the tendon that
+    /// moves y statically toward `direction`'s sign active (the other one stays at its floor).
+    pub fn at_rest<const N: usize>(
+        arm: &TendonArm<N>,
+        tensions: &TendonVector,
+        target: &JointVector<N>,
+        via: &JointVector<N>,
+        direction: f64,
+    ) -> Result<Self, ModelError> {
+        let eq = equilibrium(arm, tensions, &JointVector::zeros())?;
+        let lin = linearize(arm, &eq.alpha, tensions);
+        let tendon = active_tendon(&lin, target, direction)?;
+        Self::new(&lin, &eq.alpha, target, via, tendon)
+    }
+
+    /// 1/G∞, the direct term of q/y.
+    pub fn d0(&self) -> f64 {
+        self.inverse.direct
+    }
+
+    /// The right-half-plane zero with the smallest real part (what sets the preview needed), if
+    /// any.
+    pub fn slowest_unstable_zero(&self) -> Option<Complex<f64>> {
+        self.target_zeros.iter().copied().filter(|z| z.re > 0.0).min_by(|a, b| a.re.total_cmp(&b.re))
+    }
+}
+
+fn tendon_index(tendon: Tendon) -> usize {
+    match tendon {
+        Tendon::Left => 0,
+        Tendon::Right => 1,
+    }
+}
+
+/// The tendon whose pull moves y = T·α statically in the direction of `direction`'s sign: the one
+/// the minimum-tension distribution raises for that move.
+pub fn active_tendon<const N: usize>(
+    lin: &Linearization<N>,
+    target: &JointVector<N>,
+    direction: f64,
+) -> Result<Tendon, ModelError> {
+    let left = target.dot(&static_response(lin, Tendon::Left)?);
+    Ok(if left * direction >= 0.0 { Tendon::Left } else { Tendon::Right })
+}
+
+/// K⁻¹·Z_b: the static deflection per newton of tendon b.
+fn static_response<const N: usize>(
+    lin: &Linearization<N>,
+    tendon: Tendon,
+) -> Result<JointVector<N>, ModelError> {
+    let k = DMatrix::from_fn(N, N, |r, c| lin.stiffness[(r, c)]);
+    let z = DVector::from_fn(N, |r, _| lin.tendon[(r, tendon_index(tendon))]);
+    let v = k.lu().solve(&z).ok_or(ModelError::Singular("stiffness K"))?;
+    Ok(JointVector::from_fn(|r, _| v[r]))
+}
+
+/// (∫_0^h e^{zσ} dσ, ∫_0^h e^{zσ}·σ/h dσ): the first-order-hold integrals of one step.
+fn hold_integrals(z: Complex<f64>, h: f64) -> (Complex<f64>, Complex<f64>) {
+    let x = z * h;
+    if x.norm() < SERIES_BELOW {
+        // φ = h·Σ xⁿ/(n+1)!, ψ = h·Σ xⁿ/(n!·(n+2)): no cancellation for small |x|.
+        let (mut phi, mut psi) = (Complex::new(0.0, 0.0), Complex::new(0.0, 0.0));
+        let mut power = Complex::new(1.0, 0.0); // xⁿ/n!
+        for n in 0..30 {
+            let n = f64::from(n);
+            phi += power / (n + 1.0);
+            psi += power / (n + 2.0);
+            power *= x / (n + 1.0);
+        }
+        (phi * h, psi * h)
+    } else {
+        let e = x.exp();
+        let phi = (e - 1.0) / z;
+        let psi = e / z - (e - 1.0) / (z * z * h);
+        (phi, psi)
+    }
+}
+
+/// The causal part of one signal's filter: one complex state per stable mode.
+#[derive(Debug, Clone)]
+struct CausalState {
+    states: Vec<Complex<f64>>,
+    previous: f64,
+    started: bool,
+}
+
+/// Discretized coefficients of one stable mode: x⁺ = a·x + b0·u_k + b1·u_{k+1}.
+#[derive(Debug, Clone, Copy)]
+struct CausalMode {
+    a: Complex<f64>,
+    b0: Complex<f64>,
+    b1: Complex<f64>,
+    steady: Complex<f64>,
+    weight: f64,
+}
+
+/// The stable-inversion filter with preview: y_d samples in, q_d samples out `preview_steps`
+/// samples later. Position, velocity and acceleration go through the same filter.
+#[derive(Debug, Clone)]
+pub struct InversionFilter {
+    y0: f64,
+    q0: f64,
+    direct: f64,
+    causal: Vec<CausalMode>,
+    /// Real FIR kernel of the anti-causal modes over the window: q_k ∋ Σ_m kernel[m]·u_{k+m}.
+    kernel: Vec<f64>,
+    /// The last preview_steps + 1 samples (u, u̇, ü), oldest at `head`.
+    window: Vec<[f64; 3]>,
+    head: usize,
+    filled: usize,
+    signals: [CausalState; 3],
+}
+
+impl InversionFilter {
+    /// The filter of `map.inverse` at step `step_s` with `preview_s` of future samples
+    /// (rounded to whole steps).
+    pub fn new(map: &InversionMap, step_s: f64, preview_s: f64) -> Result<Self, ModelError> {
+        if !(step_s > 0.0 && step_s.is_finite()) {
+            return Err(ModelError::InvalidParameter {
+                field: "step_s",
+                rule: "must be > 0 and finite",
+                value: step_s,
+            });
+        }
+        if !(preview_s >= 0.0 && preview_s.is_finite()) {
+            return Err(ModelError::InvalidParameter {
+                field: "preview_s",
+                rule: "must be >= 0 and finite",
+                value: preview_s,
+            });
+        }
+        let steps = (preview_s / step_s).round() as usize;
+        let h = step_s;
+        let mut kernel = vec![0.0; steps + 1];
+        let mut causal = Vec::new();
+        for mode in &map.inverse.modes {
+            let (z, r, w) = (mode.root, mode.residue, mode.weight);
+            if z.re < 0.0 {
+                let (phi, psi) = hold_integrals(z, h);
+                causal.push(CausalMode {
+                    a: (z * h).exp(),
+                    b0: r * psi,
+                    b1: r * (phi - psi),
+                    steady: -r / z,
+                    weight: w,
+                });
+            } else {
+                // x_k = −r·Σ_{m<M} e^{−z·m·h}·(g0·u_{k+m} + g1·u_{k+m+1}) − r·e^{−z·M·h}/z·u_{k+M}.
+                let (phi, psi) = hold_integrals(-z, h);
+                let (g0, g1) = (phi - psi, psi);
+                let decay = (-z * h).exp();
+                let mut factor = Complex::new(1.0, 0.0);
+                for m in 0..steps {
+                    kernel[m] -= w * (r * factor * g0).re;
+                    kernel[m + 1] -= w * (r * factor * g1).re;
+                    factor *= decay;
+                }
+                kernel[steps] -= w * (r * factor / z).re;
+            }
+        }
+        let state =
+            CausalState { states: vec![Complex::new(0.0, 0.0); causal.len()], previous: 0.0, started: false };
+        Ok(Self {
+            y0: map.y0,
+            q0: map.q0,
+            direct: map.d0(),
+            causal,
+            kernel,
+            window: vec![[0.0; 3]; steps + 1],
+            head: 0,
+            filled: 0,
+            signals: [state.clone(), state.clone(), state],
+        })
+    }
+
+    /// Samples between a y_d sample going in and its q_d coming out.
+    pub fn preview_steps(&self) -> usize {
+        self.window.len() - 1
+    }
+
+    /// Feeds y_d at step k; returns q_d at step k − preview_steps once that many samples are in.
+    /// Allocates nothing.
+    pub fn push(&mut self, y: &ReferenceSample) -> Option<ReferenceSample> {
+        let len = self.window.len();
+        let slot = (self.head + self.filled) % len;
+        self.window[slot] = [y.position - self.y0, y.velocity, y.acceleration];
+        if self.filled < len {
+            self.filled += 1;
+            if self.filled < len {
+                return None;
+            }
+        } else {
+            self.head = (self.head + 1) % len;
+        }
+        let mut out = [0.0; 3];
+        for (signal, value) in out.iter_mut().enumerate() {
+            let now = self.window[self.head][signal];
+            let mut sum = self.direct * now;
+            for (m, k) in self.kernel.iter().enumerate() {
+                sum += k * self.window[(self.head + m) % len][signal];
+            }
+            let state = &mut self.signals[signal];
+            for (x, mode) in state.states.iter_mut().zip(&self.causal) {
+                *x = if state.started {
+                    mode.a * *x + mode.b0 * state.previous + mode.b1 * now
+                } else {
+                    mode.steady * now
+                };
+                sum += mode.weight * x.re;
+            }
+            state.previous = now;
+            state.started = true;
+            *value = sum;
+        }
+        Some(ReferenceSample { position: self.q0 + out[0], velocity: out[1], acceleration: out[2] })
+    }
+}
+
+/// A causal filter of a partial fraction d + Σ r/(s − z) with all Re z < 0, for a
+/// piecewise-linear input: what the linear plant does to q (y = y0 + G(s)·(q − q0)).
+#[derive(Debug, Clone)]
+pub struct CausalFilter {
+    direct: f64,
+    modes: Vec<CausalMode>,
+    state: CausalState,
+}
+
+impl CausalFilter {
+    /// The filter of `fraction` at step `step_s`; every mode must be stable.
+    pub fn new(fraction: &PartialFraction, step_s: f64) -> Result<Self, ModelError> {
+        let mut modes = Vec::new();
+        for mode in &fraction.modes {
+            let (z, r) = (mode.root, mode.residue);
+            if z.re >= 0.0 {
+                return Err(ModelError::Singular("causal filter of an unstable mode"));
+            }
+            let (phi, psi) = hold_integrals(z, step_s);
+            modes.push(CausalMode {
+                a: (z * step_s).exp(),
+                b0: r * psi,
+                b1: r * (phi - psi),
+                steady: -r / z,
+                weight: mode.weight,
+            });
+        }
+        let state =
+            CausalState { states: vec![Complex::new(0.0, 0.0); modes.len()], previous: 0.0, started: false };
+        Ok(Self { direct: fraction.direct, modes, state })
+    }
+
+    /// The output for the next input sample (the first sample starts the filter at rest).
+    pub fn push(&mut self, u: f64) -> f64 {
+        let mut sum = self.direct * u;
+        let state = &mut self.state;
+        for (x, mode) in state.states.iter_mut().zip(&self.modes) {
+            *x = if state.started {
+                mode.a * *x + mode.b0 * state.previous + mode.b1 * u
+            } else {
+                mode.steady * u
+            };
+            sum += mode.weight * x.re;
+        }
+        state.previous = u;
+        state.started = true;
+        sum
+    }
+}
+
+/// What the search for a controlled row found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ViaChoice {
+    /// The row J (last entry 1).
+    pub row: Vec<f64>,
+    /// Smallest damping ratio −Re p/|p| of its zeros over the checked static points.
+    pub min_damping: f64,
+    /// Largest real part of its zeros over the checked static points (1/s), < 0.
+    pub max_zero_real: f64,
+}
+
+/// Smallest damping ratio and largest real part of `via`'s zeros (for the tendon active in
+/// `direction`) over `points`; `None` when some zero is not in the open left half-plane.
+pub fn via_quality<const N: usize>(
+    points: &[(Linearization<N>, JointVector<N>)],
+    target: &JointVector<N>,
+    via: &JointVector<N>,
+    direction: f64,
+) -> Option<(f64, f64)> {
+    let mut worst = (f64::INFINITY, f64::NEG_INFINITY);
+    for (lin, _) in points {
+        let tendon = active_tendon(lin, target, direction).ok()?;
+        let zeros = lin.zeros(via, tendon).ok()?;
+        if !is_minimum_phase(&zeros) {
+            return None;
+        }
+        let input = lin.mass.cholesky()?.solve(&lin.tendon.column(tendon_index(tendon)).into_owned());
+        // The controlled output must be driven the way the target is at high frequency, else the
+        // map y/q has no finite nonzero gain.
+        if via.dot(&input).abs() <= 1e-9 * via.norm() * input.norm() {
+            return None;
+        }
+        for [re, im] in zeros {
+            worst.0 = worst.0.min(-re / re.hypot(im));
+            worst.1 = worst.1.max(re);
+        }
+    }
+    Some(worst)
+}
+
+/// Picks a minimum-phase row J = [a_1, …, a_{N−1}, 1] for the target: coordinate search from
+/// γ = [1, …, 1] maximizing the smallest damping ratio of J's zeros over `points` (the move's
+/// start, middle and end), each entry in [−`bound`, `bound`]. Deterministic.
+pub fn choose_via<const N: usize>(
+    points: &[(Linearization<N>, JointVector<N>)],
+    target: &JointVector<N>,
+    direction: f64,
+) -> Result<ViaChoice, ModelError> {
+    const BOUND: f64 = 8.0;
+    let score = |row: &JointVector<N>| via_quality(points, target, row, direction);
+    let mut row = JointVector::<N>::from_element(1.0);
+    let mut best = score(&row).ok_or(ModelError::InvalidOutput(
+        "via".into(),
+        "gamma is not minimum-phase over the move: no starting row for the search",
+    ))?;
+    let mut step = 0.5;
+    while step >= 1.0 / 64.0 {
+        let mut improved = false;
+        for i in 0..N - 1 {
+            for sign in [1.0, -1.0] {
+                let mut trial = row;
+                trial[i] += sign * step;
+                if trial[i].abs() > BOUND {
+                    continue;
+                }
+                if let Some(quality) = score(&trial)
+                    && quality.0 > best.0 + 1e-9
+                {
+                    row = trial;
+                    best = quality;
+                    improved = true;
+                }
+            }
+        }
+        if !improved {
+            step *= 0.5;
+        }
+    }
+    Ok(ViaChoice { row: row.iter().copied().collect(), min_damping: best.0, max_zero_real: best.1 })
+}
+
+/// Solves (M·s² + D·s + K)·v = Z_b at a complex `s` and returns (T·v)/(J·v): the exact y/q of
+/// the linearization, for checking a partial fraction against the physics.
+pub fn transfer_ratio<const N: usize>(
+    lin: &Linearization<N>,
+    target: &JointVector<N>,
+    via: &JointVector<N>,
+    tendon: Tendon,
+    s: Complex<f64>,
+) -> Option<Complex<f64>> {
+    let c = |m: f64| Complex::new(m, 0.0);
+    let system = DMatrix::<Complex<f64>>::from_fn(N, N, |r, k| {
+        c(lin.mass[(r, k)]) * s * s + c(lin.damping[(r, k)]) * s + c(lin.stiffness[(r, k)])
+    });
+    let rhs = DVector::<Complex<f64>>::from_fn(N, |r, _| c(lin.tendon[(r, tendon_index(tendon))]));
+    let v = system.lu().solve(&rhs)?;
+    let dot = |row: &JointVector<N>| (0..N).fold(c(0.0), |acc, i| acc + c(row[i]) * v[i]);
+    Some(dot(target) / dot(via))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ArmParams;
+    use crate::reference::{Quintic, Reference};
+
+    /// The issue's check: no pulleys, springs unloaded at α = 0, f = [10, 10] N.
+    fn simple_map() -> (InversionMap, Linearization<2>) {
+        let params = ArmParams {
+            pulley_radius_m: 0.0,
+            spring_free_length_m: (0.1_f64.powi(2) - 0.05_f64.powi(2)).sqrt(),
+            ..ArmParams::default()
+        };
+        let arm = TendonArm::<2>::new(params).unwrap();
+        let f = TendonVector::new(10.0, 10.0);
+        let alpha = JointVector::<2>::zeros();
+        let lin = linearize(&arm, &alpha, &f);
+        let map = InversionMap::new(
+            &lin,
+            &alpha,
+            &JointVector::<2>::new(1.0, 0.0),
+            &JointVector::<2>::new(1.0, 1.0),
+            Tendon::Left,
+        )
+        .unwrap();
+        (map, lin)
+    }
+
+    fn close(value: f64, expected: f64, relative: f64) -> bool {
+        (value - expected).abs() <= relative * expected.abs()
+    }
+
+    #[test]
+    fn the_map_of_alpha1_through_gamma_has_the_expected_numbers() {
+        let (map, _) = simple_map();
+        assert!(close(map.gain_static, 0.5, 0.01), "G0 = {}", map.gain_static);
+        assert!(close(map.gain_infinity, -0.373, 0.01), "G∞ = {}", map.gain_infinity);
+        assert!(close(map.d0(), -2.68, 0.01), "d0 = {}", map.d0());
+        let z: Vec<f64> = map.target_zeros.iter().map(|z| z.re).collect();
+        assert!(map.target_zeros.iter().all(|z| z.im == 0.0), "{:?}", map.target_zeros);
+        assert!(close(z[0], 53.7, 0.01) && close(z[1], -24.4, 0.01), "{z:?}");
+        let residue = |root: f64| {
+            map.inverse.modes.iter().find(|m| (m.root.re - root).abs() < 1e-9).unwrap().residue.re
+        };
+        assert!(close(residue(z[0]), -172.8, 0.01), "{}", residue(z[0]));
+        assert!(close(residue(z[1]), 35.7, 0.01), "{}", residue(z[1]));
+        let p = &map.via_zeros;
+        assert_eq!(p.len(), 2);
+        assert!(close(p[0].re, -10.9, 0.01) && close(p[0].im.abs(), 29.3, 0.01), "{p:?}");
+        assert_eq!(p[0], p[1].conj());
+        // d0 − Σ r_i/z_i is the static gain of q/y.
+        assert!((map.inverse.steady_gain() - 1.0 / map.gain_static).abs() < 1e-9);
+        assert!((map.forward.steady_gain() - map.gain_static).abs() < 1e-9);
+    }
+
+    #[test]
+    fn partial_fractions_match_the_transfer_function_ratio() {
+        let (map, lin) = simple_map();
+        let (t, j) = (JointVector::<2>::new(1.0, 0.0), JointVector::<2>::new(1.0, 1.0));
+        for s in [
+            Complex::new(0.0, 5.0),
+            Complex::new(3.0, -40.0),
+            Complex::new(-7.0, 100.0),
+            Complex::new(20.0, 0.0),
+        ] {
+            let exact = transfer_ratio(&lin, &t, &j, Tendon::Left, s).unwrap();
+            let inverse = map.inverse.eval(s);
+            assert!((inverse * exact - 1.0).norm() < 1e-9, "s = {s}: {inverse} vs 1/{exact}");
+            assert!((map.forward.eval(s) / exact - 1.0).norm() < 1e-9, "s = {s}");
+        }
+    }
+
+    #[test]
+    fn complex_target_zeros_combine_into_real_filters() {
+        // γ through α2: γ's zeros are a conjugate pair, so the inverse has complex residues.
+        let (_, lin) = simple_map();
+        let (t, j) = (JointVector::<2>::new(1.0, 1.0), JointVector::<2>::new(0.0, 1.0));
+        let map = InversionMap::new(&lin, &JointVector::zeros(), &t, &j, Tendon::Left).unwrap();
+        assert_eq!(map.inverse.modes.len(), 1);
+        assert_eq!(map.inverse.modes[0].weight, 2.0);
+        for s in [Complex::new(0.0, 5.0), Complex::new(-3.0, 60.0)] {
+            let exact = transfer_ratio(&lin, &t, &j, Tendon::Left, s).unwrap();
+            assert!((map.inverse.eval(s) * exact - 1.0).norm() < 1e-9);
+        }
+        assert!((map.inverse.steady_gain() - 1.0 / map.gain_static).abs() < 1e-9);
+    }
+
+    fn filter_all(
+        filter: &mut InversionFilter,
+        reference: &dyn Reference,
+        h: f64,
+        steps: usize,
+    ) -> Vec<ReferenceSample> {
+        (0..steps + filter.preview_steps())
+            .filter_map(|k| filter.push(&reference.sample(k as f64 * h)))
+            .collect()
+    }
+
+    #[test]
+    fn the_filter_has_the_static_gain_one_over_g0() {
+        let (map, _) = simple_map();
+        let step = Quintic { from: 0.0, to: 0.1, start_s: 0.05, duration_s: 0.2 };
+        for preview in [0.0, 0.02, 0.15] {
+            let mut filter = InversionFilter::new(&map, 1e-3, preview).unwrap();
+            let q = filter_all(&mut filter, &step, 1e-3, 3000);
+            let last = q.last().unwrap();
+            assert!((last.position - 0.1 / map.gain_static).abs() < 1e-9, "H = {preview}: {}", last.position);
+            assert!(last.velocity.abs() < 1e-9 && last.acceleration.abs() < 1e-9);
+        }
+    }
+
+    /// Largest |y − y_d| when q from the filter goes through the exact linear y/q.
+    fn round_trip_error(map: &InversionMap, preview: f64) -> f64 {
+        let h = 1e-3;
+        let move_ = Quintic { from: 0.0, to: 5f64.to_radians(), start_s: 0.3, duration_s: 0.5 };
+        let mut filter = InversionFilter::new(map, h, preview).unwrap();
+        let mut plant = CausalFilter::new(&map.forward, h).unwrap();
+        let q = filter_all(&mut filter, &move_, h, 1500);
+        q.iter()
+            .enumerate()
+            .map(|(k, q)| {
+                (map.y0 + plant.push(q.position - map.q0) - move_.sample(k as f64 * h).position).abs()
+            })
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn with_a_long_preview_the_linear_plant_gives_back_y_d() {
+        let (map, _) = simple_map();
+        // What is left is the first-order hold of q at 1 ms (second order in the step), not the
+        // preview: e^{−53.7·0.3} of the move is 1e-7 of it.
+        let error = round_trip_error(&map, 0.3);
+        assert!(error < 1e-4 * 5f64.to_radians(), "{error}");
+    }
+
+    #[test]
+    fn the_truncation_error_decays_like_exp_of_minus_z_plus_h() {
+        let (map, _) = simple_map();
+        let z = map.slowest_unstable_zero().unwrap().re;
+        let (e1, e2) = (round_trip_error(&map, 0.04), round_trip_error(&map, 0.08));
+        let expected = (-z * 0.04).exp();
+        let ratio = e2 / e1;
+        assert!(ratio > 0.5 * expected && ratio < 2.0 * expected, "ratio {ratio}, e^(-z·ΔH) = {expected}");
+    }
+
+    #[test]
+    fn derivative_signals_are_the_derivatives_of_the_position() {
+        let (map, _) = simple_map();
+        let h = 1e-3;
+        let move_ = Quintic { from: 0.0, to: 0.1, start_s: 0.2, duration_s: 0.3 };
+        let mut filter = InversionFilter::new(&map, h, 0.15).unwrap();
+        let q = filter_all(&mut filter, &move_, h, 800);
+        for k in [150, 250, 350, 480] {
+            let rate = (q[k + 1].position - q[k - 1].position) / (2.0 * h);
+            assert!((rate - q[k].velocity).abs() < 1e-3 * q[k].velocity.abs().max(0.1), "k = {k}");
+            let accel = (q[k + 1].velocity - q[k - 1].velocity) / (2.0 * h);
+            assert!((accel - q[k].acceleration).abs() < 1e-2 * q[k].acceleration.abs().max(1.0), "k = {k}");
+        }
+    }
+
+    #[test]
+    fn bad_settings_name_the_field() {
+        let (map, _) = simple_map();
+        let err = InversionFilter::new(&map, 1e-3, -1.0).unwrap_err();
+        assert!(err.to_string().contains("preview_s"), "{err}");
+        let err = InversionFilter::new(&map, 0.0, 0.1).unwrap_err();
+        assert!(err.to_string().contains("step_s"), "{err}");
+    }
+
+    fn points<const N: usize>(
+        arm: &TendonArm<N>,
+        tensions: &[TendonVector],
+    ) -> Vec<(Linearization<N>, JointVector<N>)> {
+        tensions
+            .iter()
+            .map(|f| {
+                let eq = equilibrium(arm, f, &JointVector::zeros()).unwrap();
+                (linearize(arm, &eq.alpha, f), eq.alpha)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_chosen_row_is_minimum_phase_and_better_damped_than_gamma() {
+        let arm = TendonArm::<3>::new(ArmParams::default()).unwrap();
+        let pts = points(
+            &arm,
+            &[TendonVector::new(10.0, 10.0), TendonVector::new(13.0, 10.0), TendonVector::new(16.0, 10.0)],
+        );
+        let target = JointVector::<3>::new(1.0, 0.0, 0.0);
+        let choice = choose_via(&pts, &target, 1.0).unwrap();
+        let gamma = via_quality(&pts, &target, &JointVector::from_element(1.0), 1.0).unwrap();
+        assert!(choice.max_zero_real < 0.0);
+        assert!(choice.min_damping > gamma.0, "{choice:?} vs gamma {gamma:?}");
+        // α1 itself is not a candidate: it is the non-minimum-phase output.
+        assert!(via_quality(&pts, &target, &target, 1.0).is_none());
+    }
+}
