@@ -36,23 +36,74 @@ pub fn calibrate(
 mod tests {
     use super::*;
     use crate::analysis::equilibrium;
-    use crate::params::{CALIBRATED_PULLEY_RADIUS_M, CALIBRATED_SPRING_FREE_LENGTH_M};
 
-    #[test]
-    fn defaults_are_the_calibrated_values() {
-        let (r, l0) = calibrate(&ArmParams::default(), FIG2_TENSIONS_N, FIG2_EQUILIBRIUM_DEG).unwrap();
-        assert!((r - CALIBRATED_PULLEY_RADIUS_M).abs() < 1e-12, "r = {r:.15}, l0 = {l0:.15}");
-        assert!((l0 - CALIBRATED_SPRING_FREE_LENGTH_M).abs() < 1e-12, "r = {r:.15}, l0 = {l0:.15}");
-        // The expectation for this model: r ≈ 7.3 mm, l0 ≈ 45 mm.
-        assert!((r - 0.0073).abs() < 0.0001 && (l0 - 0.045).abs() < 0.0005);
+    /// Testard et al. 2023, Sec. 3 (Fig. 2): from rest at f = [10, 10] N, the step to f = [20, 10] N
+    /// brings the 2-X arm to the stable configuration α = [14.0°, 12.4°]. Written here from the
+    /// paper, not from the code's constants.
+    const PAPER_STEP_TENSIONS_N: [f64; 2] = [20.0, 10.0];
+    const PAPER_STEP_EQUILIBRIUM_DEG: [f64; 2] = [14.0, 12.4];
+    /// The paper's precision: angles to one decimal, so half a unit of the last digit.
+    const PAPER_PRECISION_DEG: f64 = 0.05;
+
+    /// (r, l0) calibrated on the paper's step.
+    fn calibrated() -> (f64, f64) {
+        calibrate(&ArmParams::default(), PAPER_STEP_TENSIONS_N, PAPER_STEP_EQUILIBRIUM_DEG).unwrap()
+    }
+
+    fn arm(r: f64, l0: f64) -> TendonArm<2> {
+        TendonArm::new(ArmParams { pulley_radius_m: r, spring_free_length_m: l0, ..ArmParams::default() })
+            .unwrap()
+    }
+
+    /// The equilibrium (deg) the arm reaches from rest (α = 0) under `tensions`.
+    fn equilibrium_deg(arm: &TendonArm<2>, tensions: [f64; 2]) -> [f64; 2] {
+        let eq = equilibrium(arm, &TendonVector::from(tensions), &JointVector::zeros()).unwrap();
+        [eq.alpha[0].to_degrees(), eq.alpha[1].to_degrees()]
+    }
+
+    fn within_paper_precision(got: [f64; 2], want: [f64; 2]) -> bool {
+        got.iter().zip(want).all(|(g, w)| (g - w).abs() <= PAPER_PRECISION_DEG)
     }
 
     #[test]
-    fn default_equilibrium_is_fig2() {
-        let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
-        let eq = equilibrium(&arm, &TendonVector::from(FIG2_TENSIONS_N), &JointVector::zeros()).unwrap();
-        for (got, want) in eq.alpha.iter().zip(FIG2_EQUILIBRIUM_DEG) {
-            assert!((got.to_degrees() - want).abs() < 1e-4, "{} vs {want}", got.to_degrees());
+    fn the_paper_constants_are_the_ones_calibrated_against() {
+        assert_eq!(FIG2_TENSIONS_N, PAPER_STEP_TENSIONS_N);
+        assert_eq!(FIG2_EQUILIBRIUM_DEG, PAPER_STEP_EQUILIBRIUM_DEG);
+    }
+
+    #[test]
+    fn the_calibrated_model_reproduces_the_papers_equilibria() {
+        let (r, l0) = calibrated();
+        let arm = arm(r, l0);
+        let step = equilibrium_deg(&arm, PAPER_STEP_TENSIONS_N);
+        assert!(within_paper_precision(step, PAPER_STEP_EQUILIBRIUM_DEG), "{step:?} (r = {r}, l0 = {l0})");
+        // The paper's rest configuration: identical springs hold α = [0, 0] under equal tensions.
+        let rest = equilibrium_deg(&arm, [10.0, 10.0]);
+        assert!(within_paper_precision(rest, [0.0, 0.0]), "{rest:?}");
+    }
+
+    #[test]
+    fn the_default_parameters_are_that_calibration() {
+        let (r, l0) = calibrated();
+        let calibrated = equilibrium_deg(&arm(r, l0), PAPER_STEP_TENSIONS_N);
+        let default = equilibrium_deg(&TendonArm::new(ArmParams::default()).unwrap(), PAPER_STEP_TENSIONS_N);
+        assert!(within_paper_precision(default, PAPER_STEP_EQUILIBRIUM_DEG), "{default:?}");
+        // The defaults are the calibration's result written out, not a nearby fit.
+        for (d, c) in default.iter().zip(calibrated) {
+            assert!((d - c).abs() < 1e-6, "defaults: {default:?}, calibration: {calibrated:?}");
+        }
+    }
+
+    #[test]
+    fn the_papers_precision_pins_both_parameters() {
+        // The comparison above discriminates: 2 % off in either parameter breaks it.
+        let (r, l0) = calibrated();
+        for (r, l0) in [(r * 1.02, l0), (r * 0.98, l0), (r, l0 * 1.02), (r, l0 * 0.98)] {
+            let step = equilibrium_deg(&arm(r, l0), PAPER_STEP_TENSIONS_N);
+            assert!(
+                !within_paper_precision(step, PAPER_STEP_EQUILIBRIUM_DEG),
+                "r = {r}, l0 = {l0}: {step:?}"
+            );
         }
     }
 }
