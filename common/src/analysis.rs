@@ -223,7 +223,7 @@ fn to_dynamic_vector<const N: usize>(v: &JointVector<N>) -> DVector<f64> {
     DVector::from_fn(N, |r, _| v[r])
 }
 
-/// Lower bound of the tension sweep (N): the "both ≥ 5 N".
+/// Lower bound of the tension sweep (N): both tensions at least 5 N.
 pub const SWEEP_MIN_TENSION_N: f64 = 5.0;
 /// Upper bound of the tension sweep (N).
 pub const SWEEP_MAX_TENSION_N: f64 = 50.0;

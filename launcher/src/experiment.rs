@@ -6,20 +6,17 @@ use anyhow::{Context as _, Result, bail};
 use serde::{Deserialize, Serialize};
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::FakeDeviceConfig;
-use xneck_common::{ArmParams, Output, TendonArm, TendonVector, with_joints};
+use xneck_common::ArmParams;
 use xneck_controller::process::ControllerProcessConfig;
-use xneck_controller::{ComputedTorque, ControllerConfig};
-use xneck_offline::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
-use xneck_offline::table1::{self, CaseFigures, RunLength};
-use xneck_plant::arm::ArmPlant;
-use xneck_plant::open_loop::tension_step;
+use xneck_controller::ControllerConfig;
+pub use xneck_offline::experiment::{ClosedLoopVerdict, ExperimentParts, FlexibleOutcome, OfflineRun};
 use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel};
 use xneck_runtime::ipc::WaitStrategy;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
 use xneck_runtime::services::RunServices;
 use xneck_shaper::process::{ShaperMode, ShaperProcessConfig};
-use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
+use xneck_shaper::reference::ReferenceConfig;
 use xneck_shaper::tool_move::ToolMoveConfig;
 
 /// The experiment `xneck run` uses without an argument.
@@ -87,7 +84,8 @@ pub struct Experiment {
     /// `joints`, `device_period_ms` and `wait` come from `[plant]` and `wait`.
     pub bridge: UdpPlantConfig,
     /// `plant.kind = "udp"`: run the fake device too, with these settings (impairments, seed,
-    /// watchdog). Its arm and pacing keys come from `[plant]`, its addresses from `[bridge]`.
+    /// `[fake_device.plant]` watchdog and real time). Its arm and pacing come from `[plant]`,
+    /// its addresses from `[bridge]`.
     /// Default: none (a real device is on the other end).
     pub fake_device: Option<FakeDeviceConfig>,
 }
@@ -228,14 +226,14 @@ impl Experiment {
         let Some(device) = &self.fake_device else { return Ok(None) };
         let bridge = self.bridge_config();
         let at = bridge.device_socket_addr().map_err(|e| anyhow::anyhow!("in [bridge]: {e}"))?;
-        let p = &self.plant;
+        let own = &device.plant;
         Ok(Some(FakeDeviceConfig {
-            joints: p.joints,
-            pacing: p.pacing,
-            rate_hz: p.rate_hz,
-            step_s: p.step_s,
-            duration_s: p.duration_s,
-            initial_tension_n: p.initial_tension_n,
+            plant: PlantConfig {
+                watchdog_periods: own.watchdog_periods,
+                safe_tension_n: own.safe_tension_n,
+                realtime: own.realtime,
+                ..self.plant.clone()
+            },
             bind_address: at.ip().to_string(),
             port: at.port(),
             host_address: format!("{}:{}", bridge.bind_address, bridge.port),
@@ -291,7 +289,7 @@ impl Experiment {
                 ExperimentKind::FlexibleLoad => ShaperMode::ToolPose,
                 _ => ShaperMode::Reference,
             },
-            output: self.controller.output.clone(),
+            output: self.controller.output.to_string(),
             rate_hz: self.plant.rate_hz,
             lead: self.shaper.lead,
             reference: self.reference,
@@ -308,108 +306,17 @@ impl Experiment {
     }
 }
 
-/// The closed-loop verdict of an in-process run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct ClosedLoopVerdict {
-    /// The controlled output stayed in its band after the move, without saturation.
-    pub stable: bool,
-    /// Left the joint range or went non-finite.
-    pub diverged: bool,
-    /// RMS of q_d − q over the run (rad).
-    pub rms_error_rad: f64,
-    /// Some command hit a tension limit.
-    pub saturated: bool,
-}
-
-/// What an in-process run of a flexible-load experiment gave: the final state the plant
-/// process reports and the case figures of Table I.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct FlexibleOutcome {
-    /// w_max, vibration, deformation, … over the run.
-    pub figures: CaseFigures,
-    /// Final simulated time (s).
-    pub final_time_s: f64,
-    /// Final actual tool position (m).
-    pub final_tool_position_m: [f64; 3],
-    /// Final actual tool tilt `[θ_y, θ_z]` (rad).
-    pub final_tilt_rad: [f64; 2],
-    /// Final load tip position (m).
-    pub final_tip_m: [f64; 3],
-    /// Final elastic tip deflection along y and z (m).
-    pub final_deflection_m: [f64; 2],
-}
-
-/// What an in-process run of an experiment gave.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct OfflineRun {
-    /// Joint angles at the end (rad); empty for the flexible load.
-    pub final_alpha_rad: Vec<f64>,
-    /// Computed-torque experiments only.
-    pub closed_loop: Option<ClosedLoopVerdict>,
-    /// Flexible-load experiments only.
-    pub flexible: Option<FlexibleOutcome>,
-}
-
 impl Experiment {
-    /// Runs the experiment in this process: the plant at rest in the equilibrium of
-    /// `plant.initial_tension_n`, then either the open-loop tensions or the controller
-    /// answering each state with the reference the shaper would publish for it. `params` is
-    /// the arm of plant and controller. A flexible-load experiment steps the tool move on the
-    /// flexible load from rest at the origin for the run's ticks ([`xneck_offline::table1::simulate`]).
+    /// The experiment in this process, deterministically ([`xneck_offline::experiment`]): what
+    /// a lockstep run of the process set reproduces bit for bit.
     pub fn offline(&self, params: ArmParams) -> Result<OfflineRun> {
         self.validate()?;
-        if self.kind == ExperimentKind::FlexibleLoad {
-            let period_s = 1.0 / self.plant.rate_hz;
-            let run = table1::simulate(
-                &self.plant.flexible,
-                &self.tool_move,
-                period_s,
-                RunLength::Ticks(self.plant.ticks()),
-            )?;
-            let last = run.trace.last().context("the run has no tick: raise `plant.duration_s`")?;
-            return Ok(OfflineRun {
-                final_alpha_rad: Vec::new(),
-                closed_loop: None,
-                flexible: Some(FlexibleOutcome {
-                    figures: run.figures,
-                    final_time_s: last.time_s,
-                    final_tool_position_m: last.tool.position_m,
-                    final_tilt_rad: last.tool.tilt_rad,
-                    final_tip_m: last.tip_m,
-                    final_deflection_m: last.deflection_m,
-                }),
-            });
-        }
-        with_joints!(self.plant.joints, N => {
-            let arm = TendonArm::<N>::new(params)?;
-            let initial = TendonVector::from(self.plant.initial_tension_n);
-            if let Some(f) = self.plant.open_loop_tension_n {
-                let r = tension_step(&arm, &initial, &TendonVector::from(f), self.plant.duration_s, self.plant.step_s, usize::MAX)?;
-                let last = r.samples.last().expect("the final sample");
-                return Ok(OfflineRun { final_alpha_rad: last.state.alpha.iter().copied().collect(), closed_loop: None, flexible: None });
-            }
-            let output: Output = self.controller.output.parse()?;
-            let mut controller = ComputedTorque::new(arm.clone(), &self.controller)?;
-            let (mut plant, start) = ArmPlant::at_equilibrium(arm, &initial)?;
-            let from = output.value(start.alpha.as_slice())?;
-            let track = ReferenceTrack::new(&self.reference, from, 1.0 / self.plant.rate_hz)?;
-            let reference = SampledReference::record(track, self.plant.duration_s)?;
-            let settings = ClosedLoopSettings {
-                duration_s: self.plant.duration_s,
-                plant_step_s: self.plant.step_s,
-                criterion: StabilityCriterion::default(),
-            };
-            let s = simulate(&mut plant, &mut controller, &reference, &settings)?.summary;
-            Ok(OfflineRun {
-                final_alpha_rad: s.final_alpha.iter().copied().collect(),
-                closed_loop: Some(ClosedLoopVerdict {
-                    stable: s.stable,
-                    diverged: s.diverged,
-                    rms_error_rad: s.rms_error_rad,
-                    saturated: s.saturated,
-                }),
-                flexible: None,
-            })
-        })
+        let parts = ExperimentParts {
+            plant: &self.plant,
+            controller: &self.controller,
+            reference: &self.reference,
+            tool_move: &self.tool_move,
+        };
+        Ok(xneck_offline::experiment::run(&parts, params)?)
     }
 }

@@ -6,12 +6,15 @@
 #![warn(missing_docs)]
 
 pub mod closed_loop;
+pub mod experiment;
 pub mod table1;
 
 pub use error::OfflineError;
 
 mod error {
     use thiserror::Error;
+    use xneck_common::ModelError;
+    use xneck_controller::ControllerError;
     use xneck_plant::flexible::FlexibleError;
     use xneck_shaper::ShaperError;
 
@@ -21,8 +24,17 @@ mod error {
         /// The flexible load refused its settings or a step.
         #[error(transparent)]
         Flexible(#[from] FlexibleError),
-        /// The tool move refused its settings.
+        /// The tool move or the reference refused its settings.
         #[error(transparent)]
         Shaper(#[from] ShaperError),
+        /// The arm model refused its parameters or found no equilibrium.
+        #[error(transparent)]
+        Model(#[from] ModelError),
+        /// The controller refused its settings or failed a step.
+        #[error(transparent)]
+        Controller(#[from] ControllerError),
+        /// The run is shorter than one period.
+        #[error("the run has no tick: raise `plant.duration_s`")]
+        NoTick,
     }
 }

@@ -5,8 +5,16 @@
 
 use crate::OfflineError;
 use serde::Serialize;
-use xneck_plant::flexible::{FlexibleConfig, FlexibleLoad, FlexibleOutput, ToolPose};
-use xneck_shaper::tool_move::{ToolMove, ToolMoveConfig};
+use xneck_plant::flexible::{
+    BendingMode, FlexibleConfig, FlexibleLoad, FlexibleOutput, LoadConfig, LoadModel, ServoConfig, ToolPose,
+};
+use xneck_shaper::identify::IdentifiedMode;
+use xneck_shaper::sensitivity::{deformation_residual, residual_vibration};
+use xneck_shaper::tool_move::{
+    TABLE1_CASES, TABLE1_MAX_ACCEL_M_S2, TABLE1_MAX_VELOCITY_M_S, TABLE1_PERIOD_S, TABLE1_TARGET_M,
+    Table1Case, ToolMove, ToolMoveConfig,
+};
+use xneck_shaper::{ModeEstimate, ShaperKind};
 
 /// When the simulation ends.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -94,4 +102,208 @@ pub fn simulate(
         },
         trace,
     })
+}
+
+/// Simulated time after the commanded motion ends, s (≈ 13 periods of the 2.2 Hz mode).
+pub const SETTLE_S: f64 = 6.0;
+
+/// Everything a Table I run depends on.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Table1Setup {
+    /// The flexible load and its tool servo.
+    pub plant: FlexibleConfig,
+    /// The shaper's and the compensation's mode estimate (both directions).
+    pub estimate: ModeEstimate,
+    /// The compensation's estimate of the translation participation factor (1: eq. 7 as published).
+    pub participation_estimate: f64,
+    /// End of the move (m).
+    pub target_m: [f64; 3],
+    /// Path velocity limit (m/s).
+    pub max_velocity_m_s: f64,
+    /// Path acceleration limit (m/s²).
+    pub max_accel_m_s2: f64,
+    /// Shaper and plant step period (s).
+    pub period_s: f64,
+    /// Simulated time after the commanded motion ends (s).
+    pub settle_s: f64,
+}
+
+impl Table1Setup {
+    /// Table I's move and limits on the load `load` behind the servo `servo`, shaped and
+    /// compensated with the mode `estimate`.
+    pub fn new(servo: ServoConfig, load: LoadModel, estimate: ModeEstimate) -> Self {
+        Self {
+            plant: FlexibleConfig { servo, load: LoadConfig { model: load, ..Default::default() } },
+            estimate,
+            participation_estimate: 1.0,
+            target_m: TABLE1_TARGET_M,
+            max_velocity_m_s: TABLE1_MAX_VELOCITY_M_S,
+            max_accel_m_s2: TABLE1_MAX_ACCEL_M_S2,
+            period_s: TABLE1_PERIOD_S,
+            settle_s: SETTLE_S,
+        }
+    }
+
+    /// The plant's true y mode, as a shaper-side mode.
+    pub fn true_mode(&self) -> ModeEstimate {
+        let BendingMode { freq_hz, damping } = self.plant.load.mode_y;
+        ModeEstimate { freq_hz, damping }
+    }
+}
+
+/// Figures of one case.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseResult {
+    /// Which case.
+    pub case: Table1Case,
+    /// Largest tip error, mm.
+    pub w_max_mm: f64,
+    /// Largest tip error after the commanded motion ends, mm.
+    pub vibration_mm: f64,
+    /// Largest tip error during the commanded motion, mm.
+    pub deformation_mm: f64,
+    /// Against case 1, %.
+    pub vibration_pct: f64,
+    /// Against case 1, %.
+    pub deformation_pct: f64,
+    /// Largest elastic deflection |w| (relative to the actual, possibly tilted, tool), mm.
+    pub elastic_max_mm: f64,
+    /// Largest commanded tilt, mrad.
+    pub tilt_max_mrad: f64,
+    /// End of the commanded motion, s.
+    pub motion_end_s: f64,
+    /// The plant's outputs after every period.
+    #[serde(skip)]
+    pub trace: Vec<FlexibleOutput>,
+}
+
+fn run_case(exp: &Table1Setup, case: Table1Case) -> Result<CaseResult, OfflineError> {
+    let tool_move = ToolMoveConfig {
+        target_m: exp.target_m,
+        max_velocity_m_s: exp.max_velocity_m_s,
+        max_accel_m_s2: exp.max_accel_m_s2,
+        ..case.tool_move(exp.estimate, exp.plant.load.length_m, exp.participation_estimate)
+    };
+    let run = simulate(&exp.plant, &tool_move, exp.period_s, RunLength::SettleAfterMotion(exp.settle_s))?;
+    let f = run.figures;
+    Ok(CaseResult {
+        case,
+        w_max_mm: f.w_max_mm,
+        vibration_mm: f.vibration_mm,
+        deformation_mm: f.deformation_mm,
+        vibration_pct: 100.0,
+        deformation_pct: 100.0,
+        elastic_max_mm: f.elastic_max_mm,
+        tilt_max_mrad: f.tilt_max_mrad,
+        motion_end_s: f.motion_end_s,
+        trace: run.trace,
+    })
+}
+
+/// What the sensitivity analysis predicts for this estimate.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Prediction {
+    /// True over estimated frequency, ω_n/ω.
+    pub ratio: f64,
+    /// Residual vibration of case 3 against case 1: the moving average's V(ratio), %.
+    pub case3_vibration_pct: f64,
+    /// Case 4 against case 1: V(ratio)·|1 − ratio²| (the compensation's own residual at the mode), %.
+    pub case4_vibration_pct: f64,
+    /// Eq. 13: deformation left by the compensation, 1 − ratio², %.
+    pub eq13_residual_deformation_pct: f64,
+}
+
+/// Table I: the four cases of one setup, against case 1, with what the sensitivity analysis
+/// predicts.
+#[derive(Debug, Clone, Serialize)]
+pub struct Table1Report {
+    /// What was run.
+    pub experiment: Table1Setup,
+    /// The mode identified from a record, when the estimate came from one.
+    pub identified: Option<IdentifiedMode>,
+    /// Cases 1 to 4.
+    pub cases: Vec<CaseResult>,
+    /// Case 4's deformation against case 3's (same shaping, without compensation), %: the quantity
+    /// eq. 13 predicts.
+    pub case4_deformation_vs_case3_pct: f64,
+    /// The sensitivity analysis's figures for this estimate.
+    pub prediction: Prediction,
+}
+
+/// Runs Table I's four cases of `exp`; `identified` is recorded in the report as the estimate's source.
+pub fn table1_report(
+    exp: &Table1Setup,
+    identified: Option<IdentifiedMode>,
+) -> Result<Table1Report, OfflineError> {
+    let mut cases = TABLE1_CASES.iter().map(|c| run_case(exp, *c)).collect::<Result<Vec<_>, _>>()?;
+    let (v1, d1) = (cases[0].vibration_mm, cases[0].deformation_mm);
+    for c in &mut cases {
+        c.vibration_pct = 100.0 * c.vibration_mm / v1;
+        c.deformation_pct = 100.0 * c.deformation_mm / d1;
+    }
+    let truth = exp.true_mode();
+    let ratio = truth.freq_hz / exp.estimate.freq_hz;
+    let v_ma = residual_vibration(ShaperKind::Ma, &exp.estimate, ratio, truth.damping)?;
+    Ok(Table1Report {
+        experiment: *exp,
+        identified,
+        case4_deformation_vs_case3_pct: 100.0 * cases[3].deformation_mm / cases[2].deformation_mm,
+        cases,
+        prediction: Prediction {
+            ratio,
+            case3_vibration_pct: 100.0 * v_ma,
+            case4_vibration_pct: 100.0 * v_ma * deformation_residual(ratio).abs(),
+            eq13_residual_deformation_pct: 100.0 * deformation_residual(ratio),
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(servo: ServoConfig, freq_error_pct: f64) -> Table1Report {
+        let truth = ModeEstimate::default();
+        let estimate = ModeEstimate { freq_hz: truth.freq_hz * (1.0 + freq_error_pct / 100.0), ..truth };
+        table1_report(&Table1Setup::new(servo, LoadModel::TipMass, estimate), None).unwrap()
+    }
+
+    #[test]
+    fn table1_must_hold_with_the_default_servo() {
+        let r = report(ServoConfig::default(), 0.0);
+        let w1 = r.cases[0].w_max_mm;
+        assert!((10.0..14.0).contains(&w1), "case 1 w_max {w1} mm");
+        assert!(r.cases[2].vibration_pct <= 5.0, "case 3 vibration {}", r.cases[2].vibration_pct);
+        assert!(r.cases[3].vibration_pct <= 5.0, "case 4 vibration {}", r.cases[3].vibration_pct);
+        assert!(r.cases[3].deformation_pct <= 20.0, "case 4 deformation {}", r.cases[3].deformation_pct);
+    }
+
+    #[test]
+    fn table1_ideal_servo_exact_estimates() {
+        let r = report(ServoConfig::ideal(), 0.0);
+        assert!(r.cases[3].deformation_pct < 3.0, "case 4 deformation {}", r.cases[3].deformation_pct);
+        assert!(r.cases[3].vibration_pct < 1.0, "case 4 vibration {}", r.cases[3].vibration_pct);
+    }
+
+    #[test]
+    fn table1_ten_percent_frequency_error() {
+        for err in [10.0, -10.0] {
+            let r = report(ServoConfig::default(), err);
+            let p = &r.prediction;
+            // Case 3's residual vibration follows the moving average's sensitivity curve.
+            assert!(
+                (r.cases[2].vibration_pct - p.case3_vibration_pct).abs() < 1.0,
+                "{err}%: case 3 {} vs curve {}",
+                r.cases[2].vibration_pct,
+                p.case3_vibration_pct
+            );
+            assert!(r.cases[3].vibration_pct < p.case4_vibration_pct + 1.0);
+            // Deformation left by the compensation follows eq. 13 (against case 3).
+            let left = r.case4_deformation_vs_case3_pct;
+            assert!((left - p.eq13_residual_deformation_pct.abs()).abs() < 5.0, "{err}%: {left} vs eq. 13");
+            if err > 0.0 {
+                assert!(left <= 20.0, "an over-estimate by 10% removes ≥ 80%: left {left}%");
+            }
+        }
+    }
 }

@@ -24,7 +24,8 @@ fn experiment() -> RestToRest {
 }
 
 fn run<const N: usize>(output: &str, plant: ArmParams, model: ArmParams) -> ClosedLoopRun<N> {
-    let config = ControllerConfig { output: output.into(), ..ControllerConfig::default() };
+    let config =
+        ControllerConfig { output: output.parse().expect("a known output"), ..ControllerConfig::default() };
     let mut controller = ComputedTorque::new(TendonArm::<N>::new(model).unwrap(), &config).unwrap();
     rest_to_rest(TendonArm::<N>::new(plant).unwrap(), &mut controller, &experiment()).unwrap()
 }

@@ -6,19 +6,14 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use xneck_offline::table1::{self, RunLength};
-use xneck_plant::flexible::{
-    BendingMode, FlexibleConfig, FlexibleOutput, LoadConfig, LoadModel, ServoConfig,
-};
+use xneck_offline::table1::{CaseResult, Table1Setup, table1_report};
+use xneck_plant::flexible::{FlexibleOutput, LoadModel, ServoConfig};
 use xneck_shaper::identify::{IdentifiedMode, add_noise, identify_mode};
 use xneck_shaper::sensitivity::{
     Insensitivity, deformation_residual, insensitivity, residual_vibration, simulated_deformation_residual,
     simulated_residual_vibration,
 };
-use xneck_shaper::tool_move::{
-    TABLE1_CASES, TABLE1_MAX_ACCEL_M_S2, TABLE1_MAX_VELOCITY_M_S, TABLE1_PERIOD_S, TABLE1_TARGET_M,
-    Table1Case, ToolMoveConfig,
-};
+use xneck_shaper::tool_move::{TABLE1_MAX_ACCEL_M_S2, TABLE1_MAX_VELOCITY_M_S, TABLE1_PERIOD_S};
 use xneck_shaper::{ModeEstimate, ShaperKind};
 
 /// Trajectory-shaping analyses.
@@ -255,150 +250,22 @@ pub struct Table1Args {
     plot: Option<PathBuf>,
 }
 
-/// Simulated time after the commanded motion ends, s (≈ 13 periods of the 2.2 Hz mode).
-const SETTLE_S: f64 = 6.0;
-
-/// Everything a Table I run depends on.
-#[derive(Debug, Clone, Copy, Serialize)]
-struct Experiment {
-    plant: FlexibleConfig,
-    /// The shaper's and the compensation's mode estimate (both directions).
-    estimate: ModeEstimate,
-    participation_estimate: f64,
-    target_m: [f64; 3],
-    max_velocity_m_s: f64,
-    max_accel_m_s2: f64,
-    period_s: f64,
-    settle_s: f64,
-}
-
-impl Experiment {
-    fn new(servo: ServoArg, load: LoadArg, estimate: ModeEstimate) -> Self {
-        Self {
-            plant: FlexibleConfig {
-                servo: match servo {
-                    ServoArg::Ideal => ServoConfig::ideal(),
-                    ServoArg::Default => ServoConfig::default(),
-                },
-                load: LoadConfig {
-                    model: match load {
-                        LoadArg::TipMass => LoadModel::TipMass,
-                        LoadArg::UniformBeam => LoadModel::UniformBeam,
-                    },
-                    ..Default::default()
-                },
-            },
-            estimate,
-            participation_estimate: 1.0,
-            target_m: TABLE1_TARGET_M,
-            max_velocity_m_s: TABLE1_MAX_VELOCITY_M_S,
-            max_accel_m_s2: TABLE1_MAX_ACCEL_M_S2,
-            period_s: TABLE1_PERIOD_S,
-            settle_s: SETTLE_S,
+impl ServoArg {
+    fn config(self) -> ServoConfig {
+        match self {
+            ServoArg::Ideal => ServoConfig::ideal(),
+            ServoArg::Default => ServoConfig::default(),
         }
     }
+}
 
-    /// The plant's true y mode, as a shaper-side mode.
-    fn true_mode(&self) -> ModeEstimate {
-        let BendingMode { freq_hz, damping } = self.plant.load.mode_y;
-        ModeEstimate { freq_hz, damping }
+impl LoadArg {
+    fn model(self) -> LoadModel {
+        match self {
+            LoadArg::TipMass => LoadModel::TipMass,
+            LoadArg::UniformBeam => LoadModel::UniformBeam,
+        }
     }
-}
-
-/// Figures of one case.
-#[derive(Debug, Clone, Serialize)]
-struct CaseResult {
-    case: Table1Case,
-    /// Largest tip error, mm.
-    w_max_mm: f64,
-    /// Largest tip error after the commanded motion ends, mm.
-    vibration_mm: f64,
-    /// Largest tip error during the commanded motion, mm.
-    deformation_mm: f64,
-    /// Against case 1, %.
-    vibration_pct: f64,
-    /// Against case 1, %.
-    deformation_pct: f64,
-    /// Largest elastic deflection |w| (relative to the actual, possibly tilted, tool), mm.
-    elastic_max_mm: f64,
-    /// Largest commanded tilt, mrad.
-    tilt_max_mrad: f64,
-    /// End of the commanded motion, s.
-    motion_end_s: f64,
-    #[serde(skip)]
-    trace: Vec<FlexibleOutput>,
-}
-
-fn run_case(exp: &Experiment, case: Table1Case) -> Result<CaseResult> {
-    let tool_move = ToolMoveConfig {
-        target_m: exp.target_m,
-        max_velocity_m_s: exp.max_velocity_m_s,
-        max_accel_m_s2: exp.max_accel_m_s2,
-        ..case.tool_move(exp.estimate, exp.plant.load.length_m, exp.participation_estimate)
-    };
-    let run =
-        table1::simulate(&exp.plant, &tool_move, exp.period_s, RunLength::SettleAfterMotion(exp.settle_s))?;
-    let f = run.figures;
-    Ok(CaseResult {
-        case,
-        w_max_mm: f.w_max_mm,
-        vibration_mm: f.vibration_mm,
-        deformation_mm: f.deformation_mm,
-        vibration_pct: 100.0,
-        deformation_pct: 100.0,
-        elastic_max_mm: f.elastic_max_mm,
-        tilt_max_mrad: f.tilt_max_mrad,
-        motion_end_s: f.motion_end_s,
-        trace: run.trace,
-    })
-}
-
-/// What the sensitivity analysis predicts for this estimate.
-#[derive(Debug, Serialize)]
-struct Prediction {
-    /// True over estimated frequency, ω_n/ω.
-    ratio: f64,
-    /// Residual vibration of case 3 against case 1: the moving average's V(ratio), %.
-    case3_vibration_pct: f64,
-    /// Case 4 against case 1: V(ratio)·|1 − ratio²| (the compensation's own residual at the mode), %.
-    case4_vibration_pct: f64,
-    /// Eq. 13: deformation left by the compensation, 1 − ratio², %.
-    eq13_residual_deformation_pct: f64,
-}
-
-#[derive(Debug, Serialize)]
-struct Table1Report {
-    experiment: Experiment,
-    identified: Option<IdentifiedMode>,
-    cases: Vec<CaseResult>,
-    /// Case 4's deformation against case 3's (same shaping, without compensation), %: the quantity
-    /// eq. 13 predicts.
-    case4_deformation_vs_case3_pct: f64,
-    prediction: Prediction,
-}
-
-fn table1_report(exp: &Experiment, identified: Option<IdentifiedMode>) -> Result<Table1Report> {
-    let mut cases = TABLE1_CASES.iter().map(|c| run_case(exp, *c)).collect::<Result<Vec<_>>>()?;
-    let (v1, d1) = (cases[0].vibration_mm, cases[0].deformation_mm);
-    for c in &mut cases {
-        c.vibration_pct = 100.0 * c.vibration_mm / v1;
-        c.deformation_pct = 100.0 * c.deformation_mm / d1;
-    }
-    let truth = exp.true_mode();
-    let ratio = truth.freq_hz / exp.estimate.freq_hz;
-    let v_ma = residual_vibration(ShaperKind::Ma, &exp.estimate, ratio, truth.damping)?;
-    Ok(Table1Report {
-        experiment: *exp,
-        identified,
-        case4_deformation_vs_case3_pct: 100.0 * cases[3].deformation_mm / cases[2].deformation_mm,
-        cases,
-        prediction: Prediction {
-            ratio,
-            case3_vibration_pct: 100.0 * v_ma,
-            case4_vibration_pct: 100.0 * v_ma * deformation_residual(ratio).abs(),
-            eq13_residual_deformation_pct: 100.0 * deformation_residual(ratio),
-        },
-    })
 }
 
 const RECORD_HEADER: [&str; 3] = ["t_s", "tip_error_y_m", "tip_error_z_m"];
@@ -420,7 +287,7 @@ fn write_record(path: &Path, case1: &CaseResult, noise_pct: f64, seed: u64) -> R
 }
 
 fn table1(args: &Table1Args) -> Result<()> {
-    let truth = Experiment::new(args.servo, args.load, ModeEstimate::default()).true_mode();
+    let truth = Table1Setup::new(args.servo.config(), args.load.model(), ModeEstimate::default()).true_mode();
     let (estimate, identified) = match &args.estimates_from {
         Some(path) => {
             let m = identify_csv(path, "t_s", "tip_error_y_m")?;
@@ -428,12 +295,12 @@ fn table1(args: &Table1Args) -> Result<()> {
         }
         None => (ModeEstimate { freq_hz: truth.freq_hz * (1.0 + args.freq_error / 100.0), ..truth }, None),
     };
-    let exp = Experiment {
+    let exp = Table1Setup {
         participation_estimate: args.participation_estimate,
         max_accel_m_s2: args.max_accel_m_s2,
         max_velocity_m_s: args.max_velocity_m_s,
         period_s: args.period_s,
-        ..Experiment::new(args.servo, args.load, estimate)
+        ..Table1Setup::new(args.servo.config(), args.load.model(), estimate)
     };
     let report = table1_report(&exp, identified)?;
     if let Some(path) = &args.record_csv {
@@ -570,49 +437,12 @@ mod tests {
     use super::*;
     use xneck_shaper::{Compensation, Shaping};
 
-    fn report(servo: ServoArg, freq_error_pct: f64) -> Table1Report {
-        let truth = ModeEstimate::default();
-        let estimate = ModeEstimate { freq_hz: truth.freq_hz * (1.0 + freq_error_pct / 100.0), ..truth };
-        table1_report(&Experiment::new(servo, LoadArg::TipMass, estimate), None).unwrap()
-    }
-
-    #[test]
-    fn table1_must_hold_with_the_default_servo() {
-        let r = report(ServoArg::Default, 0.0);
-        let w1 = r.cases[0].w_max_mm;
-        assert!((10.0..14.0).contains(&w1), "case 1 w_max {w1} mm");
-        assert!(r.cases[2].vibration_pct <= 5.0, "case 3 vibration {}", r.cases[2].vibration_pct);
-        assert!(r.cases[3].vibration_pct <= 5.0, "case 4 vibration {}", r.cases[3].vibration_pct);
-        assert!(r.cases[3].deformation_pct <= 20.0, "case 4 deformation {}", r.cases[3].deformation_pct);
-    }
-
-    #[test]
-    fn table1_ideal_servo_exact_estimates() {
-        let r = report(ServoArg::Ideal, 0.0);
-        assert!(r.cases[3].deformation_pct < 3.0, "case 4 deformation {}", r.cases[3].deformation_pct);
-        assert!(r.cases[3].vibration_pct < 1.0, "case 4 vibration {}", r.cases[3].vibration_pct);
-    }
-
-    #[test]
-    fn table1_ten_percent_frequency_error() {
-        for err in [10.0, -10.0] {
-            let r = report(ServoArg::Default, err);
-            let p = &r.prediction;
-            // Case 3's residual vibration follows the moving average's sensitivity curve.
-            assert!(
-                (r.cases[2].vibration_pct - p.case3_vibration_pct).abs() < 1.0,
-                "{err}%: case 3 {} vs curve {}",
-                r.cases[2].vibration_pct,
-                p.case3_vibration_pct
-            );
-            assert!(r.cases[3].vibration_pct < p.case4_vibration_pct + 1.0);
-            // Deformation left by the compensation follows eq. 13 (against case 3).
-            let left = r.case4_deformation_vs_case3_pct;
-            assert!((left - p.eq13_residual_deformation_pct.abs()).abs() < 5.0, "{err}%: {left} vs eq. 13");
-            if err > 0.0 {
-                assert!(left <= 20.0, "an over-estimate by 10% removes ≥ 80%: left {left}%");
-            }
-        }
+    fn report() -> xneck_offline::table1::Table1Report {
+        table1_report(
+            &Table1Setup::new(ServoConfig::default(), LoadModel::TipMass, ModeEstimate::default()),
+            None,
+        )
+        .unwrap()
     }
 
     #[test]
@@ -620,7 +450,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("xneck-identify-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("case1.csv");
-        let r = report(ServoArg::Default, 0.0);
+        let r = report();
         write_record(&path, &r.cases[0], 1.0, 3).unwrap();
         let m = identify_csv(&path, "t_s", "tip_error_y_m").unwrap();
         std::fs::remove_dir_all(&dir).unwrap();

@@ -1,0 +1,127 @@
+//! An experiment's in-process run: the arm under the computed-torque controller, the open-loop
+//! tension step, or a tool move on the flexible load, chosen by the plant settings. `xneck run
+//! --offline` prints it, and a lockstep run of the process set reproduces it bit for bit.
+
+use crate::OfflineError;
+use crate::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
+use crate::table1::{self, CaseFigures, RunLength};
+use serde::Serialize;
+use xneck_common::{ArmParams, TendonArm, TendonVector, with_joints};
+use xneck_controller::{ComputedTorque, ControllerConfig};
+use xneck_plant::arm::ArmPlant;
+use xneck_plant::open_loop::tension_step;
+use xneck_plant::process::{PlantConfig, PlantModel};
+use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
+use xneck_shaper::tool_move::ToolMoveConfig;
+
+/// The sections of an experiment that its in-process run reads.
+#[derive(Debug, Clone, Copy)]
+pub struct ExperimentParts<'a> {
+    /// The plant: model, joints, pacing, duration, step, tensions.
+    pub plant: &'a PlantConfig,
+    /// The control law (computed-torque experiments).
+    pub controller: &'a ControllerConfig,
+    /// The reference move (computed-torque experiments).
+    pub reference: &'a ReferenceConfig,
+    /// The tool move (flexible-load experiments).
+    pub tool_move: &'a ToolMoveConfig,
+}
+
+/// The closed-loop verdict of an in-process run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ClosedLoopVerdict {
+    /// The controlled output stayed in its band after the move, without saturation.
+    pub stable: bool,
+    /// Left the joint range or went non-finite.
+    pub diverged: bool,
+    /// RMS of q_d − q over the run (rad).
+    pub rms_error_rad: f64,
+    /// Some command hit a tension limit.
+    pub saturated: bool,
+}
+
+/// What an in-process run of a flexible-load experiment gave: the final state the plant
+/// process reports and the case figures of Table I.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FlexibleOutcome {
+    /// w_max, vibration, deformation, … over the run.
+    pub figures: CaseFigures,
+    /// Final simulated time (s).
+    pub final_time_s: f64,
+    /// Final actual tool position (m).
+    pub final_tool_position_m: [f64; 3],
+    /// Final actual tool tilt `[θ_y, θ_z]` (rad).
+    pub final_tilt_rad: [f64; 2],
+    /// Final load tip position (m).
+    pub final_tip_m: [f64; 3],
+    /// Final elastic tip deflection along y and z (m).
+    pub final_deflection_m: [f64; 2],
+}
+
+/// What an in-process run of an experiment gave.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OfflineRun {
+    /// Joint angles at the end (rad); empty for the flexible load.
+    pub final_alpha_rad: Vec<f64>,
+    /// Computed-torque experiments only.
+    pub closed_loop: Option<ClosedLoopVerdict>,
+    /// Flexible-load experiments only.
+    pub flexible: Option<FlexibleOutcome>,
+}
+
+/// Runs the experiment of `parts` on the arm `params`, in this process.
+pub fn run(parts: &ExperimentParts<'_>, params: ArmParams) -> Result<OfflineRun, OfflineError> {
+    if parts.plant.model == PlantModel::FlexibleLoad {
+        let period_s = 1.0 / parts.plant.rate_hz;
+        let run = table1::simulate(
+            &parts.plant.flexible,
+            parts.tool_move,
+            period_s,
+            RunLength::Ticks(parts.plant.ticks()),
+        )?;
+        let last = run.trace.last().ok_or(OfflineError::NoTick)?;
+        return Ok(OfflineRun {
+            final_alpha_rad: Vec::new(),
+            closed_loop: None,
+            flexible: Some(FlexibleOutcome {
+                figures: run.figures,
+                final_time_s: last.time_s,
+                final_tool_position_m: last.tool.position_m,
+                final_tilt_rad: last.tool.tilt_rad,
+                final_tip_m: last.tip_m,
+                final_deflection_m: last.deflection_m,
+            }),
+        });
+    }
+    with_joints!(parts.plant.joints, N => {
+        let arm = TendonArm::<N>::new(params)?;
+        let initial = TendonVector::from(parts.plant.initial_tension_n);
+        if let Some(f) = parts.plant.open_loop_tension_n {
+            let r = tension_step(&arm, &initial, &TendonVector::from(f), parts.plant.duration_s, parts.plant.step_s, usize::MAX)?;
+            let last = r.samples.last().expect("the final sample");
+            return Ok(OfflineRun { final_alpha_rad: last.state.alpha.iter().copied().collect(), closed_loop: None, flexible: None });
+        }
+        let output = &parts.controller.output;
+        let mut controller = ComputedTorque::new(arm.clone(), parts.controller)?;
+        let (mut plant, start) = ArmPlant::at_equilibrium(arm, &initial)?;
+        let from = output.value(start.alpha.as_slice())?;
+        let track = ReferenceTrack::new(parts.reference, from, 1.0 / parts.plant.rate_hz)?;
+        let reference = SampledReference::record(track, parts.plant.duration_s)?;
+        let settings = ClosedLoopSettings {
+            duration_s: parts.plant.duration_s,
+            plant_step_s: parts.plant.step_s,
+            criterion: StabilityCriterion::default(),
+        };
+        let s = simulate(&mut plant, &mut controller, &reference, &settings)?.summary;
+        Ok(OfflineRun {
+            final_alpha_rad: s.final_alpha.iter().copied().collect(),
+            closed_loop: Some(ClosedLoopVerdict {
+                stable: s.stable,
+                diverged: s.diverged,
+                rms_error_rad: s.rms_error_rad,
+                saturated: s.saturated,
+            }),
+            flexible: None,
+        })
+    })
+}
