@@ -5,6 +5,25 @@ use crate::{ControllerConfig, ControllerError};
 use xneck_common::reference::ReferenceSample;
 use xneck_common::{Dynamics, JointVector, TendonArm, TendonVector};
 
+/// The desired value of a target output y = T·α other than q, for the outer integral of
+/// [`ComputedTorque::with_outer_integral`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TargetSample {
+    /// y_d (rad).
+    pub position: f64,
+    /// The reference is at rest (the integral only runs then).
+    pub at_rest: bool,
+}
+
+/// ξ̇ = gain·(y_d − T·α), added to q_d: removes the steady error of y that a wrong model leaves
+/// when q is controlled in y's place.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct OuterIntegral<const N: usize> {
+    row: JointVector<N>,
+    gain_per_s: f64,
+    offset: f64,
+}
+
 /// PID gains of eq. 7.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Gains {
@@ -57,6 +76,11 @@ pub struct ComputedTorque<const N: usize> {
     /// integral is frozen while the error would push it further that way (anti-windup).
     windup: f64,
     scratch: Dynamics<N>,
+    /// Evaluate the law at the state predicted half a period ahead (the middle of the hold).
+    hold_compensation: bool,
+    /// The tensions last commanded (what acts until the next command), for that prediction.
+    last_tensions: Option<TendonVector>,
+    outer: Option<OuterIntegral<N>>,
 }
 
 impl<const N: usize> ComputedTorque<N> {
@@ -72,7 +96,70 @@ impl<const N: usize> ComputedTorque<N> {
             integral: 0.0,
             windup: 0.0,
             scratch: Dynamics::default(),
+            hold_compensation: false,
+            last_tensions: None,
+            outer: None,
         })
+    }
+
+    /// Evaluates the law at the state and reference predicted half a control period ahead, the
+    /// middle of the zero-order hold the command is applied over: α + α̇·T/2 + α̈·T²/8 with α̈
+    /// from the model under the tensions last commanded (second-order Taylor for the reference).
+    /// Off by default.
+    pub fn with_hold_compensation(mut self) -> Self {
+        self.hold_compensation = true;
+        self
+    }
+
+    /// Adds the outer integral ξ̇ = (ki/G0)·(y_d − T·α) to q_d, run by [`ComputedTorque::step_toward`]
+    /// only while the target is at rest and the last command was not clipped. `static_gain` is
+    /// G0, the static gain from q to y = T·α (so that ki is the loop's gain, 1/s). Off by default.
+    pub fn with_outer_integral(
+        mut self,
+        target_row: JointVector<N>,
+        ki_per_s: f64,
+        static_gain: f64,
+    ) -> Result<Self, ControllerError> {
+        if !(ki_per_s >= 0.0 && ki_per_s.is_finite()) {
+            return Err(ControllerError::InvalidSetting {
+                field: "outer_ki_per_s",
+                rule: "must be >= 0 and finite",
+                value: ki_per_s,
+            });
+        }
+        if !(static_gain.is_finite() && static_gain != 0.0) {
+            return Err(ControllerError::InvalidSetting {
+                field: "static_gain",
+                rule: "must be finite and nonzero",
+                value: static_gain,
+            });
+        }
+        self.outer = Some(OuterIntegral { row: target_row, gain_per_s: ki_per_s / static_gain, offset: 0.0 });
+        Ok(self)
+    }
+
+    /// The outer integral's current offset ξ on q_d (rad); 0 without one.
+    pub fn outer_offset(&self) -> f64 {
+        self.outer.map_or(0.0, |o| o.offset)
+    }
+
+    /// One control step toward the target y_d: advances the outer integral (if any), shifts
+    /// q_d by it, then [`ComputedTorque::step`]. Allocates nothing.
+    pub fn step_toward(
+        &mut self,
+        alpha: &JointVector<N>,
+        alpha_dot: &JointVector<N>,
+        reference: &ReferenceSample,
+        target: &TargetSample,
+    ) -> ControlOutput {
+        let mut shifted = *reference;
+        if let Some(outer) = &mut self.outer {
+            if target.at_rest && self.windup == 0.0 {
+                outer.offset += outer.gain_per_s * (target.position - outer.row.dot(alpha)) * self.period_s;
+            }
+            shifted.position += outer.offset;
+        }
+        self.step(alpha, alpha_dot, &shifted)
     }
 
     /// The output row J.
@@ -97,6 +184,35 @@ impl<const N: usize> ComputedTorque<N> {
 
     /// One control step from the measured state and the reference at the same instant.
     pub fn step(
+        &mut self,
+        alpha: &JointVector<N>,
+        alpha_dot: &JointVector<N>,
+        reference: &ReferenceSample,
+    ) -> ControlOutput {
+        if !self.hold_compensation {
+            return self.control(alpha, alpha_dot, reference);
+        }
+        let half = 0.5 * self.period_s;
+        let accel = match self.last_tensions {
+            Some(f) => self.model.acceleration(alpha, alpha_dot, &f, &mut self.scratch),
+            None => JointVector::zeros(),
+        };
+        let alpha_ahead = alpha + alpha_dot * half + accel * (0.5 * half * half);
+        let rate_ahead = alpha_dot + accel * half;
+        let reference_ahead = ReferenceSample {
+            position: reference.position
+                + reference.velocity * half
+                + reference.acceleration * (0.5 * half * half),
+            velocity: reference.velocity + reference.acceleration * half,
+            acceleration: reference.acceleration,
+        };
+        let out = self.control(&alpha_ahead, &rate_ahead, &reference_ahead);
+        self.last_tensions = Some(out.tensions());
+        out
+    }
+
+    /// The law of eqs. 7–9 at one state and reference sample.
+    fn control(
         &mut self,
         alpha: &JointVector<N>,
         alpha_dot: &JointVector<N>,
@@ -176,5 +292,62 @@ mod tests {
         let accel = arm.acceleration(&alpha, &alpha_dot, &out.tensions(), &mut Dynamics::default());
         assert!((controller.row().dot(&accel) - out.w).abs() < 1e-9 * out.w.abs().max(1.0));
         assert!((out.tensions().min() - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_outer_integral_runs_only_at_rest_and_unclipped() {
+        let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
+        let mut controller = ComputedTorque::new(arm, &ControllerConfig::default())
+            .unwrap()
+            .with_outer_integral(JointVector::<2>::new(1.0, 0.0), 6.0, 0.5)
+            .unwrap();
+        let (zero, reference) = (JointVector::zeros(), ReferenceSample::default());
+        let moving = TargetSample { position: 0.01, at_rest: false };
+        controller.step_toward(&zero, &zero, &reference, &moving);
+        assert_eq!(controller.outer_offset(), 0.0);
+        let resting = TargetSample { at_rest: true, ..moving };
+        controller.step_toward(&zero, &zero, &reference, &resting);
+        assert!((controller.outer_offset() - 6.0 / 0.5 * 0.01 * 1e-3).abs() < 1e-15);
+        assert!(
+            ComputedTorque::new(
+                TendonArm::<2>::new(ArmParams::default()).unwrap(),
+                &ControllerConfig::default()
+            )
+            .unwrap()
+            .with_outer_integral(JointVector::<2>::new(1.0, 0.0), f64::NAN, 0.5)
+            .unwrap_err()
+            .to_string()
+            .contains("outer_ki_per_s")
+        );
+    }
+
+    #[test]
+    fn hold_compensation_evaluates_the_law_half_a_period_ahead() {
+        let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
+        let mut plain = ComputedTorque::new(arm.clone(), &ControllerConfig::default()).unwrap();
+        let mut ahead = plain.clone().with_hold_compensation();
+        let (alpha, rate) = (JointVector::<2>::new(0.05, 0.04), JointVector::<2>::new(0.2, -0.1));
+        let reference = ReferenceSample { position: 0.1, velocity: 0.3, acceleration: 2.0 };
+        // First step: no command yet, so α̈ is taken as 0.
+        let half = 5e-4;
+        let shifted = ReferenceSample {
+            position: 0.1 + 0.3 * half + 2.0 * half * half / 2.0,
+            velocity: 0.3 + 2.0 * half,
+            acceleration: 2.0,
+        };
+        let out = ahead.step(&alpha, &rate, &reference);
+        let expected = plain.step(&(alpha + rate * half), &rate, &shifted);
+        assert!(
+            (out.w_c - expected.w_c).abs() < 1e-9 && (out.tensions() - expected.tensions()).norm() < 1e-9
+        );
+        // Later steps add the model's acceleration under the last command.
+        let accel = arm.acceleration(&alpha, &rate, &out.tensions(), &mut Dynamics::default());
+        let second = ahead.step(&alpha, &rate, &reference);
+        let expected = plain.step(
+            &(alpha + rate * half + accel * (half * half / 2.0)),
+            &(rate + accel * half),
+            &shifted,
+        );
+        assert!((second.w_c - expected.w_c).abs() < 1e-9 * expected.w_c.abs().max(1.0));
     }
 }

@@ -14,5 +14,5 @@ pub mod process;
 pub mod process_cli;
 
 pub use config::ControllerConfig;
-pub use ctc::{ComputedTorque, ControlOutput};
+pub use ctc::{ComputedTorque, ControlOutput, TargetSample};
 pub use error::ControllerError;
