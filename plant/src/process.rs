@@ -313,9 +313,10 @@ fn publish<const N: usize>(
     ports.states.send(msg)
 }
 
-/// Sorts a command: the answer to `seq` within the limits (or clamped to them) is applied and
-/// counted; an answer to a state not yet published, a late answer to an earlier one, a
-/// non-finite one and (with `reject`) an out-of-range one are counted and dropped.
+/// Sorts a command: the answer to `seq` within the limits (or clamped to them) is admitted (the
+/// caller counts it applied once per tick, whichever admitted answer it applies); an answer to a
+/// state not yet published, a late answer to an earlier one, a non-finite one and (with
+/// `reject`) an out-of-range one are counted and dropped.
 fn sort(
     cmd: &TensionCommand,
     seq: u64,
@@ -337,9 +338,7 @@ fn sort(
         Admission::Clamped(_) => report.commands_clamped += 1,
         Admission::Accepted(_) => {}
     }
-    let f = admission.tensions()?;
-    report.commands_applied += 1;
-    Some(f)
+    admission.tensions()
 }
 
 /// Waits up to `answer_timeout_ms` for the answer to state `seq` (lockstep, and tick 0 in real
@@ -424,6 +423,7 @@ pub fn run<const N: usize>(
             }
             (Pacing::Lockstep, None) => {
                 if let Some(f) = wait_for_answer(ports, seq, &limits, &mut report, &mut stop, config)? {
+                    report.commands_applied += 1;
                     applied = slew(&limits, &applied, f, period, &mut report);
                 }
             }
@@ -459,6 +459,7 @@ pub fn run<const N: usize>(
                 }
                 match answer {
                     Some(f) => {
+                        report.commands_applied += 1;
                         if watchdog.answered() == WatchdogEvent::Recovered {
                             report.watchdog_recoveries += 1;
                         }

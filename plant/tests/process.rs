@@ -1,6 +1,6 @@
 //! The plant process loop over real shared memory, answered by a stand-in controller that holds
 //! constant tensions: lockstep reproduces the in-process simulation bit for bit, real time
-//! accounts for every tick, the binary exits cleanly on SIGTERM and leaves no files.
+//! applies one command or counts one miss per tick however many answers arrive, the binary exits cleanly on SIGTERM and leaves no files.
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -8,10 +8,15 @@ use xneck_common::{ArmParams, TendonArm, TendonVector};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::process::{self, Pacing, PlantConfig, PlantPorts, PlantReport};
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
-use xneck_runtime::messages::{JointState, TensionCommand};
+use xneck_runtime::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
 use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
 
 const STEP_TENSIONS: [f64; 2] = [20.0, 10.0];
+/// A second answer to the same state, told apart from the first by its tensions.
+const SECOND_TENSIONS: [f64; 2] = [18.0, 12.0];
+/// Between two answers to one state: long enough for the plant to take the first off its
+/// one-sample buffer before the second replaces it, well inside the 1 ms period.
+const ANSWER_GAP: Duration = Duration::from_micros(100);
 
 fn unique_run(tag: &str) -> RunServices {
     RunServices::new(&format!("plant-{tag}-{}", std::process::id())).unwrap()
@@ -34,16 +39,53 @@ fn step_answer(seq: u64, state: &JointState) -> TensionCommand {
 
 /// Answers every state with [`STEP_TENSIONS`] until `states` states were answered or none comes.
 fn answer_states(run: &RunServices, states: u64) -> u64 {
+    answer_states_with(run, states, &[STEP_TENSIONS])
+}
+
+/// Answers every state once per entry of `tensions`, in order and [`ANSWER_GAP`] apart, until
+/// `states` states were answered or none comes.
+fn answer_states_with(run: &RunServices, states: u64, tensions: &[[f64; 2]]) -> u64 {
     let node = RunNode::new(run, "stand-in-controller").unwrap();
     let inlet = node.inlet::<JointState>(&run.joint_state(), CONTROL_BUFFER, WaitStrategy::Event).unwrap();
     let outlet = node.outlet::<TensionCommand>(&run.tension_command()).unwrap();
     let mut answered = 0;
+    let mut sent = 0;
     while answered < states {
         let Some(state) = inlet.receive_within(Duration::from_secs(5)).unwrap() else { break };
-        outlet.send(step_answer(answered, &state)).unwrap();
+        for (i, &tension_n) in tensions.iter().enumerate() {
+            if i > 0 {
+                std::thread::sleep(ANSWER_GAP);
+            }
+            outlet.send(TensionCommand { tension_n, ..step_answer(sent, &state) }).unwrap();
+            sent += 1;
+        }
         answered += 1;
     }
     answered
+}
+
+/// Collects every state the plant publishes up to state `last`, on a thread of its own with a
+/// buffer deep enough for the whole run; returns once it is subscribed.
+fn spawn_observer(run: &RunServices, last: u64) -> std::thread::JoinHandle<Vec<JointState>> {
+    let run = run.clone();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let observer = std::thread::spawn(move || {
+        let node = RunNode::new(&run, "observer").unwrap();
+        let inlet = node
+            .polled_inlet::<JointState>(&run.joint_state(), last as usize + 1, Duration::from_micros(200))
+            .unwrap();
+        ready_tx.send(()).unwrap();
+        let mut states = Vec::new();
+        while let Some(state) = inlet.receive_within(Duration::from_secs(5)).unwrap() {
+            states.push(state);
+            if state.seq >= last {
+                break;
+            }
+        }
+        states
+    });
+    ready_rx.recv_timeout(Duration::from_secs(30)).expect("observer subscribed");
+    observer
 }
 
 fn run_plant(run: &RunServices, config: &PlantConfig) -> PlantReport {
@@ -86,19 +128,44 @@ fn lockstep_matches_the_in_process_simulation_bit_for_bit() {
 }
 
 #[test]
-fn real_time_accounts_for_every_tick() {
+fn real_time_applies_one_command_per_tick_however_many_answers_arrive() {
+    // Every state is answered twice: the plant admits both when they arrive within one tick (the
+    // newest applies), yet each tick applies one command or counts one miss. The published states
+    // are counted independently: a tick that held its command says so in the next state's flags.
     let run = unique_run("realtime");
     let config = PlantConfig { duration_s: 0.3, pacing: Pacing::RealTime, ..PlantConfig::default() };
     let ticks = config.ticks();
+    let observer = spawn_observer(&run, ticks);
     let answerer = {
         let run = run.clone();
-        std::thread::spawn(move || answer_states(&run, ticks))
+        std::thread::spawn(move || answer_states_with(&run, ticks, &[STEP_TENSIONS, SECOND_TENSIONS]))
     };
     let report = run_plant(&run, &config);
     answerer.join().unwrap();
+    let states = observer.join().unwrap();
+    let seqs: Vec<u64> = states.iter().map(|s| s.seq).collect();
+    assert_eq!(seqs, (0..=ticks).collect::<Vec<_>>(), "the observer missed states");
     assert_eq!(report.states_published, ticks + 1);
-    // Every tick either applied the answer to the previous state or counted a miss (no timing asserted).
-    assert_eq!(report.commands_applied + report.deadline_misses, ticks);
+
+    let mut held = 0;
+    for pair in states.windows(2) {
+        let (before, after) = (&pair[0], &pair[1]);
+        if after.flags & STATE_HELD_COMMAND != 0 {
+            held += 1;
+            if after.flags & STATE_SAFE_MODE == 0 {
+                assert_eq!(after.tension_n, before.tension_n, "state {}: not the held command", after.seq);
+            }
+        } else {
+            assert!(
+                [STEP_TENSIONS, SECOND_TENSIONS].contains(&after.tension_n),
+                "state {}: applied {:?}, no answer's tensions",
+                after.seq,
+                after.tension_n
+            );
+        }
+    }
+    assert_eq!(report.deadline_misses, held, "{report:?}");
+    assert_eq!(report.commands_applied, ticks - held, "{report:?}");
     assert!(report.commands_applied > 0);
     assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new());
 }
@@ -133,7 +200,7 @@ fn real_time_starts_when_the_first_answer_comes() {
     };
     let report = run_plant(&run, &config);
     let state_1 = answerer.join().unwrap().expect("state 1 was published");
-    assert_eq!(state_1.flags & xneck_runtime::messages::STATE_HELD_COMMAND, 0, "tick 1 missed its answer");
+    assert_eq!(state_1.flags & STATE_HELD_COMMAND, 0, "tick 1 missed its answer");
     assert_eq!(state_1.tension_n, STEP_TENSIONS, "state 1 was not computed with the first answer");
     assert!(state_1.answer_received_ns > 0, "no arrival stamp for the first answer");
     assert_eq!(report.states_published, config.ticks() + 1);
