@@ -3,16 +3,17 @@
 //!
 //! One thread, following the protocol's rhythm: drain what the device sent (publishing each new
 //! state), then wait for the controller's answer to the newest state (or the watchdog's
-//! deadline) for at most one device period at a time, so states keep being published while the
-//! controller is slow or silent, then wait for the device again. Nothing here allocates, locks
-//! or logs per cycle.
+//! deadline) by the run's wait strategy, for at most one device period at a time, so states keep
+//! being published while the controller is slow or silent, then wait for the device again.
+//! Nothing here allocates, locks or logs per cycle.
 //!
 //! - A state newer than the last published one is published (gaps counted); the same one again
 //!   (device re-send or duplicate) re-sends the answer already given, if any, so a lost command
 //!   cannot stall a lockstep device; an older one is counted and dropped.
 //! - A command is forwarded only if its `seq` is newer than the last one, it answers the newest
 //!   unanswered state, its tensions are finite, within [f_min, f_max] (or clamped) and slew
-//!   limited.
+//!   limited. When it arrived goes into the next published state (`answer_received_ns`): with
+//!   the answered state's `publish_stamp_ns`, the loop's round trip, as the sim plant stamps it.
 //! - Host watchdog: a state unanswered for `watchdog_periods` device periods trips it: the safe
 //!   tensions go out (answering that state, and every later one the controller leaves
 //!   unanswered for half a period), until a valid command returns.
@@ -22,8 +23,8 @@ use crate::link::{DeviceCommand, DeviceLink, DeviceState, LinkCounters, LinkErro
 use crate::protocol::{COMMAND_HOST_SAFE, CommandPayload, STATE_HELD_COMMAND, STATE_SAFE_MODE};
 use serde::Serialize;
 use std::time::{Duration, Instant};
-use xneck_plant::guard::Admission;
-use xneck_runtime::ipc::{Inlet, IpcError, monotonic_ns};
+use xneck_plant::guard::{Admission, Watchdog};
+use xneck_runtime::ipc::{IpcError, monotonic_ns};
 use xneck_runtime::messages::{self, JointState, TensionCommand};
 use xneck_runtime::realtime::RealtimeGranted;
 
@@ -54,7 +55,7 @@ pub enum BridgeError {
 }
 
 /// A fault the bridge handled (the first one is kept in the report).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum BridgeFault {
     /// The controller left state `state_seq` unanswered past the watchdog; safe tensions went out.
@@ -70,7 +71,8 @@ pub enum BridgeFault {
 }
 
 /// What one bridge run did.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct BridgeReport {
     /// Datagrams, foreign sources and decode errors per kind, from the link.
     pub link: LinkCounters,
@@ -151,7 +153,9 @@ struct Bridge<'a> {
     last_sent: Option<DeviceCommand>,
     last_controller_seq: Option<u64>,
     next_wire_seq: u64,
-    tripped: bool,
+    watchdog: Watchdog,
+    /// When the answer to the newest state came (0: none yet): stamped into the next state.
+    answer_received_ns: u64,
 }
 
 impl Bridge<'_> {
@@ -206,6 +210,7 @@ impl Bridge<'_> {
             self.report.states_device_safe_mode += 1;
             self.report.fault.get_or_insert(BridgeFault::DeviceSafeMode { state_seq: s.seq });
         }
+        msg.answer_received_ns = std::mem::take(&mut self.answer_received_ns);
         msg.publish_stamp_ns = monotonic_ns();
         ports.states.send(msg)?;
         self.report.states_published += 1;
@@ -213,6 +218,7 @@ impl Bridge<'_> {
     }
 
     fn on_command(&mut self, c: &TensionCommand, link: &mut impl DeviceLink) -> Result<(), BridgeError> {
+        let received_ns = monotonic_ns();
         let r = &mut self.report;
         r.commands_received += 1;
         if self.last_controller_seq.is_some_and(|l| c.seq <= l) {
@@ -239,18 +245,16 @@ impl Bridge<'_> {
         let Some(f) = admission.tensions() else { return Ok(()) };
         self.send(pending.seq, f, 0, link)?;
         self.report.commands_forwarded += 1;
-        if self.tripped {
-            self.tripped = false;
-            self.report.watchdog_recoveries += 1;
-        }
+        self.answer_received_ns = received_ns;
+        self.watchdog.answered();
         Ok(())
     }
 
     /// The watchdog's deadline passed for `pending`: safe tensions answer it.
     fn on_silence(&mut self, pending: Pending, link: &mut impl DeviceLink) -> Result<(), BridgeError> {
-        if !self.tripped {
-            self.tripped = true;
-            self.report.watchdog_trips += 1;
+        if !self.watchdog.tripped() {
+            // The deadline was the whole limit after the oldest unanswered state.
+            self.watchdog.missed_periods(self.watchdog.limit());
             self.report.fault.get_or_insert(BridgeFault::ControllerSilent { state_seq: pending.seq });
         }
         self.send(pending.seq, self.settings.safe_tension_n, COMMAND_HOST_SAFE, link)?;
@@ -288,10 +292,10 @@ impl Bridge<'_> {
 
     fn deadline(&self, p: &Pending) -> Instant {
         let period = self.settings.device_period;
-        if self.tripped {
+        if self.watchdog.tripped() {
             p.latest_at + period / 2
         } else {
-            p.first_at + period * self.settings.watchdog_periods
+            p.first_at + period * self.watchdog.limit()
         }
     }
 }
@@ -312,7 +316,8 @@ pub fn run<L: DeviceLink>(
         last_sent: None,
         last_controller_seq: None,
         next_wire_seq: 0,
-        tripped: false,
+        watchdog: Watchdog::new(settings.watchdog_periods),
+        answer_received_ns: 0,
     };
     if !ports.wait_connected(true, settings.connect_timeout, &mut stop) {
         return Err(BridgeError::NoController { timeout_ms: settings.connect_timeout.as_secs_f64() * 1e3 });
@@ -352,7 +357,7 @@ pub fn run<L: DeviceLink>(
                 let now = Instant::now();
                 if now >= deadline {
                     b.on_silence(p, link)?;
-                } else if let Some(c) = wait_for_command(&ports.commands, deadline.min(now + slice))? {
+                } else if let Some(c) = ports.commands.receive_within(deadline.min(now + slice) - now)? {
                     b.on_command(&c, link)?;
                 }
             }
@@ -374,46 +379,13 @@ pub fn run<L: DeviceLink>(
     }
     let mut report = b.report;
     report.link = link.counters();
-    report.watchdog_tripped_at_end = b.tripped;
+    report.watchdog_trips = b.watchdog.trips();
+    report.watchdog_recoveries = b.watchdog.recoveries();
+    report.watchdog_tripped_at_end = b.watchdog.tripped();
     if let Some(s) = b.newest {
         report.last_state_seq = Some(s.seq);
         report.final_time_s = s.device_time_ns as f64 * 1e-9;
         report.final_alpha_rad = s.state.alpha_rad[..s.state.joints as usize].to_vec();
     }
     Ok(report)
-}
-
-/// The listener's timed wait rounds its time-out up to the kernel's tick (measured: any
-/// time-out below 8 ms took 8 ms here), far too coarse for a watchdog of a few periods.
-const COARSE_WAIT: Duration = Duration::from_millis(10);
-/// Poll interval of the last [`COARSE_WAIT`] before a deadline.
-const FINE_POLL: Duration = Duration::from_micros(20);
-/// A controller usually answers within this: spin, not sleep (a sleep costs the timer slack).
-const SPIN: Duration = Duration::from_micros(50);
-
-/// The next command, waiting until `deadline`: on the listener (woken by the controller's notify)
-/// while the deadline is far, then polling, so the deadline is kept to tens of microseconds.
-fn wait_for_command(
-    commands: &Inlet<TensionCommand>,
-    deadline: Instant,
-) -> Result<Option<TensionCommand>, IpcError> {
-    let spin_until = Instant::now() + SPIN;
-    loop {
-        if let Some(c) = commands.try_receive()? {
-            return Ok(Some(c));
-        }
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            return Ok(None);
-        }
-        if left > COARSE_WAIT {
-            if let Some(c) = commands.receive_within(left - COARSE_WAIT)? {
-                return Ok(Some(c));
-            }
-        } else if Instant::now() < spin_until {
-            std::hint::spin_loop();
-        } else {
-            std::thread::sleep(left.min(FINE_POLL));
-        }
-    }
 }

@@ -1,5 +1,6 @@
-//! Settings of the UDP bridge ([`UdpPlantConfig`], the launcher's future `[plant] kind = "udp"`)
-//! and the bus-independent part the bridge loop runs on ([`BridgeSettings`]).
+//! Settings of the UDP bridge ([`UdpPlantConfig`], the experiment's `[bridge]` with
+//! `[plant] kind = "udp"`) and the bus-independent part the bridge loop runs on
+//! ([`BridgeSettings`]).
 
 use serde::{Deserialize, Serialize};
 use std::net::{IpAddr, SocketAddr};
@@ -23,8 +24,16 @@ pub(crate) fn broken(field: &'static str, rule: &'static str, value: impl ToStri
     ConfigError { field, rule, value: value.to_string() }
 }
 
+/// The plant's rules (tension limits, the fake device's arm and pacing) keep their field.
+impl From<PlantConfigError> for ConfigError {
+    fn from(e: PlantConfigError) -> Self {
+        broken(e.field, e.rule, e.value)
+    }
+}
+
 pub use xneck_plant::guard::RangePolicy;
 use xneck_plant::guard::TensionLimits;
+use xneck_plant::process::PlantConfigError;
 
 /// Settings of the bridge to a device speaking the UDP protocol of [`crate::protocol`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -148,9 +157,7 @@ impl UdpPlantConfig {
         if self.watchdog_periods == 0 {
             return Err(broken("watchdog_periods", "must be >= 1", self.watchdog_periods));
         }
-        if let Err((field, rule, value)) = self.limits().validate(self.safe_tension_n) {
-            return Err(broken(field, rule, value));
-        }
+        self.limits().validate(self.safe_tension_n)?;
         let ms = |v: f64| Duration::from_secs_f64(v * 1e-3);
         Ok(BridgeSettings {
             joints: self.joints,

@@ -7,13 +7,14 @@
 //!   values cross the wire unchanged, so results match the sim plant bit for bit.
 //! - Real time: the device is the clock; tick k at start + k·period applies the newest valid
 //!   command that arrived (answering any state up to k−1), else holds the last one.
-//! - Watchdog: `watchdog_periods` periods without a valid command (lockstep: re-sends of one
-//!   state) switch to `safe_tension_n` and flag safe mode in every state; while in safe mode a
-//!   lockstep device steps after each unanswered re-send period. A valid command ends it.
+//! - Watchdog (the plant's, `xneck_plant::guard::Watchdog`): `watchdog_periods` periods without
+//!   a valid command (lockstep: re-sends of one state) switch to `safe_tension_n` and flag safe
+//!   mode in every state; while in safe mode a lockstep device steps after each unanswered
+//!   re-send period. A valid command ends it.
 
 use crate::config::{ConfigError, broken};
 use crate::impair::{Impairer, Impairment, ImpairmentCounts};
-use crate::link::{try_recv, wait_readable};
+use crate::link::PeerSocket;
 use crate::protocol::{
     DecodeCounters, DecodeError, MAX_PACKET_BYTES, Packet, Payload, Role, STATE_HELD_COMMAND,
     STATE_SAFE_MODE, StatePayload,
@@ -22,27 +23,21 @@ use serde::{Deserialize, Serialize};
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 use xneck_common::{ArmParams, TendonArm, TendonVector};
-use xneck_plant::arm::{ArmPlant, DEFAULT_STEP_S};
-use xneck_plant::process::{Pacing, PlantConfig};
-use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
+use xneck_plant::arm::ArmPlant;
+use xneck_plant::guard::{Watchdog, WatchdogEvent};
+use xneck_plant::process::{Pacing, PlantConfig, PlantModel};
+use xneck_runtime::realtime::RealtimeGranted;
 
 /// Settings of the fake device.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FakeDeviceConfig {
-    /// Number of X-joints (1..=8). Default 2.
-    pub joints: usize,
-    /// Lockstep or real time. Default lockstep.
-    pub pacing: Pacing,
-    /// States per second (Hz). Default 1000; 1..=10000.
-    pub rate_hz: f64,
-    /// Integration step (s); 1/rate_hz must be a whole number of steps. Default 1e-4.
-    pub step_s: f64,
-    /// Simulated duration (s). Default 3.
-    pub duration_s: f64,
-    /// Tensions before the first command (N); the arm starts at rest in their equilibrium.
-    /// Default [10, 10].
-    pub initial_tension_n: [f64; 2],
+    /// The simulated arm, run as the sim plant runs it (its rules apply): `joints`, `pacing`,
+    /// `rate_hz`, `step_s`, `duration_s`, `initial_tension_n`; the device watchdog's
+    /// `watchdog_periods` (lockstep: re-sends of one state) and `safe_tension_n`; `realtime`.
+    /// `model` must be the arm and `open_loop_tension_n` unset; the other keys play no part here
+    /// (the bridge checks the commands). Default: the sim plant's defaults.
+    pub plant: PlantConfig,
     /// Local IP address to bind. Default `127.0.0.1`.
     pub bind_address: String,
     /// Local UDP port (1..=65535). Default 47001.
@@ -53,61 +48,48 @@ pub struct FakeDeviceConfig {
     pub host_timeout_ms: f64,
     /// Lockstep: re-send the current state after this long without its answer (ms). Default 20.
     pub resend_timeout_ms: f64,
-    /// Periods without a valid command (lockstep: re-sends) before safe mode (≥ 1). Default 50.
-    pub watchdog_periods: u32,
-    /// Tensions applied in safe mode (N), finite and ≥ 0. Default [10, 10].
-    pub safe_tension_n: [f64; 2],
     /// Seed of every impairment decision. Default 0.
     pub seed: u64,
     /// Impairments of what the device sends. Default none.
     pub impair_send: Impairment,
     /// Impairments of what the device receives. Default none.
     pub impair_receive: Impairment,
-    /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
-    pub realtime: RealtimeOptions,
 }
 
 impl Default for FakeDeviceConfig {
     fn default() -> Self {
         Self {
-            joints: 2,
-            pacing: Pacing::Lockstep,
-            rate_hz: 1000.0,
-            step_s: DEFAULT_STEP_S,
-            duration_s: 3.0,
-            initial_tension_n: [10.0, 10.0],
+            plant: PlantConfig::default(),
             bind_address: "127.0.0.1".into(),
             port: 47001,
             host_address: "127.0.0.1:47000".into(),
             host_timeout_ms: 10_000.0,
             resend_timeout_ms: 20.0,
-            watchdog_periods: 50,
-            safe_tension_n: [10.0, 10.0],
             seed: 0,
             impair_send: Impairment::default(),
             impair_receive: Impairment::default(),
-            realtime: RealtimeOptions::default(),
         }
     }
 }
 
 impl FakeDeviceConfig {
-    /// The arm and pacing settings in the sim plant's terms (its rules apply).
-    fn plant(&self) -> PlantConfig {
-        PlantConfig {
-            joints: self.joints,
-            pacing: self.pacing,
-            rate_hz: self.rate_hz,
-            step_s: self.step_s,
-            duration_s: self.duration_s,
-            initial_tension_n: self.initial_tension_n,
-            ..PlantConfig::default()
-        }
-    }
-
     /// Checks every rule; the error names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        self.plant().validate().map_err(|e| broken(e.field, e.rule, e.value))?;
+        self.plant.validate()?;
+        if self.plant.model != PlantModel::Arm {
+            return Err(broken(
+                "model",
+                "must be \"arm\" (the device simulates the tendon arm)",
+                "flexible-load",
+            ));
+        }
+        if let Some(f) = self.plant.open_loop_tension_n {
+            return Err(broken(
+                "open_loop_tension_n",
+                "must be unset (the device applies the host's commands)",
+                f[0],
+            ));
+        }
         self.bind_socket()?;
         if self.port == 0 {
             return Err(broken("port", "must be 1..=65535 (the host sends to it)", self.port));
@@ -120,18 +102,9 @@ impl FakeDeviceConfig {
                 return Err(broken(field, "must be within (0, 3600000] ms", v));
             }
         }
-        if self.watchdog_periods == 0 {
-            return Err(broken("watchdog_periods", "must be >= 1", self.watchdog_periods));
-        }
-        for f in self.safe_tension_n {
-            if !(f >= 0.0 && f.is_finite()) {
-                return Err(broken("safe_tension_n", "tensions must be finite and >= 0", f));
-            }
-        }
         for (section, imp) in [("impair_send", &self.impair_send), ("impair_receive", &self.impair_receive)] {
-            if let Some((field, rule, value)) = imp.first_broken_rule() {
-                return Err(ConfigError { field: section, rule, value: format!("{field} = {value}") });
-            }
+            // The section names the direction, the value the key within it.
+            imp.validate().map_err(|e| broken(section, e.rule, format!("{} = {}", e.field, e.value)))?;
         }
         Ok(())
     }
@@ -183,7 +156,7 @@ pub enum FakeDeviceError {
 }
 
 /// The impairments injected, per direction.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct InjectedImpairments {
     /// On what the device sent.
     pub send: ImpairmentCounts,
@@ -192,7 +165,8 @@ pub struct InjectedImpairments {
 }
 
 /// What one fake-device run did.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct FakeDeviceReport {
     /// Distinct states sent (0..=ticks).
     pub states_sent: u64,
@@ -242,38 +216,25 @@ pub struct FakeDeviceReport {
     pub realtime: RealtimeGranted,
 }
 
-const RECEIVE_BYTES: usize = MAX_PACKET_BYTES + 64;
-
 /// The device's socket with its two impairers.
 struct Wire {
-    socket: UdpSocket,
-    host: SocketAddr,
+    socket: PeerSocket,
     send: Impairer,
     receive: Impairer,
-    inbox: [u8; RECEIVE_BYTES],
-    scratch: [u8; MAX_PACKET_BYTES],
-    foreign: u64,
-    send_errors: u64,
 }
 
 impl Wire {
     fn send(&mut self, packet: &Packet) -> std::io::Result<()> {
-        let n = packet.encode(&mut self.scratch);
+        let n = self.socket.encode(packet);
         let now = Instant::now();
-        self.send.push(now, &self.scratch[..n]);
+        self.send.push(now, &self.socket.outbox[..n]);
         self.flush(now)
     }
 
     /// Sends every copy whose added latency has passed.
     fn flush(&mut self, now: Instant) -> std::io::Result<()> {
-        while let Some(n) = self.send.pop_due(now, &mut self.scratch) {
-            if let Err(e) = self.socket.send_to(&self.scratch[..n], self.host) {
-                use std::io::ErrorKind::*;
-                if !matches!(e.kind(), WouldBlock | ConnectionRefused | Interrupted) {
-                    return Err(e);
-                }
-                self.send_errors += 1;
-            }
+        while let Some(n) = self.send.pop_due(now, &mut self.socket.outbox) {
+            self.socket.send_outbox(n)?;
         }
         Ok(())
     }
@@ -295,14 +256,10 @@ impl Wire {
                 }
             }
             let mut got = false;
-            while let Some((n, from)) = try_recv(&self.socket, &mut self.inbox)? {
-                if from == self.host {
-                    // Oversized datagrams are cut to one byte past the largest packet: still refused.
-                    self.receive.push(now, &self.inbox[..n.min(MAX_PACKET_BYTES)]);
-                    got = true;
-                } else {
-                    self.foreign += 1;
-                }
+            while let Some(datagram) = self.socket.try_receive()? {
+                // Oversized datagrams are cut to the largest packet's size: still refused.
+                self.receive.push(now, &datagram[..datagram.len().min(MAX_PACKET_BYTES)]);
+                got = true;
             }
             if got {
                 continue;
@@ -314,7 +271,7 @@ impl Wire {
                 .into_iter()
                 .flatten()
                 .fold(until, Instant::min);
-            wait_readable(&self.socket, wake.saturating_duration_since(now))?;
+            self.socket.wait_readable(wake.saturating_duration_since(now))?;
         }
     }
 
@@ -376,7 +333,7 @@ impl Commands {
     }
 }
 
-/// Runs the device on `socket` (already bound) for `config.duration_s` of simulated time,
+/// Runs the device on `socket` (already bound) for `config.plant.duration_s` of simulated time,
 /// talking to the host at `host`. `stop` is polled at least once per period.
 pub fn run<const N: usize>(
     config: &FakeDeviceConfig,
@@ -386,27 +343,21 @@ pub fn run<const N: usize>(
     mut stop: impl FnMut() -> bool,
 ) -> Result<FakeDeviceReport, FakeDeviceError> {
     config.validate()?;
-    let plant_config = config.plant();
+    let plant_config = &config.plant;
     let arm = TendonArm::<N>::new(params)?;
-    let initial = TendonVector::from(config.initial_tension_n);
+    let initial = TendonVector::from(plant_config.initial_tension_n);
     let (mut plant, _) = ArmPlant::at_equilibrium(arm, &initial)?;
-    let safe = TendonVector::from(config.safe_tension_n);
-    socket.set_nonblocking(true)?;
+    let safe = TendonVector::from(plant_config.safe_tension_n);
     let mut wire = Wire {
-        socket,
-        host,
+        socket: PeerSocket::new(socket, host)?,
         // Two streams from one seed, so changing one direction's settings leaves the other's draws alone.
         send: Impairer::new(config.impair_send, config.seed),
         receive: Impairer::new(config.impair_receive, config.seed ^ 0x5EED_0FDE_C0DE),
-        inbox: [0; RECEIVE_BYTES],
-        scratch: [0; MAX_PACKET_BYTES],
-        foreign: 0,
-        send_errors: 0,
     };
     let mut commands = Commands { last_seq: None, report: FakeDeviceReport::default() };
     let host_timeout = Duration::from_secs_f64(config.host_timeout_ms * 1e-3);
     let resend = Duration::from_secs_f64(config.resend_timeout_ms * 1e-3);
-    let period = Duration::from_secs_f64(1.0 / config.rate_hz);
+    let period = Duration::from_secs_f64(1.0 / plant_config.rate_hz);
 
     // Tick 0 waits for the host: state 0 must not go out before anyone listens.
     let mut hello = None;
@@ -436,8 +387,7 @@ pub fn run<const N: usize>(
     let ticks = plant_config.ticks();
     let start = Instant::now();
     let mut applied = initial;
-    let mut safe_mode = false;
-    let mut missed = 0u32;
+    let mut watchdog = Watchdog::new(plant_config.watchdog_periods);
     let mut flags = 0;
     let send_state = |wire: &mut Wire, plant: &ArmPlant<N>, seq: u64, applied: &TendonVector, flags: u32| {
         let s = plant.state();
@@ -452,7 +402,7 @@ pub fn run<const N: usize>(
     for seq in 0..=ticks {
         let last = seq == ticks;
         let mut answer = None;
-        match config.pacing {
+        match plant_config.pacing {
             Pacing::Lockstep => {
                 let mut resends = 0;
                 loop {
@@ -472,11 +422,14 @@ pub fn run<const N: usize>(
                         break;
                     }
                     resends += 1;
-                    // In safe mode time goes on: one period per unanswered re-send period.
-                    if !last && (safe_mode || resends >= config.watchdog_periods) {
-                        break;
-                    }
-                    if last && resends >= config.watchdog_periods {
+                    // Each unanswered re-send period is a missed period; once tripped, time goes
+                    // on: one period per unanswered re-send period. Nothing follows the final
+                    // state, so its silence trips nothing: it is re-sent up to the limit.
+                    if last {
+                        if resends >= watchdog.limit() {
+                            break;
+                        }
+                    } else if watchdog.tripped() || watchdog.missed() == WatchdogEvent::Tripped {
                         break;
                     }
                     send_state(&mut wire, &plant, seq, &applied, flags)?;
@@ -514,46 +467,36 @@ pub fn run<const N: usize>(
             Some(f) => {
                 applied = f;
                 commands.report.commands_applied += 1;
-                missed = 0;
-                if safe_mode {
-                    safe_mode = false;
-                    commands.report.watchdog_recoveries += 1;
-                }
+                watchdog.answered();
             }
             None => {
-                missed += 1;
-                // Lockstep gets here only once the re-sends reached the watchdog (or in safe mode).
-                let trip = match config.pacing {
-                    Pacing::Lockstep => true,
-                    Pacing::RealTime => {
-                        commands.report.deadline_misses += 1;
-                        flags |= STATE_HELD_COMMAND;
-                        missed >= config.watchdog_periods
-                    }
-                };
-                if safe_mode || trip {
-                    if !safe_mode {
-                        safe_mode = true;
-                        commands.report.watchdog_trips += 1;
-                    }
+                // Lockstep gets here only tripped: the re-sends counted the missed periods.
+                if plant_config.pacing == Pacing::RealTime {
+                    commands.report.deadline_misses += 1;
+                    flags |= STATE_HELD_COMMAND;
+                    watchdog.missed();
+                }
+                if watchdog.tripped() {
                     applied = safe;
                 }
             }
         }
-        if safe_mode {
+        if watchdog.tripped() {
             flags |= STATE_SAFE_MODE;
             commands.report.safe_mode_ticks += 1;
         }
         for _ in 0..substeps {
-            plant.step(&applied, config.step_s);
+            plant.step(&applied, plant_config.step_s);
         }
         send_state(&mut wire, &plant, seq + 1, &applied, flags)?;
         commands.report.states_sent += 1;
     }
     wire.drain()?;
     let mut report = commands.report;
-    report.foreign_packets = wire.foreign;
-    report.send_errors = wire.send_errors;
+    report.watchdog_trips = watchdog.trips();
+    report.watchdog_recoveries = watchdog.recoveries();
+    report.foreign_packets = wire.socket.foreign;
+    report.send_errors = wire.socket.send_errors;
     report.injected = InjectedImpairments { send: wire.send.counts(), receive: wire.receive.counts() };
     report.final_time_s = plant.time_s();
     report.final_alpha_rad = plant.state().alpha.iter().copied().collect();

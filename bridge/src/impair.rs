@@ -1,6 +1,7 @@
 //! Seeded impairment of a packet stream: added latency, loss, duplication, reordering and
 //! corruption, each counted. Fixed-size storage: pushing and popping allocate nothing.
 
+use crate::config::{ConfigError, broken};
 use crate::protocol::MAX_PACKET_BYTES;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
@@ -24,12 +25,12 @@ pub struct Impairment {
 }
 
 impl Impairment {
-    /// The first broken rule as (field, rule, value).
-    pub fn first_broken_rule(&self) -> Option<(&'static str, &'static str, f64)> {
+    /// Checks every rule; the error names the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.latency_ms >= 0.0 && self.latency_ms <= 1000.0) {
-            return Some(("latency_ms", "must be within 0..=1000", self.latency_ms));
+            return Err(broken("latency_ms", "must be within 0..=1000", self.latency_ms));
         }
-        [
+        match [
             ("loss_probability", self.loss_probability),
             ("duplicate_probability", self.duplicate_probability),
             ("corrupt_probability", self.corrupt_probability),
@@ -37,12 +38,15 @@ impl Impairment {
         ]
         .into_iter()
         .find(|(_, p)| !(*p >= 0.0 && *p <= 1.0))
-        .map(|(field, p)| (field, "must be a probability within 0..=1", p))
+        {
+            Some((field, p)) => Err(broken(field, "must be a probability within 0..=1", p)),
+            None => Ok(()),
+        }
     }
 }
 
 /// What an [`Impairer`] did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct ImpairmentCounts {
     /// Packets offered.
     pub offered: u64,

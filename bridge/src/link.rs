@@ -44,7 +44,7 @@ pub enum LinkError {
 }
 
 /// What a link saw, for the bridge's report.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct LinkCounters {
     /// Datagrams (frames) received from the device, valid or not.
     pub packets_received: u64,
@@ -75,41 +75,100 @@ pub trait DeviceLink {
     fn counters(&self) -> LinkCounters;
 }
 
-/// Waits until `socket` has a datagram or `timeout` passed; false on time-out or a signal.
-pub fn wait_readable(socket: &UdpSocket, timeout: Duration) -> std::io::Result<bool> {
-    let mut fds = [PollFd::new(socket.as_fd(), PollFlags::POLLIN)];
-    match ppoll(&mut fds, Some(timeout.into()), None) {
-        Ok(n) => Ok(n > 0),
-        Err(nix::errno::Errno::EINTR) => Ok(false),
-        Err(e) => Err(e.into()),
-    }
-}
-
-/// Receives one datagram without waiting: `Ok(None)` when none is there. A refused datagram
-/// (ICMP from an earlier send) is not an error on a connectionless link.
-pub fn try_recv(socket: &UdpSocket, buf: &mut [u8]) -> std::io::Result<Option<(usize, SocketAddr)>> {
-    loop {
-        match socket.recv_from(buf) {
-            Ok(got) => return Ok(Some(got)),
-            Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
-            Err(e) if matches!(e.kind(), ErrorKind::Interrupted | ErrorKind::ConnectionRefused) => continue,
-            Err(e) => return Err(e),
-        }
-    }
-}
-
 /// Bytes read per datagram: more than the largest packet, so an oversized one shows as too long
 /// instead of being cut to a plausible size.
-const RECEIVE_BYTES: usize = MAX_PACKET_BYTES + 64;
+pub(crate) const RECEIVE_BYTES: usize = MAX_PACKET_BYTES + 64;
+
+/// A non-blocking UDP socket talking to one peer, either end of the protocol: datagrams from
+/// anyone else are counted and dropped, lost or refused sends are counted, not errors.
+#[derive(Debug)]
+pub(crate) struct PeerSocket {
+    socket: UdpSocket,
+    peer: SocketAddr,
+    inbox: [u8; RECEIVE_BYTES],
+    /// Encoding space for the next datagram sent.
+    pub(crate) outbox: [u8; MAX_PACKET_BYTES],
+    /// Datagrams sent.
+    pub(crate) sent: u64,
+    /// Datagrams from anyone but the peer.
+    pub(crate) foreign: u64,
+    /// Sends the operating system refused.
+    pub(crate) send_errors: u64,
+}
+
+impl PeerSocket {
+    /// Uses `socket` (already bound), made non-blocking, to talk to `peer`.
+    pub(crate) fn new(socket: UdpSocket, peer: SocketAddr) -> std::io::Result<Self> {
+        socket.set_nonblocking(true)?;
+        Ok(Self {
+            socket,
+            peer,
+            inbox: [0; RECEIVE_BYTES],
+            outbox: [0; MAX_PACKET_BYTES],
+            sent: 0,
+            foreign: 0,
+            send_errors: 0,
+        })
+    }
+
+    /// Encodes `packet` into the outbox; its length.
+    pub(crate) fn encode(&mut self, packet: &Packet) -> usize {
+        packet.encode(&mut self.outbox)
+    }
+
+    /// Sends the first `n` bytes of the outbox to the peer. Loss-like conditions (a full buffer,
+    /// a refused port) are counted: the watchdogs cover them.
+    pub(crate) fn send_outbox(&mut self, n: usize) -> std::io::Result<()> {
+        match self.socket.send_to(&self.outbox[..n], self.peer) {
+            Ok(_) => self.sent += 1,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock | ErrorKind::ConnectionRefused | ErrorKind::Interrupted
+                ) || e.raw_os_error() == Some(nix::libc::ENOBUFS) =>
+            {
+                self.send_errors += 1
+            }
+            Err(e) => return Err(e),
+        }
+        Ok(())
+    }
+
+    /// The next datagram from the peer without waiting (`None`: none is there). A refused
+    /// datagram (ICMP from an earlier send) is not an error on a connectionless link.
+    pub(crate) fn try_receive(&mut self) -> std::io::Result<Option<&[u8]>> {
+        loop {
+            match self.socket.recv_from(&mut self.inbox) {
+                Ok((n, from)) if from == self.peer => return Ok(Some(&self.inbox[..n])),
+                Ok(_) => self.foreign += 1,
+                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
+                Err(e) if matches!(e.kind(), ErrorKind::Interrupted | ErrorKind::ConnectionRefused) => {}
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    /// Waits until a datagram is there or `timeout` passed; false on time-out or a signal.
+    pub(crate) fn wait_readable(&self, timeout: Duration) -> std::io::Result<bool> {
+        let mut fds = [PollFd::new(self.socket.as_fd(), PollFlags::POLLIN)];
+        match ppoll(&mut fds, Some(timeout.into()), None) {
+            Ok(n) => Ok(n > 0),
+            Err(nix::errno::Errno::EINTR) => Ok(false),
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    /// The bound local address.
+    pub(crate) fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.socket.local_addr()
+    }
+}
 
 /// [`DeviceLink`] over UDP: accepts datagrams only from the device's address.
 #[derive(Debug)]
 pub struct UdpLink {
-    socket: UdpSocket,
-    device: SocketAddr,
+    socket: PeerSocket,
     counters: LinkCounters,
-    receive: [u8; RECEIVE_BYTES],
-    send: [u8; MAX_PACKET_BYTES],
     hello_seq: u64,
     clock: Instant,
 }
@@ -122,13 +181,9 @@ impl UdpLink {
 
     /// Uses an already bound socket (tests bind port 0 first to learn the port).
     pub fn from_socket(socket: UdpSocket, device: SocketAddr) -> std::io::Result<Self> {
-        socket.set_nonblocking(true)?;
         Ok(Self {
-            socket,
-            device,
+            socket: PeerSocket::new(socket, device)?,
             counters: LinkCounters::default(),
-            receive: [0; RECEIVE_BYTES],
-            send: [0; MAX_PACKET_BYTES],
             hello_seq: 0,
             clock: Instant::now(),
         })
@@ -140,50 +195,33 @@ impl UdpLink {
     }
 
     fn transmit(&mut self, packet: &Packet) -> Result<(), LinkError> {
-        let n = packet.encode(&mut self.send);
-        match self.socket.send_to(&self.send[..n], self.device) {
-            Ok(_) => self.counters.packets_sent += 1,
-            // Loss-like conditions: a full buffer, a refused port. The watchdogs cover them.
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    ErrorKind::WouldBlock | ErrorKind::ConnectionRefused | ErrorKind::Interrupted
-                ) || e.raw_os_error() == Some(nix::libc::ENOBUFS) =>
-            {
-                self.counters.send_errors += 1
-            }
-            Err(e) => return Err(e.into()),
-        }
-        Ok(())
+        let n = self.socket.encode(packet);
+        Ok(self.socket.send_outbox(n)?)
     }
 
     fn stamp_ns(&self) -> u64 {
         self.clock.elapsed().as_nanos() as u64
     }
+}
 
-    /// One datagram already received: the state in it, if it is a valid one from the device.
-    fn sort(&mut self, len: usize, from: SocketAddr) -> Option<DeviceState> {
-        if from != self.device {
-            self.counters.foreign_packets += 1;
-            return None;
+/// One datagram from the device: the state in it, if it is a valid one; the rest counted.
+fn sort(datagram: &[u8], counters: &mut LinkCounters) -> Option<DeviceState> {
+    counters.packets_received += 1;
+    match Packet::decode(datagram) {
+        Ok(Packet { seq, stamp_ns, payload: Payload::State(state) }) => {
+            Some(DeviceState { seq, device_time_ns: stamp_ns, state })
         }
-        self.counters.packets_received += 1;
-        match Packet::decode(&self.receive[..len]) {
-            Ok(Packet { seq, stamp_ns, payload: Payload::State(state) }) => {
-                Some(DeviceState { seq, device_time_ns: stamp_ns, state })
-            }
-            Ok(Packet { payload: Payload::Hello(HelloPayload { role: Role::Device, .. }), .. }) => {
-                self.counters.hellos_received += 1;
-                None
-            }
-            Ok(_) => {
-                self.counters.unexpected_messages += 1;
-                None
-            }
-            Err(e) => {
-                self.counters.decode_errors.count(e);
-                None
-            }
+        Ok(Packet { payload: Payload::Hello(HelloPayload { role: Role::Device, .. }), .. }) => {
+            counters.hellos_received += 1;
+            None
+        }
+        Ok(_) => {
+            counters.unexpected_messages += 1;
+            None
+        }
+        Err(e) => {
+            counters.decode_errors.count(e);
+            None
         }
     }
 }
@@ -211,19 +249,24 @@ impl DeviceLink for UdpLink {
     fn poll_state(&mut self, timeout: Duration) -> Result<Option<DeviceState>, LinkError> {
         let deadline = Instant::now() + timeout;
         loop {
-            while let Some((len, from)) = try_recv(&self.socket, &mut self.receive)? {
-                if let Some(state) = self.sort(len, from) {
+            while let Some(datagram) = self.socket.try_receive()? {
+                if let Some(state) = sort(datagram, &mut self.counters) {
                     return Ok(Some(state));
                 }
             }
             let now = Instant::now();
-            if now >= deadline || !wait_readable(&self.socket, deadline - now)? {
+            if now >= deadline || !self.socket.wait_readable(deadline - now)? {
                 return Ok(None);
             }
         }
     }
 
     fn counters(&self) -> LinkCounters {
-        self.counters
+        LinkCounters {
+            packets_sent: self.socket.sent,
+            foreign_packets: self.socket.foreign,
+            send_errors: self.socket.send_errors,
+            ..self.counters
+        }
     }
 }

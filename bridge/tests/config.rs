@@ -3,6 +3,7 @@
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::FakeDeviceConfig;
 use xneck_bridge::impair::Impairment;
+use xneck_plant::process::{PlantConfig, PlantModel};
 
 #[test]
 fn defaults_are_valid_and_round_trip_through_toml() {
@@ -52,20 +53,32 @@ fn bridge_rules_name_their_field() {
 #[test]
 fn fake_device_rules_name_their_field() {
     let d = FakeDeviceConfig::default;
+    let p = PlantConfig::default;
     let lossy = |p| Impairment { loss_probability: p, ..Impairment::default() };
     let bad = [
-        (FakeDeviceConfig { joints: 9, ..d() }, "joints"),
-        (FakeDeviceConfig { rate_hz: 0.0, ..d() }, "rate_hz"),
-        (FakeDeviceConfig { rate_hz: 3000.0, ..d() }, "step_s"),
-        (FakeDeviceConfig { duration_s: 0.0, ..d() }, "duration_s"),
-        (FakeDeviceConfig { initial_tension_n: [f64::NAN, 1.0], ..d() }, "initial_tension_n"),
+        (FakeDeviceConfig { plant: PlantConfig { joints: 9, ..p() }, ..d() }, "joints"),
+        (FakeDeviceConfig { plant: PlantConfig { rate_hz: 0.0, ..p() }, ..d() }, "rate_hz"),
+        (FakeDeviceConfig { plant: PlantConfig { rate_hz: 3000.0, ..p() }, ..d() }, "step_s"),
+        (FakeDeviceConfig { plant: PlantConfig { duration_s: 0.0, ..p() }, ..d() }, "duration_s"),
+        (
+            FakeDeviceConfig { plant: PlantConfig { initial_tension_n: [f64::NAN, 1.0], ..p() }, ..d() },
+            "initial_tension_n",
+        ),
         (FakeDeviceConfig { bind_address: "::x".into(), ..d() }, "bind_address"),
         (FakeDeviceConfig { port: 0, ..d() }, "port"),
         (FakeDeviceConfig { host_address: "nowhere".into(), ..d() }, "host_address"),
         (FakeDeviceConfig { host_timeout_ms: 0.0, ..d() }, "host_timeout_ms"),
         (FakeDeviceConfig { resend_timeout_ms: f64::NAN, ..d() }, "resend_timeout_ms"),
-        (FakeDeviceConfig { watchdog_periods: 0, ..d() }, "watchdog_periods"),
-        (FakeDeviceConfig { safe_tension_n: [-1.0, 1.0], ..d() }, "safe_tension_n"),
+        (FakeDeviceConfig { plant: PlantConfig { watchdog_periods: 0, ..p() }, ..d() }, "watchdog_periods"),
+        (
+            FakeDeviceConfig { plant: PlantConfig { safe_tension_n: [-1.0, 1.0], ..p() }, ..d() },
+            "safe_tension_n",
+        ),
+        (FakeDeviceConfig { plant: PlantConfig { model: PlantModel::FlexibleLoad, ..p() }, ..d() }, "model"),
+        (
+            FakeDeviceConfig { plant: PlantConfig { open_loop_tension_n: Some([10.0; 2]), ..p() }, ..d() },
+            "open_loop_tension_n",
+        ),
         (FakeDeviceConfig { impair_send: lossy(1.5), ..d() }, "impair_send"),
         (FakeDeviceConfig { impair_receive: lossy(-0.1), ..d() }, "impair_receive"),
         (

@@ -8,7 +8,7 @@ use common::*;
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::impair::Impairment;
 use xneck_common::Output;
-use xneck_plant::process::Pacing;
+use xneck_plant::process::{Pacing, PlantConfig};
 
 const DURATION_S: f64 = 2.0;
 
@@ -114,12 +114,11 @@ fn real_time_through_a_lossy_link_accounts_for_every_tick() {
     let lossy = Impairment { loss_probability: 0.05, corrupt_probability: 0.05, ..Impairment::default() };
     let set = Set {
         device: xneck_bridge::device::FakeDeviceConfig {
-            pacing: Pacing::RealTime,
             seed: 3,
             impair_send: lossy,
             // Latency adds one to two periods to every answer: the device applies late answers.
             impair_receive: Impairment { latency_ms: 1.5, ..lossy },
-            ..device_config(0.5)
+            ..device_with(PlantConfig { pacing: Pacing::RealTime, duration_s: 0.5, ..PlantConfig::default() })
         },
         bridge: UdpPlantConfig {
             watchdog_periods: 10_000,

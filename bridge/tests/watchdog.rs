@@ -12,7 +12,7 @@ use xneck_bridge::bridge::{BridgeFault, BridgeReport};
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::{self, FakeDeviceConfig, FakeDeviceReport};
 use xneck_common::ArmParams;
-use xneck_plant::process::Pacing;
+use xneck_plant::process::{Pacing, PlantConfig};
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, STATE_SAFE_MODE, TensionCommand};
 use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
@@ -101,12 +101,13 @@ fn run_with(
 }
 
 fn real_time(device_watchdog: u32, safe: [f64; 2]) -> FakeDeviceConfig {
-    FakeDeviceConfig {
+    device_with(PlantConfig {
         pacing: Pacing::RealTime,
+        duration_s: 0.5,
         watchdog_periods: device_watchdog,
         safe_tension_n: safe,
-        ..device_config(0.5)
-    }
+        ..PlantConfig::default()
+    })
 }
 
 #[test]

@@ -3,6 +3,7 @@
 //! applies safe tensions once commands stop coming. Pure and allocation-free; each caller counts
 //! the outcomes in its own report.
 
+use crate::process::PlantConfigError;
 use serde::{Deserialize, Serialize};
 
 /// What to do with a tension outside [f_min_n, f_max_n].
@@ -28,9 +29,6 @@ pub struct TensionLimits {
     /// Largest change per second (N/s), > 0; none: no limit.
     pub slew_limit_n_per_s: Option<f64>,
 }
-
-/// A limit that breaks its rule: (field, rule, value).
-pub type LimitError = (&'static str, &'static str, f64);
 
 /// What [`TensionLimits::admit`] made of a command.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,20 +56,21 @@ impl Admission {
 impl TensionLimits {
     /// Checks the rules: 0 ≤ f_min_n < f_max_n, finite, a positive slew limit, and `safe`
     /// (the watchdog's tensions) within the range.
-    pub fn validate(&self, safe: [f64; 2]) -> Result<(), LimitError> {
+    pub fn validate(&self, safe: [f64; 2]) -> Result<(), PlantConfigError> {
+        let err = |field, rule, value| Err(PlantConfigError { field, rule, value });
         if !(self.f_min_n >= 0.0 && self.f_min_n.is_finite()) {
-            return Err(("f_min_n", "must be finite and >= 0", self.f_min_n));
+            return err("f_min_n", "must be finite and >= 0", self.f_min_n);
         }
         if !(self.f_max_n > self.f_min_n && self.f_max_n.is_finite()) {
-            return Err(("f_max_n", "must be finite and > f_min_n", self.f_max_n));
+            return err("f_max_n", "must be finite and > f_min_n", self.f_max_n);
         }
         if let Some(f) = safe.into_iter().find(|f| !(*f >= self.f_min_n && *f <= self.f_max_n)) {
-            return Err(("safe_tension_n", "must be within [f_min_n, f_max_n]", f));
+            return err("safe_tension_n", "must be within [f_min_n, f_max_n]", f);
         }
         if let Some(s) = self.slew_limit_n_per_s
             && !(s > 0.0 && s.is_finite())
         {
-            return Err(("slew_limit_n_per_s", "must be finite and > 0 (omit it for no limit)", s));
+            return err("slew_limit_n_per_s", "must be finite and > 0 (omit it for no limit)", s);
         }
         Ok(())
     }
@@ -101,13 +100,17 @@ impl TensionLimits {
     }
 }
 
-/// Counts consecutive periods without a valid command; past the limit the safe tensions apply
-/// until a valid command returns.
+/// Counts consecutive periods without a valid command; at the limit it trips (the safe tensions
+/// apply) until a valid command returns. Counts its trips and recoveries for the caller's report.
+/// The one watchdog of whoever plays the plant: the sim plant and the fake device count one
+/// missed period per tick, the bridge a whole limit at once when its deadline passes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Watchdog {
     limit: u32,
     missed: u32,
     tripped: bool,
+    trips: u64,
+    recoveries: u64,
 }
 
 /// A watchdog transition.
@@ -124,14 +127,25 @@ pub enum WatchdogEvent {
 impl Watchdog {
     /// Trips after `limit` (≥ 1) consecutive missed periods.
     pub fn new(limit: u32) -> Self {
-        Self { limit: limit.max(1), missed: 0, tripped: false }
+        Self { limit: limit.max(1), missed: 0, tripped: false, trips: 0, recoveries: 0 }
+    }
+
+    /// Consecutive missed periods that trip it.
+    pub fn limit(&self) -> u32 {
+        self.limit
     }
 
     /// A period passed without a valid command.
     pub fn missed(&mut self) -> WatchdogEvent {
-        self.missed = self.missed.saturating_add(1);
+        self.missed_periods(1)
+    }
+
+    /// `n` periods passed without a valid command.
+    pub fn missed_periods(&mut self, n: u32) -> WatchdogEvent {
+        self.missed = self.missed.saturating_add(n);
         if !self.tripped && self.missed >= self.limit {
             self.tripped = true;
+            self.trips += 1;
             return WatchdogEvent::Tripped;
         }
         WatchdogEvent::None
@@ -140,12 +154,27 @@ impl Watchdog {
     /// A valid command arrived.
     pub fn answered(&mut self) -> WatchdogEvent {
         self.missed = 0;
-        if std::mem::take(&mut self.tripped) { WatchdogEvent::Recovered } else { WatchdogEvent::None }
+        if std::mem::take(&mut self.tripped) {
+            self.recoveries += 1;
+            WatchdogEvent::Recovered
+        } else {
+            WatchdogEvent::None
+        }
     }
 
     /// The safe tensions are in force.
     pub fn tripped(&self) -> bool {
         self.tripped
+    }
+
+    /// Times it tripped.
+    pub fn trips(&self) -> u64 {
+        self.trips
+    }
+
+    /// Times a valid command ended a trip.
+    pub fn recoveries(&self) -> u64 {
+        self.recoveries
     }
 }
 
@@ -181,11 +210,14 @@ mod tests {
 
     #[test]
     fn rules_name_their_field() {
-        assert_eq!(TensionLimits { f_min_n: -1.0, ..LIMITS }.validate([10.0; 2]).unwrap_err().0, "f_min_n");
-        assert_eq!(TensionLimits { f_max_n: 5.0, ..LIMITS }.validate([5.0; 2]).unwrap_err().0, "f_max_n");
-        assert_eq!(LIMITS.validate([60.0, 10.0]).unwrap_err().0, "safe_tension_n");
+        assert_eq!(
+            TensionLimits { f_min_n: -1.0, ..LIMITS }.validate([10.0; 2]).unwrap_err().field,
+            "f_min_n"
+        );
+        assert_eq!(TensionLimits { f_max_n: 5.0, ..LIMITS }.validate([5.0; 2]).unwrap_err().field, "f_max_n");
+        assert_eq!(LIMITS.validate([60.0, 10.0]).unwrap_err().field, "safe_tension_n");
         let slew = TensionLimits { slew_limit_n_per_s: Some(0.0), ..LIMITS };
-        assert_eq!(slew.validate([10.0; 2]).unwrap_err().0, "slew_limit_n_per_s");
+        assert_eq!(slew.validate([10.0; 2]).unwrap_err().field, "slew_limit_n_per_s");
         assert!(LIMITS.validate([10.0; 2]).is_ok());
     }
 
@@ -202,5 +234,7 @@ mod tests {
         assert_eq!(w.missed(), WatchdogEvent::None);
         assert_eq!(w.answered(), WatchdogEvent::Recovered);
         assert!(!w.tripped());
+        assert_eq!(w.missed_periods(3), WatchdogEvent::Tripped);
+        assert_eq!((w.trips(), w.recoveries()), (2, 1));
     }
 }

@@ -182,10 +182,7 @@ impl PlantConfig {
         if self.watchdog_periods == 0 {
             return err("watchdog_periods", "must be >= 1", 0.0);
         }
-        if let Err((field, rule, value)) = self.limits().validate(self.safe_tension_n) {
-            return err(field, rule, value);
-        }
-        Ok(())
+        self.limits().validate(self.safe_tension_n)
     }
 
     /// The range and slew rules applied to commands.
@@ -255,7 +252,8 @@ pub enum PlantError {
 }
 
 /// What one plant run did.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct PlantReport {
     /// States published.
     pub states_published: u64,
@@ -460,16 +458,13 @@ pub fn run<const N: usize>(
                 match answer {
                     Some(f) => {
                         report.commands_applied += 1;
-                        if watchdog.answered() == WatchdogEvent::Recovered {
-                            report.watchdog_recoveries += 1;
-                        }
+                        watchdog.answered();
                         applied = slew(&limits, &applied, f, period, &mut report);
                     }
                     None => {
                         report.deadline_misses += 1;
                         flags = STATE_HELD_COMMAND;
                         if watchdog.missed() == WatchdogEvent::Tripped {
-                            report.watchdog_trips += 1;
                             report.first_fault_seq.get_or_insert(seq);
                         }
                         if watchdog.tripped() {
@@ -489,6 +484,8 @@ pub fn run<const N: usize>(
         publish(ports, &plant, seq + 1, &applied, flags, answer_received_ns)?;
         report.states_published += 1;
     }
+    report.watchdog_trips = watchdog.trips();
+    report.watchdog_recoveries = watchdog.recoveries();
     report.final_time_s = plant.time_s();
     report.final_alpha_rad = plant.state().alpha.iter().copied().collect();
     Ok(report)

@@ -13,6 +13,7 @@ use xneck_controller::process::{ControllerPorts, ControllerReport};
 use xneck_controller::{ComputedTorque, ControllerConfig};
 use xneck_offline::closed_loop::{ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest};
 use xneck_plant::arm::DEFAULT_STEP_S;
+use xneck_plant::process::PlantConfig;
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
 use xneck_runtime::services::{CONTROL_BUFFER, REFERENCE_BUFFER, RunServices};
 use xneck_shaper::process::{ShaperPorts, ShaperProcessConfig};
@@ -23,7 +24,7 @@ pub const MOVE_S: f64 = 1.0;
 
 /// Final joint angles (as bits) of the sim plant's in-process run of the rest-to-rest move.
 pub fn in_process_final_alpha(output: &Output, duration_s: f64) -> Vec<u64> {
-    let config = ControllerConfig { output: output.to_string(), ..ControllerConfig::default() };
+    let config = ControllerConfig { output: output.clone(), ..ControllerConfig::default() };
     let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
     let mut ctc = ComputedTorque::new(arm.clone(), &config).unwrap();
     let experiment = RestToRest {
@@ -103,7 +104,7 @@ fn spawn_shaper(run: &RunServices, output: &Output) -> std::thread::JoinHandle<(
 pub fn spawn_controller(run: &RunServices, output: &Output) -> std::thread::JoinHandle<ControllerReport> {
     let shaper = spawn_shaper(run, output);
     let run = run.clone();
-    let output = output.to_string();
+    let output = output.clone();
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let handle = std::thread::spawn(move || {
         let node = RunNode::new(&run, "controller").unwrap();
@@ -170,6 +171,14 @@ pub fn run_set(run: &RunServices, set: &Set) -> Reports {
 
 /// The fake device's settings for the rest-to-rest experiment (the sim plant's start).
 pub fn device_config(duration_s: f64) -> FakeDeviceConfig {
+    device_with(PlantConfig { duration_s, ..PlantConfig::default() })
+}
+
+/// [`device_config`] with these arm and pacing settings (the controller's start tensions).
+pub fn device_with(plant: PlantConfig) -> FakeDeviceConfig {
     let f_min = ControllerConfig::default().f_min_n;
-    FakeDeviceConfig { duration_s, initial_tension_n: [f_min, f_min], ..FakeDeviceConfig::default() }
+    FakeDeviceConfig {
+        plant: PlantConfig { initial_tension_n: [f_min, f_min], ..plant },
+        ..FakeDeviceConfig::default()
+    }
 }
