@@ -35,19 +35,7 @@ fn real_time_states_carry_the_arrival_of_the_previous_answer() {
             while let Some(s) =
                 states.receive_within(Duration::from_secs(if seen.is_empty() { 30 } else { 1 })).unwrap()
             {
-                commands
-                    .send(TensionCommand {
-                        seq: seen.len() as u64,
-                        state_seq: s.seq,
-                        state_stamp_ns: s.publish_stamp_ns,
-                        publish_stamp_ns: 0,
-                        tension_n: [20.0, 10.0],
-                        q_rad: 0.0,
-                        q_d_rad: 0.0,
-                        flags: 0,
-                        reserved: 0,
-                    })
-                    .unwrap();
+                commands.send(answer(seen.len() as u64, &s, [20.0, 10.0])).unwrap();
                 seen.push(s);
             }
             seen

@@ -57,19 +57,7 @@ fn stand_in(run: &RunServices, targets: [std::net::SocketAddr; 2]) -> std::threa
                 seen.silent_tensions.push(s.tension_n);
                 continue;
             }
-            commands
-                .send(TensionCommand {
-                    seq: sent,
-                    state_seq: s.seq,
-                    state_stamp_ns: s.publish_stamp_ns,
-                    publish_stamp_ns: 0,
-                    tension_n: [20.0, 10.0],
-                    q_rad: 0.0,
-                    q_d_rad: 0.0,
-                    flags: 0,
-                    reserved: 0,
-                })
-                .unwrap();
+            commands.send(answer(sent, &s, [20.0, 10.0])).unwrap();
             sent += 1;
         }
         seen

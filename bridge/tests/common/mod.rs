@@ -15,6 +15,7 @@ use xneck_offline::closed_loop::{ClosedLoopSettings, RestToRest, StabilityCriter
 use xneck_plant::arm::DEFAULT_STEP_S;
 use xneck_plant::process::PlantConfig;
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
+use xneck_runtime::messages::{JointState, TensionCommand};
 use xneck_runtime::services::{CONTROL_BUFFER, REFERENCE_BUFFER, RunServices};
 use xneck_shaper::process::{ShaperPorts, ShaperProcessConfig};
 use xneck_shaper::reference::{Profile, ReferenceConfig};
@@ -180,5 +181,20 @@ pub fn device_with(plant: PlantConfig) -> FakeDeviceConfig {
     FakeDeviceConfig {
         plant: PlantConfig { initial_tension_n: [f_min, f_min], ..plant },
         ..FakeDeviceConfig::default()
+    }
+}
+
+/// The command numbered `seq` answering `state` with `tension_n`.
+pub fn answer(seq: u64, state: &JointState, tension_n: [f64; 2]) -> TensionCommand {
+    TensionCommand {
+        seq,
+        state_seq: state.seq,
+        state_stamp_ns: state.publish_stamp_ns,
+        publish_stamp_ns: 0,
+        tension_n,
+        q_rad: 0.0,
+        q_d_rad: 0.0,
+        flags: 0,
+        reserved: 0,
     }
 }
