@@ -385,7 +385,9 @@ fn decode_hello(p: &[u8]) -> Result<HelloPayload, DecodeError> {
 }
 
 /// How many datagrams failed to decode, per [`DecodeError`] kind.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 pub struct DecodeCounters {
     /// [`DecodeError::BadMagic`].
     pub bad_magic: u64,

@@ -16,7 +16,8 @@ use xneck_common::{JointVector, Output};
 #[serde(default, deny_unknown_fields)]
 pub struct ControllerConfig {
     /// Controlled output q = J·α: `alpha<i>`, `gamma` or `row:J1,...,JN`. Default `gamma`.
-    pub output: String,
+    #[serde(with = "output_text")]
+    pub output: Output,
     /// kp: proportional gain on e = q_d − q (1/s²). Default 7500.
     pub kp_per_s2: f64,
     /// kd: derivative gain on ė (1/s). Default 150.
@@ -36,7 +37,7 @@ pub struct ControllerConfig {
 impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
-            output: "gamma".into(),
+            output: Output::Gamma,
             kp_per_s2: 7500.0,
             kd_per_s: 150.0,
             ki_per_s3: 125_000.0,
@@ -57,10 +58,10 @@ impl ControllerConfig {
 
     /// The resolved configuration as TOML.
     pub fn to_toml(&self) -> String {
-        toml::to_string(self).expect("plain struct of numbers and a string always serializes")
+        toml::to_string(self).expect("plain struct of numbers and an output name always serializes")
     }
 
-    /// Checks every numeric rule; the error names the first field that breaks one. The output
+    /// Checks every numeric rule; the error names the first field that breaks one. The output's
     /// row is checked by [`ControllerConfig::row`], which needs the joint count.
     pub fn validate(&self) -> Result<(), ControllerError> {
         let fields = [
@@ -88,12 +89,53 @@ impl ControllerConfig {
 
     /// The row J of `output` for an N-joint arm: right length, finite, not all zeros.
     pub fn row<const N: usize>(&self) -> Result<JointVector<N>, ControllerError> {
-        let output: Output = self.output.parse().map_err(ControllerError::Output)?;
-        output.row::<N>().map_err(ControllerError::Output)
+        self.output.row::<N>().map_err(ControllerError::Output)
     }
 
     /// Control period 1/rate_hz (s).
     pub fn period_s(&self) -> f64 {
         1.0 / self.rate_hz
+    }
+}
+
+/// `output` as its text (`alpha2`, `gamma`, `row:1,0.5`): [`Output`]'s `Display` and `FromStr`.
+mod output_text {
+    use serde::{Deserialize as _, Deserializer, Serializer, de::Error as _};
+    use xneck_common::Output;
+
+    pub fn serialize<S: Serializer>(output: &Output, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_str(output)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Output, D::Error> {
+        let text = String::deserialize(deserializer)?;
+        text.parse().map_err(|e| D::Error::custom(format!("invalid controller setting `output`: {e}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn output_reads_and_writes_as_its_text() {
+        for (text, output) in [
+            ("alpha1", Output::Joint(1)),
+            ("gamma", Output::Gamma),
+            ("row:1,0.5", Output::Row(vec![1.0, 0.5])),
+        ] {
+            let config = ControllerConfig::from_toml(&format!("output = \"{text}\"")).unwrap();
+            assert_eq!(config.output, output);
+            assert!(config.to_toml().contains(&format!("output = \"{text}\"")), "{}", config.to_toml());
+            assert_eq!(ControllerConfig::from_toml(&config.to_toml()).unwrap(), config);
+        }
+    }
+
+    #[test]
+    fn an_unknown_output_is_refused_naming_the_field() {
+        for text in ["beta", "alpha9", "row:1,x"] {
+            let e = ControllerConfig::from_toml(&format!("output = \"{text}\"")).unwrap_err().to_string();
+            assert!(e.contains("`output`") && e.contains(text), "{text}: {e}");
+        }
     }
 }

@@ -251,12 +251,12 @@ impl<const N: usize> ComputedTorque<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use xneck_common::ArmParams;
+    use xneck_common::{ArmParams, Output};
 
     /// Holds the arm at rest at α = 0 while the reference sits 0.2 rad above: a persistent
     /// error. Returns w over `steps` control steps and whether the last one was saturated.
     fn persistent_error(f_max_n: f64, steps: usize) -> (Vec<f64>, bool) {
-        let config = ControllerConfig { output: "alpha2".into(), f_max_n, ..ControllerConfig::default() };
+        let config = ControllerConfig { output: Output::Joint(2), f_max_n, ..ControllerConfig::default() };
         let mut controller =
             ComputedTorque::<2>::new(TendonArm::new(ArmParams::default()).unwrap(), &config).unwrap();
         let reference = ReferenceSample { position: 0.2, ..ReferenceSample::default() };
@@ -282,7 +282,7 @@ mod tests {
     fn matched_model_gets_the_requested_output_acceleration() {
         // With the controller's model equal to the plant, J·α̈ = w whenever the tensions are free.
         let arm = TendonArm::<3>::new(ArmParams::default()).unwrap();
-        let config = ControllerConfig { output: "gamma".into(), ..ControllerConfig::default() };
+        let config = ControllerConfig { output: Output::Gamma, ..ControllerConfig::default() };
         let mut controller = ComputedTorque::new(arm.clone(), &config).unwrap();
         let alpha = JointVector::<3>::new(0.1, -0.05, 0.2);
         let alpha_dot = JointVector::<3>::new(0.3, 0.1, -0.2);

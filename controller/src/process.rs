@@ -77,7 +77,8 @@ impl ControllerPorts {
 }
 
 /// What one controller run did.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct ControllerReport {
     /// States answered.
     pub commands_sent: u64,

@@ -11,22 +11,132 @@
 use crate::experiment::{Experiment, ExperimentKind, Launch, RestartPolicy};
 use crate::recorder::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
 use anyhow::{Context, Result};
-use serde::Serialize;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
-use xneck_plant::process::{Pacing, PlantConfig};
-use xneck_runtime::control::Conductor;
+use xneck_bridge::bridge::BridgeReport;
+use xneck_bridge::device::FakeDeviceReport;
+use xneck_controller::process::ControllerReport;
+use xneck_plant::flexible_process::FlexiblePlantReport;
+use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel, PlantReport};
+use xneck_runtime::control::{Conductor, FaultCause};
 use xneck_runtime::ipc::{StopFlag, clean_stale_runs, finish_run};
 use xneck_runtime::messages::ProcessRole;
+use xneck_runtime::realtime::RealtimeGranted;
 use xneck_runtime::services::RunServices;
+use xneck_shaper::process::ShaperReport;
+
+/// The JSON report a process prints on stdout when it ends, by what the process is. In
+/// `summary.json` it is the report object itself (no tag): the report types have disjoint
+/// field sets and refuse unknown fields, so the object names its type.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(untagged)]
+pub enum ProcessReport {
+    /// The arm plant (`plant.kind = "sim"`, `plant.model = "arm"`).
+    Plant(PlantReport),
+    /// The flexible load (`plant.model = "flexible-load"`).
+    FlexiblePlant(FlexiblePlantReport),
+    /// The hardware bridge playing the plant (`plant.kind = "udp"`).
+    Bridge(BridgeReport),
+    /// The controller.
+    Controller(ControllerReport),
+    /// The shaper (joint or tool-pose mode).
+    Shaper(ShaperReport),
+    /// The fake device behind the bridge.
+    FakeDevice(FakeDeviceReport),
+}
+
+impl ProcessReport {
+    /// States the process published as the plant, if it plays the plant.
+    pub fn states_published(&self) -> Option<u64> {
+        match self {
+            Self::Plant(r) => Some(r.states_published),
+            Self::FlexiblePlant(r) => Some(r.states_published),
+            Self::Bridge(r) => Some(r.states_published),
+            Self::Controller(_) | Self::Shaper(_) | Self::FakeDevice(_) => None,
+        }
+    }
+
+    /// Real-time ticks without an answer in time, if the process plays the plant. (The bridge
+    /// counts none: its device's are in the fake device's report.)
+    pub fn deadline_misses(&self) -> Option<u64> {
+        match self {
+            Self::Plant(r) => Some(r.deadline_misses),
+            Self::FlexiblePlant(r) => Some(r.deadline_misses),
+            Self::Bridge(_) | Self::Controller(_) | Self::Shaper(_) | Self::FakeDevice(_) => None,
+        }
+    }
+
+    /// The real-time settings the process was granted.
+    pub fn realtime(&self) -> &RealtimeGranted {
+        match self {
+            Self::Plant(r) => &r.realtime,
+            Self::FlexiblePlant(r) => &r.realtime,
+            Self::Bridge(r) => &r.realtime,
+            Self::Controller(r) => &r.realtime,
+            Self::Shaper(r) => &r.realtime,
+            Self::FakeDevice(r) => &r.realtime,
+        }
+    }
+
+    /// Parses the report the process of `role` printed in `experiment`, as that process's type.
+    pub fn parse(text: &str, role: ProcessRole, experiment: &Experiment) -> serde_json::Result<Self> {
+        Ok(match role {
+            ProcessRole::Plant if experiment.plant.kind == PlantKind::Udp => {
+                Self::Bridge(serde_json::from_str(text)?)
+            }
+            ProcessRole::Plant if experiment.plant.model == PlantModel::FlexibleLoad => {
+                Self::FlexiblePlant(serde_json::from_str(text)?)
+            }
+            ProcessRole::Controller => Self::Controller(serde_json::from_str(text)?),
+            ProcessRole::Shaper => Self::Shaper(serde_json::from_str(text)?),
+            ProcessRole::Device => Self::FakeDevice(serde_json::from_str(text)?),
+            ProcessRole::Plant | ProcessRole::Launcher | ProcessRole::Recorder => {
+                Self::Plant(serde_json::from_str(text)?)
+            }
+        })
+    }
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum RunOutcome {
+    /// The plant ran its duration and every process exited cleanly.
+    Completed,
+    /// Ctrl-C (or SIGTERM) stopped the run; no process failed.
+    Interrupted,
+    /// A process failed or never got ready (`failed_process`, `error`).
+    Failed,
+}
+
+impl std::fmt::Display for RunOutcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Completed => "completed",
+            Self::Interrupted => "interrupted",
+            Self::Failed => "failed",
+        })
+    }
+}
+
+/// A fault a process reported on the control channel just before it exited.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct ReportedFault {
+    /// The process that reported it.
+    pub role: ProcessRole,
+    /// Why it failed.
+    pub cause: FaultCause,
+}
 
 /// How one process of the run ended.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ProcessOutcome {
-    /// Role: plant, controller, shaper.
-    pub name: &'static str,
+    /// Role: plant, controller, shaper, device.
+    pub name: ProcessRole,
     /// Exit status as the OS reports it.
     pub exit: String,
     /// Exit code 0.
@@ -41,22 +151,26 @@ pub struct ProcessOutcome {
     /// Exit statuses of its earlier lives, oldest first.
     pub earlier_exits: Vec<String>,
     /// The JSON report the process printed, if it got that far.
-    pub report: Option<serde_json::Value>,
+    pub report: Option<ProcessReport>,
 }
 
-/// `results/<run-id>/summary.json`.
-#[derive(Debug, Serialize)]
+/// `results/<run-id>/summary.json`; its JSON Schema is [`summary_schema`]
+/// (`docs/summary.schema.json`, described in `docs/recording.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct RunSummary {
     /// The run id (also the results directory's name).
     pub run_id: String,
-    /// The experiment as run, defaults filled in.
+    /// The experiment as run, defaults filled in: the experiment file's sections and keys.
+    #[schemars(with = "serde_json::Map<String, serde_json::Value>")]
     pub experiment: Experiment,
     /// completed, interrupted or failed.
-    pub outcome: &'static str,
+    pub outcome: RunOutcome,
     /// The first process that failed (or never got ready), if any.
-    pub failed_process: Option<&'static str>,
+    pub failed_process: Option<ProcessRole>,
     /// What went wrong, if anything did.
     pub error: Option<String>,
+    /// The faults the processes reported before exiting, in arrival order.
+    pub faults: Vec<ReportedFault>,
     /// Every process, in start order.
     pub processes: Vec<ProcessOutcome>,
     /// Shared-memory files of the run still present after every process exited (should be none).
@@ -70,6 +184,18 @@ pub struct RunSummary {
     pub record: Option<RecordSummary>,
 }
 
+/// The JSON Schema (draft 2020-12) of `summary.json`, generated from [`RunSummary`].
+pub fn summary_schema() -> schemars::Schema {
+    schemars::schema_for!(RunSummary)
+}
+
+/// [`summary_schema`] as the text of `docs/summary.schema.json` (pretty, newline-terminated).
+pub fn summary_schema_json() -> String {
+    let mut text = serde_json::to_string_pretty(&summary_schema()).expect("a schema is plain JSON");
+    text.push('\n');
+    text
+}
+
 struct Supervised {
     role: ProcessRole,
     child: Child,
@@ -78,6 +204,8 @@ struct Supervised {
     cpu_s: [f64; 2],
     restarts: u32,
     earlier_exits: Vec<String>,
+    /// Its failure (non-zero exit) has been acted on: restarted, or the run stopped.
+    failure_handled: bool,
 }
 
 /// Launches, supervises and records one run of `experiment` under `results/<run-id>/`; returns
@@ -154,16 +282,15 @@ pub fn execute_with(
         Err(e) => {
             eprintln!("{e}: stopping the run");
             // A process that died while the others waited is the one to name.
-            let failed = children
-                .iter()
-                .find(|c| c.status.is_some_and(|s| !s.success()))
-                .map(|c| c.role.name())
-                .or_else(|| match &e {
-                    xneck_runtime::control::ControlError::NotReady { missing, .. } => {
-                        missing.first().map(|r| r.name())
-                    }
-                    _ => None,
-                });
+            let failed =
+                children.iter().find(|c| c.status.is_some_and(|s| !s.success())).map(|c| c.role).or_else(
+                    || match &e {
+                        xneck_runtime::control::ControlError::NotReady { missing, .. } => {
+                            missing.first().copied()
+                        }
+                        _ => None,
+                    },
+                );
             error = Some(e.to_string());
             let _ = conductor.stop();
             shut_down(&mut children);
@@ -175,8 +302,10 @@ pub fn execute_with(
     {
         error = Some(format!("the {name} process exited with an error"));
     }
-    for (role, code) in conductor.faults() {
-        eprintln!("the {role} process reported fault {code}");
+    let faults: Vec<ReportedFault> =
+        conductor.faults().iter().map(|&(role, cause)| ReportedFault { role, cause }).collect();
+    for f in &faults {
+        eprintln!("the {} process reported fault {}", f.role, f.cause);
     }
     // After the processes: their 100 ms linger lets the recorder drain every stream first.
     let record = match recorder.finish() {
@@ -193,29 +322,27 @@ pub fn execute_with(
         .map(|c| {
             let status = c.status.expect("every child is reaped");
             ProcessOutcome {
-                name: c.role.name(),
+                name: c.role,
                 exit: status.to_string(),
                 success: status.success(),
                 cpu_user_s: c.cpu_s[0],
                 cpu_system_s: c.cpu_s[1],
                 restarts: c.restarts,
                 earlier_exits: c.earlier_exits.clone(),
-                report: std::fs::read_to_string(&c.report_path)
-                    .ok()
-                    .and_then(|t| serde_json::from_str(&t).ok()),
+                report: read_report(&c.report_path, c.role, &experiment),
             }
         })
         .collect();
     let outcome = match (failed, stop.is_set()) {
-        (Some(_), _) => "failed",
-        (None, true) => "interrupted",
-        (None, false) => "completed",
+        (Some(_), _) => RunOutcome::Failed,
+        (None, true) => RunOutcome::Interrupted,
+        (None, false) => RunOutcome::Completed,
     };
     let published = processes
         .iter()
-        .find(|p| p.name == "plant")
+        .find(|p| p.name == ProcessRole::Plant)
         .and_then(|p| p.report.as_ref())
-        .and_then(|r| r["states_published"].as_u64());
+        .and_then(ProcessReport::states_published);
     // The plant's state stream: joint states of the arm, load states of the flexible load.
     let state_stream = match experiment.kind {
         ExperimentKind::FlexibleLoad => "flexible_state",
@@ -230,6 +357,7 @@ pub fn execute_with(
         outcome,
         failed_process: failed,
         error,
+        faults,
         processes,
         leftover_files,
         stale_runs_cleaned,
@@ -238,6 +366,15 @@ pub fn execute_with(
     };
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok((out, summary))
+}
+
+/// The report a process printed, if it printed one (a process killed early prints none); one
+/// that does not parse as its type is named on stderr and left out.
+fn read_report(path: &Path, role: ProcessRole, experiment: &Experiment) -> Option<ProcessReport> {
+    let text = std::fs::read_to_string(path).ok().filter(|t| !t.trim().is_empty())?;
+    ProcessReport::parse(&text, role, experiment)
+        .inspect_err(|e| eprintln!("the {role} process's report {}: {e}", path.display()))
+        .ok()
 }
 
 fn spawn(
@@ -273,6 +410,7 @@ fn spawn(
         cpu_s: [0.0; 2],
         restarts: 0,
         earlier_exits: Vec::new(),
+        failure_handled: false,
     })
 }
 
@@ -286,9 +424,8 @@ fn children_cpu_s() -> [f64; 2] {
 }
 
 /// Reaps the children that exited (their CPU time is the growth of the reaped children's
-/// total across the reap); returns the first one that failed in this call.
-fn reap(children: &mut [Supervised]) -> Option<ProcessRole> {
-    let mut failed = None;
+/// total across the reap).
+fn reap(children: &mut [Supervised]) {
     for c in children.iter_mut().filter(|c| c.status.is_none()) {
         let before = children_cpu_s();
         if let Ok(Some(status)) = c.child.try_wait() {
@@ -296,12 +433,15 @@ fn reap(children: &mut [Supervised]) -> Option<ProcessRole> {
             // Summed over the process's lives (a restarted one has several).
             c.cpu_s = [c.cpu_s[0] + after[0] - before[0], c.cpu_s[1] + after[1] - before[1]];
             c.status = Some(status);
-            if !status.success() && failed.is_none() {
-                failed = Some(c.role);
-            }
         }
     }
-    failed
+}
+
+/// The first reaped child whose failure has not been acted on yet, marked as acted on.
+fn next_failure(children: &mut [Supervised]) -> Option<usize> {
+    let i = children.iter().position(|c| !c.failure_handled && c.status.is_some_and(|s| !s.success()))?;
+    children[i].failure_handled = true;
+    Some(i)
 }
 
 /// Waits for every child. The end of the plant's run, the first failure, a Ctrl-C, or the time
@@ -315,19 +455,22 @@ fn supervise(
     progress: &RecordProgress,
     plant: &PlantConfig,
     restarter: &mut Restarter,
-) -> Option<&'static str> {
+) -> Option<ProcessRole> {
     let started = Instant::now();
     let mut failed = None;
     let mut stopping_since: Option<Instant> = None;
     let mut shown = Progress::new();
     loop {
-        if let Some(role) = reap(children)
+        reap(children);
+        // Failures while stopping (a process killed by the escalation) are not the run's.
+        while let Some(i) = next_failure(children)
             && stopping_since.is_none()
         {
-            let child = children.iter_mut().find(|c| c.role == role).expect("a reaped child");
-            if !restarter.restart(child, conductor) {
+            let role = children[i].role;
+            if !restarter.restart(children, i, conductor, stop) {
                 eprintln!("the {role} process exited with an error: stopping the others");
-                failed = Some(role.name());
+                failed = Some(role);
+                break;
             }
         }
         if children.iter().all(|c| c.status.is_some()) {
@@ -364,9 +507,17 @@ struct Restarter<'a> {
 }
 
 impl Restarter<'_> {
-    /// Restarts `child` (just reaped, failed) and starts it once it is ready; false if the
-    /// policy does not allow it or the new process does not get ready.
-    fn restart(&mut self, child: &mut Supervised, conductor: &mut Conductor) -> bool {
+    /// Restarts `children[index]` (just reaped, failed) and starts it once it is ready; false if
+    /// the policy does not allow it or the new process does not get ready: within the ready
+    /// time-out, before a Ctrl-C (`stop`), the plant's end or its own death.
+    fn restart(
+        &mut self,
+        children: &mut [Supervised],
+        index: usize,
+        conductor: &mut Conductor,
+        stop: &StopFlag,
+    ) -> bool {
+        let child = &mut children[index];
         let restartable = matches!(child.role, ProcessRole::Controller | ProcessRole::Shaper);
         if self.experiment.restart != RestartPolicy::OnFailure || self.left == 0 || !restartable {
             return false;
@@ -383,11 +534,23 @@ impl Restarter<'_> {
         child.restarts += 1;
         child.child = new.child;
         child.status = None;
+        child.failure_handled = false;
+        let role = child.role;
         let timeout = Duration::from_millis(self.experiment.ready_timeout_ms);
         // The others run on meanwhile (the plant's watchdog holds safe tensions); a second
         // start message is ignored by the processes already running.
-        conductor.wait_ready(&[child.role], timeout, || false).is_ok() && conductor.start().is_ok()
+        let abandon = || restart_abandoned(children, index, stop);
+        conductor.wait_ready(&[role], timeout, abandon).is_ok() && conductor.start().is_ok()
     }
+}
+
+/// Whether the ready-wait of the restarted `children[index]` should give up: Ctrl-C, the plant
+/// ended (the run is over), or the restarted process died again. Reaps the children.
+fn restart_abandoned(children: &mut [Supervised], index: usize, stop: &StopFlag) -> bool {
+    reap(children);
+    stop.is_set()
+        || children[index].status.is_some()
+        || children.iter().any(|c| c.role == ProcessRole::Plant && c.status.is_some())
 }
 
 /// Stops every child still running (after a failed start) and reaps them.
@@ -447,5 +610,187 @@ impl Progress {
         if self.terminal && self.printed {
             eprintln!();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::DEFAULT_EXPERIMENT;
+
+    fn outcome(name: ProcessRole, report: ProcessReport) -> ProcessOutcome {
+        ProcessOutcome {
+            name,
+            exit: "exit status: 0".into(),
+            success: true,
+            cpu_user_s: 0.125,
+            cpu_system_s: 0.0625,
+            restarts: 1,
+            earlier_exits: vec!["signal: 9 (SIGKILL)".into()],
+            report: Some(report),
+        }
+    }
+
+    /// A summary with every kind of report and some of every field.
+    fn summary() -> RunSummary {
+        let realtime = RealtimeGranted {
+            cpu: Some(1),
+            memory_locked: true,
+            fifo_priority: None,
+            warnings: vec!["no".into()],
+        };
+        let plant = PlantReport {
+            states_published: 3001,
+            final_alpha_rad: vec![0.1, -0.2],
+            first_fault_seq: Some(17),
+            realtime: realtime.clone(),
+            ..PlantReport::default()
+        };
+        let bridge = BridgeReport {
+            fault: Some(xneck_bridge::bridge::BridgeFault::ControllerSilent { state_seq: 4 }),
+            ..BridgeReport::default()
+        };
+        RunSummary {
+            run_id: "default-1-2".into(),
+            experiment: Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap(),
+            outcome: RunOutcome::Failed,
+            failed_process: Some(ProcessRole::Controller),
+            error: Some("the controller process exited with an error".into()),
+            faults: vec![ReportedFault { role: ProcessRole::Controller, cause: FaultCause::Timeout }],
+            processes: vec![
+                outcome(ProcessRole::Plant, ProcessReport::Plant(plant)),
+                outcome(ProcessRole::Plant, ProcessReport::FlexiblePlant(FlexiblePlantReport::default())),
+                outcome(ProcessRole::Plant, ProcessReport::Bridge(bridge)),
+                outcome(ProcessRole::Controller, ProcessReport::Controller(ControllerReport::default())),
+                outcome(
+                    ProcessRole::Shaper,
+                    ProcessReport::Shaper(ShaperReport {
+                        settle_time_s: Some(1.5),
+                        ..ShaperReport::default()
+                    }),
+                ),
+                outcome(ProcessRole::Device, ProcessReport::FakeDevice(FakeDeviceReport::default())),
+            ],
+            leftover_files: vec!["/dev/shm/x".into()],
+            stale_runs_cleaned: vec!["old-1-1".into()],
+            record_complete: false,
+            record: None,
+        }
+    }
+
+    #[test]
+    fn the_summary_reads_back_equal_with_each_report_as_its_type() {
+        let summary = summary();
+        let text = serde_json::to_string_pretty(&summary).unwrap();
+        let back: RunSummary = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, summary);
+        // Today's key layout and names.
+        let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(value["outcome"], "failed");
+        assert_eq!(value["failed_process"], "controller");
+        assert_eq!(value["processes"][0]["name"], "plant");
+        assert_eq!(value["processes"][0]["report"]["states_published"], 3001);
+        assert_eq!(value["faults"][0]["cause"], "timeout");
+        assert_eq!(value["experiment"]["controller"]["output"], "alpha2");
+    }
+
+    #[test]
+    fn the_summary_validates_against_its_schema() {
+        let schema = serde_json::to_value(summary_schema()).unwrap();
+        let validator = jsonschema::validator_for(&schema).unwrap();
+        let value = serde_json::to_value(summary()).unwrap();
+        assert!(
+            validator.is_valid(&value),
+            "{:?}",
+            validator.iter_errors(&value).map(|e| e.to_string()).collect::<Vec<_>>()
+        );
+        let mut bad = value.clone();
+        bad["outcome"] = "crashed".into();
+        assert!(!validator.is_valid(&bad));
+        let mut bad = value;
+        bad["processes"][3]["report"]["colour"] = 1.into();
+        assert!(!validator.is_valid(&bad), "an unknown report field is refused");
+    }
+
+    #[test]
+    fn each_report_parses_as_its_role_and_experiment_say() {
+        let mut experiment = Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap();
+        let plant = serde_json::to_string(&PlantReport::default()).unwrap();
+        assert!(matches!(
+            ProcessReport::parse(&plant, ProcessRole::Plant, &experiment),
+            Ok(ProcessReport::Plant(_))
+        ));
+        assert!(ProcessReport::parse(&plant, ProcessRole::Controller, &experiment).is_err());
+        experiment.plant.kind = PlantKind::Udp;
+        let bridge = serde_json::to_string(&BridgeReport::default()).unwrap();
+        assert!(matches!(
+            ProcessReport::parse(&bridge, ProcessRole::Plant, &experiment),
+            Ok(ProcessReport::Bridge(_))
+        ));
+    }
+
+    fn supervised(role: ProcessRole, command: &str) -> Supervised {
+        Supervised {
+            role,
+            child: Command::new("sh").args(["-c", command]).spawn().unwrap(),
+            report_path: PathBuf::new(),
+            status: None,
+            cpu_s: [0.0; 2],
+            restarts: 0,
+            earlier_exits: Vec::new(),
+            failure_handled: false,
+        }
+    }
+
+    fn wait_reaped(children: &mut [Supervised], index: usize) {
+        while children[index].status.is_none() {
+            reap(children);
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    fn end(mut children: Vec<Supervised>) {
+        for c in &mut children {
+            let _ = c.child.kill();
+            let _ = c.child.wait();
+        }
+    }
+
+    #[test]
+    fn a_restart_gives_up_on_ctrl_c_the_plant_end_or_its_own_death() {
+        let stop = StopFlag::never();
+        let mut children =
+            vec![supervised(ProcessRole::Plant, "sleep 30"), supervised(ProcessRole::Controller, "sleep 30")];
+        assert!(!restart_abandoned(&mut children, 1, &stop));
+        stop.set();
+        assert!(restart_abandoned(&mut children, 1, &stop), "Ctrl-C");
+        end(children);
+
+        let stop = StopFlag::never();
+        let mut children =
+            vec![supervised(ProcessRole::Plant, "sleep 30"), supervised(ProcessRole::Controller, "exit 3")];
+        wait_reaped(&mut children, 1);
+        assert!(restart_abandoned(&mut children, 1, &stop), "the restarted process died");
+        end(children);
+        let mut children =
+            vec![supervised(ProcessRole::Plant, "exit 0"), supervised(ProcessRole::Controller, "sleep 30")];
+        wait_reaped(&mut children, 0);
+        assert!(restart_abandoned(&mut children, 1, &stop), "the plant ended");
+        end(children);
+    }
+
+    #[test]
+    fn each_failure_is_acted_on_once() {
+        let mut children = vec![
+            supervised(ProcessRole::Plant, "exit 0"),
+            supervised(ProcessRole::Controller, "exit 1"),
+            supervised(ProcessRole::Shaper, "exit 2"),
+        ];
+        for i in 0..children.len() {
+            wait_reaped(&mut children, i);
+        }
+        assert_eq!(next_failure(&mut children), Some(1));
+        assert_eq!(next_failure(&mut children), Some(2));
+        assert_eq!(next_failure(&mut children), None);
     }
 }

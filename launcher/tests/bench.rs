@@ -1,6 +1,7 @@
 //! `xneck bench transport` end to end, for a fraction of a second: the report has every variant
 //! asked for, with non-empty, well-formed histograms, and no shared-memory file of the benchmark
-//! remains. No timing is asserted (the machine is shared and noisy).
+//! remains; the latency benchmark's real runs, driven through the library. No timing is asserted
+//! (the machine is shared and noisy).
 
 use serde_json::Value;
 use std::process::{Command, Stdio};
@@ -74,5 +75,43 @@ fn short_transport_bench_reports_every_variant_and_cleans_up() {
         .filter(|n| n.starts_with(&prefix))
         .collect();
     assert!(left.is_empty(), "{left:?}");
+    std::fs::remove_dir_all(&results).unwrap();
+}
+
+#[test]
+fn the_latency_plan_runs_the_process_set_once_per_rate_and_strategy() {
+    use xneck_launcher::bench::latency::{LatencyPlan, run_process_set};
+    use xneck_launcher::supervisor::RunOutcome;
+    use xneck_runtime::ipc::{StopFlag, WaitStrategy};
+    use xneck_runtime::realtime::RealtimeOptions;
+
+    let results = std::env::temp_dir().join(format!("xneck-bench-latency-test-{}", std::process::id()));
+    let plan = LatencyPlan {
+        rates: vec![500.0],
+        strategies: vec![WaitStrategy::Event, WaitStrategy::BusyPoll],
+        duration_s: 0.2,
+        plant_realtime: RealtimeOptions::default(),
+        controller_realtime: RealtimeOptions::default(),
+        runs_dir: results.clone(),
+        executable: env!("CARGO_BIN_EXE_xneck").into(),
+    };
+    let mut seen = Vec::new();
+    let runs = run_process_set(&plan, &StopFlag::never(), |v| seen.push(v.strategy)).unwrap();
+    assert_eq!(seen, plan.strategies);
+    assert_eq!(runs.len(), 2);
+    for v in &runs {
+        assert_eq!(v.outcome, RunOutcome::Completed, "{v:?}");
+        assert_eq!((v.rate_hz, v.duration_s), (500.0, 0.2));
+        // 0.2 s at 500 Hz: states 0..=100.
+        assert_eq!(v.states_published, Some(101), "{v:?}");
+        assert!(v.record_complete && v.leftover_files == 0, "{v:?}");
+        assert!(v.round_trip.is_some() && v.period_jitter.is_some(), "{v:?}");
+        assert_eq!(v.jitter_series.len(), 100, "one interval per pair of states");
+        assert!(v.processes.iter().all(|p| p.realtime.is_some()), "{v:?}");
+        assert!(v.run_dir.starts_with(&results));
+    }
+    let stopped = StopFlag::never();
+    stopped.set();
+    assert!(run_process_set(&plan, &stopped, |_| {}).unwrap().is_empty(), "a set stop runs nothing");
     std::fs::remove_dir_all(&results).unwrap();
 }

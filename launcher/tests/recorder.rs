@@ -176,7 +176,7 @@ fn every_stream_reaches_csv_mcap_plots_and_summary() {
         *per_topic.entry(message.channel.topic.clone()).or_default() += 1;
     }
     let expected: BTreeMap<String, u64> =
-        counts.iter().map(|(stream, n)| (summary.streams[stream].topic.clone(), *n)).collect();
+        counts.iter().map(|(stream, n)| (summary.streams[*stream].topic.clone(), *n)).collect();
     assert_eq!(per_topic, expected);
     let mcap_summary = mcap::Summary::read(&bytes).unwrap().expect("the file has a summary section");
     assert_eq!(mcap_summary.channels.len(), counts.len());

@@ -1,10 +1,14 @@
 //! `xneck run` end to end: the process set completes an experiment, a killed controller ends
-//! the run with a report naming it, and no shared-memory file of the run remains either way.
+//! the run with a report naming it, and no shared-memory file of the run remains either way;
+//! every summary is read as the typed `RunSummary`, and a real one is checked against the
+//! published schema (`docs/summary.schema.json`, which must equal the generated one).
 
-use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use xneck_launcher::supervisor::{ProcessOutcome, ProcessReport, RunOutcome, RunSummary, summary_schema};
+use xneck_plant::process::PlantReport;
+use xneck_runtime::messages::ProcessRole;
 
 fn results_dir(tag: &str) -> PathBuf {
     std::env::temp_dir().join(format!("xneck-run-{tag}-{}", std::process::id()))
@@ -19,9 +23,10 @@ fn start(experiment: &Path, results: &Path) -> Child {
         .unwrap()
 }
 
-fn summary(child: Child) -> (bool, Value) {
+fn summary(child: Child) -> (bool, RunSummary) {
     let out = child.wait_with_output().unwrap();
-    (out.status.success(), serde_json::from_slice(&out.stdout).expect("summary JSON on stdout"))
+    let text = String::from_utf8_lossy(&out.stdout);
+    (out.status.success(), serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}")))
 }
 
 fn xneck_files_in_dev_shm(run_id: &str) -> Vec<String> {
@@ -64,20 +69,36 @@ fn child_pid(launcher: &Child, subcommand: &str, after: Duration) -> i32 {
     pid
 }
 
-fn process<'a>(summary: &'a Value, name: &str) -> &'a Value {
-    summary["processes"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap()
+fn process(summary: &RunSummary, role: ProcessRole) -> &ProcessOutcome {
+    summary.processes.iter().find(|p| p.name == role).unwrap_or_else(|| panic!("no {role}: {summary:?}"))
+}
+
+fn plant_report(summary: &RunSummary) -> &PlantReport {
+    match &process(summary, ProcessRole::Plant).report {
+        Some(ProcessReport::Plant(r)) => r,
+        other => panic!("not an arm plant's report: {other:?}"),
+    }
 }
 
 #[test]
 fn lockstep_experiment_completes_without_leftovers() {
     let dir = results_dir("ok");
     let (ok, s) = summary(start(&experiment(&dir, "lockstep", 2.0, 2000.0), &dir));
-    assert!(ok, "{s}");
-    assert_eq!(s["outcome"], "completed");
-    assert_eq!(s["leftover_files"].as_array().unwrap().len(), 0);
-    let plant = s["processes"].as_array().unwrap().iter().find(|p| p["name"] == "plant").unwrap();
-    assert_eq!(plant["report"]["commands_applied"], 2000);
-    assert!(xneck_files_in_dev_shm(s["run_id"].as_str().unwrap()).is_empty());
+    assert!(ok, "{s:?}");
+    assert_eq!(s.outcome, RunOutcome::Completed);
+    assert!(s.leftover_files.is_empty() && s.faults.is_empty(), "{s:?}");
+    assert_eq!(plant_report(&s).commands_applied, 2000);
+    assert!(xneck_files_in_dev_shm(&s.run_id).is_empty());
+    // summary.json is the printed summary, of the published schema.
+    let text = std::fs::read_to_string(dir.join(&s.run_id).join("summary.json")).unwrap();
+    let written: RunSummary = serde_json::from_str(&text).unwrap();
+    assert_eq!(written, s);
+    let schema = serde_json::to_value(summary_schema()).unwrap();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let errors: Vec<String> =
+        validator.iter_errors(&value).map(|e| format!("{e} at {}", e.instance_path())).collect();
+    assert!(errors.is_empty(), "{errors:#?}");
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -107,15 +128,16 @@ fn killed_controller_is_named_and_leaves_no_files() {
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(controller), nix::sys::signal::Signal::SIGKILL)
         .unwrap();
     let (ok, s) = summary(launcher);
-    assert!(!ok, "the run must fail: {s}");
-    assert_eq!(s["outcome"], "failed");
+    assert!(!ok, "the run must fail: {s:?}");
+    assert_eq!(s.outcome, RunOutcome::Failed);
     // What was published up to the fault and after it is all in the record.
-    assert_eq!(s["record_complete"], true, "{s}");
-    assert_eq!(s["failed_process"], "controller", "{s}");
-    let controller = s["processes"].as_array().unwrap().iter().find(|p| p["name"] == "controller").unwrap();
-    assert!(controller["exit"].as_str().unwrap().contains("signal: 9"), "{controller}");
-    assert_eq!(s["leftover_files"].as_array().unwrap().len(), 0, "{s}");
-    assert!(xneck_files_in_dev_shm(s["run_id"].as_str().unwrap()).is_empty());
+    assert!(s.record_complete, "{s:?}");
+    assert_eq!(s.failed_process, Some(ProcessRole::Controller), "{s:?}");
+    let controller = process(&s, ProcessRole::Controller);
+    assert!(controller.exit.contains("signal: 9"), "{controller:?}");
+    assert!(controller.report.is_none(), "a killed process prints no report: {controller:?}");
+    assert!(s.leftover_files.is_empty(), "{s:?}");
+    assert!(xneck_files_in_dev_shm(&s.run_id).is_empty());
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -145,10 +167,9 @@ fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
 
     let dir = results_dir("stale");
     let (ok, s) = summary(start(&experiment(&dir, "lockstep", 0.2, 2000.0), &dir));
-    assert!(ok, "{s}");
-    let cleaned: Vec<&str> =
-        s["stale_runs_cleaned"].as_array().unwrap().iter().filter_map(|v| v.as_str()).collect();
-    assert!(cleaned.contains(&run.run_id()), "{cleaned:?} (files were {left:?})");
+    assert!(ok, "{s:?}");
+    let cleaned = &s.stale_runs_cleaned;
+    assert!(cleaned.iter().any(|id| id == run.run_id()), "{cleaned:?} (files were {left:?})");
     assert_eq!(xneck_runtime::ipc::leftover_files(&run), Vec::<PathBuf>::new());
     std::fs::remove_dir_all(dir).unwrap();
 }
@@ -157,23 +178,25 @@ fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
 fn short_real_time_run_completes_with_a_full_record() {
     let dir = results_dir("rt");
     let (ok, s) = summary(start(&experiment(&dir, "real-time", 0.5, 2000.0), &dir));
-    assert!(ok, "{s}");
-    assert_eq!(s["outcome"], "completed");
-    assert_eq!(s["record_complete"], true, "{s}");
-    let record = &s["record"];
-    assert_eq!(record["streams"]["joint_state"]["samples"], 501);
-    assert_eq!(record["streams"]["joint_state"]["missing"], 0);
+    assert!(ok, "{s:?}");
+    assert_eq!(s.outcome, RunOutcome::Completed);
+    assert!(s.record_complete, "{s:?}");
+    let record = s.record.as_ref().unwrap();
+    assert_eq!(record.streams["joint_state"].samples, 501);
+    assert_eq!(record.streams["joint_state"].missing, 0);
     // Every reference the shaper published is in the record, too.
-    let shaper = s["processes"].as_array().unwrap().iter().find(|p| p["name"] == "shaper").unwrap();
-    assert_eq!(record["streams"]["reference"]["samples"], shaper["report"]["references_published"]);
+    let Some(ProcessReport::Shaper(shaper)) = &process(&s, ProcessRole::Shaper).report else {
+        panic!("no shaper report: {s:?}")
+    };
+    assert_eq!(record.streams["reference"].samples, shaper.references_published);
     for file in ["run.mcap", "joint_state.csv", "tension_command.csv", "reference.csv", "angles.png"] {
-        let path = dir.join(s["run_id"].as_str().unwrap()).join(file);
+        let path = dir.join(&s.run_id).join(file);
         assert!(path.is_file(), "{} missing", path.display());
     }
-    for p in s["processes"].as_array().unwrap() {
-        assert!(p["success"].as_bool().unwrap() && p["cpu_user_s"].as_f64().unwrap() >= 0.0, "{p}");
+    for p in &s.processes {
+        assert!(p.success && p.cpu_user_s >= 0.0, "{p:?}");
     }
-    assert!(xneck_files_in_dev_shm(s["run_id"].as_str().unwrap()).is_empty());
+    assert!(xneck_files_in_dev_shm(&s.run_id).is_empty());
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -190,26 +213,24 @@ fn a_killed_controller_is_restarted_while_the_plant_holds_safe_tensions() {
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(controller), nix::sys::signal::Signal::SIGKILL)
         .unwrap();
     let (ok, s) = summary(launcher);
-    assert!(ok, "{s}");
-    assert_eq!(s["outcome"], "completed", "{s}");
-    let c = process(&s, "controller");
-    assert_eq!(c["restarts"], 1, "{c}");
-    assert!(c["earlier_exits"][0].as_str().unwrap().contains("signal: 9"), "{c}");
-    let plant = &process(&s, "plant")["report"];
+    assert!(ok, "{s:?}");
+    assert_eq!(s.outcome, RunOutcome::Completed, "{s:?}");
+    let c = process(&s, ProcessRole::Controller);
+    assert_eq!(c.restarts, 1, "{c:?}");
+    assert!(c.earlier_exits[0].contains("signal: 9"), "{c:?}");
+    let plant = plant_report(&s);
     // Safe tensions within 5 missed periods of the fault, control again after the restart.
-    assert!(plant["watchdog_trips"].as_u64().unwrap() >= 1, "{plant}");
-    assert_eq!(plant["watchdog_recoveries"], plant["watchdog_trips"], "{plant}");
-    assert!(plant["safe_mode_ticks"].as_u64().unwrap() >= 1, "{plant}");
-    assert!(
-        plant["commands_applied"].as_u64().unwrap() > plant["safe_mode_ticks"].as_u64().unwrap(),
-        "{plant}"
-    );
+    assert!(plant.watchdog_trips >= 1, "{plant:?}");
+    assert_eq!(plant.watchdog_recoveries, plant.watchdog_trips, "{plant:?}");
+    assert!(plant.safe_mode_ticks >= 1, "{plant:?}");
+    assert!(plant.commands_applied > plant.safe_mode_ticks, "{plant:?}");
     // Every sample is in the record, the safe-mode states flagged; the restarted controller's
     // commands are a second segment of the command stream.
-    assert_eq!(s["record_complete"], true, "{s}");
-    assert_eq!(s["record"]["safe_mode_states"], plant["safe_mode_ticks"], "{s}");
-    assert_eq!(s["record"]["streams"]["tension_command"]["restarts"], 1, "{s}");
-    assert_eq!(s["leftover_files"].as_array().unwrap().len(), 0, "{s}");
+    assert!(s.record_complete, "{s:?}");
+    let record = s.record.as_ref().unwrap();
+    assert_eq!(record.safe_mode_states, plant.safe_mode_ticks, "{s:?}");
+    assert_eq!(record.streams["tension_command"].restarts, 1, "{s:?}");
+    assert!(s.leftover_files.is_empty(), "{s:?}");
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -220,15 +241,15 @@ fn a_killed_plant_stops_the_others_cleanly() {
     let plant = child_pid(&launcher, "__plant", Duration::from_millis(500));
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(plant), nix::sys::signal::Signal::SIGKILL).unwrap();
     let (ok, s) = summary(launcher);
-    assert!(!ok, "{s}");
-    assert_eq!(s["failed_process"], "plant", "{s}");
-    for name in ["controller", "shaper"] {
-        let p = process(&s, name);
-        assert_eq!(p["success"], true, "{p}");
-        assert!(p["report"].is_object(), "{name} left no report: {p}");
+    assert!(!ok, "{s:?}");
+    assert_eq!(s.failed_process, Some(ProcessRole::Plant), "{s:?}");
+    for role in [ProcessRole::Controller, ProcessRole::Shaper] {
+        let p = process(&s, role);
+        assert!(p.success, "{p:?}");
+        assert!(p.report.is_some(), "{role} left no report: {p:?}");
     }
-    assert_eq!(s["leftover_files"].as_array().unwrap().len(), 0, "{s}");
-    assert!(xneck_files_in_dev_shm(s["run_id"].as_str().unwrap()).is_empty());
+    assert!(s.leftover_files.is_empty(), "{s:?}");
+    assert!(xneck_files_in_dev_shm(&s.run_id).is_empty());
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -243,13 +264,13 @@ fn ctrl_c_interrupts_the_run_cleanly() {
     )
     .unwrap();
     let (ok, s) = summary(launcher);
-    assert!(ok, "{s}");
-    assert_eq!(s["outcome"], "interrupted", "{s}");
-    assert_eq!(s["record_complete"], true, "{s}");
-    for p in s["processes"].as_array().unwrap() {
-        assert_eq!(p["success"], true, "{p}");
+    assert!(ok, "{s:?}");
+    assert_eq!(s.outcome, RunOutcome::Interrupted, "{s:?}");
+    assert!(s.record_complete, "{s:?}");
+    for p in &s.processes {
+        assert!(p.success, "{p:?}");
     }
-    assert_eq!(s["leftover_files"].as_array().unwrap().len(), 0, "{s}");
+    assert!(s.leftover_files.is_empty(), "{s:?}");
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -288,4 +309,18 @@ fn bad_experiment_files_are_refused_with_the_field_and_the_rule() {
         "{stderr}"
     );
     std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn summary_schema_is_checked_in() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/summary.schema.json");
+    let checked_in = std::fs::read_to_string(&path).unwrap_or_default();
+    let out = Command::new(env!("CARGO_BIN_EXE_xneck")).args(["run", "--print-schema"]).output().unwrap();
+    assert!(out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stdout) == checked_in,
+        "{} differs from the generated schema; regenerate it: \
+         cargo run -p xneck-launcher -- run --print-schema > docs/summary.schema.json",
+        path.display()
+    );
 }

@@ -40,7 +40,8 @@ impl FlexiblePorts {
 }
 
 /// What one flexible-plant run did.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct FlexiblePlantReport {
     /// States published (state 0 included).
     pub states_published: u64,

@@ -165,7 +165,8 @@ pub enum RunCommand {
 }
 
 /// Which process sent a run-control message.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "lowercase")]
 #[repr(u32)]
 pub enum ProcessRole {
     /// The launcher.

@@ -17,7 +17,7 @@ pub struct RealtimeOptions {
 }
 
 /// What the process got.
-#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RealtimeGranted {
     /// CPU the process is pinned to.
     pub cpu: Option<usize>,

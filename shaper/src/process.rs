@@ -139,7 +139,8 @@ pub struct ShaperPorts {
 }
 
 /// What one shaper run did.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct ShaperReport {
     /// Reference samples (tool poses in tool-pose mode) published.
     pub references_published: u64,

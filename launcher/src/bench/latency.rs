@@ -1,28 +1,29 @@
-//! `xneck bench latency`: figures of real runs of the process set (plant, controller, shaper),
-//! read from a run's `summary.json` (as a JSON value, so fields a newer launcher adds are picked
-//! up without this module changing), and their comparison with the bare ping-pong.
+//! `xneck bench latency`: real runs of the process set (plant, controller, shaper) per rate and
+//! wait strategy ([`run_process_set`]), their figures read from each run's [`RunSummary`], and
+//! their comparison with the bare ping-pong.
 
+use super::BenchError;
 use super::transport::{Mode, Transport, VariantResult};
+use crate::experiment::{DEFAULT_EXPERIMENT, Experiment};
 use crate::recorder::LatencySummary;
+use crate::supervisor::{ProcessReport, RunSummary, execute_with};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 use std::path::{Path, PathBuf};
-use xneck_runtime::ipc::WaitStrategy;
+use xneck_runtime::ipc::{StopFlag, WaitStrategy};
+use xneck_runtime::messages::ProcessRole;
+use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
 
 /// CPU time of one process of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProcessCpu {
     /// plant, controller, …
-    pub name: String,
-    /// User time (s), if reported.
-    pub cpu_user_s: Option<f64>,
-    /// System time (s), if reported.
-    pub cpu_system_s: Option<f64>,
-    /// Where the figure came from: `summary` (the process outcome), `report` (the process's
-    /// own report) or `not reported` (this build of the launcher does not measure it).
-    pub source: String,
-    /// Real-time settings the process got (its report's `realtime`), if reported.
-    pub realtime: Option<Value>,
+    pub name: ProcessRole,
+    /// User time (s).
+    pub cpu_user_s: f64,
+    /// System time (s).
+    pub cpu_system_s: f64,
+    /// Real-time settings the process got (its report's `realtime`), if it reported.
+    pub realtime: Option<RealtimeGranted>,
 }
 
 /// One real run.
@@ -37,7 +38,7 @@ pub struct LatencyVariant {
     /// The run's results directory.
     pub run_dir: PathBuf,
     /// completed, interrupted or failed.
-    pub outcome: String,
+    pub outcome: crate::supervisor::RunOutcome,
     /// States the plant published.
     pub states_published: Option<u64>,
     /// Ticks without the answer to the previous state (the plant held its command).
@@ -65,57 +66,44 @@ pub struct LatencyVariant {
     pub jitter_series: Vec<(f64, f64)>,
 }
 
-fn percentiles(v: &Value) -> Option<LatencySummary> {
-    serde_json::from_value(v.clone()).ok()
-}
-
 impl LatencyVariant {
-    /// The figures of the run whose `summary.json` is `summary`, written in `run_dir`.
-    pub fn from_summary(summary: &Value, run_dir: &Path, rate_hz: f64, strategy: WaitStrategy) -> Self {
-        let record = &summary["record"];
-        let processes = summary["processes"].as_array().cloned().unwrap_or_default();
-        let plant_report = processes.iter().find(|p| p["name"] == "plant").map(|p| &p["report"]);
-        let states_published = plant_report.and_then(|r| r["states_published"].as_u64());
-        let deadline_misses = plant_report.and_then(|r| r["deadline_misses"].as_u64());
-        let cpu = processes
-            .iter()
-            .map(|p| {
-                let (user, system, source) = match (p["cpu_user_s"].as_f64(), p["cpu_system_s"].as_f64()) {
-                    (Some(u), Some(s)) => (Some(u), Some(s), "summary"),
-                    _ => match (p["report"]["cpu_user_s"].as_f64(), p["report"]["cpu_system_s"].as_f64()) {
-                        (Some(u), Some(s)) => (Some(u), Some(s), "report"),
-                        _ => (None, None, "not reported"),
-                    },
-                };
-                ProcessCpu {
-                    name: p["name"].as_str().unwrap_or("?").to_string(),
-                    cpu_user_s: user,
-                    cpu_system_s: system,
-                    source: source.into(),
-                    realtime: p["report"].get("realtime").cloned(),
-                }
-            })
-            .collect();
+    /// The figures of the run whose summary is `summary`, written in `run_dir`.
+    pub fn from_summary(summary: &RunSummary, run_dir: &Path, rate_hz: f64, strategy: WaitStrategy) -> Self {
+        let plant_report =
+            summary.processes.iter().find(|p| p.name == ProcessRole::Plant).and_then(|p| p.report.as_ref());
+        let states_published = plant_report.and_then(ProcessReport::states_published);
+        let deadline_misses = plant_report.and_then(ProcessReport::deadline_misses);
+        let record = summary.record.as_ref();
+        let jitter = record.and_then(|r| r.period_jitter.as_ref());
         Self {
             rate_hz,
             strategy,
-            duration_s: summary["experiment"]["plant"]["duration_s"].as_f64().unwrap_or(0.0),
+            duration_s: summary.experiment.plant.duration_s,
             run_dir: run_dir.to_path_buf(),
-            outcome: summary["outcome"].as_str().unwrap_or("?").to_string(),
+            outcome: summary.outcome,
             states_published,
             deadline_misses,
             deadline_miss_ratio: match (deadline_misses, states_published) {
                 (Some(m), Some(n)) if n > 0 => Some(m as f64 / n as f64),
                 _ => None,
             },
-            answer: percentiles(&record["round_trip"]["answer"]),
-            round_trip: percentiles(&record["round_trip"]["at_plant"]),
-            record_lag: percentiles(&record["round_trip"]["record_lag"]),
-            period_jitter: percentiles(&record["period_jitter"]["deviation"]),
-            longest_interval_us: record["period_jitter"]["longest_interval_us"].as_f64(),
-            record_complete: summary["record_complete"].as_bool().unwrap_or(false),
-            leftover_files: summary["leftover_files"].as_array().map_or(0, Vec::len),
-            processes: cpu,
+            answer: record.and_then(|r| r.round_trip.answer.clone()),
+            round_trip: record.and_then(|r| r.round_trip.at_plant.clone()),
+            record_lag: record.and_then(|r| r.round_trip.record_lag.clone()),
+            period_jitter: jitter.and_then(|j| j.deviation.clone()),
+            longest_interval_us: jitter.map(|j| j.longest_interval_us),
+            record_complete: summary.record_complete,
+            leftover_files: summary.leftover_files.len(),
+            processes: summary
+                .processes
+                .iter()
+                .map(|p| ProcessCpu {
+                    name: p.name,
+                    cpu_user_s: p.cpu_user_s,
+                    cpu_system_s: p.cpu_system_s,
+                    realtime: p.report.as_ref().map(|r| r.realtime().clone()),
+                })
+                .collect(),
             jitter_series: Vec::new(),
         }
     }
@@ -175,38 +163,196 @@ pub fn overheads(runs: &[LatencyVariant], bare: &[VariantResult]) -> Vec<Overhea
         .collect()
 }
 
+/// The real runs of `xneck bench latency`: the embedded default experiment once per rate and
+/// wait strategy, in real time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LatencyPlan {
+    /// Control rates (Hz): `plant.rate_hz` and `controller.rate_hz`.
+    pub rates: Vec<f64>,
+    /// Wait strategies (`wait`, for every process and the recorder).
+    pub strategies: Vec<WaitStrategy>,
+    /// `plant.duration_s` (s).
+    pub duration_s: f64,
+    /// Real-time settings of the plant process.
+    pub plant_realtime: RealtimeOptions,
+    /// Real-time settings of the controller process.
+    pub controller_realtime: RealtimeOptions,
+    /// Parent directory of the runs' results.
+    pub runs_dir: PathBuf,
+    /// The `xneck` executable whose hidden subcommands run the processes.
+    pub executable: PathBuf,
+}
+
+impl LatencyPlan {
+    /// The experiment run at `rate_hz` with `strategy`, validated.
+    pub fn experiment(&self, rate_hz: f64, strategy: WaitStrategy) -> Result<Experiment, BenchError> {
+        let invalid = |e: anyhow::Error| BenchError::Option(format!("{e:#}"));
+        let mut experiment = Experiment::from_toml(DEFAULT_EXPERIMENT).map_err(invalid)?;
+        experiment.name = format!("bench-{}-{}", strategy.name(), rate_hz as u64);
+        experiment.wait = strategy;
+        experiment.plant.rate_hz = rate_hz;
+        experiment.plant.duration_s = self.duration_s;
+        experiment.plant.realtime = self.plant_realtime;
+        experiment.controller.rate_hz = rate_hz;
+        experiment.controller_realtime = self.controller_realtime;
+        experiment.validate().map_err(invalid)?;
+        Ok(experiment)
+    }
+}
+
+/// Runs every rate × strategy of `plan` (rates outermost) through the run supervisor until
+/// `stop` is set; `on_run` sees each run's figures as it ends.
+pub fn run_process_set(
+    plan: &LatencyPlan,
+    stop: &StopFlag,
+    mut on_run: impl FnMut(&LatencyVariant),
+) -> Result<Vec<LatencyVariant>, BenchError> {
+    let mut runs = Vec::new();
+    for &rate in &plan.rates {
+        for &strategy in &plan.strategies {
+            if stop.is_set() {
+                return Ok(runs);
+            }
+            let experiment = plan.experiment(rate, strategy)?;
+            // Earlier runs' files are still dirty in the page cache; the kernel's writeback of
+            // them (non-preemptible here) stalled a pinned SCHED_FIFO plant for 20 ms. Flush now.
+            nix::unistd::sync();
+            let (run_dir, summary) =
+                execute_with(&plan.executable, experiment, "xneck bench latency", &plan.runs_dir)
+                    .map_err(|e| BenchError::Run(format!("{e:#}")))?;
+            let mut v = LatencyVariant::from_summary(&summary, &run_dir, rate, strategy);
+            v.load_jitter_series();
+            on_run(&v);
+            runs.push(v);
+        }
+    }
+    Ok(runs)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::recorder::{PeriodJitter, RecordSummary, RoundTrip};
+    use crate::supervisor::{ProcessOutcome, RunOutcome};
+    use xneck_controller::process::ControllerReport;
+    use xneck_plant::process::PlantReport;
+
+    fn latency(samples: u64, p50_us: f64) -> Option<LatencySummary> {
+        Some(LatencySummary {
+            samples,
+            p50_us,
+            p99_us: p50_us + 10.0,
+            p999_us: p50_us + 20.0,
+            max_us: p50_us + 30.0,
+            mean_us: p50_us + 1.0,
+        })
+    }
+
+    fn outcome(name: ProcessRole, report: Option<ProcessReport>) -> ProcessOutcome {
+        ProcessOutcome {
+            name,
+            exit: "exit status: 0".into(),
+            success: true,
+            cpu_user_s: 0.5,
+            cpu_system_s: 0.25,
+            restarts: 0,
+            earlier_exits: Vec::new(),
+            report,
+        }
+    }
+
+    /// A real-time run's summary at 1 kHz for 2 s: 2001 states, 2 deadline misses.
+    fn summary() -> RunSummary {
+        let mut experiment = Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap();
+        experiment.plant.duration_s = 2.0;
+        let plant = PlantReport { states_published: 2001, deadline_misses: 2, ..PlantReport::default() };
+        let controller = ControllerReport { commands_sent: 2000, ..ControllerReport::default() };
+        RunSummary {
+            run_id: "bench-event-1000-1-1".into(),
+            experiment,
+            outcome: RunOutcome::Completed,
+            failed_process: None,
+            error: None,
+            faults: Vec::new(),
+            processes: vec![
+                outcome(ProcessRole::Plant, Some(ProcessReport::Plant(plant))),
+                outcome(ProcessRole::Controller, Some(ProcessReport::Controller(controller))),
+                outcome(ProcessRole::Shaper, None),
+            ],
+            leftover_files: Vec::new(),
+            stale_runs_cleaned: Vec::new(),
+            record_complete: true,
+            record: Some(RecordSummary {
+                run_id: "bench-event-1000-1-1".into(),
+                complete: true,
+                duration_s: 2.0,
+                sim_time_s: Some([0.0, 2.0]),
+                streams: Default::default(),
+                round_trip: RoundTrip {
+                    at_plant: latency(1998, 12.0),
+                    answer: latency(2000, 10.0),
+                    record_lag: latency(2000, 15.0),
+                    unstamped: 0,
+                },
+                period_jitter: Some(PeriodJitter {
+                    nominal_period_us: 1000.0,
+                    deviation: latency(2000, 1.0),
+                    longest_interval_us: 1004.0,
+                }),
+                deadline_misses: 2,
+                safe_mode_states: 0,
+                files: Vec::new(),
+            }),
+        }
+    }
 
     #[test]
     fn figures_come_from_the_summary() {
-        let summary = serde_json::json!({
-            "outcome": "completed",
-            "record_complete": true,
-            "leftover_files": [],
-            "experiment": {"plant": {"duration_s": 2.0}},
-            "processes": [
-                {"name": "plant", "report": {"states_published": 2001, "deadline_misses": 2,
-                  "realtime": {"cpu": null}}, "cpu_user_s": 0.5, "cpu_system_s": 0.25},
-                {"name": "controller", "report": {"commands_sent": 2000}}
-            ],
-            "record": {
-                "round_trip": {
-                    "at_plant": {"samples": 1998, "p50_us": 12.0, "p99_us": 22.0, "p999_us": 32.0, "max_us": 42.0, "mean_us": 13.0},
-                    "answer": {"samples": 2000, "p50_us": 10.0, "p99_us": 20.0, "p999_us": 30.0, "max_us": 40.0, "mean_us": 11.0},
-                    "record_lag": {"samples": 2000, "p50_us": 15.0, "p99_us": 25.0, "p999_us": 35.0, "max_us": 45.0, "mean_us": 16.0}
-                },
-                "period_jitter": {"deviation": {"samples": 2000, "p50_us": 1.0, "p99_us": 2.0, "p999_us": 3.0, "max_us": 4.0, "mean_us": 1.1}, "longest_interval_us": 1004.0}
-            }
-        });
+        // Through summary.json's text, as a reader of a results directory gets it.
+        let text = serde_json::to_string_pretty(&summary()).unwrap();
+        let summary: RunSummary = serde_json::from_str(&text).unwrap();
         let v = LatencyVariant::from_summary(&summary, Path::new("r"), 1000.0, WaitStrategy::Event);
-        assert_eq!(v.deadline_misses, Some(2));
+        assert_eq!(v.outcome, RunOutcome::Completed);
+        assert_eq!((v.states_published, v.deadline_misses), (Some(2001), Some(2)));
         assert!((v.deadline_miss_ratio.unwrap() - 2.0 / 2001.0).abs() < 1e-12);
         assert_eq!(v.round_trip.as_ref().unwrap().p50_us, 12.0);
+        assert_eq!(v.answer.as_ref().unwrap().p50_us, 10.0);
         assert_eq!(v.record_lag.as_ref().unwrap().p50_us, 15.0);
-        assert_eq!(v.processes[0].source, "summary");
-        assert_eq!(v.processes[1].source, "not reported");
+        assert_eq!(v.period_jitter.as_ref().unwrap().p50_us, 1.0);
+        assert_eq!(v.longest_interval_us, Some(1004.0));
         assert_eq!(v.duration_s, 2.0);
+        assert_eq!(v.processes.len(), 3);
+        assert_eq!((v.processes[0].name, v.processes[0].cpu_user_s), (ProcessRole::Plant, 0.5));
+        assert_eq!(v.processes[1].realtime, Some(RealtimeGranted::default()));
+        assert_eq!(v.processes[2].realtime, None);
+    }
+
+    #[test]
+    fn a_run_without_a_plant_report_has_no_miss_ratio() {
+        let mut s = summary();
+        s.processes[0].report = None;
+        s.record = None;
+        let v = LatencyVariant::from_summary(&s, Path::new("r"), 1000.0, WaitStrategy::Event);
+        assert_eq!((v.states_published, v.deadline_miss_ratio), (None, None));
+        assert_eq!((v.round_trip, v.longest_interval_us), (None, None));
+    }
+
+    #[test]
+    fn the_plan_sets_rate_strategy_and_duration() {
+        let plan = LatencyPlan {
+            rates: vec![2000.0],
+            strategies: vec![WaitStrategy::BusyPoll],
+            duration_s: 0.5,
+            plant_realtime: RealtimeOptions::default(),
+            controller_realtime: RealtimeOptions { cpu: Some(1), ..RealtimeOptions::default() },
+            runs_dir: "runs".into(),
+            executable: "xneck".into(),
+        };
+        let e = plan.experiment(2000.0, WaitStrategy::BusyPoll).unwrap();
+        assert_eq!((e.plant.rate_hz, e.controller.rate_hz, e.plant.duration_s), (2000.0, 2000.0, 0.5));
+        assert_eq!((e.wait, e.controller_realtime.cpu), (WaitStrategy::BusyPoll, Some(1)));
+        assert_eq!(e.name, "bench-busy-poll-2000");
+        let e = plan.experiment(0.0, WaitStrategy::BusyPoll).unwrap_err().to_string();
+        assert!(e.contains("rate_hz"), "{e}");
     }
 }

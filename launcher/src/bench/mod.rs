@@ -36,6 +36,9 @@ pub enum BenchError {
     /// Writing a report file or plot.
     #[error("report: {0}")]
     Report(String),
+    /// A real run of the process set could not be launched or recorded.
+    #[error("run: {0}")]
+    Run(String),
 }
 
 impl BenchError {
@@ -174,7 +177,11 @@ pub fn unix_seconds() -> u64 {
 
 /// The current UTC time as `YYYY-MM-DDTHH:MM:SSZ`.
 pub fn utc_now() -> String {
-    let secs = unix_seconds();
+    utc_format(unix_seconds())
+}
+
+/// `secs` since the Unix epoch as UTC `YYYY-MM-DDTHH:MM:SSZ`.
+pub fn utc_format(secs: u64) -> String {
     let (days, rem) = (secs / 86_400, secs % 86_400);
     // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
     let z = days as i64 + 719_468;
@@ -251,9 +258,17 @@ mod tests {
     }
 
     #[test]
-    fn utc_format() {
-        let t = utc_now();
-        assert_eq!(t.len(), 20, "{t}");
-        assert!(t.starts_with("20") && t.ends_with('Z'), "{t}");
+    fn utc_format_of_known_dates() {
+        for (secs, utc) in [
+            (0, "1970-01-01T00:00:00Z"),
+            (86_399, "1970-01-01T23:59:59Z"),
+            // Leap days: a year divisible by 400 has one, one divisible by 100 only does not.
+            (951_782_400, "2000-02-29T00:00:00Z"),
+            (4_107_456_000, "2100-02-28T00:00:00Z"),
+            (4_107_542_400, "2100-03-01T00:00:00Z"),
+            (1_700_000_000, "2023-11-14T22:13:20Z"),
+        ] {
+            assert_eq!(utc_format(secs), utc, "{secs}");
+        }
     }
 }

@@ -159,10 +159,7 @@ pub fn markdown(report: &BenchReport) -> String {
             let cpu: Vec<String> = v
                 .processes
                 .iter()
-                .map(|c| match (c.cpu_user_s, c.cpu_system_s) {
-                    (Some(u), Some(sys)) => format!("{} {:.2}+{:.2}", c.name, u, sys),
-                    _ => format!("{} not reported", c.name),
-                })
+                .map(|c| format!("{} {:.2}+{:.2}", c.name, c.cpu_user_s, c.cpu_system_s))
                 .collect();
             let rt = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.round_trip.as_ref().map(f));
             let an = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.answer.as_ref().map(f));

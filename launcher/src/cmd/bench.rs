@@ -6,15 +6,12 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use xneck_launcher::bench::latency::{LatencyVariant, overheads};
+use xneck_launcher::bench::latency::{LatencyPlan, LatencyVariant, overheads, run_process_set};
 use xneck_launcher::bench::report::{self, BenchReport, TargetCheck, fmt_us};
 use xneck_launcher::bench::transport::{self, Mode, Transport, TransportPlan, VariantResult};
 use xneck_launcher::bench::{Machine, seconds, unix_seconds};
 use xneck_runtime::ipc::{StopFlag, WaitStrategy};
 use xneck_runtime::realtime::RealtimeOptions;
-
-/// The experiment the latency benchmark starts from (rate, duration and wait strategy replaced).
-const DEFAULT_EXPERIMENT: &str = include_str!("../../../experiments/default.toml");
 
 /// `xneck bench …`
 #[derive(Debug, Subcommand)]
@@ -314,44 +311,27 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     let bare = transport::run_plan(&plan, &stop, progress)?;
 
     eprintln!("process set ({} s per run):", duration_s);
-    let runs_dir = dir.join("runs");
-    let mut runs = Vec::new();
-    'all: for &rate in &args.rates {
-        for &strategy in &strategies {
-            if stop.is_set() {
-                break 'all;
-            }
-            let mut experiment = xneck_launcher::experiment::Experiment::from_toml(DEFAULT_EXPERIMENT)?;
-            experiment.name = format!("bench-{}-{}", strategy.name(), rate as u64);
-            experiment.wait = strategy;
-            experiment.plant.rate_hz = rate;
-            experiment.plant.duration_s = duration_s;
-            experiment.plant.realtime = plant_rt;
-            experiment.controller.rate_hz = rate;
-            experiment.controller_realtime = controller_rt;
-            experiment.plant.validate()?;
-            experiment.controller.validate()?;
-            // Earlier runs' files are still dirty in the page cache; the kernel's writeback of
-            // them (non-preemptible here) stalled a pinned SCHED_FIFO plant for 20 ms. Flush now.
-            nix::unistd::sync();
-            let (run_dir, summary) =
-                xneck_launcher::supervisor::execute(experiment, "xneck bench latency", &runs_dir)?;
-            let value = serde_json::to_value(&summary)?;
-            let mut v = LatencyVariant::from_summary(&value, &run_dir, rate, strategy);
-            v.load_jitter_series();
-            eprintln!(
-                "  {:>6} Hz {:<12} {}: round trip p50 {} µs p99.9 {} µs, deadline misses {} of {}",
-                rate,
-                strategy.name(),
-                v.outcome,
-                v.round_trip.as_ref().map_or("–".into(), |q| fmt_us(q.p50_us)),
-                v.round_trip.as_ref().map_or("–".into(), |q| fmt_us(q.p999_us)),
-                v.deadline_misses.map_or("–".into(), |n| n.to_string()),
-                v.states_published.map_or("–".into(), |n| n.to_string()),
-            );
-            runs.push(v);
-        }
-    }
+    let plan = LatencyPlan {
+        rates: args.rates.clone(),
+        strategies,
+        duration_s,
+        plant_realtime: plant_rt,
+        controller_realtime: controller_rt,
+        runs_dir: dir.join("runs"),
+        executable: std::env::current_exe()?,
+    };
+    let runs = run_process_set(&plan, &stop, |v| {
+        eprintln!(
+            "  {:>6} Hz {:<12} {}: round trip p50 {} µs p99.9 {} µs, deadline misses {} of {}",
+            v.rate_hz,
+            v.strategy.name(),
+            v.outcome,
+            v.round_trip.as_ref().map_or("–".into(), |q| fmt_us(q.p50_us)),
+            v.round_trip.as_ref().map_or("–".into(), |q| fmt_us(q.p999_us)),
+            v.deadline_misses.map_or("–".into(), |n| n.to_string()),
+            v.states_published.map_or("–".into(), |n| n.to_string()),
+        );
+    })?;
     machine.finish();
     let overhead = overheads(&runs, &bare);
     let top = args.rates.iter().copied().reduce(f64::max);
@@ -398,11 +378,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     files.extend(report::latency_plots(&dir, &runs)?);
     let mut granted = granted_of(&bare);
     if let Some(r) = runs.first() {
-        for p in &r.processes {
-            if let Some(g) = p.realtime.as_ref().and_then(|g| serde_json::from_value(g.clone()).ok()) {
-                granted.push((p.name.clone(), g));
-            }
-        }
+        granted.extend(r.processes.iter().filter_map(|p| Some((p.name.to_string(), p.realtime.clone()?))));
     }
     let report = BenchReport {
         kind: "latency".into(),

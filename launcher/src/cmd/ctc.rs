@@ -128,12 +128,12 @@ pub fn run(args: CtcArgs) -> Result<()> {
     let outputs = match &args.output {
         Some(OutputChoice::All) => Output::all_named(args.arm.joints),
         Some(OutputChoice::One(output)) => vec![output.clone()],
-        None => vec![base_config.output.parse()?],
+        None => vec![base_config.output.clone()],
     };
     let all = matches!(args.output, Some(OutputChoice::All));
     let mut summaries = Vec::new();
     for output in &outputs {
-        let config = ControllerConfig { output: output.to_string(), ..base_config.clone() };
+        let config = ControllerConfig { output: output.clone(), ..base_config.clone() };
         let out_dir = if all { args.out.join(output.to_string()) } else { args.out.clone() };
         std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
         let summary: Result<CtcSummary> = with_joints!(args.arm.joints, N => {
@@ -187,12 +187,11 @@ fn run_one<const N: usize>(
         },
     };
     let run = rest_to_rest(plant.clone(), &mut controller, &experiment)?;
-    let output: Output = config.output.parse()?;
-    let zeros_minimum_phase = match output {
+    let zeros_minimum_phase = match &config.output {
         Output::Row(_) => None,
-        _ => stability_table(&plant, &tension_sweep(VERDICT_SWEEP_POINTS))?
+        named => stability_table(&plant, &tension_sweep(VERDICT_SWEEP_POINTS))?
             .into_iter()
-            .find(|r| r.output == config.output)
+            .find(|r| r.output == named.to_string())
             .map(|r| r.minimum_phase),
     };
     let csv = out_dir.join("trajectory.csv");
@@ -203,7 +202,7 @@ fn run_one<const N: usize>(
     let last = run.samples.last().expect("at least the t = 0 sample");
     let summary = CtcSummary {
         joints: N,
-        output: config.output.clone(),
+        output: config.output.to_string(),
         row: controller.row().iter().copied().collect(),
         stable: s.stable,
         zeros_minimum_phase,
@@ -268,7 +267,7 @@ fn plot_run<const N: usize>(path: &Path, config: &ControllerConfig, run: &Closed
     let mut angles: Vec<Series> = (0..N)
         .map(|i| curve(format!("alpha{}", i + 1), &|k| samples[k].state.alpha[i].to_degrees()))
         .collect();
-    if !config.output.starts_with("alpha") {
+    if !matches!(config.output, Output::Joint(_)) {
         angles.push(curve(format!("q = {}", config.output), &|k| samples[k].q.to_degrees()));
     }
     angles.push(Series::reference(

@@ -1,11 +1,12 @@
 //! `xneck run [EXPERIMENT.toml]`: parses the options, runs the experiment through the run
-//! supervisor ([`xneck_launcher::supervisor`]) or in process (`--offline`), and prints.
+//! supervisor ([`xneck_launcher::supervisor`]) or in process (`--offline`), and prints; `--print-schema`
+//! prints the JSON Schema of `summary.json`.
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use std::path::PathBuf;
 use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
-use xneck_launcher::supervisor::execute;
+use xneck_launcher::supervisor::{execute, summary_schema_json};
 
 /// Options of `xneck run`.
 #[derive(Debug, Args)]
@@ -19,10 +20,17 @@ pub struct RunArgs {
     /// of the process set reproduces bit for bit) and print its outcome as JSON.
     #[arg(long)]
     offline: bool,
+    /// Print the JSON Schema of `summary.json` (docs/summary.schema.json) and exit.
+    #[arg(long, conflicts_with_all = ["experiment", "offline"])]
+    print_schema: bool,
 }
 
 /// Runs one experiment.
 pub fn run(args: RunArgs) -> Result<()> {
+    if args.print_schema {
+        print!("{}", summary_schema_json());
+        return Ok(());
+    }
     let (text, source) = match &args.experiment {
         None => (DEFAULT_EXPERIMENT.to_string(), "embedded default".to_string()),
         Some(p) => (

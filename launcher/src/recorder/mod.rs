@@ -23,7 +23,7 @@ pub use stats::{LatencySummary, PeriodJitter, RoundTrip};
 
 use fields::Recorded;
 use mcap_file::McapFile;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write as _};
@@ -111,7 +111,7 @@ impl Default for RecorderConfig {
 }
 
 /// One stream in `summary.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct StreamSummary {
     /// Service name, also the MCAP topic.
     pub topic: String,
@@ -128,7 +128,7 @@ pub struct StreamSummary {
 }
 
 /// `summary.json`: what was recorded and the loop statistics.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RecordSummary {
     /// The run id.
     pub run_id: String,
@@ -140,7 +140,7 @@ pub struct RecordSummary {
     /// flexible-load states' when no joint state was recorded.
     pub sim_time_s: Option<[f64; 2]>,
     /// Per stream, keyed by file stem.
-    pub streams: BTreeMap<&'static str, StreamSummary>,
+    pub streams: BTreeMap<String, StreamSummary>,
     /// State → command round trips.
     pub round_trip: RoundTrip,
     /// Deviation of the plant's tick intervals from the nominal period (real time only).
@@ -328,11 +328,11 @@ impl Recorder {
             files.push("latency.png".into());
         }
         let streams = BTreeMap::from([
-            (JointState::STREAM, summarize_stream(&self.states)),
-            (TensionCommand::STREAM, summarize_stream(&self.commands)),
-            (Reference::STREAM, summarize_stream(&self.references)),
-            (ToolPoseCommand::STREAM, summarize_stream(&self.tool_poses)),
-            (FlexibleLoadState::STREAM, summarize_stream(&self.flexible_states)),
+            (JointState::STREAM.to_string(), summarize_stream(&self.states)),
+            (TensionCommand::STREAM.to_string(), summarize_stream(&self.commands)),
+            (Reference::STREAM.to_string(), summarize_stream(&self.references)),
+            (ToolPoseCommand::STREAM.to_string(), summarize_stream(&self.tool_poses)),
+            (FlexibleLoadState::STREAM.to_string(), summarize_stream(&self.flexible_states)),
         ]);
         files.extend(streams.values().filter_map(|s| s.csv.clone()));
         files.push(SUMMARY_FILE.into());

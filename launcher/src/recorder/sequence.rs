@@ -11,7 +11,7 @@ use serde::Serialize;
 const GAPS_KEPT: usize = 64;
 
 /// One publisher life as the recorder saw it.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct Segment {
     /// First sequence number received.
     pub first_seq: u64,

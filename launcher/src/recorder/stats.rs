@@ -7,7 +7,7 @@ use std::time::Duration;
 use xneck_runtime::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
 
 /// Percentiles of one latency distribution, in microseconds (to HDR precision).
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct LatencySummary {
     /// Values recorded.
     pub samples: u64,
@@ -45,7 +45,7 @@ pub fn summarize(histogram: &Histogram<u64>) -> Option<LatencySummary> {
 }
 
 /// Round trips of one run, as written to `summary.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct RoundTrip {
     /// `answer_received_ns` of each state − the previous state's `publish_stamp_ns`: state
     /// published → its answer received by the plant, the loop's round trip (a real-time plant
@@ -61,7 +61,7 @@ pub struct RoundTrip {
 }
 
 /// Deviation of the plant's tick intervals from the nominal period.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub struct PeriodJitter {
     /// The nominal period (µs).
     pub nominal_period_us: f64,
