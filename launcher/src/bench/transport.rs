@@ -115,7 +115,7 @@ impl Mode {
 }
 
 /// Payload sizes (bytes, each direction) the ping-pong can pad to; 0 = the messages as they
-/// are (176 B state, 72 B command). Padding is a fixed-size array after the message.
+/// are (184 B state, 72 B command). Padding is a fixed-size array after the message.
 pub const PAYLOAD_SIZES: [usize; 6] = [0, 256, 1024, 4096, 16_384, 65_536];
 
 /// Largest UDP payload on IPv4.
