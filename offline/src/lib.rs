@@ -7,6 +7,7 @@
 
 pub mod closed_loop;
 pub mod experiment;
+pub mod inversion;
 pub mod table1;
 
 pub use error::OfflineError;

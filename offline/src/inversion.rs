@@ -1,0 +1,435 @@
+//! A non-minimum-phase output (α1, say) made to follow a move by stable inversion with preview:
+//! computed-torque control of a minimum-phase output q = J·α whose reference is the stable
+//! inverse of the desired y_d(t) (`xneck_common::inversion`), beside the paper's direct
+//! computed-torque control of y on the same move (which clips and diverges).
+//!
+//! The loop is the one of [`crate::closed_loop`]: the controller sampled at its rate, the plant
+//! integrated at its fine step under the held tensions. The y_d move starts `preview_s` after
+//! t = 0 so that the anti-causal start of q (which moves before y_d does) fits in the run; every
+//! time in the summary is counted from the start of the move.
+
+use crate::OfflineError;
+use serde::Serialize;
+use std::cmp::Ordering;
+use xneck_common::analysis::{ComplexPair, Linearization, Tendon, equilibrium, linearize};
+use xneck_common::inversion::{CausalFilter, InversionFilter, InversionMap, active_tendon, choose_via};
+use xneck_common::reference::{Quintic, Reference, ReferenceSample};
+use xneck_common::{JointVector, ModelError, Output, TendonArm, TendonVector};
+use xneck_controller::{ComputedTorque, ControllerConfig, TargetSample};
+use xneck_plant::arm::{ArmPlant, ArmState};
+
+/// Moves larger than this are linearized at their middle rather than at their start.
+pub const MID_MOVE_ABOVE_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+/// Settling band: 2 % of the step.
+const BAND_FRACTION: f64 = 0.02;
+/// Largest tension searched for a static point of the move (N).
+const SEARCH_MAX_TENSION_N: f64 = 400.0;
+
+/// Which row to control in the target's place.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Via {
+    /// The search of [`choose_via`] over the move's start, middle and end.
+    Auto,
+    /// This row.
+    Row(Vec<f64>),
+}
+
+/// One inversion experiment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InversionExperiment {
+    /// The target output y = T·α.
+    pub target: Output,
+    /// The controlled output.
+    pub via: Via,
+    /// Final value of y (rad); the move starts from y at rest under [f_min, f_min].
+    pub target_rad: f64,
+    /// Length of the quintic move of y (s).
+    pub move_time_s: f64,
+    /// Preview window H (s).
+    pub preview_s: f64,
+    /// Simulated time after the move starts (s).
+    pub duration_s: f64,
+    /// Plant integration step (s); must divide the control period.
+    pub plant_step_s: f64,
+    /// ki of the outer integral ξ̇ = (ki/G0)·(y_d − y) (1/s); 0 turns it off.
+    pub outer_ki_per_s: f64,
+    /// Gains, limits and rate of the computed-torque law (its `output` is replaced by the via
+    /// row, or by the target for the direct run).
+    pub controller: ControllerConfig,
+}
+
+/// The controller settings of the inversion runs: q's error poles at (s + 20)², kp = 400 /s²,
+/// kd = 40 /s, no integral on q (the outer integral on y replaces it), tensions in [10, 50] N at
+/// 1 kHz.
+pub fn default_controller() -> ControllerConfig {
+    ControllerConfig { kp_per_s2: 400.0, kd_per_s: 40.0, ki_per_s3: 0.0, ..ControllerConfig::default() }
+}
+
+/// One control step of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InversionSample<const N: usize> {
+    /// Time from the start of the move (s; negative during the preview lead-in).
+    pub time_s: f64,
+    /// Plant state.
+    pub state: ArmState<N>,
+    /// Target y = T·α (rad).
+    pub y: f64,
+    /// Its desired value y_d (rad).
+    pub y_d: f64,
+    /// Controlled q (rad): J·α for the inversion run, y for the direct run.
+    pub q: f64,
+    /// Reference of q, outer integral included (rad).
+    pub q_d: f64,
+    /// Tensions held until the next step (N).
+    pub tensions: TendonVector,
+    /// A tension limit changed the command.
+    pub saturated: bool,
+}
+
+/// Figures of one run (degrees, seconds from the start of the move, newtons).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct InversionSummary {
+    /// `inversion` or `direct`.
+    pub method: String,
+    /// The controlled row.
+    pub via_row: Vec<f64>,
+    /// Largest |y − y_d| over the run.
+    pub max_error_deg: f64,
+    /// RMS of y − y_d over the run.
+    pub rms_error_deg: f64,
+    /// |y − y_d| at the end.
+    pub final_error_deg: f64,
+    /// Largest excursion of y opposite to the move, from its start value (≥ 0).
+    pub wrong_way_deg: f64,
+    /// When y entered the 2 % band around its final value for good (None: never).
+    pub settle_time_s: Option<f64>,
+    /// Smallest commanded tension.
+    pub tension_min_n: f64,
+    /// Largest commanded tension.
+    pub tension_max_n: f64,
+    /// A limit clipped some command.
+    pub saturated: bool,
+    /// The first clipped command.
+    pub first_saturation_s: Option<f64>,
+    /// Finite, inside the joint range, unclipped over the last second, and inside the band at the
+    /// end.
+    pub stable: bool,
+    /// The state became non-finite or a joint left its range (the run stops there).
+    pub diverged: bool,
+}
+
+/// The inverse filter's figures.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FilterFigures {
+    /// The via row J.
+    pub via_row: Vec<f64>,
+    /// Why that row: `auto` (search) or `given`.
+    pub via_source: String,
+    /// Smallest damping ratio of J's zeros at the move's start, middle and end (auto only).
+    pub via_min_damping: Option<f64>,
+    /// Preview window H (s).
+    pub preview_s: f64,
+    /// Where the map was linearized: `start` or `middle`.
+    pub linearized_at: String,
+    /// The active tendon.
+    pub tendon: Tendon,
+    /// Zeros z_i of y/f_b (the filter's modes) as [re, im] (1/s).
+    pub target_zeros: Vec<ComplexPair>,
+    /// Zeros p_j of q/f_b as [re, im] (1/s).
+    pub via_zeros: Vec<ComplexPair>,
+    /// d0 = 1/G∞.
+    pub d0: f64,
+    /// G0, the static gain y/q.
+    pub gain_static: f64,
+    /// G∞, the high-frequency gain y/q.
+    pub gain_infinity: f64,
+    /// Wrong-way excursion of y predicted by the linear map for this preview: q_d through the
+    /// exact linear y/q (deg).
+    pub predicted_wrong_way_deg: f64,
+    /// Largest |y − y_d| the linear map predicts (truncation and discretization) (deg).
+    pub predicted_max_error_deg: f64,
+}
+
+/// Both runs on the same move.
+#[derive(Debug, Clone)]
+pub struct InversionRuns<const N: usize> {
+    /// The filter and the map it came from.
+    pub filter: FilterFigures,
+    /// Inversion run: samples and figures.
+    pub inversion: (Vec<InversionSample<N>>, InversionSummary),
+    /// Direct computed-torque control of the target on the same move.
+    pub direct: (Vec<InversionSample<N>>, InversionSummary),
+}
+
+fn invalid(field: &'static str, rule: &'static str, value: f64) -> OfflineError {
+    OfflineError::Model(ModelError::InvalidParameter { field, rule, value })
+}
+
+/// The static point of `arm` where y = T·α equals `y`, with tendon `tendon` raised and the other
+/// at `floor_n` (bisection on the raised tension; y is monotonic in it over the move).
+fn static_point_at<const N: usize>(
+    arm: &TendonArm<N>,
+    target: &JointVector<N>,
+    tendon: Tendon,
+    floor_n: f64,
+    y: f64,
+) -> Result<(Linearization<N>, JointVector<N>), OfflineError> {
+    let tensions = |f: f64| match tendon {
+        Tendon::Left => TendonVector::new(f, floor_n),
+        Tendon::Right => TendonVector::new(floor_n, f),
+    };
+    let mut start = JointVector::zeros();
+    let value = |f: f64, start: &mut JointVector<N>| -> Result<f64, OfflineError> {
+        let eq = equilibrium(arm, &tensions(f), start)?;
+        *start = eq.alpha;
+        Ok(target.dot(&eq.alpha))
+    };
+    // Walk up from the floor (warm-started Newton) until y passes the value, then bisect.
+    let y_lo = value(floor_n, &mut start)?;
+    let (mut hi, mut step) = (floor_n, 1.0);
+    let (lo, lo_start) = loop {
+        let (lo, lo_start) = (hi, start);
+        hi = (hi + step).min(SEARCH_MAX_TENSION_N);
+        let y_hi = value(hi, &mut start)?;
+        if (y_hi - y) * (y_lo - y) <= 0.0 {
+            break (lo, lo_start);
+        }
+        if hi >= SEARCH_MAX_TENSION_N {
+            return Err(invalid(
+                "target_deg",
+                "no static point reaches it with tensions up to 400 N",
+                y.to_degrees(),
+            ));
+        }
+        step *= 1.5;
+    };
+    let mut lo = lo;
+    let y_hi = value(hi, &mut start)?;
+    start = lo_start;
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if (value(mid, &mut start)? - y) * (y_hi - y_lo) < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let f = tensions(0.5 * (lo + hi));
+    let eq = equilibrium(arm, &f, &start)?;
+    Ok((linearize(arm, &eq.alpha, &f), eq.alpha))
+}
+
+/// Runs the inversion and the direct run. `plant` is the simulated arm, `model` the
+/// controller's (the map is computed on the controller's model: it is all the controller knows).
+pub fn simulate<const N: usize>(
+    plant: &TendonArm<N>,
+    model: &TendonArm<N>,
+    experiment: &InversionExperiment,
+) -> Result<InversionRuns<N>, OfflineError> {
+    let e = experiment;
+    for (field, value) in [("move_time_s", e.move_time_s), ("duration_s", e.duration_s)] {
+        if !(value > 0.0 && value.is_finite()) {
+            return Err(invalid(field, "must be > 0 and finite", value));
+        }
+    }
+    if !(e.outer_ki_per_s >= 0.0 && e.outer_ki_per_s.is_finite()) {
+        return Err(invalid("outer_ki_per_s", "must be >= 0 and finite", e.outer_ki_per_s));
+    }
+    if e.duration_s < e.move_time_s + 1.0 {
+        return Err(invalid("duration_s", "must leave at least 1 s after the move", e.duration_s));
+    }
+    let target = e.target.row::<N>()?;
+    let floor = e.controller.f_min_n;
+    let rest = TendonVector::from_element(floor);
+    let (_, start) = ArmPlant::at_equilibrium(plant.clone(), &rest)?;
+    let y_start = target.dot(&start.alpha);
+    let direction = (e.target_rad - y_start).signum();
+
+    // The controller's view of the move: its own rest, middle and end static points.
+    let model_rest = equilibrium(model, &rest, &JointVector::zeros())?;
+    let rest_lin = linearize(model, &model_rest.alpha, &rest);
+    let tendon = active_tendon(&rest_lin, &target, direction)?;
+    let y_model_rest = target.dot(&model_rest.alpha);
+    let middle = static_point_at(model, &target, tendon, floor, 0.5 * (y_model_rest + e.target_rad))?;
+    let end = static_point_at(model, &target, tendon, floor, e.target_rad)?;
+    let points = [(rest_lin, model_rest.alpha), middle, end];
+    let (via, via_source, via_min_damping) = match &e.via {
+        Via::Auto => {
+            let choice = choose_via(&points, &target, direction)?;
+            (JointVector::from_column_slice(&choice.row), "auto", Some(choice.min_damping))
+        }
+        Via::Row(row) => (Output::Row(row.clone()).row::<N>()?, "given", None),
+    };
+    let mid_move = (e.target_rad - y_model_rest).abs() > MID_MOVE_ABOVE_RAD;
+    let (lin, alpha0) = if mid_move { &points[1] } else { &points[0] };
+    let map = InversionMap::new(lin, alpha0, &target, &via, tendon)?;
+
+    let period = e.controller.period_s();
+    let mut filter = InversionFilter::new(&map, period, e.preview_s)?;
+    let lead = filter.preview_steps();
+    let lead_s = lead as f64 * period;
+    let move_ = Quintic { from: y_start, to: e.target_rad, start_s: lead_s, duration_s: e.move_time_s };
+    let steps = lead + (e.duration_s / period).round() as usize;
+    let y_d = |k: usize| move_.sample(k as f64 * period);
+    for k in 0..lead {
+        filter.push(&y_d(k));
+    }
+    let q_reference: Vec<ReferenceSample> =
+        (0..=steps).map(|k| filter.push(&y_d(k + lead)).expect("the window is primed")).collect();
+
+    let figures = {
+        let mut linear = CausalFilter::new(&map.forward, period)?;
+        let predicted: Vec<f64> =
+            q_reference.iter().map(|q| map.y0 + linear.push(q.position - map.q0)).collect();
+        let offset = predicted[0] - y_start;
+        let wrong_way = predicted.iter().map(|y| -direction * (y - offset - y_start)).fold(0.0, f64::max);
+        let max_error = predicted
+            .iter()
+            .enumerate()
+            .map(|(k, y)| (y - offset - y_d(k).position).abs())
+            .fold(0.0, f64::max);
+        FilterFigures {
+            via_row: via.iter().copied().collect(),
+            via_source: via_source.into(),
+            via_min_damping,
+            preview_s: lead_s,
+            linearized_at: if mid_move { "middle" } else { "start" }.into(),
+            tendon,
+            target_zeros: map.target_zeros.iter().map(|z| [z.re, z.im]).collect(),
+            via_zeros: map.via_zeros.iter().map(|z| [z.re, z.im]).collect(),
+            d0: map.d0(),
+            gain_static: map.gain_static,
+            gain_infinity: map.gain_infinity,
+            predicted_wrong_way_deg: wrong_way.to_degrees(),
+            predicted_max_error_deg: max_error.to_degrees(),
+        }
+    };
+
+    // The filter's first q is the map's prediction of q at y_start (the controller model's rest,
+    // or the linear extrapolation from mid-move); the plant rests at its own q: the reference
+    // starts there, as y_d starts from the plant's y. The outer integral removes what is left at
+    // the end.
+    let q_shift = via.dot(&start.alpha) - q_reference[0].position;
+    let via_config =
+        ControllerConfig { output: Output::Row(via.iter().copied().collect()), ..e.controller.clone() };
+    let mut inverse_ctc = ComputedTorque::new(model.clone(), &via_config)?
+        .with_hold_compensation()
+        .with_outer_integral(target, e.outer_ki_per_s, map.gain_static)?;
+    let inversion = run(plant, &rest, &mut inverse_ctc, &target, steps, lead, e, &|k| {
+        let q = q_reference[k];
+        (ReferenceSample { position: q.position + q_shift, ..q }, y_d(k))
+    })?;
+    let direct_config = ControllerConfig { output: e.target.clone(), ..e.controller.clone() };
+    let mut direct_ctc = ComputedTorque::new(model.clone(), &direct_config)?.with_hold_compensation();
+    let direct = run(plant, &rest, &mut direct_ctc, &target, steps, lead, e, &|k| (y_d(k), y_d(k)))?;
+    let summary = |method: &str, row: Vec<f64>, samples: &[InversionSample<N>]| {
+        summarize(method, row, samples, y_start, e.target_rad, e.duration_s)
+    };
+    Ok(InversionRuns {
+        inversion: (inversion.clone(), summary("inversion", figures.via_row.clone(), &inversion)),
+        direct: (direct.clone(), summary("direct", target.iter().copied().collect(), &direct)),
+        filter: figures,
+    })
+}
+
+/// One closed loop: `reference(k)` gives q's reference and y_d at control step k.
+#[allow(clippy::too_many_arguments)]
+fn run<const N: usize>(
+    arm: &TendonArm<N>,
+    rest: &TendonVector,
+    controller: &mut ComputedTorque<N>,
+    target: &JointVector<N>,
+    steps: usize,
+    lead: usize,
+    e: &InversionExperiment,
+    reference: &dyn Fn(usize) -> (ReferenceSample, ReferenceSample),
+) -> Result<Vec<InversionSample<N>>, OfflineError> {
+    let period = controller.period_s();
+    let dt = e.plant_step_s;
+    let substeps = (period / dt).round();
+    if !(dt > 0.0 && dt <= period) || ((substeps * dt - period) / period).abs() > 1e-9 {
+        return Err(invalid("plant_step_s", "must be > 0 and divide the control period 1/rate_hz", dt));
+    }
+    let (mut plant, _) = ArmPlant::at_equilibrium(arm.clone(), rest)?;
+    let move_end = lead as f64 * period + e.move_time_s;
+    let mut samples = Vec::with_capacity(steps + 1);
+    for k in 0..=steps {
+        let time = k as f64 * period;
+        let state = *plant.state();
+        let (q_ref, y_ref) = reference(k);
+        let goal = TargetSample { position: y_ref.position, at_rest: time >= move_end };
+        let out = controller.step_toward(&state.alpha, &state.alpha_dot, &q_ref, &goal);
+        samples.push(InversionSample {
+            time_s: time - lead as f64 * period,
+            state,
+            y: target.dot(&state.alpha),
+            y_d: y_ref.position,
+            q: controller.row().dot(&state.alpha),
+            q_d: q_ref.position + controller.outer_offset(),
+            tensions: out.tensions(),
+            saturated: out.saturated(),
+        });
+        if !physical(&state) || k == steps {
+            break;
+        }
+        for _ in 0..substeps as usize {
+            plant.step(&out.tensions(), dt);
+        }
+    }
+    Ok(samples)
+}
+
+/// Finite, and every joint inside ±π (where the X-joint folds flat).
+fn physical<const N: usize>(state: &ArmState<N>) -> bool {
+    state.alpha_dot.iter().all(|v| v.is_finite())
+        && state.alpha.iter().all(|a| a.abs() < std::f64::consts::PI)
+}
+
+fn summarize<const N: usize>(
+    method: &str,
+    via_row: Vec<f64>,
+    samples: &[InversionSample<N>],
+    y_start: f64,
+    y_end: f64,
+    duration_s: f64,
+) -> InversionSummary {
+    let error = |s: &InversionSample<N>| (s.y - s.y_d).abs();
+    let finite = |s: &InversionSample<N>| s.y.is_finite() && s.tensions.iter().all(|f| f.is_finite());
+    let last = samples.last().expect("at least the first sample");
+    let diverged = !physical(&last.state) || !samples.iter().all(finite);
+    let max_error = samples.iter().map(error).fold(0.0, f64::max);
+    let rms = (samples.iter().map(|s| error(s).powi(2)).sum::<f64>() / samples.len() as f64).sqrt();
+    let direction = (y_end - y_start).signum();
+    let wrong_way = samples.iter().map(|s| -direction * (s.y - y_start)).fold(0.0, f64::max);
+    let band = BAND_FRACTION * (y_end - y_start).abs();
+    let settle_time_s = match samples.iter().rposition(|s| {
+        !matches!((s.y - y_end).abs().partial_cmp(&band), Some(Ordering::Less | Ordering::Equal))
+    }) {
+        None => samples.first().map(|s| s.time_s),
+        Some(i) if i + 1 < samples.len() && !diverged => Some(samples[i + 1].time_s),
+        Some(_) => None,
+    };
+    let tensions = samples.iter().flat_map(|s| s.tensions.iter().copied());
+    let [tension_min_n, tension_max_n] =
+        tensions.fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], f| [lo.min(f), hi.max(f)]);
+    let first_saturation_s = samples.iter().find(|s| s.saturated).map(|s| s.time_s);
+    let window_start = duration_s - 1.0;
+    let clipped_late = samples.iter().any(|s| s.time_s >= window_start && s.saturated);
+    let stable =
+        !diverged && !clipped_late && (last.y - y_end).abs() <= band && last.time_s >= duration_s - 1e-9;
+    InversionSummary {
+        method: method.into(),
+        via_row,
+        max_error_deg: max_error.to_degrees(),
+        rms_error_deg: rms.to_degrees(),
+        final_error_deg: error(last).to_degrees(),
+        wrong_way_deg: wrong_way.to_degrees(),
+        settle_time_s,
+        tension_min_n,
+        tension_max_n,
+        saturated: first_saturation_s.is_some(),
+        first_saturation_s,
+        stable,
+        diverged,
+    }
+}
