@@ -7,6 +7,10 @@ fn build<const N: usize>(config: &ControllerConfig) -> Result<ComputedTorque<N>,
     ComputedTorque::new(TendonArm::new(ArmParams::default()).unwrap(), config)
 }
 
+fn output(text: &str) -> xneck_common::Output {
+    text.parse().unwrap()
+}
+
 fn field_of(error: &ControllerError) -> &'static str {
     match error {
         ControllerError::InvalidSetting { field, .. } => field,
@@ -38,26 +42,25 @@ fn bad_settings_name_their_field() {
         (ControllerConfig { f_max_n: f64::INFINITY, ..base.clone() }, "f_max_n", "must be finite"),
         (ControllerConfig { rate_hz: 0.0, ..base.clone() }, "rate_hz", "must be > 0"),
         (
-            ControllerConfig { output: "row:1,0,0".into(), ..base.clone() },
+            ControllerConfig { output: output("row:1,0,0"), ..base.clone() },
             "output",
             "row length must equal joints",
         ),
         (
-            ControllerConfig { output: "row:0,0".into(), ..base.clone() },
+            ControllerConfig { output: output("row:0,0"), ..base.clone() },
             "output",
             "row must not be all zeros",
         ),
         (
-            ControllerConfig { output: "row:1,inf".into(), ..base.clone() },
+            ControllerConfig { output: output("row:1,inf"), ..base.clone() },
             "output",
             "row entries must be finite",
         ),
         (
-            ControllerConfig { output: "alpha3".into(), ..base.clone() },
+            ControllerConfig { output: output("alpha3"), ..base.clone() },
             "output",
             "joint index must be 1..=joints",
         ),
-        (ControllerConfig { output: "beta".into(), ..base.clone() }, "output", "expected alpha<i>, gamma"),
     ];
     for (config, field, rule) in cases {
         let error = build::<2>(&config).expect_err(&format!("accepted {config:?}"));
@@ -71,6 +74,9 @@ fn bad_settings_name_their_field() {
 fn toml_rejects_unknown_keys_and_checks_rules() {
     let unknown = ControllerConfig::from_toml("kp = 3.0").unwrap_err();
     assert!(matches!(unknown, ControllerError::Config(ref m) if m.contains("unknown field")), "{unknown}");
+    // An output that names no row is refused as the file is read.
+    let unknown = ControllerConfig::from_toml("output = \"beta\"").unwrap_err().to_string();
+    assert!(unknown.contains("`output`") && unknown.contains("expected alpha<i>, gamma"), "{unknown}");
     let inverted = ControllerConfig::from_toml("f_min_n = 30.0\nf_max_n = 20.0").unwrap_err();
     assert_eq!(field_of(&inverted), "f_max_n");
     let parsed = ControllerConfig::from_toml("output = \"alpha2\"\nkp_per_s2 = 100.0").unwrap();

@@ -42,7 +42,7 @@ fn allocations() -> usize {
 
 fn steps_allocate<const N: usize>(output: &str) -> usize {
     let config = ControllerConfig {
-        output: output.into(),
+        output: output.parse().expect("a valid output"),
         // Low limit so that saturated steps and the anti-windup path are exercised too.
         f_max_n: 12.0,
         ..ControllerConfig::default()
