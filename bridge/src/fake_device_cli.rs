@@ -1,12 +1,14 @@
 //! Command line of the fake device, shared by the `xneck-fake-device` binary and `xneck run`.
 
-use crate::device::{FakeDeviceConfig, run};
-use anyhow::{Context, Result};
+use crate::device::{FakeDeviceConfig, FakeDeviceError, FakeDeviceReport, run};
 use clap::Parser;
-use std::path::PathBuf;
+use std::process::ExitCode;
 use xneck_common::with_joints;
+use xneck_runtime::control::FaultCause;
 use xneck_runtime::ipc::StopFlag;
-use xneck_runtime::process::read_toml;
+use xneck_runtime::process::{
+    Fault, ParamsArg, ProcessFailure, SettingsArg, apply_realtime, print_report, run_standalone,
+};
 
 /// Command line of the fake device.
 #[derive(Debug, Clone, Parser)]
@@ -15,35 +17,42 @@ use xneck_runtime::process::read_toml;
     about = "Simulated n-X tendon arm behind the xneck UDP device protocol"
 )]
 pub struct FakeDeviceArgs {
-    /// Device settings (TOML, keys of FakeDeviceConfig); defaults otherwise.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Arm parameters (TOML, as printed by `xneck params`); defaults otherwise.
-    #[arg(long)]
-    pub params: Option<PathBuf>,
+    /// Device settings (keys of FakeDeviceConfig).
+    #[command(flatten)]
+    pub settings: SettingsArg,
+    /// The arm's parameters.
+    #[command(flatten)]
+    pub params: ParamsArg,
 }
 
-/// Runs the fake device with `args`; prints its report as JSON on stdout.
-pub fn main(args: FakeDeviceArgs) -> Result<()> {
-    let config: FakeDeviceConfig = read_toml(args.config.as_deref())?;
-    config.validate()?;
-    let params = match &args.params {
-        None => xneck_common::ArmParams::default(),
-        Some(p) => xneck_common::ArmParams::from_toml(&std::fs::read_to_string(p)?)
-            .with_context(|| format!("in {}", p.display()))?,
-    };
-    let local = config.bind_socket()?;
-    let socket = std::net::UdpSocket::bind(local).with_context(|| format!("binding UDP {local}"))?;
-    let host = config.host_socket()?;
-    let stop_flag = StopFlag::on_termination_signals()?;
-    let granted = xneck_runtime::realtime::apply(&config.realtime);
-    for warning in &granted.warnings {
-        eprintln!("xneck-fake-device: warning: {warning}; continuing without it");
+impl Fault for FakeDeviceError {
+    fn fault_cause(&self) -> FaultCause {
+        match self {
+            FakeDeviceError::Config(_) | FakeDeviceError::JointMismatch { .. } => FaultCause::Setup,
+            FakeDeviceError::Model(e) => e.fault_cause(),
+            FakeDeviceError::Io(_) => FaultCause::DeviceLink,
+            FakeDeviceError::NoHost { .. } => FaultCause::Timeout,
+        }
     }
-    let mut report = with_joints!(config.joints, N => {
-        run::<N>(&config, params, socket, host, || stop_flag.is_set()).map_err(anyhow::Error::from)
-    })?;
-    report.realtime = granted;
-    println!("{}", serde_json::to_string(&report)?);
-    Ok(())
+}
+
+xneck_runtime::process_settings!(FakeDeviceConfig);
+xneck_runtime::process_reports!(FakeDeviceReport);
+
+/// Runs the fake device with `args`; prints its report as JSON on stdout.
+pub fn main(args: FakeDeviceArgs) -> ExitCode {
+    run_standalone("fake-device", &args.settings, |config: &FakeDeviceConfig| {
+        let params = args.params.read()?;
+        let local = config.bind_socket()?;
+        let socket = std::net::UdpSocket::bind(local)
+            .map_err(|e| ProcessFailure::new(FaultCause::Setup, format!("binding UDP {local}: {e}")))?;
+        let host = config.host_socket()?;
+        let stop = StopFlag::on_termination_signals()?;
+        let granted = apply_realtime("fake-device", &config.plant.realtime);
+        let mut report = with_joints!(config.plant.joints, N => {
+            run::<N>(config, params, socket, host, || stop.is_set()).map_err(ProcessFailure::from)
+        })?;
+        report.realtime = granted;
+        Ok(print_report(&report)?)
+    })
 }

@@ -6,6 +6,7 @@ mod cmd;
 use xneck_launcher::plot;
 
 use clap::{Parser, Subcommand};
+use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -61,12 +62,12 @@ enum Command {
     ShaperProcess(xneck_shaper::process_cli::ShaperArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> anyhow::Result<ExitCode> {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)
         .init();
-    match Cli::parse().command {
+    let done = match Cli::parse().command {
         Command::Params(a) => cmd::model::params(a),
         Command::Calibrate(a) => cmd::model::calibrate(a),
         Command::Equilibrium(a) => cmd::model::equilibrium(a),
@@ -77,10 +78,11 @@ fn main() -> anyhow::Result<()> {
         Command::Run(a) => cmd::run::run(a),
         Command::Bench(c) => cmd::bench::run(c),
         Command::BenchEcho(a) => cmd::bench::echo(a),
-        Command::PlantProcess(a) => xneck_plant::process_cli::main(a),
-        Command::ControllerProcess(a) => xneck_controller::process_cli::main(a),
-        Command::ShaperProcess(a) => xneck_shaper::process_cli::main(a),
-        Command::BridgeProcess(a) => xneck_bridge::process_cli::main(a),
-        Command::FakeDeviceProcess(a) => xneck_bridge::fake_device_cli::main(a),
-    }
+        Command::PlantProcess(a) => return Ok(xneck_plant::process_cli::main(a)),
+        Command::ControllerProcess(a) => return Ok(xneck_controller::process_cli::main(a)),
+        Command::ShaperProcess(a) => return Ok(xneck_shaper::process_cli::main(a)),
+        Command::BridgeProcess(a) => return Ok(xneck_bridge::process_cli::main(a)),
+        Command::FakeDeviceProcess(a) => return Ok(xneck_bridge::fake_device_cli::main(a)),
+    };
+    done.map(|()| ExitCode::SUCCESS)
 }

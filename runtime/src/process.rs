@@ -1,20 +1,68 @@
-//! What every xneck process binary shares: its run, node and stop flag, the start handshake
-//! when the launcher supervises it, its real-time settings and its report.
+//! What every xneck process binary shares: its command line, its settings file, its run, node
+//! and stop flag, the start handshake when the launcher supervises it, its real-time settings,
+//! its report and how it fails (a [`FaultCause`] to the launcher and as the exit code).
 //!
-//! A process's `main` parses its command line, builds a [`ProcessContext`], creates its ports
-//! on [`ProcessContext::node`] (inlets first), calls [`ProcessContext::begin`], runs its loop
-//! with [`ProcessContext::should_stop`] as the per-cycle stop check, and ends with
-//! [`ProcessContext::finish`].
+//! A process's `main` is one call of [`run_process`] (or [`run_standalone`] for a process that
+//! is not part of a run, the fake device): the closure gets the validated settings and the
+//! [`ProcessContext`], creates its ports on [`ProcessContext::node`] (inlets first) and hands
+//! them to [`ProcessContext::serve`], which applies the real-time settings, does the handshake,
+//! runs the loop with [`ProcessContext::should_stop`] as the per-cycle stop check and prints the
+//! report.
 
-use crate::control::{ControlError, Handshake, ProcessControl};
+use crate::control::{ControlError, FaultCause, Handshake, ProcessControl};
 use crate::ipc::{Inlet, IpcError, Outlet, RunNode, StopFlag, WaitStrategy};
 use crate::messages::{JointState, ProcessRole, TensionCommand};
 use crate::realtime::{RealtimeGranted, RealtimeOptions};
 use crate::services::{CONTROL_BUFFER, InvalidRunId, RunServices};
+use std::error::Error;
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
+use xneck_common::{ArmParams, ModelError};
 
-/// Command-line options every process takes.
+/// `--config`: the settings file of a process.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SettingsArg {
+    /// Settings (TOML, the keys of the process's config; unknown keys are errors); defaults
+    /// otherwise.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// `--params`: the arm parameters of a process with a model.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ParamsArg {
+    /// Arm parameters (TOML, as printed by `xneck params`); defaults otherwise.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+}
+
+impl ParamsArg {
+    /// The parameters of the file (the error names it), or the defaults without one.
+    pub fn read(&self) -> Result<ArmParams, ProcessError> {
+        let Some(path) = &self.params else { return Ok(ArmParams::default()) };
+        let error = |detail: String| ProcessError::ConfigFile { path: path.clone(), detail };
+        let text = std::fs::read_to_string(path).map_err(|e| error(e.to_string()))?;
+        ArmParams::from_toml(&text).map_err(|e| error(e.to_string()))
+    }
+}
+
+/// `--idle-ms`: when a process that follows the plant's states gives up on them.
+#[derive(Debug, Clone, clap::Args)]
+pub struct IdleArg {
+    /// Exit when no state arrived for this long after the first one (ms).
+    #[arg(long, default_value_t = 2000)]
+    pub idle_ms: u64,
+}
+
+impl IdleArg {
+    /// The idle time-out.
+    pub fn idle(&self) -> Duration {
+        Duration::from_millis(self.idle_ms)
+    }
+}
+
+/// Command-line options every process of a run takes.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ProcessArgs {
     /// Run id: every service lives under xneck/<run-id>/.
@@ -27,6 +75,9 @@ pub struct ProcessArgs {
     /// How long to wait for the other processes' ports and for the start message (ms).
     #[arg(long, default_value_t = 10_000)]
     pub ready_timeout_ms: u64,
+    /// The settings file.
+    #[command(flatten)]
+    pub settings: SettingsArg,
 }
 
 /// Why a process could not set up or finish.
@@ -41,7 +92,7 @@ pub enum ProcessError {
     /// The handshake failed.
     #[error(transparent)]
     Control(#[from] ControlError),
-    /// A settings file could not be read or parsed.
+    /// A settings or parameter file could not be read, parsed or validated.
     #[error("{path}: {detail}")]
     ConfigFile {
         /// The file.
@@ -54,6 +105,135 @@ pub enum ProcessError {
     Report(String),
 }
 
+/// Implements [`Fault`] for error types of one cause: `single_cause!(MyError => FaultCause::Setup)`.
+#[macro_export]
+macro_rules! single_cause {
+    ($error:ty => $cause:expr) => {
+        impl $crate::process::Fault for $error {
+            fn fault_cause(&self) -> $crate::control::FaultCause {
+                $cause
+            }
+        }
+    };
+}
+
+/// An error that knows which [`FaultCause`] it is.
+pub trait Fault: Error + Send + Sync + 'static {
+    /// The cause reported to the launcher and used as the exit code.
+    fn fault_cause(&self) -> FaultCause;
+}
+
+impl Fault for ControlError {
+    fn fault_cause(&self) -> FaultCause {
+        match self {
+            ControlError::Ipc(_) => FaultCause::Ipc,
+            ControlError::NotConnected { .. }
+            | ControlError::NoStart { .. }
+            | ControlError::NotReady { .. } => FaultCause::Timeout,
+        }
+    }
+}
+
+impl Fault for ProcessError {
+    fn fault_cause(&self) -> FaultCause {
+        match self {
+            ProcessError::RunId(_) | ProcessError::ConfigFile { .. } => FaultCause::Setup,
+            ProcessError::Ipc(e) => e.fault_cause(),
+            ProcessError::Control(e) => e.fault_cause(),
+            ProcessError::Report(_) => FaultCause::Other,
+        }
+    }
+}
+
+single_cause!(IpcError => FaultCause::Ipc);
+
+impl Fault for ModelError {
+    fn fault_cause(&self) -> FaultCause {
+        match self {
+            // What the user configured: a joint count, a parameter file.
+            ModelError::JointCount(_) | ModelError::Config(_) | ModelError::InvalidParameter { .. } => {
+                FaultCause::Setup
+            }
+            _ => FaultCause::Model,
+        }
+    }
+}
+
+/// A process's error with its cause.
+#[derive(Debug)]
+pub struct ProcessFailure {
+    /// What the launcher is told, and the exit code.
+    pub cause: FaultCause,
+    error: Box<dyn Error + Send + Sync>,
+}
+
+impl ProcessFailure {
+    /// `error` as a failure of `cause`.
+    pub fn new(cause: FaultCause, error: impl Into<Box<dyn Error + Send + Sync>>) -> Self {
+        Self { cause, error: error.into() }
+    }
+
+    /// The process's exit code: the cause's code.
+    pub fn exit_code(&self) -> ExitCode {
+        ExitCode::from(u8::try_from(self.cause.code()).unwrap_or(1))
+    }
+}
+
+impl std::fmt::Display for ProcessFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.error.fmt(f)
+    }
+}
+
+impl Error for ProcessFailure {
+    fn source(&self) -> Option<&(dyn Error + 'static)> {
+        self.error.source()
+    }
+}
+
+impl<E: Fault> From<E> for ProcessFailure {
+    fn from(error: E) -> Self {
+        Self::new(error.fault_cause(), error)
+    }
+}
+
+/// A process's settings: a TOML file, checked before anything else happens.
+pub trait ProcessSettings: serde::de::DeserializeOwned + Default {
+    /// Checks every rule; the error names the field.
+    fn check(&self) -> Result<(), Box<dyn Error + Send + Sync>>;
+}
+
+/// What a process prints when it ends: a report with the real-time settings it got.
+pub trait ProcessReport: serde::Serialize + Default {
+    /// Where the granted real-time settings go.
+    fn realtime_mut(&mut self) -> &mut RealtimeGranted;
+}
+
+/// Implements [`ProcessSettings`] for config types whose `validate()` checks every rule and
+/// returns a `Result` with a `std::error::Error`.
+#[macro_export]
+macro_rules! process_settings {
+    ($($config:ty),+ $(,)?) => {$(
+        impl $crate::process::ProcessSettings for $config {
+            fn check(&self) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+                self.validate().map(drop).map_err(Into::into)
+            }
+        }
+    )+};
+}
+
+/// Implements [`ProcessReport`] for report types with a `realtime: RealtimeGranted` field.
+#[macro_export]
+macro_rules! process_reports {
+    ($($report:ty),+ $(,)?) => {$(
+        impl $crate::process::ProcessReport for $report {
+            fn realtime_mut(&mut self) -> &mut $crate::realtime::RealtimeGranted {
+                &mut self.realtime
+            }
+        }
+    )+};
+}
+
 /// Reads a TOML settings file into `T` (unknown keys are errors when `T` denies them); the
 /// defaults without a file.
 pub fn read_toml<T: serde::de::DeserializeOwned + Default>(path: Option<&Path>) -> Result<T, ProcessError> {
@@ -61,6 +241,77 @@ pub fn read_toml<T: serde::de::DeserializeOwned + Default>(path: Option<&Path>) 
     let error = |detail: String| ProcessError::ConfigFile { path: path.to_path_buf(), detail };
     let text = std::fs::read_to_string(path).map_err(|e| error(e.to_string()))?;
     toml::from_str(&text).map_err(|e| error(e.to_string()))
+}
+
+/// Reads and checks the settings of `--config`; a broken rule is a [`FaultCause::Setup`] that
+/// names the file.
+pub fn read_settings<C: ProcessSettings>(settings: &SettingsArg) -> Result<C, ProcessFailure> {
+    let config: C = read_toml(settings.config.as_deref())?;
+    config.check().map_err(|e| match &settings.config {
+        Some(path) => ProcessFailure::new(FaultCause::Setup, format!("{}: {e}", path.display())),
+        None => ProcessFailure::new(FaultCause::Setup, e),
+    })?;
+    Ok(config)
+}
+
+/// The main of a process of a run: reads and checks its settings, joins the run as `role` and
+/// calls `body`; a failure (or a panic) is reported to the launcher with its cause, printed,
+/// and its cause's code is the exit code.
+pub fn run_process<C: ProcessSettings>(
+    args: &ProcessArgs,
+    role: ProcessRole,
+    body: impl FnOnce(&C, &mut ProcessContext) -> Result<(), ProcessFailure>,
+) -> ExitCode {
+    let result = read_settings(&args.settings).and_then(|config| {
+        let mut context = ProcessContext::new(args, role)?;
+        guarded(|| body(&config, &mut context)).inspect_err(|f| context.report_fault(f.cause))
+    });
+    exit(role.name(), result)
+}
+
+/// The main of a process outside a run (no launcher handshake): reads and checks its settings
+/// and calls `body`; a failure (or a panic) is printed and its cause's code is the exit code.
+pub fn run_standalone<C: ProcessSettings>(
+    name: &str,
+    settings: &SettingsArg,
+    body: impl FnOnce(&C) -> Result<(), ProcessFailure>,
+) -> ExitCode {
+    exit(name, read_settings(settings).and_then(|config| guarded(|| body(&config))))
+}
+
+/// `body`, with a panic turned into a [`FaultCause::Panic`] failure (the panic hook has already
+/// printed where).
+fn guarded(body: impl FnOnce() -> Result<(), ProcessFailure>) -> Result<(), ProcessFailure> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(body))
+        .unwrap_or_else(|_| Err(ProcessFailure::new(FaultCause::Panic, "the process panicked")))
+}
+
+fn exit(name: &str, result: Result<(), ProcessFailure>) -> ExitCode {
+    let Err(failure) = result else { return ExitCode::SUCCESS };
+    eprintln!("xneck-{name}: error ({}): {failure}", failure.cause);
+    let mut source = failure.source();
+    while let Some(e) = source {
+        eprintln!("  caused by: {e}");
+        source = e.source();
+    }
+    failure.exit_code()
+}
+
+/// Applies `options` for the process `name`; what was refused is printed as a warning (and is in
+/// the report).
+pub fn apply_realtime(name: &str, options: &RealtimeOptions) -> RealtimeGranted {
+    let granted = crate::realtime::apply(options);
+    for warning in &granted.warnings {
+        eprintln!("xneck-{name}: warning: {warning}; continuing without it");
+    }
+    granted
+}
+
+/// Prints `report` as one JSON line on stdout.
+pub fn print_report(report: &impl serde::Serialize) -> Result<(), ProcessError> {
+    let json = serde_json::to_string(report).map_err(|e| ProcessError::Report(e.to_string()))?;
+    println!("{json}");
+    Ok(())
 }
 
 /// One process of a run.
@@ -93,13 +344,26 @@ impl ProcessContext {
         })
     }
 
-    /// Applies real-time settings; what was refused is printed as a warning (and in the report).
-    pub fn apply_realtime(&self, options: &RealtimeOptions) -> RealtimeGranted {
-        let granted = crate::realtime::apply(options);
-        for warning in &granted.warnings {
-            eprintln!("xneck-{}: warning: {warning}; continuing without it", self.role);
-        }
-        granted
+    /// Applies `realtime`, waits for the partners (`connected`) and, supervised, for the start;
+    /// then runs `run` and prints its report with the real-time settings granted. Stopped before
+    /// the start: the default report.
+    pub fn serve<R: ProcessReport, E>(
+        &mut self,
+        realtime: &RealtimeOptions,
+        connected: impl Fn() -> bool,
+        run: impl FnOnce(&mut Self) -> Result<R, E>,
+    ) -> Result<(), ProcessFailure>
+    where
+        ProcessFailure: From<E>,
+    {
+        let granted = apply_realtime(self.role.name(), realtime);
+        let mut report = match self.begin(connected)? {
+            Handshake::Stopped => R::default(),
+            Handshake::Started => run(self)?,
+        };
+        *report.realtime_mut() = granted;
+        self.finish(&report)?;
+        Ok(())
     }
 
     /// Waits until `connected()` (every port has its partner); supervised, also reports ready
@@ -129,20 +393,18 @@ impl ProcessContext {
     }
 
     /// Tells the launcher (if any) that this process failed.
-    pub fn report_fault(&mut self, code: u32) {
+    pub fn report_fault(&mut self, cause: FaultCause) {
         if let Some(control) = &mut self.control {
-            control.report_fault(crate::control::FaultCause::from_code(code));
+            control.report_fault(cause);
         }
     }
 
-    /// Prints `report` as one JSON line on stdout, after a short linger: iceoryx2 drops the
-    /// samples a subscriber has not read once their publisher is gone, so the recorder gets
-    /// 100 ms to drain before the ports go away.
-    pub fn finish(self, report: &impl serde::Serialize) -> Result<(), ProcessError> {
+    /// Prints `report` (see [`print_report`]) after a short linger: iceoryx2 drops the samples a
+    /// subscriber has not read once their publisher is gone, so the recorder gets 100 ms to
+    /// drain before the ports go away.
+    fn finish(&self, report: &impl serde::Serialize) -> Result<(), ProcessError> {
         std::thread::sleep(Duration::from_millis(100));
-        let json = serde_json::to_string(report).map_err(|e| ProcessError::Report(e.to_string()))?;
-        println!("{json}");
-        Ok(())
+        print_report(report)
     }
 }
 

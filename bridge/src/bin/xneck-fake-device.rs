@@ -1,6 +1,6 @@
 //! `xneck-fake-device`: the simulated arm behind the UDP device protocol (see
 //! [`xneck_bridge::fake_device_cli`]).
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     xneck_bridge::fake_device_cli::main(clap::Parser::parse())
 }

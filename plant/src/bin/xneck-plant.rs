@@ -1,5 +1,5 @@
 //! `xneck-plant`: the simulated n-X arm as a process (see [`xneck_plant::process_cli`]).
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     xneck_plant::process_cli::main(clap::Parser::parse())
 }

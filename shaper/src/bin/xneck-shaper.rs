@@ -1,7 +1,6 @@
-//! `xneck-shaper`: publishes the reference of the controlled output for one run.
+//! `xneck-shaper`: publishes the reference of the controlled output for one run (see
+//! [`xneck_shaper::process_cli`]).
 
-use clap::Parser;
-
-fn main() -> anyhow::Result<()> {
-    xneck_shaper::process_cli::main(xneck_shaper::process_cli::ShaperArgs::parse())
+fn main() -> std::process::ExitCode {
+    xneck_shaper::process_cli::main(clap::Parser::parse())
 }
