@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod ctc;
+pub mod inversion;
 pub mod model;
 pub mod run;
 pub mod shaper;

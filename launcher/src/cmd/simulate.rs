@@ -17,6 +17,9 @@ pub enum SimulateCmd {
     OpenLoop(OpenLoopArgs),
     /// Computed-torque control of one output (the paper's Figs. 6–8).
     Ctc(super::ctc::CtcArgs),
+    /// A non-minimum-phase output (α1) moved by stable inversion with preview, beside its
+    /// direct computed-torque control.
+    Inversion(super::inversion::InversionArgs),
 }
 
 /// Runs one simulation subcommand.
@@ -24,6 +27,7 @@ pub fn run(cmd: SimulateCmd) -> Result<()> {
     match cmd {
         SimulateCmd::OpenLoop(a) => open_loop(a),
         SimulateCmd::Ctc(a) => super::ctc::run(a),
+        SimulateCmd::Inversion(a) => super::inversion::run(a),
     }
 }
 
