@@ -5,11 +5,12 @@
 //! plant swapped for the fake device behind the UDP bridge, and for the four flexible-load
 //! cases of Table I (shaper in tool-pose mode and the flexible plant).
 
-use serde_json::Value;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 use xneck_common::ArmParams;
 use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment, FlexibleOutcome};
+use xneck_launcher::supervisor::{ProcessReport, RunOutcome, RunSummary};
+use xneck_runtime::messages::ProcessRole;
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
 
 /// `text` with the plant in lockstep, under a test-unique name.
@@ -21,7 +22,7 @@ fn lockstep(text: &str, tag: &str) -> String {
 }
 
 /// Runs `experiment` through `xneck run`; returns the summary.
-fn process_set(experiment: &str, tag: &str) -> Value {
+fn process_set(experiment: &str, tag: &str) -> RunSummary {
     let dir = std::env::temp_dir().join(unique_run_id(tag));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("experiment.toml");
@@ -34,23 +35,28 @@ fn process_set(experiment: &str, tag: &str) -> Value {
     let status = wait_with_timeout(&mut child, Duration::from_secs(180), "xneck run");
     let mut out = String::new();
     std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
-    let summary: Value = serde_json::from_str(&out).expect("summary JSON on stdout");
-    assert!(status.success(), "{summary}");
+    let summary: RunSummary = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert!(status.success(), "{summary:?}");
     std::fs::remove_dir_all(dir).unwrap();
     summary
 }
 
 /// The plant's report of a run that completed, recorded every state and left no file behind.
-fn plant_report(summary: &Value) -> Value {
-    assert_eq!(summary["outcome"], "completed", "{summary}");
-    assert_eq!(summary["record_complete"], true, "{summary}");
-    assert_eq!(summary["leftover_files"].as_array().unwrap().len(), 0, "{summary}");
-    let plant = summary["processes"].as_array().unwrap().iter().find(|p| p["name"] == "plant").unwrap();
-    plant["report"].clone()
+fn plant_report(summary: &RunSummary) -> &ProcessReport {
+    assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");
+    assert!(summary.record_complete, "{summary:?}");
+    assert!(summary.leftover_files.is_empty(), "{summary:?}");
+    let plant = summary.processes.iter().find(|p| p.name == ProcessRole::Plant).unwrap();
+    plant.report.as_ref().unwrap_or_else(|| panic!("the plant printed no report: {summary:?}"))
 }
 
-fn numbers(array: &Value) -> impl Iterator<Item = f64> + '_ {
-    array.as_array().unwrap().iter().map(|a| a.as_f64().unwrap())
+/// The final joint angles of an arm plant: the simulator's or the bridge's.
+fn final_alpha_rad(report: &ProcessReport) -> &[f64] {
+    match report {
+        ProcessReport::Plant(r) => &r.final_alpha_rad,
+        ProcessReport::Bridge(r) => &r.final_alpha_rad,
+        other => panic!("not an arm plant's report: {other:?}"),
+    }
 }
 
 fn bits(values: impl IntoIterator<Item = f64>) -> Vec<u64> {
@@ -63,15 +69,15 @@ fn check(text: &str, tag: &str, ulps: u64) -> xneck_launcher::experiment::Offlin
     let text = lockstep(text, tag);
     let offline = Experiment::from_toml(&text).unwrap().offline(ArmParams::default()).unwrap();
     let summary = process_set(&text, tag);
-    let plant = plant_report(&summary);
-    let got = bits(numbers(&plant["final_alpha_rad"]));
+    let got = bits(final_alpha_rad(plant_report(&summary)).iter().copied());
     let expected = bits(offline.final_alpha_rad.iter().copied());
     let apart = got.iter().zip(&expected).map(|(a, b)| a.abs_diff(*b)).max().unwrap();
     assert!(apart <= ulps, "process set differs from in-process by {apart} ulp: {got:?} vs {expected:?}");
-    if let Some(controller) =
-        summary["processes"].as_array().unwrap().iter().find(|p| p["name"] == "controller")
-    {
-        assert_eq!(controller["report"]["reference_misses"], 0);
+    if let Some(controller) = summary.processes.iter().find(|p| p.name == ProcessRole::Controller) {
+        let Some(ProcessReport::Controller(report)) = &controller.report else {
+            panic!("no controller report: {controller:?}")
+        };
+        assert_eq!(report.reference_misses, 0);
     }
     offline
 }
@@ -133,18 +139,19 @@ fn table1_case(n: u8) -> FlexibleOutcome {
     let experiment = Experiment::from_toml(&text).unwrap();
     let offline = experiment.offline(ArmParams::default()).unwrap().flexible.unwrap();
     let summary = process_set(&text, &tag);
-    let plant = plant_report(&summary);
-    assert_eq!(plant["states_published"], experiment.plant.ticks() + 1, "{plant}");
-    assert_eq!(plant["commands_applied"], experiment.plant.ticks(), "{plant}");
-    assert_eq!(plant["deadline_misses"], 0);
-    assert_eq!(plant["late_answers"], 0);
-    assert_eq!(summary["record"]["streams"]["tool_pose"]["missing"], 0, "{summary}");
-    let field = |name: &str| bits(numbers(&plant[name]));
-    assert_eq!(plant["final_time_s"].as_f64().unwrap().to_bits(), offline.final_time_s.to_bits());
-    assert_eq!(field("final_tool_position_m"), bits(offline.final_tool_position_m), "case {n}");
-    assert_eq!(field("final_tilt_rad"), bits(offline.final_tilt_rad), "case {n}");
-    assert_eq!(field("final_tip_m"), bits(offline.final_tip_m), "case {n}");
-    assert_eq!(field("final_deflection_m"), bits(offline.final_deflection_m), "case {n}");
+    let ProcessReport::FlexiblePlant(plant) = plant_report(&summary) else {
+        panic!("not the flexible plant's report: {summary:?}")
+    };
+    assert_eq!(plant.states_published, experiment.plant.ticks() + 1, "{plant:?}");
+    assert_eq!(plant.commands_applied, experiment.plant.ticks(), "{plant:?}");
+    assert_eq!(plant.deadline_misses, 0);
+    assert_eq!(plant.late_answers, 0);
+    assert_eq!(summary.record.as_ref().unwrap().streams["tool_pose"].missing, 0, "{summary:?}");
+    assert_eq!(plant.final_time_s.to_bits(), offline.final_time_s.to_bits());
+    assert_eq!(bits(plant.final_tool_position_m), bits(offline.final_tool_position_m), "case {n}");
+    assert_eq!(bits(plant.final_tilt_rad), bits(offline.final_tilt_rad), "case {n}");
+    assert_eq!(bits(plant.final_tip_m), bits(offline.final_tip_m), "case {n}");
+    assert_eq!(bits(plant.final_deflection_m), bits(offline.final_deflection_m), "case {n}");
     offline
 }
 
