@@ -20,6 +20,8 @@ use xneck_plant::arm::{ArmPlant, ArmState};
 
 /// Moves larger than this are linearized at their middle rather than at their start.
 pub const MID_MOVE_ABOVE_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+/// The tracking tolerance of `within_tolerance_s`: 0.05°.
+pub const TRACKING_TOLERANCE_RAD: f64 = 0.05 * std::f64::consts::PI / 180.0;
 /// Settling band: 2 % of the step.
 const BAND_FRACTION: f64 = 0.02;
 /// Largest tension searched for a static point of the move (N).
@@ -103,6 +105,8 @@ pub struct InversionSummary {
     pub wrong_way_deg: f64,
     /// When y entered the 2 % band around its final value for good (None: never).
     pub settle_time_s: Option<f64>,
+    /// When |y − y_d| came within [`TRACKING_TOLERANCE_RAD`] for good (None: never).
+    pub within_tolerance_s: Option<f64>,
     /// Smallest commanded tension.
     pub tension_min_n: f64,
     /// Largest commanded tension.
@@ -402,13 +406,19 @@ fn summarize<const N: usize>(
     let direction = (y_end - y_start).signum();
     let wrong_way = samples.iter().map(|s| -direction * (s.y - y_start)).fold(0.0, f64::max);
     let band = BAND_FRACTION * (y_end - y_start).abs();
-    let settle_time_s = match samples.iter().rposition(|s| {
-        !matches!((s.y - y_end).abs().partial_cmp(&band), Some(Ordering::Less | Ordering::Equal))
-    }) {
-        None => samples.first().map(|s| s.time_s),
-        Some(i) if i + 1 < samples.len() && !diverged => Some(samples[i + 1].time_s),
-        Some(_) => None,
+    // The first time after which `gap` stays within `limit` (a NaN counts as outside).
+    let entered = |gap: &dyn Fn(&InversionSample<N>) -> f64, limit: f64| {
+        let outside = |s: &InversionSample<N>| {
+            !matches!(gap(s).abs().partial_cmp(&limit), Some(Ordering::Less | Ordering::Equal))
+        };
+        match samples.iter().rposition(outside) {
+            None => samples.first().map(|s| s.time_s),
+            Some(i) if i + 1 < samples.len() && !diverged => Some(samples[i + 1].time_s),
+            Some(_) => None,
+        }
     };
+    let settle_time_s = entered(&|s| s.y - y_end, band);
+    let within_tolerance_s = entered(&|s| s.y - s.y_d, TRACKING_TOLERANCE_RAD);
     let tensions = samples.iter().flat_map(|s| s.tensions.iter().copied());
     let [tension_min_n, tension_max_n] =
         tensions.fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], f| [lo.min(f), hi.max(f)]);
@@ -425,6 +435,7 @@ fn summarize<const N: usize>(
         final_error_deg: error(last).to_degrees(),
         wrong_way_deg: wrong_way.to_degrees(),
         settle_time_s,
+        within_tolerance_s,
         tension_min_n,
         tension_max_n,
         saturated: first_saturation_s.is_some(),
