@@ -162,7 +162,7 @@ fn table(s: &Summary) -> String {
         f.predicted_wrong_way_deg,
     );
     text += &format!(
-        "{:<10} {:<7} {:>10} {:>10} {:>10} {:>11} {:>9} {:>12} {:>10}\n",
+        "{:<10} {:<7} {:>10} {:>10} {:>10} {:>11} {:>9} {:>12} {:>10} {:>10}\n",
         "method",
         "stable",
         "max_deg",
@@ -171,12 +171,13 @@ fn table(s: &Summary) -> String {
         "wrong_deg",
         "settle_s",
         "tensions_N",
-        "clip_at_s"
+        "clip_at_s",
+        "in_0.05_s"
     );
     for r in [&s.inversion, &s.direct] {
         let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
         text += &format!(
-            "{:<10} {:<7} {:>10.5} {:>10.5} {:>10.5} {:>11.6} {:>9} {:>12} {:>10}\n",
+            "{:<10} {:<7} {:>10.5} {:>10.5} {:>10.5} {:>11.6} {:>9} {:>12} {:>10} {:>10}\n",
             r.method,
             r.stable,
             r.max_error_deg,
@@ -186,6 +187,7 @@ fn table(s: &Summary) -> String {
             opt(r.settle_time_s),
             format!("{:.1}..{:.1}", r.tension_min_n, r.tension_max_n),
             opt(r.first_saturation_s),
+            opt(r.within_tolerance_s),
         );
     }
     text + &format!("wrote {} and {}", s.csv.display(), s.plot.display())
