@@ -23,7 +23,8 @@ pub struct ControllerProcessConfig {
     /// The control law.
     pub controller: ControllerConfig,
     /// Longest wait for the reference of a state before answering with the last one (ms).
-    /// Default 2000 (lockstep); `xneck run` uses a quarter period in real time.
+    /// Default 2000 (lockstep); `xneck run` uses a quarter period in real time. 0..=60000 (at
+    /// most one minute).
     pub reference_wait_ms: f64,
     /// How the controller waits for states. Default event.
     pub wait: WaitStrategy,
@@ -203,4 +204,24 @@ pub fn run<const N: usize>(
         report.saturated_commands += u64::from(out.saturated());
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_reference_wait_is_bounded_and_its_bound_named() {
+        let d = ControllerProcessConfig::default;
+        for wait in [60_000.0 * (1.0 + 1e-9), 1e30, f64::INFINITY, f64::NAN, -1e-9] {
+            let e = ControllerProcessConfig { reference_wait_ms: wait, ..d() }
+                .validate()
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("`reference_wait_ms`: must be within 0..=60000"), "{wait}: {e}");
+        }
+        for wait in [0.0, 60_000.0] {
+            assert_eq!(ControllerProcessConfig { reference_wait_ms: wait, ..d() }.validate(), Ok(()));
+        }
+    }
 }

@@ -8,14 +8,14 @@ use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::FakeDeviceConfig;
 use xneck_common::ArmParams;
 use xneck_controller::process::ControllerProcessConfig;
-use xneck_controller::ControllerConfig;
+use xneck_controller::{ControllerConfig, ControllerError};
 pub use xneck_offline::experiment::{ClosedLoopVerdict, ExperimentParts, FlexibleOutcome, OfflineRun};
 use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel};
 use xneck_runtime::ipc::WaitStrategy;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
 use xneck_runtime::services::RunServices;
-use xneck_shaper::process::{ShaperMode, ShaperProcessConfig};
+use xneck_shaper::process::{ShaperMode, ShaperProcessConfig, ShaperProcessError};
 use xneck_shaper::reference::ReferenceConfig;
 use xneck_shaper::tool_move::ToolMoveConfig;
 
@@ -62,7 +62,8 @@ pub struct Experiment {
     pub kind: ExperimentKind,
     /// How every process waits for its input. Default event.
     pub wait: WaitStrategy,
-    /// How long the processes may take to connect and report ready (ms). Default 10000.
+    /// How long the processes may take to connect and report ready (ms). Default 10000;
+    /// 100..=600000 (at most ten minutes).
     pub ready_timeout_ms: u64,
     /// never (default) or on-failure: restart a controller or shaper that dies.
     pub restart: RestartPolicy,
@@ -145,11 +146,23 @@ impl Experiment {
         Ok(experiment)
     }
 
-    /// Checks every section and the rules between them; errors name the field.
+    /// Checks every section and the rules between them; errors name the key as written in the
+    /// experiment file (`plant.answer_timeout_ms`), also for a rule of a process's settings
+    /// derived from it.
     pub fn validate(&self) -> Result<()> {
-        self.plant.validate()?;
-        self.controller_config().validate()?;
-        self.shaper_config().validate()?;
+        self.plant.validate().map_err(|e| broken(&format!("plant.{}", e.field), e.rule, e.value))?;
+        self.controller_config().validate().map_err(|e| match e {
+            ControllerError::InvalidSetting { field, rule, value } => {
+                broken(&self.controller_key(field), rule, value)
+            }
+            other => anyhow::anyhow!("in [controller]: {other}"),
+        })?;
+        self.shaper_config().validate().map_err(|e| match e {
+            ShaperProcessError::Setting { field, rule } => {
+                anyhow::anyhow!("invalid `{}`: {rule}", self.shaper_key(field))
+            }
+            other => anyhow::anyhow!("in [{}]: {other}", self.shaper_move_section()),
+        })?;
         if self.name.is_empty() || self.name.len() > 40 || RunServices::new(&self.name).is_err() {
             bail!("invalid `name` '{}': use 1 to 40 characters from [A-Za-z0-9_-]", self.name);
         }
@@ -188,6 +201,34 @@ impl Experiment {
             bail!("invalid `ready_timeout_ms` {}: must be within 100..=600000", self.ready_timeout_ms);
         }
         Ok(())
+    }
+
+    /// The experiment key a field of [`Self::controller_config`] comes from.
+    fn controller_key(&self, field: &str) -> String {
+        match (field, self.plant.pacing) {
+            ("reference_wait_ms", Pacing::Lockstep) => "plant.answer_timeout_ms".into(),
+            ("reference_wait_ms", Pacing::RealTime) => "plant.rate_hz".into(),
+            (field, _) => format!("controller.{field}"),
+        }
+    }
+
+    /// The experiment key a field of [`Self::shaper_config`] comes from.
+    fn shaper_key(&self, field: &str) -> String {
+        match field {
+            "output" => "controller.output".into(),
+            "rate_hz" => "plant.rate_hz".into(),
+            // `xneck run` derives the poll interval from the lead.
+            "poll_states_us" => "shaper.lead".into(),
+            field => format!("shaper.{field}"),
+        }
+    }
+
+    /// The section of the move the shaper plans.
+    fn shaper_move_section(&self) -> &'static str {
+        match self.kind {
+            ExperimentKind::FlexibleLoad => "tool_move",
+            _ => "reference",
+        }
     }
 
     /// What the plant process runs.
@@ -306,6 +347,11 @@ impl Experiment {
     }
 }
 
+/// An experiment key that breaks its rule.
+fn broken(key: &str, rule: &str, value: f64) -> anyhow::Error {
+    anyhow::anyhow!("invalid `{key}`: {rule} (got {value})")
+}
+
 impl Experiment {
     /// The experiment in this process, deterministically ([`xneck_offline::experiment`]): what
     /// a lockstep run of the process set reproduces bit for bit.
@@ -318,5 +364,49 @@ impl Experiment {
             tool_move: &self.tool_move,
         };
         Ok(xneck_offline::experiment::run(&parts, params)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn error_of(text: &str) -> String {
+        let text = format!("name = \"test\"\n{text}");
+        format!("{:#}", Experiment::from_toml(&text).unwrap_err())
+    }
+
+    #[test]
+    fn errors_name_the_key_of_the_experiment_file() {
+        let cases = [
+            // Lockstep runs hand the plant's answer time-out to the controller as its reference wait.
+            (
+                "[plant]\nanswer_timeout_ms = 1e30\n",
+                "invalid `plant.answer_timeout_ms`: must be at most 60000",
+            ),
+            ("[plant]\nduration_s = 86400.001\n", "invalid `plant.duration_s`: must be at most 86400"),
+            ("[plant]\nrate_hz = 20000.0\n", "invalid `plant.rate_hz`: must be within 1..=10000"),
+            ("[controller]\nkp_per_s2 = -1.0\n", "invalid `controller.kp_per_s2`: must be >= 0"),
+            ("[shaper]\nlead = 33\n", "invalid `shaper.lead`: must be 1..=32"),
+            ("ready_timeout_ms = 600001\n", "invalid `ready_timeout_ms` 600001: must be within 100..=600000"),
+        ];
+        for (text, expected) in cases {
+            let e = error_of(text);
+            assert!(e.contains(expected), "{text}: expected {expected:?} in {e:?}");
+            assert!(!e.contains("reference_wait_ms"), "{e}");
+        }
+    }
+
+    #[test]
+    fn keys_of_derived_settings_are_the_experiment_keys_they_come_from() {
+        let mut experiment = Experiment::default();
+        assert_eq!(experiment.controller_key("reference_wait_ms"), "plant.answer_timeout_ms");
+        assert_eq!(experiment.controller_key("kd_per_s"), "controller.kd_per_s");
+        experiment.plant.pacing = Pacing::RealTime;
+        assert_eq!(experiment.controller_key("reference_wait_ms"), "plant.rate_hz");
+        assert_eq!(experiment.shaper_key("rate_hz"), "plant.rate_hz");
+        assert_eq!(experiment.shaper_key("output"), "controller.output");
+        assert_eq!(experiment.shaper_key("poll_states_us"), "shaper.lead");
+        assert_eq!(experiment.shaper_key("lead"), "shaper.lead");
     }
 }

@@ -278,10 +278,12 @@ fn ctrl_c_interrupts_the_run_cleanly() {
 fn bad_experiment_files_are_refused_with_the_field_and_the_rule() {
     let dir = results_dir("bad");
     for (top, plant, expected) in [
-        ("", "joints = 9\n", "`joints`: must be 1..=8"),
-        ("", "rate_hz = 0.0\n", "`rate_hz`: must be within 1..=10000"),
-        ("", "f_min_n = 60.0\nf_max_n = 50.0\n", "`f_max_n`: must be finite and > f_min_n"),
-        ("", "watchdog_periods = 0\n", "`watchdog_periods`: must be >= 1"),
+        ("", "joints = 9\n", "`plant.joints`: must be 1..=8"),
+        ("", "rate_hz = 0.0\n", "`plant.rate_hz`: must be within 1..=10000"),
+        ("", "f_min_n = 60.0\nf_max_n = 50.0\n", "`plant.f_max_n`: must be finite and > f_min_n"),
+        ("", "watchdog_periods = 0\n", "`plant.watchdog_periods`: must be >= 1"),
+        ("", "answer_timeout_ms = 1e30\n", "`plant.answer_timeout_ms`: must be at most 60000"),
+        ("", "duration_s = 1e300\n", "`plant.duration_s`: must be at most 86400"),
         ("", "colour = 1\n", "unknown field `colour`"),
         ("bogus = 1\n", "", "unknown field `bogus`"),
         ("ready_timeout_ms = 1\n", "", "`ready_timeout_ms` 1: must be within 100..=600000"),

@@ -13,6 +13,7 @@ use crate::flexible::FlexibleConfig;
 use crate::guard::{Admission, RangePolicy, TensionLimits, Watchdog, WatchdogEvent};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
+use xneck_common::params::first_broken_rule;
 use xneck_common::{ArmParams, TendonArm, TendonVector};
 use xneck_runtime::ipc::{IpcError, WaitStrategy, monotonic_ns};
 use xneck_runtime::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
@@ -53,6 +54,15 @@ pub enum PlantKind {
     Udp,
 }
 
+/// Largest `rate_hz` of a plant (Hz).
+pub const MAX_RATE_HZ: f64 = 10_000.0;
+/// Longest `duration_s` of a run (s): one day.
+pub const MAX_DURATION_S: f64 = 86_400.0;
+/// Longest `answer_timeout_ms` (ms): one minute.
+pub const MAX_ANSWER_TIMEOUT_MS: f64 = 60_000.0;
+/// Longest watchdog delay, `watchdog_periods / rate_hz` (s): one hour.
+pub const MAX_WATCHDOG_S: f64 = 3_600.0;
+
 /// Settings of the plant process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -70,9 +80,10 @@ pub struct PlantConfig {
     pub pacing: Pacing,
     /// Control rate: states published per second (Hz). Default 1000; 1..=10000.
     pub rate_hz: f64,
-    /// Integration step (s); the control period must be a whole number of steps. Default 1e-4.
+    /// Integration step (s); the control period must be a whole number of steps (so at most
+    /// 1/rate_hz ≤ 1 s). Default 1e-4.
     pub step_s: f64,
-    /// Simulated duration (s). Default 3.
+    /// Simulated duration (s). Default 3; at most 86400 (one day).
     pub duration_s: f64,
     /// Tensions before the first command (N); the arm starts at rest in their equilibrium.
     /// Default [10, 10].
@@ -80,7 +91,9 @@ pub struct PlantConfig {
     /// Open loop: apply these tensions [f_L, f_R] (N) from t = 0 on and take no commands (no
     /// controller in the run; the paper's Fig. 2 step). Default none.
     pub open_loop_tension_n: Option<[f64; 2]>,
-    /// Lockstep only: how long to wait for an answer before giving up (ms). Default 2000.
+    /// Lockstep only: how long to wait for an answer before giving up (ms). Default 2000; at
+    /// most 60000 (one minute, as the controller's `reference_wait_ms`, which lockstep runs take
+    /// from it).
     pub answer_timeout_ms: f64,
     /// Smallest tension applied (N), ≥ 0. Default 0.
     pub f_min_n: f64,
@@ -91,7 +104,8 @@ pub struct PlantConfig {
     /// Largest tension change per second (N/s), applied per control period. Default none.
     pub slew_limit_n_per_s: Option<f64>,
     /// Real time: consecutive periods without a valid command before the watchdog applies
-    /// `safe_tension_n` (≥ 1); it resumes with the next valid command. Default 50.
+    /// `safe_tension_n` (≥ 1, at most an hour of periods: 3600·rate_hz); it resumes with the
+    /// next valid command. Default 50.
     pub watchdog_periods: u32,
     /// Tensions the watchdog applies (N), within [f_min_n, f_max_n]. Default [10, 10].
     pub safe_tension_n: [f64; 2],
@@ -146,22 +160,50 @@ impl PlantConfig {
         if xneck_common::params::check_joint_count(self.joints).is_err() {
             return err("joints", "must be 1..=8", self.joints as f64);
         }
-        if !(self.rate_hz >= 1.0 && self.rate_hz <= 10_000.0) {
-            return err("rate_hz", "must be within 1..=10000", self.rate_hz);
-        }
-        if !(self.step_s > 0.0 && self.step_s.is_finite()) {
-            return err("step_s", "must be > 0", self.step_s);
-        }
         let steps = 1.0 / (self.rate_hz * self.step_s);
-        if (steps - steps.round()).abs() > 1e-9 || steps.round() < 1.0 {
-            return err(
+        let timing = [
+            ("rate_hz", self.rate_hz),
+            ("step_s", self.step_s),
+            ("duration_s", self.duration_s),
+            ("answer_timeout_ms", self.answer_timeout_ms),
+        ];
+        let rules = [
+            (
+                "rate_hz",
+                self.rate_hz,
+                (1.0..=MAX_RATE_HZ).contains(&self.rate_hz),
+                "must be within 1..=10000",
+            ),
+            ("step_s", self.step_s, self.step_s > 0.0, "must be > 0"),
+            (
                 "step_s",
-                "the control period 1/rate_hz must be a whole number of steps",
                 self.step_s,
-            );
-        }
-        if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
-            return err("duration_s", "must be > 0", self.duration_s);
+                (steps - steps.round()).abs() <= 1e-9 && steps.round() >= 1.0,
+                "the control period 1/rate_hz must be a whole number of steps",
+            ),
+            ("duration_s", self.duration_s, self.duration_s > 0.0, "must be > 0"),
+            (
+                "duration_s",
+                self.duration_s,
+                self.duration_s <= MAX_DURATION_S,
+                "must be at most 86400 (one day)",
+            ),
+            ("answer_timeout_ms", self.answer_timeout_ms, self.answer_timeout_ms > 0.0, "must be > 0"),
+            (
+                "answer_timeout_ms",
+                self.answer_timeout_ms,
+                self.answer_timeout_ms <= MAX_ANSWER_TIMEOUT_MS,
+                "must be at most 60000 (one minute)",
+            ),
+            (
+                "watchdog_periods",
+                self.watchdog_periods as f64,
+                self.watchdog_periods as f64 <= MAX_WATCHDOG_S * self.rate_hz,
+                "must be at most 3600 s (one hour) of periods: watchdog_periods <= 3600 * rate_hz",
+            ),
+        ];
+        if let Some((field, rule, value)) = first_broken_rule(&timing, &rules) {
+            return err(field, rule, value);
         }
         for f in self.initial_tension_n {
             if !(f >= 0.0 && f.is_finite()) {
@@ -175,9 +217,6 @@ impl PlantConfig {
         }
         if let (PlantModel::FlexibleLoad, Some(f)) = (self.model, self.open_loop_tension_n) {
             return err("open_loop_tension_n", "must be unset with model = \"flexible-load\"", f[0]);
-        }
-        if !(self.answer_timeout_ms > 0.0 && self.answer_timeout_ms.is_finite()) {
-            return err("answer_timeout_ms", "must be > 0", self.answer_timeout_ms);
         }
         if self.watchdog_periods == 0 {
             return err("watchdog_periods", "must be >= 1", 0.0);

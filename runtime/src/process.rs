@@ -50,8 +50,8 @@ impl ParamsArg {
 /// `--idle-ms`: when a process that follows the plant's states gives up on them.
 #[derive(Debug, Clone, clap::Args)]
 pub struct IdleArg {
-    /// Exit when no state arrived for this long after the first one (ms).
-    #[arg(long, default_value_t = 2000)]
+    /// Exit when no state arrived for this long after the first one (ms; at most 86400000, one day).
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(..=86_400_000))]
     pub idle_ms: u64,
 }
 
@@ -72,8 +72,9 @@ pub struct ProcessArgs {
     /// soon as every port is connected).
     #[arg(long)]
     pub supervised: bool,
-    /// How long to wait for the other processes' ports and for the start message (ms).
-    #[arg(long, default_value_t = 10_000)]
+    /// How long to wait for the other processes' ports and for the start message (ms;
+    /// at most 3600000, one hour).
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(..=3_600_000))]
     pub ready_timeout_ms: u64,
     /// The settings file.
     #[command(flatten)]

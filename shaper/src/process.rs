@@ -43,7 +43,7 @@ pub struct ShaperProcessConfig {
     /// The controlled output the reference is for (`alpha1`, `alpha2`, `gamma`, `row:…`).
     /// Default alpha2.
     pub output: String,
-    /// Control rate: one reference sample per period (Hz). Default 1000.
+    /// Control rate: one reference sample per period (Hz). Default 1000; 1..=10000.
     pub rate_hz: f64,
     /// Samples published ahead of the newest state (1..=32). Default 8.
     pub lead: u64,
@@ -233,5 +233,26 @@ mod tests {
         let late = rule_of(ShaperProcessConfig { poll_states_us: 4001, ..d() });
         assert_eq!(late, "poll_states_us: must be at most lead / rate_hz / 2 = 4000 µs (got 4001)");
         assert!(ShaperProcessConfig { poll_states_us: 4000, ..d() }.validate().is_ok());
+    }
+
+    #[test]
+    fn each_upper_bound_is_refused_just_above_it() {
+        let d = ShaperProcessConfig::default;
+        let cases = [
+            (
+                ShaperProcessConfig { rate_hz: 10_000.0 * (1.0 + 1e-9), ..d() },
+                "rate_hz: must be within 1..=10000",
+            ),
+            (ShaperProcessConfig { rate_hz: 1e30, ..d() }, "rate_hz: must be within 1..=10000"),
+            (ShaperProcessConfig { lead: MAX_REFERENCE_LEAD + 1, ..d() }, "lead: must be 1..=32"),
+            (ShaperProcessConfig { poll_states_us: u64::MAX, ..d() }, "poll_states_us: must be at most"),
+        ];
+        for (config, expected) in cases {
+            let rule = rule_of(config);
+            assert!(rule.starts_with(expected), "expected {expected:?}, got {rule:?}");
+        }
+        assert!(
+            ShaperProcessConfig { rate_hz: 10_000.0, lead: MAX_REFERENCE_LEAD, ..d() }.validate().is_ok()
+        );
     }
 }
