@@ -464,7 +464,8 @@ mod tests {
         assert_eq!(s.mode.damping, 0.001);
         assert_eq!(s.fir_periods, 1);
         assert!(serde_json::from_str::<Shaping>(r#"{"kind": "zv", "freq": 3.0}"#).is_err());
-        let c: xneck_plant::flexible::FlexibleConfig = serde_json::from_str(r#"{"servo": {"kind": "ideal"}}"#).unwrap();
+        let c: xneck_plant::flexible::FlexibleConfig =
+            serde_json::from_str(r#"{"servo": {"kind": "ideal"}}"#).unwrap();
         assert_eq!(c.servo.bandwidth_hz, 15.0);
         assert!(serde_json::from_str::<Compensation>(r#"{"length": 0.25}"#).is_err());
     }
