@@ -12,25 +12,26 @@ fn code(cause: FaultCause) -> Option<i32> {
     Some(cause.code() as i32)
 }
 
+/// Runs the plant with `flag` pointing at a file holding `text`: its exit code and stderr.
+fn with_file(flag: &str, name: &str, text: &str) -> (Option<i32>, String) {
+    let dir = std::env::temp_dir().join(format!("xneck-exit-codes-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join(name);
+    std::fs::write(&file, text).unwrap();
+    let out = plant(&format!("exit-{}", std::process::id()), &[flag, file.to_str().unwrap()]);
+    std::fs::remove_dir_all(dir).unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
 #[test]
 fn a_broken_setting_is_a_setup_fault_naming_the_file_and_field() {
-    let dir = std::env::temp_dir().join(format!("xneck-exit-codes-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("plant.toml");
-    std::fs::write(&config, "answer_timeout_ms = 1e30\n").unwrap();
-    let out = plant("exit-setup", &["--config", config.to_str().unwrap()]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), code(FaultCause::Setup), "{stderr}");
+    let (exit, stderr) = with_file("--config", "plant.toml", "answer_timeout_ms = 1e30\n");
+    assert_eq!(exit, code(FaultCause::Setup), "{stderr}");
     assert!(stderr.contains("error (setup)") && stderr.contains("plant.toml"), "{stderr}");
     assert!(stderr.contains("`answer_timeout_ms`: must be at most 60000"), "{stderr}");
-
-    let params = dir.join("params.toml");
-    std::fs::write(&params, "bar_length_m = -1.0\n").unwrap();
-    let out = plant("exit-params", &["--params", params.to_str().unwrap()]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), code(FaultCause::Setup), "{stderr}");
+    let (exit, stderr) = with_file("--params", "params.toml", "bar_length_m = -1.0\n");
+    assert_eq!(exit, code(FaultCause::Setup), "{stderr}");
     assert!(stderr.contains("params.toml") && stderr.contains("bar_length_m"), "{stderr}");
-    std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
