@@ -554,7 +554,7 @@ mod tests {
     use crate::ArmParams;
     use crate::reference::{Quintic, Reference};
 
-    /// The check: no pulleys, springs unloaded at α = 0, f = [10, 10] N.
+    /// The reference check of the map: no pulleys, springs unloaded at α = 0, f = [10, 10] N.
     fn simple_map() -> (InversionMap, Linearization<2>) {
         let params = ArmParams {
             pulley_radius_m: 0.0,

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// One target of the issue, as measured (never asserted).
+/// One latency target of the project, as measured (never asserted).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TargetCheck {
     /// The target.
@@ -37,7 +37,7 @@ pub struct BenchReport {
     pub latency: Vec<LatencyVariant>,
     /// xneck's loop over the bare ping-pong.
     pub overhead: Vec<Overhead>,
-    /// The issue's targets, measured.
+    /// The latency targets, measured.
     pub targets: Vec<TargetCheck>,
     /// Files written beside `bench.json`.
     pub files: Vec<PathBuf>,

@@ -204,7 +204,7 @@ fn granted_of(results: &[VariantResult]) -> Vec<(String, xneck_runtime::realtime
 }
 
 /// The best iceoryx2 strategy at `rate` against UDP, from the natural-size periodic variants.
-/// The transport target, checked for every iceoryx2 strategy at `rate`: the best one
+/// The transport target, checked for every iceoryx2 strategy at `rate`: the best one
 /// must have p50 ≤ 12 µs and p99.9 ≤ 100 µs (CO-corrected) and a p50 at least 2× under UDP's
 /// in the same run. One row per strategy, so a low p50 with a millisecond tail is not "best".
 fn transport_targets(results: &[VariantResult], rate: f64) -> Vec<TargetCheck> {
