@@ -8,11 +8,26 @@ use xneck_launcher::plot;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+/// What to try first, in order; the first screen of `xneck --help`.
+const START_HERE: &str = "\
+Start here, in order:
+  xneck run                             the default experiment: plant, shaper and controller
+                                        processes over shared memory, 1 kHz for 4 s
+  xneck simulate open-loop              the paper's Fig. 2: the first joint starts the wrong way
+  xneck simulate ctc --output alpha1    Fig. 7: computed-torque control of alpha1 diverges
+  xneck simulate inversion              alpha1 moved anyway, by stable inversion with preview
+  xneck stability --joints 2..6         which outputs are minimum-phase, for 2 to 6 joints
+  xneck shaper table1                   the flexible-load paper's Table I
+  xneck bench latency                   the loop's round trip and deadline misses
+";
+
 #[derive(Debug, Parser)]
 #[command(
     name = "xneck",
     version,
-    about = "Soft-real-time control experiments on tendon-driven arms and flexible loads"
+    about = "Soft-real-time control experiments on tendon-driven arms and flexible loads",
+    help_template = "{about}{after-help}\n{usage-heading} {usage}\n\n{all-args}",
+    after_help = START_HERE
 )]
 struct Cli {
     #[command(subcommand)]
@@ -21,6 +36,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Launch the process set (plant, controller, shaper) for an experiment; the default one without a file.
+    Run(cmd::run::RunArgs),
     /// Print the resolved arm parameter set as TOML.
     Params(cmd::model::ParamsArgs),
     /// Re-derive the pulley radius and spring free length from the paper's Fig. 2.
@@ -31,14 +48,12 @@ enum Command {
     Zeros(cmd::model::ZerosArgs),
     /// Minimum-phase verdict of every output for a range of joint counts.
     Stability(cmd::model::StabilityArgs),
-    /// Time-domain simulations (open loop, computed-torque control).
+    /// Time-domain simulations (open loop, computed-torque control, stable inversion).
     #[command(subcommand)]
     Simulate(cmd::simulate::SimulateCmd),
     /// Trajectory shaping: sensitivity curves, Table I, identification.
     #[command(subcommand)]
     Shaper(cmd::shaper::ShaperCmd),
-    /// Launch the process set (plant, controller, shaper) for an experiment; the default one without a file.
-    Run(cmd::run::RunArgs),
     /// Latency benchmarks: the bare transport ping-pong, the process set in real time.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCmd),
@@ -63,11 +78,18 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<ExitCode> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-        .with_writer(std::io::stderr)
-        .init();
-    let done = match Cli::parse().command {
+    let command = Cli::parse().command;
+    // A process of a run sets up its own logging (`run_process`); every other command logs to
+    // stderr, and `xneck run` also to its run's `logs/launcher.jsonl` once the run has an id.
+    let _logging = match command {
+        Command::PlantProcess(_)
+        | Command::ControllerProcess(_)
+        | Command::ShaperProcess(_)
+        | Command::BridgeProcess(_)
+        | Command::FakeDeviceProcess(_) => None,
+        _ => xneck_runtime::logging::init(),
+    };
+    let done = match command {
         Command::Params(a) => cmd::model::params(a),
         Command::Calibrate(a) => cmd::model::calibrate(a),
         Command::Equilibrium(a) => cmd::model::equilibrium(a),
