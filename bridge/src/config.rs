@@ -33,7 +33,7 @@ impl From<PlantConfigError> for ConfigError {
 
 pub use xneck_plant::guard::RangePolicy;
 use xneck_plant::guard::TensionLimits;
-use xneck_plant::process::PlantConfigError;
+use xneck_plant::process::{MAX_WATCHDOG_S, PlantConfigError};
 
 /// Settings of the bridge to a device speaking the UDP protocol of [`crate::protocol`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,15 +51,17 @@ pub struct UdpPlantConfig {
     /// The device's control period (ms): the unit of the watchdog and the slew limit.
     /// Default 1; 0.01..=1000.
     pub device_period_ms: f64,
-    /// Longest wait for a controller and then for the first state (ms). Default 10000.
+    /// Longest wait for a controller and then for the first state (ms). Default 10000;
+    /// (0, 3600000].
     pub connect_timeout_ms: f64,
     /// After the first state, this long without a datagram from the device ends the run (ms).
-    /// Default 1000.
+    /// Default 1000; (0, 3600000].
     pub idle_timeout_ms: f64,
-    /// Interval of the hellos sent until the first state arrives (ms). Default 100.
+    /// Interval of the hellos sent until the first state arrives (ms). Default 100;
+    /// (0, 3600000].
     pub hello_interval_ms: f64,
     /// Device periods a state may stay unanswered before the bridge sends `safe_tension_n`
-    /// itself (host watchdog, ≥ 1). Default 50.
+    /// itself (host watchdog, ≥ 1, at most an hour of device periods). Default 50.
     pub watchdog_periods: u32,
     /// Tensions the host watchdog sends (N), within [f_min_n, f_max_n]. Default [10, 10].
     pub safe_tension_n: [f64; 2],
@@ -100,9 +102,14 @@ impl Default for UdpPlantConfig {
     }
 }
 
-/// `value` within 0 < value ≤ 1 h and finite (every time-out).
-fn check_ms(field: &'static str, value: f64) -> Result<(), ConfigError> {
-    if value > 0.0 && value <= 3_600_000.0 {
+/// Longest time-out or interval of the bridge and the fake device (ms): one hour.
+pub const MAX_TIMEOUT_MS: f64 = 3_600_000.0;
+/// Longest `device_period_ms` (ms).
+pub const MAX_DEVICE_PERIOD_MS: f64 = 1000.0;
+
+/// `value` within 0 < value ≤ [`MAX_TIMEOUT_MS`] and finite (every time-out).
+pub(crate) fn check_ms(field: &'static str, value: f64) -> Result<(), ConfigError> {
+    if value > 0.0 && value <= MAX_TIMEOUT_MS {
         Ok(())
     } else {
         Err(broken(field, "must be within (0, 3600000] ms", value))
@@ -148,7 +155,7 @@ impl UdpPlantConfig {
         if xneck_common::params::check_joint_count(self.joints).is_err() {
             return Err(broken("joints", "must be 1..=8", self.joints));
         }
-        if !(self.device_period_ms >= 0.01 && self.device_period_ms <= 1000.0) {
+        if !(self.device_period_ms >= 0.01 && self.device_period_ms <= MAX_DEVICE_PERIOD_MS) {
             return Err(broken("device_period_ms", "must be within 0.01..=1000", self.device_period_ms));
         }
         check_ms("connect_timeout_ms", self.connect_timeout_ms)?;
@@ -156,6 +163,13 @@ impl UdpPlantConfig {
         check_ms("hello_interval_ms", self.hello_interval_ms)?;
         if self.watchdog_periods == 0 {
             return Err(broken("watchdog_periods", "must be >= 1", self.watchdog_periods));
+        }
+        if f64::from(self.watchdog_periods) * self.device_period_ms > MAX_WATCHDOG_S * 1e3 {
+            return Err(broken(
+                "watchdog_periods",
+                "must be at most 3600 s (one hour) of device periods: watchdog_periods * device_period_ms <= 3600000",
+                self.watchdog_periods,
+            ));
         }
         self.limits().validate(self.safe_tension_n)?;
         let ms = |v: f64| Duration::from_secs_f64(v * 1e-3);

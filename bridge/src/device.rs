@@ -12,7 +12,7 @@
 //!   mode in every state; while in safe mode a lockstep device steps after each unanswered
 //!   re-send period. A valid command ends it.
 
-use crate::config::{ConfigError, broken};
+use crate::config::{ConfigError, broken, check_ms};
 use crate::impair::{Impairer, Impairment, ImpairmentCounts};
 use crate::link::PeerSocket;
 use crate::protocol::{
@@ -44,9 +44,10 @@ pub struct FakeDeviceConfig {
     pub port: u16,
     /// The bridge, `ip:port`; datagrams from anywhere else are dropped. Default `127.0.0.1:47000`.
     pub host_address: String,
-    /// Longest wait for the host's first hello (ms). Default 10000.
+    /// Longest wait for the host's first hello (ms). Default 10000; (0, 3600000].
     pub host_timeout_ms: f64,
-    /// Lockstep: re-send the current state after this long without its answer (ms). Default 20.
+    /// Lockstep: re-send the current state after this long without its answer (ms). Default 20;
+    /// (0, 3600000].
     pub resend_timeout_ms: f64,
     /// Seed of every impairment decision. Default 0.
     pub seed: u64,
@@ -95,13 +96,8 @@ impl FakeDeviceConfig {
             return Err(broken("port", "must be 1..=65535 (the host sends to it)", self.port));
         }
         self.host_socket()?;
-        for (field, v) in
-            [("host_timeout_ms", self.host_timeout_ms), ("resend_timeout_ms", self.resend_timeout_ms)]
-        {
-            if !(v > 0.0 && v <= 3_600_000.0) {
-                return Err(broken(field, "must be within (0, 3600000] ms", v));
-            }
-        }
+        check_ms("host_timeout_ms", self.host_timeout_ms)?;
+        check_ms("resend_timeout_ms", self.resend_timeout_ms)?;
         for (section, imp) in [("impair_send", &self.impair_send), ("impair_receive", &self.impair_receive)] {
             // The section names the direction, the value the key within it.
             imp.validate().map_err(|e| broken(section, e.rule, format!("{} = {}", e.field, e.value)))?;

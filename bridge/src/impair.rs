@@ -6,13 +6,16 @@ use crate::protocol::MAX_PACKET_BYTES;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
+/// Longest `latency_ms` (ms).
+pub const MAX_LATENCY_MS: f64 = 1000.0;
+
 /// What to do to one direction of a link. Probabilities are per packet, each decided
 /// independently in this order: loss, duplication (one extra copy), corruption (per copy on the
 /// wire), reordering (held back until the next packet has gone).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Impairment {
-    /// Delay added to every packet (ms). Default 0.
+    /// Delay added to every packet (ms). Default 0; 0..=1000.
     pub latency_ms: f64,
     /// Probability a packet is lost. Default 0.
     pub loss_probability: f64,
@@ -27,7 +30,7 @@ pub struct Impairment {
 impl Impairment {
     /// Checks every rule; the error names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if !(self.latency_ms >= 0.0 && self.latency_ms <= 1000.0) {
+        if !(self.latency_ms >= 0.0 && self.latency_ms <= MAX_LATENCY_MS) {
             return Err(broken("latency_ms", "must be within 0..=1000", self.latency_ms));
         }
         match [

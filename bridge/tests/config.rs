@@ -96,3 +96,107 @@ fn fake_device_rules_name_their_field() {
         toml::from_str::<FakeDeviceConfig>("[impair_send]\nlos_probability = 0.1").unwrap_err().to_string();
     assert!(e.contains("unknown field"), "{e}");
 }
+
+/// Just above each upper bound the setting is refused naming its field and rule; the bound
+/// itself is accepted.
+#[test]
+fn each_upper_bound_is_refused_just_above_it_and_accepted_at_it() {
+    use xneck_bridge::config::{MAX_DEVICE_PERIOD_MS, MAX_TIMEOUT_MS};
+    use xneck_bridge::impair::MAX_LATENCY_MS;
+    use xneck_plant::process::MAX_WATCHDOG_S;
+    let above = |bound: f64| bound * (1.0 + 1e-9);
+    let b = UdpPlantConfig::default;
+    // An hour of device periods at the default 1 ms period.
+    let watchdog = (MAX_WATCHDOG_S * 1e3 / b().device_period_ms) as u32;
+    let bridge = [
+        (
+            UdpPlantConfig { device_period_ms: above(MAX_DEVICE_PERIOD_MS), ..b() },
+            UdpPlantConfig { device_period_ms: MAX_DEVICE_PERIOD_MS, watchdog_periods: 1, ..b() },
+        ),
+        (
+            UdpPlantConfig { connect_timeout_ms: above(MAX_TIMEOUT_MS), ..b() },
+            UdpPlantConfig { connect_timeout_ms: MAX_TIMEOUT_MS, ..b() },
+        ),
+        (
+            UdpPlantConfig { idle_timeout_ms: above(MAX_TIMEOUT_MS), ..b() },
+            UdpPlantConfig { idle_timeout_ms: MAX_TIMEOUT_MS, ..b() },
+        ),
+        (
+            UdpPlantConfig { hello_interval_ms: above(MAX_TIMEOUT_MS), ..b() },
+            UdpPlantConfig { hello_interval_ms: MAX_TIMEOUT_MS, ..b() },
+        ),
+        (
+            UdpPlantConfig { watchdog_periods: watchdog + 1, ..b() },
+            UdpPlantConfig { watchdog_periods: watchdog, ..b() },
+        ),
+        // The watchdog's bound is in time: a longer period allows fewer periods.
+        (
+            UdpPlantConfig { watchdog_periods: 3601, device_period_ms: 1000.0, ..b() },
+            UdpPlantConfig { watchdog_periods: 3600, device_period_ms: 1000.0, ..b() },
+        ),
+    ];
+    let rules = [
+        ("device_period_ms", "must be within 0.01..=1000"),
+        ("connect_timeout_ms", "must be within (0, 3600000] ms"),
+        ("idle_timeout_ms", "must be within (0, 3600000] ms"),
+        ("hello_interval_ms", "must be within (0, 3600000] ms"),
+        ("watchdog_periods", "must be at most 3600 s (one hour) of device periods"),
+        ("watchdog_periods", "must be at most 3600 s (one hour) of device periods"),
+    ];
+    for ((refused, accepted), (field, rule)) in bridge.into_iter().zip(rules) {
+        let e = refused.validate().unwrap_err();
+        assert_eq!(e.field, field, "{e}");
+        assert!(e.rule.starts_with(rule), "{e}");
+        assert_eq!(accepted.validate(), Ok(()), "{accepted:?}");
+    }
+    let d = FakeDeviceConfig::default;
+    let late = |latency_ms| Impairment { latency_ms, ..Impairment::default() };
+    let device = [
+        (
+            FakeDeviceConfig { host_timeout_ms: above(MAX_TIMEOUT_MS), ..d() },
+            FakeDeviceConfig { host_timeout_ms: MAX_TIMEOUT_MS, ..d() },
+        ),
+        (
+            FakeDeviceConfig { resend_timeout_ms: above(MAX_TIMEOUT_MS), ..d() },
+            FakeDeviceConfig { resend_timeout_ms: MAX_TIMEOUT_MS, ..d() },
+        ),
+        (
+            FakeDeviceConfig { impair_send: late(above(MAX_LATENCY_MS)), ..d() },
+            FakeDeviceConfig { impair_send: late(MAX_LATENCY_MS), ..d() },
+        ),
+        (
+            FakeDeviceConfig { impair_receive: late(above(MAX_LATENCY_MS)), ..d() },
+            FakeDeviceConfig { impair_receive: late(MAX_LATENCY_MS), ..d() },
+        ),
+        // The device's watchdog is the plant's (an hour of periods at its rate).
+        (
+            FakeDeviceConfig {
+                plant: PlantConfig {
+                    watchdog_periods: (MAX_WATCHDOG_S * d().plant.rate_hz) as u32 + 1,
+                    ..d().plant
+                },
+                ..d()
+            },
+            FakeDeviceConfig {
+                plant: PlantConfig {
+                    watchdog_periods: (MAX_WATCHDOG_S * d().plant.rate_hz) as u32,
+                    ..d().plant
+                },
+                ..d()
+            },
+        ),
+    ];
+    let rules = [
+        ("host_timeout_ms", "must be within (0, 3600000] ms"),
+        ("resend_timeout_ms", "must be within (0, 3600000] ms"),
+        ("impair_send", "must be within 0..=1000"),
+        ("impair_receive", "must be within 0..=1000"),
+        ("watchdog_periods", "must be at most 3600 s (one hour) of periods"),
+    ];
+    for ((refused, accepted), (field, rule)) in device.into_iter().zip(rules) {
+        let e = refused.validate().unwrap_err();
+        assert_eq!(e.field, field, "{e}");
+        assert!(e.rule.starts_with(rule), "{e}");
+        assert_eq!(accepted.validate(), Ok(()), "{accepted:?}");
+    }
+}

@@ -5,6 +5,9 @@ use serde::{Deserialize, Serialize};
 use xneck_common::params::first_broken_rule;
 use xneck_common::{JointVector, Output};
 
+/// Largest `rate_hz` of the control law (Hz).
+pub const MAX_RATE_HZ: f64 = 100_000.0;
+
 /// Typed controller configuration. Missing keys take their defaults, unknown keys are errors.
 ///
 /// The default gains place the three closed-loop poles of the output error,
@@ -30,7 +33,8 @@ pub struct ControllerConfig {
     pub f_min_n: f64,
     /// f_max: saturation of each tendon tension (N), > f_min. Default 50.
     pub f_max_n: f64,
-    /// Control rate (Hz): the tensions are held constant for 1/rate_hz. Default 1000.
+    /// Control rate (Hz): the tensions are held constant for 1/rate_hz. Default 1000;
+    /// at most 100000.
     pub rate_hz: f64,
 }
 
@@ -80,6 +84,7 @@ impl ControllerConfig {
                 "must be > f_min_n (no tension pair would fit between the limits)",
             ),
             ("rate_hz", self.rate_hz, self.rate_hz > 0.0, "must be > 0"),
+            ("rate_hz", self.rate_hz, self.rate_hz <= MAX_RATE_HZ, "must be at most 100000"),
         ];
         match first_broken_rule(&fields, &rules) {
             Some((field, rule, value)) => Err(ControllerError::InvalidSetting { field, rule, value }),

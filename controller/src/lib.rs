@@ -13,6 +13,6 @@ mod error;
 pub mod process;
 pub mod process_cli;
 
-pub use config::ControllerConfig;
+pub use config::{ControllerConfig, MAX_RATE_HZ};
 pub use ctc::{ComputedTorque, ControlOutput, TargetSample};
 pub use error::ControllerError;

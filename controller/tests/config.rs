@@ -1,7 +1,7 @@
 //! Bad controller settings give an error naming the field and the rule, never a panic.
 
 use xneck_common::{ArmParams, TendonArm};
-use xneck_controller::{ComputedTorque, ControllerConfig, ControllerError};
+use xneck_controller::{ComputedTorque, ControllerConfig, ControllerError, MAX_RATE_HZ};
 
 fn build<const N: usize>(config: &ControllerConfig) -> Result<ComputedTorque<N>, ControllerError> {
     ComputedTorque::new(TendonArm::new(ArmParams::default()).unwrap(), config)
@@ -42,6 +42,13 @@ fn bad_settings_name_their_field() {
         (ControllerConfig { f_max_n: f64::INFINITY, ..base.clone() }, "f_max_n", "must be finite"),
         (ControllerConfig { rate_hz: 0.0, ..base.clone() }, "rate_hz", "must be > 0"),
         (
+            ControllerConfig { rate_hz: MAX_RATE_HZ * (1.0 + 1e-9), ..base.clone() },
+            "rate_hz",
+            "must be at most 100000",
+        ),
+        (ControllerConfig { rate_hz: 1e300, ..base.clone() }, "rate_hz", "must be at most 100000"),
+        (ControllerConfig { ki_per_s3: f64::INFINITY, ..base.clone() }, "ki_per_s3", "must be finite"),
+        (
             ControllerConfig { output: output("row:1,0,0"), ..base.clone() },
             "output",
             "row length must equal joints",
@@ -68,6 +75,13 @@ fn bad_settings_name_their_field() {
         let message = error.to_string();
         assert!(message.contains(field) && message.contains(rule), "message: {message}");
     }
+}
+
+#[test]
+fn the_largest_rate_is_accepted() {
+    let config = ControllerConfig { rate_hz: MAX_RATE_HZ, ..ControllerConfig::default() };
+    assert_eq!(config.validate(), Ok(()));
+    build::<2>(&config).unwrap();
 }
 
 #[test]

@@ -33,6 +33,18 @@ pub enum ShaperError {
         /// Exclusive upper bound.
         max: f64,
     },
+    /// A value outside its allowed closed interval `[min, max]`.
+    #[error("{field} must be within {min}..={max} (got {value})")]
+    NotWithin {
+        /// Field name.
+        field: &'static str,
+        /// Offending value.
+        value: f64,
+        /// Inclusive lower bound.
+        min: f64,
+        /// Inclusive upper bound.
+        max: f64,
+    },
     /// The filters need more history than the buffers allocated at set-up.
     #[error(
         "the shaping filters need {needed_s:.4} s of history but setup.max_filter_duration_s is \
@@ -55,6 +67,19 @@ pub enum ShaperError {
     Identification(String),
 }
 
+impl ShaperError {
+    /// The field a setting's rule is about, as written in its struct.
+    pub fn field(&self) -> Option<&'static str> {
+        match self {
+            ShaperError::NotFinite { field, .. }
+            | ShaperError::NotPositive { field, .. }
+            | ShaperError::OutOfRange { field, .. }
+            | ShaperError::NotWithin { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+}
+
 /// Checks that `value` is finite.
 pub(crate) fn finite(field: &'static str, value: f64) -> Result<f64, ShaperError> {
     if value.is_finite() { Ok(value) } else { Err(ShaperError::NotFinite { field, value }) }
@@ -71,5 +96,14 @@ pub(crate) fn in_range(field: &'static str, value: f64, min: f64, max: f64) -> R
         Ok(value)
     } else {
         Err(ShaperError::OutOfRange { field, value, min, max })
+    }
+}
+
+/// Checks that `value` is finite and in `[min, max]`.
+pub(crate) fn within(field: &'static str, value: f64, min: f64, max: f64) -> Result<f64, ShaperError> {
+    if (min..=max).contains(&finite(field, value)?) {
+        Ok(value)
+    } else {
+        Err(ShaperError::NotWithin { field, value, min, max })
     }
 }

@@ -5,7 +5,7 @@
 //! process publishes those samples, and [`SampledReference`] holds the same samples for an
 //! in-process closed loop — so both compute bit-identical references.
 
-use crate::error::{ShaperError, finite, positive};
+use crate::error::{ShaperError, finite, positive, within};
 use crate::generator::{Shaper, ShaperInput, ShaperOutput, ShaperSetup, Shaping};
 use crate::profile::Trapezoid;
 use crate::stage::{ModeEstimate, ShaperKind};
@@ -24,6 +24,17 @@ pub enum Profile {
     Quintic,
 }
 
+/// Largest `target_deg` in magnitude (deg): one turn.
+pub const MAX_TARGET_DEG: f64 = 360.0;
+/// Longest `move_time_s` (s): one day.
+pub const MAX_MOVE_TIME_S: f64 = 86_400.0;
+/// Largest `max_velocity_deg_s` (deg/s).
+pub const MAX_VELOCITY_DEG_S: f64 = 1e4;
+/// Largest `max_acceleration_deg_s2` (deg/s²).
+pub const MAX_ACCELERATION_DEG_S2: f64 = 1e6;
+/// Longest `jerk_time_s` (s): the moving average holds `jerk_time_s · rate` samples.
+pub const MAX_JERK_TIME_S: f64 = 10.0;
+
 /// The reference move of an experiment: from the output's value in the first state to
 /// `target_deg`, starting at t = 0.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -31,16 +42,17 @@ pub enum Profile {
 pub struct ReferenceConfig {
     /// jerk-limited or quintic. Default jerk-limited.
     pub profile: Profile,
-    /// Final value of the controlled output (deg). Default 10.
+    /// Final value of the controlled output (deg). Default 10; -360..=360.
     pub target_deg: f64,
-    /// Quintic only: length of the move (s). Default 1.
+    /// Quintic only: length of the move (s). Default 1; at most 86400 (one day).
     pub move_time_s: f64,
-    /// Jerk-limited only: velocity limit (deg/s). Default 20.
+    /// Jerk-limited only: velocity limit (deg/s). Default 20; at most 1e4.
     pub max_velocity_deg_s: f64,
-    /// Jerk-limited only: acceleration limit (deg/s²). Default 60.
+    /// Jerk-limited only: acceleration limit (deg/s²). Default 60; at most 1e6.
     pub max_acceleration_deg_s2: f64,
     /// Jerk-limited only: T_j, the moving average's length (s); the jerk is at most a_max / T_j
-    /// (2·a_max / T_j when the cruise at v_max is shorter than T_j). Default 0.1.
+    /// (2·a_max / T_j when the cruise at v_max is shorter than T_j). Default 0.1; at most 10
+    /// (its filter holds T_j / period samples).
     pub jerk_time_s: f64,
 }
 
@@ -60,15 +72,24 @@ impl Default for ReferenceConfig {
 impl ReferenceConfig {
     /// Checks the fields the profile uses; the error names the field.
     pub fn validate(&self) -> Result<(), ShaperError> {
-        finite("target_deg", self.target_deg)?;
+        within("target_deg", self.target_deg, -MAX_TARGET_DEG, MAX_TARGET_DEG)?;
         match self.profile {
             Profile::Quintic => {
                 positive("move_time_s", self.move_time_s)?;
+                within("move_time_s", self.move_time_s, 0.0, MAX_MOVE_TIME_S)?;
             }
             Profile::JerkLimited => {
                 positive("max_velocity_deg_s", self.max_velocity_deg_s)?;
+                within("max_velocity_deg_s", self.max_velocity_deg_s, 0.0, MAX_VELOCITY_DEG_S)?;
                 positive("max_acceleration_deg_s2", self.max_acceleration_deg_s2)?;
+                within(
+                    "max_acceleration_deg_s2",
+                    self.max_acceleration_deg_s2,
+                    0.0,
+                    MAX_ACCELERATION_DEG_S2,
+                )?;
                 positive("jerk_time_s", self.jerk_time_s)?;
+                within("jerk_time_s", self.jerk_time_s, 0.0, MAX_JERK_TIME_S)?;
             }
         }
         Ok(())

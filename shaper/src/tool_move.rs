@@ -4,7 +4,7 @@
 //! flexible-load experiments.
 
 use crate::compensation::Compensation;
-use crate::error::{ShaperError, finite, positive};
+use crate::error::{ShaperError, positive, within};
 use crate::generator::{Shaper, ShaperInput, ShaperOutput, ShaperSetup, Shaping, Status};
 use crate::stage::ModeEstimate;
 use serde::{Deserialize, Serialize};
@@ -19,15 +19,23 @@ pub const TABLE1_MAX_VELOCITY_M_S: f64 = 0.5;
 /// default servo, like the paper's 12.3 mm.
 pub const TABLE1_MAX_ACCEL_M_S2: f64 = 1.0;
 
+/// Largest coordinate of `target_m` in magnitude (m).
+pub const MAX_TARGET_M: f64 = 100.0;
+/// Largest `max_velocity_m_s` (m/s).
+pub const MAX_VELOCITY_M_S: f64 = 100.0;
+/// Largest `max_accel_m_s2` (m/s²).
+pub const MAX_ACCEL_M_S2: f64 = 1e4;
+
 /// What the tool does: a straight rest-to-rest move from where the tool is to `target_m`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ToolMoveConfig {
-    /// Where the move ends, m. Default [0.3, 0.6, 0.3] (Table I).
+    /// Where the move ends, m; each coordinate within -100..=100. Default [0.3, 0.6, 0.3]
+    /// (Table I).
     pub target_m: [f64; 3],
-    /// Path velocity limit before shaping, m/s. Default 0.5.
+    /// Path velocity limit before shaping, m/s. Default 0.5; at most 100.
     pub max_velocity_m_s: f64,
-    /// Path acceleration limit before shaping, m/s². Default 1.
+    /// Path acceleration limit before shaping, m/s². Default 1; at most 1e4.
     pub max_accel_m_s2: f64,
     /// Shaping filter and its mode estimate. Default none: the acceleration-limited profile.
     pub shaping: Shaping,
@@ -51,10 +59,12 @@ impl ToolMoveConfig {
     /// Checks the move, the shaping and the compensation; errors name the field.
     pub fn validate(&self) -> Result<(), ShaperError> {
         for t in self.target_m {
-            finite("target_m", t)?;
+            within("target_m", t, -MAX_TARGET_M, MAX_TARGET_M)?;
         }
         positive("max_velocity_m_s", self.max_velocity_m_s)?;
+        within("max_velocity_m_s", self.max_velocity_m_s, 0.0, MAX_VELOCITY_M_S)?;
         positive("max_accel_m_s2", self.max_accel_m_s2)?;
+        within("max_accel_m_s2", self.max_accel_m_s2, 0.0, MAX_ACCEL_M_S2)?;
         self.shaping.validate()?;
         if let Some(c) = &self.compensation {
             c.validate()?;
