@@ -233,6 +233,7 @@ pub fn execute_with(
     let services = RunServices::new(&run_id)?;
     let out = results.join(&run_id);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let _log = xneck_runtime::logging::log_run(&out.join("logs"), "launcher", Some(&run_id)).ok();
     let plant_config = experiment.plant_config();
     let launches = experiment.launches()?;
     let stop = StopFlag::on_termination_signals()?;
@@ -390,6 +391,7 @@ fn spawn(
     let stdout = std::fs::File::create(&report_path)?;
     let mut command = Command::new(executable);
     command.arg(launch.subcommand).arg("--config").arg(config);
+    command.env(xneck_runtime::logging::LOG_DIR_ENV, out.join("logs"));
     if launch.supervised {
         let timeout = experiment.ready_timeout_ms.to_string();
         command.args(["--run-id", run_id, "--supervised", "--ready-timeout-ms", &timeout]);

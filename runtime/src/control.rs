@@ -296,6 +296,9 @@ impl Conductor {
                 self.note(&message);
                 if message.command() == Some(RunCommand::Ready) {
                     missing.retain(|r| Some(*r) != message.sender());
+                    if let Some(role) = message.sender() {
+                        tracing::info!(process = %role, "ready");
+                    }
                 }
             }
         }
@@ -304,17 +307,20 @@ impl Conductor {
 
     fn note(&mut self, message: &RunControl) {
         if let (Some(RunCommand::Fault), Some(role)) = (message.command(), message.sender()) {
+            tracing::error!(process = %role, cause = %FaultCause::from_code(message.detail), "fault");
             self.faults.push((role, FaultCause::from_code(message.detail)));
         }
     }
 
     /// Tells every process to begin.
     pub fn start(&mut self) -> Result<(), IpcError> {
+        tracing::info!("start");
         self.send(RunCommand::Start)
     }
 
     /// Tells every process to leave its loop and exit.
     pub fn stop(&mut self) -> Result<(), IpcError> {
+        tracing::info!("stop");
         self.send(RunCommand::Stop)
     }
 

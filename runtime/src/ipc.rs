@@ -152,8 +152,16 @@ pub fn file_prefix(run: &RunServices) -> String {
     format!("xneck_{}_", run.run_id())
 }
 
+/// The iceoryx2 settings every run starts from: iceoryx2's defaults, set explicitly rather than
+/// looked up in configuration files, so a run does not depend on (or warn about) what the
+/// machine has under /etc or the home directory.
+fn base_config() -> &'static Config {
+    static BASE: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
+    BASE.get_or_init(Config::default)
+}
+
 fn run_config(run: &RunServices) -> Result<Config, IpcError> {
-    let mut config = Config::global_config().clone();
+    let mut config = base_config().clone();
     let prefix = file_prefix(run);
     config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| setup(&prefix, e))?;
     Ok(config)
@@ -162,7 +170,7 @@ fn run_config(run: &RunServices) -> Result<Config, IpcError> {
 /// Files of `run` still present in /dev/shm or under iceoryx2's root directory (for leak checks).
 pub fn leftover_files(run: &RunServices) -> Vec<PathBuf> {
     let prefix = file_prefix(run);
-    let root = PathBuf::from(Config::global_config().global.root_path().to_string());
+    let root = PathBuf::from(base_config().global.root_path().to_string());
     let mut found = Vec::new();
     let mut stack = vec![PathBuf::from("/dev/shm"), root];
     while let Some(dir) = stack.pop() {
@@ -190,7 +198,7 @@ pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
     if let Ok(config) = run_config(run) {
         remove_dead_nodes(&config);
     }
-    let suffix = Config::global_config().global.node.global_mgmt_suffix.to_string();
+    let suffix = base_config().global.node.global_mgmt_suffix.to_string();
     let (counter, other): (Vec<PathBuf>, Vec<PathBuf>) =
         leftover_files(run).into_iter().partition(|p| p.to_string_lossy().ends_with(&suffix));
     if other.is_empty() {
@@ -207,7 +215,7 @@ pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
 /// may be starting right now (a node being created can look dead for a moment). Returns the
 /// run ids whose files were removed.
 pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
-    let root = PathBuf::from(Config::global_config().global.root_path().to_string());
+    let root = PathBuf::from(base_config().global.root_path().to_string());
     let mut candidates = std::collections::BTreeSet::new();
     let mut stack = vec![PathBuf::from("/dev/shm"), root];
     while let Some(dir) = stack.pop() {
@@ -263,8 +271,9 @@ pub struct RunNode {
 impl RunNode {
     /// Creates the node `name` in `run` after removing what dead nodes of the same run left behind.
     pub fn new(run: &RunServices, name: &str) -> Result<Self, IpcError> {
-        // iceoryx2 warns about running without a config file; that is intended here.
-        set_log_level_from_env_or(LogLevel::Error);
+        // iceoryx2's messages go to `tracing` (RUST_LOG filters them further); below `warn` it
+        // would format messages that the default filter drops.
+        set_log_level_from_env_or(LogLevel::Warn);
         let config = run_config(run)?;
         remove_dead_nodes(&config);
         let node_name = NodeName::new(name).map_err(|e| setup(name, e))?;

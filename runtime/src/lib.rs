@@ -1,6 +1,6 @@
 //! The process side of xneck: fixed-size messages, the one place that names services, the
-//! iceoryx2 layer (`ipc`), the ready/start/stop protocol (`control`), real-time settings and
-//! what every process main shares (`process`).
+//! iceoryx2 layer (`ipc`), the ready/start/stop protocol (`control`), real-time settings, the
+//! structured logs of a process (`logging`) and what every process main shares (`process`).
 //!
 //! The numeric cores (`xneck-common`, the plant, controller and shaper models) never depend on
 //! this crate's IPC types; only the processes' `process.rs`/`process_cli.rs` and the launcher do.
@@ -8,6 +8,7 @@
 
 pub mod control;
 pub mod ipc;
+pub mod logging;
 pub mod messages;
 pub mod process;
 pub mod realtime;

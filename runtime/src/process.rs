@@ -252,6 +252,10 @@ pub fn read_settings<C: ProcessSettings>(settings: &SettingsArg) -> Result<C, Pr
         Some(path) => ProcessFailure::new(FaultCause::Setup, format!("{}: {e}", path.display())),
         None => ProcessFailure::new(FaultCause::Setup, e),
     })?;
+    match &settings.config {
+        Some(path) => tracing::info!(source = %path.display(), "config loaded"),
+        None => tracing::info!(source = "defaults", "config loaded"),
+    }
     Ok(config)
 }
 
@@ -263,6 +267,7 @@ pub fn run_process<C: ProcessSettings>(
     role: ProcessRole,
     body: impl FnOnce(&C, &mut ProcessContext) -> Result<(), ProcessFailure>,
 ) -> ExitCode {
+    let _log = crate::logging::init_process(role.name(), Some(&args.run_id));
     let result = read_settings(&args.settings).and_then(|config| {
         let mut context = ProcessContext::new(args, role)?;
         guarded(|| body(&config, &mut context)).inspect_err(|f| context.report_fault(f.cause))
@@ -277,6 +282,7 @@ pub fn run_standalone<C: ProcessSettings>(
     settings: &SettingsArg,
     body: impl FnOnce(&C) -> Result<(), ProcessFailure>,
 ) -> ExitCode {
+    let _log = crate::logging::init_process(name, None);
     exit(name, read_settings(settings).and_then(|config| guarded(|| body(&config))))
 }
 
@@ -288,7 +294,12 @@ fn guarded(body: impl FnOnce() -> Result<(), ProcessFailure>) -> Result<(), Proc
 }
 
 fn exit(name: &str, result: Result<(), ProcessFailure>) -> ExitCode {
-    let Err(failure) = result else { return ExitCode::SUCCESS };
+    let log_lines_dropped = crate::logging::lines_dropped();
+    let Err(failure) = result else {
+        tracing::info!(log_lines_dropped, "exit");
+        return ExitCode::SUCCESS;
+    };
+    tracing::error!(cause = %failure.cause, error = %failure, log_lines_dropped, "exit with a fault");
     eprintln!("xneck-{name}: error ({}): {failure}", failure.cause);
     let mut source = failure.source();
     while let Some(e) = source {
@@ -303,8 +314,9 @@ fn exit(name: &str, result: Result<(), ProcessFailure>) -> ExitCode {
 pub fn apply_realtime(name: &str, options: &RealtimeOptions) -> RealtimeGranted {
     let granted = crate::realtime::apply(options);
     for warning in &granted.warnings {
-        eprintln!("xneck-{name}: warning: {warning}; continuing without it");
+        tracing::warn!(process = name, "real-time setting refused: {warning}; continuing without it");
     }
+    tracing::info!(granted = ?granted, "real-time settings applied");
     granted
 }
 
@@ -322,6 +334,8 @@ pub struct ProcessContext {
     ready_timeout: Duration,
     stop: StopFlag,
     control: Option<ProcessControl>,
+    /// Why [`Self::should_stop`] said stop.
+    stop_reason: Option<&'static str>,
     /// The run's services.
     pub services: RunServices,
     // Declared last: dropped after the ports it created.
@@ -340,6 +354,7 @@ impl ProcessContext {
             ready_timeout: Duration::from_millis(args.ready_timeout_ms),
             stop: StopFlag::on_termination_signals()?,
             control,
+            stop_reason: None,
             services,
             node,
         })
@@ -359,8 +374,19 @@ impl ProcessContext {
     {
         let granted = apply_realtime(self.role.name(), realtime);
         let mut report = match self.begin(connected)? {
-            Handshake::Stopped => R::default(),
-            Handshake::Started => run(self)?,
+            Handshake::Stopped => {
+                tracing::info!(reason = self.stop_reason(), "stopped before the start");
+                R::default()
+            }
+            Handshake::Started => {
+                tracing::info!("start");
+                let report = run(self);
+                match &report {
+                    Ok(_) => tracing::info!(reason = self.stop_reason(), "stop"),
+                    Err(_) => tracing::warn!("stop: the loop failed"),
+                }
+                report?
+            }
         };
         *report.realtime_mut() = granted;
         self.finish(&report)?;
@@ -370,6 +396,18 @@ impl ProcessContext {
     /// Waits until `connected()` (every port has its partner); supervised, also reports ready
     /// and waits for the launcher's start. `Stopped` means exit without running.
     pub fn begin(&mut self, connected: impl Fn() -> bool) -> Result<Handshake, ProcessError> {
+        let supervised = self.control.is_some();
+        let logged = std::cell::Cell::new(false);
+        let connected = || {
+            let connected = connected();
+            if connected && !logged.replace(true) {
+                tracing::info!("ports connected");
+                if supervised {
+                    tracing::info!("ready");
+                }
+            }
+            connected
+        };
         if let Some(control) = &mut self.control {
             return Ok(control.handshake(connected, self.ready_timeout, &self.stop)?);
         }
@@ -390,11 +428,29 @@ impl ProcessContext {
     /// The per-cycle stop check: a termination signal or the launcher's stop message. No
     /// allocation, no system call.
     pub fn should_stop(&mut self) -> bool {
-        self.stop.is_set() || self.control.as_mut().is_some_and(|c| c.stop_requested())
+        if self.stop.is_set() {
+            self.stop_reason = Some("termination signal");
+        } else if self.control.as_mut().is_some_and(|c| c.stop_requested()) {
+            self.stop_reason = Some("the launcher's stop");
+        } else {
+            return false;
+        }
+        true
+    }
+
+    /// Why the process stops: a signal, the launcher, or its loop ended by itself (its duration,
+    /// an idle time-out).
+    fn stop_reason(&self) -> &'static str {
+        match self.stop_reason {
+            Some(reason) => reason,
+            None if self.stop.is_set() => "termination signal",
+            None => "the loop ended",
+        }
     }
 
     /// Tells the launcher (if any) that this process failed.
     pub fn report_fault(&mut self, cause: FaultCause) {
+        tracing::error!(cause = %cause, "fault");
         if let Some(control) = &mut self.control {
             control.report_fault(cause);
         }
