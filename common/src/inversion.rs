@@ -22,13 +22,19 @@
 //! steady gain exact (1/G0) and leaves an error that decays as e^{−z₊H}. Everything is
 //! discretized exactly for a piecewise-linear u (first-order-hold integrals).
 //!
-//! [`InversionFilter::push`] allocates nothing; construction and the analysis do.
+//! [`InversionPlan::new`] designs the map of an experiment on the controller's model (the row
+//! J, the static point, the gains); [`InversionReference`] turns it into q's reference and the
+//! target y_d, sample by sample — the one generator of both the shaper process and the offline
+//! run, so the two publish the same bits.
+//!
+//! [`InversionFilter::push`] and [`InversionReference::next_sample`] allocate nothing;
+//! construction and the analysis do.
 
 use crate::analysis::{ComplexPair, Linearization, Tendon, equilibrium, is_minimum_phase, linearize};
-use crate::reference::ReferenceSample;
-use crate::{JointVector, ModelError, TendonArm, TendonVector};
+use crate::reference::{Quintic, Reference, ReferenceSample};
+use crate::{JointVector, ModelError, Output, TendonArm, TendonVector};
 use nalgebra::{Complex, DMatrix, DVector};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Zeros closer than this (relative to their size) to each other, or to the imaginary axis,
 /// cannot be split into separate first-order modes.
@@ -546,6 +552,311 @@ pub fn transfer_ratio<const N: usize>(
     let v = system.lu().solve(&rhs)?;
     let dot = |row: &JointVector<N>| (0..N).fold(c(0.0), |acc, i| acc + c(row[i]) * v[i]);
     Some(dot(target) / dot(via))
+}
+
+/// Moves larger than this are linearized at their middle rather than at their start.
+pub const MID_MOVE_ABOVE_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+/// Largest tension searched for a static point of the move (N).
+const SEARCH_MAX_TENSION_N: f64 = 400.0;
+/// Longest preview window an experiment may ask for (s).
+pub const MAX_PREVIEW_S: f64 = 1.0;
+/// Largest outer-integral gain an experiment may ask for (1/s).
+pub const MAX_OUTER_KI_PER_S: f64 = 100.0;
+
+/// Which row to control in the target's place.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Via {
+    /// The search of [`choose_via`] over the move's start, middle and end.
+    Auto,
+    /// This row.
+    Row(Vec<f64>),
+}
+
+/// The inversion of an experiment (the `[inversion]` section): what the shaper and the
+/// controller processes each rebuild the same [`InversionPlan`] from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InversionSettings {
+    /// The target output y = T·α: `alpha<i>`, `gamma` or `row:T1,...,TN`. Default `alpha1`.
+    pub target: String,
+    /// The controlled row: `auto` (the search of [`choose_via`], the default), or `gamma`,
+    /// `alpha<i>`, `row:J1,...,JN`.
+    pub via: String,
+    /// Preview window H (s). Default 0.15; 0..=1.
+    pub preview_s: f64,
+    /// ki of the outer integral ξ̇ = (ki/G0)·(y_d − y) (1/s). Default 6; 0 turns it off;
+    /// 0..=100.
+    pub outer_ki_per_s: f64,
+}
+
+impl Default for InversionSettings {
+    fn default() -> Self {
+        Self { target: "alpha1".into(), via: "auto".into(), preview_s: 0.15, outer_ki_per_s: 6.0 }
+    }
+}
+
+impl InversionSettings {
+    /// Checks every rule for an N-joint arm; the error names the field.
+    pub fn validate<const N: usize>(&self) -> Result<(), ModelError> {
+        self.target_row::<N>()?;
+        self.via_row::<N>()?;
+        if !(0.0..=MAX_PREVIEW_S).contains(&self.preview_s) {
+            return Err(ModelError::InvalidParameter {
+                field: "preview_s",
+                rule: "must be within 0..=1 s",
+                value: self.preview_s,
+            });
+        }
+        if !(0.0..=MAX_OUTER_KI_PER_S).contains(&self.outer_ki_per_s) {
+            return Err(ModelError::InvalidParameter {
+                field: "outer_ki_per_s",
+                rule: "must be within 0..=100 /s",
+                value: self.outer_ki_per_s,
+            });
+        }
+        Ok(())
+    }
+
+    /// The target row T.
+    pub fn target_row<const N: usize>(&self) -> Result<JointVector<N>, ModelError> {
+        let output: Output = self.target.parse()?;
+        output.row::<N>()
+    }
+
+    /// The controlled row as asked for.
+    pub fn via_row<const N: usize>(&self) -> Result<Via, ModelError> {
+        if self.via == "auto" {
+            return Ok(Via::Auto);
+        }
+        let output: Output = self.via.parse()?;
+        Ok(Via::Row(output.row::<N>()?.iter().copied().collect()))
+    }
+}
+
+/// The static point of `arm` where y = T·α equals `y`, with tendon `tendon` raised and the other
+/// at `floor_n` (bisection on the raised tension; y is monotonic in it over the move).
+pub fn static_point_at<const N: usize>(
+    arm: &TendonArm<N>,
+    target: &JointVector<N>,
+    tendon: Tendon,
+    floor_n: f64,
+    y: f64,
+) -> Result<(Linearization<N>, JointVector<N>), ModelError> {
+    let tensions = |f: f64| match tendon {
+        Tendon::Left => TendonVector::new(f, floor_n),
+        Tendon::Right => TendonVector::new(floor_n, f),
+    };
+    let mut start = JointVector::zeros();
+    let value = |f: f64, start: &mut JointVector<N>| -> Result<f64, ModelError> {
+        let eq = equilibrium(arm, &tensions(f), start)?;
+        *start = eq.alpha;
+        Ok(target.dot(&eq.alpha))
+    };
+    // Walk up from the floor (warm-started Newton) until y passes the value, then bisect.
+    let y_lo = value(floor_n, &mut start)?;
+    let (mut hi, mut step) = (floor_n, 1.0);
+    let (lo, lo_start) = loop {
+        let (lo, lo_start) = (hi, start);
+        hi = (hi + step).min(SEARCH_MAX_TENSION_N);
+        let y_hi = value(hi, &mut start)?;
+        if (y_hi - y) * (y_lo - y) <= 0.0 {
+            break (lo, lo_start);
+        }
+        if hi >= SEARCH_MAX_TENSION_N {
+            return Err(ModelError::InvalidParameter {
+                field: "target_deg",
+                rule: "no static point reaches it with tensions up to 400 N",
+                value: y.to_degrees(),
+            });
+        }
+        step *= 1.5;
+    };
+    let mut lo = lo;
+    let y_hi = value(hi, &mut start)?;
+    start = lo_start;
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if (value(mid, &mut start)? - y) * (y_hi - y_lo) < 0.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let f = tensions(0.5 * (lo + hi));
+    let eq = equilibrium(arm, &f, &start)?;
+    Ok((linearize(arm, &eq.alpha, &f), eq.alpha))
+}
+
+/// The inversion of one move, designed on the controller's model: the controlled row, the map
+/// the filter inverts and where it was linearized.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InversionPlan {
+    /// The target output y = T·α.
+    pub target: Output,
+    /// The controlled output q = J·α (a row).
+    pub via: Output,
+    /// The search chose the row (`false`: it was given).
+    pub via_searched: bool,
+    /// Smallest damping ratio of J's zeros at the move's start, middle and end (search only).
+    pub via_min_damping: Option<f64>,
+    /// The map was linearized at the middle of the move (else at its start).
+    pub mid_move: bool,
+    /// The map y → q.
+    pub map: InversionMap,
+}
+
+impl InversionPlan {
+    /// The plan of a move of y = `target`·α to `target_rad` from the model's rest under
+    /// [`floor_n`, `floor_n`] (the tension floor of the controller), on `model`: the model's rest,
+    /// middle and end static points, the row J (searched over them or given), the map at the
+    /// start (or the middle, for moves above [`MID_MOVE_ABOVE_RAD`]). Deterministic.
+    pub fn new<const N: usize>(
+        model: &TendonArm<N>,
+        target: &JointVector<N>,
+        via: &Via,
+        target_rad: f64,
+        floor_n: f64,
+    ) -> Result<Self, ModelError> {
+        if !target_rad.is_finite() {
+            return Err(ModelError::InvalidParameter {
+                field: "target_deg",
+                rule: "must be finite",
+                value: target_rad,
+            });
+        }
+        let rest = TendonVector::from_element(floor_n);
+        let model_rest = equilibrium(model, &rest, &JointVector::zeros())?;
+        let rest_lin = linearize(model, &model_rest.alpha, &rest);
+        let y_model_rest = target.dot(&model_rest.alpha);
+        let direction = (target_rad - y_model_rest).signum();
+        let tendon = active_tendon(&rest_lin, target, direction)?;
+        let middle = static_point_at(model, target, tendon, floor_n, 0.5 * (y_model_rest + target_rad))?;
+        let end = static_point_at(model, target, tendon, floor_n, target_rad)?;
+        let points = [(rest_lin, model_rest.alpha), middle, end];
+        let (row, via_searched, via_min_damping) = match via {
+            Via::Auto => {
+                let choice = choose_via(&points, target, direction)?;
+                (JointVector::from_column_slice(&choice.row), true, Some(choice.min_damping))
+            }
+            Via::Row(row) => (Output::Row(row.clone()).row::<N>()?, false, None),
+        };
+        let mid_move = (target_rad - y_model_rest).abs() > MID_MOVE_ABOVE_RAD;
+        let (lin, alpha0) = if mid_move { &points[1] } else { &points[0] };
+        let map = InversionMap::new(lin, alpha0, target, &row, tendon)?;
+        Ok(Self {
+            target: Output::Row(target.iter().copied().collect()),
+            via: Output::Row(row.iter().copied().collect()),
+            via_searched,
+            via_min_damping,
+            mid_move,
+            map,
+        })
+    }
+}
+
+/// One sample of an inversion's reference.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TargetedSample {
+    /// q's reference (rad, rad/s, rad/s²).
+    pub q: ReferenceSample,
+    /// The target's y_d (rad, rad/s, rad/s²).
+    pub y_d: ReferenceSample,
+    /// y_d is at rest for good (the move is over).
+    pub target_at_rest: bool,
+}
+
+/// q's reference and y_d of a quintic rest-to-rest move of y, sample k for t = k·T on the k-th
+/// call. The move starts one preview window after t = 0 (q moves before y_d does), from y at the
+/// first state; q's reference starts at q of that state (the plant's own rest, which a wrong
+/// model does not predict).
+#[derive(Debug, Clone)]
+pub struct InversionReference {
+    filter: InversionFilter,
+    move_: Quintic,
+    period_s: f64,
+    lead: u64,
+    next_index: u64,
+    shift: f64,
+    first: Option<ReferenceSample>,
+    move_end_s: f64,
+}
+
+impl InversionReference {
+    /// The reference of `plan` for the move of y to `target_rad` in `move_time_s`, from the
+    /// joint angles `alpha_start` of the first state, sampled every `period_s` with `preview_s`
+    /// of preview.
+    pub fn new(
+        plan: &InversionPlan,
+        alpha_start: &[f64],
+        target_rad: f64,
+        move_time_s: f64,
+        preview_s: f64,
+        period_s: f64,
+    ) -> Result<Self, ModelError> {
+        if !(move_time_s > 0.0 && move_time_s.is_finite()) {
+            return Err(ModelError::InvalidParameter {
+                field: "move_time_s",
+                rule: "must be > 0 and finite",
+                value: move_time_s,
+            });
+        }
+        let y_start = plan.target.value(alpha_start)?;
+        let q_start = plan.via.value(alpha_start)?;
+        let mut filter = InversionFilter::new(&plan.map, period_s, preview_s)?;
+        let lead = filter.preview_steps();
+        let lead_s = lead as f64 * period_s;
+        let move_ = Quintic { from: y_start, to: target_rad, start_s: lead_s, duration_s: move_time_s };
+        for k in 0..lead {
+            filter.push(&move_.sample(k as f64 * period_s));
+        }
+        let first = filter.push(&move_.sample(lead as f64 * period_s)).expect("the window is primed");
+        Ok(Self {
+            filter,
+            move_,
+            period_s,
+            lead: lead as u64,
+            next_index: 0,
+            // The filter's first q is the map's prediction of q at y_start (the model's rest, or
+            // the linear extrapolation from mid-move); the outer integral removes what is left.
+            shift: q_start - first.position,
+            first: Some(first),
+            move_end_s: lead_s + move_time_s,
+        })
+    }
+
+    /// The next sample (t = k·T for the k-th call, k = 0 first). Allocates nothing.
+    pub fn next_sample(&mut self) -> TargetedSample {
+        let k = self.next_index;
+        self.next_index += 1;
+        let time_s = k as f64 * self.period_s;
+        let q = match self.first.take() {
+            Some(q) => q,
+            None => self
+                .filter
+                .push(&self.move_.sample((k + self.lead) as f64 * self.period_s))
+                .expect("the window is primed"),
+        };
+        TargetedSample {
+            q: ReferenceSample { position: q.position + self.shift, ..q },
+            y_d: self.move_.sample(time_s),
+            target_at_rest: time_s >= self.move_end_s,
+        }
+    }
+
+    /// Samples between the start of the run and the start of the move (the preview window).
+    pub fn lead_steps(&self) -> u64 {
+        self.lead
+    }
+
+    /// When y_d comes to rest (s from the run's start).
+    pub fn settle_time_s(&self) -> f64 {
+        self.move_end_s
+    }
+
+    /// y at the start.
+    pub fn y_start(&self) -> f64 {
+        self.move_.from
+    }
 }
 
 #[cfg(test)]

@@ -11,30 +11,17 @@
 use crate::OfflineError;
 use serde::Serialize;
 use std::cmp::Ordering;
-use xneck_common::analysis::{ComplexPair, Linearization, Tendon, equilibrium, linearize};
-use xneck_common::inversion::{CausalFilter, InversionFilter, InversionMap, active_tendon, choose_via};
-use xneck_common::reference::{Quintic, Reference, ReferenceSample};
+use xneck_common::analysis::{ComplexPair, Tendon};
+use xneck_common::inversion::{CausalFilter, InversionPlan, InversionReference, TargetedSample};
+pub use xneck_common::inversion::{MID_MOVE_ABOVE_RAD, Via};
 use xneck_common::{JointVector, ModelError, Output, TendonArm, TendonVector};
 use xneck_controller::{ComputedTorque, ControllerConfig, TargetSample};
 use xneck_plant::arm::{ArmPlant, ArmState};
 
-/// Moves larger than this are linearized at their middle rather than at their start.
-pub const MID_MOVE_ABOVE_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
 /// The tracking tolerance of `within_tolerance_s`: 0.05°.
 pub const TRACKING_TOLERANCE_RAD: f64 = 0.05 * std::f64::consts::PI / 180.0;
 /// Settling band: 2 % of the step.
 const BAND_FRACTION: f64 = 0.02;
-/// Largest tension searched for a static point of the move (N).
-const SEARCH_MAX_TENSION_N: f64 = 400.0;
-
-/// Which row to control in the target's place.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Via {
-    /// The search of [`choose_via`] over the move's start, middle and end.
-    Auto,
-    /// This row.
-    Row(Vec<f64>),
-}
 
 /// One inversion experiment.
 #[derive(Debug, Clone, PartialEq)]
@@ -169,60 +156,6 @@ fn invalid(field: &'static str, rule: &'static str, value: f64) -> OfflineError 
     OfflineError::Model(ModelError::InvalidParameter { field, rule, value })
 }
 
-/// The static point of `arm` where y = T·α equals `y`, with tendon `tendon` raised and the other
-/// at `floor_n` (bisection on the raised tension; y is monotonic in it over the move).
-fn static_point_at<const N: usize>(
-    arm: &TendonArm<N>,
-    target: &JointVector<N>,
-    tendon: Tendon,
-    floor_n: f64,
-    y: f64,
-) -> Result<(Linearization<N>, JointVector<N>), OfflineError> {
-    let tensions = |f: f64| match tendon {
-        Tendon::Left => TendonVector::new(f, floor_n),
-        Tendon::Right => TendonVector::new(floor_n, f),
-    };
-    let mut start = JointVector::zeros();
-    let value = |f: f64, start: &mut JointVector<N>| -> Result<f64, OfflineError> {
-        let eq = equilibrium(arm, &tensions(f), start)?;
-        *start = eq.alpha;
-        Ok(target.dot(&eq.alpha))
-    };
-    // Walk up from the floor (warm-started Newton) until y passes the value, then bisect.
-    let y_lo = value(floor_n, &mut start)?;
-    let (mut hi, mut step) = (floor_n, 1.0);
-    let (lo, lo_start) = loop {
-        let (lo, lo_start) = (hi, start);
-        hi = (hi + step).min(SEARCH_MAX_TENSION_N);
-        let y_hi = value(hi, &mut start)?;
-        if (y_hi - y) * (y_lo - y) <= 0.0 {
-            break (lo, lo_start);
-        }
-        if hi >= SEARCH_MAX_TENSION_N {
-            return Err(invalid(
-                "target_deg",
-                "no static point reaches it with tensions up to 400 N",
-                y.to_degrees(),
-            ));
-        }
-        step *= 1.5;
-    };
-    let mut lo = lo;
-    let y_hi = value(hi, &mut start)?;
-    start = lo_start;
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if (value(mid, &mut start)? - y) * (y_hi - y_lo) < 0.0 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    let f = tensions(0.5 * (lo + hi));
-    let eq = equilibrium(arm, &f, &start)?;
-    Ok((linearize(arm, &eq.alpha, &f), eq.alpha))
-}
-
 /// Runs the inversion and the direct run. `plant` is the simulated arm, `model` the
 /// controller's (the map is computed on the controller's model: it is all the controller knows).
 pub fn simulate<const N: usize>(
@@ -246,59 +179,44 @@ pub fn simulate<const N: usize>(
     let floor = e.controller.f_min_n;
     let rest = TendonVector::from_element(floor);
     let (_, start) = ArmPlant::at_equilibrium(plant.clone(), &rest)?;
-    let y_start = target.dot(&start.alpha);
-    let direction = (e.target_rad - y_start).signum();
-
-    // The controller's view of the move: its own rest, middle and end static points.
-    let model_rest = equilibrium(model, &rest, &JointVector::zeros())?;
-    let rest_lin = linearize(model, &model_rest.alpha, &rest);
-    let tendon = active_tendon(&rest_lin, &target, direction)?;
-    let y_model_rest = target.dot(&model_rest.alpha);
-    let middle = static_point_at(model, &target, tendon, floor, 0.5 * (y_model_rest + e.target_rad))?;
-    let end = static_point_at(model, &target, tendon, floor, e.target_rad)?;
-    let points = [(rest_lin, model_rest.alpha), middle, end];
-    let (via, via_source, via_min_damping) = match &e.via {
-        Via::Auto => {
-            let choice = choose_via(&points, &target, direction)?;
-            (JointVector::from_column_slice(&choice.row), "auto", Some(choice.min_damping))
-        }
-        Via::Row(row) => (Output::Row(row.clone()).row::<N>()?, "given", None),
-    };
-    let mid_move = (e.target_rad - y_model_rest).abs() > MID_MOVE_ABOVE_RAD;
-    let (lin, alpha0) = if mid_move { &points[1] } else { &points[0] };
-    let map = InversionMap::new(lin, alpha0, &target, &via, tendon)?;
+    let plan = InversionPlan::new(model, &target, &e.via, e.target_rad, floor)?;
+    let map = &plan.map;
+    let via = plan.via.row::<N>()?;
 
     let period = e.controller.period_s();
-    let mut filter = InversionFilter::new(&map, period, e.preview_s)?;
-    let lead = filter.preview_steps();
+    let mut generator = InversionReference::new(
+        &plan,
+        start.alpha.as_slice(),
+        e.target_rad,
+        e.move_time_s,
+        e.preview_s,
+        period,
+    )?;
+    let lead = generator.lead_steps() as usize;
     let lead_s = lead as f64 * period;
-    let move_ = Quintic { from: y_start, to: e.target_rad, start_s: lead_s, duration_s: e.move_time_s };
+    let y_start = generator.y_start();
+    let direction = (e.target_rad - y_start).signum();
     let steps = lead + (e.duration_s / period).round() as usize;
-    let y_d = |k: usize| move_.sample(k as f64 * period);
-    for k in 0..lead {
-        filter.push(&y_d(k));
-    }
-    let q_reference: Vec<ReferenceSample> =
-        (0..=steps).map(|k| filter.push(&y_d(k + lead)).expect("the window is primed")).collect();
+    let reference: Vec<TargetedSample> = (0..=steps).map(|_| generator.next_sample()).collect();
 
     let figures = {
         let mut linear = CausalFilter::new(&map.forward, period)?;
         let predicted: Vec<f64> =
-            q_reference.iter().map(|q| map.y0 + linear.push(q.position - map.q0)).collect();
+            reference.iter().map(|r| map.y0 + linear.push(r.q.position - map.q0)).collect();
         let offset = predicted[0] - y_start;
         let wrong_way = predicted.iter().map(|y| -direction * (y - offset - y_start)).fold(0.0, f64::max);
         let max_error = predicted
             .iter()
-            .enumerate()
-            .map(|(k, y)| (y - offset - y_d(k).position).abs())
+            .zip(&reference)
+            .map(|(y, r)| (y - offset - r.y_d.position).abs())
             .fold(0.0, f64::max);
         FilterFigures {
             via_row: via.iter().copied().collect(),
-            via_source: via_source.into(),
-            via_min_damping,
+            via_source: if plan.via_searched { "auto" } else { "given" }.into(),
+            via_min_damping: plan.via_min_damping,
             preview_s: lead_s,
-            linearized_at: if mid_move { "middle" } else { "start" }.into(),
-            tendon,
+            linearized_at: if plan.mid_move { "middle" } else { "start" }.into(),
+            tendon: map.tendon,
             target_zeros: map.target_zeros.iter().map(|z| [z.re, z.im]).collect(),
             via_zeros: map.via_zeros.iter().map(|z| [z.re, z.im]).collect(),
             d0: map.d0(),
@@ -309,23 +227,14 @@ pub fn simulate<const N: usize>(
         }
     };
 
-    // The filter's first q is the map's prediction of q at y_start (the controller model's rest,
-    // or the linear extrapolation from mid-move); the plant rests at its own q: the reference
-    // starts there, as y_d starts from the plant's y. The outer integral removes what is left at
-    // the end.
-    let q_shift = via.dot(&start.alpha) - q_reference[0].position;
-    let via_config =
-        ControllerConfig { output: Output::Row(via.iter().copied().collect()), ..e.controller.clone() };
-    let mut inverse_ctc = ComputedTorque::new(model.clone(), &via_config)?
-        .with_hold_compensation()
-        .with_outer_integral(target, e.outer_ki_per_s, map.gain_static)?;
-    let inversion = run(plant, &rest, &mut inverse_ctc, &target, steps, lead, e, &|k| {
-        let q = q_reference[k];
-        (ReferenceSample { position: q.position + q_shift, ..q }, y_d(k))
-    })?;
+    let mut inverse_ctc = inversion_controller(model, &e.controller, &plan, e.outer_ki_per_s)?;
+    let inversion =
+        run(plant, &rest, &mut inverse_ctc, &target, steps, lead, e.plant_step_s, &|k| reference[k])?;
     let direct_config = ControllerConfig { output: e.target.clone(), ..e.controller.clone() };
     let mut direct_ctc = ComputedTorque::new(model.clone(), &direct_config)?.with_hold_compensation();
-    let direct = run(plant, &rest, &mut direct_ctc, &target, steps, lead, e, &|k| (y_d(k), y_d(k)))?;
+    let direct = run(plant, &rest, &mut direct_ctc, &target, steps, lead, e.plant_step_s, &|k| {
+        TargetedSample { q: reference[k].y_d, ..reference[k] }
+    })?;
     let summary = |method: &str, row: Vec<f64>, samples: &[InversionSample<N>]| {
         summarize(method, row, samples, y_start, e.target_rad, e.duration_s)
     };
@@ -336,32 +245,49 @@ pub fn simulate<const N: usize>(
     })
 }
 
-/// One closed loop: `reference(k)` gives q's reference and y_d at control step k.
+/// The computed-torque controller of an inversion: `config`'s law on the plan's controlled row,
+/// with hold compensation and the outer integral (gain `outer_ki_per_s`) on the target.
+pub fn inversion_controller<const N: usize>(
+    model: &TendonArm<N>,
+    config: &ControllerConfig,
+    plan: &InversionPlan,
+    outer_ki_per_s: f64,
+) -> Result<ComputedTorque<N>, OfflineError> {
+    let via_config = ControllerConfig { output: plan.via.clone(), ..config.clone() };
+    Ok(ComputedTorque::new(model.clone(), &via_config)?.with_hold_compensation().with_outer_integral(
+        plan.target.row::<N>()?,
+        outer_ki_per_s,
+        plan.map.gain_static,
+    )?)
+}
+
+/// One closed loop from rest under `rest`, `steps` control steps of `plant_step_s` substeps:
+/// `reference(k)` gives q's reference and y_d at control step k; `lead` steps come before the
+/// move.
 #[allow(clippy::too_many_arguments)]
-fn run<const N: usize>(
+pub fn run<const N: usize>(
     arm: &TendonArm<N>,
     rest: &TendonVector,
     controller: &mut ComputedTorque<N>,
     target: &JointVector<N>,
     steps: usize,
     lead: usize,
-    e: &InversionExperiment,
-    reference: &dyn Fn(usize) -> (ReferenceSample, ReferenceSample),
+    plant_step_s: f64,
+    reference: &dyn Fn(usize) -> TargetedSample,
 ) -> Result<Vec<InversionSample<N>>, OfflineError> {
     let period = controller.period_s();
-    let dt = e.plant_step_s;
+    let dt = plant_step_s;
     let substeps = (period / dt).round();
     if !(dt > 0.0 && dt <= period) || ((substeps * dt - period) / period).abs() > 1e-9 {
         return Err(invalid("plant_step_s", "must be > 0 and divide the control period 1/rate_hz", dt));
     }
     let (mut plant, _) = ArmPlant::at_equilibrium(arm.clone(), rest)?;
-    let move_end = lead as f64 * period + e.move_time_s;
     let mut samples = Vec::with_capacity(steps + 1);
     for k in 0..=steps {
         let time = k as f64 * period;
         let state = *plant.state();
-        let (q_ref, y_ref) = reference(k);
-        let goal = TargetSample { position: y_ref.position, at_rest: time >= move_end };
+        let TargetedSample { q: q_ref, y_d: y_ref, target_at_rest } = reference(k);
+        let goal = TargetSample { position: y_ref.position, at_rest: target_at_rest };
         let out = controller.step_toward(&state.alpha, &state.alpha_dot, &q_ref, &goal);
         samples.push(InversionSample {
             time_s: time - lead as f64 * period,
