@@ -161,6 +161,7 @@ impl Experiment {
             ShaperProcessError::Setting { field, rule } => {
                 anyhow::anyhow!("invalid `{}`: {rule}", self.shaper_key(field))
             }
+            ShaperProcessError::Shaper(e) => self.move_error(&e),
             other => anyhow::anyhow!("in [{}]: {other}", self.shaper_move_section()),
         })?;
         if self.name.is_empty() || self.name.len() > 40 || RunServices::new(&self.name).is_err() {
@@ -192,9 +193,9 @@ impl Experiment {
                     "`plant.kind = \"udp\"` needs `kind = \"computed-torque\"` (the bridge forwards tension commands only)"
                 );
             }
-            self.bridge_config().validate().map_err(|e| anyhow::anyhow!("in [bridge]: {e}"))?;
+            self.bridge_config().validate().map_err(|e| broken_setting(&bridge_key(e.field), &e))?;
             if let Some(device) = self.fake_device_config()? {
-                device.validate().map_err(|e| anyhow::anyhow!("in [fake_device]: {e}"))?;
+                device.validate().map_err(|e| broken_setting(&fake_device_key(e.field), &e))?;
             }
         }
         if !(100..=600_000).contains(&self.ready_timeout_ms) {
@@ -220,6 +221,22 @@ impl Experiment {
             // `xneck run` derives the poll interval from the lead.
             "poll_states_us" => "shaper.lead".into(),
             field => format!("shaper.{field}"),
+        }
+    }
+
+    /// A rule of the move's settings broken: its key in the experiment file when it is one of
+    /// the section's own (a nested one, such as the shaping's mode, keeps the section).
+    fn move_error(&self, e: &xneck_shaper::ShaperError) -> anyhow::Error {
+        let section = self.shaper_move_section();
+        let own = match self.kind {
+            ExperimentKind::FlexibleLoad => &["target_m", "max_velocity_m_s", "max_accel_m_s2"][..],
+            _ => {
+                &["target_deg", "move_time_s", "max_velocity_deg_s", "max_acceleration_deg_s2", "jerk_time_s"]
+            }
+        };
+        match e.field() {
+            Some(field) if own.contains(&field) => anyhow::anyhow!("invalid `{section}.{field}`: {e}"),
+            _ => anyhow::anyhow!("in [{section}]: {e}"),
         }
     }
 
@@ -347,6 +364,34 @@ impl Experiment {
     }
 }
 
+/// The experiment key a field of [`Experiment::bridge_config`] comes from.
+fn bridge_key(field: &str) -> String {
+    match field {
+        "joints" => "plant.joints".into(),
+        "device_period_ms" => "plant.rate_hz".into(),
+        field => format!("bridge.{field}"),
+    }
+}
+
+/// The experiment key a field of [`Experiment::fake_device_config`] comes from: its own, its
+/// watchdog's, the addresses of `[bridge]`, else the arm and pacing of `[plant]`.
+fn fake_device_key(field: &str) -> String {
+    match field {
+        "host_timeout_ms" | "resend_timeout_ms" | "impair_send" | "impair_receive" => {
+            format!("fake_device.{field}")
+        }
+        "watchdog_periods" | "safe_tension_n" => format!("fake_device.plant.{field}"),
+        "bind_address" | "port" => "bridge.device_address".into(),
+        "host_address" => "bridge.bind_address".into(),
+        field => format!("plant.{field}"),
+    }
+}
+
+/// A bridge or fake-device setting that breaks its rule, named by its experiment key.
+fn broken_setting(key: &str, e: &xneck_bridge::config::ConfigError) -> anyhow::Error {
+    anyhow::anyhow!("invalid `{key}`: {} (got {})", e.rule, e.value)
+}
+
 /// An experiment key that breaks its rule.
 fn broken(key: &str, rule: &str, value: f64) -> anyhow::Error {
     anyhow::anyhow!("invalid `{key}`: {rule} (got {value})")
@@ -389,6 +434,38 @@ mod tests {
             ("[controller]\nkp_per_s2 = -1.0\n", "invalid `controller.kp_per_s2`: must be >= 0"),
             ("[shaper]\nlead = 33\n", "invalid `shaper.lead`: must be 1..=32"),
             ("ready_timeout_ms = 600001\n", "invalid `ready_timeout_ms` 600001: must be within 100..=600000"),
+            (
+                "[reference]\nprofile = \"quintic\"\nmove_time_s = 1e30\n",
+                "invalid `reference.move_time_s`: move_time_s must be within 0..=86400",
+            ),
+            (
+                "[reference]\njerk_time_s = 10.5\n",
+                "invalid `reference.jerk_time_s`: jerk_time_s must be within",
+            ),
+            (
+                "kind = \"flexible-load\"\n[plant]\nmodel = \"flexible-load\"\n[tool_move]\nmax_accel_m_s2 = 1e9\n",
+                "invalid `tool_move.max_accel_m_s2`: max_accel_m_s2 must be within 0..=10000",
+            ),
+            (
+                "[plant]\nkind = \"udp\"\n[bridge]\nidle_timeout_ms = 1e30\n",
+                "invalid `bridge.idle_timeout_ms`: must be within (0, 3600000] ms",
+            ),
+            (
+                "[plant]\nkind = \"udp\"\n[bridge]\nwatchdog_periods = 4000000\n",
+                "invalid `bridge.watchdog_periods`: must be at most 3600 s",
+            ),
+            (
+                "[plant]\nkind = \"udp\"\n[fake_device]\nresend_timeout_ms = 1e30\n",
+                "invalid `fake_device.resend_timeout_ms`: must be within (0, 3600000] ms",
+            ),
+            (
+                "[plant]\nkind = \"udp\"\n[fake_device.impair_send]\nlatency_ms = 1000.5\n",
+                "invalid `fake_device.impair_send`: must be within 0..=1000 (got latency_ms = 1000.5)",
+            ),
+            (
+                "[plant]\nkind = \"udp\"\n[fake_device.plant]\nwatchdog_periods = 3600001\n",
+                "invalid `fake_device.plant.watchdog_periods`: must be at most 3600 s",
+            ),
         ];
         for (text, expected) in cases {
             let e = error_of(text);
