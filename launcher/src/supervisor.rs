@@ -184,6 +184,79 @@ pub struct RunSummary {
     pub record: Option<RecordSummary>,
 }
 
+impl RunSummary {
+    /// The end-of-run lines for a person: one aligned `label  value` line per figure, the
+    /// files written (in `out`, the run directory) last.
+    pub fn human(&self, out: &Path) -> String {
+        let mut lines: Vec<(&str, String)> = vec![("outcome", self.outcome.to_string())];
+        if let Some(e) = &self.error {
+            lines.push(("error", e.clone()));
+        }
+        let record = self.record.as_ref();
+        if let Some(t) = record.and_then(|r| r.tracking.as_ref()) {
+            let output = &self.experiment.controller.output;
+            lines.push((
+                "tracking",
+                format!(
+                    "{output}: rms {:.4} deg, max {:.4} deg, final {:.4} deg",
+                    t.rms_error_deg, t.max_error_deg, t.final_error_deg
+                ),
+            ));
+            lines.push((
+                "settle time",
+                format!("{:.3} s (band {:.3} deg)", t.settle_time_s, t.settling_band_deg),
+            ));
+            lines.push((
+                "tensions",
+                format!(
+                    "{:.2}..{:.2} N, {} saturated commands",
+                    t.min_tension_n, t.max_tension_n, t.saturated_commands
+                ),
+            ));
+        }
+        for p in &self.processes {
+            match &p.report {
+                Some(ProcessReport::Plant(r)) => {
+                    let alpha: Vec<String> =
+                        r.final_alpha_rad.iter().map(|a| format!("{:.3}", a.to_degrees())).collect();
+                    lines.push((
+                        "final angles",
+                        format!("[{}] deg at {:.3} s", alpha.join(", "), r.final_time_s),
+                    ));
+                }
+                Some(ProcessReport::FlexiblePlant(r)) => {
+                    lines.push(("final time", format!("{:.3} s", r.final_time_s)));
+                }
+                _ => {}
+            }
+        }
+        if let Some(r) = record {
+            lines.push((
+                "deadline misses",
+                format!("{} (safe-mode states {})", r.deadline_misses, r.safe_mode_states),
+            ));
+            // Lockstep: the plant waits for each answer and does not time it; the controller's
+            // answer time is then the loop's figure.
+            let latency = [("round trip", &r.round_trip.at_plant), ("answer", &r.round_trip.answer)];
+            if let Some((label, Some(rt))) = latency.into_iter().find(|(_, l)| l.is_some()) {
+                lines.push((
+                    label,
+                    format!("p50 {:.1} us, p99.9 {:.1} us, max {:.1} us", rt.p50_us, rt.p999_us, rt.max_us),
+                ));
+            }
+        }
+        let restarts: u32 = self.processes.iter().map(|p| p.restarts).sum();
+        let faults: Vec<String> = self.faults.iter().map(|f| format!("{} {}", f.role, f.cause)).collect();
+        let faults = if faults.is_empty() { "none".to_string() } else { faults.join(", ") };
+        lines.push(("restarts/faults", format!("{restarts} / {faults}")));
+        let files =
+            record.map_or_else(Vec::new, |r| r.files.iter().map(|f| f.display().to_string()).collect());
+        lines.push(("files", format!("{}/ {}", out.display(), files.join(" "))));
+        let width = lines.iter().map(|(label, _)| label.len()).max().unwrap_or(0);
+        lines.iter().map(|(label, value)| format!("{label:<width$}  {value}\n")).collect()
+    }
+}
+
 /// The JSON Schema (draft 2020-12) of `summary.json`, generated from [`RunSummary`].
 pub fn summary_schema() -> schemars::Schema {
     schemars::schema_for!(RunSummary)

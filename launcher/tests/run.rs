@@ -16,7 +16,7 @@ fn results_dir(tag: &str) -> PathBuf {
 
 fn start(experiment: &Path, results: &Path) -> Child {
     Command::new(env!("CARGO_BIN_EXE_xneck"))
-        .args(["run", experiment.to_str().unwrap(), "--results", results.to_str().unwrap()])
+        .args(["run", "--json", experiment.to_str().unwrap(), "--results", results.to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -325,4 +325,56 @@ fn summary_schema_is_checked_in() {
          cargo run -p xneck-launcher -- run --print-schema > docs/summary.schema.json",
         path.display()
     );
+}
+
+#[test]
+fn a_lockstep_run_prints_its_figures_and_tracks_like_the_offline_run() {
+    let dir = results_dir("human");
+    let file = experiment(&dir, "lockstep", 2.0, 2000.0);
+    let out = Command::new(env!("CARGO_BIN_EXE_xneck"))
+        .args(["run", file.to_str().unwrap(), "--results", dir.to_str().unwrap()])
+        .stderr(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    for label in [
+        "outcome",
+        "tracking",
+        "settle time",
+        "tensions",
+        "final angles",
+        "deadline misses",
+        "answer",
+        "restarts/faults",
+        "files",
+    ] {
+        assert!(text.lines().any(|l| l.starts_with(label)), "no '{label}' line in\n{text}");
+    }
+    // Aligned: every value starts in the same column.
+    let columns: Vec<usize> =
+        text.lines().map(|l| l.len() - l.split_once("  ").unwrap().1.trim_start().len()).collect();
+    assert!(columns.windows(2).all(|w| w[0] == w[1]), "{text}");
+    let run_dir = std::fs::read_dir(&dir).unwrap().flatten().find(|e| e.path().is_dir()).unwrap().path();
+    let s: RunSummary =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap()).unwrap();
+    let tracking = s.record.as_ref().and_then(|r| r.tracking.clone()).expect("tracking figures");
+    assert!(text.contains(&format!("rms {:.4} deg", tracking.rms_error_deg)), "{text}");
+    assert_eq!(s.record.as_ref().unwrap().deadline_misses_per_s, [0, 0], "one entry per simulated second");
+    // The lockstep run is the offline closed loop, bit for bit.
+    let experiment =
+        xneck_launcher::experiment::Experiment::from_toml(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    let offline = experiment.offline(xneck_common::ArmParams::default()).unwrap();
+    let verdict = offline.closed_loop.unwrap();
+    let rms_deg = verdict.rms_error_rad.to_degrees();
+    assert!(
+        (tracking.rms_error_deg - rms_deg).abs() <= 1e-9 * rms_deg.max(1e-6),
+        "{tracking:?} vs {rms_deg}"
+    );
+    assert_eq!(tracking.saturated, verdict.saturated);
+    assert!(tracking.max_error_deg >= tracking.rms_error_deg && tracking.max_error_deg > 0.0, "{tracking:?}");
+    for plot in ["tracking.png", "latency.png", "angles.png", "tensions.png"] {
+        assert!(std::fs::metadata(run_dir.join(plot)).unwrap().len() > 0, "{plot}");
+    }
+    std::fs::remove_dir_all(dir).unwrap();
 }

@@ -28,7 +28,7 @@ fn process_set(experiment: &str, tag: &str) -> RunSummary {
     let file = dir.join("experiment.toml");
     std::fs::write(&file, experiment).unwrap();
     let mut child = Command::new(binary("xneck"))
-        .args(["run", file.to_str().unwrap(), "--results", dir.to_str().unwrap()])
+        .args(["run", "--json", file.to_str().unwrap(), "--results", dir.to_str().unwrap()])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();

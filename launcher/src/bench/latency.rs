@@ -300,6 +300,8 @@ mod tests {
                     longest_interval_us: 1004.0,
                 }),
                 deadline_misses: 2,
+                deadline_misses_per_s: vec![1, 1],
+                tracking: None,
                 safe_mode_states: 0,
                 files: Vec::new(),
             }),

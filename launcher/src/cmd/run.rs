@@ -1,6 +1,7 @@
 //! `xneck run [EXPERIMENT.toml]`: parses the options, runs the experiment through the run
-//! supervisor ([`xneck_launcher::supervisor`]) or in process (`--offline`), and prints; `--print-schema`
-//! prints the JSON Schema of `summary.json`.
+//! supervisor ([`xneck_launcher::supervisor`]) or in process (`--offline`), and prints a short
+//! summary for a person (`--json`: `summary.json`); `--print-schema` prints the JSON Schema of
+//! `summary.json`.
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -20,6 +21,9 @@ pub struct RunArgs {
     /// of the process set reproduces bit for bit) and print its outcome as JSON.
     #[arg(long)]
     offline: bool,
+    /// Print `summary.json` instead of the short summary.
+    #[arg(long)]
+    json: bool,
     /// Print the JSON Schema of `summary.json` (docs/summary.schema.json) and exit.
     #[arg(long, conflicts_with_all = ["experiment", "offline"])]
     print_schema: bool,
@@ -45,8 +49,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         return Ok(());
     }
     let (out, summary) = execute(experiment, &source, &args.results)?;
-    println!("{}", serde_json::to_string_pretty(&summary)?);
-    eprintln!("wrote {}", out.join("summary.json").display());
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", summary.human(&out));
+    }
     if let Some(name) = summary.failed_process {
         bail!("process '{name}' failed; see {}", out.display());
     }

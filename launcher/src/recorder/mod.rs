@@ -2,9 +2,10 @@
 //!
 //! - one CSV per stream that published (`joint_state.csv`, `tension_command.csv`, …),
 //! - `run.mcap` (JSON messages with a JSON schema per channel; Foxglove Studio opens it),
-//! - `angles.png`, `tensions.png`, `latency.png`,
+//! - `angles.png`, `tensions.png`, `tracking.png` (the controlled output, its reference and the
+//!   error), `latency.png` (CCDFs on log axes), `jitter.png` (real time: the plant's tick jitter),
 //! - `summary.json` ([`RecordSummary`]): samples and sequence gaps per stream, round trips, period
-//!   jitter, deadline misses.
+//!   jitter, deadline misses (per simulated second too), the tracking figures.
 //!
 //! Rows are flushed to the files every [`RecorderConfig::flush_interval`] (MCAP: a closed chunk),
 //! so whatever process dies later — another one or the recorder itself — the samples recorded
@@ -16,10 +17,12 @@ mod plots;
 mod sequence;
 mod stats;
 mod stream;
+mod tracking;
 mod yielding;
 
 pub use sequence::Segment;
 pub use stats::{LatencySummary, PeriodJitter, RoundTrip};
+pub use tracking::TrackingSummary;
 
 use fields::Recorded;
 use mcap_file::McapFile;
@@ -147,6 +150,10 @@ pub struct RecordSummary {
     pub period_jitter: Option<PeriodJitter>,
     /// States flagged `STATE_HELD_COMMAND`: ticks without an answer in time.
     pub deadline_misses: u64,
+    /// The deadline misses per second of simulated time (entry k: k ≤ t < k + 1).
+    pub deadline_misses_per_s: Vec<u64>,
+    /// How well the controlled output followed its reference (computed-torque runs).
+    pub tracking: Option<TrackingSummary>,
     /// States flagged `STATE_SAFE_MODE`.
     pub safe_mode_states: u64,
     /// Every file written, relative to the run directory.
@@ -199,6 +206,14 @@ pub struct Recorder {
     text: String,
     stats: stats::LoopStats,
     trace: plots::StateTrace,
+    tracking: tracking::Tracking,
+    tracking_trace: plots::TrackingTrace,
+    jitter_trace: plots::JitterTrace,
+    /// (seq, sim time) of the recent joint states at `seq % STATE_TIMES`: the time of the state
+    /// each command answers.
+    state_times: Vec<(u64, f64)>,
+    /// Commands of this poll, timed once their states are drained.
+    pending: Vec<TensionCommand>,
     arrivals_ns: Option<[u64; 2]>,
     sim_time_s: Option<[f64; 2]>,
     load_sim_time_s: Option<[f64; 2]>,
@@ -207,6 +222,9 @@ pub struct Recorder {
     // Declared last: dropped after the ports it created.
     _node: RunNode,
 }
+
+/// States whose times are kept for the commands answering them: more than a poll reads.
+const STATE_TIMES: usize = 1 << 15;
 
 /// The MCAP file name in the run directory.
 pub const MCAP_FILE: &str = "run.mcap";
@@ -235,6 +253,11 @@ impl Recorder {
             text: String::new(),
             stats: stats::LoopStats::new(config.nominal_period),
             trace: plots::StateTrace::default(),
+            tracking: tracking::Tracking::default(),
+            tracking_trace: plots::TrackingTrace::default(),
+            jitter_trace: plots::JitterTrace::default(),
+            state_times: vec![(u64::MAX, 0.0); STATE_TIMES],
+            pending: Vec::new(),
             arrivals_ns: None,
             sim_time_s: None,
             load_sim_time_s: None,
@@ -248,15 +271,33 @@ impl Recorder {
     /// Records every waiting sample of every stream without blocking; flushes when due.
     /// Returns the number of samples recorded.
     pub fn poll(&mut self) -> Result<u64, RecorderError> {
-        let Self { states, commands, references, tool_poses, flexible_states, stats, trace, .. } = self;
+        let Self { states, commands, references, tool_poses, flexible_states, stats, trace, pending, .. } =
+            self;
         let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text };
         let (sim_time, arrivals) = (&mut self.sim_time_s, &mut self.arrivals_ns);
         let load_sim_time = &mut self.load_sim_time_s;
-        let mut count = states.drain(&mut sinks, |s, arrival| {
-            on_state(stats, trace, sim_time, s);
+        let (state_times, jitter_trace) = (&mut self.state_times, &mut self.jitter_trace);
+        // Commands before states: every command read now answers a state published before it,
+        // which the states' drain below then takes.
+        let mut count = commands.drain(&mut sinks, |c, arrival| {
+            on_command(stats, arrivals, c, arrival);
+            pending.push(*c);
+        })?;
+        count += states.drain(&mut sinks, |s, arrival| {
+            if let Some(deviation_ns) = on_state(stats, trace, sim_time, s) {
+                jitter_trace.push(s.sim_time_s, deviation_ns as f64 * 1e-3);
+            }
+            state_times[s.seq as usize % STATE_TIMES] = (s.seq, s.sim_time_s);
             note_arrival(arrivals, arrival);
         })?;
-        count += commands.drain(&mut sinks, |c, arrival| on_command(stats, arrivals, c, arrival))?;
+        for command in self.pending.drain(..) {
+            let (seq, time_s) = self.state_times[command.state_seq as usize % STATE_TIMES];
+            // A command whose state is not in the record is timed by the newest state.
+            let time_s =
+                if seq == command.state_seq { time_s } else { self.sim_time_s.map_or(0.0, |[_, t]| t) };
+            self.tracking.push(&command, time_s);
+            self.tracking_trace.push(&command, time_s);
+        }
         count += references.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
         count += tool_poses.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
         count += flexible_states.drain(&mut sinks, |s, arrival| {
@@ -322,6 +363,14 @@ impl Recorder {
                 files.push(name.into());
             }
         }
+        if self.tracking_trace.len() > 0 {
+            self.tracking_trace.save(&self.out_dir.join("tracking.png"))?;
+            files.push("tracking.png".into());
+        }
+        if self.jitter_trace.len() > 0 {
+            self.jitter_trace.save(&self.out_dir.join("jitter.png"))?;
+            files.push("jitter.png".into());
+        }
         let histograms = self.stats.latency_histograms();
         if histograms.iter().any(|(_, h)| !h.is_empty()) {
             plots::save_latency(&self.out_dir.join("latency.png"), &histograms)?;
@@ -345,6 +394,8 @@ impl Recorder {
             round_trip: self.stats.round_trip(),
             period_jitter: self.stats.period_jitter(),
             deadline_misses: self.stats.deadline_misses(),
+            deadline_misses_per_s: self.stats.misses_per_s().to_vec(),
+            tracking: self.tracking.summary(),
             safe_mode_states: self.stats.safe_mode_states(),
             files,
         };
@@ -426,11 +477,11 @@ fn on_state(
     trace: &mut plots::StateTrace,
     sim_time: &mut Option<[f64; 2]>,
     state: &JointState,
-) {
-    stats.on_state(state);
+) -> Option<u64> {
     trace.push(state);
     let first = sim_time.map_or(state.sim_time_s, |[first, _]| first);
     *sim_time = Some([first, state.sim_time_s]);
+    stats.on_state(state)
 }
 
 fn on_command(

@@ -1,37 +1,38 @@
-//! The run's PNG figures: joint angles, tensions and the round-trip latency histogram.
+//! The run's PNG figures: joint angles, tensions, the controlled output's tracking, the latency
+//! CCDFs and the plant's tick jitter.
 //!
 //! Curves are kept in memory decimated (at most [`TRACE_POINTS`] points, every k-th sample with
 //! k doubling as the run grows), so a long 10 kHz run costs bounded memory.
 
 use super::RecorderError;
+use crate::bench::Distribution;
+use crate::bench::report::{Curve, LogPanel, save_log_png};
 use crate::plot::{Panel, Series, save_png};
 use hdrhistogram::Histogram;
 use std::path::Path;
 use xneck_common::MAX_JOINTS;
-use xneck_runtime::messages::JointState;
+use xneck_runtime::messages::{JointState, TensionCommand};
 
 /// Points kept per curve.
 pub const TRACE_POINTS: usize = 4096;
 
-/// Bars of the latency histogram.
-const HISTOGRAM_BINS: u64 = 80;
-
-/// A decimated time series of joint states: sim time, α (deg) per joint, [f_L, f_R] (N).
-#[derive(Debug, Default)]
-pub struct StateTrace {
-    points: Vec<(f64, [f64; MAX_JOINTS], [f64; 2])>,
+/// A time series decimated to at most [`TRACE_POINTS`] evenly spaced samples.
+#[derive(Debug)]
+pub struct Decimated<P> {
+    points: Vec<(f64, P)>,
     stride: u64,
     seen: u64,
-    joints: usize,
 }
 
-impl StateTrace {
-    /// Adds a state if it falls on the current stride.
-    pub fn push(&mut self, state: &JointState) {
-        if self.seen == 0 {
-            self.stride = 1;
-            self.joints = (state.joints as usize).min(MAX_JOINTS);
-        }
+impl<P> Default for Decimated<P> {
+    fn default() -> Self {
+        Self { points: Vec::new(), stride: 1, seen: 0 }
+    }
+}
+
+impl<P> Decimated<P> {
+    /// Offers the sample at `time`; `point` is called only if it is kept.
+    pub fn push(&mut self, time: f64, point: impl FnOnce() -> P) {
         if self.seen.is_multiple_of(self.stride) {
             if self.points.len() == TRACE_POINTS {
                 // Halve the resolution: keep every other point, take every 2k-th sample from now.
@@ -43,7 +44,7 @@ impl StateTrace {
                 self.stride *= 2;
             }
             if self.seen.is_multiple_of(self.stride) {
-                self.points.push((state.sim_time_s, state.alpha_rad.map(f64::to_degrees), state.tension_n));
+                self.points.push((time, point()));
             }
         }
         self.seen += 1;
@@ -54,14 +55,36 @@ impl StateTrace {
         self.points.len()
     }
 
-    fn series(&self, name: String, value: impl Fn(&([f64; MAX_JOINTS], [f64; 2])) -> f64) -> Series {
-        Series::new(name, self.points.iter().map(|(t, a, f)| (*t, value(&(*a, *f)))).collect())
+    fn series(&self, name: impl Into<String>, value: impl Fn(&P) -> f64) -> Series {
+        Series::new(name, self.points.iter().map(|(t, p)| (*t, value(p))).collect())
+    }
+}
+
+/// A decimated time series of joint states: α (deg) per joint, [f_L, f_R] (N).
+#[derive(Debug, Default)]
+pub struct StateTrace {
+    trace: Decimated<([f64; MAX_JOINTS], [f64; 2])>,
+    joints: usize,
+}
+
+impl StateTrace {
+    /// Adds a state if it falls on the current stride.
+    pub fn push(&mut self, state: &JointState) {
+        if self.trace.seen == 0 {
+            self.joints = (state.joints as usize).min(MAX_JOINTS);
+        }
+        self.trace.push(state.sim_time_s, || (state.alpha_rad.map(f64::to_degrees), state.tension_n));
+    }
+
+    /// Points kept.
+    pub fn len(&self) -> usize {
+        self.trace.len()
     }
 
     /// `angles.png`: α_i over simulated time.
     pub fn save_angles(&self, path: &Path) -> Result<(), RecorderError> {
         let series =
-            (0..self.joints).map(|i| self.series(format!("alpha_{}", i + 1), |(a, _)| a[i])).collect();
+            (0..self.joints).map(|i| self.trace.series(format!("alpha_{}", i + 1), |(a, _)| a[i])).collect();
         let panel = Panel {
             title: "Joint angles".into(),
             x_label: "simulated time (s)".into(),
@@ -74,7 +97,7 @@ impl StateTrace {
     /// `tensions.png`: the applied tensions over simulated time.
     pub fn save_tensions(&self, path: &Path) -> Result<(), RecorderError> {
         let series =
-            ["f_L", "f_R"].iter().enumerate().map(|(i, name)| self.series(name.to_string(), |(_, f)| f[i]));
+            ["f_L", "f_R"].iter().enumerate().map(|(i, name)| self.trace.series(*name, |(_, f)| f[i]));
         let panel = Panel {
             title: "Applied tensions".into(),
             x_label: "simulated time (s)".into(),
@@ -85,40 +108,104 @@ impl StateTrace {
     }
 }
 
+/// A decimated time series of the commands: the controlled output q and its reference q_d (deg).
+#[derive(Debug, Default)]
+pub struct TrackingTrace(Decimated<[f64; 2]>);
+
+impl TrackingTrace {
+    /// Adds a command answering the state of simulated time `time_s`.
+    pub fn push(&mut self, command: &TensionCommand, time_s: f64) {
+        self.0.push(time_s, || [command.q_rad.to_degrees(), command.q_d_rad.to_degrees()]);
+    }
+
+    /// Points kept.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    /// `tracking.png`: q with q_d above, the error q_d − q below (the plot helper has no twin
+    /// axis, and the error is orders of magnitude smaller than the move).
+    pub fn save(&self, path: &Path) -> Result<(), RecorderError> {
+        let output = Panel {
+            title: "Controlled output and its reference".into(),
+            x_label: "simulated time (s)".into(),
+            y_label: "q (deg)".into(),
+            series: vec![
+                self.0.series("q", |p| p[0]),
+                Series::reference("q_d", self.0.series("", |p| p[1]).points),
+            ],
+        };
+        let error = Panel {
+            title: "Tracking error".into(),
+            x_label: "simulated time (s)".into(),
+            y_label: "q_d - q (deg)".into(),
+            series: vec![self.0.series("q_d - q", |p| p[1] - p[0])],
+        };
+        save(path, &[output, error])
+    }
+}
+
+/// A decimated time series of the plant's tick intervals' deviation from the nominal period (µs).
+#[derive(Debug, Default)]
+pub struct JitterTrace(Decimated<f64>);
+
+impl JitterTrace {
+    /// Adds the deviation of the tick ending at simulated time `time_s`.
+    pub fn push(&mut self, time_s: f64, deviation_us: f64) {
+        self.0.push(time_s, || deviation_us);
+    }
+
+    /// Points kept.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    /// `jitter.png`: |interval − period| of the plant's ticks over simulated time, log y.
+    pub fn save(&self, path: &Path) -> Result<(), RecorderError> {
+        let panel = LogPanel {
+            title: "Plant tick jitter: |interval - nominal period|".into(),
+            x_label: "simulated time (s)".into(),
+            y_label: "deviation (us)".into(),
+            log_x: false,
+            curves: vec![Curve {
+                name: "tick".into(),
+                points: self.0.points.iter().map(|&(t, d)| (t, d)).collect(),
+                dots: true,
+            }],
+        };
+        save_log(path, &[panel])
+    }
+}
+
 /// Draws `panels` into one PNG; the plot helper's error becomes the recorder's, naming the file.
 fn save(path: &Path, panels: &[Panel]) -> Result<(), RecorderError> {
     save_png(path, 960, panels)
         .map_err(|e| RecorderError::Plot { path: path.to_path_buf(), detail: format!("{e:#}") })
 }
 
-/// A histogram panel: counts over latency (µs) as a step curve on [`HISTOGRAM_BINS`] bins.
-fn histogram_panel(title: &str, histogram: &Histogram<u64>) -> Panel {
-    let bin_ns = histogram.max().div_ceil(HISTOGRAM_BINS).max(1);
-    let mut points = Vec::new();
-    let mut low_us = 0.0;
-    for bin in histogram.iter_linear(bin_ns) {
-        let high_us = bin.value_iterated_to() as f64 * 1e-3;
-        let count = bin.count_since_last_iteration() as f64;
-        points.extend([(low_us, count), (high_us, count)]);
-        low_us = high_us;
-    }
-    Panel {
-        title: title.into(),
-        x_label: "latency (us)".into(),
-        y_label: "commands per bin".into(),
-        series: vec![Series::new("commands", points)],
-    }
+/// [`save`] for log-axis panels (the bench's plot helper).
+fn save_log(path: &Path, panels: &[LogPanel]) -> Result<(), RecorderError> {
+    save_log_png(path, 960, panels)
+        .map_err(|e| RecorderError::Plot { path: path.to_path_buf(), detail: e.to_string() })
 }
 
-/// `latency.png`: one panel per non-empty histogram, each on its own scale (the record lag is
-/// about the recorder's poll interval, far to the right of the loop's latencies).
+/// `latency.png`: the CCDF of each non-empty histogram on log axes, as the bench draws them
+/// (the tail is what matters, and the record lag sits far to the right of the loop's latencies).
 pub fn save_latency(path: &Path, histograms: &[(&str, &Histogram<u64>)]) -> Result<(), RecorderError> {
-    let panels: Vec<Panel> = histograms
+    let curves = histograms
         .iter()
-        .filter(|(_, h)| !h.is_empty())
-        .map(|(title, h)| histogram_panel(title, h))
+        .filter_map(|(title, h)| {
+            Distribution::of(h).map(|d| Curve { name: title.to_string(), points: d.ccdf, dots: false })
+        })
         .collect();
-    save(path, &panels)
+    let panel = LogPanel {
+        title: "Latency CCDF".into(),
+        x_label: "latency (us)".into(),
+        y_label: "fraction of samples above".into(),
+        log_x: true,
+        curves,
+    };
+    save_log(path, &[panel])
 }
 
 #[cfg(test)]
@@ -131,9 +218,10 @@ mod tests {
         for seq in 0..100_000u64 {
             trace.push(&JointState::new(seq, seq as f64, &[0.0], &[0.0], [0.0; 2]));
         }
-        assert!(trace.len() <= TRACE_POINTS && trace.len() > TRACE_POINTS / 2, "{}", trace.len());
-        let step = trace.points[1].0 - trace.points[0].0;
-        assert!(trace.points.windows(2).all(|w| w[1].0 - w[0].0 == step), "uneven spacing");
-        assert_eq!(step, trace.stride as f64);
+        let points = &trace.trace.points;
+        assert!(points.len() <= TRACE_POINTS && points.len() > TRACE_POINTS / 2, "{}", points.len());
+        let step = points[1].0 - points[0].0;
+        assert!(points.windows(2).all(|w| w[1].0 - w[0].0 == step), "uneven spacing");
+        assert_eq!(step, trace.trace.stride as f64);
     }
 }

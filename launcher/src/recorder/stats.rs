@@ -83,6 +83,7 @@ pub struct LoopStats {
     longest_interval_ns: u64,
     previous_state: Option<(u64, u64)>,
     deadline_misses: u64,
+    misses_per_s: Vec<u64>,
     safe_mode_states: u64,
 }
 
@@ -99,14 +100,24 @@ impl LoopStats {
             longest_interval_ns: 0,
             previous_state: None,
             deadline_misses: 0,
+            misses_per_s: Vec::new(),
             safe_mode_states: 0,
         }
     }
 
-    /// One joint state.
-    pub fn on_state(&mut self, state: &JointState) {
-        self.deadline_misses += u64::from(state.flags & STATE_HELD_COMMAND != 0);
+    /// One joint state; returns the deviation of its tick interval from the nominal period
+    /// (ns) when it measures one.
+    pub fn on_state(&mut self, state: &JointState) -> Option<u64> {
+        let missed = u64::from(state.flags & STATE_HELD_COMMAND != 0);
+        self.deadline_misses += missed;
+        // Simulated seconds: a run's length, so the list stays as short as the run.
+        let second = state.sim_time_s.max(0.0) as usize;
+        if self.misses_per_s.len() <= second {
+            self.misses_per_s.resize(second + 1, 0);
+        }
+        self.misses_per_s[second] += missed;
         self.safe_mode_states += u64::from(state.flags & STATE_SAFE_MODE != 0);
+        let mut deviation = None;
         // Only successive ticks of one publisher life measure one period.
         if let Some((seq, stamp)) = self.previous_state
             && state.seq == seq + 1
@@ -118,10 +129,12 @@ impl LoopStats {
                 self.at_plant.saturating_record(state.answer_received_ns - stamp);
             }
             if let Some(period) = self.nominal_period_ns {
+                deviation = Some(interval.abs_diff(period));
                 self.jitter.saturating_record(interval.abs_diff(period));
             }
         }
         self.previous_state = Some((state.seq, state.publish_stamp_ns));
+        deviation
     }
 
     /// One tension command, read by the recorder at `arrival_ns`.
@@ -138,6 +151,11 @@ impl LoopStats {
     /// States that carried [`STATE_HELD_COMMAND`].
     pub fn deadline_misses(&self) -> u64 {
         self.deadline_misses
+    }
+
+    /// Deadline misses per second of simulated time (second k: states with k ≤ t < k + 1).
+    pub fn misses_per_s(&self) -> &[u64] {
+        &self.misses_per_s
     }
 
     /// States that carried [`STATE_SAFE_MODE`].
@@ -270,6 +288,21 @@ mod tests {
         let at_plant = stats.round_trip().at_plant.unwrap();
         assert_eq!(at_plant.samples, 4, "{at_plant:?}");
         assert!(close(at_plant.p50_us, 21.0) && close(at_plant.max_us, 24.0), "{at_plant:?}");
+    }
+
+    #[test]
+    fn misses_are_counted_per_simulated_second() {
+        let mut stats = LoopStats::new(None);
+        for (seq, (t, flags)) in
+            [(0.2, STATE_HELD_COMMAND), (0.9, 0), (2.5, STATE_HELD_COMMAND), (2.99, STATE_HELD_COMMAND)]
+                .into_iter()
+                .enumerate()
+        {
+            let mut s = state(seq as u64, seq as u64 * 1000, flags);
+            s.sim_time_s = t;
+            stats.on_state(&s);
+        }
+        assert_eq!(stats.misses_per_s(), [1, 0, 2]);
     }
 
     #[test]
