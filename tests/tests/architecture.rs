@@ -16,7 +16,8 @@ fn crate_graph(root: &Path) -> BTreeMap<String, BTreeSet<String>> {
         .output()
         .expect("cargo metadata runs");
     assert!(out.status.success(), "cargo metadata failed: {}", String::from_utf8_lossy(&out.stderr));
-    let metadata: serde_json::Value = serde_json::from_slice(&out.stdout).expect("cargo metadata prints JSON");
+    let metadata: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("cargo metadata prints JSON");
     let packages = metadata["packages"].as_array().expect("packages");
     let names: BTreeSet<String> = packages.iter().map(|p| p["name"].as_str().unwrap().to_string()).collect();
     packages
@@ -49,11 +50,7 @@ fn documented_graph(text: &str, crates: &BTreeSet<String>) -> BTreeMap<String, B
             let deps = if normal.trim() == "all" {
                 crates.iter().filter(|c| **c != name && c.as_str() != "xneck-tests").cloned().collect()
             } else {
-                normal
-                    .split([',', ';'])
-                    .map(|w| short(w.trim()))
-                    .filter(|w| crates.contains(w))
-                    .collect()
+                normal.split([',', ';']).map(|w| short(w.trim())).filter(|w| crates.contains(w)).collect()
             };
             (name, deps)
         })
