@@ -2,6 +2,7 @@
 
 use crate::distribution::{Distribution, TensionLimits, TensionStatus, distribute};
 use crate::{ControllerConfig, ControllerError};
+use xneck_common::inversion::InversionPlan;
 use xneck_common::reference::ReferenceSample;
 use xneck_common::{Dynamics, JointVector, TendonArm, TendonVector};
 
@@ -100,6 +101,24 @@ impl<const N: usize> ComputedTorque<N> {
             last_tensions: None,
             outer: None,
         })
+    }
+
+    /// The controller of a stable inversion: `config`'s law on the plan's controlled row, with
+    /// hold compensation and the outer integral (gain `outer_ki_per_s`, G0 of the plan's map) on
+    /// its target.
+    pub fn for_inversion(
+        model: TendonArm<N>,
+        config: &ControllerConfig,
+        plan: &InversionPlan,
+        outer_ki_per_s: f64,
+    ) -> Result<Self, ControllerError> {
+        let via_config = ControllerConfig { output: plan.via.clone(), ..config.clone() };
+        let target = plan.target.row::<N>().map_err(ControllerError::Output)?;
+        Self::new(model, &via_config)?.with_hold_compensation().with_outer_integral(
+            target,
+            outer_ki_per_s,
+            plan.map.gain_static,
+        )
     }
 
     /// Evaluates the law at the state and reference predicted half a control period ahead, the

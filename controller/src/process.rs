@@ -6,14 +6,21 @@
 //! [`ControllerProcessConfig::reference_wait_ms`] is answered with the last reference held (and
 //! counted); lockstep runs wait long enough that this never happens, so they compute exactly
 //! what the in-process simulation computes.
+//!
+//! With `inversion` set, the controlled row and the outer integral's G0 come from the stable
+//! inversion the process designs at start on its own model ([`ControllerInversion`]), the same
+//! design the shaper makes; each step goes toward the target y_d the reference carries.
 
-use crate::{ComputedTorque, ControllerConfig};
+use crate::{ComputedTorque, ControllerConfig, ControllerError, TargetSample};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
-use xneck_common::JointVector;
+use xneck_common::inversion::{InversionPlan, InversionSettings};
 use xneck_common::reference::ReferenceSample;
+use xneck_common::{JointVector, TendonArm};
 use xneck_runtime::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
-use xneck_runtime::messages::{COMMAND_SATURATED, JointState, Reference, TensionCommand};
+use xneck_runtime::messages::{
+    COMMAND_SATURATED, JointState, REFERENCE_TARGET_AT_REST, Reference, TensionCommand,
+};
 use xneck_runtime::services::REFERENCE_BUFFER;
 
 /// Settings of the controller process.
@@ -30,6 +37,40 @@ pub struct ControllerProcessConfig {
     pub wait: WaitStrategy,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
     pub realtime: xneck_runtime::realtime::RealtimeOptions,
+    /// Control a stand-in row for a target output by stable inversion. Default none.
+    pub inversion: Option<ControllerInversion>,
+}
+
+/// The controller's inversion settings: the experiment's, and the move's end the design is for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerInversion {
+    /// Target, controlled row, preview, outer integral.
+    pub settings: InversionSettings,
+    /// Final value of the target output (deg), as in the shaper's move.
+    pub target_deg: f64,
+}
+
+impl ControllerProcessConfig {
+    /// The control law for an N-joint arm on `model`: [`ComputedTorque::new`] of `controller`,
+    /// or, with `inversion`, [`ComputedTorque::for_inversion`] of the inversion designed on
+    /// `model` (what the shaper designs on the same model and settings).
+    pub fn control_law<const N: usize>(
+        &self,
+        model: TendonArm<N>,
+    ) -> Result<ComputedTorque<N>, ControllerError> {
+        let Some(inversion) = &self.inversion else { return ComputedTorque::new(model, &self.controller) };
+        let settings = &inversion.settings;
+        settings.validate::<N>()?;
+        let plan = InversionPlan::new(
+            &model,
+            &settings.target_row::<N>()?,
+            &settings.via_row::<N>()?,
+            inversion.target_deg.to_radians(),
+            self.controller.f_min_n,
+        )?;
+        ComputedTorque::for_inversion(model, &self.controller, &plan, settings.outer_ki_per_s)
+    }
 }
 
 impl Default for ControllerProcessConfig {
@@ -39,6 +80,7 @@ impl Default for ControllerProcessConfig {
             reference_wait_ms: 2000.0,
             wait: WaitStrategy::Event,
             realtime: Default::default(),
+            inversion: None,
         }
     }
 }
@@ -101,29 +143,30 @@ pub struct ControllerReport {
 #[derive(Debug)]
 struct ReferenceWindow {
     slots: [Option<Reference>; REFERENCE_BUFFER],
-    held: Option<ReferenceSample>,
+    held: Option<(ReferenceSample, TargetSample)>,
 }
 
 impl ReferenceWindow {
     fn insert(&mut self, r: Reference, report: &mut ControllerReport) {
-        if [r.q_d, r.q_d_dot, r.q_d_dd, r.time_s].iter().all(|v| v.is_finite()) {
+        if [r.q_d, r.q_d_dot, r.q_d_dd, r.y_d, r.time_s].iter().all(|v| v.is_finite()) {
             self.slots[r.seq as usize % REFERENCE_BUFFER] = Some(r);
         } else {
             report.references_rejected += 1;
         }
     }
 
-    fn take(&mut self, seq: u64) -> Option<ReferenceSample> {
+    fn take(&mut self, seq: u64) -> Option<(ReferenceSample, TargetSample)> {
         let slot = &mut self.slots[seq as usize % REFERENCE_BUFFER];
         let r = slot.filter(|r| r.seq == seq)?;
         *slot = None;
         let sample = ReferenceSample { position: r.q_d, velocity: r.q_d_dot, acceleration: r.q_d_dd };
-        self.held = Some(sample);
-        Some(sample)
+        let target = TargetSample { position: r.y_d, at_rest: r.flags & REFERENCE_TARGET_AT_REST != 0 };
+        self.held = Some((sample, target));
+        Some((sample, target))
     }
 
-    /// The reference of state `seq`, waiting for it up to `wait`; else the last one held (or,
-    /// before any, rest at `q`).
+    /// The reference (and target) of state `seq`, waiting for it up to `wait`; else the last one
+    /// held (or, before any, rest at `q` with the target's integral idle).
     fn reference_for(
         &mut self,
         seq: u64,
@@ -131,7 +174,7 @@ impl ReferenceWindow {
         references: &Inlet<Reference>,
         wait: Duration,
         report: &mut ControllerReport,
-    ) -> Result<ReferenceSample, IpcError> {
+    ) -> Result<(ReferenceSample, TargetSample), IpcError> {
         let give_up = Instant::now() + wait;
         loop {
             while let Some(r) = references.try_receive()? {
@@ -146,7 +189,8 @@ impl ReferenceWindow {
                 Some(r) => self.insert(r, report),
                 None if Instant::now() >= give_up => {
                     report.reference_misses += 1;
-                    return Ok(self.held.unwrap_or(ReferenceSample { position: q, ..Default::default() }));
+                    let rest = ReferenceSample { position: q, ..Default::default() };
+                    return Ok(self.held.unwrap_or((rest, TargetSample::default())));
                 }
                 None => {}
             }
@@ -185,8 +229,10 @@ pub fn run<const N: usize>(
         let alpha = JointVector::<N>::from_fn(|i, _| state.alpha_rad[i]);
         let alpha_dot = JointVector::<N>::from_fn(|i, _| state.alpha_dot_rad_s[i]);
         let q = controller.row().dot(&alpha);
-        let wanted = window.reference_for(state.seq, q, &ports.references, reference_wait, &mut report)?;
-        let out = controller.step(&alpha, &alpha_dot, &wanted);
+        let (wanted, target) =
+            window.reference_for(state.seq, q, &ports.references, reference_wait, &mut report)?;
+        // Without an outer integral this is `step` (the target is not looked at).
+        let out = controller.step_toward(&alpha, &alpha_dot, &wanted, &target);
         let tensions = out.tensions();
         ports.commands.send(TensionCommand {
             seq: report.commands_sent,
@@ -195,7 +241,7 @@ pub fn run<const N: usize>(
             publish_stamp_ns: monotonic_ns(),
             tension_n: [tensions[0], tensions[1]],
             q_rad: out.q,
-            q_d_rad: wanted.position,
+            q_d_rad: wanted.position + controller.outer_offset(),
             flags: if out.saturated() { COMMAND_SATURATED } else { 0 },
             reserved: 0,
         })?;

@@ -1,7 +1,7 @@
 //! Command line of the controller process, shared by the `xneck-controller` binary and `xneck run`.
 
+use crate::ControllerError;
 use crate::process::{ControllerPorts, ControllerProcessConfig, ControllerReport, run};
-use crate::{ComputedTorque, ControllerError};
 use clap::Parser;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -52,16 +52,17 @@ pub fn main(args: ControllerArgs) -> ExitCode {
             commands: context.node.outlet(&services.tension_command())?,
         };
         let reference_wait = Duration::from_secs_f64(config.reference_wait_ms * 1e-3);
-        context.serve(
-            &config.realtime,
-            || ports.connected(),
-            |context| {
-                with_joints!(args.joints, N => {
-                    let mut ctc = ComputedTorque::<N>::new(TendonArm::new(params)?, &config.controller)?;
+        with_joints!(args.joints, N => {
+            // Built before the handshake: an inversion's design searches and linearizes.
+            let mut ctc = config.control_law::<N>(TendonArm::new(params)?)?;
+            context.serve(
+                &config.realtime,
+                || ports.connected(),
+                |context| {
                     run(&mut ctc, reference_wait, &ports, args.idle.idle(), || context.should_stop())
                         .map_err(ProcessFailure::from)
-                })
-            },
-        )
+                },
+            )
+        })
     })
 }

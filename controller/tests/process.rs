@@ -38,6 +38,7 @@ fn repeated_old_and_invalid_states_are_dropped_and_counted() {
             q_d,
             q_d_dot: 0.0,
             q_d_dd: 0.0,
+            y_d: q_d,
             flags: 0,
             reserved: 0,
         };

@@ -6,8 +6,9 @@ use anyhow::{Context as _, Result, bail};
 use serde::{Deserialize, Serialize};
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::FakeDeviceConfig;
-use xneck_common::ArmParams;
-use xneck_controller::process::ControllerProcessConfig;
+use xneck_common::inversion::InversionSettings;
+use xneck_common::{ArmParams, Output, with_joints};
+use xneck_controller::process::{ControllerInversion, ControllerProcessConfig};
 use xneck_controller::{ControllerConfig, ControllerError};
 pub use xneck_offline::experiment::{ClosedLoopVerdict, ExperimentParts, FlexibleOutcome, OfflineRun};
 use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel};
@@ -15,8 +16,8 @@ use xneck_runtime::ipc::WaitStrategy;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
 use xneck_runtime::services::RunServices;
-use xneck_shaper::process::{ShaperMode, ShaperProcessConfig, ShaperProcessError};
-use xneck_shaper::reference::ReferenceConfig;
+use xneck_shaper::process::{ShaperInversion, ShaperMode, ShaperProcessConfig, ShaperProcessError};
+use xneck_shaper::reference::{Profile, ReferenceConfig};
 use xneck_shaper::tool_move::ToolMoveConfig;
 
 /// The experiment `xneck run` uses without an argument.
@@ -89,6 +90,10 @@ pub struct Experiment {
     /// its addresses from `[bridge]`.
     /// Default: none (a real device is on the other end).
     pub fake_device: Option<FakeDeviceConfig>,
+    /// Computed-torque experiments: control a stand-in row for `controller.output` (which
+    /// must be the section's `target`) by stable inversion with preview; `[reference]` is the
+    /// target's quintic move (docs/inversion.md). Default: none.
+    pub inversion: Option<InversionSettings>,
 }
 
 /// What `xneck run` does when the controller or the shaper dies during a run (the plant is
@@ -134,6 +139,7 @@ impl Default for Experiment {
             controller_realtime: RealtimeOptions::default(),
             bridge: UdpPlantConfig::default(),
             fake_device: None,
+            inversion: None,
         }
     }
 }
@@ -198,8 +204,32 @@ impl Experiment {
                 device.validate().map_err(|e| broken_setting(&fake_device_key(e.field), &e))?;
             }
         }
+        if let Some(inversion) = &self.inversion {
+            self.validate_inversion(inversion)?;
+        }
         if !(100..=600_000).contains(&self.ready_timeout_ms) {
             bail!("invalid `ready_timeout_ms` {}: must be within 100..=600000", self.ready_timeout_ms);
+        }
+        Ok(())
+    }
+
+    /// The rules of `[inversion]` and between it and the other sections.
+    fn validate_inversion(&self, inversion: &InversionSettings) -> Result<()> {
+        if self.kind != ExperimentKind::ComputedTorque {
+            bail!("`[inversion]` needs `kind = \"computed-torque\"`");
+        }
+        if self.reference.profile != Profile::Quintic {
+            bail!("`[inversion]` needs `reference.profile = \"quintic\"` (the target's move)");
+        }
+        with_joints!(self.plant.joints, N => inversion.validate::<N>())
+            .map_err(|e| anyhow::anyhow!("in [inversion]: {e}"))?;
+        let target: Output = inversion.target.parse().map_err(|e| anyhow::anyhow!("in [inversion]: {e}"))?;
+        if target != self.controller.output {
+            bail!(
+                "invalid `inversion.target` {}: must be `controller.output` {} (the output the run controls)",
+                inversion.target,
+                self.controller.output
+            );
         }
         Ok(())
     }
@@ -265,6 +295,10 @@ impl Experiment {
             reference_wait_ms,
             wait: self.wait,
             realtime: self.controller_realtime,
+            inversion: self.inversion.as_ref().map(|settings| ControllerInversion {
+                settings: settings.clone(),
+                target_deg: self.reference.target_deg,
+            }),
         }
     }
 
@@ -360,6 +394,11 @@ impl Experiment {
                 _ => 0,
             },
             realtime: self.shaper.realtime,
+            inversion: self.inversion.as_ref().map(|settings| ShaperInversion {
+                settings: settings.clone(),
+                joints: self.plant.joints,
+                f_min_n: self.controller.f_min_n,
+            }),
         }
     }
 }
@@ -407,6 +446,7 @@ impl Experiment {
             controller: &self.controller,
             reference: &self.reference,
             tool_move: &self.tool_move,
+            inversion: self.inversion.as_ref(),
         };
         Ok(xneck_offline::experiment::run(&parts, params)?)
     }

@@ -57,6 +57,7 @@ fn reference(seq: u64) -> Reference {
         q_d: 0.1,
         q_d_dot: 0.0,
         q_d_dd: 0.0,
+        y_d: 0.1,
         flags: 0,
         reserved: 0,
     }

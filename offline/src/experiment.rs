@@ -1,11 +1,14 @@
-//! An experiment's in-process run: the arm under the computed-torque controller, the open-loop
-//! tension step, or a tool move on the flexible load, chosen by the plant settings. `xneck run
+//! An experiment's in-process run: the arm under the computed-torque controller (of the output,
+//! or of a stand-in row by stable inversion), the open-loop tension step, or a tool move on the
+//! flexible load, chosen by the plant settings. `xneck run
 //! --offline` prints it, and a lockstep run of the process set reproduces it bit for bit.
 
 use crate::OfflineError;
 use crate::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
+use crate::inversion;
 use crate::table1::{self, CaseFigures, RunLength};
 use serde::Serialize;
+use xneck_common::inversion::{InversionPlan, InversionReference, InversionSettings};
 use xneck_common::{ArmParams, TendonArm, TendonVector, with_joints};
 use xneck_controller::{ComputedTorque, ControllerConfig};
 use xneck_plant::arm::ArmPlant;
@@ -25,6 +28,9 @@ pub struct ExperimentParts<'a> {
     pub reference: &'a ReferenceConfig,
     /// The tool move (flexible-load experiments).
     pub tool_move: &'a ToolMoveConfig,
+    /// Control a stand-in row for the target by stable inversion (the move of the target is
+    /// `reference`, a quintic).
+    pub inversion: Option<&'a InversionSettings>,
 }
 
 /// The closed-loop verdict of an in-process run.
@@ -101,6 +107,9 @@ pub fn run(parts: &ExperimentParts<'_>, params: ArmParams) -> Result<OfflineRun,
             let last = r.samples.last().expect("the final sample");
             return Ok(OfflineRun { final_alpha_rad: last.state.alpha.iter().copied().collect(), closed_loop: None, flexible: None });
         }
+        if let Some(settings) = parts.inversion {
+            return by_inversion(&arm, parts, settings);
+        }
         let output = &parts.controller.output;
         let mut controller = ComputedTorque::new(arm.clone(), parts.controller)?;
         let (mut plant, start) = ArmPlant::at_equilibrium(arm, &initial)?;
@@ -123,5 +132,56 @@ pub fn run(parts: &ExperimentParts<'_>, params: ArmParams) -> Result<OfflineRun,
             }),
             flexible: None,
         })
+    })
+}
+
+/// The inversion experiment as the process set runs it: the shaper's generator, the
+/// controller's law and the plant's ticks, in one loop.
+fn by_inversion<const N: usize>(
+    arm: &TendonArm<N>,
+    parts: &ExperimentParts<'_>,
+    settings: &InversionSettings,
+) -> Result<OfflineRun, OfflineError> {
+    let (plant, controller) = (parts.plant, parts.controller);
+    let target = settings.target_row::<N>()?;
+    let target_rad = parts.reference.target_deg.to_radians();
+    let plan = InversionPlan::new(arm, &target, &settings.via_row::<N>()?, target_rad, controller.f_min_n)?;
+    let mut ctc = ComputedTorque::for_inversion(arm.clone(), controller, &plan, settings.outer_ki_per_s)?;
+    let initial = TendonVector::from(plant.initial_tension_n);
+    let (_, start) = ArmPlant::at_equilibrium(arm.clone(), &initial)?;
+    let period = 1.0 / plant.rate_hz;
+    let mut generator = InversionReference::new(
+        &plan,
+        start.alpha.as_slice(),
+        target_rad,
+        parts.reference.move_time_s,
+        settings.preview_s,
+        period,
+    )?;
+    let lead = generator.lead_steps() as usize;
+    let steps = plant.ticks() as usize;
+    let reference: Vec<_> = (0..=steps).map(|_| generator.next_sample()).collect();
+    let samples =
+        inversion::run(arm, &initial, &mut ctc, &target, steps, lead, plant.step_s, &|k| reference[k])?;
+    let after_move_s = steps as f64 * period - lead as f64 * period;
+    let summary = inversion::summarize(
+        "inversion",
+        plan.via.row::<N>()?.iter().copied().collect(),
+        &samples,
+        generator.y_start(),
+        target_rad,
+        after_move_s,
+    );
+    let last = samples.last().ok_or(OfflineError::NoTick)?;
+    let rms_error_rad = summary.rms_error_deg.to_radians();
+    Ok(OfflineRun {
+        final_alpha_rad: last.state.alpha.iter().copied().collect(),
+        closed_loop: Some(ClosedLoopVerdict {
+            stable: summary.stable,
+            diverged: summary.diverged,
+            rms_error_rad,
+            saturated: summary.saturated,
+        }),
+        flexible: None,
     })
 }

@@ -227,7 +227,8 @@ pub fn simulate<const N: usize>(
         }
     };
 
-    let mut inverse_ctc = inversion_controller(model, &e.controller, &plan, e.outer_ki_per_s)?;
+    let mut inverse_ctc =
+        ComputedTorque::for_inversion(model.clone(), &e.controller, &plan, e.outer_ki_per_s)?;
     let inversion =
         run(plant, &rest, &mut inverse_ctc, &target, steps, lead, e.plant_step_s, &|k| reference[k])?;
     let direct_config = ControllerConfig { output: e.target.clone(), ..e.controller.clone() };
@@ -243,22 +244,6 @@ pub fn simulate<const N: usize>(
         direct: (direct.clone(), summary("direct", target.iter().copied().collect(), &direct)),
         filter: figures,
     })
-}
-
-/// The computed-torque controller of an inversion: `config`'s law on the plan's controlled row,
-/// with hold compensation and the outer integral (gain `outer_ki_per_s`) on the target.
-pub fn inversion_controller<const N: usize>(
-    model: &TendonArm<N>,
-    config: &ControllerConfig,
-    plan: &InversionPlan,
-    outer_ki_per_s: f64,
-) -> Result<ComputedTorque<N>, OfflineError> {
-    let via_config = ControllerConfig { output: plan.via.clone(), ..config.clone() };
-    Ok(ComputedTorque::new(model.clone(), &via_config)?.with_hold_compensation().with_outer_integral(
-        plan.target.row::<N>()?,
-        outer_ki_per_s,
-        plan.map.gain_static,
-    )?)
 }
 
 /// One closed loop from rest under `rest`, `steps` control steps of `plant_step_s` substeps:
@@ -315,7 +300,9 @@ fn physical<const N: usize>(state: &ArmState<N>) -> bool {
         && state.alpha.iter().all(|a| a.abs() < std::f64::consts::PI)
 }
 
-fn summarize<const N: usize>(
+/// The figures of one run's samples; times from the start of the move, `duration_s` the run's
+/// length after it.
+pub(crate) fn summarize<const N: usize>(
     method: &str,
     via_row: Vec<f64>,
     samples: &[InversionSample<N>],

@@ -77,10 +77,15 @@ pub struct TensionCommand {
 
 /// Reference flag: the trajectory reached its target and holds it.
 pub const REFERENCE_FINISHED: u32 = 1 << 0;
+/// Reference flag: the target's y_d is at rest for good (the controller's outer integral on
+/// the target runs only then).
+pub const REFERENCE_TARGET_AT_REST: u32 = 1 << 1;
 
-/// Shaper → controller: the reference of the controlled output at one time.
+/// Shaper → controller: the reference of the controlled output at one time, and the desired
+/// value of the target output it stands for (the same value when q is the target; under stable
+/// inversion q's reference is computed from y_d).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("xneck::Reference.v2")]
+#[type_name("xneck::Reference.v3")]
 #[repr(C)]
 pub struct Reference {
     /// Sample number: the `seq` of the joint state it is for.
@@ -95,6 +100,8 @@ pub struct Reference {
     pub q_d_dot: f64,
     /// q̈_d (rad/s²).
     pub q_d_dd: f64,
+    /// y_d, the desired value of the target output (rad).
+    pub y_d: f64,
     /// `REFERENCE_*` flags.
     pub flags: u32,
     /// Explicit padding.
@@ -278,7 +285,7 @@ mod tests {
     fn layouts_are_fixed() {
         assert_eq!(size_of::<JointState>(), 8 * 4 + 4 * 2 + 8 * 8 * 2 + 16);
         assert_eq!(size_of::<TensionCommand>(), 8 * 4 + 16 + 16 + 8);
-        assert_eq!(size_of::<Reference>(), 8 * 6 + 8);
+        assert_eq!(size_of::<Reference>(), 8 * 7 + 8);
         assert_eq!(size_of::<RunControl>(), 24);
     }
 

@@ -6,15 +6,21 @@
 //! Sample values depend only on their index, never on when a state arrived, so lockstep and
 //! real-time runs publish the same references — the ones [`crate::reference::SampledReference`]
 //! replays in process.
+//!
+//! With `inversion` set, the controlled output stands in for a target output (α1, say) that
+//! cannot be controlled directly: the shaper designs the stable inverse on the controller's
+//! model at start ([`InversionPlan`]) and publishes q's reference from the preview filter with
+//! the target's y_d beside it ([`InversionReference`], the generator of the offline run too).
 
 use crate::error::ShaperError;
-use crate::reference::{ReferenceConfig, ReferenceTrack};
+use crate::reference::{Profile, ReferenceConfig, ReferenceTrack};
 use crate::tool_move::ToolMoveConfig;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
-use xneck_common::Output;
+use xneck_common::inversion::{InversionPlan, InversionReference, InversionSettings, TargetedSample};
+use xneck_common::{ArmParams, ModelError, Output, TendonArm, with_joints};
 use xneck_runtime::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
-use xneck_runtime::messages::{JointState, REFERENCE_FINISHED, Reference};
+use xneck_runtime::messages::{JointState, REFERENCE_FINISHED, REFERENCE_TARGET_AT_REST, Reference};
 use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_runtime::services::MAX_REFERENCE_LEAD;
 
@@ -60,6 +66,23 @@ pub struct ShaperProcessConfig {
     pub poll_states_us: u64,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
     pub realtime: RealtimeOptions,
+    /// Mode reference: publish q's reference by stable inversion of the move of a target
+    /// output (the move is `reference`, a quintic of the target). Default none.
+    pub inversion: Option<ShaperInversion>,
+}
+
+/// The shaper's inversion settings: the experiment's, and what the design needs of the arm
+/// and the controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShaperInversion {
+    /// Target, controlled row, preview, outer integral.
+    pub settings: InversionSettings,
+    /// X-joints of the arm (1..=8).
+    pub joints: usize,
+    /// The controller's tension floor f_min (N): the static points of the design hold the
+    /// other tendon there.
+    pub f_min_n: f64,
 }
 
 impl Default for ShaperProcessConfig {
@@ -74,6 +97,7 @@ impl Default for ShaperProcessConfig {
             wait: WaitStrategy::Event,
             poll_states_us: 0,
             realtime: RealtimeOptions::default(),
+            inversion: None,
         }
     }
 }
@@ -92,6 +116,9 @@ pub enum ShaperProcessError {
     /// The move could not be planned.
     #[error(transparent)]
     Shaper(#[from] ShaperError),
+    /// The stable inversion could not be designed (model, settings).
+    #[error("inversion: {0}")]
+    Inversion(#[from] ModelError),
     /// Shared memory failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
@@ -125,7 +152,64 @@ impl ShaperProcessConfig {
             ShaperMode::Reference => self.reference.validate()?,
             ShaperMode::ToolPose => self.tool_move.validate()?,
         }
+        if let Some(inversion) = &self.inversion {
+            if self.mode != ShaperMode::Reference || self.reference.profile != Profile::Quintic {
+                return setting(
+                    "inversion",
+                    "needs mode reference and a quintic move of the target (reference.profile)".into(),
+                );
+            }
+            with_joints!(inversion.joints, N => inversion.settings.validate::<N>())?;
+            if !(inversion.f_min_n >= 0.0 && inversion.f_min_n.is_finite()) {
+                return setting("f_min_n", format!("must be >= 0 and finite (got {})", inversion.f_min_n));
+            }
+        }
         Ok(output)
+    }
+
+    /// The stable inversion of `inversion`, designed on the controller's model `params`
+    /// (`None` without inversion). The design searches and linearizes: call it before the run.
+    pub fn inversion_plan(&self, params: ArmParams) -> Result<Option<InversionPlan>, ShaperProcessError> {
+        self.validate()?;
+        let Some(inversion) = &self.inversion else { return Ok(None) };
+        let plan = with_joints!(inversion.joints, N => {
+            let settings = &inversion.settings;
+            InversionPlan::new(
+                &TendonArm::<N>::new(params)?,
+                &settings.target_row::<N>()?,
+                &settings.via_row::<N>()?,
+                self.reference.target_deg.to_radians(),
+                inversion.f_min_n,
+            )
+        })?;
+        Ok(Some(plan))
+    }
+}
+
+/// What the shaper publishes from: the move of the controlled output, or q's reference by
+/// inversion of the target's move.
+#[derive(Debug)]
+enum Source {
+    Direct(ReferenceTrack),
+    Inversion(InversionReference),
+}
+
+impl Source {
+    fn next_sample(&mut self) -> Result<TargetedSample, ShaperError> {
+        match self {
+            Source::Direct(track) => {
+                let q = track.next_sample()?;
+                Ok(TargetedSample { q, y_d: q, target_at_rest: false })
+            }
+            Source::Inversion(reference) => Ok(reference.next_sample()),
+        }
+    }
+
+    fn settle_time_s(&self) -> f64 {
+        match self {
+            Source::Direct(track) => track.settle_time_s(),
+            Source::Inversion(reference) => reference.settle_time_s(),
+        }
     }
 }
 
@@ -154,9 +238,11 @@ pub struct ShaperReport {
     pub realtime: RealtimeGranted,
 }
 
-/// Publishes references until `stop()` or until no state arrives for `idle` after the first.
+/// Publishes references until `stop()` or until no state arrives for `idle` after the first;
+/// `inversion` is [`ShaperProcessConfig::inversion_plan`]'s.
 pub fn run(
     config: &ShaperProcessConfig,
+    inversion: Option<&InversionPlan>,
     ports: &ShaperPorts,
     idle: Duration,
     mut stop: impl FnMut() -> bool,
@@ -164,7 +250,7 @@ pub fn run(
     let output = config.validate()?;
     let period = 1.0 / config.rate_hz;
     let mut report = ShaperReport::default();
-    let mut track: Option<ReferenceTrack> = None;
+    let mut track: Option<Source> = None;
     let mut next_seq = 0;
     while !stop() {
         // Until the first state, short waits: the first `lead` samples are due at once.
@@ -177,8 +263,9 @@ pub fn run(
         };
         let joints = (state.joints as usize).min(state.alpha_rad.len());
         let alpha = &state.alpha_rad[..joints];
-        let q = match output.value(alpha) {
-            Ok(q) if q.is_finite() => q,
+        let watched = inversion.map_or(&output, |plan| &plan.target);
+        let q = match watched.value(alpha) {
+            Ok(q) if q.is_finite() && alpha.iter().all(|a| a.is_finite()) => q,
             _ => {
                 report.states_rejected += 1;
                 continue;
@@ -188,14 +275,27 @@ pub fn run(
         let track = match &mut track {
             Some(t) => t,
             None => {
-                let planned = ReferenceTrack::new(&config.reference, q, period)?;
+                let planned = match (inversion, &config.inversion) {
+                    (Some(plan), Some(setup)) => Source::Inversion(InversionReference::new(
+                        plan,
+                        alpha,
+                        config.reference.target_deg.to_radians(),
+                        config.reference.move_time_s,
+                        setup.settings.preview_s,
+                        period,
+                    )?),
+                    _ => Source::Direct(ReferenceTrack::new(&config.reference, q, period)?),
+                };
                 report.settle_time_s = Some(planned.settle_time_s());
                 track.insert(planned)
             }
         };
         while next_seq <= state.seq + config.lead {
-            let sample = track.next_sample()?;
+            let TargetedSample { q: sample, y_d, target_at_rest } = track.next_sample()?;
             let time_s = next_seq as f64 * period;
+            let finished = time_s >= track.settle_time_s();
+            // A direct move's target is q itself: at rest when the move is.
+            let at_rest = target_at_rest || finished;
             ports.references.send(Reference {
                 seq: next_seq,
                 time_s,
@@ -203,7 +303,9 @@ pub fn run(
                 q_d: sample.position,
                 q_d_dot: sample.velocity,
                 q_d_dd: sample.acceleration,
-                flags: if time_s >= track.settle_time_s() { REFERENCE_FINISHED } else { 0 },
+                y_d: y_d.position,
+                flags: if finished { REFERENCE_FINISHED } else { 0 }
+                    | if at_rest { REFERENCE_TARGET_AT_REST } else { 0 },
                 reserved: 0,
             })?;
             next_seq += 1;

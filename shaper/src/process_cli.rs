@@ -7,7 +7,9 @@ use std::process::ExitCode;
 use std::time::Duration;
 use xneck_runtime::control::FaultCause;
 use xneck_runtime::messages::ProcessRole;
-use xneck_runtime::process::{Fault, IdleArg, ProcessArgs, ProcessContext, ProcessFailure, run_process};
+use xneck_runtime::process::{
+    Fault, IdleArg, ParamsArg, ProcessArgs, ProcessContext, ProcessFailure, run_process,
+};
 use xneck_runtime::services::CONTROL_BUFFER;
 
 /// Command line of the shaper process.
@@ -18,6 +20,9 @@ pub struct ShaperArgs {
     /// poses).
     #[command(flatten)]
     pub process: ProcessArgs,
+    /// The controller's model parameters (the inversion is designed on them).
+    #[command(flatten)]
+    pub params: ParamsArg,
     /// When to give up on the plant.
     #[command(flatten)]
     pub idle: IdleArg,
@@ -27,7 +32,7 @@ impl Fault for ShaperProcessError {
     fn fault_cause(&self) -> FaultCause {
         match self {
             ShaperProcessError::Setting { .. } => FaultCause::Setup,
-            ShaperProcessError::Shaper(_) => FaultCause::Reference,
+            ShaperProcessError::Shaper(_) | ShaperProcessError::Inversion(_) => FaultCause::Reference,
             ShaperProcessError::Ipc(_) => FaultCause::Ipc,
         }
     }
@@ -42,6 +47,8 @@ pub fn main(args: ShaperArgs) -> ExitCode {
         if config.mode == ShaperMode::ToolPose {
             return tool_pose(config, &args.idle, context);
         }
+        // Designed before the handshake: the first state must not wait for the search.
+        let inversion = config.inversion_plan(args.params.read()?)?;
         let services = &context.services;
         let ports = ShaperPorts {
             states: match config.poll_states_us {
@@ -56,7 +63,7 @@ pub fn main(args: ShaperArgs) -> ExitCode {
         };
         let connected = || ports.states.writers() > 0 && ports.references.readers() > 0;
         context.serve(&config.realtime, connected, |context| {
-            run(config, &ports, args.idle.idle(), || context.should_stop())
+            run(config, inversion.as_ref(), &ports, args.idle.idle(), || context.should_stop())
         })
     })
 }

@@ -37,8 +37,10 @@ fn spawn_shaper(run: &RunServices, config: &ShaperProcessConfig) -> std::thread:
         };
         ready_tx.send(()).unwrap();
         let give_up = Instant::now() + LIMIT;
-        xneck_shaper::process::run(&config, &ports, Duration::from_millis(300), || Instant::now() > give_up)
-            .unwrap()
+        xneck_shaper::process::run(&config, None, &ports, Duration::from_millis(300), || {
+            Instant::now() > give_up
+        })
+        .unwrap()
     });
     ready_rx.recv_timeout(LIMIT).expect("shaper ports ready");
     handle

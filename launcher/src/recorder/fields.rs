@@ -125,6 +125,7 @@ impl Recorded for Reference {
         sink.field("q_d", FieldValue::Number(self.q_d));
         sink.field("q_d_dot", FieldValue::Number(self.q_d_dot));
         sink.field("q_d_dd", FieldValue::Number(self.q_d_dd));
+        sink.field("y_d", FieldValue::Number(self.y_d));
         sink.field("flags", FieldValue::Integer(self.flags.into()));
     }
 }
