@@ -3,7 +3,8 @@
 //! experiment (α₂, jerk-limited reference: stable), for α₁ (non-minimum phase: not stable) and
 //! for the open-loop tension step (the plant alone), for the default experiment with the
 //! plant swapped for the fake device behind the UDP bridge, and for the four flexible-load
-//! cases of Table I (shaper in tool-pose mode and the flexible plant).
+//! cases of Table I (shaper in tool-pose mode and the flexible plant), and for α₁ by stable
+//! inversion (n = 2 and 3).
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -165,4 +166,16 @@ fn table1_cases_in_lockstep_equal_the_in_process_runs_and_keep_the_order_of_tabl
     assert!(c4.deformation_mm < c3.deformation_mm, "{c4:?} vs {c3:?}");
     assert!(c4.deformation_mm < 0.2 * c1.deformation_mm, "{c4:?} vs {c1:?}");
     assert!(c2.deformation_mm < c1.deformation_mm, "{c2:?} vs {c1:?}");
+}
+
+/// α1 by stable inversion (the shaper's preview filter, the controller's stand-in row and outer
+/// integral): the lockstep process set equals the in-process run bit for bit, for n = 2 and 3.
+#[test]
+fn alpha1_inversion_in_lockstep_equals_the_in_process_run() {
+    for (file, tag) in [("alpha1_inversion.toml", "inversion"), ("alpha1_inversion_n3.toml", "inversion-n3")]
+    {
+        let path = format!("{}/../experiments/{file}", env!("CARGO_MANIFEST_DIR"));
+        let outcome = check(&std::fs::read_to_string(path).unwrap(), tag, 0).closed_loop.unwrap();
+        assert!(outcome.stable && !outcome.saturated, "{file}: {outcome:?}");
+    }
 }
