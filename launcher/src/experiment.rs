@@ -17,7 +17,7 @@ use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
 use xneck_runtime::services::RunServices;
 use xneck_shaper::process::{ShaperInversion, ShaperMode, ShaperProcessConfig, ShaperProcessError};
-use xneck_shaper::reference::{Profile, ReferenceConfig};
+use xneck_shaper::reference::ReferenceConfig;
 use xneck_shaper::tool_move::ToolMoveConfig;
 
 /// The experiment `xneck run` uses without an argument.
@@ -218,9 +218,6 @@ impl Experiment {
         if self.kind != ExperimentKind::ComputedTorque {
             bail!("`[inversion]` needs `kind = \"computed-torque\"`");
         }
-        if self.reference.profile != Profile::Quintic {
-            bail!("`[inversion]` needs `reference.profile = \"quintic\"` (the target's move)");
-        }
         with_joints!(self.plant.joints, N => inversion.validate::<N>())
             .map_err(|e| anyhow::anyhow!("in [inversion]: {e}"))?;
         let target: Output = inversion.target.parse().map_err(|e| anyhow::anyhow!("in [inversion]: {e}"))?;
@@ -250,6 +247,8 @@ impl Experiment {
             "rate_hz" => "plant.rate_hz".into(),
             // `xneck run` derives the poll interval from the lead.
             "poll_states_us" => "shaper.lead".into(),
+            "inversion" => "inversion".into(),
+            "f_min_n" => "controller.f_min_n".into(),
             field => format!("shaper.{field}"),
         }
     }
@@ -511,6 +510,33 @@ mod tests {
             let e = error_of(text);
             assert!(e.contains(expected), "{text}: expected {expected:?} in {e:?}");
             assert!(!e.contains("reference_wait_ms"), "{e}");
+        }
+    }
+
+    #[test]
+    fn inversion_settings_are_checked_against_the_other_sections() {
+        let base =
+            "[controller]\noutput = \"alpha1\"\n[reference]\nprofile = \"quintic\"\ntarget_deg = 5.0\n";
+        assert!(Experiment::from_toml(&format!("name = \"t\"\n{base}[inversion]\n")).is_ok());
+        let cases = [
+            (format!("{base}[inversion]\npreview_s = 2.0\n"), "`preview_s`: must be within 0..=1 s"),
+            (
+                format!("{base}[inversion]\nouter_ki_per_s = -1.0\n"),
+                "`outer_ki_per_s`: must be within 0..=100",
+            ),
+            (format!("{base}[inversion]\nvia = \"beta\"\n"), "invalid output `beta`"),
+            (
+                format!("{base}[inversion]\ntarget = \"alpha2\"\n"),
+                "`inversion.target` alpha2: must be `controller.output`",
+            ),
+            (
+                "[controller]\noutput = \"alpha1\"\n[inversion]\n".to_string(),
+                "invalid `inversion`: needs mode reference and a quintic move",
+            ),
+        ];
+        for (text, expected) in cases {
+            let e = error_of(&text);
+            assert!(e.contains(expected), "{text}: expected {expected:?} in {e:?}");
         }
     }
 
