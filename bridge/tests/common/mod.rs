@@ -94,8 +94,10 @@ fn spawn_shaper(run: &RunServices, output: &Output) -> std::thread::JoinHandle<(
         };
         ready_tx.send(()).unwrap();
         let give_up = Instant::now() + LIMIT;
-        xneck_shaper::process::run(&config, &ports, Duration::from_millis(500), || Instant::now() > give_up)
-            .unwrap();
+        xneck_shaper::process::run(&config, None, &ports, Duration::from_millis(500), || {
+            Instant::now() > give_up
+        })
+        .unwrap();
     });
     ready_rx.recv_timeout(Duration::from_secs(30)).expect("shaper ports ready");
     handle
