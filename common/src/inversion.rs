@@ -272,6 +272,24 @@ struct CausalState {
     started: bool,
 }
 
+impl CausalState {
+    /// Steps every mode with the input `u` (the first sample starts them at their steady state)
+    /// and returns `sum` plus the modes' outputs.
+    fn advance(&mut self, modes: &[CausalMode], u: f64, mut sum: f64) -> f64 {
+        for (x, mode) in self.states.iter_mut().zip(modes) {
+            *x = if self.started {
+                mode.a * *x + mode.b0 * self.previous + mode.b1 * u
+            } else {
+                mode.steady * u
+            };
+            sum += mode.weight * x.re;
+        }
+        self.previous = u;
+        self.started = true;
+        sum
+    }
+}
+
 /// Discretized coefficients of one stable mode: x⁺ = a·x + b0·u_k + b1·u_{k+1}.
 #[derive(Debug, Clone, Copy)]
 struct CausalMode {
@@ -387,18 +405,7 @@ impl InversionFilter {
             for (m, k) in self.kernel.iter().enumerate() {
                 sum += k * self.window[(self.head + m) % len][signal];
             }
-            let state = &mut self.signals[signal];
-            for (x, mode) in state.states.iter_mut().zip(&self.causal) {
-                *x = if state.started {
-                    mode.a * *x + mode.b0 * state.previous + mode.b1 * now
-                } else {
-                    mode.steady * now
-                };
-                sum += mode.weight * x.re;
-            }
-            state.previous = now;
-            state.started = true;
-            *value = sum;
+            *value = self.signals[signal].advance(&self.causal, now, sum);
         }
         Some(ReferenceSample { position: self.q0 + out[0], velocity: out[1], acceleration: out[2] })
     }
@@ -438,19 +445,7 @@ impl CausalFilter {
 
     /// The output for the next input sample (the first sample starts the filter at rest).
     pub fn push(&mut self, u: f64) -> f64 {
-        let mut sum = self.direct * u;
-        let state = &mut self.state;
-        for (x, mode) in state.states.iter_mut().zip(&self.modes) {
-            *x = if state.started {
-                mode.a * *x + mode.b0 * state.previous + mode.b1 * u
-            } else {
-                mode.steady * u
-            };
-            sum += mode.weight * x.re;
-        }
-        state.previous = u;
-        state.started = true;
-        sum
+        self.state.advance(&self.modes, u, self.direct * u)
     }
 }
 
