@@ -272,6 +272,15 @@ struct CausalState {
     started: bool,
 }
 
+impl CausalMode {
+    /// The first-order-hold discretization at step `step_s` of the stable mode r/(s − z),
+    /// counted `weight` times.
+    fn new(z: Complex<f64>, r: Complex<f64>, weight: f64, step_s: f64) -> Self {
+        let (phi, psi) = hold_integrals(z, step_s);
+        Self { a: (z * step_s).exp(), b0: r * psi, b1: r * (phi - psi), steady: -r / z, weight }
+    }
+}
+
 impl CausalState {
     /// Steps every mode with the input `u` (the first sample starts them at their steady state)
     /// and returns `sum` plus the modes' outputs.
@@ -342,14 +351,7 @@ impl InversionFilter {
         for mode in &map.inverse.modes {
             let (z, r, w) = (mode.root, mode.residue, mode.weight);
             if z.re < 0.0 {
-                let (phi, psi) = hold_integrals(z, h);
-                causal.push(CausalMode {
-                    a: (z * h).exp(),
-                    b0: r * psi,
-                    b1: r * (phi - psi),
-                    steady: -r / z,
-                    weight: w,
-                });
+                causal.push(CausalMode::new(z, r, w, h));
             } else {
                 // x_k = −r·Σ_{m<M} e^{−z·m·h}·(g0·u_{k+m} + g1·u_{k+m+1}) − r·e^{−z·M·h}/z·u_{k+M}.
                 let (phi, psi) = hold_integrals(-z, h);
@@ -429,14 +431,7 @@ impl CausalFilter {
             if z.re >= 0.0 {
                 return Err(ModelError::Singular("causal filter of an unstable mode"));
             }
-            let (phi, psi) = hold_integrals(z, step_s);
-            modes.push(CausalMode {
-                a: (z * step_s).exp(),
-                b0: r * psi,
-                b1: r * (phi - psi),
-                steady: -r / z,
-                weight: mode.weight,
-            });
+            modes.push(CausalMode::new(z, r, mode.weight, step_s));
         }
         let state =
             CausalState { states: vec![Complex::new(0.0, 0.0); modes.len()], previous: 0.0, started: false };
