@@ -4,7 +4,7 @@
 //! and a lockstep run of the shaper and plant processes reproduces its trace bit for bit.
 
 use crate::OfflineError;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use xneck_plant::flexible::{
     BendingMode, FlexibleConfig, FlexibleLoad, FlexibleOutput, LoadConfig, LoadModel, ServoConfig, ToolPose,
 };
@@ -25,8 +25,9 @@ pub enum RunLength {
     Ticks(u64),
 }
 
-/// The figures of one case (Table I's columns and a few more).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+/// The figures of one case (Table I's columns and a few more); also the `flexible` section of a
+/// flexible-load run's `summary.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct CaseFigures {
     /// Largest tip error, mm.
     pub w_max_mm: f64,
@@ -42,6 +43,78 @@ pub struct CaseFigures {
     pub motion_end_s: f64,
 }
 
+/// The case figures accumulated period by period, in bounded memory: [`simulate`] feeds it the
+/// in-process run, the recorder of `xneck run` the recorded flexible-load states and tool poses,
+/// so both report the same figures for the same trace.
+///
+/// The motion is the commanded one: every output up to and including the one the move's first
+/// finished pose produced (the target at rest, [`xneck_shaper::tool_move::ToolSample::finished`])
+/// is deformation, every later one vibration.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CaseMeter {
+    motion_end_s: Option<f64>,
+    deformation_m: f64,
+    vibration_m: f64,
+    elastic_m: f64,
+    tilt_rad: f64,
+}
+
+impl CaseMeter {
+    /// A commanded tool tilt `[θ_y, θ_z]` (rad).
+    pub fn command(&mut self, tilt_rad: [f64; 2]) {
+        self.tilt_rad = self.tilt_rad.max(tilt_rad[0].hypot(tilt_rad[1]));
+    }
+
+    /// The plant's output after a period; `ends_motion`: the pose it applied was the move's first
+    /// finished one (later flags are ignored: the motion ends once).
+    pub fn output(&mut self, output: &FlexibleOutput, ends_motion: bool) {
+        let error = output.tip_error_norm_m();
+        if self.motion_end_s.is_some() {
+            self.vibration_m = self.vibration_m.max(error);
+        } else {
+            self.deformation_m = self.deformation_m.max(error);
+            if ends_motion {
+                self.motion_end_s = Some(output.time_s);
+            }
+        }
+        self.elastic_m = self.elastic_m.max(output.deflection_m[0].hypot(output.deflection_m[1]));
+    }
+
+    /// The commanded motion ended within the outputs seen so far.
+    pub fn motion_ended(&self) -> bool {
+        self.motion_end_s.is_some()
+    }
+
+    /// The figures of the outputs and commands seen so far.
+    pub fn figures(&self) -> CaseFigures {
+        let (deformation_mm, vibration_mm) = (1e3 * self.deformation_m, 1e3 * self.vibration_m);
+        CaseFigures {
+            w_max_mm: deformation_mm.max(vibration_mm),
+            vibration_mm,
+            deformation_mm,
+            elastic_max_mm: 1e3 * self.elastic_m,
+            tilt_max_mrad: 1e3 * self.tilt_rad,
+            motion_end_s: self.motion_end_s.unwrap_or_default(),
+        }
+    }
+}
+
+/// The figures of a trace: `trace[i]` is the plant's output after applying the commanded tilt
+/// `tilt_rad[i]`; `motion_end` is the index of the output the move's first finished pose produced
+/// (`None`: the motion did not end within the trace, every output is deformation).
+pub fn case_figures(
+    trace: &[FlexibleOutput],
+    tilt_rad: &[[f64; 2]],
+    motion_end: Option<usize>,
+) -> CaseFigures {
+    let mut meter = CaseMeter::default();
+    tilt_rad.iter().for_each(|t| meter.command(*t));
+    for (i, output) in trace.iter().enumerate() {
+        meter.output(output, Some(i) == motion_end);
+    }
+    meter.figures()
+}
+
 /// One simulated case.
 #[derive(Debug, Clone)]
 pub struct CaseRun {
@@ -52,7 +125,7 @@ pub struct CaseRun {
 }
 
 /// Runs `tool_move` on the flexible load `plant` (at rest at the origin) with period `period_s`.
-/// The tip error during the motion is the deformation, after it the vibration.
+/// The tip error during the motion is the deformation, after it the vibration ([`CaseMeter`]).
 pub fn simulate(
     plant: &FlexibleConfig,
     tool_move: &ToolMoveConfig,
@@ -62,46 +135,25 @@ pub fn simulate(
     let mut plant = FlexibleLoad::new(*plant, ToolPose::default())?;
     let mut motion = ToolMove::new(tool_move, plant.output().tool.position_m, period_s)?;
     let mut trace = Vec::new();
-    let mut motion_end_s = None;
-    let mut tilt_max: f64 = 0.0;
-    let done = |trace: &Vec<FlexibleOutput>, end: Option<f64>| match length {
+    let mut tilt_rad = Vec::new();
+    let mut motion_end = None;
+    let done = |trace: &Vec<FlexibleOutput>, end: Option<usize>| match length {
         RunLength::Ticks(n) => trace.len() as u64 >= n,
         RunLength::SettleAfterMotion(settle_s) => {
-            end.is_some_and(|end| trace.last().is_some_and(|o| o.time_s >= end + settle_s))
+            end.is_some_and(|end| trace.last().is_some_and(|o| o.time_s >= trace[end].time_s + settle_s))
         }
     };
-    while !done(&trace, motion_end_s) {
+    while !done(&trace, motion_end) {
         let sample = motion.next_sample()?;
-        tilt_max = tilt_max.max(sample.tilt_rad[0].hypot(sample.tilt_rad[1]));
         plant.step(&ToolPose { position_m: sample.position_m, tilt_rad: sample.tilt_rad }, period_s)?;
-        let now = plant.output();
-        trace.push(now);
         // The move's clock stops at Finished; the plant's goes on.
-        if sample.finished && motion_end_s.is_none() {
-            motion_end_s = Some(now.time_s);
+        if sample.finished && motion_end.is_none() {
+            motion_end = Some(trace.len());
         }
+        trace.push(plant.output());
+        tilt_rad.push(sample.tilt_rad);
     }
-    let end = motion_end_s.unwrap_or(f64::INFINITY);
-    let max_mm = |during: bool| {
-        trace
-            .iter()
-            .filter(|o| (o.time_s <= end) == during)
-            .map(|o| 1e3 * o.tip_error_norm_m())
-            .fold(0.0, f64::max)
-    };
-    let elastic = trace.iter().map(|o| 1e3 * o.deflection_m[0].hypot(o.deflection_m[1])).fold(0.0, f64::max);
-    let (deformation_mm, vibration_mm) = (max_mm(true), max_mm(false));
-    Ok(CaseRun {
-        figures: CaseFigures {
-            w_max_mm: deformation_mm.max(vibration_mm),
-            vibration_mm,
-            deformation_mm,
-            elastic_max_mm: elastic,
-            tilt_max_mrad: 1e3 * tilt_max,
-            motion_end_s: motion_end_s.unwrap_or_default(),
-        },
-        trace,
-    })
+    Ok(CaseRun { figures: case_figures(&trace, &tilt_rad, motion_end), trace })
 }
 
 /// Simulated time after the commanded motion ends, s (≈ 13 periods of the 2.2 Hz mode).
@@ -266,6 +318,39 @@ mod tests {
         let truth = ModeEstimate::default();
         let estimate = ModeEstimate { freq_hz: truth.freq_hz * (1.0 + freq_error_pct / 100.0), ..truth };
         table1_report(&Table1Setup::new(servo, LoadModel::TipMass, estimate), None).unwrap()
+    }
+
+    /// What a recorder can see of the move (the poses, not the `finished` flag) tells where the
+    /// motion ends: the first finished sample is the first one at the target with no tilt.
+    #[test]
+    fn the_motion_ends_at_the_first_pose_on_the_target_at_rest() {
+        let exp = Table1Setup::new(ServoConfig::default(), LoadModel::TipMass, ModeEstimate::default());
+        for case in TABLE1_CASES {
+            let config = case.tool_move(exp.estimate, exp.plant.load.length_m, 1.0);
+            let mut motion = ToolMove::new(&config, [0.0; 3], exp.period_s).unwrap();
+            let samples: Vec<_> = (0..2000).map(|_| motion.next_sample().unwrap()).collect();
+            let finished = samples.iter().position(|s| s.finished).unwrap();
+            let on_target =
+                samples.iter().position(|s| s.position_m == config.target_m && s.tilt_rad == [0.0; 2]);
+            assert_eq!(on_target, Some(finished), "case {}", case.number);
+        }
+    }
+
+    #[test]
+    fn the_figures_split_the_trace_at_the_motion_end() {
+        let output = |time_s: f64, error_m: f64| FlexibleOutput {
+            time_s,
+            tool: ToolPose::default(),
+            tip_m: [0.0; 3],
+            deflection_m: [0.0, -2.0 * error_m],
+            tip_error_m: [0.0, error_m],
+        };
+        let trace = [output(1.0, 0.003), output(2.0, 0.005), output(3.0, 0.004), output(4.0, -0.001)];
+        let f = case_figures(&trace, &[[0.0, 0.0], [3e-3, 4e-3]], Some(1));
+        assert_eq!((f.deformation_mm, f.vibration_mm, f.w_max_mm), (5.0, 4.0, 5.0));
+        assert_eq!((f.elastic_max_mm, f.tilt_max_mrad, f.motion_end_s), (10.0, 5.0, 2.0));
+        let f = case_figures(&trace, &[], None);
+        assert_eq!((f.deformation_mm, f.vibration_mm, f.motion_end_s), (5.0, 0.0, 0.0));
     }
 
     #[test]

@@ -14,7 +14,7 @@
 //! Poses are taken in order: one for an earlier tick is late (counted, dropped), one for a later
 //! tick is kept for that tick. Nothing on the tick path allocates, locks or logs.
 
-use crate::flexible::{FlexibleLoad, ToolPose};
+use crate::flexible::{FlexibleLoad, FlexibleOutput, ToolPose};
 use crate::process::{Pacing, PlantConfig, PlantError, TickClock};
 use serde::Serialize;
 use std::time::{Duration, Instant};
@@ -96,9 +96,9 @@ fn sort(cmd: &ToolPoseCommand, seq: u64, report: &mut FlexiblePlantReport) -> So
     }
 }
 
-fn publish(ports: &FlexiblePorts, plant: &FlexibleLoad, seq: u64) -> Result<(), IpcError> {
-    let o = plant.output();
-    ports.states.send(FlexibleLoadState {
+/// State `seq` of the plant's output `o`, stamped now.
+fn state_of(o: &FlexibleOutput, seq: u64) -> FlexibleLoadState {
+    FlexibleLoadState {
         seq,
         sim_time_s: o.time_s,
         publish_stamp_ns: monotonic_ns(),
@@ -106,7 +106,25 @@ fn publish(ports: &FlexiblePorts, plant: &FlexibleLoad, seq: u64) -> Result<(), 
         tool_orientation_rad: rotation_from_tilt(o.tool.tilt_rad),
         tip_position_m: o.tip_m,
         deflection_m: o.deflection_m,
-    })
+    }
+}
+
+fn publish(ports: &FlexiblePorts, plant: &FlexibleLoad, seq: u64) -> Result<(), IpcError> {
+    ports.states.send(state_of(&plant.output(), seq))
+}
+
+/// The plant's output a published state carries: what [`publish`] sent, with the tip error
+/// recomputed from the tip and the tool (equal to the plant's within a rounding of the positions,
+/// about 1e-16 m).
+pub fn output_of(state: &FlexibleLoadState) -> FlexibleOutput {
+    let (tool, tip) = (state.tool_position_m, state.tip_position_m);
+    FlexibleOutput {
+        time_s: state.sim_time_s,
+        tool: ToolPose { position_m: tool, tilt_rad: tilt_from_rotation(state.tool_orientation_rad) },
+        tip_m: tip,
+        deflection_m: state.deflection_m,
+        tip_error_m: [tip[1] - tool[1], tip[2] - tool[2]],
+    }
 }
 
 /// Runs the flexible load for `config.duration_s` of simulated time from rest at the origin.
@@ -200,4 +218,28 @@ pub fn run(
     report.final_tip_m = o.tip_m;
     report.final_deflection_m = o.deflection_m;
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flexible::FlexibleConfig;
+
+    #[test]
+    fn a_published_state_gives_back_the_plant_output() {
+        let mut plant = FlexibleLoad::new(FlexibleConfig::default(), ToolPose::default()).unwrap();
+        let pose = ToolPose { position_m: [0.1, 0.3, -0.2], tilt_rad: [0.02, -0.01] };
+        for _ in 0..50 {
+            plant.step(&pose, 0.004).unwrap();
+        }
+        let (o, back) = (plant.output(), output_of(&state_of(&plant.output(), 50)));
+        assert_eq!(
+            (back.time_s, back.tool, back.tip_m, back.deflection_m),
+            (o.time_s, o.tool, o.tip_m, o.deflection_m)
+        );
+        assert!(o.tip_error_norm_m() > 1e-3, "{o:?}");
+        for i in 0..2 {
+            assert!((back.tip_error_m[i] - o.tip_error_m[i]).abs() < 1e-15, "{back:?} vs {o:?}");
+        }
+    }
 }
