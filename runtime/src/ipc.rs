@@ -147,9 +147,13 @@ fn waiters_service(service: &str) -> String {
     format!("{service}/waiters")
 }
 
-/// The iceoryx2 file prefix of a run: every file the run creates starts with it.
+/// The iceoryx2 file prefix of a run: every file the run creates starts with it. A named domain
+/// adds `.<domain>` (a character no run id has, so no domain's prefix starts with another's).
 pub fn file_prefix(run: &RunServices) -> String {
-    format!("xneck_{}_", run.run_id())
+    match run.domain() {
+        None => format!("xneck_{}_", run.run_id()),
+        Some(domain) => format!("xneck_{}.{domain}_", run.run_id()),
+    }
 }
 
 /// The iceoryx2 settings every run starts from: iceoryx2's defaults, set explicitly rather than

@@ -5,6 +5,9 @@
 //! `type_name` carries a version: change the layout, bump the version, and processes built from
 //! different layouts refuse to connect instead of misreading each other.
 //!
+//! Every payload is also `bytemuck::Pod` (no padding, checked by the derive): the same bytes
+//! can go over a socket (the UDP bridge, the Zenoh gateway).
+//!
 //! Time stamps: `sim_time_s` is the plant's simulated time; `*_stamp_ns` are CLOCK_MONOTONIC
 //! nanoseconds (comparable across processes on one machine) used only for latency statistics.
 
@@ -84,7 +87,7 @@ pub const REFERENCE_TARGET_AT_REST: u32 = 1 << 1;
 /// Shaper → controller: the reference of the controlled output at one time, and the desired
 /// value of the target output it stands for (the same value when q is the target; under stable
 /// inversion q's reference is computed from y_d).
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("xneck::Reference.v3")]
 #[repr(C)]
 pub struct Reference {
@@ -109,7 +112,7 @@ pub struct Reference {
 }
 
 /// Shaper → flexible-load plant: the commanded tool pose.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("xneck::ToolPoseCommand.v1")]
 #[repr(C)]
 pub struct ToolPoseCommand {
@@ -124,7 +127,7 @@ pub struct ToolPoseCommand {
 }
 
 /// Flexible-load plant → recorder: tool and beam state.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("xneck::FlexibleLoadState.v1")]
 #[repr(C)]
 pub struct FlexibleLoadState {
@@ -191,7 +194,7 @@ pub enum ProcessRole {
 }
 
 /// Launcher ↔ processes: readiness, start, stop, faults.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("xneck::RunControl.v1")]
 #[repr(C)]
 pub struct RunControl {

@@ -13,7 +13,7 @@ use crate::control::{ControlError, FaultCause, Handshake, ProcessControl};
 use crate::ipc::{Inlet, IpcError, Outlet, RunNode, StopFlag, WaitStrategy};
 use crate::messages::{JointState, ProcessRole, TensionCommand};
 use crate::realtime::{RealtimeGranted, RealtimeOptions};
-use crate::services::{CONTROL_BUFFER, InvalidRunId, RunServices};
+use crate::services::{CONTROL_BUFFER, InvalidDomain, InvalidRunId, RunServices};
 use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -68,6 +68,10 @@ pub struct ProcessArgs {
     /// Run id: every service lives under xneck/<run-id>/.
     #[arg(long)]
     pub run_id: String,
+    /// The iceoryx2 domain of this host's part of the run (separates the shared memory of two
+    /// "hosts" on one machine; a gateway joins them); the default domain otherwise.
+    #[arg(long)]
+    pub ipc_domain: Option<String>,
     /// Started by `xneck run`: report ready and wait for its start message (otherwise begin as
     /// soon as every port is connected).
     #[arg(long)]
@@ -87,6 +91,9 @@ pub enum ProcessError {
     /// Bad run id.
     #[error(transparent)]
     RunId(#[from] InvalidRunId),
+    /// Bad iceoryx2 domain.
+    #[error(transparent)]
+    Domain(#[from] InvalidDomain),
     /// Shared memory failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
@@ -138,7 +145,9 @@ impl Fault for ControlError {
 impl Fault for ProcessError {
     fn fault_cause(&self) -> FaultCause {
         match self {
-            ProcessError::RunId(_) | ProcessError::ConfigFile { .. } => FaultCause::Setup,
+            ProcessError::RunId(_) | ProcessError::Domain(_) | ProcessError::ConfigFile { .. } => {
+                FaultCause::Setup
+            }
             ProcessError::Ipc(e) => e.fault_cause(),
             ProcessError::Control(e) => e.fault_cause(),
             ProcessError::Report(_) => FaultCause::Other,
@@ -346,7 +355,7 @@ pub struct ProcessContext {
 impl ProcessContext {
     /// Joins the run of `args` as `role`; registers SIGINT/SIGTERM.
     pub fn new(args: &ProcessArgs, role: ProcessRole) -> Result<Self, ProcessError> {
-        let services = RunServices::new(&args.run_id)?;
+        let services = RunServices::new(&args.run_id)?.in_domain(args.ipc_domain.as_deref())?;
         let node = RunNode::new(&services, role.name())?;
         let control = args.supervised.then(|| ProcessControl::new(&node, &services, role)).transpose()?;
         Ok(Self {

@@ -15,10 +15,20 @@ fn valid_run_id(id: &str) -> bool {
 #[error("invalid run id '{0}': use 1 to 64 characters from [A-Za-z0-9_-]")]
 pub struct InvalidRunId(pub String);
 
-/// Service names of one run.
+/// An iceoryx2 domain name that is not usable in a file name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("invalid iceoryx2 domain '{0}': use 1 to 64 characters from [A-Za-z0-9_-]")]
+pub struct InvalidDomain(pub String);
+
+/// Service names of one run, and the iceoryx2 domain of this host's part of it.
+///
+/// The domain only separates shared memory: the processes of one run in different domains (two
+/// "hosts" on one machine) cannot see each other's services, and the service names stay the same
+/// in every domain (a gateway forwards them under those names).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunServices {
     run_id: String,
+    domain: Option<String>,
 }
 
 /// Buffer of each controller/plant subscriber: only the newest sample matters to a control loop
@@ -45,15 +55,32 @@ impl RunServices {
     /// Names under `xneck/<run_id>/`.
     pub fn new(run_id: &str) -> Result<Self, InvalidRunId> {
         if valid_run_id(run_id) {
-            Ok(Self { run_id: run_id.to_string() })
+            Ok(Self { run_id: run_id.to_string(), domain: None })
         } else {
             Err(InvalidRunId(run_id.to_string()))
         }
     }
 
+    /// The same run in the iceoryx2 domain `domain` (same rule as a run id); `None` is the
+    /// machine's one default domain.
+    pub fn in_domain(mut self, domain: Option<&str>) -> Result<Self, InvalidDomain> {
+        if let Some(d) = domain
+            && !valid_run_id(d)
+        {
+            return Err(InvalidDomain(d.to_string()));
+        }
+        self.domain = domain.map(str::to_string);
+        Ok(self)
+    }
+
     /// The run id.
     pub fn run_id(&self) -> &str {
         &self.run_id
+    }
+
+    /// The iceoryx2 domain (`None`: the default one).
+    pub fn domain(&self) -> Option<&str> {
+        self.domain.as_deref()
     }
 
     fn name(&self, stream: Stream) -> String {
@@ -147,6 +174,16 @@ mod tests {
     fn bad_run_ids_are_refused() {
         for id in ["", "a/b", "a b", &"x".repeat(65)] {
             assert!(RunServices::new(id).is_err(), "{id}");
+            assert_eq!(RunServices::new("r").unwrap().in_domain(Some(id)), Err(InvalidDomain(id.into())));
         }
+    }
+
+    #[test]
+    fn a_domain_keeps_the_service_names() {
+        let plain = RunServices::new("r").unwrap();
+        let hosted = plain.clone().in_domain(Some("host-b")).unwrap();
+        assert_eq!(hosted.domain(), Some("host-b"));
+        assert_eq!(hosted.joint_state(), plain.joint_state());
+        assert_ne!(hosted, plain);
     }
 }

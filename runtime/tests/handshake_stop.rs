@@ -12,6 +12,7 @@ use xneck_runtime::process::{ProcessArgs, ProcessContext, SettingsArg};
 fn args(run_id: &str) -> ProcessArgs {
     ProcessArgs {
         run_id: run_id.into(),
+        ipc_domain: None,
         supervised: true,
         ready_timeout_ms: 3_600_000,
         settings: SettingsArg::default(),
