@@ -1,4 +1,5 @@
-//! Cost of one full model evaluation (M, c, g, Z, f_r) and of one equilibrium + zeros analysis.
+//! Cost of one full model evaluation (M, c, g, Z, f_r), of one acceleration (the evaluation and the
+//! solve M·α̈ = Z·f − c − g − f_r) and of one equilibrium + zeros analysis.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -12,6 +13,17 @@ fn evaluate<const N: usize>(c: &mut Criterion) {
     let mut out = Dynamics::default();
     c.bench_function(&format!("model_evaluate_n{N}"), |b| {
         b.iter(|| arm.evaluate(black_box(&alpha), black_box(&rate), &mut out))
+    });
+}
+
+fn acceleration<const N: usize>(c: &mut Criterion) {
+    let arm = TendonArm::<N>::new(ArmParams::default()).unwrap();
+    let alpha = JointVector::<N>::from_fn(|i, _| 0.2 + 0.05 * i as f64);
+    let rate = JointVector::<N>::from_fn(|i, _| 1.0 - 0.1 * i as f64);
+    let f = TendonVector::new(20.0, 10.0);
+    let mut scratch = Dynamics::default();
+    c.bench_function(&format!("model_acceleration_n{N}"), |b| {
+        b.iter(|| arm.acceleration(black_box(&alpha), black_box(&rate), black_box(&f), &mut scratch))
     });
 }
 
@@ -30,6 +42,8 @@ fn analysis<const N: usize>(c: &mut Criterion) {
 fn benches(c: &mut Criterion) {
     evaluate::<2>(c);
     evaluate::<6>(c);
+    acceleration::<2>(c);
+    acceleration::<6>(c);
     analysis::<2>(c);
     analysis::<6>(c);
 }

@@ -5,11 +5,11 @@
 //! top bar and the two crossed bars, each a uniform rod. M and c come from the bodies' Jacobians
 //! (Kane's form: M = Σ mJᵀJ + IJθᵀJθ, c = Σ mJᵀ(J̇α̇) + IJθᵀ(J̇θα̇)), g from the spring potential,
 //! Z = −(∂l/∂α)ᵀ from the tendon routing. Everything is exact; finite differences live only in
-//! tests. One evaluation allocates nothing.
+//! tests. One evaluation allocates nothing and costs O(N) plus the N² entries of M.
 
 use crate::xjoint::{Jet, XJoint};
 use crate::{ArmParams, ModelError, params::check_joint_count};
-use nalgebra::{Matrix2, Rotation2, SMatrix, SVector, Vector2};
+use nalgebra::{SMatrix, SVector, Vector2};
 
 /// Joint-space vector.
 pub type JointVector<const N: usize> = SVector<f64, N>;
@@ -61,6 +61,8 @@ pub struct TendonArm<const N: usize> {
     params: ArmParams,
     /// ∂T/∂α_i, T = α₁/2 + Σ_{i<N} (α_i + α_{i+1})/2: constant because T is linear in α.
     wrap: [f64; N],
+    /// One joint's mass constants.
+    masses: JointMasses,
 }
 
 impl<const N: usize> TendonArm<N> {
@@ -74,7 +76,7 @@ impl<const N: usize> TendonArm<N> {
             wrap[i] += 0.5;
             wrap[i + 1] += 0.5;
         }
-        Ok(Self { params, wrap })
+        Ok(Self { params, wrap, masses: JointMasses::new(&params) })
     }
 
     /// The parameters the model was built with.
@@ -125,38 +127,43 @@ impl<const N: usize> TendonArm<N> {
 
     /// Evaluates every term of the equation of motion at (α, α̇) into `out`.
     ///
-    /// One walk up the chain: frame k is bar k (k = 0 is the fixed base) with world rotation R_k
-    /// and origin p_k; each joint's three bodies add their share of M and c as they are reached.
+    /// One walk up the chain builds each joint's [`JointTerms`]; one walk down sums what lies
+    /// beyond each joint (composite-body form), which gives c and the columns of M.
     pub fn evaluate(&self, alpha: &JointVector<N>, alpha_dot: &JointVector<N>, out: &mut Dynamics<N>) {
         let p = &self.params;
         let (b, l) = (p.bar_length_m, p.diagonal_length_m);
-        let top = Inertia { mass: p.top_bar_mass_kg, rotational: p.top_bar_mass_kg * b * b / 12.0 };
-        let cross = Inertia { mass: p.diagonal_mass_kg, rotational: p.diagonal_mass_kg * l * l / 12.0 };
-        out.mass.fill(0.0);
-        out.coriolis.fill(0.0);
-        let mut chain = ChainWalk::<N>::default();
-        // Only the rates of the bodies' angles enter M and c.
-        let top_angle = Jet { v: 0.0, d1: 1.0, d2: 0.0 };
+        let mut frame = Frame::base();
+        let mut terms = [JointTerms::default(); N];
         for k in 0..N {
             let g = XJoint::at(alpha[k], b, l);
             let (spring, z_left, z_right) = self.spring_and_tendon(&g, self.wrap[k]);
             out.spring[k] = spring;
             out.tendon[(k, 0)] = z_left;
             out.tendon[(k, 1)] = z_right;
-            let (phi, psi) = (g.cross_ae_angle_rates(), g.cross_bd_angle_rates());
+            let (phi, psi) = (g.cross_ae_rates.d1, g.cross_bd_rates.d1);
             // Four pivots: two turn at the rate of φ (bar A→E), two at the rate of ψ (bar B→D).
-            out.damping[k] = p.pivot_friction_nm_s_per_rad * 2.0 * (phi.d1 * phi.d1 + psi.d1 * psi.d1);
+            out.damping[k] = p.pivot_friction_nm_s_per_rad * 2.0 * (phi * phi + psi * psi);
             out.friction[k] = out.damping[k] * alpha_dot[k];
-            chain.enter_joint(&g, alpha_dot[k]);
-            chain.add_body(k, &g.top_centre, &top_angle, top, out);
-            chain.add_body(k, &g.cross_ae_mid, &phi, cross, out);
-            chain.add_body(k, &g.cross_bd_mid, &psi, cross, out);
-            chain.flush_joint(k, out);
-            chain.leave_joint(k, &g);
+            terms[k] = frame.joint(&g, &RayMoments::new(&g, &self.masses), alpha_dot[k]);
         }
-        for i in 0..N {
-            for j in 0..i {
-                out.mass[(j, i)] = out.mass[(i, j)];
+        // Walking down: `beyond` holds the bodies of the joints after j.
+        let mut beyond = Composite::default();
+        let mut columns = [(Vector2::zeros(), 0.0); N];
+        for j in (0..N).rev() {
+            let t = &terms[j];
+            let (a, arm) = (t.lever, perp(beyond.moment));
+            // Column j's generalized force (Σ m·J_j, Σ m·perp(P)·J_j + I·ω_j): M_ij = a_i·f + n.
+            let force = a * beyond.mass + arm;
+            columns[j] = (force + t.own_force, a.dot(&arm) + beyond.second + t.own_moment);
+            out.mass[(j, j)] = a.dot(&(force + arm)) + beyond.second + t.own_mass;
+            out.coriolis[j] = a.dot(&beyond.force) + beyond.torque + t.own_coriolis;
+            beyond.add(&t.joint);
+        }
+        for (j, (force, moment)) in columns.iter().enumerate() {
+            for (i, t) in terms.iter().enumerate().take(j) {
+                let m_ij = t.lever.dot(force) + moment;
+                out.mass[(i, j)] = m_ij;
+                out.mass[(j, i)] = m_ij;
             }
         }
     }
@@ -208,149 +215,217 @@ impl<const N: usize> TendonArm<N> {
     }
 }
 
-/// Mass and rotational inertia of a body (kg, kg·m²).
-#[derive(Debug, Clone, Copy)]
-struct Inertia {
+/// Mass sums of a set of bodies in the world frame, what they weigh in the columns of the joints
+/// before them, where every body moves rigidly with the frame: column i of body P is J_i =
+/// a_i + perp(P), ω_i = 1, with a_i fixed per frame (see [`JointTerms::lever`]).
+#[derive(Debug, Default, Clone, Copy)]
+struct Composite {
+    /// Σ m (kg).
     mass: f64,
-    rotational: f64,
+    /// Σ m·P (kg·m).
+    moment: Vector2<f64>,
+    /// Σ (m·|P|² + I) (kg·m²).
+    second: f64,
+    /// Σ m·P̈ at α̈ = 0 (N).
+    force: Vector2<f64>,
+    /// Σ (m·perp(P)·P̈ + I·θ̈) at α̈ = 0 (N·m).
+    torque: f64,
 }
 
-/// Kinematic state carried up the chain while M and c are accumulated (Kane's form:
-/// M = Σ m·JᵀJ + I·JθᵀJθ, c = Σ m·Jᵀ(J̇α̇) + I·Jθᵀ(J̇θα̇)).
-///
-/// For a body at world point P beyond frame i, column i of its Jacobian is
-/// R_{i}·C_i' + perp(P − o_i) = a_i + perp(P) with a_i = R_{i}·C_i' − perp(o_i) fixed per frame.
-/// So the three bodies of a joint enter the columns of earlier joints only through a few sums
-/// (mass, first moments, second moment, inertia), and each joint costs O(k²) once instead of
-/// once per body; the Gram matrix a_i·a_j is filled as frames are reached.
+impl Composite {
+    fn add(&mut self, o: &Self) {
+        self.mass += o.mass;
+        self.moment += o.moment;
+        self.second += o.second;
+        self.force += o.force;
+        self.torque += o.torque;
+    }
+}
+
+/// What joint k contributes to M and c, from the walk up the chain.
+#[derive(Debug, Clone, Copy)]
+struct JointTerms {
+    /// a_k = (velocity of frame k+1's origin per α̇_k) − perp(p_{k+1}): the velocity per α̇_k
+    /// of the world point at the origin, were it fixed to frame k+1.
+    lever: Vector2<f64>,
+    /// The joint's own bodies in column k: Σ m·J_k, Σ (m·perp(P)·J_k + I·ω_k), Σ (m·|J_k|² +
+    /// I·ω_k²), Σ (m·J_k·P̈ + I·ω_k·θ̈).
+    own_force: Vector2<f64>,
+    own_moment: f64,
+    own_mass: f64,
+    own_coriolis: f64,
+    /// The joint's bodies as seen by the columns before k.
+    joint: Composite,
+}
+
+impl Default for JointTerms {
+    fn default() -> Self {
+        Self {
+            lever: Vector2::zeros(),
+            own_force: Vector2::zeros(),
+            own_moment: 0.0,
+            own_mass: 0.0,
+            own_coriolis: 0.0,
+            joint: Composite::default(),
+        }
+    }
+}
+
+/// Base frame k (bar k) while walking up the chain: world direction e^{iθ_k}, origin p_k, its
+/// acceleration at α̈ = 0, and θ̇_k = Σ_{j<k} α̇_j.
 #[derive(Debug)]
-struct ChainWalk<const N: usize> {
-    /// R_k of the current joint's base bar, composed from each joint's cos α, sin α.
-    rot: Rotation2<f64>,
-    /// p_k, its world velocity-product acceleration, and its angular rate Σ_{j<k} α̇_j.
+struct Frame {
+    direction: Vector2<f64>,
     origin: Vector2<f64>,
     origin_accel: Vector2<f64>,
     rate: f64,
-    /// α̇_k of the current joint.
-    joint_rate: f64,
-    /// a_i of every frame reached so far, and their Gram matrix a_i·a_j.
-    lever: [Vector2<f64>; N],
-    gram: JointMatrix<N>,
-    /// R_k·C_k' of the current joint (how α_k moves the next frame's origin).
-    translate: Vector2<f64>,
-    /// Sums over the current joint's bodies (see the type's doc).
-    sums: BodySums,
 }
 
-/// Per-joint sums: Σm, Σm·perp(P), Σ(m|P|² + I), Σm·J_k, Σ(m·perp(P)·J_k + I·β'), Σm·a, Σ(m·perp(P)·a + I·β̈).
-#[derive(Debug, Default, Clone, Copy)]
-struct BodySums {
-    mass: f64,
-    moment: Vector2<f64>,
-    second: f64,
-    col_k: Vector2<f64>,
-    col_k_scalar: f64,
-    accel: Vector2<f64>,
-    accel_scalar: f64,
-}
-
-impl<const N: usize> Default for ChainWalk<N> {
-    fn default() -> Self {
+impl Frame {
+    fn base() -> Self {
         Self {
-            rot: Rotation2::identity(),
+            direction: Vector2::new(1.0, 0.0),
             origin: Vector2::zeros(),
             origin_accel: Vector2::zeros(),
             rate: 0.0,
-            joint_rate: 0.0,
-            lever: [Vector2::zeros(); N],
-            gram: JointMatrix::zeros(),
-            translate: Vector2::zeros(),
-            sums: BodySums::default(),
-        }
-    }
-}
-
-impl<const N: usize> ChainWalk<N> {
-    #[inline(always)]
-    fn enter_joint(&mut self, g: &XJoint, joint_rate: f64) {
-        self.joint_rate = joint_rate;
-        self.translate = self.rot * g.top_centre.d1;
-        self.sums = BodySums::default();
-    }
-
-    /// Adds the body at `offset` (in joint k's base frame) whose angle rates are `angle`: its own
-    /// column-k terms go straight into M and c, the rest into the joint's sums.
-    #[inline(always)]
-    fn add_body(
-        &mut self,
-        k: usize,
-        offset: &Jet<Vector2<f64>>,
-        angle: &Jet<f64>,
-        body: Inertia,
-        out: &mut Dynamics<N>,
-    ) {
-        let (rot, rate, rate_k) = (self.rot, self.rate, self.joint_rate);
-        let world = rot * offset.v;
-        let turn = perp(self.origin + world);
-        let col_k = rot * offset.d1;
-        // Acceleration of the body for α̈ = 0 (the velocity-product part, J̇·α̇).
-        let accel = self.origin_accel - world * (rate * rate)
-            + perp(col_k) * (2.0 * rate * rate_k)
-            + (rot * offset.d2) * (rate_k * rate_k);
-        let angular_accel = angle.d2 * rate_k * rate_k;
-        let (m, inertia) = (body.mass, body.rotational);
-        out.mass[(k, k)] += m * col_k.norm_squared() + inertia * angle.d1 * angle.d1;
-        out.coriolis[k] += m * col_k.dot(&accel) + inertia * angle.d1 * angular_accel;
-        let s = &mut self.sums;
-        s.mass += m;
-        s.moment += turn * m;
-        s.second += m * turn.norm_squared() + inertia;
-        s.col_k += col_k * m;
-        s.col_k_scalar += m * turn.dot(&col_k) + inertia * angle.d1;
-        s.accel += accel * m;
-        s.accel_scalar += m * turn.dot(&accel) + inertia * angular_accel;
-    }
-
-    /// Adds the joint's sums to the columns of the earlier joints (lower triangle of M).
-    #[inline(always)]
-    fn flush_joint(&mut self, k: usize, out: &mut Dynamics<N>) {
-        let s = self.sums;
-        for i in 0..k {
-            let a_i = self.lever[i];
-            out.mass[(k, i)] += a_i.dot(&s.col_k) + s.col_k_scalar;
-            out.coriolis[i] += a_i.dot(&s.accel) + s.accel_scalar;
-            let moment_i = a_i.dot(&s.moment);
-            for j in 0..=i {
-                out.mass[(i, j)] +=
-                    s.mass * self.gram[(i, j)] + moment_i + self.lever[j].dot(&s.moment) + s.second;
-            }
         }
     }
 
-    /// Moves up to bar k+1: its centre, rotated by α_k more.
+    /// Joint k's terms, then moves up to frame k+1.
+    ///
+    /// Every body of the joint sits at P = p_k + r·U on the ray U = R_k·u, which turns at
+    /// ω = θ̇_k + α̇_k/2; with V = perp(U): J_k = r'·U + (r/2)·V and, in polar form,
+    /// P̈ = p̈_k + (r''·α̇_k² − r·ω²)·U + 2·r'·α̇_k·ω·V. Hence the joint enters M and c only
+    /// through the mass moments of r, r', r'' over its bodies (all functions of α_k alone).
     #[inline(always)]
-    fn leave_joint(&mut self, k: usize, g: &XJoint) {
-        let (rate, rate_k) = (self.rate, self.joint_rate);
-        let world_offset = self.rot * g.top_centre.v;
-        self.origin_accel += -world_offset * (rate * rate)
-            + perp(self.translate) * (2.0 * rate * rate_k)
-            + (self.rot * g.top_centre.d2) * (rate_k * rate_k);
-        self.origin += world_offset;
-        self.lever[k] = self.translate - perp(self.origin);
-        for j in 0..=k {
-            let dot = self.lever[k].dot(&self.lever[j]);
-            self.gram[(k, j)] = dot;
-        }
-        let (cos, sin) = g.cos_sin;
-        self.rot *= Rotation2::from_matrix_unchecked(Matrix2::new(cos, -sin, sin, cos));
+    fn joint(&mut self, g: &XJoint, m: &RayMoments, rate_k: f64) -> JointTerms {
+        let (s, c) = g.half_sin_cos;
+        let ray = rotate(self.direction, s, c);
+        let (u, v) = (perp(ray), -ray);
+        let (q, q_accel, rate) = (self.origin, self.origin_accel, self.rate);
+        let spin = rate + 0.5 * rate_k;
+        // Frame k+1 is the top bar: at r = S, turning with α_k.
+        let centre = g.centre;
+        let next = q + u * centre.v;
+        self.origin_accel = q_accel
+            + u * (rate_k * rate_k * centre.d2 - spin * spin * centre.v)
+            + v * (2.0 * rate_k * spin * centre.d1);
+        self.origin = next;
+        self.direction = rotate(ray, s, c);
         self.rate += rate_k;
+        let own_force = u * m.r1 + v * (0.5 * m.r);
+        let force = q_accel * m.mass
+            + u * (rate_k * rate_k * m.r2 - spin * spin * m.r)
+            + v * (2.0 * rate_k * spin * m.r1);
+        JointTerms {
+            lever: u * centre.d1 + v * (0.5 * centre.v) - perp(next),
+            own_force,
+            own_moment: perp(q).dot(&own_force) + 0.5 * m.rr + m.angle1,
+            own_mass: m.r1r1 + 0.25 * m.rr + m.angle1_sq,
+            own_coriolis: own_force.dot(&q_accel)
+                + m.rr1 * (0.25 * rate_k * rate_k - rate * rate)
+                + rate_k * rate_k * (m.r1r2 + m.angle1_angle2),
+            joint: Composite {
+                mass: m.mass,
+                moment: q * m.mass + u * m.r,
+                second: m.mass * q.norm_squared() + 2.0 * m.r * q.dot(&u) + m.rr + m.rotational,
+                force,
+                torque: perp(q).dot(&force) + m.r * v.dot(&q_accel) + 2.0 * rate_k * spin * m.rr1,
+            },
+        }
     }
 }
 
-/// Solves M·x = rhs for the symmetric positive-definite mass matrix (Cholesky, no allocation).
+/// Mass moments of one joint's bodies along their ray (r the distance, β the angle relative to
+/// the base bar): Σm, Σm·r, Σm·r', Σm·r'', Σm·r², Σm·r·r', Σm·r'², Σm·r'·r'', ΣI, ΣI·β', ΣI·β'²,
+/// ΣI·β'·β''. (ΣI·β'' = 0: see [`RayMoments::new`].)
+#[derive(Debug)]
+struct RayMoments {
+    mass: f64,
+    r: f64,
+    r1: f64,
+    r2: f64,
+    rr: f64,
+    rr1: f64,
+    r1r1: f64,
+    r1r2: f64,
+    rotational: f64,
+    angle1: f64,
+    angle1_sq: f64,
+    angle1_angle2: f64,
+}
+
+impl RayMoments {
+    /// Closed-form: the top bar sits at S and turns at 1; the crossed bars sit at (S ± b·s)/2 and
+    /// turn at ½ ± δ, so their sums over ± keep only even powers of b·s, b·c and δ.
+    #[inline(always)]
+    fn new(g: &XJoint, k: &JointMasses) -> Self {
+        let (s, c) = g.half_sin_cos;
+        let Jet { v: sq, d1: sq1, d2: sq2 } = g.centre;
+        let Jet { d1: phi, d2: phi1, .. } = g.cross_ae_rates;
+        let delta = phi - 0.5;
+        let sc = k.spread * s * c;
+        Self {
+            mass: k.mass,
+            r: k.ray * sq,
+            r1: k.ray * sq1,
+            r2: k.ray * sq2,
+            rr: k.ray_sq * sq * sq + 0.5 * k.spread * s * s,
+            rr1: k.ray_sq * sq * sq1 + 0.25 * sc,
+            r1r1: k.ray_sq * sq1 * sq1 + 0.125 * k.spread * c * c,
+            r1r2: k.ray_sq * sq1 * sq2 - 0.0625 * sc,
+            rotational: k.rotational,
+            angle1: k.turning,
+            angle1_sq: k.top_rotational + k.cross_rotational * (0.5 + 2.0 * delta * delta),
+            angle1_angle2: k.cross_rotational * 2.0 * delta * phi1,
+        }
+    }
+}
+
+/// One joint's mass constants (kg, kg·m²; bars are uniform rods, I = m·length²/12).
+#[derive(Debug, Clone, PartialEq)]
+struct JointMasses {
+    /// m_t + 2·m_x.
+    mass: f64,
+    /// m_t + m_x and m_t + m_x/2: the weights of S and S² in Σm·r and Σm·r².
+    ray: f64,
+    ray_sq: f64,
+    /// m_x·b².
+    spread: f64,
+    /// I_t + 2·I_x, I_t and I_x.
+    rotational: f64,
+    top_rotational: f64,
+    cross_rotational: f64,
+    /// ΣI·β' = I_t + I_x.
+    turning: f64,
+}
+
+impl JointMasses {
+    fn new(p: &ArmParams) -> Self {
+        let (b, l, top, cross) = (p.bar_length_m, p.diagonal_length_m, p.top_bar_mass_kg, p.diagonal_mass_kg);
+        let (top_rotational, cross_rotational) = (top * b * b / 12.0, cross * l * l / 12.0);
+        Self {
+            mass: top + 2.0 * cross,
+            ray: top + cross,
+            ray_sq: top + 0.5 * cross,
+            spread: cross * b * b,
+            rotational: top_rotational + 2.0 * cross_rotational,
+            top_rotational,
+            cross_rotational,
+            turning: top_rotational + cross_rotational,
+        }
+    }
+}
+
+/// `direction` turned by the angle of cosine `c` and sine `s` (a complex product).
+fn rotate(direction: Vector2<f64>, s: f64, c: f64) -> Vector2<f64> {
+    Vector2::new(direction.x * c - direction.y * s, direction.x * s + direction.y * c)
+}
+
+/// Solves M·x = rhs for the symmetric positive-definite mass matrix (LDLᵀ, no allocation).
 pub fn solve_spd<const N: usize>(mass: JointMatrix<N>, rhs: JointVector<N>) -> JointVector<N> {
-    match mass.cholesky() {
-        Some(chol) => chol.solve(&rhs),
+    match Ldlt::new(&mass) {
+        Some(f) => f.solve(rhs),
         // M is SPD for every valid parameter set; NaN states (a diverged run) end up here.
         None => JointVector::from_element(f64::NAN),
     }
@@ -361,13 +436,208 @@ pub fn solve_spd_columns<const N: usize>(
     mass: &JointMatrix<N>,
     tendon: &SMatrix<f64, N, 2>,
 ) -> SMatrix<f64, N, 2> {
-    match mass.cholesky() {
-        Some(chol) => chol.solve(tendon),
+    match Ldlt::new(mass) {
+        Some(f) => {
+            SMatrix::from_columns(&[f.solve(tendon.column(0).into()), f.solve(tendon.column(1).into())])
+        }
         None => SMatrix::from_element(f64::NAN),
+    }
+}
+
+/// M = L·D·Lᵀ with L unit lower triangular: no square roots, one division per row, and loops of
+/// constant length that the compiler unrolls for each N.
+struct Ldlt<const N: usize> {
+    /// L below the diagonal (the rest unused).
+    lower: [[f64; N]; N],
+    /// 1/D.
+    inv_diag: [f64; N],
+}
+
+impl<const N: usize> Ldlt<N> {
+    /// None unless every pivot is > 0 (M not positive definite, or NaN).
+    #[inline]
+    fn new(m: &JointMatrix<N>) -> Option<Self> {
+        let mut lower = [[0.0; N]; N];
+        let mut inv_diag = [0.0; N];
+        for i in 0..N {
+            // scaled[k] = L_ik·D_k, built left to right from row i of M.
+            let mut scaled = [0.0; N];
+            let mut pivot = m[(i, i)];
+            for k in 0..i {
+                let mut t = m[(i, k)];
+                for j in 0..k {
+                    t -= scaled[j] * lower[k][j];
+                }
+                scaled[k] = t;
+                lower[i][k] = t * inv_diag[k];
+                pivot -= t * lower[i][k];
+            }
+            if pivot.is_nan() || pivot <= 0.0 {
+                return None;
+            }
+            inv_diag[i] = 1.0 / pivot;
+        }
+        Some(Self { lower, inv_diag })
+    }
+
+    #[inline]
+    fn solve(&self, mut x: JointVector<N>) -> JointVector<N> {
+        for i in 0..N {
+            for k in 0..i {
+                x[i] -= self.lower[i][k] * x[k];
+            }
+        }
+        for i in 0..N {
+            x[i] *= self.inv_diag[i];
+        }
+        for i in (0..N).rev() {
+            for k in i + 1..N {
+                x[i] -= self.lower[k][i] * x[k];
+            }
+        }
+        x
     }
 }
 
 /// Rotation by +90°: the velocity direction of a point rotating about the origin.
 fn perp(v: Vector2<f64>) -> Vector2<f64> {
     Vector2::new(-v.y, v.x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Rotation2;
+
+    /// M and c by Kane's form body by body, as the model is usually written: every body's full
+    /// Jacobian (linear 2×N, angular 1×N) and velocity-product acceleration J̇·α̇, composed frame
+    /// by frame from the joints' vector jets and rotations built from α itself.
+    fn reference<const N: usize>(
+        arm: &TendonArm<N>,
+        alpha: &JointVector<N>,
+        rate: &JointVector<N>,
+    ) -> (JointMatrix<N>, JointVector<N>) {
+        let p = arm.params();
+        let (b, l) = (p.bar_length_m, p.diagonal_length_m);
+        let (mut mass, mut coriolis) = (JointMatrix::<N>::zeros(), JointVector::<N>::zeros());
+        let (mut rot, mut origin, mut origin_accel, mut turn) =
+            (Rotation2::identity(), Vector2::zeros(), Vector2::zeros(), 0.0);
+        // Columns of the frame origin's Jacobian.
+        let mut origin_jac = SMatrix::<f64, 2, N>::zeros();
+        for k in 0..N {
+            let g = XJoint::at(alpha[k], b, l);
+            let top_angle = Jet { v: 0.0, d1: 1.0, d2: 0.0 };
+            let (top, cross) = (p.top_bar_mass_kg, p.diagonal_mass_kg);
+            let bodies = [
+                (g.top_centre(), top_angle, (top, top * b * b / 12.0)),
+                (g.cross_ae_mid(), g.cross_ae_angle(), (cross, cross * l * l / 12.0)),
+                (g.cross_bd_mid(), g.cross_bd_angle(), (cross, cross * l * l / 12.0)),
+            ];
+            let accel_of = |offset: &Jet<Vector2<f64>>| {
+                origin_accel - rot * offset.v * (turn * turn)
+                    + perp(rot * offset.d1) * (2.0 * turn * rate[k])
+                    + rot * offset.d2 * (rate[k] * rate[k])
+            };
+            for (offset, angle, (body_mass, rotational)) in &bodies {
+                let mut jac = SMatrix::<f64, 2, N>::zeros();
+                let mut spin = JointVector::<N>::zeros();
+                for i in 0..k {
+                    jac.set_column(i, &(origin_jac.column(i) + perp(rot * offset.v)));
+                    spin[i] = 1.0;
+                }
+                jac.set_column(k, &(rot * offset.d1));
+                spin[k] = angle.d1;
+                let accel = accel_of(offset);
+                let angular_accel = angle.d2 * rate[k] * rate[k];
+                mass += jac.transpose() * jac * *body_mass + spin * spin.transpose() * *rotational;
+                coriolis += jac.transpose() * accel * *body_mass + spin * (angular_accel * *rotational);
+            }
+            let top = g.top_centre();
+            origin_accel = accel_of(&top);
+            for i in 0..k {
+                let moved = origin_jac.column(i) + perp(rot * top.v);
+                origin_jac.set_column(i, &moved);
+            }
+            origin_jac.set_column(k, &(rot * top.d1));
+            origin += rot * top.v;
+            rot *= Rotation2::new(alpha[k]);
+            turn += rate[k];
+        }
+        (mass, coriolis)
+    }
+
+    /// Seeded uniform numbers in [−1, 1) (xorshift64*).
+    struct Seeded(u64);
+
+    impl Seeded {
+        fn next(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            let bits = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11;
+            bits as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
+    /// Largest |new − reference| of M and c over seeded states, relative to the reference's
+    /// largest entry.
+    fn worst_against_reference<const N: usize>(seed: u64) -> (f64, f64) {
+        let arm = TendonArm::<N>::new(ArmParams::default()).unwrap();
+        let mut rng = Seeded(seed);
+        let (mut worst_mass, mut worst_coriolis): (f64, f64) = (0.0, 0.0);
+        let mut out = Dynamics::default();
+        for _ in 0..200 {
+            let alpha = JointVector::<N>::from_fn(|_, _| 1.2 * rng.next());
+            let rate = JointVector::<N>::from_fn(|_, _| 8.0 * rng.next());
+            arm.evaluate(&alpha, &rate, &mut out);
+            let (mass, coriolis) = reference(&arm, &alpha, &rate);
+            worst_mass = worst_mass.max((out.mass - mass).amax() / mass.amax());
+            worst_coriolis = worst_coriolis.max((out.coriolis - coriolis).amax() / coriolis.amax());
+        }
+        (worst_mass, worst_coriolis)
+    }
+
+    #[test]
+    fn evaluation_matches_the_body_by_body_form() {
+        let worst = [
+            worst_against_reference::<1>(1),
+            worst_against_reference::<2>(2),
+            worst_against_reference::<3>(3),
+            worst_against_reference::<4>(4),
+            worst_against_reference::<5>(5),
+            worst_against_reference::<6>(6),
+            worst_against_reference::<7>(7),
+            worst_against_reference::<8>(8),
+        ];
+        for (n, (mass, coriolis)) in worst.iter().enumerate() {
+            println!("n = {}: M {mass:.1e}, c {coriolis:.1e}", n + 1);
+            assert!(*mass < 1e-13 && *coriolis < 1e-13, "n = {}: M {mass:e}, c {coriolis:e}", n + 1);
+        }
+    }
+
+    #[test]
+    fn solves_match_a_general_solver() {
+        let arm = TendonArm::<6>::new(ArmParams::default()).unwrap();
+        let mut rng = Seeded(11);
+        let mut out = Dynamics::default();
+        for _ in 0..50 {
+            let alpha = JointVector::<6>::from_fn(|_, _| 1.2 * rng.next());
+            arm.evaluate(&alpha, &JointVector::zeros(), &mut out);
+            let rhs = JointVector::<6>::from_fn(|_, _| rng.next());
+            let want = out.mass.lu().solve(&rhs).unwrap();
+            let got = solve_spd(out.mass, rhs);
+            assert!((got - want).amax() < 1e-10 * want.amax(), "{got} vs {want}");
+            let columns = solve_spd_columns(&out.mass, &out.tendon);
+            let want = out.mass.lu().solve(&out.tendon).unwrap();
+            assert!((columns - want).amax() < 1e-10 * want.amax());
+        }
+    }
+
+    #[test]
+    fn a_matrix_that_is_not_positive_definite_gives_nan() {
+        let m = JointMatrix::<2>::new(1.0, 2.0, 2.0, 1.0);
+        assert!(solve_spd(m, JointVector::<2>::new(1.0, 1.0)).iter().all(|x| x.is_nan()));
+        let nan = JointMatrix::<2>::from_element(f64::NAN);
+        assert!(solve_spd_columns(&nan, &SMatrix::<f64, 2, 2>::identity()).iter().all(|x| x.is_nan()));
+    }
 }

@@ -27,7 +27,7 @@ fn bodies<const N: usize>(alpha: &JointVector<N>) -> Vec<(Vector2<f64>, f64, f64
         let j = XJoint::at(*a, b, l);
         let (pa, pb) = (Vector2::new(-b / 2.0, 0.0), Vector2::new(b / 2.0, 0.0));
         let dir = Vector2::new(a.cos(), a.sin());
-        let (pd, pe) = (j.top_centre.v - dir * (b / 2.0), j.top_centre.v + dir * (b / 2.0));
+        let (pd, pe) = (j.top_centre().v - dir * (b / 2.0), j.top_centre().v + dir * (b / 2.0));
         let world = |v: Vector2<f64>| origin + rot * v;
         let bar = |from: Vector2<f64>, to: Vector2<f64>| {
             let d = to - from;
@@ -35,10 +35,10 @@ fn bodies<const N: usize>(alpha: &JointVector<N>) -> Vec<(Vector2<f64>, f64, f64
         };
         let (c1, a1) = bar(pa, pe);
         let (c2, a2) = bar(pb, pd);
-        out.push((world(j.top_centre.v), angle + a, p.top_bar_mass_kg, p.top_bar_mass_kg * b * b / 12.0));
+        out.push((world(j.top_centre().v), angle + a, p.top_bar_mass_kg, p.top_bar_mass_kg * b * b / 12.0));
         out.push((c1, a1, p.diagonal_mass_kg, p.diagonal_mass_kg * l * l / 12.0));
         out.push((c2, a2, p.diagonal_mass_kg, p.diagonal_mass_kg * l * l / 12.0));
-        origin = world(j.top_centre.v);
+        origin = world(j.top_centre().v);
         angle += a;
     }
     out
