@@ -1,0 +1,497 @@
+//! The forwarding itself: a Zenoh session, a publisher per exported stream and a subscriber per
+//! imported one; a thread per stream on the iceoryx2 side.
+//!
+//! Exported stream: its thread reads the host's iceoryx2 service (a subscriber like any other
+//! reader) and puts every sample to Zenoh. Imported stream: Zenoh's own threads run the
+//! subscriber's callback, which checks the header and hands the message over a bounded queue to
+//! the stream's thread, which publishes it on the host's iceoryx2 service. Zenoh's threads (its
+//! tokio runtime) exist only in this process: the plant, controller and shaper see iceoryx2
+//! services and nothing else.
+
+use crate::GatewayError;
+use crate::config::{Class, GatewayConfig, Stream};
+use crate::wire::{self, Refusal};
+use iceoryx2::prelude::ZeroCopySend;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, OnceLock};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+use xneck_runtime::ipc::{RunNode, StopFlag, WaitStrategy};
+use xneck_runtime::messages::{
+    FlexibleLoadState, JointState, Reference, RunCommand, RunControl, TensionCommand, ToolPoseCommand,
+};
+use xneck_runtime::services::RunServices;
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::Locality;
+
+/// How often a waiting stream thread and the main thread look at the stop conditions.
+const STOP_POLL: Duration = Duration::from_millis(20);
+/// How often the link is checked while the gateway waits for it.
+const LINK_POLL: Duration = Duration::from_millis(1);
+/// Samples an imported stream may have waiting between Zenoh's callback and the stream's thread;
+/// a full queue drops the sample (counted).
+const IMPORT_QUEUE: usize = 64;
+
+/// A message the gateway forwards.
+pub trait Message: ZeroCopySend + bytemuck::Pod + std::fmt::Debug + Send + 'static {
+    /// Whether this message ends the run (the launcher's Stop on the control stream).
+    fn ends_run(&self) -> bool {
+        false
+    }
+}
+
+impl Message for JointState {}
+impl Message for TensionCommand {}
+impl Message for Reference {}
+impl Message for ToolPoseCommand {}
+impl Message for FlexibleLoadState {}
+impl Message for RunControl {
+    fn ends_run(&self) -> bool {
+        self.command() == Some(RunCommand::Stop)
+    }
+}
+
+/// Runs `$body` with `$T` the message type of `$stream`.
+macro_rules! with_message {
+    ($stream:expr, $T:ident => $body:expr) => {
+        match $stream {
+            Stream::JointState => {
+                type $T = JointState;
+                $body
+            }
+            Stream::TensionCommand => {
+                type $T = TensionCommand;
+                $body
+            }
+            Stream::Reference => {
+                type $T = Reference;
+                $body
+            }
+            Stream::ToolPose => {
+                type $T = ToolPoseCommand;
+                $body
+            }
+            Stream::FlexibleState => {
+                type $T = FlexibleLoadState;
+                $body
+            }
+            Stream::Control | Stream::Status => {
+                type $T = RunControl;
+                $body
+            }
+        }
+    };
+}
+
+/// Which way a stream crosses this gateway.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Direction {
+    /// iceoryx2 → Zenoh.
+    Export,
+    /// Zenoh → iceoryx2.
+    Import,
+}
+
+/// Samples refused on an imported stream, by reason (never applied).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Refused {
+    /// [`Refusal::Malformed`].
+    pub malformed: u64,
+    /// [`Refusal::Format`].
+    pub format: u64,
+    /// [`Refusal::Type`].
+    #[serde(rename = "type")]
+    pub type_: u64,
+    /// [`Refusal::Version`].
+    pub version: u64,
+    /// [`Refusal::Size`].
+    pub size: u64,
+}
+
+impl Refused {
+    /// Every refused sample.
+    pub fn total(&self) -> u64 {
+        self.malformed + self.format + self.type_ + self.version + self.size
+    }
+}
+
+/// The counters of one stream in the report.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct StreamReport {
+    /// The stream.
+    pub stream: Stream,
+    /// Which way it crossed.
+    pub direction: Direction,
+    /// Its Zenoh key (the iceoryx2 service name).
+    pub key: String,
+    /// Samples forwarded (export: put to Zenoh; import: published on iceoryx2).
+    pub forwarded: u64,
+    /// Imported samples refused, by reason.
+    pub refused: Refused,
+    /// Samples lost inside the gateway: an import queue that was full, a put Zenoh refused.
+    pub dropped: u64,
+}
+
+/// What the gateway prints when it ends (one JSON line on stdout, like every process's report).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct GatewayReport {
+    /// The run.
+    pub run_id: String,
+    /// This host's iceoryx2 domain (`None`: the default one).
+    pub ipc_domain: Option<String>,
+    /// From the session's opening until every exported stream had a reader on another host (ms).
+    pub link_wait_ms: f64,
+    /// Why the gateway ended.
+    pub ended_by: &'static str,
+    /// One entry per stream, exported ones first.
+    pub streams: Vec<StreamReport>,
+}
+
+impl GatewayReport {
+    /// The counters of `stream`.
+    pub fn stream(&self, stream: Stream) -> Option<&StreamReport> {
+        self.streams.iter().find(|s| s.stream == stream)
+    }
+}
+
+/// Counters shared by a stream's thread and Zenoh's callback.
+#[derive(Debug, Default)]
+struct Counters {
+    forwarded: AtomicU64,
+    refused: [AtomicU64; Refusal::ALL.len()],
+    dropped: AtomicU64,
+}
+
+impl Counters {
+    fn report(&self, stream: Stream, direction: Direction, key: String) -> StreamReport {
+        let refused = |r: Refusal| self.refused[r as usize].load(Ordering::Relaxed);
+        StreamReport {
+            stream,
+            direction,
+            key,
+            forwarded: self.forwarded.load(Ordering::Relaxed),
+            refused: Refused {
+                malformed: refused(Refusal::Malformed),
+                format: refused(Refusal::Format),
+                type_: refused(Refusal::Type),
+                version: refused(Refusal::Version),
+                size: refused(Refusal::Size),
+            },
+            dropped: self.dropped.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// What every stream thread shares with the main thread.
+#[derive(Debug, Default)]
+struct Shared {
+    /// Set by the main thread once every exported stream has a reader on another host.
+    linked: AtomicBool,
+    /// Set by the main thread: every stream thread leaves its loop.
+    quit: AtomicBool,
+    /// When a Stop crossed on the control stream.
+    stop_seen: OnceLock<Instant>,
+}
+
+impl Shared {
+    /// Waits until `linked` (true) or `quit` (false).
+    fn wait_linked(&self) -> bool {
+        while !self.linked.load(Ordering::Acquire) {
+            if self.quit.load(Ordering::Relaxed) {
+                return false;
+            }
+            std::thread::sleep(LINK_POLL);
+        }
+        true
+    }
+}
+
+fn zenoh_error(what: impl Into<String>, e: impl std::fmt::Display) -> GatewayError {
+    GatewayError::Zenoh { what: what.into(), detail: e.to_string() }
+}
+
+/// The Zenoh configuration of `config`: its file (or Zenoh's defaults), then peer mode, the
+/// endpoints and the scouting switch on top.
+pub fn zenoh_config(config: &GatewayConfig) -> Result<zenoh::Config, GatewayError> {
+    let mut z = match &config.zenoh_config {
+        Some(path) => {
+            zenoh::Config::from_file(path).map_err(|e| zenoh_error(path.display().to_string(), e))?
+        }
+        None => zenoh::Config::default(),
+    };
+    let mut set = |key: &str, value: String| z.insert_json5(key, &value).map_err(|e| zenoh_error(key, e));
+    set("mode", "\"peer\"".into())?;
+    let json = |list: &Vec<String>| serde_json::to_string(list).unwrap_or_default();
+    if !config.listen.is_empty() {
+        set("listen/endpoints", json(&config.listen))?;
+    }
+    if !config.connect.is_empty() {
+        set("connect/endpoints", json(&config.connect))?;
+    }
+    set("scouting/multicast/enabled", config.scouting.to_string())?;
+    set("scouting/gossip/enabled", config.scouting.to_string())?;
+    if config.zenoh_config.is_none() {
+        // The hosts of a run start in any order: a peer not up yet is tried again soon.
+        set("connect/retry", "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}".into())?;
+    }
+    Ok(z)
+}
+
+/// An exported stream: its Zenoh publisher, until its thread takes it.
+struct Export {
+    stream: Stream,
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+/// Declares the Zenoh publisher of an exported stream with its class's quality of service.
+fn declare_export(session: &zenoh::Session, stream: Stream, key: String) -> Result<Export, GatewayError> {
+    let builder = session.declare_publisher(key.clone()).allowed_destination(Locality::Remote);
+    let builder = match stream.class() {
+        Class::Loop => {
+            builder.express(true).congestion_control(CongestionControl::Drop).priority(Priority::RealTime)
+        }
+        // Zenoh's default reliability is reliable; blocking keeps a congested link from
+        // dropping a Ready or a Stop.
+        Class::Protocol => builder.congestion_control(CongestionControl::Block),
+    };
+    let publisher = builder.wait().map_err(|e| zenoh_error(key, e))?;
+    Ok(Export { stream, publisher })
+}
+
+/// Declares the Zenoh subscriber of an imported stream, whose callback checks each sample and
+/// queues the good ones, and starts the stream's thread, which opens its iceoryx2 port once
+/// `shared.linked` is set.
+fn start_import<T: Message>(
+    session: &zenoh::Session,
+    run: &RunServices,
+    stream: Stream,
+    counters: Arc<Counters>,
+    shared: Arc<Shared>,
+) -> Result<(zenoh::pubsub::Subscriber<()>, StreamThread), GatewayError> {
+    let key = stream.service(run);
+    let (sender, queue): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(IMPORT_QUEUE);
+    let callback_counters = counters.clone();
+    let subscriber = session
+        .declare_subscriber(key.clone())
+        .allowed_origin(Locality::Remote)
+        .callback(move |sample| match wire::decode::<T>(&sample.payload().to_bytes()) {
+            Ok(message) => match sender.try_send(message) {
+                Ok(()) | Err(TrySendError::Disconnected(_)) => {}
+                Err(TrySendError::Full(_)) => {
+                    callback_counters.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            },
+            Err(reason) => {
+                // Logged once per reason: a flood of foreign samples must not flood the log.
+                if callback_counters.refused[reason as usize].fetch_add(1, Ordering::Relaxed) == 0 {
+                    tracing::warn!(stream = %stream, ?reason, "refused a sample (counted, never applied)");
+                }
+            }
+        })
+        .wait()
+        .map_err(|e| zenoh_error(key, e))?;
+    let run = run.clone();
+    let thread = spawn(stream, move || {
+        if !shared.wait_linked() {
+            return Ok(());
+        }
+        import_loop::<T>(&run, stream, &queue, &counters, &shared)
+    })?;
+    Ok((subscriber, thread))
+}
+
+/// Reads `stream` on this host and puts every sample to Zenoh until `shared.quit`.
+fn export_loop<T: Message>(
+    run: &RunServices,
+    stream: Stream,
+    publisher: &zenoh::pubsub::Publisher<'static>,
+    counters: &Counters,
+    shared: &Shared,
+) -> Result<(), GatewayError> {
+    let node = RunNode::new(run, "gateway")?;
+    let inlet = node.inlet::<T>(&stream.service(run), stream.buffer(), WaitStrategy::Event)?;
+    let mut bytes = Vec::new();
+    while !shared.quit.load(Ordering::Relaxed) {
+        let Some(message) = inlet.receive_within(STOP_POLL)? else { continue };
+        wire::encode(&message, &mut bytes);
+        match publisher.put(bytes.as_slice()).wait() {
+            Ok(()) => counters.forwarded.fetch_add(1, Ordering::Relaxed),
+            Err(_) => counters.dropped.fetch_add(1, Ordering::Relaxed),
+        };
+        if message.ends_run() {
+            let _ = shared.stop_seen.set(Instant::now());
+        }
+    }
+    Ok(())
+}
+
+/// Publishes what `queue` brings on this host's `stream` until `shared.quit`.
+fn import_loop<T: Message>(
+    run: &RunServices,
+    stream: Stream,
+    queue: &Receiver<T>,
+    counters: &Counters,
+    shared: &Shared,
+) -> Result<(), GatewayError> {
+    let node = RunNode::new(run, "gateway")?;
+    let outlet = node.outlet::<T>(&stream.service(run))?;
+    while !shared.quit.load(Ordering::Relaxed) {
+        let Ok(message) = queue.recv_timeout(STOP_POLL) else { continue };
+        outlet.send(message)?;
+        counters.forwarded.fetch_add(1, Ordering::Relaxed);
+        if message.ends_run() {
+            let _ = shared.stop_seen.set(Instant::now());
+        }
+    }
+    Ok(())
+}
+
+type StreamThread = JoinHandle<Result<(), GatewayError>>;
+
+/// Forwards the streams of `config` between this host's iceoryx2 domain (`run`, from
+/// [`GatewayConfig::validate`]) and Zenoh until `stop` is set, or `linger_after_stop_ms` after a
+/// Stop crossed on the control stream. Waits first until every exported stream has a reader on
+/// another host (bounded by `link_timeout_ms`): only then are the iceoryx2 ports opened, so no
+/// process of this host sees its partners before the link can carry their samples.
+pub fn run(
+    config: &GatewayConfig,
+    run: &RunServices,
+    stop: &StopFlag,
+) -> Result<GatewayReport, GatewayError> {
+    let opened = Instant::now();
+    let session =
+        zenoh::open(zenoh_config(config)?).wait().map_err(|e| zenoh_error("opening the session", e))?;
+    let result = forward(config, run, stop, &session, opened);
+    let closed = session.close().wait().map_err(|e| zenoh_error("closing the session", e));
+    let report = result?;
+    closed?;
+    Ok(report)
+}
+
+fn forward(
+    config: &GatewayConfig,
+    run: &RunServices,
+    stop: &StopFlag,
+    session: &zenoh::Session,
+    opened: Instant,
+) -> Result<GatewayReport, GatewayError> {
+    let shared = Arc::new(Shared::default());
+    let mut reports = Vec::new();
+    let mut threads: Vec<StreamThread> = Vec::new();
+    let mut exports = Vec::new();
+    for &stream in &config.export {
+        exports.push(declare_export(session, stream, stream.service(run))?);
+        reports.push((stream, Direction::Export, Arc::<Counters>::default()));
+    }
+    let mut subscribers = Vec::new();
+    let started = config.import.iter().try_for_each(|&stream| {
+        let counters = Arc::<Counters>::default();
+        reports.push((stream, Direction::Import, counters.clone()));
+        let (subscriber, thread) =
+            with_message!(stream, T => start_import::<T>(session, run, stream, counters, shared.clone()))?;
+        subscribers.push(subscriber);
+        threads.push(thread);
+        Ok(())
+    });
+    let linked = started.and_then(|()| wait_for_link(config, &exports, stop));
+    let link_wait_ms = opened.elapsed().as_secs_f64() * 1e3;
+    let linked = linked.and_then(|linked| {
+        for (export, (.., counters)) in exports.into_iter().zip(&reports) {
+            let Export { stream, publisher } = export;
+            let (run, counters, shared) = (run.clone(), counters.clone(), shared.clone());
+            threads.push(spawn(stream, move || {
+                with_message!(stream, T => export_loop::<T>(&run, stream, &publisher, &counters, &shared))
+            })?);
+        }
+        shared.linked.store(linked, Ordering::Release);
+        Ok(linked)
+    });
+    let ended_by = match linked {
+        Ok(true) => supervise(config, stop, &shared, &threads),
+        _ => "stop request",
+    };
+    shared.quit.store(true, Ordering::Relaxed);
+    let mut failure = linked.err();
+    for thread in threads {
+        let result = thread.join().unwrap_or(Err(GatewayError::Panicked));
+        failure = failure.or(result.err());
+    }
+    drop(subscribers);
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let streams = reports.iter().map(|(s, d, c)| c.report(*s, *d, s.service(run))).collect();
+    Ok(GatewayReport {
+        run_id: run.run_id().to_string(),
+        ipc_domain: run.domain().map(str::to_string),
+        link_wait_ms,
+        ended_by,
+        streams,
+    })
+}
+
+/// Forwards until `stop`, a failed stream, or `linger_after_stop_ms` after the run's Stop
+/// crossed; says which.
+fn supervise(
+    config: &GatewayConfig,
+    stop: &StopFlag,
+    shared: &Shared,
+    threads: &[StreamThread],
+) -> &'static str {
+    let linger = Duration::from_millis(config.linger_after_stop_ms);
+    loop {
+        if stop.is_set() {
+            return "stop request";
+        }
+        if shared.stop_seen.get().is_some_and(|t| t.elapsed() >= linger) {
+            return "the run's stop";
+        }
+        if threads.iter().any(|t| t.is_finished()) {
+            return "a stream failed";
+        }
+        std::thread::sleep(STOP_POLL);
+    }
+}
+
+fn spawn(
+    stream: Stream,
+    body: impl FnOnce() -> Result<(), GatewayError> + Send + 'static,
+) -> Result<StreamThread, GatewayError> {
+    std::thread::Builder::new()
+        .name(format!("gateway-{stream}"))
+        .spawn(body)
+        .map_err(|e| GatewayError::Thread(e.to_string()))
+}
+
+/// Waits until every exported stream has a reader on another host (true), or `stop` came first
+/// (false); an error naming the streams still without one after `link_timeout_ms`.
+fn wait_for_link(config: &GatewayConfig, exports: &[Export], stop: &StopFlag) -> Result<bool, GatewayError> {
+    let give_up = Instant::now() + Duration::from_millis(config.link_timeout_ms);
+    loop {
+        let mut unmatched = Vec::new();
+        for export in exports {
+            let status = export
+                .publisher
+                .matching_status()
+                .wait()
+                .map_err(|e| zenoh_error(export.stream.name(), e))?;
+            if !status.matching() {
+                unmatched.push(export.stream);
+            }
+        }
+        if unmatched.is_empty() {
+            tracing::info!("every exported stream has a reader on another host");
+            return Ok(true);
+        }
+        if stop.is_set() {
+            return Ok(false);
+        }
+        if Instant::now() > give_up {
+            return Err(GatewayError::NoPeer { streams: unmatched, timeout_ms: config.link_timeout_ms });
+        }
+        std::thread::sleep(LINK_POLL);
+    }
+}

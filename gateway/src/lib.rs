@@ -1,0 +1,93 @@
+//! The gateway of a run split over hosts: on each host it forwards the run's iceoryx2 services
+//! that cross to another host to Zenoh, under readable keys `xneck/<run-id>/<service>` (the
+//! service names of `xneck_runtime::services`), and the services that come from another host
+//! back from Zenoh. Every sample carries a small header (`wire`): a sample of the wrong type,
+//! version or size is refused and counted, never applied.
+//!
+//! The plant, controller and shaper stay on iceoryx2 only; Zenoh and its threads live in this
+//! process. `docs/distributed.md` describes the design, the trust model and what is not done yet.
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod gateway;
+pub mod wire;
+
+pub use config::{GatewayConfig, Stream};
+pub use gateway::{GatewayReport, run};
+
+use std::path::PathBuf;
+use xneck_runtime::control::FaultCause;
+use xneck_runtime::ipc::IpcError;
+
+/// Why a gateway could not start or forward.
+#[derive(Debug, thiserror::Error)]
+pub enum GatewayError {
+    /// A setting breaks its rule.
+    #[error("gateway settings: {field}: {rule}")]
+    Config {
+        /// The key in the settings file.
+        field: &'static str,
+        /// The rule it breaks.
+        rule: String,
+    },
+    /// The settings file could not be read or parsed.
+    #[error("{path}: {detail}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong (names the key).
+        detail: String,
+    },
+    /// This host's iceoryx2 side failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// Zenoh refused a configuration, a declaration or a transfer.
+    #[error("zenoh, {what}: {detail}")]
+    Zenoh {
+        /// The key expression, configuration key or step.
+        what: String,
+        /// Zenoh's message.
+        detail: String,
+    },
+    /// Exported streams found no reader on another host in time.
+    #[error(
+        "no reader on another host for {} within {timeout_ms} ms (is the other host's gateway running, and do listen/connect name each other?)",
+        names(streams)
+    )]
+    NoPeer {
+        /// The streams still without a reader.
+        streams: Vec<Stream>,
+        /// `link_timeout_ms`.
+        timeout_ms: u64,
+    },
+    /// A stream's thread could not be started.
+    #[error("starting a stream thread: {0}")]
+    Thread(String),
+    /// A stream's thread panicked.
+    #[error("a stream thread panicked")]
+    Panicked,
+}
+
+fn names(streams: &[Stream]) -> String {
+    streams.iter().map(|s| s.name()).collect::<Vec<_>>().join(", ")
+}
+
+impl xneck_runtime::process::Fault for GatewayError {
+    fn fault_cause(&self) -> FaultCause {
+        match self {
+            GatewayError::Config { .. } | GatewayError::File { .. } | GatewayError::Thread(_) => {
+                FaultCause::Setup
+            }
+            GatewayError::Ipc(_) => FaultCause::Ipc,
+            GatewayError::NoPeer { .. } => FaultCause::Timeout,
+            GatewayError::Zenoh { .. } => FaultCause::Other,
+            GatewayError::Panicked => FaultCause::Panic,
+        }
+    }
+}
+
+impl xneck_runtime::process::ProcessSettings for GatewayConfig {
+    fn check(&self) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        self.validate().map(drop).map_err(Into::into)
+    }
+}
