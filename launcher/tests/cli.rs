@@ -137,3 +137,43 @@ fn ctc_bad_settings_are_named() {
     let e = stderr_of_failure(&["simulate", "ctc", "--duration", "1.5"]);
     assert!(e.contains("duration_s") && e.contains("stability window"), "{e}");
 }
+
+#[test]
+fn the_identified_mode_feeds_table1_and_compare() {
+    let dir = std::env::temp_dir().join(format!("xneck-cli-mode-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (csv, mode) = (dir.join("case1.csv"), dir.join("mode.toml"));
+    let (csv, mode) = (csv.to_str().unwrap(), mode.to_str().unwrap());
+    json(&["shaper", "table1", "--record-csv", csv, "--noise-pct", "1", "--json"]);
+    let fit = json(&["shaper", "identify", csv, "--write", mode, "--json"]);
+    let freq = fit["modes"][0]["freq_hz"].as_f64().unwrap();
+    assert!((freq / 2.2 - 1.0).abs() < 0.01, "{fit}");
+    assert!(fit["explained_variance"].as_f64().unwrap() > 0.99, "{fit}");
+    let table1 = json(&["shaper", "table1", "--mode-from", mode, "--json"]);
+    assert_eq!(table1["experiment"]["estimate"]["freq_hz"].as_f64(), Some(freq));
+    assert_eq!(table1["identified"]["freq_hz"].as_f64(), Some(freq));
+    let compare = json(&["shaper", "compare", "--mode-from", mode, "--json"]);
+    assert_eq!(compare["setup"]["estimate"]["freq_hz"].as_f64(), Some(freq));
+    std::fs::write(dir.join("mode.toml"), "[mode]\nfreq_hz = -1.0\n").unwrap();
+    let e = stderr_of_failure(&["shaper", "compare", "--mode-from", mode]);
+    assert!(e.contains("mode.toml: [mode]") && e.contains("freq_hz must be > 0 (got -1)"), "{e}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn compare_tables_five_planners_and_plots_them() {
+    let dir = std::env::temp_dir().join(format!("xneck-cli-compare-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("compare.png");
+    let v = json(&["shaper", "compare", "--json", "--plot", png.to_str().unwrap()]);
+    let runs = v["runs"].as_array().unwrap();
+    let names: Vec<&str> = runs.iter().map(|r| r["planner"].as_str().unwrap()).collect();
+    assert_eq!(names, ["acceleration-limited", "fir", "ruckig", "ruckig-zv", "ruckig-zvd"]);
+    let figure = |i: usize, key: &str| runs[i][key].as_f64().unwrap();
+    assert!((figure(0, "duration_s") - (0.6 / 0.8 + 0.8 / 2.0)).abs() < 1e-12);
+    assert!(figure(1, "residual") < figure(0, "residual") / 100.0, "{v}");
+    assert!(png.metadata().unwrap().len() > 0);
+    std::fs::remove_dir_all(dir).unwrap();
+    let e = stderr_of_failure(&["shaper", "compare", "--max-velocity-m-s", "-1"]);
+    assert!(e.contains("max_velocity_m_s must be > 0 (got -1)"), "{e}");
+}

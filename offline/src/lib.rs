@@ -6,6 +6,7 @@
 #![warn(missing_docs)]
 
 pub mod closed_loop;
+pub mod compare;
 pub mod experiment;
 pub mod inversion;
 pub mod table1;
@@ -34,6 +35,9 @@ mod error {
         /// The controller refused its settings or failed a step.
         #[error(transparent)]
         Controller(#[from] ControllerError),
+        /// Ruckig refused the move or found no profile.
+        #[error("rsruckig: {0}")]
+        Planner(String),
         /// The run is shorter than one period.
         #[error("the run has no tick: raise `plant.duration_s`")]
         NoTick,

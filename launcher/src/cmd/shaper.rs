@@ -1,14 +1,19 @@
-//! `xneck shaper ...`: sensitivity curves, Table I in simulation, mode identification.
+//! `xneck shaper ...`: sensitivity curves, Table I in simulation, planners compared on the
+//! flexible load, mode identification and its mode file.
 //! The numerics live in `xneck-shaper` and `xneck-plant`; this module runs, prints and plots them.
 
 use crate::plot::{self, Panel, Series};
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use xneck_offline::compare::{
+    COMPARE_DISTANCE_M, COMPARE_MAX_ACCEL_M_S2, COMPARE_MAX_VELOCITY_M_S, CompareReport, CompareSetup,
+    compare,
+};
 use xneck_offline::table1::{CaseResult, Table1Setup, table1_report};
-use xneck_plant::flexible::{FlexibleOutput, LoadModel, ServoConfig};
-use xneck_shaper::identify::{IdentifiedMode, add_noise, identify_mode};
+use xneck_plant::flexible::{BendingMode, FlexibleOutput, LoadModel, ServoConfig};
+use xneck_shaper::identify::{IdentifiedMode, IdentifySettings, ModalFit, add_noise, identify_modes};
 use xneck_shaper::sensitivity::{
     Insensitivity, deformation_residual, insensitivity, residual_vibration, simulated_deformation_residual,
     simulated_residual_vibration,
@@ -23,7 +28,11 @@ pub enum ShaperCmd {
     Sensitivity(SensitivityArgs),
     /// Table I of the paper in simulation: four cases on one 3-D move of a flexible load.
     Table1(Table1Args),
-    /// Estimate the dominant mode (frequency, damping) from a recorded free vibration.
+    /// One move planned by the acceleration-limited profile, xneck's FIR, Ruckig and Ruckig + ZV/ZVD,
+    /// on the flexible load: duration, residual vibration, peak deformation.
+    Compare(CompareArgs),
+    /// Identify the vibration modes (frequency, damping, amplitude) of a recorded free vibration,
+    /// with drift and noise; --write saves them for --mode-from.
     Identify(IdentifyArgs),
 }
 
@@ -32,6 +41,7 @@ pub fn run(cmd: ShaperCmd) -> Result<()> {
     match cmd {
         ShaperCmd::Sensitivity(a) => sensitivity(&a),
         ShaperCmd::Table1(a) => table1(&a),
+        ShaperCmd::Compare(a) => compare_cmd(&a),
         ShaperCmd::Identify(a) => identify(&a),
     }
 }
@@ -221,9 +231,13 @@ pub struct Table1Args {
     /// The compensation's estimate of the translation participation factor (1: eq. 7 as published).
     #[arg(long, default_value_t = 1.0)]
     participation_estimate: f64,
-    /// Use the mode identified from this CSV (as written by --record-csv) instead of given estimates.
-    #[arg(long)]
+    /// Use the dominant mode identified from this CSV (as written by --record-csv) instead of
+    /// given estimates.
+    #[arg(long, conflicts_with_all = ["freq_error", "mode_from"])]
     estimates_from: Option<PathBuf>,
+    /// Use the `[mode]` of this mode file (as written by `xneck shaper identify --write`).
+    #[arg(long, conflicts_with = "freq_error")]
+    mode_from: Option<PathBuf>,
     /// Write case 1's residual vibration (after the motion) to this CSV.
     #[arg(long)]
     record_csv: Option<PathBuf>,
@@ -288,12 +302,18 @@ fn write_record(path: &Path, case1: &CaseResult, noise_pct: f64, seed: u64) -> R
 
 fn table1(args: &Table1Args) -> Result<()> {
     let truth = Table1Setup::new(args.servo.config(), args.load.model(), ModeEstimate::default()).true_mode();
-    let (estimate, identified) = match &args.estimates_from {
-        Some(path) => {
-            let m = identify_csv(path, "t_s", "tip_error_y_m")?;
-            (ModeEstimate { freq_hz: m.freq_hz, damping: m.damping }, Some(m))
+    let (estimate, identified) = match (&args.estimates_from, &args.mode_from) {
+        (Some(path), _) => {
+            let fit = identify_csv(path, "t_s", "tip_error_y_m", &IdentifySettings::default())?;
+            (fit.dominant().estimate(), Some(*fit.dominant()))
         }
-        None => (ModeEstimate { freq_hz: truth.freq_hz * (1.0 + args.freq_error / 100.0), ..truth }, None),
+        (None, Some(path)) => {
+            let file = ModeFile::read(path)?;
+            (file.mode, file.identified())
+        }
+        (None, None) => {
+            (ModeEstimate { freq_hz: truth.freq_hz * (1.0 + args.freq_error / 100.0), ..truth }, None)
+        }
     };
     let exp = Table1Setup {
         participation_estimate: args.participation_estimate,
@@ -374,13 +394,150 @@ fn table1(args: &Table1Args) -> Result<()> {
 }
 
 // ---------------------------------------------------------------------------------------------
+// compare
+
+/// Options of `xneck shaper compare`.
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// Length of the move along y (the load's bending direction), m.
+    #[arg(long, default_value_t = COMPARE_DISTANCE_M, allow_negative_numbers = true)]
+    distance_m: f64,
+    /// Velocity limit, m/s.
+    #[arg(long, default_value_t = COMPARE_MAX_VELOCITY_M_S, allow_negative_numbers = true)]
+    max_velocity_m_s: f64,
+    /// Acceleration limit, m/s²; the jerk limit is this times the estimated frequency.
+    #[arg(long, default_value_t = COMPARE_MAX_ACCEL_M_S2, allow_negative_numbers = true)]
+    max_accel_m_s2: f64,
+    /// Error of the frequency estimate, percent: estimate = true · (1 + PCT/100).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, conflicts_with = "mode_from")]
+    freq_error: f64,
+    /// Design the FIR, the jerk limit and the shapers for the `[mode]` of this mode file.
+    #[arg(long)]
+    mode_from: Option<PathBuf>,
+    /// Tool servo.
+    #[arg(long, value_enum, default_value = "default")]
+    servo: ServoArg,
+    /// Load model.
+    #[arg(long, value_enum, default_value = "tip-mass")]
+    load: LoadArg,
+    /// Damping ratio of the load's mode (the estimate's too, unless --mode-from).
+    #[arg(long, default_value_t = BendingMode::default().damping)]
+    load_damping: f64,
+    /// Command and plant step period, s.
+    #[arg(long, default_value_t = TABLE1_PERIOD_S)]
+    period_s: f64,
+    /// Print JSON to stdout instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Write the commanded positions and the tip errors over time to this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+}
+
+fn compare_report(args: &CompareArgs) -> Result<CompareReport> {
+    let mut plant = Table1Setup::new(args.servo.config(), args.load.model(), ModeEstimate::default()).plant;
+    plant.load.mode_y.damping = args.load_damping;
+    plant.load.mode_z.damping = args.load_damping;
+    let truth = plant.load.mode_y;
+    let estimate = match &args.mode_from {
+        Some(path) => ModeFile::read(path)?.mode,
+        None => {
+            ModeEstimate { freq_hz: truth.freq_hz * (1.0 + args.freq_error / 100.0), damping: truth.damping }
+        }
+    };
+    let setup = CompareSetup {
+        distance_m: args.distance_m,
+        max_velocity_m_s: args.max_velocity_m_s,
+        max_accel_m_s2: args.max_accel_m_s2,
+        period_s: args.period_s,
+        ..CompareSetup::new(plant, estimate)
+    };
+    Ok(compare(&setup)?)
+}
+
+fn compare_cmd(args: &CompareArgs) -> Result<()> {
+    let report = compare_report(args)?;
+    let s = &report.setup;
+    if args.json {
+        print_json(&report)?;
+    } else {
+        println!(
+            "{} m along y, v <= {} m/s, a <= {} m/s², j <= {:.4} m/s³ (a·f of the {:.4} Hz estimate); load mode \
+             {} Hz ξ={}, servo {:?}, load {:?}, T_e {} s",
+            s.distance_m,
+            s.max_velocity_m_s,
+            s.max_accel_m_s2,
+            report.max_jerk_m_s3,
+            s.estimate.freq_hz,
+            s.plant.load.mode_y.freq_hz,
+            s.plant.load.mode_y.damping,
+            args.servo,
+            args.load,
+            s.period_s
+        );
+        println!(
+            "residual = peak-to-peak tip error after the move / (a_max/ω²) = 2·vibration/{:.3} mm; deformation = \
+             peak tip error during it / (a_max/ω²)",
+            report.static_deflection_mm
+        );
+        println!(
+            "planner                duration[s]  residual  vibration[mm]  deformation  deformation[mm]  \
+             peak v[m/s]  peak a[m/s²]"
+        );
+        for r in &report.runs {
+            println!(
+                "{:<22} {:>11.4}  {:>8.4}  {:>13.4}  {:>11.4}  {:>15.3}  {:>11.4}  {:>12.4}",
+                r.planner.name(),
+                r.duration_s,
+                r.residual,
+                r.vibration_mm,
+                r.deformation,
+                r.deformation_mm,
+                r.peak_velocity_m_s,
+                r.peak_accel_m_s2
+            );
+        }
+    }
+    if let Some(path) = &args.plot {
+        let series = |value: &dyn Fn(&FlexibleOutput, &[f64; 3]) -> f64| -> Vec<Series> {
+            report
+                .runs
+                .iter()
+                .map(|r| {
+                    let pts = r.trace.iter().zip(&r.command).map(|(o, c)| (o.time_s, value(o, c))).collect();
+                    Series::new(r.planner.name(), pts)
+                })
+                .collect()
+        };
+        let positions = series(&|_, c| c[0]);
+        let errors = series(&|o, _| 1e3 * o.tip_error_m[0]);
+        let panels = [
+            Panel {
+                title: "Commanded tool position along y".into(),
+                x_label: "time [s]".into(),
+                y_label: "position [m]".into(),
+                series: positions,
+            },
+            Panel {
+                title: "Load tip error along y (deformation during the move, vibration after)".into(),
+                x_label: "time [s]".into(),
+                y_label: "tip error [mm]".into(),
+                series: errors,
+            },
+        ];
+        plot::save_png(path, 1100, &panels)?;
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
 // identify
 
 /// Options of `xneck shaper identify`.
 #[derive(Debug, Args)]
 pub struct IdentifyArgs {
-    /// CSV with a header row, e.g. from `xneck shaper table1 --record-csv`.
-    #[arg(long)]
+    /// CSV with a header row and evenly spaced times, e.g. from `xneck shaper table1 --record-csv`
+    /// or a run's recorded stream.
     csv: PathBuf,
     /// Column holding the time, s.
     #[arg(long, default_value = "t_s")]
@@ -388,12 +545,24 @@ pub struct IdentifyArgs {
     /// Column holding the response.
     #[arg(long, default_value = "tip_error_y_m")]
     column: String,
+    /// Refuse a fit that explains less than this fraction of the record's variance.
+    #[arg(long, default_value_t = IdentifySettings::default().min_explained_variance)]
+    min_explained: f64,
+    /// Write the modes to this TOML mode file; its `[mode]` (the dominant mode) is what
+    /// `--mode-from` reads and what an experiment's `[tool_move.shaping.mode]` takes.
+    #[arg(long)]
+    write: Option<PathBuf>,
     /// Print JSON to stdout instead of text.
     #[arg(long)]
     json: bool,
 }
 
-fn identify_csv(path: &Path, time_column: &str, column: &str) -> Result<IdentifiedMode> {
+fn identify_csv(
+    path: &Path,
+    time_column: &str,
+    column: &str,
+    settings: &IdentifySettings,
+) -> Result<ModalFit> {
     let mut r = csv::Reader::from_path(path).with_context(|| format!("opening {}", path.display()))?;
     let headers = r.headers()?.clone();
     let index = |name: &str| {
@@ -416,18 +585,123 @@ fn identify_csv(path: &Path, time_column: &str, column: &str) -> Result<Identifi
     if t.is_empty() {
         bail!("{}: no data rows", path.display());
     }
-    Ok(identify_mode(&t, &x)?)
+    identify_modes(&t, &x, settings).with_context(|| format!("{} column '{column}'", path.display()))
+}
+
+/// How a mode file's modes were identified.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FitRecord {
+    /// The record, as given on the command line.
+    source: String,
+    /// Its time column.
+    time_column: String,
+    /// Its response column.
+    column: String,
+    /// Samples used.
+    samples: usize,
+    /// Mean sampling step, s.
+    sample_period_s: f64,
+    /// Fraction of the record's variance the model explains.
+    explained_variance: f64,
+    /// RMS residual over the record's RMS about its mean.
+    relative_rms_residual: f64,
+    /// Fraction of the variance in the offset, linear trend and drift components.
+    trend_share: f64,
+}
+
+/// A mode file: written by `xneck shaper identify --write`, read by `--mode-from`. Only `[mode]`
+/// is required (a hand-written file may hold just it); `[[modes]]` and `[fit]` record where it
+/// came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModeFile {
+    /// The mode the shapers are designed for: the dominant identified mode.
+    mode: ModeEstimate,
+    /// Every identified mode, the dominant first.
+    #[serde(default)]
+    modes: Vec<IdentifiedMode>,
+    /// How they were identified.
+    #[serde(default)]
+    fit: Option<FitRecord>,
+}
+
+impl ModeFile {
+    fn new(fit: &ModalFit, args: &IdentifyArgs) -> Self {
+        Self {
+            mode: fit.dominant().estimate(),
+            modes: fit.modes.clone(),
+            fit: Some(FitRecord {
+                source: args.csv.display().to_string(),
+                time_column: args.time_column.clone(),
+                column: args.column.clone(),
+                samples: fit.samples,
+                sample_period_s: fit.sample_period_s,
+                explained_variance: fit.explained_variance,
+                relative_rms_residual: fit.relative_rms_residual,
+                trend_share: fit.trend_share,
+            }),
+        }
+    }
+
+    fn write(&self, path: &Path) -> Result<()> {
+        let text = format!(
+            "# Modes identified by `xneck shaper identify`; `--mode-from` reads [mode].\n{}",
+            toml::to_string(self)?
+        );
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+    }
+
+    fn read(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let file: Self =
+            toml::from_str(&text).with_context(|| format!("{}: not a mode file", path.display()))?;
+        file.mode.validate().with_context(|| format!("{}: [mode]", path.display()))?;
+        Ok(file)
+    }
+
+    /// The identified mode `[mode]` was taken from, if the file records it.
+    fn identified(&self) -> Option<IdentifiedMode> {
+        self.modes.iter().find(|m| m.estimate() == self.mode).copied()
+    }
 }
 
 fn identify(args: &IdentifyArgs) -> Result<()> {
-    let m = identify_csv(&args.csv, &args.time_column, &args.column)?;
+    let settings = IdentifySettings { min_explained_variance: args.min_explained };
+    let fit = identify_csv(&args.csv, &args.time_column, &args.column, &settings)?;
+    if let Some(path) = &args.write {
+        ModeFile::new(&fit, args).write(path)?;
+    }
     if args.json {
-        print_json(&m)?;
-    } else {
+        return print_json(&fit);
+    }
+    println!(
+        "{}, column {}: {} samples every {:.3} ms; {} poles explain {:.3}% of the variance, rms residual \
+         {:.3e} ({:.2}% of the record's rms); drift and offset: {:.2}% of the variance ({} components)",
+        args.csv.display(),
+        args.column,
+        fit.samples,
+        1e3 * fit.sample_period_s,
+        fit.order,
+        100.0 * fit.explained_variance,
+        fit.rms_residual,
+        100.0 * fit.relative_rms_residual,
+        100.0 * fit.trend_share,
+        fit.trend_components
+    );
+    println!("mode  freq[Hz]   damping    amplitude    variance share");
+    for (i, m) in fit.modes.iter().enumerate() {
         println!(
-            "dominant mode: {:.5} Hz, damping {:.5}, amplitude {:.4e}, rms residual {:.3e} ({} samples)",
-            m.freq_hz, m.damping, m.amplitude, m.rms_residual, m.samples
+            "{:<4}  {:>8.5}  {:>8.5}  {:>11.4e}  {:>8.2}%",
+            i + 1,
+            m.freq_hz,
+            m.damping,
+            m.amplitude,
+            100.0 * m.variance_share
         );
+    }
+    if let Some(path) = &args.write {
+        println!("wrote {} ([mode] = mode 1)", path.display());
     }
     Ok(())
 }
@@ -452,9 +726,31 @@ mod tests {
         let path = dir.join("case1.csv");
         let r = report();
         write_record(&path, &r.cases[0], 1.0, 3).unwrap();
-        let m = identify_csv(&path, "t_s", "tip_error_y_m").unwrap();
-        std::fs::remove_dir_all(&dir).unwrap();
+        let fit = identify_csv(&path, "t_s", "tip_error_y_m", &IdentifySettings::default()).unwrap();
+        let m = fit.dominant();
         assert!((m.freq_hz / 2.2 - 1.0).abs() < 0.01, "identified {} Hz", m.freq_hz);
+        // The mode file round-trips, and what --mode-from reads is the dominant mode.
+        let args = IdentifyArgs {
+            csv: path.clone(),
+            time_column: "t_s".into(),
+            column: "tip_error_y_m".into(),
+            min_explained: 0.5,
+            write: None,
+            json: false,
+        };
+        let file = ModeFile::new(&fit, &args);
+        let toml_path = dir.join("mode.toml");
+        file.write(&toml_path).unwrap();
+        let back = ModeFile::read(&toml_path).unwrap();
+        assert_eq!(back, file);
+        assert_eq!((back.mode, back.identified()), (m.estimate(), Some(*m)));
+        std::fs::write(&toml_path, "[mode]\nfreq_hz = 0.0\n").unwrap();
+        let e = format!("{:#}", ModeFile::read(&toml_path).unwrap_err());
+        assert!(e.ends_with("mode.toml: [mode]: freq_hz must be > 0 (got 0)"), "{e}");
+        std::fs::write(&toml_path, "[mode]\nfrequency = 2.0\n").unwrap();
+        let e = format!("{:#}", ModeFile::read(&toml_path).unwrap_err());
+        assert!(e.contains("unknown field `frequency`"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
