@@ -233,6 +233,7 @@ struct Composite {
 }
 
 impl Composite {
+    #[inline(always)]
     fn add(&mut self, o: &Self) {
         self.mass += o.mass;
         self.moment += o.moment;
@@ -259,6 +260,7 @@ struct JointTerms {
 }
 
 impl Default for JointTerms {
+    #[inline(always)]
     fn default() -> Self {
         Self {
             lever: Vector2::zeros(),
@@ -282,6 +284,7 @@ struct Frame {
 }
 
 impl Frame {
+    #[inline(always)]
     fn base() -> Self {
         Self {
             direction: Vector2::new(1.0, 0.0),

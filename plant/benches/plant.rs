@@ -1,4 +1,4 @@
-//! Cost of one RK4 step of the arm plant (four model evaluations and four Cholesky solves).
+//! Cost of one RK4 step of the arm plant (four model evaluations and four LDLᵀ solves).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
