@@ -9,8 +9,9 @@
 //! has those subcommands (see [`execute_with`]).
 
 use crate::experiment::{Experiment, ExperimentKind, Launch, RestartPolicy};
+use crate::recorder::live::LiveConfig;
 use crate::recorder::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::io::IsTerminal as _;
@@ -283,9 +284,15 @@ struct Supervised {
 
 /// Launches, supervises and records one run of `experiment` under `results/<run-id>/`; returns
 /// that directory and the summary written there. A failed process is in the summary, not an error.
-/// The processes are this executable's hidden subcommands.
-pub fn execute(experiment: Experiment, source: &str, results: &Path) -> Result<(PathBuf, RunSummary)> {
-    execute_with(&std::env::current_exe()?, experiment, source, results)
+/// The processes are this executable's hidden subcommands. With `live`, the recorder serves the
+/// run's live view.
+pub fn execute(
+    experiment: Experiment,
+    source: &str,
+    results: &Path,
+    live: Option<LiveConfig>,
+) -> Result<(PathBuf, RunSummary)> {
+    execute_with(&std::env::current_exe()?, experiment, source, results, live)
 }
 
 /// [`execute`] with the processes started from `executable` (an `xneck` binary), for callers
@@ -295,6 +302,7 @@ pub fn execute_with(
     experiment: Experiment,
     source: &str,
     results: &Path,
+    live: Option<LiveConfig>,
 ) -> Result<(PathBuf, RunSummary)> {
     experiment.validate()?;
     let stale_runs_cleaned = clean_stale_runs(Duration::from_secs(10));
@@ -316,6 +324,7 @@ pub fn execute_with(
         RecorderConfig {
             nominal_period: (plant_config.pacing == Pacing::RealTime)
                 .then(|| Duration::from_secs_f64(1.0 / plant_config.rate_hz)),
+            live: live.clone(),
             ..RecorderConfig::default()
         },
     )?;
@@ -325,6 +334,22 @@ pub fn execute_with(
         "run {run_id}: {} ({:?}, {} Hz, {} s) from {source}",
         experiment.name, plant_config.pacing, plant_config.rate_hz, plant_config.duration_s
     );
+    if let Some(handle) = recorder.live() {
+        eprintln!(
+            "live view: {} (open Foxglove → Open connection → Foxglove WebSocket; layout: \
+             docs/foxglove/xneck-default-layout.json)",
+            handle.url()
+        );
+        if live.as_ref().is_some_and(|l| l.wait_for_client) {
+            eprintln!("waiting for a Foxglove client to subscribe before starting the run (Ctrl-C stops)");
+            if !handle.wait_for_subscriber(|| stop.is_set()) {
+                drop(conductor);
+                let _ = recorder.finish();
+                let _ = finish_run(&services);
+                bail!("stopped before a live-view client subscribed; nothing was run");
+            }
+        }
+    }
     let mut children = Vec::new();
     for launch in &launches {
         let path = out.join(format!("{}.toml", launch.role));

@@ -218,7 +218,7 @@ pub fn run_process_set(
             // them (non-preemptible here) stalled a pinned SCHED_FIFO plant for 20 ms. Flush now.
             nix::unistd::sync();
             let (run_dir, summary) =
-                execute_with(&plan.executable, experiment, "xneck bench latency", &plan.runs_dir)
+                execute_with(&plan.executable, experiment, "xneck bench latency", &plan.runs_dir, None)
                     .map_err(|e| BenchError::Run(format!("{e:#}")))?;
             let mut v = LatencyVariant::from_summary(&summary, &run_dir, rate, strategy);
             v.load_jitter_series();

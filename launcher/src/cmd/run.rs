@@ -1,12 +1,14 @@
 //! `xneck run [EXPERIMENT.toml]`: parses the options, runs the experiment through the run
 //! supervisor ([`xneck_launcher::supervisor`]) or in process (`--offline`), and prints a short
 //! summary for a person (`--json`: `summary.json`); `--print-schema` prints the JSON Schema of
-//! `summary.json`.
+//! `summary.json`; `--live` serves the run to Foxglove while it runs.
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
+use xneck_launcher::recorder::live::{DEFAULT_ADDR, LiveConfig, MAX_RATE_HZ};
 use xneck_launcher::supervisor::{execute, summary_schema_json};
 
 /// Options of `xneck run`.
@@ -27,6 +29,18 @@ pub struct RunArgs {
     /// Print the JSON Schema of `summary.json` (docs/summary.schema.json) and exit.
     #[arg(long, conflicts_with_all = ["experiment", "offline"])]
     print_schema: bool,
+    /// Serve the run live to Foxglove over WebSocket at ADDR (default 127.0.0.1:8765; port 0:
+    /// any free port); the full-rate data still go to run.mcap. Put the experiment file before
+    /// it, or write --live=ADDR.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = DEFAULT_ADDR,
+          conflicts_with_all = ["offline", "print_schema"])]
+    live: Option<SocketAddr>,
+    /// Messages per second on each live channel, at most (Hz, > 0 and ≤ 200).
+    #[arg(long, value_name = "HZ", default_value_t = MAX_RATE_HZ, requires = "live")]
+    live_rate_hz: f64,
+    /// Start the run only once a Foxglove client has subscribed to a live channel.
+    #[arg(long, requires = "live")]
+    live_wait_client: bool,
 }
 
 /// Runs one experiment.
@@ -42,13 +56,21 @@ pub fn run(args: RunArgs) -> Result<()> {
             p.display().to_string(),
         ),
     };
+    let live = args
+        .live
+        .map(|addr| {
+            let live =
+                LiveConfig { addr, rate_hz: args.live_rate_hz, wait_for_client: args.live_wait_client };
+            live.validate().map(|()| live).context("in --live-rate-hz")
+        })
+        .transpose()?;
     let experiment = Experiment::from_toml(&text).with_context(|| format!("in experiment {source}"))?;
     if args.offline {
         let outcome = experiment.offline(xneck_common::ArmParams::default())?;
         println!("{}", serde_json::to_string_pretty(&outcome)?);
         return Ok(());
     }
-    let (out, summary) = execute(experiment, &source, &args.results)?;
+    let (out, summary) = execute(experiment, &source, &args.results, live)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

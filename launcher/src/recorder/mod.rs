@@ -5,13 +5,16 @@
 //! - `angles.png`, `tensions.png`, `tracking.png` (the controlled output, its reference and the
 //!   error), `latency.png` (CCDFs on log axes), `jitter.png` (real time: the plant's tick jitter),
 //! - `summary.json` ([`RecordSummary`]): samples and sequence gaps per stream, round trips, period
-//!   jitter, deadline misses (per simulated second too), the tracking figures.
+//!   jitter, deadline misses (per simulated second too), the tracking figures;
+//! - with [`RecorderConfig::live`], the live view: a decimated copy of the arm's streams served
+//!   to Foxglove over WebSocket ([`live`]).
 //!
 //! Rows are flushed to the files every [`RecorderConfig::flush_interval`] (MCAP: a closed chunk),
 //! so whatever process dies later — another one or the recorder itself — the samples recorded
 //! before the last flush are on disk. See `docs/recording.md`.
 
 mod fields;
+pub mod live;
 mod mcap_file;
 mod plots;
 mod sequence;
@@ -25,6 +28,7 @@ pub use stats::{LatencySummary, PeriodJitter, RoundTrip};
 pub use tracking::TrackingSummary;
 
 use fields::Recorded;
+use live::{LiveConfig, LiveError, LiveHandle, LiveView};
 use mcap_file::McapFile;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -78,6 +82,9 @@ pub enum RecorderError {
         /// What the plot helper said.
         detail: String,
     },
+    /// The live view did not start.
+    #[error(transparent)]
+    Live(#[from] LiveError),
     /// The recorder's thread panicked (a bug); what it had flushed is on disk.
     #[error("the recorder thread panicked")]
     ThreadPanicked,
@@ -101,6 +108,8 @@ pub struct RecorderConfig {
     /// How often [`Recorder::run`] drains the streams. The recorder has no listeners, so no
     /// writer spends a notify on it; its buffers (16384 samples) hold 1.6 s at 10 kHz.
     pub poll_interval: Duration,
+    /// Serve the live view (`None`, the default: no server).
+    pub live: Option<LiveConfig>,
 }
 
 impl Default for RecorderConfig {
@@ -109,6 +118,7 @@ impl Default for RecorderConfig {
             nominal_period: None,
             flush_interval: Duration::from_millis(100),
             poll_interval: Duration::from_millis(1),
+            live: None,
         }
     }
 }
@@ -219,6 +229,7 @@ pub struct Recorder {
     load_sim_time_s: Option<[f64; 2]>,
     last_flush: Instant,
     progress: Arc<RecordProgress>,
+    live: Option<LiveView>,
     // Declared last: dropped after the ports it created.
     _node: RunNode,
 }
@@ -241,6 +252,7 @@ impl Recorder {
         let node = RunNode::new(run, "recorder")?;
         let every = config.poll_interval;
         let mcap = McapFile::create(&out_dir.join(MCAP_FILE))?;
+        let live = config.live.as_ref().map(LiveView::start).transpose()?;
         Ok(Self {
             run_id: run.run_id().to_string(),
             out_dir: out_dir.to_path_buf(),
@@ -263,6 +275,7 @@ impl Recorder {
             load_sim_time_s: None,
             last_flush: Instant::now(),
             progress: Arc::default(),
+            live,
             config,
             _node: node,
         })
@@ -276,6 +289,7 @@ impl Recorder {
         let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text };
         let (sim_time, arrivals) = (&mut self.sim_time_s, &mut self.arrivals_ns);
         let load_sim_time = &mut self.load_sim_time_s;
+        let live = &mut self.live;
         let (state_times, jitter_trace) = (&mut self.state_times, &mut self.jitter_trace);
         // Commands before states: every command read now answers a state published before it,
         // which the states' drain below then takes.
@@ -289,6 +303,9 @@ impl Recorder {
             }
             state_times[s.seq as usize % STATE_TIMES] = (s.seq, s.sim_time_s);
             note_arrival(arrivals, arrival);
+            if let Some(live) = live {
+                live.on_state(s, stats.newest_round_trip_ns());
+            }
         })?;
         for command in self.pending.drain(..) {
             let (seq, time_s) = self.state_times[command.state_seq as usize % STATE_TIMES];
@@ -297,6 +314,9 @@ impl Recorder {
                 if seq == command.state_seq { time_s } else { self.sim_time_s.map_or(0.0, |[_, t]| t) };
             self.tracking.push(&command, time_s);
             self.tracking_trace.push(&command, time_s);
+            if let Some(live) = &mut self.live {
+                live.on_command(&command, time_s);
+            }
         }
         count += references.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
         count += tool_poses.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
@@ -346,6 +366,11 @@ impl Recorder {
     /// The live counters of this recording.
     pub fn progress(&self) -> Arc<RecordProgress> {
         self.progress.clone()
+    }
+
+    /// The live view's handle, when it serves one.
+    pub fn live(&self) -> Option<LiveHandle> {
+        self.live.as_ref().map(LiveView::handle)
     }
 
     /// Takes the last samples, closes the files, draws the plots and writes `summary.json`.
@@ -415,6 +440,7 @@ impl Recorder {
 pub struct RecorderThread {
     stop: Arc<AtomicBool>,
     progress: Arc<RecordProgress>,
+    live: Option<LiveHandle>,
     /// `None` only if the recorder could not be created, and then `start` returned the error.
     handle: JoinHandle<Option<Result<RecordSummary, RecorderError>>>,
 }
@@ -435,12 +461,12 @@ impl RecorderThread {
                         return None;
                     }
                 };
-                let _ = subscribed_tx.send(Ok(recorder.progress()));
+                let _ = subscribed_tx.send(Ok((recorder.progress(), recorder.live())));
                 Some(recorder.run(|| thread_stop.load(Ordering::Acquire)).and_then(|()| recorder.finish()))
             })
             .map_err(|source| RecorderError::Io { path: "recorder thread".into(), source })?;
         match subscribed_rx.recv() {
-            Ok(Ok(progress)) => Ok(Self { stop, progress, handle }),
+            Ok(Ok((progress, live))) => Ok(Self { stop, progress, live, handle }),
             Ok(Err(e)) => Err(e),
             Err(_) => Err(RecorderError::ThreadPanicked),
         }
@@ -449,6 +475,11 @@ impl RecorderThread {
     /// The live counters of the recording.
     pub fn progress(&self) -> Arc<RecordProgress> {
         self.progress.clone()
+    }
+
+    /// The live view's handle, when it serves one.
+    pub fn live(&self) -> Option<&LiveHandle> {
+        self.live.as_ref()
     }
 
     /// Stops the recorder after it has taken what was published so far (stop it before the

@@ -85,6 +85,14 @@ pub struct LoopStats {
     deadline_misses: u64,
     misses_per_s: Vec<u64>,
     safe_mode_states: u64,
+    newest_round_trip_ns: Option<u64>,
+}
+
+/// The controller's answer time of `command`: its state published → it published (ns); `None`
+/// when the stamps are missing (0) or out of order.
+pub fn answer_ns(command: &TensionCommand) -> Option<u64> {
+    let sent = command.state_stamp_ns;
+    (sent != 0 && command.publish_stamp_ns >= sent).then(|| command.publish_stamp_ns - sent)
 }
 
 impl LoopStats {
@@ -102,6 +110,7 @@ impl LoopStats {
             deadline_misses: 0,
             misses_per_s: Vec::new(),
             safe_mode_states: 0,
+            newest_round_trip_ns: None,
         }
     }
 
@@ -118,6 +127,7 @@ impl LoopStats {
         self.misses_per_s[second] += missed;
         self.safe_mode_states += u64::from(state.flags & STATE_SAFE_MODE != 0);
         let mut deviation = None;
+        self.newest_round_trip_ns = None;
         // Only successive ticks of one publisher life measure one period.
         if let Some((seq, stamp)) = self.previous_state
             && state.seq == seq + 1
@@ -126,7 +136,9 @@ impl LoopStats {
             let interval = state.publish_stamp_ns - stamp;
             self.longest_interval_ns = self.longest_interval_ns.max(interval);
             if state.answer_received_ns != 0 && state.answer_received_ns >= stamp {
-                self.at_plant.saturating_record(state.answer_received_ns - stamp);
+                let round_trip = state.answer_received_ns - stamp;
+                self.at_plant.saturating_record(round_trip);
+                self.newest_round_trip_ns = Some(round_trip);
             }
             if let Some(period) = self.nominal_period_ns {
                 deviation = Some(interval.abs_diff(period));
@@ -139,13 +151,18 @@ impl LoopStats {
 
     /// One tension command, read by the recorder at `arrival_ns`.
     pub fn on_command(&mut self, command: &TensionCommand, arrival_ns: u64) {
-        let sent = command.state_stamp_ns;
-        if sent == 0 || command.publish_stamp_ns < sent || arrival_ns < command.publish_stamp_ns {
-            self.unstamped += 1;
-            return;
+        match answer_ns(command) {
+            Some(answer) if arrival_ns >= command.publish_stamp_ns => {
+                self.answer.saturating_record(answer);
+                self.record_lag.saturating_record(arrival_ns - command.state_stamp_ns);
+            }
+            _ => self.unstamped += 1,
         }
-        self.answer.saturating_record(command.publish_stamp_ns - sent);
-        self.record_lag.saturating_record(arrival_ns - sent);
+    }
+
+    /// The loop round trip the newest state measured (ns), if it measured one.
+    pub fn newest_round_trip_ns(&self) -> Option<u64> {
+        self.newest_round_trip_ns
     }
 
     /// States that carried [`STATE_HELD_COMMAND`].
