@@ -188,10 +188,10 @@ impl GatewayConfig {
         }
         for (field, endpoints) in [("listen", &self.listen), ("connect", &self.connect)] {
             for endpoint in endpoints {
-                endpoint.parse::<zenoh::config::EndPoint>().map_err(|e| {
+                endpoint.parse::<zenoh::config::EndPoint>().map_err(|_| {
                     invalid(
                         field,
-                        format!("'{endpoint}' is not a Zenoh endpoint (e.g. tcp/127.0.0.1:7447): {e}"),
+                        format!("'{endpoint}' is not a Zenoh endpoint <protocol>/<address>, e.g. tcp/127.0.0.1:7447"),
                     )
                 })?;
             }
