@@ -28,6 +28,8 @@ use std::f64::consts::PI;
 
 /// Fewest samples of a record.
 pub const MIN_SAMPLES: usize = 16;
+/// Most samples of a record (the least-squares basis holds N × (order + 2) values).
+pub const MAX_SAMPLES: usize = 200_000;
 /// Largest relative deviation of one sampling step from the mean step.
 pub const MAX_STEP_DEVIATION: f64 = 0.05;
 /// Largest pencil parameter L (columns of the Hankel matrix less one): bounds the eigenproblem
@@ -128,10 +130,16 @@ fn sampling_step(t: &[f64], x: &[f64]) -> Result<f64, ShaperError> {
     if t.len() < MIN_SAMPLES {
         return refuse(format!("{} samples; at least {MIN_SAMPLES} needed", t.len()));
     }
+    if t.len() > MAX_SAMPLES {
+        return refuse(format!("{} samples; at most {MAX_SAMPLES} (cut or decimate the record)", t.len()));
+    }
     if let Some(i) = t.iter().zip(x).position(|(a, b)| !a.is_finite() || !b.is_finite()) {
         return refuse(format!("sample {i} is not finite"));
     }
     let h = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
+    if h <= 0.0 {
+        return refuse("times must increase");
+    }
     if let Some(i) = t.windows(2).position(|w| ((w[1] - w[0]) / h - 1.0).abs() > MAX_STEP_DEVIATION) {
         return refuse(format!(
             "times must increase evenly: sample {} is {:.6} s after the previous, the mean step is {h:.6} s \
@@ -229,13 +237,15 @@ impl Term {
     }
 }
 
-/// Continuous-time terms of the discrete poles `z` at step `h`: one per real pole, one per pair
-/// (the pole of positive frequency), after the offset and slope.
-fn terms(z: &[Complex<f64>], h: f64) -> Vec<Term> {
+/// Continuous-time terms of the discrete poles `z` at step `h` over a record of `span` s: one per
+/// real pole, one per pair (the pole of positive frequency), after the offset and slope.
+fn terms(z: &[Complex<f64>], h: f64, span: f64) -> Vec<Term> {
     let mut terms = vec![Term::Offset, Term::Slope];
     for p in z {
         let (r, angle) = (p.norm(), p.arg());
-        if r <= 0.0 {
+        // A pole at 0 is no exponential; a non-finite one or one growing e^50-fold over the
+        // record (an artefact of a degenerate pencil) would overflow the basis.
+        if !(r > 0.0 && r.is_finite() && angle.is_finite()) || r.ln() * (span / h) > 50.0 {
             continue;
         }
         let (sigma, omega) = (-r.ln() / h, angle / h);
@@ -270,7 +280,8 @@ pub fn identify_modes(t: &[f64], x: &[f64], settings: &IdentifySettings) -> Resu
     let slope = tau.iter().zip(x).map(|(a, b)| (a - tau_mean) * (b - mean)).sum::<f64>() / stt;
     let detrended: Vec<f64> = tau.iter().zip(x).map(|(a, b)| b - mean - slope * (a - tau_mean)).collect();
 
-    let terms = terms(&pencil_poles(&detrended)?, h);
+    let span = tau[n - 1];
+    let terms = terms(&pencil_poles(&detrended)?, h, span);
     let width: usize = terms.iter().map(|k| k.columns()).sum();
     let mut basis = DMatrix::zeros(n, width);
     let mut row = vec![0.0; width];
@@ -297,7 +308,6 @@ pub fn identify_modes(t: &[f64], x: &[f64], settings: &IdentifySettings) -> Resu
     let fitted = &basis * &coef;
     let sse: f64 = x.iter().zip(fitted.iter()).map(|(a, b)| (a - b).powi(2)).sum();
 
-    let span = tau[n - 1];
     let mut modes = Vec::new();
     let mut trend = DVector::zeros(n);
     let mut trend_components = 0;
@@ -457,6 +467,8 @@ mod tests {
         t[100] += 0.001;
         let e = identify(&t, &x).unwrap_err().to_string();
         assert!(e.contains("sample 100 is 0.005000 s after the previous"), "{e}");
+        let backwards: Vec<f64> = t.iter().rev().copied().collect();
+        assert_eq!(identify(&backwards, &x).unwrap_err().to_string(), "identification: times must increase");
         let bad = IdentifySettings { min_explained_variance: 1.5 };
         let e = identify_modes(&t, &x, &bad).unwrap_err().to_string();
         assert_eq!(e, "min_explained_variance must be in [0, 1) (got 1.5)");
