@@ -215,6 +215,25 @@ impl RunSummary {
                 ),
             ));
         }
+        if let Some(f) = record.and_then(|r| r.flexible.as_ref()) {
+            let end = if f.motion_end_s > 0.0 {
+                format!("after the motion ends at {:.3} s", f.motion_end_s)
+            } else {
+                "the motion did not end within the run".into()
+            };
+            lines.push(("residual vibration", format!("{:.3} mm ({end})", f.vibration_mm)));
+            lines.push((
+                "peak deformation",
+                format!("{:.3} mm during the motion (w_max {:.3} mm)", f.deformation_mm, f.w_max_mm),
+            ));
+            lines.push((
+                "tilt",
+                format!(
+                    "max commanded {:.3} mrad, elastic |w| max {:.3} mm",
+                    f.tilt_max_mrad, f.elastic_max_mm
+                ),
+            ));
+        }
         for p in &self.processes {
             match &p.report {
                 Some(ProcessReport::Plant(r)) => {
@@ -324,6 +343,8 @@ pub fn execute_with(
         RecorderConfig {
             nominal_period: (plant_config.pacing == Pacing::RealTime)
                 .then(|| Duration::from_secs_f64(1.0 / plant_config.rate_hz)),
+            tool_target_m: (experiment.kind == ExperimentKind::FlexibleLoad)
+                .then_some(experiment.tool_move.target_m),
             live: live.clone(),
             ..RecorderConfig::default()
         },

@@ -302,6 +302,7 @@ mod tests {
                 deadline_misses: 2,
                 deadline_misses_per_s: vec![1, 1],
                 tracking: None,
+                flexible: None,
                 safe_mode_states: 0,
                 files: Vec::new(),
             }),

@@ -4,6 +4,7 @@
 //! - `run.mcap` (JSON messages with a JSON schema per channel; Foxglove Studio opens it),
 //! - `angles.png`, `tensions.png`, `tracking.png` (the controlled output, its reference and the
 //!   error), `latency.png` (CCDFs on log axes), `jitter.png` (real time: the plant's tick jitter),
+//! - flexible-load runs: `tip_error.png`, `tilt.png` and the case figures (`flexible.rs`),
 //! - `summary.json` ([`RecordSummary`]): samples and sequence gaps per stream, round trips, period
 //!   jitter, deadline misses (per simulated second too), the tracking figures;
 //! - with [`RecorderConfig::live`], the live view: a decimated copy of the arm's streams served
@@ -14,6 +15,7 @@
 //! before the last flush are on disk. See `docs/recording.md`.
 
 mod fields;
+mod flexible;
 pub mod live;
 mod mcap_file;
 mod plots;
@@ -108,6 +110,9 @@ pub struct RecorderConfig {
     /// How often [`Recorder::run`] drains the streams. The recorder has no listeners, so no
     /// writer spends a notify on it; its buffers (16384 samples) hold 1.6 s at 10 kHz.
     pub poll_interval: Duration,
+    /// A flexible-load run's move target (m): where the motion ends, for the case figures
+    /// (`None`, the default: the whole run counts as motion).
+    pub tool_target_m: Option<[f64; 3]>,
     /// Serve the live view (`None`, the default: no server).
     pub live: Option<LiveConfig>,
 }
@@ -118,6 +123,7 @@ impl Default for RecorderConfig {
             nominal_period: None,
             flush_interval: Duration::from_millis(100),
             poll_interval: Duration::from_millis(1),
+            tool_target_m: None,
             live: None,
         }
     }
@@ -164,6 +170,9 @@ pub struct RecordSummary {
     pub deadline_misses_per_s: Vec<u64>,
     /// How well the controlled output followed its reference (computed-torque runs).
     pub tracking: Option<TrackingSummary>,
+    /// The case figures of a flexible-load run (`xneck shaper table1`'s), from the recorded
+    /// states and poses.
+    pub flexible: Option<xneck_offline::table1::CaseFigures>,
     /// States flagged `STATE_SAFE_MODE`.
     pub safe_mode_states: u64,
     /// Every file written, relative to the run directory.
@@ -219,6 +228,7 @@ pub struct Recorder {
     tracking: tracking::Tracking,
     tracking_trace: plots::TrackingTrace,
     jitter_trace: plots::JitterTrace,
+    flexible: flexible::FlexibleRecord,
     /// (seq, sim time) of the recent joint states at `seq % STATE_TIMES`: the time of the state
     /// each command answers.
     state_times: Vec<(u64, f64)>,
@@ -268,6 +278,7 @@ impl Recorder {
             tracking: tracking::Tracking::default(),
             tracking_trace: plots::TrackingTrace::default(),
             jitter_trace: plots::JitterTrace::default(),
+            flexible: flexible::FlexibleRecord::new(config.tool_target_m),
             state_times: vec![(u64::MAX, 0.0); STATE_TIMES],
             pending: Vec::new(),
             arrivals_ns: None,
@@ -289,6 +300,7 @@ impl Recorder {
         let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text };
         let (sim_time, arrivals) = (&mut self.sim_time_s, &mut self.arrivals_ns);
         let load_sim_time = &mut self.load_sim_time_s;
+        let flexible = &mut self.flexible;
         let live = &mut self.live;
         let (state_times, jitter_trace) = (&mut self.state_times, &mut self.jitter_trace);
         // Commands before states: every command read now answers a state published before it,
@@ -319,10 +331,14 @@ impl Recorder {
             }
         }
         count += references.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
-        count += tool_poses.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
+        count += tool_poses.drain(&mut sinks, |p, arrival| {
+            flexible.on_pose(p);
+            note_arrival(arrivals, arrival);
+        })?;
         count += flexible_states.drain(&mut sinks, |s, arrival| {
             let first = load_sim_time.map_or(s.sim_time_s, |[first, _]| first);
             *load_sim_time = Some([first, s.sim_time_s]);
+            flexible.on_state(s);
             note_arrival(arrivals, arrival);
         })?;
         let sim_time = self.plant_sim_time_s().map_or(0.0, |[_, last]| last);
@@ -396,6 +412,8 @@ impl Recorder {
             self.jitter_trace.save(&self.out_dir.join("jitter.png"))?;
             files.push("jitter.png".into());
         }
+        let (flexible, flexible_files) = self.flexible.finish(&self.out_dir)?;
+        files.extend(flexible_files);
         let histograms = self.stats.latency_histograms();
         if histograms.iter().any(|(_, h)| !h.is_empty()) {
             plots::save_latency(&self.out_dir.join("latency.png"), &histograms)?;
@@ -421,6 +439,7 @@ impl Recorder {
             deadline_misses: self.stats.deadline_misses(),
             deadline_misses_per_s: self.stats.misses_per_s().to_vec(),
             tracking: self.tracking.summary(),
+            flexible,
             safe_mode_states: self.stats.safe_mode_states(),
             files,
         };

@@ -1,5 +1,5 @@
 //! The run's PNG figures: joint angles, tensions, the controlled output's tracking, the latency
-//! CCDFs and the plant's tick jitter.
+//! CCDFs, the plant's tick jitter, and on the flexible load the tip error and the tool's tilt.
 //!
 //! Curves are kept in memory decimated (at most [`TRACE_POINTS`] points, every k-th sample with
 //! k doubling as the run grows), so a long 10 kHz run costs bounded memory.
@@ -11,6 +11,7 @@ use crate::plot::{Panel, Series, save_png};
 use hdrhistogram::Histogram;
 use std::path::Path;
 use xneck_common::MAX_JOINTS;
+use xneck_plant::flexible::FlexibleOutput;
 use xneck_runtime::messages::{JointState, TensionCommand};
 
 /// Points kept per curve.
@@ -174,6 +175,70 @@ impl JitterTrace {
             }],
         };
         save_log(path, &[panel])
+    }
+}
+
+/// Decimated time series of a flexible-load run: the plant's tip error and actual tool tilt, and
+/// the commanded tilt (mm and mrad).
+#[derive(Debug, Default)]
+pub struct FlexibleTrace {
+    /// Per state: tip error along y and z (mm), actual tilt θ_y, θ_z (mrad).
+    states: Decimated<[f64; 4]>,
+    /// Per pose: commanded tilt θ_y, θ_z (mrad), at the time the pose is for.
+    commanded: Decimated<[f64; 2]>,
+}
+
+impl FlexibleTrace {
+    /// Adds the plant's output of a state.
+    pub fn push_output(&mut self, o: &FlexibleOutput) {
+        let ([e_y, e_z], [t_y, t_z]) = (o.tip_error_m, o.tool.tilt_rad);
+        self.states.push(o.time_s, || [1e3 * e_y, 1e3 * e_z, 1e3 * t_y, 1e3 * t_z]);
+    }
+
+    /// Adds a commanded tilt `[θ_y, θ_z]` (rad) for time `time_s`.
+    pub fn push_command(&mut self, time_s: f64, tilt_rad: [f64; 2]) {
+        self.commanded.push(time_s, || tilt_rad.map(|t| 1e3 * t));
+    }
+
+    /// `tip_error.png`: the tip's distance from the tool's straight extension above, its y and z
+    /// components below; `motion_end_s` (when the motion ended) splits deformation from vibration.
+    pub fn save_tip_error(&self, path: &Path, motion_end_s: Option<f64>) -> Result<(), RecorderError> {
+        let title = match motion_end_s {
+            Some(end) => {
+                format!("Load tip error (motion ends at {end:.3} s: deformation before, vibration after)")
+            }
+            None => "Load tip error (the motion did not end within the run)".into(),
+        };
+        let norm = Panel {
+            title,
+            x_label: "simulated time (s)".into(),
+            y_label: "|tip error| (mm)".into(),
+            series: vec![self.states.series("|e|", |p| p[0].hypot(p[1]))],
+        };
+        let parts = Panel {
+            title: "Tip error components".into(),
+            x_label: "simulated time (s)".into(),
+            y_label: "tip error (mm)".into(),
+            series: vec![self.states.series("e_y", |p| p[0]), self.states.series("e_z", |p| p[1])],
+        };
+        save(path, &[norm, parts])
+    }
+
+    /// `tilt.png`: the actual tool tilt (after the servo) with the commanded tilt (the deformation
+    /// compensation; zero without it).
+    pub fn save_tilt(&self, path: &Path) -> Result<(), RecorderError> {
+        let panel = Panel {
+            title: "Tool tilt: actual and commanded".into(),
+            x_label: "simulated time (s)".into(),
+            y_label: "tilt (mrad)".into(),
+            series: vec![
+                self.states.series("theta_y", |p| p[2]),
+                self.states.series("theta_z", |p| p[3]),
+                Series::reference("theta_y commanded", self.commanded.series("", |p| p[0]).points),
+                Series::reference("theta_z commanded", self.commanded.series("", |p| p[1]).points),
+            ],
+        };
+        save(path, &[panel])
     }
 }
 
