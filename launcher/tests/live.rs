@@ -5,16 +5,18 @@
 //! Foxglove layout plots fields of these channels. Also: a run nobody watches completes,
 //! a bad rate or a taken port is refused naming it.
 
-use serde_json::{Value, json};
+#[path = "support/foxglove_client.rs"]
+mod foxglove_client;
+
+use foxglove_client::{Received, watch};
+use serde_json::Value;
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
-use tungstenite::client::IntoClientRequest;
-use tungstenite::{Message, WebSocket};
 use xneck_launcher::supervisor::{RunOutcome, RunSummary};
 
 /// Guards against a hang (a run that never starts, a client that never gets a close), not a speed.
@@ -85,68 +87,6 @@ fn summary(output: &Output) -> RunSummary {
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}"))
 }
 
-/// One advertised channel and what arrived on it: (log time ns, JSON payload).
-struct Received {
-    topic: String,
-    schema: Value,
-    messages: Vec<(u64, Value)>,
-}
-
-/// Connects as Foxglove does (subprotocol `foxglove.sdk.v1`), subscribes to every advertised
-/// channel and reads until the server closes the connection at the end of the run.
-fn watch(url: &str) -> BTreeMap<u32, Received> {
-    let addr: SocketAddr = url.trim_start_matches("ws://").parse().unwrap();
-    let stream = TcpStream::connect(addr).unwrap();
-    stream.set_read_timeout(Some(HARD_TIMEOUT)).unwrap();
-    let mut request = url.into_client_request().unwrap();
-    request.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-    let (mut socket, response) = tungstenite::client(request, stream).unwrap();
-    assert_eq!(response.headers()["sec-websocket-protocol"], "foxglove.sdk.v1");
-    let mut channels = BTreeMap::new();
-    loop {
-        match socket.read() {
-            Ok(Message::Text(text)) => on_text(&mut socket, &text, &mut channels),
-            Ok(Message::Binary(data)) => {
-                assert_eq!(data[0], 1, "only message data was asked for");
-                let id = u32::from_le_bytes(data[1..5].try_into().unwrap());
-                let log_time = u64::from_le_bytes(data[5..13].try_into().unwrap());
-                let payload: Value = serde_json::from_slice(&data[13..])
-                    .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&data[13..])));
-                let channel: &mut Received = channels.get_mut(&id).expect("a subscribed id");
-                channel.messages.push((log_time, payload));
-            }
-            Ok(Message::Close(_)) => break,
-            Ok(_) => {}
-            // The launcher may exit before its server's close frame is out.
-            Err(tungstenite::Error::ConnectionClosed | tungstenite::Error::AlreadyClosed) => break,
-            Err(tungstenite::Error::Io(e)) if e.kind() != std::io::ErrorKind::WouldBlock => break,
-            Err(e) => panic!("reading the live view: {e}"),
-        }
-    }
-    channels
-}
-
-/// The advertisement: subscribe to each channel under its advertised id.
-fn on_text(socket: &mut WebSocket<TcpStream>, text: &str, channels: &mut BTreeMap<u32, Received>) {
-    let message: Value = serde_json::from_str(text).unwrap();
-    if message["op"] != "advertise" {
-        return;
-    }
-    let mut subscriptions = Vec::new();
-    for channel in message["channels"].as_array().unwrap() {
-        assert_eq!(channel["encoding"], "json", "{channel}");
-        assert_eq!(channel["schemaEncoding"], "jsonschema", "{channel}");
-        let id = channel["id"].as_u64().unwrap();
-        let subscription = u32::try_from(id).unwrap();
-        let schema = serde_json::from_str(channel["schema"].as_str().unwrap()).unwrap();
-        let topic = channel["topic"].as_str().unwrap().to_string();
-        channels.insert(subscription, Received { topic, schema, messages: Vec::new() });
-        subscriptions.push(json!({ "id": subscription, "channelId": id }));
-    }
-    let subscribe = json!({ "op": "subscribe", "subscriptions": subscriptions });
-    socket.send(Message::text(subscribe.to_string())).unwrap();
-}
-
 fn number(value: &Value, field: &str) -> f64 {
     value[field].as_f64().unwrap_or_else(|| panic!("{field} in {value}"))
 }
@@ -160,7 +100,7 @@ fn a_foxglove_client_sees_every_channel_of_a_lockstep_run_within_its_schema_and_
         xneck_run(&dir, &["--live", "127.0.0.1:0", "--live-rate-hz", &rate, "--live-wait-client"]);
     let (url, stderr) = watch_stderr(&mut child);
     let url = url.recv_timeout(HARD_TIMEOUT).expect("the launcher prints the live view's URL");
-    let channels = watch(&url);
+    let channels = watch(&url, HARD_TIMEOUT).unwrap();
     let output = wait(child, started);
     let stderr = stderr.join().unwrap();
     assert!(output.status.success(), "{stderr}");
