@@ -20,7 +20,7 @@ pub enum Stream {
     Reference,
     /// Shaper → flexible-load plant: `ToolPoseCommand`.
     ToolPose,
-    /// Flexible-load plant → recorder: `FlexibleLoadState`.
+    /// Flexible-load plant → shaper (tool-pose mode), recorder: `FlexibleLoadState`.
     FlexibleState,
     /// Launcher → processes: `RunControl` (start, stop).
     Control,
