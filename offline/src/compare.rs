@@ -57,7 +57,7 @@ impl Planner {
     pub fn name(self) -> &'static str {
         match self {
             Planner::AccelerationLimited => "acceleration-limited",
-            Planner::Fir => "FIR (jerk-limited)",
+            Planner::Fir => "FIR moving average",
             Planner::Ruckig => "Ruckig time-optimal",
             Planner::RuckigZv => "Ruckig + ZV",
             Planner::RuckigZvd => "Ruckig + ZVD",

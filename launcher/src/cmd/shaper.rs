@@ -499,12 +499,16 @@ fn compare_cmd(args: &CompareArgs) -> Result<()> {
         }
     }
     if let Some(path) = &args.plot {
+        // The moves and a few periods of what they leave; the table covers the whole settling time.
+        let longest = report.runs.iter().map(|r| r.duration_s).fold(0.0, f64::max);
+        let shown_s = longest + 4.0 / s.plant.load.mode_y.freq_hz;
         let series = |value: &dyn Fn(&FlexibleOutput, &[f64; 3]) -> f64| -> Vec<Series> {
             report
                 .runs
                 .iter()
                 .map(|r| {
-                    let pts = r.trace.iter().zip(&r.command).map(|(o, c)| (o.time_s, value(o, c))).collect();
+                    let shown = r.trace.iter().zip(&r.command).take_while(|(o, _)| o.time_s <= shown_s);
+                    let pts = shown.map(|(o, c)| (o.time_s, value(o, c))).collect();
                     Series::new(r.planner.name(), pts)
                 })
                 .collect()
@@ -677,7 +681,7 @@ fn identify(args: &IdentifyArgs) -> Result<()> {
     }
     println!(
         "{}, column {}: {} samples every {:.3} ms; {} poles explain {:.3}% of the variance, rms residual \
-         {:.3e} ({:.2}% of the record's rms); drift and offset: {:.2}% of the variance ({} components)",
+         {:.3e} ({:.2}% of the record's rms); drift and offset: {:.2}% of the variance (trend components: {})",
         args.csv.display(),
         args.column,
         fit.samples,
