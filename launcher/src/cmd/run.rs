@@ -35,7 +35,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = DEFAULT_ADDR,
           conflicts_with_all = ["offline", "print_schema"])]
     live: Option<SocketAddr>,
-    /// Messages per second on each live channel, at most (Hz, > 0 and ≤ 200).
+    /// Messages per second of simulated time on each live channel, at most (Hz, > 0 and ≤ 200).
     #[arg(long, value_name = "HZ", default_value_t = MAX_RATE_HZ, requires = "live")]
     live_rate_hz: f64,
     /// Start the run only once a Foxglove client has subscribed to a live channel.
