@@ -217,7 +217,7 @@ pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
 /// files are all older than `min_age`, with dead nodes and no live one, is over, so every file
 /// of it is removed (after iceoryx2's own dead-node cleanup). A run with a younger file is skipped: it
 /// may be starting right now (a node being created can look dead for a moment). Returns the
-/// run ids whose files were removed.
+/// runs whose files were removed: the run id, followed by `.<domain>` for a run in a named domain.
 pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
     let root = PathBuf::from(base_config().global.root_path().to_string());
     let mut candidates = std::collections::BTreeSet::new();
@@ -231,11 +231,12 @@ pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
             }
             let name = entry.file_name().to_string_lossy().into_owned();
             let Some(rest) = name.strip_prefix("xneck_") else { continue };
-            // The run id ends at one of the underscores; every split that is a valid id is tried
-            // (a wrong one matches no node and leaves the files alone).
+            // The prefix (run id, then `.<domain>` in a named domain) ends at one of the
+            // underscores; every split that parses is tried (a wrong one matches no node and
+            // leaves the files alone).
             for (i, _) in rest.match_indices('_') {
-                if let Ok(run) = RunServices::new(&rest[..i]) {
-                    candidates.insert(run.run_id().to_string());
+                if let Some(run) = parse_prefix(&rest[..i]) {
+                    candidates.insert((run.run_id().to_string(), run.domain().map(str::to_string)));
                 }
             }
         }
@@ -246,8 +247,10 @@ pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
             .map_or(true, |t| t.elapsed().unwrap_or_default() < min_age)
     };
     let mut cleaned = Vec::new();
-    for id in candidates {
-        let Ok(run) = RunServices::new(&id) else { continue };
+    for (id, domain) in candidates {
+        let Some(run) = RunServices::new(&id).ok().and_then(|r| r.in_domain(domain.as_deref()).ok()) else {
+            continue;
+        };
         let Ok(config) = run_config(&run) else { continue };
         if leftover_files(&run).iter().any(young) {
             continue;
@@ -259,9 +262,22 @@ pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
         for file in leftover_files(&run) {
             let _ = std::fs::remove_file(file);
         }
-        cleaned.push(id);
+        cleaned.push(match domain {
+            None => id,
+            Some(domain) => format!("{id}.{domain}"),
+        });
     }
     cleaned
+}
+
+/// The run of a [`file_prefix`] without its `xneck_` and its final `_`: `<run-id>` or
+/// `<run-id>.<domain>`; `None` if either part is not a valid name.
+fn parse_prefix(text: &str) -> Option<RunServices> {
+    let (id, domain) = match text.split_once('.') {
+        None => (text, None),
+        Some((id, domain)) => (id, Some(domain)),
+    };
+    RunServices::new(id).ok()?.in_domain(domain).ok()
 }
 
 /// One process's node in a run.
