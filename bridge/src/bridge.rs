@@ -23,7 +23,7 @@ use crate::link::{DeviceCommand, DeviceLink, DeviceState, LinkCounters, LinkErro
 use crate::protocol::{COMMAND_HOST_SAFE, CommandPayload, STATE_HELD_COMMAND, STATE_SAFE_MODE};
 use serde::Serialize;
 use std::time::{Duration, Instant};
-use xneck_plant::guard::{Admission, Watchdog};
+use xneck_plant::guard::{Admission, Watchdog, WatchdogEvent};
 use xneck_runtime::ipc::{IpcError, monotonic_ns};
 use xneck_runtime::messages::{self, JointState, TensionCommand};
 use xneck_runtime::realtime::RealtimeGranted;
@@ -246,7 +246,12 @@ impl Bridge<'_> {
         self.send(pending.seq, f, 0, link)?;
         self.report.commands_forwarded += 1;
         self.answer_received_ns = received_ns;
-        self.watchdog.answered();
+        if self.watchdog.answered() == WatchdogEvent::Recovered {
+            tracing::info!(
+                state_seq = pending.seq,
+                "host watchdog recovered: safe mode left, commands forwarded again"
+            );
+        }
         Ok(())
     }
 
@@ -256,6 +261,11 @@ impl Bridge<'_> {
             // The deadline was the whole limit after the oldest unanswered state.
             self.watchdog.missed_periods(self.watchdog.limit());
             self.report.fault.get_or_insert(BridgeFault::ControllerSilent { state_seq: pending.seq });
+            tracing::warn!(
+                state_seq = pending.seq,
+                missed_periods = self.watchdog.limit(),
+                "host watchdog tripped: safe mode entered"
+            );
         }
         self.send(pending.seq, self.settings.safe_tension_n, COMMAND_HOST_SAFE, link)?;
         self.report.safe_commands_sent += 1;
@@ -326,13 +336,22 @@ pub fn run<L: DeviceLink>(
     let started = Instant::now();
     let mut next_hello = started;
     let mut heard = (link.counters().packets_received, started);
+    // The device is lost after a watchdog's worth of silent periods, restored by its next packet.
+    let lost_after = settings.device_period * settings.watchdog_periods;
+    let mut link_lost = false;
     // While idle, wake this often to look at `stop` and the timers.
     let slice = settings.device_period.max(Duration::from_millis(1)).min(Duration::from_millis(10));
     while !stop() {
         let now = Instant::now();
         let received = link.counters().packets_received;
         if received != heard.0 {
+            if std::mem::take(&mut link_lost) {
+                tracing::info!(silent_ms = (now - heard.1).as_secs_f64() * 1e3, "device link restored");
+            }
             heard = (received, now);
+        } else if b.newest.is_some() && !link_lost && now - heard.1 > lost_after {
+            link_lost = true;
+            tracing::warn!(silent_ms = (now - heard.1).as_secs_f64() * 1e3, "device link lost");
         }
         if b.newest.is_none() {
             if now >= next_hello {

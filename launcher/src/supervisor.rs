@@ -650,7 +650,7 @@ impl Restarter<'_> {
             return false;
         };
         self.left -= 1;
-        eprintln!("the {} process died ({exit}): restarted it ({} left)", child.role, self.left);
+        tracing::warn!(role = %child.role, exit, restarts_left = self.left, "process died: restarted");
         child.earlier_exits.push(exit);
         child.restarts += 1;
         child.child = new.child;

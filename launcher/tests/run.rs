@@ -231,6 +231,34 @@ fn a_killed_controller_is_restarted_while_the_plant_holds_safe_tensions() {
     assert_eq!(record.safe_mode_states, plant.safe_mode_ticks, "{s:?}");
     assert_eq!(record.streams["tension_command"].restarts, 1, "{s:?}");
     assert!(s.leftover_files.is_empty(), "{s:?}");
+    // The logs: the plant's trip and recovery and one summary per second of the 3 s loop (its
+    // ticks add up to the run's), the launcher's restart.
+    let logs = dir.join(&s.run_id).join("logs");
+    let events = |role: &str| -> Vec<serde_json::Value> {
+        let text = std::fs::read_to_string(logs.join(format!("{role}.jsonl"))).unwrap();
+        text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    };
+    let plant_log = events("plant");
+    let named = |lines: &[serde_json::Value], message: &str| -> Vec<serde_json::Value> {
+        lines.iter().filter(|l| l["fields"]["message"] == message).map(|l| l["fields"].clone()).collect()
+    };
+    let seconds = named(&plant_log, "loop second");
+    assert_eq!(seconds.len(), 3, "{seconds:?}");
+    let ticks: u64 = seconds.iter().map(|f| f["ticks"].as_u64().unwrap()).sum();
+    assert_eq!(ticks, plant.states_published - 1, "{seconds:?}");
+    let misses: u64 = seconds.iter().map(|f| f["deadline_misses"].as_u64().unwrap()).sum();
+    assert_eq!(misses, plant.deadline_misses, "{seconds:?}");
+    assert!(
+        seconds[0]["round_trip_p50_us"].as_f64().unwrap()
+            <= seconds[0]["round_trip_max_us"].as_f64().unwrap()
+    );
+    let trips = named(&plant_log, "watchdog tripped: safe mode entered");
+    assert_eq!(trips.len() as u64, plant.watchdog_trips, "{plant_log:?}");
+    let recoveries = named(&plant_log, "watchdog recovered: safe mode left, commands apply again");
+    assert_eq!(recoveries.len() as u64, plant.watchdog_recoveries, "{plant_log:?}");
+    let restarts = named(&events("launcher"), "process died: restarted");
+    assert_eq!(restarts.len(), 1, "{restarts:?}");
+    assert_eq!(restarts[0]["role"], "controller");
     std::fs::remove_dir_all(dir).unwrap();
 }
 

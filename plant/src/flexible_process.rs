@@ -15,7 +15,7 @@
 //! tick is kept for that tick. Nothing on the tick path allocates, locks or logs.
 
 use crate::flexible::{FlexibleLoad, FlexibleOutput, ToolPose};
-use crate::process::{Pacing, PlantConfig, PlantError, TickClock};
+use crate::process::{Pacing, PlantConfig, PlantError, SecondSummary, TickClock};
 use serde::Serialize;
 use std::time::{Duration, Instant};
 use xneck_runtime::ipc::{Inlet, IpcError, Outlet, monotonic_ns};
@@ -152,10 +152,12 @@ pub fn run(
     let clock = TickClock::start(period);
     publish(ports, &plant, 0)?;
     report.states_published += 1;
+    let mut second = SecondSummary::new(config.rate_hz);
     for seq in 0..config.ticks() {
         if stop() {
             break;
         }
+        let mut missed = false;
         match config.pacing {
             Pacing::Lockstep => loop {
                 let cmd = match pending.take() {
@@ -203,14 +205,20 @@ pub fn run(
                 }
                 match answer {
                     Some(pose) => applied = pose,
-                    None => report.deadline_misses += 1,
+                    None => {
+                        report.deadline_misses += 1;
+                        missed = true;
+                    }
                 }
             }
         }
         plant.step(&applied, dt)?;
         publish(ports, &plant, seq + 1)?;
         report.states_published += 1;
+        // The poses carry no answer stamp: no round trip to time.
+        second.tick(missed, None);
     }
+    second.finish();
     let o = plant.output();
     report.final_time_s = o.time_s;
     report.final_tool_position_m = o.tool.position_m;

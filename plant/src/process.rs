@@ -328,6 +328,7 @@ pub struct PlantReport {
     pub realtime: RealtimeGranted,
 }
 
+/// Publishes state `seq`; returns its publish stamp (ns).
 fn publish<const N: usize>(
     ports: &PlantPorts,
     plant: &ArmPlant<N>,
@@ -335,7 +336,7 @@ fn publish<const N: usize>(
     applied: &TendonVector,
     flags: u32,
     answer_received_ns: u64,
-) -> Result<(), IpcError> {
+) -> Result<u64, IpcError> {
     let s = plant.state();
     let mut msg = JointState::new(
         seq,
@@ -347,7 +348,8 @@ fn publish<const N: usize>(
     msg.flags = flags;
     msg.answer_received_ns = answer_received_ns;
     msg.publish_stamp_ns = monotonic_ns();
-    ports.states.send(msg)
+    ports.states.send(msg)?;
+    Ok(msg.publish_stamp_ns)
 }
 
 /// Sorts a command: the answer to `seq` within the limits (or clamped to them) is admitted (the
@@ -436,8 +438,9 @@ pub fn run<const N: usize>(
     if !ports.wait_connected(config.open_loop_tension_n.is_none(), timeout, &mut stop) {
         return Err(PlantError::NoController { timeout_ms: config.answer_timeout_ms });
     }
-    publish(ports, &plant, 0, &applied, 0, 0)?;
+    let mut published_ns = publish(ports, &plant, 0, &applied, 0, 0)?;
     report.states_published += 1;
+    let mut second = SecondSummary::new(config.rate_hz);
     // Real time, closed loop: tick 0 waits for its answer as in lockstep (the controller's and
     // the shaper's first cycle is start-up, not a deadline), and the clock starts when it comes.
     let mut primed = None;
@@ -497,7 +500,9 @@ pub fn run<const N: usize>(
                 match answer {
                     Some(f) => {
                         report.commands_applied += 1;
-                        watchdog.answered();
+                        if watchdog.answered() == WatchdogEvent::Recovered {
+                            tracing::info!(seq, "watchdog recovered: safe mode left, commands apply again");
+                        }
                         applied = slew(&limits, &applied, f, period, &mut report);
                     }
                     None => {
@@ -505,6 +510,12 @@ pub fn run<const N: usize>(
                         flags = STATE_HELD_COMMAND;
                         if watchdog.missed() == WatchdogEvent::Tripped {
                             report.first_fault_seq.get_or_insert(seq);
+                            tracing::warn!(
+                                seq,
+                                missed_periods = watchdog.limit(),
+                                safe_tension_n = ?config.safe_tension_n,
+                                "watchdog tripped: safe mode entered"
+                            );
                         }
                         if watchdog.tripped() {
                             applied = TendonVector::from(config.safe_tension_n);
@@ -520,14 +531,115 @@ pub fn run<const N: usize>(
         for _ in 0..substeps {
             plant.step(&applied, config.step_s);
         }
-        publish(ports, &plant, seq + 1, &applied, flags, answer_received_ns)?;
+        let round_trip_ns =
+            (answer_received_ns != 0).then(|| answer_received_ns.saturating_sub(published_ns));
+        published_ns = publish(ports, &plant, seq + 1, &applied, flags, answer_received_ns)?;
         report.states_published += 1;
+        second.tick(flags & STATE_HELD_COMMAND != 0, round_trip_ns);
     }
+    second.finish();
     report.watchdog_trips = watchdog.trips();
     report.watchdog_recoveries = watchdog.recoveries();
     report.final_time_s = plant.time_s();
     report.final_alpha_rad = plant.state().alpha.iter().copied().collect();
     Ok(report)
+}
+
+/// The plant loop's figures over one second of ticks (rate_hz ticks: a second of simulated time,
+/// of wall time in real time), logged as one `loop second` event when the second is full and for
+/// the last, partial one. Fixed-size counters and a fixed log histogram of the round trip: a tick
+/// costs a few additions, no allocation; only the once-per-second event formats anything.
+pub(crate) struct SecondSummary {
+    ticks_per_s: u64,
+    second: u64,
+    ticks: u64,
+    misses: u64,
+    timed: u64,
+    max_ns: u64,
+    buckets: [u32; ROUND_TRIP_BUCKETS],
+}
+
+/// Round-trip histogram buckets: one per value below 8 ns, then 8 per octave up to 2^64 ns (at
+/// most 12.5 % wide).
+const ROUND_TRIP_BUCKETS: usize = 62 * 8;
+
+/// The bucket of `ns`: exact below 8 ns, then the octave and its next three bits.
+fn bucket(ns: u64) -> usize {
+    if ns < 8 {
+        return ns as usize;
+    }
+    let octave = 63 - ns.leading_zeros() as usize;
+    (octave - 2) * 8 + ((ns >> (octave - 3)) & 7) as usize
+}
+
+/// The largest value of bucket `b`.
+fn bucket_upper_ns(b: usize) -> u64 {
+    if b < 8 {
+        return b as u64;
+    }
+    let (octave, sub) = (b / 8 + 2, (b % 8) as u128);
+    // The top bucket ends at u64::MAX: computed wider so that its bound does not overflow.
+    ((((8 + sub + 1) << (octave - 3)) - 1).min(u128::from(u64::MAX))) as u64
+}
+
+impl SecondSummary {
+    /// A summary per `rate_hz` ticks.
+    pub(crate) fn new(rate_hz: f64) -> Self {
+        Self {
+            ticks_per_s: (rate_hz.round() as u64).max(1),
+            second: 0,
+            ticks: 0,
+            misses: 0,
+            timed: 0,
+            max_ns: 0,
+            buckets: [0; ROUND_TRIP_BUCKETS],
+        }
+    }
+
+    /// One tick: whether it missed its deadline, and its round trip (ns) if it was timed.
+    pub(crate) fn tick(&mut self, missed: bool, round_trip_ns: Option<u64>) {
+        self.ticks += 1;
+        self.misses += u64::from(missed);
+        if let Some(ns) = round_trip_ns {
+            self.timed += 1;
+            self.max_ns = self.max_ns.max(ns);
+            self.buckets[bucket(ns)] += 1;
+        }
+        if self.ticks == self.ticks_per_s {
+            self.emit();
+        }
+    }
+
+    /// Logs the last, partial second (nothing if it has no tick).
+    pub(crate) fn finish(&mut self) {
+        if self.ticks > 0 {
+            self.emit();
+        }
+    }
+
+    /// The median round trip (ns), as its bucket's upper bound (never above the maximum).
+    fn p50_ns(&self) -> Option<u64> {
+        let half = self.timed.div_ceil(2);
+        let mut seen = 0;
+        let b = self.buckets.iter().position(|&n| {
+            seen += u64::from(n);
+            self.timed > 0 && seen >= half
+        })?;
+        Some(bucket_upper_ns(b).min(self.max_ns))
+    }
+
+    fn emit(&mut self) {
+        let us = |ns: u64| ns as f64 * 1e-3;
+        tracing::info!(
+            second = self.second,
+            ticks = self.ticks,
+            deadline_misses = self.misses,
+            round_trip_p50_us = self.p50_ns().map(us),
+            round_trip_max_us = (self.timed > 0).then(|| us(self.max_ns)),
+            "loop second"
+        );
+        *self = Self { second: self.second + 1, ..Self::new(self.ticks_per_s as f64) };
+    }
 }
 
 /// The real-time plant's tick deadlines, absolute from tick 0 (a late wake-up does not shift
@@ -564,5 +676,38 @@ impl TickClock {
     /// Sleeps until tick `k`.
     pub(crate) fn sleep_until(&self, k: u64) {
         xneck_runtime::realtime::sleep_until_ns(self.deadline_ns(k), self.spin);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_buckets_hold_their_values_within_an_eighth_of_an_octave() {
+        for ns in [0, 1, 7, 8, 9, 15, 16, 1000, 12_345, 999_999, u64::MAX / 3, u64::MAX] {
+            let b = bucket(ns);
+            assert!(b < ROUND_TRIP_BUCKETS && ns <= bucket_upper_ns(b), "{ns}: bucket {b}");
+            assert!(b == 0 || bucket_upper_ns(b - 1) < ns, "{ns}: bucket {b} is not the first to hold it");
+            assert!(bucket_upper_ns(b) - ns <= ns / 8, "{ns}: bucket {b} too wide");
+        }
+    }
+
+    #[test]
+    fn a_second_of_ticks_counts_its_misses_and_round_trips() {
+        let mut s = SecondSummary::new(4.0);
+        for (missed, rt) in
+            [(false, Some(10_000)), (true, None), (false, Some(20_000)), (false, Some(40_000))]
+        {
+            s.tick(missed, rt);
+            if s.ticks == 3 {
+                assert_eq!((s.misses, s.timed, s.max_ns), (1, 2, 20_000));
+                // The median of {10, 20} µs: the bucket of 10 µs, at most 1/8 above it.
+                let p50 = s.p50_ns().unwrap();
+                assert!((10_000..=11_250).contains(&p50), "{p50}");
+            }
+        }
+        // The fourth tick completed the second: a fresh one starts.
+        assert_eq!((s.second, s.ticks, s.misses, s.p50_ns()), (1, 0, 0, None));
     }
 }

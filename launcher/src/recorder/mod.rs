@@ -470,9 +470,12 @@ impl RecorderThread {
         let stop = Arc::new(AtomicBool::new(false));
         let (subscribed_tx, subscribed_rx) = std::sync::mpsc::channel();
         let (run, out_dir, thread_stop) = (run.clone(), out_dir.to_path_buf(), stop.clone());
+        // The recorder's events (record gaps) carry the launcher's run span.
+        let span = tracing::Span::current();
         let handle = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
+                let _span = span.entered();
                 let mut recorder = match Recorder::new(&run, &out_dir, config) {
                     Ok(recorder) => recorder,
                     Err(e) => {

@@ -49,17 +49,24 @@ pub struct SequenceLog {
 }
 
 impl SequenceLog {
-    /// Accounts for one received sample.
-    pub fn record(&mut self, seq: u64) {
+    /// Accounts for one received sample; returns the numbers `[from, to]` (inclusive) this one skipped, if it skipped any.
+    pub fn record(&mut self, seq: u64) -> Option<[u64; 2]> {
         match self.segments.last_mut() {
             Some(segment) if seq > segment.last_seq => {
-                if seq > segment.last_seq + 1 {
-                    segment.note_gap(segment.last_seq + 1, seq - 1);
+                let gap = (seq > segment.last_seq + 1).then(|| [segment.last_seq + 1, seq - 1]);
+                if let Some([from, to]) = gap {
+                    segment.note_gap(from, to);
                 }
                 segment.last_seq = seq;
                 segment.samples += 1;
+                gap
             }
-            _ => self.segments.push(Segment::starting_at(seq)),
+            _ => {
+                let segment = Segment::starting_at(seq);
+                let gap = segment.gaps.first().copied();
+                self.segments.push(segment);
+                gap
+            }
         }
     }
 
@@ -90,8 +97,17 @@ mod tests {
 
     fn log(seqs: impl IntoIterator<Item = u64>) -> SequenceLog {
         let mut log = SequenceLog::default();
-        seqs.into_iter().for_each(|s| log.record(s));
+        for s in seqs {
+            log.record(s);
+        }
         log
+    }
+
+    #[test]
+    fn each_gap_is_returned_once_by_the_sample_after_it() {
+        let mut log = SequenceLog::default();
+        let gaps: Vec<_> = [3, 4, 7, 8, 0, 2].into_iter().filter_map(|s| log.record(s)).collect();
+        assert_eq!(gaps, vec![[0, 2], [5, 6], [1, 1]]);
     }
 
     #[test]

@@ -82,7 +82,9 @@ impl<T: Recorded> StreamRecorder<T> {
         on_sample: &mut impl FnMut(&T, u64),
     ) -> Result<(), RecorderError> {
         let arrival_ns = monotonic_ns();
-        self.sequence.record(sample.seq());
+        if let Some([from, to]) = self.sequence.record(sample.seq()) {
+            tracing::warn!(topic = %self.topic, from, to, missing = to - from + 1, "record gap");
+        }
         on_sample(sample, arrival_ns);
         let opened = match &mut self.opened {
             Some(opened) => opened,
