@@ -172,6 +172,8 @@ fn run_config(run: &RunServices) -> Result<Config, IpcError> {
 }
 
 /// Files of `run` still present in /dev/shm or under iceoryx2's root directory (for leak checks).
+/// They are found by [`file_prefix`], so the files of a run whose prefix begins with this one's
+/// (its run id or domain extends this one's after a `_`) are listed too.
 pub fn leftover_files(run: &RunServices) -> Vec<PathBuf> {
     let prefix = file_prefix(run);
     let root = PathBuf::from(base_config().global.root_path().to_string());
@@ -246,25 +248,47 @@ pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
             .and_then(|m| m.modified())
             .map_or(true, |t| t.elapsed().unwrap_or_default() < min_age)
     };
+    let runs: Vec<(RunServices, Config, Option<NodeCount>)> = candidates
+        .into_iter()
+        .filter_map(|(id, domain)| {
+            let run = RunServices::new(&id).ok()?.in_domain(domain.as_deref()).ok()?;
+            let config = run_config(&run).ok()?;
+            let nodes = count_nodes(&config);
+            Some((run, config, nodes))
+        })
+        .collect();
+    // A run id or domain may contain `_`, so one run's prefix can begin another's (`xneck_r_`
+    // and `xneck_r_x_`, `xneck_r.d_` and `xneck_r.d_x_`): a file under the longer prefix of a run
+    // with nodes (or whose nodes cannot be listed) is that run's, never the shorter one's.
+    let owners: Vec<String> = runs
+        .iter()
+        .filter(|(_, _, nodes)| nodes.as_ref().is_none_or(|n| n.alive + n.dead > 0))
+        .map(|(run, _, _)| file_prefix(run))
+        .collect();
+    let own_files = |run: &RunServices| {
+        let prefix = file_prefix(run);
+        let mut files = leftover_files(run);
+        files.retain(|path| {
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            !owners.iter().any(|o| o.len() > prefix.len() && o.starts_with(&prefix) && name.starts_with(o))
+        });
+        files
+    };
     let mut cleaned = Vec::new();
-    for (id, domain) in candidates {
-        let Some(run) = RunServices::new(&id).ok().and_then(|r| r.in_domain(domain.as_deref()).ok()) else {
-            continue;
-        };
-        let Ok(config) = run_config(&run) else { continue };
-        if leftover_files(&run).iter().any(young) {
-            continue;
-        }
+    for (run, config, nodes) in &runs {
         // Only a run with dead nodes and no live one is over. A candidate that is not a run
         // id (a longer split of a live run's file names) has no node at all: never touched.
-        let Some(NodeCount { alive: 0, dead: 1.. }) = count_nodes(&config) else { continue };
-        remove_dead_nodes(&config);
-        for file in leftover_files(&run) {
+        let Some(NodeCount { alive: 0, dead: 1.. }) = nodes else { continue };
+        if own_files(run).iter().any(young) {
+            continue;
+        }
+        remove_dead_nodes(config);
+        for file in own_files(run) {
             let _ = std::fs::remove_file(file);
         }
-        cleaned.push(match domain {
-            None => id,
-            Some(domain) => format!("{id}.{domain}"),
+        cleaned.push(match run.domain() {
+            None => run.run_id().to_string(),
+            Some(domain) => format!("{}.{domain}", run.run_id()),
         });
     }
     cleaned

@@ -1,10 +1,11 @@
 //! `clean_stale_runs` after a crash: the files a killed process left in a named iceoryx2 domain
-//! are removed, a live run's are not.
+//! are removed, a live run's are not, even where the live run's file prefix begins with the
+//! crashed run's (a domain may contain `_`).
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, SystemTime};
-use xneck_runtime::ipc::{RunNode, clean_stale_runs, finish_run, leftover_files};
+use xneck_runtime::ipc::{RunNode, clean_stale_runs, file_prefix, finish_run, leftover_files};
 use xneck_runtime::messages::JointState;
 use xneck_runtime::services::RunServices;
 
@@ -33,7 +34,8 @@ fn a_killed_domain_run_is_cleaned_and_a_live_one_is_not() {
     }
     let id = format!("test-stale-{}", std::process::id());
     let crashed = RunServices::new(&id).unwrap().in_domain(Some("crashed")).unwrap();
-    let live = RunServices::new(&id).unwrap().in_domain(Some("live")).unwrap();
+    let live = RunServices::new(&id).unwrap().in_domain(Some("crashed_live")).unwrap();
+    assert!(file_prefix(&live).starts_with(&file_prefix(&crashed)));
     let mut child = Command::new(std::env::current_exe().unwrap())
         .args(["--exact", "a_killed_domain_run_is_cleaned_and_a_live_one_is_not", "--nocapture"])
         .env(CRASHING_NODE, format!("{id} crashed"))
@@ -59,7 +61,12 @@ fn a_killed_domain_run_is_cleaned_and_a_live_one_is_not() {
     let cleaned = clean_stale_runs(Duration::from_secs(600));
     assert!(cleaned.contains(&format!("{id}.crashed")), "not cleaned: {cleaned:?}");
     assert!(!cleaned.iter().any(|c| c.contains(&id) && c != &format!("{id}.crashed")), "cleaned {cleaned:?}");
-    assert_eq!(leftover_files(&crashed), Vec::<std::path::PathBuf>::new());
+    let live_prefix = file_prefix(&live);
+    let crashed_left: Vec<_> = leftover_files(&crashed)
+        .into_iter()
+        .filter(|p| !p.file_name().unwrap().to_string_lossy().starts_with(&live_prefix))
+        .collect();
+    assert_eq!(crashed_left, Vec::<std::path::PathBuf>::new());
     let mut still = leftover_files(&live);
     still.sort();
     let mut expected = live_files;
