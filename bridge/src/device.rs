@@ -329,6 +329,15 @@ impl Commands {
     }
 }
 
+/// Whether `event` is a trip of the device watchdog at state `seq`, which is then logged.
+fn logged_trip(event: WatchdogEvent, seq: u64) -> bool {
+    let tripped = event == WatchdogEvent::Tripped;
+    if tripped {
+        tracing::warn!(seq, "device watchdog tripped: safe mode entered");
+    }
+    tripped
+}
+
 /// Runs the device on `socket` (already bound) for `config.plant.duration_s` of simulated time,
 /// talking to the host at `host`. `stop` is polled at least once per period.
 pub fn run<const N: usize>(
@@ -425,7 +434,7 @@ pub fn run<const N: usize>(
                         if resends >= watchdog.limit() {
                             break;
                         }
-                    } else if watchdog.tripped() || watchdog.missed() == WatchdogEvent::Tripped {
+                    } else if watchdog.tripped() || logged_trip(watchdog.missed(), seq) {
                         break;
                     }
                     send_state(&mut wire, &plant, seq, &applied, flags)?;
@@ -463,14 +472,16 @@ pub fn run<const N: usize>(
             Some(f) => {
                 applied = f;
                 commands.report.commands_applied += 1;
-                watchdog.answered();
+                if watchdog.answered() == WatchdogEvent::Recovered {
+                    tracing::info!(seq, "device watchdog recovered: safe mode left, commands apply again");
+                }
             }
             None => {
                 // Lockstep gets here only tripped: the re-sends counted the missed periods.
                 if plant_config.pacing == Pacing::RealTime {
                     commands.report.deadline_misses += 1;
                     flags |= STATE_HELD_COMMAND;
-                    watchdog.missed();
+                    logged_trip(watchdog.missed(), seq);
                 }
                 if watchdog.tripped() {
                     applied = safe;
