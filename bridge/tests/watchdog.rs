@@ -112,7 +112,10 @@ fn host_watchdog_sends_safe_tensions_until_the_controller_returns() {
     assert!(b.watchdog_trips >= 1 && b.watchdog_recoveries == b.watchdog_trips, "{summary}");
     assert!(!b.watchdog_tripped_at_end, "{summary}");
     assert!(matches!(b.fault, Some(BridgeFault::ControllerSilent { .. })), "{summary}");
-    assert!(b.safe_commands_sent > 100, "{summary}");
+    // One safe command per newest unanswered state: ~190 on a quiet machine, fewer when a loaded
+    // one delivers the states in bursts (the bridge answers only the newest of a burst).
+    let silent_states = SILENT.end - SILENT.start;
+    assert!(b.safe_commands_sent > 0 && b.safe_commands_sent <= silent_states, "{summary}");
     // The device applied the bridge's safe tensions (never its own) while the controller was silent.
     assert!(seen.silent_tensions.iter().filter(|f| **f == [15.0, 15.0]).count() > 100, "{summary}");
     assert_eq!(d.watchdog_trips, 0, "{summary}");

@@ -17,6 +17,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+use xneck_runtime::gateway::{Direction, GatewayReport, Refused, StreamReport};
 use xneck_runtime::ipc::{RunNode, StopFlag, WaitStrategy};
 use xneck_runtime::messages::{
     FlexibleLoadState, JointState, Reference, RunCommand, RunControl, TensionCommand, ToolPoseCommand,
@@ -83,78 +84,6 @@ macro_rules! with_message {
             }
         }
     };
-}
-
-/// Which way a stream crosses this gateway.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Direction {
-    /// iceoryx2 → Zenoh.
-    Export,
-    /// Zenoh → iceoryx2.
-    Import,
-}
-
-/// Samples refused on an imported stream, by reason (never applied).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
-pub struct Refused {
-    /// [`Refusal::Malformed`].
-    pub malformed: u64,
-    /// [`Refusal::Format`].
-    pub format: u64,
-    /// [`Refusal::Type`].
-    #[serde(rename = "type")]
-    pub type_: u64,
-    /// [`Refusal::Version`].
-    pub version: u64,
-    /// [`Refusal::Size`].
-    pub size: u64,
-}
-
-impl Refused {
-    /// Every refused sample.
-    pub fn total(&self) -> u64 {
-        self.malformed + self.format + self.type_ + self.version + self.size
-    }
-}
-
-/// The counters of one stream in the report.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
-pub struct StreamReport {
-    /// The stream.
-    pub stream: Stream,
-    /// Which way it crossed.
-    pub direction: Direction,
-    /// Its Zenoh key (the iceoryx2 service name).
-    pub key: String,
-    /// Samples forwarded (export: put to Zenoh; import: published on iceoryx2).
-    pub forwarded: u64,
-    /// Imported samples refused, by reason.
-    pub refused: Refused,
-    /// Samples lost inside the gateway: an import queue that was full, a put Zenoh refused.
-    pub dropped: u64,
-}
-
-/// What the gateway prints when it ends (one JSON line on stdout, like every process's report).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct GatewayReport {
-    /// The run.
-    pub run_id: String,
-    /// This host's iceoryx2 domain (`None`: the default one).
-    pub ipc_domain: Option<String>,
-    /// From the session's opening until every exported stream had a reader on another host (ms).
-    pub link_wait_ms: f64,
-    /// Why the gateway ended.
-    pub ended_by: &'static str,
-    /// One entry per stream, exported ones first.
-    pub streams: Vec<StreamReport>,
-}
-
-impl GatewayReport {
-    /// The counters of `stream`.
-    pub fn stream(&self, stream: Stream) -> Option<&StreamReport> {
-        self.streams.iter().find(|s| s.stream == stream)
-    }
 }
 
 /// Counters shared by a stream's thread and Zenoh's callback.
@@ -247,11 +176,17 @@ struct Export {
 }
 
 /// Declares the Zenoh publisher of an exported stream with its class's quality of service.
-fn declare_export(session: &zenoh::Session, stream: Stream, key: String) -> Result<Export, GatewayError> {
+fn declare_export(
+    session: &zenoh::Session,
+    stream: Stream,
+    key: String,
+    lossless_loop: bool,
+) -> Result<Export, GatewayError> {
     let builder = session.declare_publisher(key.clone()).allowed_destination(Locality::Remote);
     let builder = match stream.class() {
         Class::Loop => {
-            builder.express(true).congestion_control(CongestionControl::Drop).priority(Priority::RealTime)
+            let congestion = if lossless_loop { CongestionControl::Block } else { CongestionControl::Drop };
+            builder.express(true).congestion_control(congestion).priority(Priority::RealTime)
         }
         // Zenoh's default reliability is reliable; blocking keeps a congested link from
         // dropping a Ready or a Stop.
@@ -274,10 +209,19 @@ fn start_import<T: Message>(
     let key = stream.service(run);
     let (sender, queue): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(IMPORT_QUEUE);
     let callback_counters = counters.clone();
+    let (ack_session, ack_key) = (session.clone(), ack_key(&key));
     let subscriber = session
         .declare_subscriber(key.clone())
         .allowed_origin(Locality::Remote)
         .callback(move |sample| match wire::decode::<T>(&sample.payload().to_bytes()) {
+            _ if sample.payload().to_bytes().as_ref() == PROBE => {
+                // Answered every time: the exporter probes until one answer reaches it.
+                let _ = ack_session
+                    .put(&ack_key, PROBE)
+                    .congestion_control(CongestionControl::Drop)
+                    .allowed_destination(Locality::Remote)
+                    .wait();
+            }
             Ok(message) => match sender.try_send(message) {
                 Ok(()) | Err(TrySendError::Disconnected(_)) => {}
                 Err(TrySendError::Full(_)) => {
@@ -383,7 +327,7 @@ fn forward(
     let mut threads: Vec<StreamThread> = Vec::new();
     let mut exports = Vec::new();
     for &stream in &config.export {
-        exports.push(declare_export(session, stream, stream.service(run))?);
+        exports.push(declare_export(session, stream, stream.service(run), config.lossless_loop)?);
         reports.push((stream, Direction::Export, Arc::<Counters>::default()));
     }
     let mut subscribers = Vec::new();
@@ -396,7 +340,7 @@ fn forward(
         threads.push(thread);
         Ok(())
     });
-    let linked = started.and_then(|()| wait_for_link(config, &exports, stop));
+    let linked = started.and_then(|()| wait_for_link(session, config, &exports, stop));
     let link_wait_ms = opened.elapsed().as_secs_f64() * 1e3;
     let linked = linked.and_then(|linked| {
         for (export, (.., counters)) in exports.into_iter().zip(&reports) {
@@ -428,7 +372,7 @@ fn forward(
         run_id: run.run_id().to_string(),
         ipc_domain: run.domain().map(str::to_string),
         link_wait_ms,
-        ended_by,
+        ended_by: ended_by.to_string(),
         streams,
     })
 }
@@ -466,10 +410,39 @@ fn spawn(
         .map_err(|e| GatewayError::Thread(e.to_string()))
 }
 
-/// Waits until every exported stream has a reader on another host (true), or `stop` came first
-/// (false); an error naming the streams still without one after `link_timeout_ms`.
-fn wait_for_link(config: &GatewayConfig, exports: &[Export], stop: &StopFlag) -> Result<bool, GatewayError> {
+/// The sample a gateway puts on an exported stream until the other side answers it: Zenoh may
+/// drop the first puts of a publisher even after it reports a matching subscriber (seen here:
+/// the first state and references of a lockstep run lost, which stalls its plant), so a stream
+/// counts as linked only once a sample put on it has crossed. No message has this encoding.
+const PROBE: &[u8] = b"XNGW probe";
+
+/// The key on which an importer answers the probes of `key`.
+fn ack_key(key: &str) -> String {
+    format!("{key}/@probe-ack")
+}
+
+/// Waits until every exported stream has a reader on another host and a probe put on it has been
+/// answered from there (true), or `stop` came first (false); an error naming the streams still
+/// without one after `link_timeout_ms`.
+fn wait_for_link(
+    session: &zenoh::Session,
+    config: &GatewayConfig,
+    exports: &[Export],
+    stop: &StopFlag,
+) -> Result<bool, GatewayError> {
     let give_up = Instant::now() + Duration::from_millis(config.link_timeout_ms);
+    let answered: Vec<Arc<AtomicBool>> = exports.iter().map(|_| Arc::default()).collect();
+    let mut answers = Vec::new();
+    for (export, flag) in exports.iter().zip(&answered) {
+        let (key, flag) = (ack_key(export.publisher.key_expr().as_str()), flag.clone());
+        let answer = session
+            .declare_subscriber(key.clone())
+            .allowed_origin(Locality::Remote)
+            .callback(move |_| flag.store(true, Ordering::Release))
+            .wait()
+            .map_err(|e| zenoh_error(key, e))?;
+        answers.push(answer);
+    }
     loop {
         let mut unmatched = Vec::new();
         for export in exports {
@@ -483,7 +456,15 @@ fn wait_for_link(config: &GatewayConfig, exports: &[Export], stop: &StopFlag) ->
             }
         }
         if unmatched.is_empty() {
-            tracing::info!("every exported stream has a reader on another host");
+            for (export, flag) in exports.iter().zip(&answered) {
+                if !flag.load(Ordering::Acquire) {
+                    unmatched.push(export.stream);
+                    let _ = export.publisher.put(PROBE).wait();
+                }
+            }
+        }
+        if unmatched.is_empty() {
+            tracing::info!("every exported stream has a reader on another host that hears it");
             return Ok(true);
         }
         if stop.is_set() {

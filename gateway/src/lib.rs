@@ -12,10 +12,10 @@ pub mod config;
 pub mod gateway;
 pub mod wire;
 
-pub use config::{GatewayConfig, Stream};
-pub use gateway::{GatewayReport, run};
+pub use config::{GatewayConfig, Stream, check};
+pub use gateway::run;
+pub use xneck_runtime::gateway::GatewayReport;
 
-use std::path::PathBuf;
 use xneck_runtime::control::FaultCause;
 use xneck_runtime::ipc::IpcError;
 
@@ -23,21 +23,8 @@ use xneck_runtime::ipc::IpcError;
 #[derive(Debug, thiserror::Error)]
 pub enum GatewayError {
     /// A setting breaks its rule.
-    #[error("gateway settings: {field}: {rule}")]
-    Config {
-        /// The key in the settings file.
-        field: &'static str,
-        /// The rule it breaks.
-        rule: String,
-    },
-    /// The settings file could not be read or parsed.
-    #[error("{path}: {detail}")]
-    File {
-        /// The file.
-        path: PathBuf,
-        /// What went wrong (names the key).
-        detail: String,
-    },
+    #[error(transparent)]
+    Config(#[from] xneck_runtime::gateway::GatewaySettingError),
     /// This host's iceoryx2 side failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
@@ -75,19 +62,11 @@ fn names(streams: &[Stream]) -> String {
 impl xneck_runtime::process::Fault for GatewayError {
     fn fault_cause(&self) -> FaultCause {
         match self {
-            GatewayError::Config { .. } | GatewayError::File { .. } | GatewayError::Thread(_) => {
-                FaultCause::Setup
-            }
+            GatewayError::Config(_) | GatewayError::Thread(_) => FaultCause::Setup,
             GatewayError::Ipc(_) => FaultCause::Ipc,
             GatewayError::NoPeer { .. } => FaultCause::Timeout,
             GatewayError::Zenoh { .. } => FaultCause::Other,
             GatewayError::Panicked => FaultCause::Panic,
         }
-    }
-}
-
-impl xneck_runtime::process::ProcessSettings for GatewayConfig {
-    fn check(&self) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-        self.validate().map(drop).map_err(Into::into)
     }
 }

@@ -19,7 +19,7 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     run_standalone("gateway", &args.settings, |config: &GatewayConfig| {
-        let run = config.validate()?;
+        let run = xneck_gateway::check(config)?;
         let stop = StopFlag::on_termination_signals()?;
         let report = xneck_gateway::run(config, &run, &stop)?;
         print_report(&report)?;

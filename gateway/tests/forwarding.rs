@@ -4,8 +4,8 @@
 use std::net::TcpListener;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-use xneck_gateway::gateway::Direction;
 use xneck_gateway::{GatewayConfig, GatewayReport, Stream, wire};
+use xneck_runtime::gateway::Direction;
 use xneck_runtime::ipc::{RunNode, StopFlag, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, ProcessRole, RunCommand, RunControl, TensionCommand};
 use xneck_runtime::services::{CONTROL_BUFFER, CONTROL_MESSAGES};
@@ -185,7 +185,7 @@ fn states_and_commands_cross_and_bad_samples_are_refused() {
         let stop = control_b.receive_within(PATIENCE).unwrap().expect("the stop crossed to host B");
         assert_eq!(stop.command(), Some(RunCommand::Stop));
         let (a, b) = (gateway_a.report(), gateway_b.report());
-        assert_eq!((a.ended_by, b.ended_by), ("the run's stop", "the run's stop"));
+        assert_eq!((a.ended_by.as_str(), b.ended_by.as_str()), ("the run's stop", "the run's stop"));
 
         let counts = |r: &GatewayReport, s: Stream| {
             let s = r.stream(s).unwrap();
@@ -235,12 +235,14 @@ fn settings_errors_name_the_field() {
     for (field, edit) in cases {
         let mut config = base.clone();
         edit(&mut config);
-        let e = config.validate().unwrap_err().to_string();
+        let e = xneck_gateway::check(&config).unwrap_err().to_string();
         assert!(e.starts_with(&format!("gateway settings: {field}: ")), "{field}: {e}");
     }
     let mut nothing = base.clone();
     (nothing.export, nothing.import) = (vec![], vec![]);
-    assert!(nothing.validate().unwrap_err().to_string().starts_with("gateway settings: export: "));
+    assert!(
+        xneck_gateway::check(&nothing).unwrap_err().to_string().starts_with("gateway settings: export: ")
+    );
     let unknown: Result<GatewayConfig, _> = toml::from_str("run_id = \"r\"\nexports = [\"status\"]");
     assert!(unknown.unwrap_err().to_string().contains("unknown field `exports`"));
     let parsed: GatewayConfig =

@@ -2,8 +2,10 @@
 //! experiment in one process ([`Experiment::offline`]): no IPC, no wall clock, deterministic —
 //! a lockstep run of the process set reproduces it bit for bit.
 
+use crate::hosts::{HostConfig, Placement};
 use anyhow::{Context as _, Result, bail};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::FakeDeviceConfig;
 use xneck_common::inversion::InversionSettings;
@@ -15,7 +17,11 @@ use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel};
 use xneck_runtime::ipc::WaitStrategy;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
-use xneck_runtime::services::RunServices;
+use xneck_runtime::services::{MAX_RUN_ID_LEN, RunServices};
+
+/// What the launcher adds to an experiment's name to make the run id: `-<unix seconds>-<pid>`
+/// (10 digits, a pid of up to 7).
+pub const RUN_ID_SUFFIX_LEN: usize = 19;
 use xneck_shaper::process::{ShaperInversion, ShaperMode, ShaperProcessConfig, ShaperProcessError};
 use xneck_shaper::reference::ReferenceConfig;
 use xneck_shaper::tool_move::ToolMoveConfig;
@@ -94,6 +100,9 @@ pub struct Experiment {
     /// must be the section's `target`) by stable inversion with preview; `[reference]` is the
     /// target's quintic move (docs/inversion.md). Default: none.
     pub inversion: Option<InversionSettings>,
+    /// A run split over hosts: `[hosts.<name>]` tables naming the roles each runs and how its
+    /// gateway reaches the others (`docs/distributed.md`). Default: none, every process here.
+    pub hosts: BTreeMap<String, HostConfig>,
 }
 
 /// What `xneck run` does when the controller or the shaper dies during a run (the plant is
@@ -114,12 +123,35 @@ pub enum RestartPolicy {
 pub struct Launch {
     /// Its role (named in reports).
     pub role: ProcessRole,
-    /// The hidden `xneck` subcommand that runs it.
-    pub subcommand: &'static str,
+    /// The executable and subcommand that run it.
+    pub program: Program,
     /// Its settings file (TOML).
     pub config: String,
     /// Takes part in the ready/start/stop protocol (the fake device speaks only UDP).
     pub supervised: bool,
+    /// The iceoryx2 domain of its host in a run split over hosts (`--ipc-domain`); `None`: the
+    /// machine's default domain.
+    pub ipc_domain: Option<String>,
+}
+
+/// What a [`Launch`] starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Program {
+    /// This `xneck` executable's hidden subcommand.
+    Xneck(&'static str),
+    /// The gateway between hosts: the `xneck-gateway` executable (its own crate, it links Zenoh).
+    Gateway,
+}
+
+impl Launch {
+    /// The stem of its settings and report files in the run directory: the role, or
+    /// `gateway-<host>` for a host's gateway.
+    pub fn file_stem(&self) -> String {
+        match (self.role, &self.ipc_domain) {
+            (ProcessRole::Gateway, Some(host)) => format!("gateway-{host}"),
+            (role, _) => role.to_string(),
+        }
+    }
 }
 
 impl Default for Experiment {
@@ -140,6 +172,7 @@ impl Default for Experiment {
             bridge: UdpPlantConfig::default(),
             fake_device: None,
             inversion: None,
+            hosts: BTreeMap::new(),
         }
     }
 }
@@ -170,8 +203,17 @@ impl Experiment {
             ShaperProcessError::Shaper(e) => self.move_error(&e),
             other => anyhow::anyhow!("in [{}]: {other}", self.shaper_move_section()),
         })?;
-        if self.name.is_empty() || self.name.len() > 40 || RunServices::new(&self.name).is_err() {
-            bail!("invalid `name` '{}': use 1 to 40 characters from [A-Za-z0-9_-]", self.name);
+        // The run id is `<name>-<unix seconds>-<pid>` (at most 19 more characters), and with
+        // `[hosts]` a host's domain adds `.<host>`: together within `MAX_RUN_ID_LEN`.
+        let host_len = self.hosts.keys().map(|h| h.len() + 1).max().unwrap_or(0);
+        let max_len =
+            MAX_RUN_ID_LEN - RUN_ID_SUFFIX_LEN - host_len.min(MAX_RUN_ID_LEN - RUN_ID_SUFFIX_LEN - 1);
+        if self.name.is_empty() || self.name.len() > max_len || RunServices::new(&self.name).is_err() {
+            bail!(
+                "invalid `name` '{}': use 1 to {max_len} characters from [A-Za-z0-9_-] (30, less one and the \
+                 longest host name with [hosts]: the run id and host make iceoryx2's file names)",
+                self.name
+            );
         }
         let flexible = self.kind == ExperimentKind::FlexibleLoad;
         if flexible != (self.plant.model == PlantModel::FlexibleLoad) {
@@ -210,7 +252,29 @@ impl Experiment {
         if !(100..=600_000).contains(&self.ready_timeout_ms) {
             bail!("invalid `ready_timeout_ms` {}: must be within 100..=600000", self.ready_timeout_ms);
         }
+        self.placement()?;
         Ok(())
+    }
+
+    /// The roles of the ready/start/stop protocol this experiment runs.
+    pub fn roles(&self) -> Vec<ProcessRole> {
+        let mut roles = vec![ProcessRole::Plant];
+        if self.kind != ExperimentKind::OpenLoop {
+            roles.push(ProcessRole::Shaper);
+        }
+        if self.kind == ExperimentKind::ComputedTorque {
+            roles.push(ProcessRole::Controller);
+        }
+        roles
+    }
+
+    /// Where the roles run: `None` without `[hosts]` (all here, one iceoryx2 domain).
+    pub fn placement(&self) -> Result<Option<Placement>> {
+        if self.hosts.is_empty() {
+            return Ok(None);
+        }
+        let lockstep = self.plant.pacing == Pacing::Lockstep;
+        Placement::new(&self.hosts, self.kind, lockstep, &self.roles(), self.ready_timeout_ms).map(Some)
     }
 
     /// The rules of `[inversion]` and between it and the other sections.
@@ -332,10 +396,34 @@ impl Experiment {
         }))
     }
 
+    /// The processes of one host's part of run `run_id` (`host`: a name of `[hosts]`; `None`:
+    /// the whole run on this host): its gateway first, then its roles in [`Self::launches`]'s
+    /// order, in the host's iceoryx2 domain.
+    pub fn launches_on(&self, host: Option<&str>, run_id: &str) -> Result<Vec<Launch>> {
+        let (Some(host), Some(placement)) = (host, self.placement()?) else { return self.launches() };
+        let gateway = Launch {
+            role: ProcessRole::Gateway,
+            program: Program::Gateway,
+            config: toml::to_string(&placement.gateway_config(host, run_id))?,
+            supervised: false,
+            ipc_domain: Some(host.to_string()),
+        };
+        let roles = self.launches()?.into_iter().filter(|l| placement.host_of(l.role) == host);
+        Ok(std::iter::once(gateway)
+            .chain(roles.map(|l| Launch { ipc_domain: Some(host.to_string()), ..l }))
+            .collect())
+    }
+
     /// The processes of a run, in start order: inlets before outlets, so the plant (or the
     /// bridge) comes after its partners; a fake device first, as it waits for the bridge.
     pub fn launches(&self) -> Result<Vec<Launch>> {
-        let supervised = |role, subcommand, config| Launch { role, subcommand, config, supervised: true };
+        let supervised = |role, subcommand, config| Launch {
+            role,
+            program: Program::Xneck(subcommand),
+            config,
+            supervised: true,
+            ipc_domain: None,
+        };
         let mut launches = Vec::new();
         if self.plant.kind == PlantKind::Udp
             && let Some(device) = self.fake_device_config()?
@@ -343,9 +431,10 @@ impl Experiment {
             let config = toml::to_string(&device)?;
             launches.push(Launch {
                 role: ProcessRole::Device,
-                subcommand: "__fake-device",
+                program: Program::Xneck("__fake-device"),
                 config,
                 supervised: false,
+                ipc_domain: None,
             });
         }
         if self.kind != ExperimentKind::OpenLoop {

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod experiment;
+pub mod hosts;
 pub mod plot;
 pub mod recorder;
 pub mod supervisor;

@@ -8,7 +8,7 @@
 //! standalone binaries run the same code. A caller other than `xneck` passes the executable that
 //! has those subcommands (see [`execute_with`]).
 
-use crate::experiment::{Experiment, ExperimentKind, Launch, RestartPolicy};
+use crate::experiment::{Experiment, ExperimentKind, Launch, Program, RestartPolicy};
 use crate::recorder::live::LiveConfig;
 use crate::recorder::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
 use anyhow::{Context, Result, bail};
@@ -24,6 +24,7 @@ use xneck_controller::process::ControllerReport;
 use xneck_plant::flexible_process::FlexiblePlantReport;
 use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel, PlantReport};
 use xneck_runtime::control::{Conductor, FaultCause};
+use xneck_runtime::gateway::GatewayReport;
 use xneck_runtime::ipc::{StopFlag, clean_stale_runs, finish_run};
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeGranted;
@@ -48,6 +49,8 @@ pub enum ProcessReport {
     Shaper(ShaperReport),
     /// The fake device behind the bridge.
     FakeDevice(FakeDeviceReport),
+    /// A host's gateway of a run over `[hosts]`.
+    Gateway(GatewayReport),
 }
 
 impl ProcessReport {
@@ -57,7 +60,7 @@ impl ProcessReport {
             Self::Plant(r) => Some(r.states_published),
             Self::FlexiblePlant(r) => Some(r.states_published),
             Self::Bridge(r) => Some(r.states_published),
-            Self::Controller(_) | Self::Shaper(_) | Self::FakeDevice(_) => None,
+            Self::Controller(_) | Self::Shaper(_) | Self::FakeDevice(_) | Self::Gateway(_) => None,
         }
     }
 
@@ -67,19 +70,24 @@ impl ProcessReport {
         match self {
             Self::Plant(r) => Some(r.deadline_misses),
             Self::FlexiblePlant(r) => Some(r.deadline_misses),
-            Self::Bridge(_) | Self::Controller(_) | Self::Shaper(_) | Self::FakeDevice(_) => None,
+            Self::Bridge(_)
+            | Self::Controller(_)
+            | Self::Shaper(_)
+            | Self::FakeDevice(_)
+            | Self::Gateway(_) => None,
         }
     }
 
-    /// The real-time settings the process was granted.
-    pub fn realtime(&self) -> &RealtimeGranted {
+    /// The real-time settings the process was granted (a gateway asks for none).
+    pub fn realtime(&self) -> Option<&RealtimeGranted> {
         match self {
-            Self::Plant(r) => &r.realtime,
-            Self::FlexiblePlant(r) => &r.realtime,
-            Self::Bridge(r) => &r.realtime,
-            Self::Controller(r) => &r.realtime,
-            Self::Shaper(r) => &r.realtime,
-            Self::FakeDevice(r) => &r.realtime,
+            Self::Plant(r) => Some(&r.realtime),
+            Self::FlexiblePlant(r) => Some(&r.realtime),
+            Self::Bridge(r) => Some(&r.realtime),
+            Self::Controller(r) => Some(&r.realtime),
+            Self::Shaper(r) => Some(&r.realtime),
+            Self::FakeDevice(r) => Some(&r.realtime),
+            Self::Gateway(_) => None,
         }
     }
 
@@ -95,6 +103,7 @@ impl ProcessReport {
             ProcessRole::Controller => Self::Controller(serde_json::from_str(text)?),
             ProcessRole::Shaper => Self::Shaper(serde_json::from_str(text)?),
             ProcessRole::Device => Self::FakeDevice(serde_json::from_str(text)?),
+            ProcessRole::Gateway => Self::Gateway(serde_json::from_str(text)?),
             ProcessRole::Plant | ProcessRole::Launcher | ProcessRole::Recorder => {
                 Self::Plant(serde_json::from_str(text)?)
             }
@@ -136,8 +145,10 @@ pub struct ReportedFault {
 /// How one process of the run ended.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ProcessOutcome {
-    /// Role: plant, controller, shaper, device.
+    /// Role: plant, controller, shaper, device, gateway.
     pub name: ProcessRole,
+    /// The host it ran on, in a run over `[hosts]` (also its iceoryx2 domain); else none.
+    pub host: Option<String>,
     /// Exit status as the OS reports it.
     pub exit: String,
     /// Exit code 0.
@@ -161,6 +172,9 @@ pub struct ProcessOutcome {
 pub struct RunSummary {
     /// The run id (also the results directory's name).
     pub run_id: String,
+    /// The hosts of an experiment with `[hosts]` whose parts this launcher ran (all of them on
+    /// this machine, or the one of `--host`); empty without `[hosts]`.
+    pub hosts: Vec<String>,
     /// The experiment as run, defaults filled in: the experiment file's sections and keys.
     #[schemars(with = "serde_json::Map<String, serde_json::Value>")]
     pub experiment: Experiment,
@@ -265,6 +279,44 @@ impl RunSummary {
                 ));
             }
         }
+        let granted: Vec<String> = self
+            .processes
+            .iter()
+            .filter_map(|p| Some((p.name, p.report.as_ref()?.realtime()?)))
+            .map(|(name, g)| {
+                let mut got = Vec::new();
+                if let Some(priority) = g.fifo_priority {
+                    got.push(format!("FIFO {priority}"));
+                }
+                if let Some(cpu) = g.cpu {
+                    got.push(format!("CPU {cpu}"));
+                }
+                if g.memory_locked {
+                    got.push("memory locked".into());
+                }
+                if !g.warnings.is_empty() {
+                    got.push(format!("{} refused", g.warnings.len()));
+                }
+                if got.is_empty() {
+                    got.push("normal scheduling".into());
+                }
+                format!("{name} {}", got.join(" "))
+            })
+            .collect();
+        if !granted.is_empty() {
+            lines.push(("real time", granted.join(", ")));
+        }
+        if !self.hosts.is_empty() {
+            let parts: Vec<String> = self
+                .processes
+                .iter()
+                .map(|p| {
+                    let exit = if p.success { "ok".to_string() } else { p.exit.clone() };
+                    format!("{}@{} {exit}", p.name, p.host.as_deref().unwrap_or("?"))
+                })
+                .collect();
+            lines.push(("processes", parts.join(", ")));
+        }
         let restarts: u32 = self.processes.iter().map(|p| p.restarts).sum();
         let faults: Vec<String> = self.faults.iter().map(|f| format!("{} {}", f.role, f.cause)).collect();
         let faults = if faults.is_empty() { "none".to_string() } else { faults.join(", ") };
@@ -301,17 +353,66 @@ struct Supervised {
     failure_handled: bool,
 }
 
+/// Which part of a run this launcher runs, and how.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Serve the run's live view (the plant's host: where the recorder is).
+    pub live: Option<LiveConfig>,
+    /// Run only this host's part of an experiment with `[hosts]` (`xneck run --host`); default:
+    /// every host's part on this machine, each in its own iceoryx2 domain.
+    pub host: Option<String>,
+    /// The run's id; default a new one. A host other than the plant's joins the run the plant's
+    /// host printed.
+    pub run_id: Option<String>,
+    /// The gateway executable of a split run; default `xneck-gateway` beside the `xneck`
+    /// executable.
+    pub gateway: Option<PathBuf>,
+}
+
 /// Launches, supervises and records one run of `experiment` under `results/<run-id>/`; returns
 /// that directory and the summary written there. A failed process is in the summary, not an error.
-/// The processes are this executable's hidden subcommands. With `live`, the recorder serves the
-/// run's live view.
+/// The processes are this executable's hidden subcommands.
 pub fn execute(
     experiment: Experiment,
     source: &str,
     results: &Path,
-    live: Option<LiveConfig>,
+    options: RunOptions,
 ) -> Result<(PathBuf, RunSummary)> {
-    execute_with(&std::env::current_exe()?, experiment, source, results, live)
+    execute_with(&std::env::current_exe()?, experiment, source, results, options)
+}
+
+/// The parts of a run this launcher starts: the hosts' iceoryx2 domains (`None`: the one default
+/// domain of a run without `[hosts]`), and the plant's host's.
+fn parts_here(experiment: &Experiment, host: Option<&str>) -> Result<(Vec<Option<String>>, Option<String>)> {
+    let Some(placement) = experiment.placement()? else {
+        if let Some(host) = host {
+            bail!("--host {host}: the experiment has no [hosts] (it runs on one host)");
+        }
+        return Ok((vec![None], None));
+    };
+    let plant = Some(placement.plant_host().to_string());
+    let hosts: Vec<String> = placement.hosts().map(str::to_string).collect();
+    match host {
+        None => Ok((hosts.into_iter().map(Some).collect(), plant)),
+        Some(h) if hosts.iter().any(|x| x == h) => Ok((vec![Some(h.to_string())], plant)),
+        Some(h) => bail!("--host {h}: not a host of the experiment ({})", hosts.join(", ")),
+    }
+}
+
+/// The gateway executable: `explicit`, or `xneck-gateway` beside `executable`.
+fn gateway_executable(explicit: Option<&Path>, executable: &Path) -> Result<PathBuf> {
+    let path = match explicit {
+        Some(p) => p.to_path_buf(),
+        None => executable.with_file_name("xneck-gateway"),
+    };
+    if !path.is_file() {
+        bail!(
+            "the gateway executable {} is missing: a run over [hosts] needs it (`cargo build -p xneck-gateway`, \
+             or name it with --gateway)",
+            path.display()
+        );
+    }
+    Ok(path)
 }
 
 /// [`execute`] with the processes started from `executable` (an `xneck` binary), for callers
@@ -321,41 +422,71 @@ pub fn execute_with(
     experiment: Experiment,
     source: &str,
     results: &Path,
-    live: Option<LiveConfig>,
+    options: RunOptions,
 ) -> Result<(PathBuf, RunSummary)> {
     experiment.validate()?;
+    let (domains, plant_domain) = parts_here(&experiment, options.host.as_deref())?;
+    // The plant's host conducts the run: the handshake of every role, the recorder, the record.
+    let conducts = domains.contains(&plant_domain);
+    let gateway = match plant_domain {
+        Some(_) => Some(gateway_executable(options.gateway.as_deref(), executable)?),
+        None => None,
+    };
+    let run_id = match &options.run_id {
+        Some(id) => id.clone(),
+        None if conducts => {
+            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
+            format!("{}-{stamp}-{}", experiment.name, std::process::id())
+        }
+        None => bail!(
+            "--host {}: give --run-id, the run id the plant's host ({}) printed",
+            options.host.as_deref().unwrap_or_default(),
+            plant_domain.as_deref().unwrap_or_default()
+        ),
+    };
+    let services = RunServices::new(&run_id)?.in_domain(plant_domain.as_deref())?;
     let stale_runs_cleaned = clean_stale_runs(Duration::from_secs(10));
     for id in &stale_runs_cleaned {
         eprintln!("cleaned the shared memory left by crashed run {id}");
     }
-    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
-    let run_id = format!("{}-{stamp}-{}", experiment.name, std::process::id());
-    let services = RunServices::new(&run_id)?;
     let out = results.join(&run_id);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let _log = xneck_runtime::logging::log_run(&out.join("logs"), "launcher", Some(&run_id)).ok();
     let plant_config = experiment.plant_config();
-    let launches = experiment.launches()?;
+    let mut launches = Vec::new();
+    for domain in &domains {
+        launches.extend(experiment.launches_on(domain.as_deref(), &run_id)?);
+    }
     let stop = StopFlag::on_termination_signals()?;
-    let recorder = RecorderThread::start(
-        &services,
-        &out,
-        RecorderConfig {
-            nominal_period: (plant_config.pacing == Pacing::RealTime)
-                .then(|| Duration::from_secs_f64(1.0 / plant_config.rate_hz)),
-            tool_target_m: (experiment.kind == ExperimentKind::FlexibleLoad)
-                .then_some(experiment.tool_move.target_m),
-            live: live.clone(),
-            ..RecorderConfig::default()
-        },
-    )?;
+    let live = options.live.filter(|_| conducts);
+    let recorder = conducts
+        .then(|| {
+            RecorderThread::start(
+                &services,
+                &out,
+                RecorderConfig {
+                    nominal_period: (plant_config.pacing == Pacing::RealTime)
+                        .then(|| Duration::from_secs_f64(1.0 / plant_config.rate_hz)),
+                    tool_target_m: (experiment.kind == ExperimentKind::FlexibleLoad)
+                        .then_some(experiment.tool_move.target_m),
+                    live: live.clone(),
+                    ..RecorderConfig::default()
+                },
+            )
+        })
+        .transpose()?;
     // Before the processes: no Ready may be missed.
-    let mut conductor = Conductor::new(&services)?;
+    let mut conductor = conducts.then(|| Conductor::new(&services)).transpose()?;
+    let hosts_note = match &options.host {
+        Some(h) => format!(", host {h} of {}", experiment.hosts.len()),
+        None if plant_domain.is_some() => format!(", {} hosts on this machine", experiment.hosts.len()),
+        None => String::new(),
+    };
     eprintln!(
-        "run {run_id}: {} ({:?}, {} Hz, {} s) from {source}",
+        "run {run_id}: {} ({:?}, {} Hz, {} s{hosts_note}) from {source}",
         experiment.name, plant_config.pacing, plant_config.rate_hz, plant_config.duration_s
     );
-    if let Some(handle) = recorder.live() {
+    if let Some(handle) = recorder.as_ref().and_then(RecorderThread::live) {
         eprintln!(
             "live view: {} (open Foxglove → Open connection → Foxglove WebSocket; layout: \
              docs/foxglove/xneck-default-layout.json)",
@@ -365,39 +496,53 @@ pub fn execute_with(
             eprintln!("waiting for a Foxglove client to subscribe before starting the run (Ctrl-C stops)");
             if !handle.wait_for_subscriber(|| stop.is_set()) {
                 drop(conductor);
-                let _ = recorder.finish();
+                let _ = recorder.map(RecorderThread::finish);
                 let _ = finish_run(&services);
                 bail!("stopped before a live-view client subscribed; nothing was run");
             }
         }
     }
+    let programs = Programs { xneck: executable, gateway: gateway.as_deref() };
     let mut children = Vec::new();
     for launch in &launches {
-        let path = out.join(format!("{}.toml", launch.role));
+        let path = out.join(format!("{}.toml", launch.file_stem()));
         std::fs::write(&path, &launch.config)?;
-        children.push(spawn(executable, launch, &out, &run_id, &path, &experiment)?);
+        children.push(spawn(&programs, launch, &out, &run_id, &path, &experiment)?);
     }
     let timeout = Duration::from_millis(experiment.ready_timeout_ms);
-    let roles: Vec<ProcessRole> = launches.iter().filter(|l| l.supervised).map(|l| l.role).collect();
     let mut error = None;
     let mut abandon = || {
         reap(&mut children);
         stop.is_set() || children.iter().any(|c| c.status.is_some())
     };
-    let failed = match conductor.wait_ready(&roles, timeout, &mut abandon) {
+    let ready = match conductor.as_mut() {
+        Some(conductor) => conductor.wait_ready(&experiment.roles(), timeout, &mut abandon),
+        None => Ok(()),
+    };
+    let failed = match ready {
         Ok(()) => {
-            conductor.start()?;
-            let limit = Duration::from_secs_f64(plant_config.duration_s * 20.0 + 60.0);
+            if let Some(conductor) = conductor.as_mut() {
+                conductor.start()?;
+            }
+            let limit = Duration::from_secs_f64(plant_config.duration_s * 20.0 + 60.0)
+                + Duration::from_millis(experiment.ready_timeout_ms);
             let mut restarter = Restarter {
-                executable,
+                programs: &programs,
                 experiment: &experiment,
                 launches: &launches,
                 out: &out,
                 run_id: &run_id,
                 left: experiment.max_restarts,
             };
-            let progress = recorder.progress();
-            supervise(&mut children, &mut conductor, &stop, limit, &progress, &plant_config, &mut restarter)
+            let progress = recorder.as_ref().map(RecorderThread::progress);
+            let mut watch = Supervision {
+                conductor: conductor.as_mut(),
+                stop: &stop,
+                limit,
+                progress: progress.as_deref(),
+                plant: &plant_config,
+            };
+            watch.supervise(&mut children, &mut restarter)
         }
         Err(e) => {
             eprintln!("{e}: stopping the run");
@@ -412,7 +557,9 @@ pub fn execute_with(
                     },
                 );
             error = Some(e.to_string());
-            let _ = conductor.stop();
+            if let Some(conductor) = conductor.as_mut() {
+                let _ = conductor.stop();
+            }
             shut_down(&mut children);
             failed
         }
@@ -422,27 +569,35 @@ pub fn execute_with(
     {
         error = Some(format!("the {name} process exited with an error"));
     }
-    let faults: Vec<ReportedFault> =
-        conductor.faults().iter().map(|&(role, cause)| ReportedFault { role, cause }).collect();
+    let faults: Vec<ReportedFault> = conductor
+        .as_mut()
+        .map(|c| c.faults().iter().map(|&(role, cause)| ReportedFault { role, cause }).collect())
+        .unwrap_or_default();
     for f in &faults {
         eprintln!("the {} process reported fault {}", f.role, f.cause);
     }
     // After the processes: their 100 ms linger lets the recorder drain every stream first.
-    let record = match recorder.finish() {
-        Ok(record) => Some(record),
-        Err(e) => {
+    let record = match recorder.map(RecorderThread::finish) {
+        Some(Ok(record)) => Some(record),
+        Some(Err(e)) => {
             eprintln!("recorder: {e}");
             None
         }
+        None => None,
     };
     drop(conductor);
-    let leftover_files = finish_run(&services);
+    let mut leftover_files = Vec::new();
+    for domain in &domains {
+        leftover_files.extend(finish_run(&RunServices::new(&run_id)?.in_domain(domain.as_deref())?));
+    }
     let processes: Vec<ProcessOutcome> = children
         .iter()
-        .map(|c| {
+        .zip(&launches)
+        .map(|(c, launch)| {
             let status = c.status.expect("every child is reaped");
             ProcessOutcome {
                 name: c.role,
+                host: launch.ipc_domain.clone(),
                 exit: status.to_string(),
                 success: status.success(),
                 cpu_user_s: c.cpu_s[0],
@@ -473,6 +628,7 @@ pub fn execute_with(
         .is_some_and(|r| r.complete && r.streams.get(state_stream).map(|s| s.samples) == published);
     let summary = RunSummary {
         run_id,
+        hosts: domains.into_iter().flatten().collect(),
         experiment,
         outcome,
         failed_process: failed,
@@ -497,8 +653,16 @@ fn read_report(path: &Path, role: ProcessRole, experiment: &Experiment) -> Optio
         .ok()
 }
 
+/// The executables a run starts its processes from.
+struct Programs<'a> {
+    /// `xneck`, whose hidden subcommands are the roles.
+    xneck: &'a Path,
+    /// `xneck-gateway`, in a run over `[hosts]`.
+    gateway: Option<&'a Path>,
+}
+
 fn spawn(
-    executable: &Path,
+    programs: &Programs,
     launch: &Launch,
     out: &Path,
     run_id: &str,
@@ -506,14 +670,24 @@ fn spawn(
     experiment: &Experiment,
 ) -> Result<Supervised> {
     let role = launch.role;
-    let report_path = out.join(format!("{role}_report.json"));
+    let report_path = out.join(format!("{}_report.json", launch.file_stem()));
     let stdout = std::fs::File::create(&report_path)?;
-    let mut command = Command::new(executable);
-    command.arg(launch.subcommand).arg("--config").arg(config);
+    let mut command = match launch.program {
+        Program::Xneck(subcommand) => {
+            let mut command = Command::new(programs.xneck);
+            command.arg(subcommand);
+            command
+        }
+        Program::Gateway => Command::new(programs.gateway.context("a gateway needs its executable")?),
+    };
+    command.arg("--config").arg(config);
     command.env(xneck_runtime::logging::LOG_DIR_ENV, out.join("logs"));
     if launch.supervised {
         let timeout = experiment.ready_timeout_ms.to_string();
         command.args(["--run-id", run_id, "--supervised", "--ready-timeout-ms", &timeout]);
+        if let Some(domain) = &launch.ipc_domain {
+            command.args(["--ipc-domain", domain]);
+        }
     }
     if role == ProcessRole::Controller {
         command.args(["--joints", &experiment.plant.joints.to_string()]);
@@ -522,7 +696,7 @@ fn spawn(
         .stdout(Stdio::from(stdout))
         .stderr(Stdio::inherit())
         .spawn()
-        .with_context(|| format!("starting the {role} process"))?;
+        .with_context(|| format!("starting the {} process", launch.file_stem()))?;
     Ok(Supervised {
         role,
         child,
@@ -565,61 +739,81 @@ fn next_failure(children: &mut [Supervised]) -> Option<usize> {
     Some(i)
 }
 
-/// Waits for every child. The end of the plant's run, the first failure, a Ctrl-C, or the time
-/// limit stops the others: the stop message, then SIGTERM after 2 s, then
-/// SIGKILL after 2 s more. Shows progress meanwhile. Returns the first failed process.
-fn supervise(
-    children: &mut [Supervised],
-    conductor: &mut Conductor,
-    stop: &StopFlag,
+/// What [`Supervision::supervise`] watches besides the children.
+struct Supervision<'a> {
+    /// The run's handshake, on the plant's host; `None` on another host of a split run, whose
+    /// processes end on the Stop that crosses from the plant's host.
+    conductor: Option<&'a mut Conductor>,
+    stop: &'a StopFlag,
     limit: Duration,
-    progress: &RecordProgress,
-    plant: &PlantConfig,
-    restarter: &mut Restarter,
-) -> Option<ProcessRole> {
-    let started = Instant::now();
-    let mut failed = None;
-    let mut stopping_since: Option<Instant> = None;
-    let mut shown = Progress::new();
-    loop {
-        reap(children);
-        // Failures while stopping (a process killed by the escalation) are not the run's.
-        while let Some(i) = next_failure(children)
-            && stopping_since.is_none()
-        {
-            let role = children[i].role;
-            if !restarter.restart(children, i, conductor, stop) {
-                eprintln!("the {role} process exited with an error: stopping the others");
-                failed = Some(role);
-                break;
+    progress: Option<&'a RecordProgress>,
+    plant: &'a PlantConfig,
+}
+
+impl Supervision<'_> {
+    /// Waits for every child. On the plant's host the end of the plant's run, the first failure,
+    /// a Ctrl-C, or the time limit stops the others: the stop message, then SIGTERM after 2 s,
+    /// then SIGKILL after 2 s more; on another host only a Ctrl-C or the time limit does (with
+    /// SIGTERM). Shows progress meanwhile. Returns the first failed process.
+    fn supervise(&mut self, children: &mut [Supervised], restarter: &mut Restarter) -> Option<ProcessRole> {
+        let started = Instant::now();
+        let mut failed = None;
+        let mut stopping_since: Option<Instant> = None;
+        let mut shown = Progress::new();
+        loop {
+            reap(children);
+            // Failures while stopping (a process killed by the escalation) are not the run's.
+            while let Some(i) = next_failure(children)
+                && stopping_since.is_none()
+            {
+                let role = children[i].role;
+                let restarted = match self.conductor.as_deref_mut() {
+                    Some(conductor) => restarter.restart(children, i, conductor, self.stop),
+                    None => false,
+                };
+                if !restarted {
+                    eprintln!("the {role} process exited with an error: stopping the others");
+                    failed = Some(role);
+                    break;
+                }
             }
+            if children.iter().all(|c| c.status.is_some()) {
+                shown.finish();
+                return failed;
+            }
+            // The plant's end is the run's end (a device behind a bridge ends first; the bridge
+            // notices its silence and ends after it).
+            let plant_finished = children.iter().any(|c| c.role == ProcessRole::Plant && c.status.is_some());
+            let conducted_end = self.conductor.is_some() && (plant_finished || failed.is_some());
+            if stopping_since.is_none()
+                && (conducted_end || self.stop.is_set() || started.elapsed() > self.limit)
+            {
+                stopping_since = Some(Instant::now());
+                match self.conductor.as_deref_mut() {
+                    Some(conductor) => drop(conductor.stop()),
+                    None => signal_all(children, nix::sys::signal::Signal::SIGTERM),
+                }
+            }
+            match stopping_since.map(|t| t.elapsed()) {
+                Some(t) if t > Duration::from_secs(4) => {
+                    signal_all(children, nix::sys::signal::Signal::SIGKILL)
+                }
+                Some(t) if t > Duration::from_secs(2) => {
+                    signal_all(children, nix::sys::signal::Signal::SIGTERM)
+                }
+                _ => {}
+            }
+            if let Some(progress) = self.progress {
+                shown.show(progress, self.plant);
+            }
+            std::thread::sleep(Duration::from_millis(10));
         }
-        if children.iter().all(|c| c.status.is_some()) {
-            shown.finish();
-            return failed;
-        }
-        // The plant's end is the run's end (a device behind a bridge ends first; the bridge
-        // notices its silence and ends after it).
-        let plant_finished = children.iter().any(|c| c.role == ProcessRole::Plant && c.status.is_some());
-        if stopping_since.is_none()
-            && (plant_finished || failed.is_some() || stop.is_set() || started.elapsed() > limit)
-        {
-            stopping_since = Some(Instant::now());
-            let _ = conductor.stop();
-        }
-        match stopping_since.map(|t| t.elapsed()) {
-            Some(t) if t > Duration::from_secs(4) => signal_all(children, nix::sys::signal::Signal::SIGKILL),
-            Some(t) if t > Duration::from_secs(2) => signal_all(children, nix::sys::signal::Signal::SIGTERM),
-            _ => {}
-        }
-        shown.show(progress, plant);
-        std::thread::sleep(Duration::from_millis(10));
     }
 }
 
 /// Starts a dead controller or shaper again, per the experiment's restart policy.
 struct Restarter<'a> {
-    executable: &'a Path,
+    programs: &'a Programs<'a>,
     experiment: &'a Experiment,
     launches: &'a [Launch],
     out: &'a Path,
@@ -645,8 +839,8 @@ impl Restarter<'_> {
         }
         let Some(launch) = self.launches.iter().find(|l| l.role == child.role) else { return false };
         let exit = child.status.map(|s| s.to_string()).unwrap_or_default();
-        let config = self.out.join(format!("{}.toml", child.role));
-        let Ok(new) = spawn(self.executable, launch, self.out, self.run_id, &config, self.experiment) else {
+        let config = self.out.join(format!("{}.toml", launch.file_stem()));
+        let Ok(new) = spawn(self.programs, launch, self.out, self.run_id, &config, self.experiment) else {
             return false;
         };
         self.left -= 1;
@@ -742,6 +936,7 @@ mod tests {
     fn outcome(name: ProcessRole, report: ProcessReport) -> ProcessOutcome {
         ProcessOutcome {
             name,
+            host: Some("robot".into()),
             exit: "exit status: 0".into(),
             success: true,
             cpu_user_s: 0.125,
@@ -773,6 +968,7 @@ mod tests {
         };
         RunSummary {
             run_id: "default-1-2".into(),
+            hosts: vec!["robot".into()],
             experiment: Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap(),
             outcome: RunOutcome::Failed,
             failed_process: Some(ProcessRole::Controller),
@@ -791,6 +987,16 @@ mod tests {
                     }),
                 ),
                 outcome(ProcessRole::Device, ProcessReport::FakeDevice(FakeDeviceReport::default())),
+                outcome(
+                    ProcessRole::Gateway,
+                    ProcessReport::Gateway(GatewayReport {
+                        run_id: "default-1-2".into(),
+                        ipc_domain: Some("robot".into()),
+                        link_wait_ms: 12.5,
+                        ended_by: "the run's stop".into(),
+                        streams: Vec::new(),
+                    }),
+                ),
             ],
             leftover_files: vec!["/dev/shm/x".into()],
             stale_runs_cleaned: vec!["old-1-1".into()],

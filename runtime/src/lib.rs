@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 pub mod control;
+pub mod gateway;
 pub mod ipc;
 pub mod logging;
 pub mod messages;

@@ -191,6 +191,8 @@ pub enum ProcessRole {
     Recorder = 5,
     /// A device behind a bridge (the fake device; it speaks UDP, not this protocol).
     Device = 6,
+    /// A host's gateway of a run split over hosts (`xneck-gateway`; it forwards this protocol).
+    Gateway = 7,
 }
 
 /// Launcher ↔ processes: readiness, start, stop, faults.
@@ -220,6 +222,7 @@ impl ProcessRole {
             ProcessRole::Shaper => "shaper",
             ProcessRole::Recorder => "recorder",
             ProcessRole::Device => "device",
+            ProcessRole::Gateway => "gateway",
         }
     }
 }
@@ -252,6 +255,7 @@ impl RunControl {
             ProcessRole::Shaper,
             ProcessRole::Recorder,
             ProcessRole::Device,
+            ProcessRole::Gateway,
         ]
         .into_iter()
         .find(|r| *r as u32 == self.sender)

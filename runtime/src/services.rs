@@ -5,19 +5,29 @@
 
 use std::fmt;
 
-/// Characters allowed in a run id (they become part of shared-memory file names).
-fn valid_run_id(id: &str) -> bool {
-    !id.is_empty() && id.len() <= 64 && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+/// Longest run id, and longest run id, `.` and domain together: they make the iceoryx2 file
+/// prefix (`xneck_<run-id>[.<domain>]_`), and iceoryx2 fails to create an event service
+/// (`ResourceCreationFailed`) once that prefix is longer than 56 characters under its default
+/// root `/tmp/iceoryx2/` (measured: 56 works, 58 fails).
+pub const MAX_RUN_ID_LEN: usize = 49;
+
+/// Characters allowed in a run id or domain (they become part of shared-memory file names).
+fn valid_name(id: &str, max_len: usize) -> bool {
+    !id.is_empty()
+        && id.len() <= max_len
+        && id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
 }
 
 /// A run id that is not usable in a service name.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("invalid run id '{0}': use 1 to 64 characters from [A-Za-z0-9_-]")]
+#[error("invalid run id '{0}': use 1 to 49 characters from [A-Za-z0-9_-]")]
 pub struct InvalidRunId(pub String);
 
 /// An iceoryx2 domain name that is not usable in a file name.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("invalid iceoryx2 domain '{0}': use 1 to 64 characters from [A-Za-z0-9_-]")]
+#[error(
+    "invalid iceoryx2 domain '{0}': use characters from [A-Za-z0-9_-], at most 48 with the run id (one `.` between)"
+)]
 pub struct InvalidDomain(pub String);
 
 /// Service names of one run, and the iceoryx2 domain of this host's part of it.
@@ -54,7 +64,7 @@ pub const CONTROL_MESSAGES: usize = 16;
 impl RunServices {
     /// Names under `xneck/<run_id>/`.
     pub fn new(run_id: &str) -> Result<Self, InvalidRunId> {
-        if valid_run_id(run_id) {
+        if valid_name(run_id, MAX_RUN_ID_LEN) {
             Ok(Self { run_id: run_id.to_string(), domain: None })
         } else {
             Err(InvalidRunId(run_id.to_string()))
@@ -65,7 +75,7 @@ impl RunServices {
     /// machine's one default domain.
     pub fn in_domain(mut self, domain: Option<&str>) -> Result<Self, InvalidDomain> {
         if let Some(d) = domain
-            && !valid_run_id(d)
+            && !valid_name(d, MAX_RUN_ID_LEN.saturating_sub(self.run_id.len() + 1))
         {
             return Err(InvalidDomain(d.to_string()));
         }

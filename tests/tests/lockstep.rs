@@ -14,10 +14,10 @@ use xneck_launcher::supervisor::{ProcessReport, RunOutcome, RunSummary};
 use xneck_runtime::messages::ProcessRole;
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
 
-/// `text` with the plant in lockstep, under a test-unique name.
+/// `text` with the plant in lockstep, named after the test (the launcher's run id adds its pid).
 fn lockstep(text: &str, tag: &str) -> String {
     let mut doc: toml::Table = text.parse().unwrap();
-    doc["name"] = toml::Value::String(unique_run_id(tag));
+    doc["name"] = toml::Value::String(format!("t-{tag}"));
     doc["plant"].as_table_mut().unwrap().insert("pacing".into(), "lockstep".into());
     doc.to_string()
 }

@@ -101,7 +101,7 @@ impl LatencyVariant {
                     name: p.name,
                     cpu_user_s: p.cpu_user_s,
                     cpu_system_s: p.cpu_system_s,
-                    realtime: p.report.as_ref().map(|r| r.realtime().clone()),
+                    realtime: p.report.as_ref().and_then(ProcessReport::realtime).cloned(),
                 })
                 .collect(),
             jitter_series: Vec::new(),
@@ -217,9 +217,14 @@ pub fn run_process_set(
             // Earlier runs' files are still dirty in the page cache; the kernel's writeback of
             // them (non-preemptible here) stalled a pinned SCHED_FIFO plant for 20 ms. Flush now.
             nix::unistd::sync();
-            let (run_dir, summary) =
-                execute_with(&plan.executable, experiment, "xneck bench latency", &plan.runs_dir, None)
-                    .map_err(|e| BenchError::Run(format!("{e:#}")))?;
+            let (run_dir, summary) = execute_with(
+                &plan.executable,
+                experiment,
+                "xneck bench latency",
+                &plan.runs_dir,
+                Default::default(),
+            )
+            .map_err(|e| BenchError::Run(format!("{e:#}")))?;
             let mut v = LatencyVariant::from_summary(&summary, &run_dir, rate, strategy);
             v.load_jitter_series();
             on_run(&v);
@@ -251,6 +256,7 @@ mod tests {
     fn outcome(name: ProcessRole, report: Option<ProcessReport>) -> ProcessOutcome {
         ProcessOutcome {
             name,
+            host: None,
             exit: "exit status: 0".into(),
             success: true,
             cpu_user_s: 0.5,
@@ -269,6 +275,7 @@ mod tests {
         let controller = ControllerReport { commands_sent: 2000, ..ControllerReport::default() };
         RunSummary {
             run_id: "bench-event-1000-1-1".into(),
+            hosts: Vec::new(),
             experiment,
             outcome: RunOutcome::Completed,
             failed_process: None,

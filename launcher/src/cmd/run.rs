@@ -9,7 +9,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
 use xneck_launcher::recorder::live::{DEFAULT_ADDR, LiveConfig, MAX_RATE_HZ};
-use xneck_launcher::supervisor::{execute, summary_schema_json};
+use xneck_launcher::supervisor::{RunOptions, execute, summary_schema_json};
 
 /// Options of `xneck run`.
 #[derive(Debug, Args)]
@@ -41,6 +41,16 @@ pub struct RunArgs {
     /// Start the run only once a Foxglove client has subscribed to a live channel.
     #[arg(long, requires = "live")]
     live_wait_client: bool,
+    /// Run only this host's part of an experiment with `[hosts]` (its gateway and roles);
+    /// without it every host's part runs here, each in its own iceoryx2 domain.
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["offline", "print_schema"])]
+    host: Option<String>,
+    /// The run id to join (a host other than the plant's: the id the plant's host printed).
+    #[arg(long, value_name = "ID", conflicts_with_all = ["offline", "print_schema"])]
+    run_id: Option<String>,
+    /// The gateway executable of a run over `[hosts]` (default: xneck-gateway beside xneck).
+    #[arg(long, value_name = "PATH", conflicts_with_all = ["offline", "print_schema"])]
+    gateway: Option<PathBuf>,
 }
 
 /// Runs one experiment.
@@ -70,7 +80,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&outcome)?);
         return Ok(());
     }
-    let (out, summary) = execute(experiment, &source, &args.results, live)?;
+    let options = RunOptions { live, host: args.host, run_id: args.run_id, gateway: args.gateway };
+    let (out, summary) = execute(experiment, &source, &args.results, options)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

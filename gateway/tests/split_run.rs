@@ -1,0 +1,188 @@
+//! `xneck run` of an experiment with `[hosts]`: every host's part on this machine, each in its
+//! own iceoryx2 domain, joined only by the hosts' `xneck-gateway` processes over loopback TCP.
+//! Lockstep across the gateways equals the in-process run bit for bit; real time at 1 kHz
+//! completes with its round trip recorded; a gateway killed mid-run ends the run with the
+//! gateway named, the record complete to the end and no shared memory left on either host.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use xneck_common::ArmParams;
+use xneck_launcher::experiment::Experiment;
+use xneck_launcher::supervisor::{ProcessReport, RunOutcome, RunSummary};
+use xneck_runtime::gateway::Stream;
+use xneck_runtime::messages::ProcessRole;
+use xneck_tests::{binary, unique_run_id, wait_with_timeout};
+
+/// `experiments/<file>` named after the test (the launcher's run id adds its pid), its hosts
+/// linked on a free loopback port.
+fn split_experiment(file: &str, tag: &str, edit: impl FnOnce(&mut toml::Table)) -> String {
+    let path = format!("{}/../experiments/{file}", env!("CARGO_MANIFEST_DIR"));
+    let mut doc: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
+    doc["name"] = toml::Value::String(tag.to_string());
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = toml::Value::Array(vec![format!("tcp/127.0.0.1:{port}").into()]);
+    let hosts = doc["hosts"].as_table_mut().unwrap();
+    hosts["robot"].as_table_mut().unwrap().insert("listen".into(), endpoint.clone());
+    hosts["rt-pc"].as_table_mut().unwrap().insert("connect".into(), endpoint);
+    edit(&mut doc);
+    doc.to_string()
+}
+
+/// Starts `xneck run --json` of `experiment` in a fresh directory, the gateway built beside this
+/// test; returns the child and the directory.
+fn start(experiment: &str, tag: &str) -> (Child, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(unique_run_id(tag));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("experiment.toml");
+    std::fs::write(&file, experiment).unwrap();
+    let child = Command::new(binary("xneck"))
+        .args(["run", "--json", file.to_str().unwrap(), "--results", dir.to_str().unwrap()])
+        .args(["--gateway", env!("CARGO_BIN_EXE_xneck-gateway")])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    (child, dir)
+}
+
+/// Waits for the run (hard limit) and reads its summary from stdout.
+fn finish(mut child: Child, dir: std::path::PathBuf) -> RunSummary {
+    wait_with_timeout(&mut child, Duration::from_secs(240), "xneck run");
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
+    let summary: RunSummary = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
+    std::fs::remove_dir_all(dir).unwrap();
+    summary
+}
+
+/// The record has every state the plant published, with no gap.
+fn assert_every_state_recorded(summary: &RunSummary) {
+    let record = summary.record.as_ref().expect("the plant's host records");
+    let ProcessReport::Plant(plant) = process(summary, ProcessRole::Plant, "robot") else { panic!() };
+    let states = &record.streams["joint_state"];
+    assert_eq!((states.samples, states.missing), (plant.states_published, 0), "{summary:?}");
+}
+
+fn process(summary: &RunSummary, role: ProcessRole, host: &str) -> ProcessReport {
+    let p = summary
+        .processes
+        .iter()
+        .find(|p| p.name == role && p.host.as_deref() == Some(host))
+        .unwrap_or_else(|| panic!("no {role} on {host}: {summary:?}"));
+    p.report.clone().unwrap_or_else(|| panic!("the {role} on {host} printed no report: {summary:?}"))
+}
+
+/// Both hosts ran, both gateways ended on the run's stop having refused nothing, every state is
+/// in the record, nothing left. (In real time a command may be overwritten by the next one before
+/// the controller's gateway takes it — a loop stream keeps the newest —: the record counts it
+/// missing, so only the states are checked here.)
+fn check_split(summary: &RunSummary) {
+    assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");
+    assert_every_state_recorded(summary);
+    assert!(summary.leftover_files.is_empty(), "{summary:?}");
+    assert_eq!(summary.hosts, ["robot", "rt-pc"]);
+    for (host, exported) in [("robot", Stream::JointState), ("rt-pc", Stream::TensionCommand)] {
+        let ProcessReport::Gateway(report) = process(summary, ProcessRole::Gateway, host) else {
+            panic!("not a gateway's report")
+        };
+        assert_eq!(report.ended_by, "the run's stop", "{report:?}");
+        assert!(report.stream(exported).is_some_and(|s| s.forwarded > 0), "{report:?}");
+        assert!(report.streams.iter().all(|s| s.refused.total() == 0 && s.dropped == 0), "{report:?}");
+    }
+    assert!(matches!(process(summary, ProcessRole::Controller, "rt-pc"), ProcessReport::Controller(_)));
+}
+
+#[test]
+fn lockstep_across_the_gateways_equals_the_in_process_run() {
+    let text = split_experiment("split_controller_lockstep.toml", "split-ls", |_| {});
+    let offline = Experiment::from_toml(&text).unwrap().offline(ArmParams::default()).unwrap();
+    let (child, dir) = start(&text, "split-ls");
+    let summary = finish(child, dir);
+    check_split(&summary);
+    assert!(summary.record_complete, "lockstep loses nothing: {summary:?}");
+    let ProcessReport::Plant(plant) = process(&summary, ProcessRole::Plant, "robot") else { panic!() };
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&plant.final_alpha_rad), bits(&offline.final_alpha_rad), "split run vs in-process");
+    let ProcessReport::Controller(controller) = process(&summary, ProcessRole::Controller, "rt-pc") else {
+        panic!()
+    };
+    assert_eq!(controller.reference_misses, 0);
+}
+
+#[test]
+fn real_time_at_1_khz_across_the_gateways_completes_with_its_round_trip() {
+    let text = split_experiment("split_controller.toml", "split-rt", |doc| {
+        doc["plant"].as_table_mut().unwrap().insert("duration_s".into(), 2.0.into());
+    });
+    let (child, dir) = start(&text, "split-rt");
+    let summary = finish(child, dir);
+    check_split(&summary);
+    let record = summary.record.as_ref().unwrap();
+    let rt = record.round_trip.at_plant.as_ref().expect("a real-time run times its round trip");
+    let commands = &record.streams["tension_command"];
+    eprintln!(
+        "split real time 1 kHz: round trip p50 {:.1} us, p99.9 {:.1} us, max {:.1} us; deadline misses {} of {} \
+         states; commands recorded {}, missing {}",
+        rt.p50_us,
+        rt.p999_us,
+        rt.max_us,
+        record.deadline_misses,
+        record.streams["joint_state"].samples,
+        commands.samples,
+        commands.missing
+    );
+    assert!(rt.p50_us > 0.0 && rt.p999_us >= rt.p50_us);
+}
+
+/// The pid of the gateway whose settings file is `config`, once it runs.
+fn gateway_pid(config: &std::path::Path, give_up: Instant) -> i32 {
+    loop {
+        for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+            let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+            let cmdline = String::from_utf8_lossy(&cmdline);
+            if cmdline.contains("xneck-gateway") && cmdline.contains(config.to_str().unwrap()) {
+                return entry.file_name().to_str().unwrap().parse().unwrap();
+            }
+        }
+        assert!(Instant::now() < give_up, "no gateway runs with {}", config.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_killed_gateway_ends_the_run_naming_it_and_leaves_nothing() {
+    let text = split_experiment("split_controller.toml", "split-kill", |_| {});
+    let (child, dir) = start(&text, "split-kill");
+    let name = text.lines().find_map(|l| l.strip_prefix("name = ")).unwrap().trim_matches('"').to_string();
+    let give_up = Instant::now() + Duration::from_secs(60);
+    // The run directory appears once the launcher has its run id.
+    let run_dir = loop {
+        let found = std::fs::read_dir(&dir).unwrap().flatten().find(|e| {
+            e.file_name().to_string_lossy().starts_with(&name)
+                && e.path().join("gateway-rt-pc.toml").is_file()
+        });
+        if let Some(entry) = found {
+            break entry.path();
+        }
+        assert!(Instant::now() < give_up, "no run directory in {}", dir.display());
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let pid = gateway_pid(&run_dir.join("gateway-rt-pc.toml"), give_up);
+    // Mid-run: a second after the plant published its first states.
+    while !std::fs::read_to_string(run_dir.join("logs/plant.jsonl")).is_ok_and(|t| t.contains("\"start\"")) {
+        assert!(Instant::now() < give_up, "the run did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_secs(1));
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL).unwrap();
+    let summary = finish(child, dir);
+    assert_eq!(summary.outcome, RunOutcome::Failed, "{summary:?}");
+    assert_eq!(summary.failed_process, Some(ProcessRole::Gateway), "{summary:?}");
+    assert!(summary.error.as_deref().is_some_and(|e| e.contains("gateway")), "{summary:?}");
+    assert_every_state_recorded(&summary);
+    assert!(summary.leftover_files.is_empty(), "{summary:?}");
+    let killed = summary
+        .processes
+        .iter()
+        .find(|p| p.host.as_deref() == Some("rt-pc") && p.name == ProcessRole::Gateway);
+    assert!(killed.is_some_and(|p| p.exit.contains("SIGKILL")), "{summary:?}");
+}
