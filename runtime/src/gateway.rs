@@ -2,108 +2,11 @@
 //! launcher that writes its settings and reads its report: the streams of a run that can cross
 //! hosts, the settings file, the report. No Zenoh here; the gateway adds the full endpoint check.
 
-use crate::services::{
-    CONTROL_BUFFER, CONTROL_MESSAGES, InvalidDomain, InvalidRunId, REFERENCE_BUFFER, RunServices,
-};
+pub use crate::services::{Class, Stream};
+use crate::services::{InvalidDomain, InvalidRunId, RunServices};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
-
-/// A stream of a run a gateway can forward: named like the [`RunServices`] method that names its
-/// service (`joint-state` is `RunServices::joint_state`, ...).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, JsonSchema)]
-#[serde(rename_all = "kebab-case")]
-pub enum Stream {
-    /// Plant → controller, shaper, recorder: `JointState`.
-    JointState,
-    /// Controller → plant: `TensionCommand`.
-    TensionCommand,
-    /// Shaper → controller: `Reference`.
-    Reference,
-    /// Shaper → flexible-load plant: `ToolPoseCommand`.
-    ToolPose,
-    /// Flexible-load plant → shaper (tool-pose mode), recorder: `FlexibleLoadState`.
-    FlexibleState,
-    /// Launcher → processes: `RunControl` (start, stop).
-    Control,
-    /// Processes → launcher: `RunControl` (ready, fault).
-    Status,
-}
-
-/// How a stream crosses: the loop's streams want the newest sample soon, the run-control
-/// protocol wants every message.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Class {
-    /// A control-loop stream: express, real-time priority, dropped rather than queued when the
-    /// link is congested (a late state or command is worth nothing).
-    Loop,
-    /// The ready/start/stop protocol and its faults: reliable, the publisher blocks rather
-    /// than drops.
-    Protocol,
-}
-
-impl Stream {
-    /// Every stream.
-    pub const ALL: [Stream; 7] = [
-        Stream::JointState,
-        Stream::TensionCommand,
-        Stream::Reference,
-        Stream::ToolPose,
-        Stream::FlexibleState,
-        Stream::Control,
-        Stream::Status,
-    ];
-
-    /// The name in settings files and reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Stream::JointState => "joint-state",
-            Stream::TensionCommand => "tension-command",
-            Stream::Reference => "reference",
-            Stream::ToolPose => "tool-pose",
-            Stream::FlexibleState => "flexible-state",
-            Stream::Control => "control",
-            Stream::Status => "status",
-        }
-    }
-
-    /// The iceoryx2 service of the stream in `run`; also its Zenoh key (`xneck/<run-id>/...`).
-    pub fn service(self, run: &RunServices) -> String {
-        match self {
-            Stream::JointState => run.joint_state(),
-            Stream::TensionCommand => run.tension_command(),
-            Stream::Reference => run.reference(),
-            Stream::ToolPose => run.tool_pose(),
-            Stream::FlexibleState => run.flexible_state(),
-            Stream::Control => run.control(),
-            Stream::Status => run.status(),
-        }
-    }
-
-    /// How the stream crosses.
-    pub fn class(self) -> Class {
-        match self {
-            Stream::Control | Stream::Status => Class::Protocol,
-            _ => Class::Loop,
-        }
-    }
-
-    /// Samples kept on either side of the link: what the stream's own readers keep (the
-    /// newest state or command; a reference lead; every protocol message).
-    pub fn buffer(self) -> usize {
-        match self {
-            Stream::Reference | Stream::ToolPose => REFERENCE_BUFFER,
-            Stream::Control | Stream::Status => CONTROL_MESSAGES,
-            Stream::JointState | Stream::TensionCommand | Stream::FlexibleState => CONTROL_BUFFER,
-        }
-    }
-}
-
-impl std::fmt::Display for Stream {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
 
 /// Settings of one gateway (TOML; unknown keys are errors).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -3,7 +3,8 @@
 //! Every name lives under a per-run prefix, `xneck/<run-id>/…`, so concurrent runs and parallel
 //! tests never share a service.
 
-use std::fmt;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// Longest run id, and longest run id, `.` and domain together: they make the iceoryx2 file
 /// prefix (`xneck_<run-id>[.<domain>]_`), and iceoryx2 fails to create an event service
@@ -94,7 +95,7 @@ impl RunServices {
     }
 
     fn name(&self, stream: Stream) -> String {
-        format!("xneck/{}/{}", self.run_id, stream)
+        stream.service(self)
     }
 
     /// Plant → controller: [`crate::messages::JointState`] (pub/sub and its wake-up event).
@@ -133,20 +134,72 @@ impl RunServices {
     }
 }
 
-#[derive(Debug, Clone, Copy)]
-enum Stream {
+/// A stream of a run (each one service); also what a gateway between hosts forwards, named like the [`RunServices`] method that names its
+/// service (`joint-state` is `RunServices::joint_state`, ...).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stream {
+    /// Plant → controller, shaper, recorder: `JointState`.
     JointState,
+    /// Controller → plant: `TensionCommand`.
     TensionCommand,
+    /// Shaper → controller: `Reference`.
     Reference,
+    /// Shaper → flexible-load plant: `ToolPoseCommand`.
     ToolPose,
+    /// Flexible-load plant → shaper (tool-pose mode), recorder: `FlexibleLoadState`.
     FlexibleState,
+    /// Launcher → processes: `RunControl` (start, stop).
     Control,
+    /// Processes → launcher: `RunControl` (ready, fault).
     Status,
 }
 
-impl fmt::Display for Stream {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
+/// How a stream crosses: the loop's streams want the newest sample soon, the run-control
+/// protocol wants every message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Class {
+    /// A control-loop stream: express, real-time priority, dropped rather than queued when the
+    /// link is congested (a late state or command is worth nothing).
+    Loop,
+    /// The ready/start/stop protocol and its faults: reliable, the publisher blocks rather
+    /// than drops.
+    Protocol,
+}
+
+impl Stream {
+    /// Every stream.
+    pub const ALL: [Stream; 7] = [
+        Stream::JointState,
+        Stream::TensionCommand,
+        Stream::Reference,
+        Stream::ToolPose,
+        Stream::FlexibleState,
+        Stream::Control,
+        Stream::Status,
+    ];
+
+    /// The name in settings files and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stream::JointState => "joint-state",
+            Stream::TensionCommand => "tension-command",
+            Stream::Reference => "reference",
+            Stream::ToolPose => "tool-pose",
+            Stream::FlexibleState => "flexible-state",
+            Stream::Control => "control",
+            Stream::Status => "status",
+        }
+    }
+
+    /// The iceoryx2 service of the stream in `run`; also its Zenoh key (`xneck/<run-id>/...`).
+    pub fn service(self, run: &RunServices) -> String {
+        format!("xneck/{}/{}", run.run_id, self.path())
+    }
+
+    /// The service name under the run's prefix.
+    fn path(self) -> &'static str {
+        match self {
             Stream::JointState => "arm/state",
             Stream::TensionCommand => "arm/tension",
             Stream::Reference => "reference",
@@ -154,7 +207,31 @@ impl fmt::Display for Stream {
             Stream::FlexibleState => "tool/load",
             Stream::Control => "control",
             Stream::Status => "status",
-        })
+        }
+    }
+
+    /// How the stream crosses.
+    pub fn class(self) -> Class {
+        match self {
+            Stream::Control | Stream::Status => Class::Protocol,
+            _ => Class::Loop,
+        }
+    }
+
+    /// Samples kept on either side of the link: what the stream's own readers keep (the
+    /// newest state or command; a reference lead; every protocol message).
+    pub fn buffer(self) -> usize {
+        match self {
+            Stream::Reference | Stream::ToolPose => REFERENCE_BUFFER,
+            Stream::Control | Stream::Status => CONTROL_MESSAGES,
+            Stream::JointState | Stream::TensionCommand | Stream::FlexibleState => CONTROL_BUFFER,
+        }
+    }
+}
+
+impl std::fmt::Display for Stream {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
