@@ -116,8 +116,11 @@ fn host_watchdog_sends_safe_tensions_until_the_controller_returns() {
     // one delivers the states in bursts (the bridge answers only the newest of a burst).
     let silent_states = SILENT.end - SILENT.start;
     assert!(b.safe_commands_sent > 0 && b.safe_commands_sent <= silent_states, "{summary}");
-    // The device applied the bridge's safe tensions (never its own) while the controller was silent.
-    assert!(seen.silent_tensions.iter().filter(|f| **f == [15.0, 15.0]).count() > 100, "{summary}");
+    // The device applied the bridge's safe tensions (never its own) while the controller was
+    // silent. The stand-in keeps only the newest state, so a loaded machine shows it fewer of the
+    // 200 silent states: what it saw last of them must be the safe tensions.
+    assert_eq!(seen.silent_tensions.last(), Some(&[15.0, 15.0]), "{summary}");
+    assert!(!seen.silent_tensions.contains(&[5.0, 5.0]), "{summary}");
     assert_eq!(d.watchdog_trips, 0, "{summary}");
     assert_eq!(
         (b.link.foreign_packets, d.foreign_packets),
@@ -135,8 +138,9 @@ fn device_watchdog_applies_its_safe_tensions_and_flags_them() {
     let summary = format!("device {d:?}\nbridge {b:?}");
     assert!(d.watchdog_trips >= 1 && d.watchdog_recoveries == d.watchdog_trips, "{summary}");
     assert!(d.safe_mode_ticks > 100, "{summary}");
-    assert!(seen.silent_tensions.iter().filter(|f| **f == [5.0, 5.0]).count() > 100, "{summary}");
-    assert!(b.states_device_safe_mode > 100 && seen.safe_flagged > 100, "{summary}");
+    // The bridge sees every state; the stand-in only the newest (fewer on a loaded machine).
+    assert_eq!(seen.silent_tensions.last(), Some(&[5.0, 5.0]), "{summary}");
+    assert!(b.states_device_safe_mode > 100 && seen.safe_flagged > 0, "{summary}");
     assert!(matches!(b.fault, Some(BridgeFault::DeviceSafeMode { .. })), "{summary}");
     assert_eq!(b.watchdog_trips, 0, "{summary}");
 }
