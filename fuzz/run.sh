@@ -22,7 +22,8 @@ fi
 # (cargo adds only the afl crate's own).
 cp ../Cargo.lock Cargo.lock
 cargo afl build --release --bins
-target/release/seed-corpus check corpus/decode
+bin="${CARGO_TARGET_DIR:-target}/release"
+"$bin/seed-corpus" check corpus/decode
 
 # No frequency scaling, core-dump handler or terminal on a CI machine; no core pinning on a
 # machine shared with builds (AFL would refuse to start when it finds no idle core).
@@ -31,7 +32,7 @@ rm -rf out afl-fuzz.log
 # -V stops AFL after SECONDS; the timeout only guards a run that would not stop. Without a UI
 # AFL prints a line per queue entry: those go to afl-fuzz.log, its last lines here.
 status=0
-timeout $((seconds + 300)) cargo afl fuzz -i corpus/decode -o out -V "$seconds" -- target/release/decode \
+timeout $((seconds + 300)) cargo afl fuzz -i corpus/decode -o out -V "$seconds" -- "$bin/decode" \
   > afl-fuzz.log 2>&1 || status=$?
 tail -n 6 afl-fuzz.log
 if [ "$status" -ne 0 ]; then
@@ -47,7 +48,7 @@ if [ -n "$crashes" ]; then
   for input in $crashes; do
     echo "== $input" >&2
     od -An -tx1 "$input" >&2
-    timeout 10 target/release/decode < "$input" >&2 || true
+    timeout 10 "$bin/decode" < "$input" >&2 || true
   done
   exit 1
 fi
