@@ -15,7 +15,8 @@ pub mod fake_device_cli;
 pub mod impair;
 pub mod link;
 pub mod process_cli;
-pub mod protocol;
+pub use xneck_protocol as protocol;
 
 /// Joints a state can carry (the messages' limit).
 pub const MAX_JOINTS: usize = xneck_common::MAX_JOINTS;
+const _: () = assert!(protocol::MAX_JOINTS == MAX_JOINTS, "the device protocol carries the messages' joints");

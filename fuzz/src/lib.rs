@@ -1,4 +1,4 @@
-//! What the fuzz target `decode` asserts about the device protocol (`xneck_bridge::protocol`),
+//! What the fuzz target `decode` asserts about the device protocol (`xneck_protocol`),
 //! and the seed corpus it starts from (`fuzz/corpus/decode/`, written by the `seed-corpus` binary).
 //!
 //! Every input is used three ways, so that the fuzzer reaches the checks behind the CRC (a random
@@ -13,13 +13,11 @@
 //! overflow checks; any panic aborts the target, which AFL records as a crash.
 #![warn(missing_docs)]
 
-use xneck_bridge::protocol::{
+use xneck_protocol::{
     COMMAND_FLAGS_KNOWN, CRC_BYTES, CommandPayload, DecodeError, HEADER_BYTES, HelloPayload, MAGIC,
-    MAX_PACKET_BYTES, Packet, Payload, Role, STATE_FLAGS_KNOWN, StatePayload, VERSION, crc32,
+    MAX_JOINTS, MAX_PACKET_BYTES, Packet, Payload, Role, STATE_FLAGS_KNOWN, StatePayload, VERSION,
+    crc32,
 };
-
-/// Joints a state carries at most.
-const MAX_JOINTS: usize = xneck_bridge::MAX_JOINTS;
 
 /// Asserts the decoder's properties on one fuzz input (panics on a violation).
 pub fn check(data: &[u8]) {
@@ -239,7 +237,7 @@ pub struct Seed {
 
 /// The seed corpus: valid packets of each kind and size, then one datagram per refusal rule.
 pub fn seeds() -> Vec<Seed> {
-    use xneck_bridge::protocol::{COMMAND_HOST_SAFE, STATE_HELD_COMMAND, STATE_SAFE_MODE};
+    use xneck_protocol::{COMMAND_HOST_SAFE, STATE_HELD_COMMAND, STATE_SAFE_MODE};
     let state = |seq, flags, alpha: &[f64], alpha_dot: &[f64], tension| Packet {
         seq,
         stamp_ns: seq.wrapping_mul(1_000_000),
@@ -311,7 +309,7 @@ pub fn seeds() -> Vec<Seed> {
         invalid("state-joints-0", edited(two.clone(), |b| b[HEADER_BYTES] = 0)),
         invalid("state-joints-9", {
             // A payload sized for 9 joints with the count 9: consistent length, refused count.
-            let len = HEADER_BYTES + xneck_bridge::protocol::state_payload_bytes(9);
+            let len = HEADER_BYTES + xneck_protocol::state_payload_bytes(9);
             let mut b = vec![0u8; len + CRC_BYTES];
             b[..HEADER_BYTES].copy_from_slice(&two[..HEADER_BYTES]);
             b[8..10].copy_from_slice(&((len - HEADER_BYTES) as u16).to_le_bytes());

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 use std::process::ExitCode;
-use xneck_bridge::protocol::Packet;
+use xneck_protocol::Packet;
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> String + '_ {
     move |e| format!("{}: {e}", path.display())

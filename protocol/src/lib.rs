@@ -7,8 +7,12 @@
 //!
 //! [`Packet::encode`] and [`Packet::decode`] work on caller-provided buffers: no allocation, and
 //! no input makes `decode` panic (the fuzz target `fuzz/fuzz_targets/decode.rs` checks that).
+//! The hardware bridge (`xneck-bridge`) speaks it; this crate knows nothing of the arm or of IPC.
+#![warn(missing_docs)]
 
-use crate::MAX_JOINTS;
+/// Joints a state can carry. The bridge checks at compile time that it equals the messages'
+/// limit (`xneck_common::MAX_JOINTS`).
+pub const MAX_JOINTS: usize = 8;
 
 /// First four bytes of every packet.
 pub const MAGIC: [u8; 4] = *b"XNKB";
@@ -385,9 +389,8 @@ fn decode_hello(p: &[u8]) -> Result<HelloPayload, DecodeError> {
 }
 
 /// How many datagrams failed to decode, per [`DecodeError`] kind.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
-)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "report", derive(serde::Serialize, serde::Deserialize, schemars::JsonSchema))]
 pub struct DecodeCounters {
     /// [`DecodeError::BadMagic`].
     pub bad_magic: u64,
