@@ -10,6 +10,7 @@
 
 pub mod config;
 pub mod gateway;
+pub mod watch;
 pub mod wire;
 
 pub use config::{GatewayConfig, Stream, check};

@@ -186,3 +186,44 @@ fn a_killed_gateway_ends_the_run_naming_it_and_leaves_nothing() {
         .find(|p| p.host.as_deref() == Some("rt-pc") && p.name == ProcessRole::Gateway);
     assert!(killed.is_some_and(|p| p.exit.contains("SIGKILL")), "{summary:?}");
 }
+
+#[test]
+fn a_watcher_on_a_third_host_sees_the_loop_and_ends_with_the_run() {
+    let text = split_experiment("split_controller.toml", "split-watch", |doc| {
+        doc["plant"].as_table_mut().unwrap().insert("duration_s".into(), 2.0.into());
+    });
+    let doc: toml::Table = text.parse().unwrap();
+    let endpoint = doc["hosts"]["robot"]["listen"][0].as_str().unwrap().to_string();
+    // Started before the run: it waits for the robot's gateway to listen.
+    let mut watcher = Command::new(env!("CARGO_BIN_EXE_xneck-watch"))
+        .args(["--connect", &endpoint, "--json", "--wait-s", "120"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (child, dir) = start(&text, "split-watch");
+    let summary = finish(child, dir);
+    let status = wait_with_timeout(&mut watcher, Duration::from_secs(60), "xneck-watch");
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut watcher.stdout.take().unwrap(), &mut out).unwrap();
+    assert!(status.success(), "the watcher ends with the run's stop: {out}");
+    // The watcher costs the run nothing it could see: both hosts' gateways still end clean.
+    check_split(&summary);
+    let lines: Vec<serde_json::Value> = out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(lines.len() >= 2, "one line per second of a 2 s run, and the last part: {out}");
+    let run_id = summary.run_id.as_str();
+    assert!(lines.iter().all(|l| l["run_id"] == run_id), "{out}");
+    let total = |key: &str| lines.iter().map(|l| l[key].as_u64().unwrap()).sum::<u64>();
+    let ProcessReport::Plant(plant) = process(&summary, ProcessRole::Plant, "robot") else { panic!() };
+    let (states, unseen) = (total("states"), total("states_unseen"));
+    // The first states may come before the watcher's link (it sees from its first state on).
+    assert!(states > plant.states_published / 2 && states + unseen <= plant.states_published, "{out}");
+    assert!(total("commands") > 0, "the controller's commands cross from rt-pc: {out}");
+    let last = lines.last().unwrap();
+    let final_alpha: Vec<f64> =
+        last["alpha_deg"].as_array().unwrap().iter().map(|a| a.as_f64().unwrap()).collect();
+    for (seen, recorded) in final_alpha.iter().zip(&plant.final_alpha_rad) {
+        assert!((seen - recorded.to_degrees()).abs() < 0.05, "the last state seen is the run's end: {out}");
+    }
+    assert!(lines.iter().any(|l| l["round_trip_p50_us"].as_f64().is_some_and(|v| v > 0.0)), "{out}");
+    assert!(lines.iter().any(|l| l["tracking_error_max_deg"].is_number()), "{out}");
+}

@@ -57,6 +57,9 @@ enum Command {
     /// Latency benchmarks: the bare transport ping-pong, the process set in real time.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCmd),
+    /// Watch a running split experiment from another machine (runs xneck-watch, built with the gateway).
+    #[command(disable_help_flag = true)]
+    Watch(cmd::watch::WatchArgs),
     /// The answering side of `xneck bench`'s ping-pong.
     #[command(name = "__bench-echo", hide = true)]
     BenchEcho(cmd::bench::EchoArgs),
@@ -99,6 +102,7 @@ fn main() -> anyhow::Result<ExitCode> {
         Command::Shaper(c) => cmd::shaper::run(c),
         Command::Run(a) => cmd::run::run(a),
         Command::Bench(c) => cmd::bench::run(c),
+        Command::Watch(a) => cmd::watch::watch(a),
         Command::BenchEcho(a) => cmd::bench::echo(a),
         Command::PlantProcess(a) => return Ok(xneck_plant::process_cli::main(a)),
         Command::ControllerProcess(a) => return Ok(xneck_controller::process_cli::main(a)),

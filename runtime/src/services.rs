@@ -197,6 +197,11 @@ impl Stream {
         format!("xneck/{}/{}", run.run_id, self.path())
     }
 
+    /// The Zenoh key expression of the stream in every run, `xneck/*/...` (a watcher's).
+    pub fn key_in_every_run(self) -> String {
+        format!("xneck/*/{}", self.path())
+    }
+
     /// The service name under the run's prefix.
     fn path(self) -> &'static str {
         match self {

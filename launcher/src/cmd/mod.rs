@@ -7,6 +7,7 @@ pub mod model;
 pub mod run;
 pub mod shaper;
 pub mod simulate;
+pub mod watch;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;

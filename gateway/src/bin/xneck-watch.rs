@@ -1,0 +1,70 @@
+//! `xneck-watch --connect ENDPOINT`: the live loop figures of a running split experiment, from a
+//! host that takes no part in it (`xneck_gateway::watch`, docs/distributed.md "Watching a run").
+
+use anyhow::Context;
+use clap::Parser;
+use xneck_gateway::watch::{WatchEnd, WatchOptions, watch};
+use xneck_runtime::ipc::StopFlag;
+
+/// Command line of the watcher.
+#[derive(Debug, Parser)]
+#[command(
+    name = "xneck-watch",
+    about = "Print once per second what the loop of a running split experiment does (joins its Zenoh network read-only)"
+)]
+struct Args {
+    /// Zenoh endpoint of a host of the run that listens (repeatable), e.g. tcp/10.0.0.2:7447.
+    #[arg(long, required = true)]
+    connect: Vec<String>,
+    /// The run to watch (as `xneck run` printed it); default: the first run whose state arrives.
+    #[arg(long)]
+    run_id: Option<String>,
+    /// Length of one printed window (s).
+    #[arg(long, default_value_t = 1.0)]
+    window_s: f64,
+    /// Stop after this long since the first state (s); default: at the run's stop.
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Give up when no state came within this long (s).
+    #[arg(long, default_value_t = 60.0)]
+    wait_s: f64,
+    /// One JSON object per window instead of the human line.
+    #[arg(long)]
+    json: bool,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let _logging = xneck_runtime::logging::init();
+    let options = WatchOptions {
+        connect: args.connect,
+        run_id: args.run_id,
+        window_s: args.window_s,
+        duration_s: args.duration_s,
+        wait_s: args.wait_s,
+    };
+    let stop = StopFlag::on_termination_signals().context("installing the signal handlers")?;
+    let mut announced = false;
+    let end = watch(&options, &stop, |line| {
+        if args.json {
+            println!("{}", serde_json::to_string(line).unwrap_or_default());
+            return;
+        }
+        if !announced {
+            println!("watching run {}", line.run_id);
+            announced = true;
+        }
+        println!("{}", line.human());
+    })?;
+    if !args.json {
+        println!(
+            "watch ended: {}",
+            match end {
+                WatchEnd::RunStopped => "the run's stop",
+                WatchEnd::Duration => "--duration-s",
+                WatchEnd::Interrupted => "interrupted",
+            }
+        );
+    }
+    Ok(())
+}
