@@ -188,8 +188,14 @@ impl ProcessControl {
         Ok(())
     }
 
-    /// Waits until `connected()` holds (every port of the process has its partner), reports
-    /// Ready, then waits for Start. Both waits are bounded by `timeout`; the stop flag ends them.
+    /// Waits until `connected()` holds (every port of the process has its partner) and the status
+    /// stream has a reader, reports Ready, then waits for Start. Both waits are bounded by
+    /// `timeout`; the stop flag ends them.
+    ///
+    /// The status reader is the launcher's on the launcher's host, which subscribes before it
+    /// spawns anyone; on another host of a split run it is that host's gateway, whose threads
+    /// open their ports in any order: a Ready sent before the gateway reads status is lost
+    /// (seen: 1 of 5 split runs failed "did not report ready").
     pub fn handshake(
         &mut self,
         connected: impl Fn() -> bool,
@@ -198,7 +204,7 @@ impl ProcessControl {
     ) -> Result<Handshake, ControlError> {
         let timeout_ms = timeout.as_millis();
         let give_up = Instant::now() + timeout;
-        while !connected() {
+        while !(connected() && self.status.readers() > 0) {
             if stop.is_set() {
                 return Ok(Handshake::Stopped);
             }
@@ -365,6 +371,26 @@ mod tests {
             std::thread::sleep(Duration::from_millis(1));
         }
         assert_eq!(conductor.faults(), &[(ProcessRole::Plant, FaultCause::DeviceLink)]);
+        drop(conductor);
+        assert!(crate::ipc::finish_run(&services).is_empty());
+    }
+
+    #[test]
+    fn ready_waits_for_a_reader_of_the_status_stream() {
+        let services = run("late-reader");
+        let s = services.clone();
+        let process = std::thread::spawn(move || {
+            let node = RunNode::new(&s, "controller").unwrap();
+            let mut control = ProcessControl::new(&node, &s, ProcessRole::Controller).unwrap();
+            control.handshake(|| true, Duration::from_secs(10), &StopFlag::never()).unwrap()
+        });
+        // Every port of the process has its partner, but no one reads its status yet (the
+        // gateway of its host is still opening its ports): a Ready sent now would be lost.
+        std::thread::sleep(Duration::from_millis(200));
+        let mut conductor = Conductor::new(&services).unwrap();
+        conductor.wait_ready(&[ProcessRole::Controller], Duration::from_secs(10), || false).unwrap();
+        conductor.stop().unwrap();
+        assert_eq!(process.join().unwrap(), Handshake::Stopped);
         drop(conductor);
         assert!(crate::ipc::finish_run(&services).is_empty());
     }
