@@ -79,14 +79,17 @@ fn short_transport_bench_reports_every_variant_and_cleans_up() {
 }
 
 #[test]
-fn the_latency_plan_runs_the_process_set_once_per_rate_and_strategy() {
+fn the_latency_plan_runs_the_process_set_once_per_load_rate_and_strategy() {
     use xneck_launcher::bench::latency::{LatencyPlan, run_process_set};
+    use xneck_launcher::bench::load::{Load, default_hog_cpu};
     use xneck_launcher::supervisor::RunOutcome;
     use xneck_runtime::ipc::{StopFlag, WaitStrategy};
     use xneck_runtime::realtime::RealtimeOptions;
 
     let results = std::env::temp_dir().join(format!("xneck-bench-latency-test-{}", std::process::id()));
     let plan = LatencyPlan {
+        loads: vec![Load::Quiet, Load::Hog],
+        hog_cpu: default_hog_cpu(None),
         rates: vec![500.0],
         strategies: vec![WaitStrategy::Event, WaitStrategy::BusyPoll],
         duration_s: 0.2,
@@ -96,9 +99,10 @@ fn the_latency_plan_runs_the_process_set_once_per_rate_and_strategy() {
         executable: env!("CARGO_BIN_EXE_xneck").into(),
     };
     let mut seen = Vec::new();
-    let runs = run_process_set(&plan, &StopFlag::never(), |v| seen.push(v.strategy)).unwrap();
-    assert_eq!(seen, plan.strategies);
-    assert_eq!(runs.len(), 2);
+    let runs = run_process_set(&plan, &StopFlag::never(), |v| seen.push((v.load, v.strategy))).unwrap();
+    let (event, busy) = (WaitStrategy::Event, WaitStrategy::BusyPoll);
+    assert_eq!(seen, [(Load::Quiet, event), (Load::Quiet, busy), (Load::Hog, event), (Load::Hog, busy)]);
+    assert_eq!(runs.len(), 4);
     for v in &runs {
         assert_eq!(v.outcome, RunOutcome::Completed, "{v:?}");
         assert_eq!((v.rate_hz, v.duration_s), (500.0, 0.2));

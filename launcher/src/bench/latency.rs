@@ -3,6 +3,7 @@
 //! their comparison with the bare ping-pong.
 
 use super::BenchError;
+use super::load::{CpuHog, Load};
 use super::transport::{Mode, Transport, VariantResult};
 use crate::experiment::{DEFAULT_EXPERIMENT, Experiment};
 use crate::recorder::LatencySummary;
@@ -29,6 +30,8 @@ pub struct ProcessCpu {
 /// One real run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LatencyVariant {
+    /// What else the machine did during the run.
+    pub load: Load,
     /// Control rate (Hz).
     pub rate_hz: f64,
     /// Every process's wait strategy.
@@ -68,7 +71,13 @@ pub struct LatencyVariant {
 
 impl LatencyVariant {
     /// The figures of the run whose summary is `summary`, written in `run_dir`.
-    pub fn from_summary(summary: &RunSummary, run_dir: &Path, rate_hz: f64, strategy: WaitStrategy) -> Self {
+    pub fn from_summary(
+        summary: &RunSummary,
+        run_dir: &Path,
+        load: Load,
+        rate_hz: f64,
+        strategy: WaitStrategy,
+    ) -> Self {
         let plant_report =
             summary.processes.iter().find(|p| p.name == ProcessRole::Plant).and_then(|p| p.report.as_ref());
         let states_published = plant_report.and_then(ProcessReport::states_published);
@@ -76,6 +85,7 @@ impl LatencyVariant {
         let record = summary.record.as_ref();
         let jitter = record.and_then(|r| r.period_jitter.as_ref());
         Self {
+            load,
             rate_hz,
             strategy,
             duration_s: summary.experiment.plant.duration_s,
@@ -105,6 +115,14 @@ impl LatencyVariant {
                 })
                 .collect(),
             jitter_series: Vec::new(),
+        }
+    }
+
+    /// The strategy's name, and the load unless quiet (`event`, `event, hog`): a plot's legend.
+    pub fn label(&self) -> String {
+        match self.load {
+            Load::Quiet => self.strategy.name().to_string(),
+            load => format!("{}, {}", self.strategy.name(), load.name()),
         }
     }
 
@@ -167,6 +185,10 @@ pub fn overheads(runs: &[LatencyVariant], bare: &[VariantResult]) -> Vec<Overhea
 /// wait strategy, in real time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LatencyPlan {
+    /// The sweep runs once per load, in order.
+    pub loads: Vec<Load>,
+    /// The CPU of [`Load::Hog`]'s busy thread.
+    pub hog_cpu: usize,
     /// Control rates (Hz): `plant.rate_hz` and `controller.rate_hz`.
     pub rates: Vec<f64>,
     /// Wait strategies (`wait`, for every process and the recorder).
@@ -208,30 +230,42 @@ pub fn run_process_set(
     mut on_run: impl FnMut(&LatencyVariant),
 ) -> Result<Vec<LatencyVariant>, BenchError> {
     let mut runs = Vec::new();
-    for &rate in &plan.rates {
-        for &strategy in &plan.strategies {
-            if stop.is_set() {
-                return Ok(runs);
+    for &load in &plan.loads {
+        // Started before the load's first run and stopped after its last (also on an error).
+        let _hog = match load {
+            Load::Hog => Some(CpuHog::start(plan.hog_cpu)?),
+            Load::Quiet => None,
+        };
+        for &rate in &plan.rates {
+            for &strategy in &plan.strategies {
+                if stop.is_set() {
+                    return Ok(runs);
+                }
+                runs.push(run_one(plan, load, rate, strategy)?);
+                on_run(runs.last().expect("just pushed"));
             }
-            let experiment = plan.experiment(rate, strategy)?;
-            // Earlier runs' files are still dirty in the page cache; the kernel's writeback of
-            // them (non-preemptible here) stalled a pinned SCHED_FIFO plant for 20 ms. Flush now.
-            nix::unistd::sync();
-            let (run_dir, summary) = execute_with(
-                &plan.executable,
-                experiment,
-                "xneck bench latency",
-                &plan.runs_dir,
-                Default::default(),
-            )
-            .map_err(|e| BenchError::Run(format!("{e:#}")))?;
-            let mut v = LatencyVariant::from_summary(&summary, &run_dir, rate, strategy);
-            v.load_jitter_series();
-            on_run(&v);
-            runs.push(v);
         }
     }
     Ok(runs)
+}
+
+/// One real run of the sweep.
+fn run_one(
+    plan: &LatencyPlan,
+    load: Load,
+    rate: f64,
+    strategy: WaitStrategy,
+) -> Result<LatencyVariant, BenchError> {
+    let experiment = plan.experiment(rate, strategy)?;
+    // Earlier runs' files are still dirty in the page cache; the kernel's writeback of
+    // them (non-preemptible here) stalled a pinned SCHED_FIFO plant for 20 ms. Flush now.
+    nix::unistd::sync();
+    let (run_dir, summary) =
+        execute_with(&plan.executable, experiment, "xneck bench latency", &plan.runs_dir, Default::default())
+            .map_err(|e| BenchError::Run(format!("{e:#}")))?;
+    let mut v = LatencyVariant::from_summary(&summary, &run_dir, load, rate, strategy);
+    v.load_jitter_series();
+    Ok(v)
 }
 
 #[cfg(test)]
@@ -321,7 +355,8 @@ mod tests {
         // Through summary.json's text, as a reader of a results directory gets it.
         let text = serde_json::to_string_pretty(&summary()).unwrap();
         let summary: RunSummary = serde_json::from_str(&text).unwrap();
-        let v = LatencyVariant::from_summary(&summary, Path::new("r"), 1000.0, WaitStrategy::Event);
+        let v =
+            LatencyVariant::from_summary(&summary, Path::new("r"), Load::Quiet, 1000.0, WaitStrategy::Event);
         assert_eq!(v.outcome, RunOutcome::Completed);
         assert_eq!((v.states_published, v.deadline_misses), (Some(2001), Some(2)));
         assert!((v.deadline_miss_ratio.unwrap() - 2.0 / 2001.0).abs() < 1e-12);
@@ -338,11 +373,36 @@ mod tests {
     }
 
     #[test]
+    fn the_best_run_per_load_and_rate_has_the_fewest_misses_then_the_lowest_p50() {
+        let run = |load, strategy, misses: Option<u64>, p50: f64| {
+            let mut v = LatencyVariant::from_summary(&summary(), Path::new("r"), load, 1000.0, strategy);
+            v.deadline_misses = misses;
+            v.round_trip = latency(100, p50);
+            v
+        };
+        let (event, busy, hybrid) = (WaitStrategy::Event, WaitStrategy::BusyPoll, WaitStrategy::Hybrid);
+        let runs = [
+            run(Load::Quiet, event, Some(3), 50.0),
+            run(Load::Quiet, busy, Some(1), 90.0),
+            run(Load::Quiet, hybrid, Some(1), 80.0),
+            run(Load::Hog, event, None, 10.0),
+            run(Load::Hog, busy, Some(7), 99.0),
+        ];
+        let best: Vec<(Load, WaitStrategy)> = crate::bench::report::best_per_load_and_rate(&runs)
+            .iter()
+            .map(|v| (v.load, v.strategy))
+            .collect();
+        assert_eq!(best, [(Load::Quiet, hybrid), (Load::Hog, busy)]);
+        assert_eq!(runs[4].label(), "busy-poll, hog");
+        assert_eq!(runs[0].label(), "event");
+    }
+
+    #[test]
     fn a_run_without_a_plant_report_has_no_miss_ratio() {
         let mut s = summary();
         s.processes[0].report = None;
         s.record = None;
-        let v = LatencyVariant::from_summary(&s, Path::new("r"), 1000.0, WaitStrategy::Event);
+        let v = LatencyVariant::from_summary(&s, Path::new("r"), Load::Quiet, 1000.0, WaitStrategy::Event);
         assert_eq!((v.states_published, v.deadline_miss_ratio), (None, None));
         assert_eq!((v.round_trip, v.longest_interval_us), (None, None));
     }
@@ -350,6 +410,8 @@ mod tests {
     #[test]
     fn the_plan_sets_rate_strategy_and_duration() {
         let plan = LatencyPlan {
+            loads: vec![Load::Quiet],
+            hog_cpu: 0,
             rates: vec![2000.0],
             strategies: vec![WaitStrategy::BusyPoll],
             duration_s: 0.5,

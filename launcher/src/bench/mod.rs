@@ -6,6 +6,7 @@
 //! report says which command produced it; nothing here asserts a timing.
 
 pub mod latency;
+pub mod load;
 pub mod report;
 pub mod transport;
 

@@ -152,9 +152,9 @@ pub fn markdown(report: &BenchReport) -> String {
         );
         let _ = writeln!(
             s,
-            "| rate | strategy | states | misses | miss % | RT p50 | RT p99 | RT p99.9 | RT max | answer p50 | answer p99.9 | jitter p50 | jitter p99.9 | jitter max | CPU s (user+sys) |"
+            "| load | rate | strategy | states | misses | miss % | RT p50 | RT p99 | RT p99.9 | RT max | answer p50 | answer p99.9 | jitter p50 | jitter p99.9 | jitter max | CPU s (user+sys) |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for v in &report.latency {
             let cpu: Vec<String> = v
                 .processes
@@ -166,7 +166,8 @@ pub fn markdown(report: &BenchReport) -> String {
             let ji = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.period_jitter.as_ref().map(f));
             let _ = writeln!(
                 s,
-                "| {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                v.load.name(),
                 v.rate_hz,
                 v.strategy.name(),
                 v.states_published.map_or("–".into(), |n| n.to_string()),
@@ -182,6 +183,28 @@ pub fn markdown(report: &BenchReport) -> String {
                 ji(|x| x.p999_us),
                 ji(|x| x.max_us),
                 cpu.join(", "),
+            );
+        }
+    }
+    if !report.latency.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n## Best strategy per load and rate (fewest deadline misses, then lowest round-trip p50)\n"
+        );
+        let _ = writeln!(s, "| load | rate | best | misses | miss % | RT p50 | RT p99.9 |");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+        for v in best_per_load_and_rate(&report.latency) {
+            let rt = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.round_trip.as_ref().map(f));
+            let _ = writeln!(
+                s,
+                "| {} | {} Hz | {} | {} | {} | {} | {} |",
+                v.load.name(),
+                v.rate_hz,
+                v.strategy.name(),
+                v.deadline_misses.map_or("–".into(), |n| n.to_string()),
+                v.deadline_miss_ratio.map_or("–".into(), |r| format!("{:.3}", r * 100.0)),
+                rt(|x| x.p50_us),
+                rt(|x| x.p999_us),
             );
         }
     }
@@ -437,6 +460,27 @@ pub fn transport_plots(dir: &Path, variants: &[VariantResult]) -> Result<Vec<Pat
     Ok(files)
 }
 
+/// For each (load, rate) of `runs`, in their order, the run with the fewest deadline misses
+/// (ties: the lower round-trip p50); runs that reported no misses come last.
+pub fn best_per_load_and_rate(runs: &[LatencyVariant]) -> Vec<&LatencyVariant> {
+    let key = |v: &LatencyVariant| {
+        (v.deadline_misses.unwrap_or(u64::MAX), v.round_trip.as_ref().map_or(f64::INFINITY, |q| q.p50_us))
+    };
+    let mut best: Vec<&LatencyVariant> = Vec::new();
+    for v in runs {
+        match best.iter_mut().find(|b| b.load == v.load && b.rate_hz == v.rate_hz) {
+            Some(b) => {
+                let (mine, theirs) = (key(v), key(b));
+                if mine.0 < theirs.0 || (mine.0 == theirs.0 && mine.1 < theirs.1) {
+                    *b = v;
+                }
+            }
+            None => best.push(v),
+        }
+    }
+    best
+}
+
 /// CCDF points of the real runs (from the recorder's percentiles, per rate) and the plant's
 /// period jitter over time at the highest rate.
 pub fn latency_plots(dir: &Path, runs: &[LatencyVariant]) -> Result<Vec<PathBuf>, BenchError> {
@@ -461,7 +505,7 @@ pub fn latency_plots(dir: &Path, runs: &[LatencyVariant]) -> Result<Vec<PathBuf>
                     let q = r.round_trip.as_ref()?;
                     let floor = 1.0 / q.samples.max(1) as f64;
                     Some(Curve {
-                        name: r.strategy.name().into(),
+                        name: r.label(),
                         points: vec![
                             (q.p50_us, 0.5),
                             (q.p99_us, 0.01),
@@ -484,10 +528,10 @@ pub fn latency_plots(dir: &Path, runs: &[LatencyVariant]) -> Result<Vec<PathBuf>
             .iter()
             .filter(|r| r.rate_hz == top && !r.jitter_series.is_empty())
             .map(|r| crate::plot::Panel {
-                title: format!("plant tick interval − period at {top} Hz, {}", r.strategy.name()),
+                title: format!("plant tick interval − period at {top} Hz, {}", r.label()),
                 x_label: "time (s)".into(),
                 y_label: "interval − period (µs)".into(),
-                series: vec![crate::plot::Series::new(r.strategy.name(), r.jitter_series.clone())],
+                series: vec![crate::plot::Series::new(r.label(), r.jitter_series.clone())],
             })
             .collect();
         if !panels.is_empty() {

@@ -7,9 +7,11 @@ use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use xneck_launcher::bench::latency::{LatencyPlan, LatencyVariant, overheads, run_process_set};
+use xneck_launcher::bench::load::{Load, default_hog_cpu};
 use xneck_launcher::bench::report::{self, BenchReport, TargetCheck, fmt_us};
 use xneck_launcher::bench::transport::{self, Mode, Transport, TransportPlan, VariantResult};
 use xneck_launcher::bench::{Machine, seconds, unix_seconds};
+use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
 use xneck_runtime::ipc::{StopFlag, WaitStrategy};
 use xneck_runtime::realtime::RealtimeOptions;
 
@@ -93,6 +95,13 @@ pub struct LatencyArgs {
     /// Measured seconds per bare ping-pong variant.
     #[arg(long, default_value_t = 2.0)]
     transport_duration: f64,
+    /// What else runs during the process-set sweep, comma-separated; the sweep runs once per
+    /// load: quiet (nothing), hog (a busy thread walking 32 MiB on --hog-cpu, normal priority).
+    #[arg(long, value_delimiter = ',', default_value = "quiet")]
+    load: Vec<String>,
+    /// The hog's CPU (default: the highest-numbered CPU the plant is not pinned to).
+    #[arg(long)]
+    hog_cpu: Option<usize>,
     #[command(flatten)]
     realtime: RealtimeArgs,
     /// Parent directory of the results.
@@ -289,6 +298,8 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
             .collect::<Result<_>>()?
     };
     let duration_s = seconds(args.duration, "--duration")?.as_secs_f64();
+    let loads = args.load.iter().map(|l| Load::from_name(l)).collect::<Result<Vec<_>, _>>()?;
+    let hog_cpu = args.hog_cpu.unwrap_or_else(|| default_hog_cpu(args.realtime.ping_cpu));
     let mut machine = Machine::describe();
     let dir = out_dir(&args.results)?;
     let stop = StopFlag::on_termination_signals()?;
@@ -312,6 +323,8 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
 
     eprintln!("process set ({} s per run):", duration_s);
     let plan = LatencyPlan {
+        loads: loads.clone(),
+        hog_cpu,
         rates: args.rates.clone(),
         strategies,
         duration_s,
@@ -322,7 +335,8 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     };
     let runs = run_process_set(&plan, &stop, |v| {
         eprintln!(
-            "  {:>6} Hz {:<12} {}: round trip p50 {} µs p99.9 {} µs, deadline misses {} of {}",
+            "  {:<5} {:>6} Hz {:<12} {}: round trip p50 {} µs p99.9 {} µs, deadline misses {} of {}",
+            v.load.name(),
             v.rate_hz,
             v.strategy.name(),
             v.outcome,
@@ -333,15 +347,18 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
         );
     })?;
     machine.finish();
-    let overhead = overheads(&runs, &bare);
+    // The bare ping-pong runs quiet: the overhead compares quiet runs only.
+    let quiet: Vec<LatencyVariant> = runs.iter().filter(|r| r.load == Load::Quiet).cloned().collect();
+    let overhead = overheads(&quiet, &bare);
     let top = args.rates.iter().copied().reduce(f64::max);
-    let mut targets = Vec::new();
+    let mut targets = load_targets(&runs);
     if let Some(top) = top {
         let at_top: Vec<&LatencyVariant> = runs.iter().filter(|r| r.rate_hz == top).collect();
         for r in &at_top {
             targets.push(TargetCheck {
                 target: format!(
-                    "{top} Hz, all processes, {duration_s} s: deadline misses < 0.1 % ({})",
+                    "{top} Hz, all processes, {duration_s} s, {}: deadline misses < 0.1 % ({})",
+                    r.load.name(),
                     r.strategy.name()
                 ),
                 measured: match (r.deadline_misses, r.states_published, r.deadline_miss_ratio) {
@@ -374,6 +391,11 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     ));
     notes.push("Loop round trip = state published → its answer received by the plant, which waits for it by the same strategy and stamps it into its next state (`answer_received_ns`); ticks without an answer in time are deadline misses, counted apart. The recorder polls its streams every millisecond (no writer notifies it); how far it lags is each run's `record_lag`.".into());
     notes.push("Overhead compares that round trip's p50 with the bare iceoryx2 ping-pong's p50 at the same rate and strategy, measured in this invocation.".into());
+    if loads.contains(&Load::Hog) {
+        notes.push(format!(
+            "Load hog: a thread of the bench walking a 32 MiB buffer on CPU {hog_cpu} at normal priority, from before a load's first run to after its last; the bare ping-pong runs quiet."
+        ));
+    }
     let mut files = report::transport_plots(&dir, &bare)?;
     files.extend(report::latency_plots(&dir, &runs)?);
     let mut granted = granted_of(&bare);
@@ -395,6 +417,34 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     println!("{}", report::markdown(&report));
     eprintln!("wrote {}", dir.join("bench.json").display());
     Ok(())
+}
+
+/// The targets for the default experiment at 1 kHz (its own wait strategy): ≤ 0.1 % deadline
+/// misses quiet, ≤ 0.5 % under the hog.
+fn load_targets(runs: &[LatencyVariant]) -> Vec<TargetCheck> {
+    let Ok(default) = Experiment::from_toml(DEFAULT_EXPERIMENT) else { return Vec::new() };
+    runs.iter()
+        .filter(|r| r.rate_hz == 1000.0 && r.strategy == default.wait)
+        .map(|r| {
+            let limit = match r.load {
+                Load::Quiet => 0.001,
+                Load::Hog => 0.005,
+            };
+            TargetCheck {
+                target: format!(
+                    "1000 Hz default experiment ({}), {}: deadline misses ≤ {} %",
+                    r.strategy.name(),
+                    r.load.name(),
+                    limit * 100.0
+                ),
+                measured: match (r.deadline_misses, r.states_published, r.deadline_miss_ratio) {
+                    (Some(m), Some(n), Some(q)) => format!("{m} of {n} = {:.3} %", q * 100.0),
+                    _ => "not reported".into(),
+                },
+                met: r.deadline_miss_ratio.map(|q| q <= limit),
+            }
+        })
+        .collect()
 }
 
 /// Options of the hidden echo process.
