@@ -97,15 +97,19 @@ fn lockstep_across_the_gateways_equals_the_in_process_run_bit_for_bit() {
             states: node.outlet(&run_a.joint_state()).unwrap(),
             commands: node.inlet(&run_a.tension_command(), CONTROL_BUFFER, config.wait).unwrap(),
         };
-        process::run::<2>(&config, ArmParams::default(), &ports, || false).unwrap()
+        process::run::<2>(&config, ArmParams::default(), &ports, || false)
     };
-    assert_eq!(controller.join().unwrap(), ticks);
     stop.set();
     let give_up = Instant::now() + PATIENCE;
     while gateways.iter().any(|g| !g.is_finished()) && Instant::now() < give_up {
         std::thread::sleep(Duration::from_millis(10));
     }
     let [a, b]: [GatewayReport; 2] = gateways.map(|g| g.join().unwrap());
+    // On a failed loop, what each gateway forwarded says where a sample stopped.
+    let report = report.unwrap_or_else(|e| {
+        panic!("the plant's loop failed: {e}\nplant host: {a:?}\ncontroller host: {b:?}")
+    });
+    assert_eq!(controller.join().unwrap(), ticks);
     assert_eq!(
         (report.states_published, report.commands_applied, report.commands_rejected),
         (ticks + 1, ticks, 0)
