@@ -69,6 +69,23 @@ pub fn apply(options: &RealtimeOptions) -> RealtimeGranted {
     granted
 }
 
+/// Puts the calling thread on the normal scheduler (SCHED_OTHER) at nice 0. A thread inherits its
+/// creator's policy: a busy thread started from a SCHED_FIFO thread would otherwise never yield
+/// its CPU to a process of the same priority (seen: the bench's CPU hog starved a controller).
+pub fn normal_scheduling() -> Result<(), String> {
+    use thread_priority::unix::{
+        NormalThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,
+    };
+    use thread_priority::{ThreadPriority, ThreadPriorityValue};
+    let normal = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Other);
+    // The crate maps its 0..=99 scale onto nice 19..=-20 (0 is nice 19): the value that is nice 0.
+    let nice_0 = (0..=99u8)
+        .filter_map(|p| ThreadPriorityValue::try_from(p).ok().map(ThreadPriority::Crossplatform))
+        .find(|p| p.to_posix(normal).is_ok_and(|nice| nice == 0))
+        .ok_or("no priority of the thread-priority crate maps to nice 0")?;
+    set_thread_priority_and_policy(thread_native_id(), nice_0, normal).map_err(|e| format!("{e:?}"))
+}
+
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute: a late wake-up does not
 /// shift the next deadline; signals resume the sleep). The last `spin` before the deadline is
 /// busy-waited, since a timer fires late by the scheduler's wake-up latency.

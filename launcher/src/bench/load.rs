@@ -1,4 +1,4 @@
-//! The load of `xneck bench latency --load`: a busy thread on one CPU, at normal priority, for as
+//! The load of `xneck bench latency --load`: a busy thread on one CPU, SCHED_OTHER at nice 0, for as
 //! long as its [`CpuHog`] lives. It walks a buffer larger than the caches, so it takes the core's
 //! time slices and its share of cache and memory bandwidth, like a build or a browser on a lab PC.
 //! It is a thread of the bench process: it ends with the variant's sweep, on an error, on
@@ -70,9 +70,11 @@ impl CpuHog {
                 let mut set = nix::sched::CpuSet::new();
                 let pinned = set
                     .set(cpu)
-                    .and_then(|()| nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set));
+                    .and_then(|()| nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set))
+                    .map_err(|e| e.to_string())
+                    .and_then(|()| xneck_runtime::realtime::normal_scheduling());
                 let ok = pinned.is_ok();
-                let _ = pinned_tx.send(pinned.map_err(|e| e.to_string()));
+                let _ = pinned_tx.send(pinned);
                 let mut buffer = vec![0u8; HOG_BUFFER_BYTES];
                 let mut sweeps = 0u64;
                 while ok && (sweeps == 0 || !flag.load(Ordering::Relaxed)) {
@@ -90,7 +92,9 @@ impl CpuHog {
             Ok(Ok(())) => Ok(hog),
             Ok(Err(e)) => {
                 hog.stop_now();
-                Err(BenchError::Option(format!("--hog-cpu {cpu}: pinning the hog refused: {e}")))
+                Err(BenchError::Option(format!(
+                    "--hog-cpu {cpu}: pinning the hog or setting its normal scheduling refused: {e}"
+                )))
             }
             Err(_) => Err(BenchError::Option(format!("--hog-cpu {cpu}: the hog thread ended at start"))),
         }
@@ -129,6 +133,29 @@ mod tests {
         assert!(hog.stop_now() >= 1);
         assert!(hog.thread.is_none());
         assert_eq!(hog.stop_now(), 0, "stopped once");
+    }
+
+    #[test]
+    fn the_hog_runs_on_the_normal_scheduler_at_nice_0_whatever_its_creator_runs_at() {
+        // Started from a SCHED_FIFO thread where the machine allows one (CI runs as root).
+        let hog = std::thread::spawn(|| {
+            let fifo =
+                xneck_runtime::realtime::RealtimeOptions { fifo_priority: Some(10), ..Default::default() };
+            let _ = xneck_runtime::realtime::apply(&fifo);
+            CpuHog::start(0).unwrap()
+        })
+        .join()
+        .unwrap();
+        let tid = std::fs::read_dir("/proc/self/task")
+            .unwrap()
+            .flatten()
+            .find(|t| std::fs::read_to_string(t.path().join("comm")).is_ok_and(|c| c.trim() == "cpu-hog-0"))
+            .expect("the hog's thread");
+        // /proc/<tid>/stat: field 19 is nice, field 41 the policy (0 = SCHED_OTHER).
+        let stat = std::fs::read_to_string(tid.path().join("stat")).unwrap();
+        let fields: Vec<&str> = stat.rsplit_once(')').unwrap().1.split_whitespace().collect();
+        assert_eq!((fields[16], fields[38]), ("0", "0"), "nice and policy: {stat}");
+        drop(hog);
     }
 
     #[test]

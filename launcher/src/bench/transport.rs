@@ -445,7 +445,25 @@ impl EchoLink for SocketLink {
 }
 
 /// Runs every variant of `plan`, calling `progress` after each; `stop` (Ctrl-C) ends early.
+///
+/// The pinging side runs on a thread of its own, which alone gets `ping_realtime`: the caller's
+/// thread keeps its scheduling, so what it starts afterwards (`xneck bench latency`'s process
+/// set and recorder, its CPU hog) does not inherit a SCHED_FIFO priority or a CPU.
 pub fn run_plan(
+    plan: &TransportPlan,
+    stop: &StopFlag,
+    progress: impl FnMut(&VariantResult) + Send,
+) -> Result<Vec<VariantResult>, BenchError> {
+    std::thread::scope(|scope| {
+        let ping = std::thread::Builder::new()
+            .name("bench-ping".into())
+            .spawn_scoped(scope, || ping_side(plan, stop, progress))
+            .map_err(BenchError::io("starting the pinging thread"))?;
+        ping.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+    })
+}
+
+fn ping_side(
     plan: &TransportPlan,
     stop: &StopFlag,
     mut progress: impl FnMut(&VariantResult),

@@ -96,7 +96,7 @@ pub struct LatencyArgs {
     #[arg(long, default_value_t = 2.0)]
     transport_duration: f64,
     /// What else runs during the process-set sweep, comma-separated; the sweep runs once per
-    /// load: quiet (nothing), hog (a busy thread walking 32 MiB on --hog-cpu, normal priority).
+    /// load: quiet (nothing), hog (a busy thread walking 32 MiB on --hog-cpu, SCHED_OTHER nice 0).
     #[arg(long, value_delimiter = ',', default_value = "quiet")]
     load: Vec<String>,
     /// The hog's CPU (default: the highest-numbered CPU the plant is not pinned to).
@@ -393,7 +393,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     notes.push("Overhead compares that round trip's p50 with the bare iceoryx2 ping-pong's p50 at the same rate and strategy, measured in this invocation.".into());
     if loads.contains(&Load::Hog) {
         notes.push(format!(
-            "Load hog: a thread of the bench walking a 32 MiB buffer on CPU {hog_cpu} at normal priority, from before a load's first run to after its last; the bare ping-pong runs quiet."
+            "Load hog: a thread of the bench walking a 32 MiB buffer on CPU {hog_cpu} (SCHED_OTHER, nice 0), from before a load's first run to after its last; the bare ping-pong runs quiet."
         ));
     }
     let mut files = report::transport_plots(&dir, &bare)?;
