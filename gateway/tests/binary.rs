@@ -62,7 +62,8 @@ fn two_gateway_processes_forward_and_end_cleanly_on_sigterm() {
             &dir,
             "a",
             &format!(
-                "run_id = \"{run_id}\"\nipc_domain = \"a\"\nexport = [\"joint-state\"]\nlisten = [\"tcp/127.0.0.1:{port}\"]\n"
+                // lossless_loop: every state must cross (the real-time default may drop one).
+                "run_id = \"{run_id}\"\nipc_domain = \"a\"\nexport = [\"joint-state\"]\nlisten = [\"tcp/127.0.0.1:{port}\"]\nlossless_loop = true\n"
             ),
         );
         let b = spawn_gateway(

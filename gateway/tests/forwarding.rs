@@ -90,6 +90,10 @@ fn configs(run_id: &str, endpoint: &str) -> (GatewayConfig, GatewayConfig) {
         import: vec![Stream::TensionCommand],
         listen: vec![endpoint.into()],
         linger_after_stop_ms: 100,
+        // Every sample must cross: the loop streams block rather than drop (the real-time
+        // default may drop one on a busy machine, which a real-time loop tolerates and this
+        // count of exchanges does not).
+        lossless_loop: true,
         ..GatewayConfig::default()
     };
     let b = GatewayConfig {

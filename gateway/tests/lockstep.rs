@@ -35,6 +35,10 @@ fn lockstep_across_the_gateways_equals_the_in_process_run_bit_for_bit() {
         export: vec![Stream::JointState],
         import: vec![Stream::TensionCommand],
         listen: vec![endpoint.clone()],
+        // A lockstep loop waits for every answer: the loop streams block rather than drop, as
+        // the launcher sets for lockstep runs (hosts.rs). With the real-time default a sample
+        // dropped on a busy machine stalled the plant (seen once: no answer to state 0).
+        lossless_loop: true,
         ..GatewayConfig::default()
     };
     let controller_host = GatewayConfig {
