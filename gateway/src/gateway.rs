@@ -12,7 +12,7 @@ use crate::GatewayError;
 use crate::config::{Class, GatewayConfig, Stream};
 use crate::wire::{self, Refusal};
 use iceoryx2::prelude::ZeroCopySend;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
@@ -119,6 +119,10 @@ impl Counters {
 struct Shared {
     /// Set by the main thread once every exported stream has a reader on another host.
     linked: AtomicBool,
+    /// Exported streams whose iceoryx2 reader is open, of `exports`.
+    exports_open: AtomicUsize,
+    /// Exported streams.
+    exports: usize,
     /// Set by the main thread: every stream thread leaves its loop.
     quit: AtomicBool,
     /// When a Stop crossed on the control stream.
@@ -126,9 +130,17 @@ struct Shared {
 }
 
 impl Shared {
-    /// Waits until `linked` (true) or `quit` (false).
+    /// Waits until `linked` and every exported stream's reader is open (true), or `quit` (false).
+    ///
+    /// An imported stream's writer is what this host's processes wait for before they report
+    /// Ready (the plant for commands, the controller for states): opened only after every export
+    /// reads, no process starts publishing before the gateway hears it. (A plant whose states
+    /// had readers already — the recorder, the shaper — published state 0 before the gateway's
+    /// reader was open, and the real-time run stalled on its answer: seen once in 16 tests.)
     fn wait_linked(&self) -> bool {
-        while !self.linked.load(Ordering::Acquire) {
+        while !(self.linked.load(Ordering::Acquire)
+            && self.exports_open.load(Ordering::Acquire) == self.exports)
+        {
             if self.quit.load(Ordering::Relaxed) {
                 return false;
             }
@@ -257,6 +269,7 @@ fn export_loop<T: Message>(
 ) -> Result<(), GatewayError> {
     let node = RunNode::new(run, "gateway")?;
     let inlet = node.inlet::<T>(&stream.service(run), stream.buffer(), WaitStrategy::Event)?;
+    shared.exports_open.fetch_add(1, Ordering::Release);
     let mut bytes = Vec::new();
     while !shared.quit.load(Ordering::Relaxed) {
         let Some(message) = inlet.receive_within(STOP_POLL)? else { continue };
@@ -322,7 +335,7 @@ fn forward(
     session: &zenoh::Session,
     opened: Instant,
 ) -> Result<GatewayReport, GatewayError> {
-    let shared = Arc::new(Shared::default());
+    let shared = Arc::new(Shared { exports: config.export.len(), ..Shared::default() });
     let mut reports = Vec::new();
     let mut threads: Vec<StreamThread> = Vec::new();
     let mut exports = Vec::new();

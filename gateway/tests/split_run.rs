@@ -14,10 +14,16 @@ use xneck_runtime::messages::ProcessRole;
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
 
 /// `experiments/<file>` named after the test (the launcher's run id adds its pid), its hosts
-/// linked on a free loopback port.
+/// (those of `split_controller.toml` when it has none) linked on a free loopback port.
 fn split_experiment(file: &str, tag: &str, edit: impl FnOnce(&mut toml::Table)) -> String {
-    let path = format!("{}/../experiments/{file}", env!("CARGO_MANIFEST_DIR"));
-    let mut doc: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
+    let read = |file: &str| -> toml::Table {
+        let path = format!("{}/../experiments/{file}", env!("CARGO_MANIFEST_DIR"));
+        std::fs::read_to_string(path).unwrap().parse().unwrap()
+    };
+    let mut doc = read(file);
+    if !doc.contains_key("hosts") {
+        doc.insert("hosts".into(), read("split_controller.toml")["hosts"].clone());
+    }
     doc["name"] = toml::Value::String(tag.to_string());
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let endpoint = toml::Value::Array(vec![format!("tcp/127.0.0.1:{port}").into()]);
@@ -226,4 +232,34 @@ fn a_watcher_on_a_third_host_sees_the_loop_and_ends_with_the_run() {
     }
     assert!(lines.iter().any(|l| l["round_trip_p50_us"].as_f64().is_some_and(|v| v > 0.0)), "{out}");
     assert!(lines.iter().any(|l| l["tracking_error_max_deg"].is_number()), "{out}");
+}
+
+#[test]
+fn lockstep_with_the_udp_bridge_on_the_robot_and_the_controller_elsewhere_equals_the_in_process_run() {
+    let free_udp = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let text = split_experiment("ctc_alpha2_udp.toml", "split-udp", |doc| {
+        let (bridge_port, device_port) = (free_udp(), free_udp());
+        let bridge = doc["bridge"].as_table_mut().unwrap();
+        bridge.insert("port".into(), i64::from(bridge_port).into());
+        bridge.insert("device_address".into(), format!("127.0.0.1:{device_port}").into());
+        doc["plant"].as_table_mut().unwrap().insert("pacing".into(), "lockstep".into());
+    });
+    let offline = Experiment::from_toml(&text).unwrap().offline(ArmParams::default()).unwrap();
+    let (child, dir) = start(&text, "split-udp");
+    let summary = finish(child, dir);
+    assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");
+    assert!(summary.record_complete && summary.leftover_files.is_empty(), "{summary:?}");
+    let ProcessReport::Bridge(bridge) = process(&summary, ProcessRole::Plant, "robot") else {
+        panic!("the plant role is the bridge: {summary:?}")
+    };
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(
+        bits(&bridge.final_alpha_rad),
+        bits(&offline.final_alpha_rad),
+        "split bridge run vs in-process"
+    );
+    assert!(
+        matches!(process(&summary, ProcessRole::Device, "robot"), ProcessReport::FakeDevice(_)),
+        "{summary:?}"
+    );
 }
