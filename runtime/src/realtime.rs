@@ -86,6 +86,19 @@ pub fn normal_scheduling() -> Result<(), String> {
     set_thread_priority_and_policy(thread_native_id(), nice_0, normal).map_err(|e| format!("{e:?}"))
 }
 
+/// Undoes what the calling thread inherited from its creator: the normal scheduler at nice 0 and
+/// every CPU of the machine. For a process started from a real-time thread (the bench's echo,
+/// spawned by its pinging side) before it applies its own settings.
+pub fn reset_inherited() -> Result<(), String> {
+    normal_scheduling()?;
+    let mut all = nix::sched::CpuSet::new();
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    for cpu in 0..cpus.min(nix::sched::CpuSet::count()) {
+        all.set(cpu).map_err(|e| e.to_string())?;
+    }
+    nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &all).map_err(|e| e.to_string())
+}
+
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute: a late wake-up does not
 /// shift the next deadline; signals resume the sleep). The last `spin` before the deadline is
 /// busy-waited, since a timer fires late by the scheduler's wake-up latency.
@@ -111,6 +124,24 @@ pub fn precise_timers() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn what_a_real_time_creator_leaves_is_undone() {
+        std::thread::spawn(|| {
+            // FIFO where the machine allows it (CI runs as root), and one CPU.
+            let _ = apply(&RealtimeOptions { cpu: Some(0), fifo_priority: Some(10), ..Default::default() });
+            reset_inherited().unwrap();
+            let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
+            let fields: Vec<&str> = stat.rsplit_once(')').unwrap().1.split_whitespace().collect();
+            // Fields 19 (nice) and 41 (policy; 0 = SCHED_OTHER) of proc(5).
+            assert_eq!((fields[16], fields[38]), ("0", "0"), "{stat}");
+            let set = nix::sched::sched_getaffinity(nix::unistd::Pid::from_raw(0)).unwrap();
+            let cpus = std::thread::available_parallelism().unwrap().get();
+            assert!((0..cpus).all(|c| set.is_set(c).unwrap()), "every CPU again");
+        })
+        .join()
+        .unwrap();
+    }
 
     #[test]
     fn nothing_asked_nothing_changed() {

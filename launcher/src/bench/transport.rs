@@ -846,7 +846,12 @@ pub fn echo_main(spec_json: &str) -> Result<(), BenchError> {
     let spec: EchoSpec =
         serde_json::from_str(spec_json).map_err(|e| BenchError::Option(format!("echo spec: {e}")))?;
     let stop = StopFlag::on_termination_signals()?;
-    let granted = xneck_runtime::realtime::apply(&spec.realtime);
+    // Spawned by the pinging thread: its SCHED_FIFO and CPU are not this side's settings.
+    let reset = xneck_runtime::realtime::reset_inherited();
+    let mut granted = xneck_runtime::realtime::apply(&spec.realtime);
+    if let Err(e) = reset {
+        granted.warnings.push(format!("resetting the scheduling inherited from the pinging side: {e}"));
+    }
     let mut report = match spec.transport {
         Transport::Iceoryx2(strategy) => {
             let services = RunServices::new(&spec.run_id).map_err(|e| BenchError::Option(e.to_string()))?;
