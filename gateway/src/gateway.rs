@@ -134,9 +134,9 @@ impl Shared {
     ///
     /// An imported stream's writer is what this host's processes wait for before they report
     /// Ready (the plant for commands, the controller for states): opened only after every export
-    /// reads, no process starts publishing before the gateway hears it. (A plant whose states
-    /// had readers already — the recorder, the shaper — published state 0 before the gateway's
-    /// reader was open, and the real-time run stalled on its answer: seen once in 16 tests.)
+    /// reads, no process starts publishing before the gateway hears it. (A process's other
+    /// readers on this host — the recorder, the shaper — do not make its stream linked: without
+    /// this order a plant's state 0 could leave before the gateway's reader of it was open.)
     fn wait_linked(&self) -> bool {
         while !(self.linked.load(Ordering::Acquire)
             && self.exports_open.load(Ordering::Acquire) == self.exports)

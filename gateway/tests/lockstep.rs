@@ -37,7 +37,7 @@ fn lockstep_across_the_gateways_equals_the_in_process_run_bit_for_bit() {
         listen: vec![endpoint.clone()],
         // A lockstep loop waits for every answer: the loop streams block rather than drop, as
         // the launcher sets for lockstep runs (hosts.rs). With the real-time default a sample
-        // dropped on a busy machine stalled the plant (seen once: no answer to state 0).
+        // dropped on a busy machine would stall the plant until its answer time-out.
         lossless_loop: true,
         ..GatewayConfig::default()
     };

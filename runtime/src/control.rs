@@ -194,8 +194,8 @@ impl ProcessControl {
     ///
     /// The status reader is the launcher's on the launcher's host, which subscribes before it
     /// spawns anyone; on another host of a split run it is that host's gateway, whose threads
-    /// open their ports in any order: a Ready sent before the gateway reads status is lost
-    /// (seen: 1 of 5 split runs failed "did not report ready").
+    /// open their ports in any order: a Ready sent before the gateway reads status would be
+    /// lost (the stream keeps no history).
     pub fn handshake(
         &mut self,
         connected: impl Fn() -> bool,

@@ -71,7 +71,7 @@ pub fn apply(options: &RealtimeOptions) -> RealtimeGranted {
 
 /// Puts the calling thread on the normal scheduler (SCHED_OTHER) at nice 0. A thread inherits its
 /// creator's policy: a busy thread started from a SCHED_FIFO thread would otherwise never yield
-/// its CPU to a process of the same priority (seen: the bench's CPU hog starved a controller).
+/// its CPU to a process of the same priority.
 pub fn normal_scheduling() -> Result<(), String> {
     use thread_priority::unix::{
         NormalThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,

@@ -361,10 +361,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
                     r.load.name(),
                     r.strategy.name()
                 ),
-                measured: match (r.deadline_misses, r.states_published, r.deadline_miss_ratio) {
-                    (Some(m), Some(n), Some(q)) => format!("{m} of {n} = {:.3} %", q * 100.0),
-                    _ => "not reported".into(),
-                },
+                measured: misses_text(r),
                 met: r.deadline_miss_ratio.map(|q| q < 0.001),
             });
         }
@@ -419,7 +416,15 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     Ok(())
 }
 
-/// The targets for the default experiment at 1 kHz (its own wait strategy): ≤ 0.1 % deadline
+/// `m of n = q %`, the deadline misses of a run.
+fn misses_text(r: &LatencyVariant) -> String {
+    match (r.deadline_misses, r.states_published, r.deadline_miss_ratio) {
+        (Some(m), Some(n), Some(q)) => format!("{m} of {n} = {:.3} %", q * 100.0),
+        _ => "not reported".into(),
+    }
+}
+
+/// The targets of the default experiment at 1 kHz (its own wait strategy): ≤ 0.1 % deadline
 /// misses quiet, ≤ 0.5 % under the hog.
 fn load_targets(runs: &[LatencyVariant]) -> Vec<TargetCheck> {
     let Ok(default) = Experiment::from_toml(DEFAULT_EXPERIMENT) else { return Vec::new() };
@@ -437,10 +442,7 @@ fn load_targets(runs: &[LatencyVariant]) -> Vec<TargetCheck> {
                     r.load.name(),
                     limit * 100.0
                 ),
-                measured: match (r.deadline_misses, r.states_published, r.deadline_miss_ratio) {
-                    (Some(m), Some(n), Some(q)) => format!("{m} of {n} = {:.3} %", q * 100.0),
-                    _ => "not reported".into(),
-                },
+                measured: misses_text(r),
                 met: r.deadline_miss_ratio.map(|q| q <= limit),
             }
         })
