@@ -73,7 +73,7 @@ pub struct UdpPlantConfig {
     pub out_of_range: RangePolicy,
     /// Largest tension change per second (N/s), > 0; applied per device period. Default none.
     pub slew_limit_n_per_s: Option<f64>,
-    /// How the bridge waits for commands. Default event.
+    /// How the bridge waits for commands. Default auto.
     pub wait: WaitStrategy,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
     pub realtime: RealtimeOptions,
@@ -96,7 +96,7 @@ impl Default for UdpPlantConfig {
             f_max_n: 100.0,
             out_of_range: RangePolicy::Clamp,
             slew_limit_n_per_s: None,
-            wait: WaitStrategy::Event,
+            wait: WaitStrategy::default(),
             realtime: RealtimeOptions::default(),
         }
     }

@@ -33,7 +33,7 @@ pub struct ControllerProcessConfig {
     /// Default 2000 (lockstep); `xneck run` uses a quarter period in real time. 0..=60000 (at
     /// most one minute).
     pub reference_wait_ms: f64,
-    /// How the controller waits for states. Default event.
+    /// How the controller waits for states. Default auto.
     pub wait: WaitStrategy,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
     pub realtime: xneck_runtime::realtime::RealtimeOptions,
@@ -78,7 +78,7 @@ impl Default for ControllerProcessConfig {
         Self {
             controller: ControllerConfig::default(),
             reference_wait_ms: 2000.0,
-            wait: WaitStrategy::Event,
+            wait: WaitStrategy::default(),
             realtime: Default::default(),
             inversion: None,
         }

@@ -67,7 +67,7 @@ pub struct Experiment {
     pub name: String,
     /// computed-torque (default), open-loop or flexible-load.
     pub kind: ExperimentKind,
-    /// How every process waits for its input. Default event.
+    /// How every process waits for its input. Default auto.
     pub wait: WaitStrategy,
     /// How long the processes may take to connect and report ready (ms). Default 10000;
     /// 100..=600000 (at most ten minutes).

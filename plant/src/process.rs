@@ -109,7 +109,7 @@ pub struct PlantConfig {
     pub watchdog_periods: u32,
     /// Tensions the watchdog applies (N), within [f_min_n, f_max_n]. Default [10, 10].
     pub safe_tension_n: [f64; 2],
-    /// How the plant waits for commands. Default event.
+    /// How the plant waits for commands. Default auto.
     pub wait: WaitStrategy,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
     pub realtime: RealtimeOptions,
@@ -135,7 +135,7 @@ impl Default for PlantConfig {
             slew_limit_n_per_s: None,
             watchdog_periods: 50,
             safe_tension_n: [10.0, 10.0],
-            wait: WaitStrategy::Event,
+            wait: WaitStrategy::default(),
             realtime: RealtimeOptions::default(),
         }
     }

@@ -58,8 +58,16 @@ fn setup(what: &str, e: impl Debug) -> IpcError {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitStrategy {
-    /// Block on the event listener (a futex wake-up per sample; the default).
+    /// Picks per reader from what it measures (the default): for a periodic stream, blocks
+    /// (waiter flag set) until shortly before the predicted sample, then spins until it comes
+    /// (flag clear: the writer skips the notify), like [`Self::Predictive`], but with the
+    /// wake-up lead and the spin sized from the reader's own measured timer wake-up lateness
+    /// and the stream's arrival lateness, each at most a quarter of the stream's period; when
+    /// the spin catches too few samples, or the stream is not periodic, it blocks as
+    /// [`Self::Event`] does. A sample the spin misses costs what it costs under `event`.
     #[default]
+    Auto,
+    /// Block on the event listener (a wake-up per sample).
     Event,
     /// Spin on the subscriber (lowest latency, burns a core; notifies are still sent).
     BusyPoll,
@@ -70,21 +78,22 @@ pub enum WaitStrategy {
     /// within the spin.
     WaiterFlag,
     /// Waiter flag, and the reader predicts the next sample from the last inter-arrival times:
-    /// it sleeps on a timer until shortly before the sample is due (flag clear: no notify; an
-    /// early sample waits until the reader wakes), then spins until it comes, then blocks with
-    /// the flag set. Low latency of a spinning reader for periodic streams, no system call on
+    /// it blocks (flag set: an early sample wakes it) on a precise timer until a fixed 50 µs
+    /// before the sample is due, then spins (flag clear: no notify) until 20 µs after it, then
+    /// blocks again. Low latency of a spinning reader for periodic streams, no system call on
     /// the writer's side, without burning the whole period.
     Predictive,
 }
 
 impl WaitStrategy {
     /// Every strategy, in the order of the documentation.
-    pub const ALL: [WaitStrategy; 5] =
-        [Self::Event, Self::BusyPoll, Self::Hybrid, Self::WaiterFlag, Self::Predictive];
+    pub const ALL: [WaitStrategy; 6] =
+        [Self::Auto, Self::Event, Self::BusyPoll, Self::Hybrid, Self::WaiterFlag, Self::Predictive];
 
     /// The name used in configuration files and on the command line.
     pub fn name(self) -> &'static str {
         match self {
+            Self::Auto => "auto",
             Self::Event => "event",
             Self::BusyPoll => "busy-poll",
             Self::Hybrid => "hybrid",
@@ -99,7 +108,11 @@ impl WaitStrategy {
     }
 
     fn uses_waiter_flag(self) -> bool {
-        matches!(self, Self::WaiterFlag | Self::Predictive)
+        matches!(self, Self::Auto | Self::WaiterFlag | Self::Predictive)
+    }
+
+    fn predicts(self) -> bool {
+        matches!(self, Self::Auto | Self::Predictive)
     }
 }
 
@@ -113,8 +126,25 @@ const HYBRID_SPIN: Duration = Duration::from_micros(50);
 const PREDICT_MARGIN: Duration = Duration::from_micros(50);
 /// [`WaitStrategy::Predictive`]: how long past the predicted time the reader keeps spinning.
 const PREDICT_SPIN_AFTER: Duration = Duration::from_micros(20);
-/// [`WaitStrategy::Predictive`]: longest sleep between two looks at the subscriber.
-const PREDICT_SLEEP_SLICE: Duration = Duration::from_micros(50);
+/// [`WaitStrategy::Auto`]: added to the measured lateness of wake-ups and arrivals when sizing
+/// the lead and the spin (the measurements are of past periods; the next may be a little worse).
+const AUTO_GUARD: Duration = Duration::from_micros(5);
+/// [`WaitStrategy::Auto`]: the lead and the spin are each at most this fraction of the period
+/// (1/4: both readers of a loop spinning their full share take half a core; a SCHED_FIFO
+/// reader that spins the whole period is throttled by the kernel).
+const AUTO_SHARE_OF_PERIOD: u32 = 4;
+/// [`WaitStrategy::Auto`]: the measured lateness decays by 1/16 per observation, so one late
+/// wake-up widens the next windows and a few dozen quiet periods narrow them again.
+const AUTO_DECAY_SHIFT: u32 = 4;
+/// [`WaitStrategy::Auto`]: arrivals per verdict on whether spinning pays: a window in which the
+/// spin caught fewer than a quarter of the samples sends the reader to block as `event` does
+/// for [`AUTO_BLOCKING_ARRIVALS`] arrivals.
+const AUTO_WINDOW: u32 = 256;
+/// [`WaitStrategy::Auto`]: how many arrivals a reader blocks for before it tries spinning again.
+const AUTO_BLOCKING_ARRIVALS: u32 = 1024;
+/// [`WaitStrategy::Auto`]: the wake-up lateness assumed before the first measurement (a normal
+/// thread's default timer slack); measurements replace it within a few periods.
+const AUTO_INITIAL_WAKE_LATE: Duration = Duration::from_micros(50);
 /// Predictions from intervals longer than this are not made (a stream that paused).
 const PREDICT_MAX_INTERVAL: Duration = Duration::from_secs(1);
 /// Longest single block of a waiter-flag reader: a safety net, should the protocol ever lose a
@@ -367,7 +397,8 @@ impl RunNode {
     }
 
     /// A reader on `service` keeping the `buffer` newest samples (older ones are overwritten).
-    /// A [`WaitStrategy::Predictive`] reader sets the calling thread's timer slack to 1 µs.
+    /// A [`WaitStrategy::Auto`] or [`WaitStrategy::Predictive`] reader sets the calling
+    /// thread's timer slack to 1 µs.
     pub fn inlet<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,
         service: &str,
@@ -375,9 +406,10 @@ impl RunNode {
         strategy: WaitStrategy,
     ) -> Result<Inlet<T>, IpcError> {
         let (pubsub, event) = self.open::<T>(service)?;
-        if strategy == WaitStrategy::Predictive {
-            // Its sleep phase is timer slices of 50 µs: a normal thread's 50 µs timer slack
-            // would double each one (measured: p50 85–110 µs instead of 3 µs).
+        if strategy.predicts() {
+            // It wakes on a timer shortly before the sample: a normal thread's 50 µs timer
+            // slack would move every wake-up up to 50 µs late (measured with 50 µs sleep
+            // slices: p50 85–110 µs instead of 3 µs).
             crate::realtime::precise_timers();
         }
         let flag = if strategy.uses_waiter_flag() {
@@ -576,8 +608,10 @@ pub struct Inlet<T: Debug + Copy + ZeroCopySend + 'static> {
     reader: u64,
     /// The state last announced (None: nothing yet).
     announced: Cell<Option<u32>>,
-    /// The last three arrival times (newest first), for [`WaitStrategy::Predictive`].
+    /// The last three arrival times (newest first), for the predicting strategies.
     arrivals: Cell<[Option<Instant>; 3]>,
+    /// What a [`WaitStrategy::Auto`] reader measured.
+    tuning: Cell<AutoTuning>,
     timed_out_with_sample: Cell<u64>,
     subscriber: Subscriber<ipc::Service, T, ()>,
     waker: Waker,
@@ -599,6 +633,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                 | (NEXT_READER.fetch_add(1, Ordering::Relaxed) & 0xffff_ffff),
             announced: Cell::new(None),
             arrivals: Cell::new([None; 3]),
+            tuning: Cell::new(AutoTuning::default()),
             timed_out_with_sample: Cell::new(0),
             subscriber: pubsub
                 .subscriber_builder()
@@ -653,20 +688,31 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                 std::thread::sleep((*every).min(deadline - now));
             },
         };
-        // Phases: block until `wake_at` (predictive only), spin until `spin_until`, then block.
-        let (wake_at, spin_until) = match strategy {
-            WaitStrategy::Event => (start, start),
-            WaitStrategy::BusyPoll => (start, deadline),
-            WaitStrategy::Hybrid | WaitStrategy::WaiterFlag => (start, start + HYBRID_SPIN),
-            WaitStrategy::Predictive => match self.predicted_arrival() {
-                Some(due) => (due.checked_sub(PREDICT_MARGIN).unwrap_or(start), due + PREDICT_SPIN_AFTER),
-                None => (start, start + HYBRID_SPIN),
-            },
+        // Phases: block until `wake_at` (flag set), spin until `spin_until` (flag clear),
+        // then block (flag set) until the deadline.
+        let plan = match strategy {
+            WaitStrategy::Event => None,
+            WaitStrategy::BusyPoll => Some(Window { due: None, wake_at: start, spin_until: deadline }),
+            WaitStrategy::Hybrid | WaitStrategy::WaiterFlag => {
+                Some(Window { due: None, wake_at: start, spin_until: start + HYBRID_SPIN })
+            }
+            WaitStrategy::Predictive => Some(match self.prediction() {
+                Some((due, _)) => Window {
+                    due: Some(due),
+                    wake_at: due.checked_sub(PREDICT_MARGIN).unwrap_or(start),
+                    spin_until: due + PREDICT_SPIN_AFTER,
+                },
+                None => Window { due: None, wake_at: start, spin_until: start + HYBRID_SPIN },
+            }),
+            WaitStrategy::Auto => self.auto_window(start),
         };
-        let (wake_at, spin_until) = (wake_at.min(deadline), spin_until.min(deadline));
+        let (wake_at, spin_until) = match plan {
+            Some(w) => (w.wake_at.clamp(start, deadline), w.spin_until.min(deadline)),
+            None => (start, start),
+        };
         loop {
             if let Some(value) = self.poll()? {
-                self.on_arrival();
+                self.on_arrival(strategy, plan);
                 return Ok(Some(value));
             }
             let now = Instant::now();
@@ -676,15 +722,6 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             if now >= wake_at && now < spin_until {
                 self.announce(SPINNING)?;
                 std::hint::spin_loop();
-                continue;
-            }
-            if now < wake_at {
-                // Predictive: sleep on a precise timer (the listener's time-out has the kernel
-                // tick's resolution), flagged as not needing a notify, in slices: a sample that
-                // comes early waits at most one slice. (Sleeping to `wake_at` in one go let
-                // delayed arrivals lengthen the predicted interval until the stream crawled.)
-                self.announce(SPINNING)?;
-                std::thread::sleep((wake_at - now).min(PREDICT_SLEEP_SLICE));
                 continue;
             }
             if self.flag.is_some() && self.announced.get() != Some(WAITING) {
@@ -699,7 +736,14 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                 wait = wait.min(WAITER_SAFETY_NET);
             }
             // Wake-ups can be for a sample already consumed; loop re-checks the subscriber.
-            match self.block(listener, wait)? {
+            let blocked = self.block(listener, wait)?;
+            let woke = Instant::now();
+            if until == wake_at && wait < WAITER_SAFETY_NET && woke >= wake_at {
+                // The lead's timer was due at `wake_at`: however the reader woke (the timer, or a
+                // sample that came while it was not yet running), it was this late.
+                self.on_lead_wake_up(strategy, woke - wake_at);
+            }
+            match blocked {
                 Blocked::TimedOut if self.flag.is_some() && until > now + WAITER_SAFETY_NET => {
                     // The safety net ended the wait, not a notify: a sample now present was
                     // published without a wake-up reaching us (should not happen).
@@ -768,20 +812,122 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         Ok(())
     }
 
-    fn on_arrival(&self) {
-        if matches!(self.waker, Waker::Listener { strategy: WaitStrategy::Predictive, .. }) {
-            let [last, before, _] = self.arrivals.get();
-            self.arrivals.set([Some(Instant::now()), last, before]);
+    /// Records an arrival: its time for the prediction, and for `auto` where it fell.
+    fn on_arrival(&self, strategy: WaitStrategy, plan: Option<Window>) {
+        if !strategy.predicts() {
+            return;
+        }
+        let now = Instant::now();
+        let [last, before, _] = self.arrivals.get();
+        self.arrivals.set([Some(now), last, before]);
+        if strategy == WaitStrategy::Auto {
+            let mut tuning = self.tuning.get();
+            tuning.on_arrival(now, plan);
+            self.tuning.set(tuning);
         }
     }
 
-    /// The last arrival plus the shorter of the last two intervals (one late sample does not
-    /// push the prediction late).
-    fn predicted_arrival(&self) -> Option<Instant> {
+    fn on_lead_wake_up(&self, strategy: WaitStrategy, late: Duration) {
+        if strategy == WaitStrategy::Auto {
+            let mut tuning = self.tuning.get();
+            tuning.wake_late = decaying_max(tuning.wake_late, late);
+            self.tuning.set(tuning);
+        }
+    }
+
+    /// The predicted arrival (the last one plus the shorter of the last two intervals: one
+    /// late sample does not push the prediction late) and that interval.
+    fn prediction(&self) -> Option<(Instant, Duration)> {
         let [Some(last), Some(before), Some(first)] = self.arrivals.get() else { return None };
         let interval = (last - before).min(before - first);
-        (interval <= PREDICT_MAX_INTERVAL).then(|| last + interval)
+        (interval <= PREDICT_MAX_INTERVAL).then_some((last + interval, interval))
     }
+
+    /// `auto`'s plan for this wait: `None` (block as `event`) while it has no prediction or
+    /// spinning did not pay; else a lead and a spin sized from what it measured.
+    fn auto_window(&self, start: Instant) -> Option<Window> {
+        let tuning = self.tuning.get();
+        if tuning.blocking_for > 0 {
+            return None;
+        }
+        let (due, interval) = self.prediction()?;
+        let share = interval / AUTO_SHARE_OF_PERIOD;
+        let lead = (tuning.wake_late + AUTO_GUARD).min(share);
+        let spin_after = (tuning.arrival_late + AUTO_GUARD).min(share);
+        Some(Window {
+            due: Some(due),
+            wake_at: due.checked_sub(lead).unwrap_or(start),
+            spin_until: due + spin_after,
+        })
+    }
+
+    /// `auto`: the wake-up lead, the spin after the predicted time, and whether it is blocking
+    /// as `event` now (for tests and reports).
+    pub fn auto_state(&self) -> (Duration, Duration, bool) {
+        let tuning = self.tuning.get();
+        (tuning.wake_late + AUTO_GUARD, tuning.arrival_late + AUTO_GUARD, tuning.blocking_for > 0)
+    }
+}
+
+/// When a reader spins: from `wake_at` to `spin_until`, around the predicted arrival `due`.
+#[derive(Debug, Clone, Copy)]
+struct Window {
+    due: Option<Instant>,
+    wake_at: Instant,
+    spin_until: Instant,
+}
+
+/// What a [`WaitStrategy::Auto`] reader measured, and what it chose from it.
+#[derive(Debug, Clone, Copy)]
+struct AutoTuning {
+    /// How late its timed wake-ups came (decaying maximum).
+    wake_late: Duration,
+    /// How late samples came past their predicted time (decaying maximum).
+    arrival_late: Duration,
+    /// Arrivals of the current window, and those its spin caught.
+    window_arrivals: u32,
+    window_caught: u32,
+    /// Arrivals left during which it blocks as `event` does.
+    blocking_for: u32,
+}
+
+impl Default for AutoTuning {
+    fn default() -> Self {
+        Self {
+            wake_late: AUTO_INITIAL_WAKE_LATE,
+            arrival_late: Duration::ZERO,
+            window_arrivals: 0,
+            window_caught: 0,
+            blocking_for: 0,
+        }
+    }
+}
+
+impl AutoTuning {
+    fn on_arrival(&mut self, now: Instant, plan: Option<Window>) {
+        if self.blocking_for > 0 {
+            self.blocking_for -= 1;
+            return;
+        }
+        let Some(Window { due: Some(due), wake_at, spin_until }) = plan else { return };
+        // Lateness is measured from what the reader saw: an arrival it was blocked for adds
+        // the wake-up, which only widens the next spin (bounded by the share of the period).
+        self.arrival_late = decaying_max(self.arrival_late, now.saturating_duration_since(due));
+        self.window_arrivals += 1;
+        self.window_caught += u32::from(now >= wake_at && now <= spin_until);
+        if self.window_arrivals == AUTO_WINDOW {
+            if self.window_caught * 4 < AUTO_WINDOW {
+                self.blocking_for = AUTO_BLOCKING_ARRIVALS;
+            }
+            self.window_arrivals = 0;
+            self.window_caught = 0;
+        }
+    }
+}
+
+/// The larger of `sample` and `estimate` decayed by 1/16.
+fn decaying_max(estimate: Duration, sample: Duration) -> Duration {
+    sample.max(estimate - estimate / (1 << AUTO_DECAY_SHIFT))
 }
 
 impl<T: Debug + Copy + ZeroCopySend + 'static> Drop for Inlet<T> {

@@ -79,6 +79,62 @@ fn waiter_flag_and_predictive_round_trips_work_and_leave_no_files() {
     echo_round_trips(WaitStrategy::Predictive, "predict");
 }
 
+#[test]
+fn auto_round_trips_work_and_leave_no_files() {
+    echo_round_trips(WaitStrategy::Auto, "auto");
+}
+
+/// Sends `count` states, sleeping `interval(i)` before the i-th; returns the notifies skipped.
+fn auto_reader_of(tag: &str, count: u64, interval: impl Fn(u64) -> Duration + Send + 'static) -> (u64, bool) {
+    let run = unique_run(tag);
+    let result = {
+        let node = RunNode::new(&run, "auto").unwrap();
+        // A deep buffer: a reader descheduled for a few periods on a busy machine loses nothing,
+        // so a missing sample can only be the protocol's.
+        let reader = node.inlet::<JointState>(&run.joint_state(), 64, WaitStrategy::Auto).unwrap();
+        let writer_run = run.clone();
+        let writer = std::thread::spawn(move || {
+            let node = RunNode::new(&writer_run, "writer").unwrap();
+            let states = node.outlet::<JointState>(&writer_run.joint_state()).unwrap();
+            for seq in 0..count {
+                std::thread::sleep(interval(seq));
+                states.send(JointState::new(seq, 0.0, &[0.0], &[0.0], [0.0; 2])).unwrap();
+            }
+            states.notifies_skipped()
+        });
+        let mut received = 0;
+        while received < count {
+            let Some(state) = reader.receive_within(Duration::from_secs(5)).unwrap() else { break };
+            assert_eq!(state.seq, received, "auto lost or reordered a sample");
+            received += 1;
+        }
+        assert_eq!(received, count);
+        assert_eq!(reader.timed_out_with_sample(), 0, "a wake-up was lost");
+        (writer.join().unwrap(), reader.auto_state().2)
+    };
+    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "files left behind");
+    result
+}
+
+/// A periodic stream: the reader spins around the predicted samples, so the writer skips
+/// notifies; an irregular one (intervals 0.1–12.8 ms, a random power of two): the spin
+/// catches too few, and the reader goes back to blocking as `event` does.
+#[test]
+fn auto_spins_for_a_periodic_stream_and_blocks_for_an_irregular_one() {
+    let (skipped, blocking) = auto_reader_of("auto-periodic", 600, |_| Duration::from_millis(2));
+    assert!(skipped > 0, "no notify was ever skipped: auto never caught a periodic sample spinning");
+    assert!(!blocking, "auto gave up spinning on a periodic stream");
+    let (_, blocking) = auto_reader_of("auto-irregular", 300, |seq| {
+        // xorshift of the sequence number: deterministic, no pattern the prediction can follow.
+        let mut x = seq.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        Duration::from_micros(100 << (x % 8))
+    });
+    assert!(blocking, "auto kept spinning on a stream it cannot predict");
+}
+
 /// The writer skips the notify exactly while its only reader is known to spin, and notifies
 /// once the reader has announced that it blocks; a reader of another strategy is always notified.
 #[test]

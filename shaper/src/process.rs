@@ -57,7 +57,7 @@ pub struct ShaperProcessConfig {
     pub reference: ReferenceConfig,
     /// The tool move (mode tool-pose). Default Table I's case 1.
     pub tool_move: ToolMoveConfig,
-    /// How the shaper waits for states. Default event.
+    /// How the shaper waits for states. Default auto.
     pub wait: WaitStrategy,
     /// Mode reference: look at the state stream every this many µs instead of waking on each
     /// state (no writer then spends a notify on the shaper). At most lead / rate_hz / 2, so
@@ -94,7 +94,7 @@ impl Default for ShaperProcessConfig {
             lead: 8,
             reference: ReferenceConfig::default(),
             tool_move: ToolMoveConfig::default(),
-            wait: WaitStrategy::Event,
+            wait: WaitStrategy::default(),
             poll_states_us: 0,
             realtime: RealtimeOptions::default(),
             inversion: None,

@@ -952,7 +952,7 @@ mod tests {
             assert_eq!(Transport::from_name(&t.name()).unwrap(), t);
         }
         assert!(Transport::from_name("iceoryx2/nope").is_err());
-        assert_eq!(Transport::all().len(), 7);
+        assert_eq!(Transport::all().len(), 8);
     }
 
     #[test]

@@ -352,6 +352,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     let overhead = overheads(&quiet, &bare);
     let top = args.rates.iter().copied().reduce(f64::max);
     let mut targets = load_targets(&runs);
+    targets.extend(auto_targets(&runs, &bare));
     if let Some(top) = top {
         let at_top: Vec<&LatencyVariant> = runs.iter().filter(|r| r.rate_hz == top).collect();
         for r in &at_top {
@@ -447,6 +448,56 @@ fn load_targets(runs: &[LatencyVariant]) -> Vec<TargetCheck> {
             }
         })
         .collect()
+}
+
+/// `auto`'s targets at every rate of the run: in the process set, no more deadline misses
+/// than `event` under the same load; bare, a round-trip p50 at least 2× under UDP's, the two
+/// sides together using at most one core. Only where the run has what the check compares.
+fn auto_targets(runs: &[LatencyVariant], bare: &[VariantResult]) -> Vec<TargetCheck> {
+    let mut checks = Vec::new();
+    for auto in runs.iter().filter(|r| r.strategy == WaitStrategy::Auto) {
+        let Some(event) = runs
+            .iter()
+            .find(|e| e.strategy == WaitStrategy::Event && e.load == auto.load && e.rate_hz == auto.rate_hz)
+        else {
+            continue;
+        };
+        checks.push(TargetCheck {
+            target: format!(
+                "{} Hz, {}: auto's deadline misses ≤ event's (same run)",
+                auto.rate_hz,
+                auto.load.name()
+            ),
+            measured: format!("auto {}, event {}", misses_text(auto), misses_text(event)),
+            met: auto.deadline_misses.zip(event.deadline_misses).map(|(a, e)| a <= e),
+        });
+    }
+    let periodic_at = |t: &VariantResult, rate_hz: f64| t.payload_size == 0 && t.mode == Mode::Periodic { rate_hz };
+    for auto in bare.iter().filter(|v| v.payload_size == 0 && v.transport == Transport::Iceoryx2(WaitStrategy::Auto)) {
+        let Mode::Periodic { rate_hz } = auto.mode else { continue };
+        let Some(udp) = bare.iter().find(|u| periodic_at(u, rate_hz) && u.transport == Transport::Udp) else {
+            continue;
+        };
+        let (Some(a), Some(u)) = (auto.round_trip.as_ref(), udp.round_trip.as_ref()) else { continue };
+        let cores = if auto.measured_s > 0.0 {
+            let (ping, echo) = (auto.ping_cpu, auto.echo.cpu);
+            (ping.user_s + ping.system_s + echo.user_s + echo.system_s) / auto.measured_s
+        } else {
+            f64::NAN
+        };
+        let ratio = u.percentiles.p50_us / a.percentiles.p50_us;
+        checks.push(TargetCheck {
+            target: format!("{rate_hz} Hz bare: auto's round-trip p50 ≥ 2× under UDP's, at ≤ 1 core of CPU"),
+            measured: format!(
+                "auto {} µs, UDP {} µs: {ratio:.2}×; CPU {:.0} % of a core (ping + echo)",
+                fmt_us(a.percentiles.p50_us),
+                fmt_us(u.percentiles.p50_us),
+                cores * 100.0
+            ),
+            met: Some(ratio >= 2.0 && cores <= 1.0),
+        });
+    }
+    checks
 }
 
 /// Options of the hidden echo process.
