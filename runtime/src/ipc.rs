@@ -62,9 +62,10 @@ pub enum WaitStrategy {
     /// (waiter flag set) until shortly before the predicted sample, then spins until it comes
     /// (flag clear: the writer skips the notify), like [`Self::Predictive`], but with the
     /// wake-up lead and the spin sized from the reader's own measured timer wake-up lateness
-    /// and the stream's arrival lateness, each at most a quarter of the stream's period; when
-    /// the spin catches too few samples, or the stream is not periodic, it blocks as
-    /// [`Self::Event`] does. A sample the spin misses costs what it costs under `event`.
+    /// and the stream's arrival lateness, each at most a quarter of the stream's period; while
+    /// the stream is not periodic (fewer than a quarter of its samples within a quarter period
+    /// of their prediction) it blocks as [`Self::Event`] does. A sample the spin misses costs
+    /// what it costs under `event`.
     #[default]
     Auto,
     /// Block on the event listener (a wake-up per sample).
@@ -136,9 +137,9 @@ const AUTO_SHARE_OF_PERIOD: u32 = 4;
 /// [`WaitStrategy::Auto`]: the measured lateness decays by 1/16 per observation, so one late
 /// wake-up widens the next windows and a few dozen quiet periods narrow them again.
 const AUTO_DECAY_SHIFT: u32 = 4;
-/// [`WaitStrategy::Auto`]: arrivals per verdict on whether spinning pays: a window in which the
-/// spin caught fewer than a quarter of the samples sends the reader to block as `event` does
-/// for [`AUTO_BLOCKING_ARRIVALS`] arrivals.
+/// [`WaitStrategy::Auto`]: arrivals per verdict on whether spinning pays: a window in which
+/// fewer than a quarter of the samples came within a quarter period of their prediction sends
+/// the reader to block as `event` does for [`AUTO_BLOCKING_ARRIVALS`] arrivals.
 const AUTO_WINDOW: u32 = 256;
 /// [`WaitStrategy::Auto`]: how many arrivals a reader blocks for before it tries spinning again.
 const AUTO_BLOCKING_ARRIVALS: u32 = 1024;
@@ -692,17 +693,18 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         // then block (flag set) until the deadline.
         let plan = match strategy {
             WaitStrategy::Event => None,
-            WaitStrategy::BusyPoll => Some(Window { due: None, wake_at: start, spin_until: deadline }),
+            WaitStrategy::BusyPoll => Some(Window::spin(start, deadline)),
             WaitStrategy::Hybrid | WaitStrategy::WaiterFlag => {
-                Some(Window { due: None, wake_at: start, spin_until: start + HYBRID_SPIN })
+                Some(Window::spin(start, start + HYBRID_SPIN))
             }
             WaitStrategy::Predictive => Some(match self.prediction() {
                 Some((due, _)) => Window {
                     due: Some(due),
                     wake_at: due.checked_sub(PREDICT_MARGIN).unwrap_or(start),
                     spin_until: due + PREDICT_SPIN_AFTER,
+                    share: Duration::ZERO,
                 },
-                None => Window { due: None, wake_at: start, spin_until: start + HYBRID_SPIN },
+                None => Window::spin(start, start + HYBRID_SPIN),
             }),
             WaitStrategy::Auto => self.auto_window(start),
         };
@@ -858,6 +860,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             due: Some(due),
             wake_at: due.checked_sub(lead).unwrap_or(start),
             spin_until: due + spin_after,
+            share,
         })
     }
 
@@ -875,6 +878,15 @@ struct Window {
     due: Option<Instant>,
     wake_at: Instant,
     spin_until: Instant,
+    /// `auto`: the most the window may open on either side of `due` (a quarter period).
+    share: Duration,
+}
+
+impl Window {
+    /// Spinning from `wake_at` to `spin_until`, with no prediction.
+    fn spin(wake_at: Instant, spin_until: Instant) -> Self {
+        Self { due: None, wake_at, spin_until, share: Duration::ZERO }
+    }
 }
 
 /// What a [`WaitStrategy::Auto`] reader measured, and what it chose from it.
@@ -884,9 +896,10 @@ struct AutoTuning {
     wake_late: Duration,
     /// How late samples came past their predicted time (decaying maximum).
     arrival_late: Duration,
-    /// Arrivals of the current window, and those its spin caught.
+    /// Arrivals of the current verdict window, and those that came within a quarter period of
+    /// their prediction (a spin of the widest allowed size would have caught them).
     window_arrivals: u32,
-    window_caught: u32,
+    window_predictable: u32,
     /// Arrivals left during which it blocks as `event` does.
     blocking_for: u32,
 }
@@ -897,7 +910,7 @@ impl Default for AutoTuning {
             wake_late: AUTO_INITIAL_WAKE_LATE,
             arrival_late: Duration::ZERO,
             window_arrivals: 0,
-            window_caught: 0,
+            window_predictable: 0,
             blocking_for: 0,
         }
     }
@@ -909,18 +922,21 @@ impl AutoTuning {
             self.blocking_for -= 1;
             return;
         }
-        let Some(Window { due: Some(due), wake_at, spin_until }) = plan else { return };
+        let Some(Window { due: Some(due), share, .. }) = plan else { return };
         // Lateness is measured from what the reader saw: an arrival it was blocked for adds
         // the wake-up, which only widens the next spin (bounded by the share of the period).
         self.arrival_late = decaying_max(self.arrival_late, now.saturating_duration_since(due));
+        // A periodic stream whose reader wakes late is still worth spinning for (the lead
+        // grows); one whose samples come anywhere in the period is not.
+        let off = if now >= due { now - due } else { due - now };
         self.window_arrivals += 1;
-        self.window_caught += u32::from(now >= wake_at && now <= spin_until);
+        self.window_predictable += u32::from(off <= share);
         if self.window_arrivals == AUTO_WINDOW {
-            if self.window_caught * 4 < AUTO_WINDOW {
+            if self.window_predictable * 4 < AUTO_WINDOW {
                 self.blocking_for = AUTO_BLOCKING_ARRIVALS;
             }
             self.window_arrivals = 0;
-            self.window_caught = 0;
+            self.window_predictable = 0;
         }
     }
 }
@@ -985,5 +1001,50 @@ impl StopFlag {
     /// Requests termination from inside the process.
     pub fn set(&self) {
         self.0.store(true, std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn window(due: Instant, share: Duration) -> Option<Window> {
+        Some(Window { due: Some(due), wake_at: due - share, spin_until: due + share, share })
+    }
+
+    #[test]
+    fn the_measured_lateness_follows_a_late_sample_and_decays_by_a_sixteenth() {
+        let us = Duration::from_micros;
+        assert_eq!(decaying_max(us(160), us(10)), us(150));
+        assert_eq!(decaying_max(us(160), us(400)), us(400));
+        let mut tuning = AutoTuning::default();
+        let due = Instant::now();
+        tuning.on_arrival(due + us(30), window(due, us(250)));
+        assert_eq!(tuning.arrival_late, us(30));
+        tuning.on_arrival(due, window(due, us(250)));
+        assert_eq!(tuning.arrival_late, us(30) - us(30) / 16);
+    }
+
+    #[test]
+    fn auto_blocks_after_a_window_of_unpredictable_samples_and_tries_again_later() {
+        let share = Duration::from_micros(250);
+        let due = Instant::now();
+        let mut tuning = AutoTuning::default();
+        // A quarter of a window near the prediction keeps it spinning …
+        for i in 0..AUTO_WINDOW {
+            let off = if i % 4 == 0 { share } else { share * 3 };
+            tuning.on_arrival(due + off, window(due, share));
+        }
+        assert_eq!(tuning.blocking_for, 0);
+        // … one sample fewer sends it to block for a while.
+        for i in 0..AUTO_WINDOW {
+            let off = if i % 4 == 0 && i > 0 { share } else { share * 3 };
+            tuning.on_arrival(due + off, window(due, share));
+        }
+        assert_eq!(tuning.blocking_for, AUTO_BLOCKING_ARRIVALS);
+        for _ in 0..AUTO_BLOCKING_ARRIVALS {
+            tuning.on_arrival(due, None);
+        }
+        assert_eq!(tuning.blocking_for, 0, "it never tries spinning again");
     }
 }
