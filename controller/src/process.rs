@@ -137,6 +137,8 @@ pub struct ControllerReport {
     pub references_rejected: u64,
     /// The real-time settings granted (set by the process wrapper).
     pub realtime: xneck_runtime::realtime::RealtimeGranted,
+    /// How it waited for the plant's states.
+    pub wait: xneck_runtime::ipc::WaitReport,
 }
 
 /// The references received and not yet used, by sequence number. Fixed size, no allocation.
@@ -249,6 +251,7 @@ pub fn run<const N: usize>(
         last_answered = Some(state.seq);
         report.saturated_commands += u64::from(out.saturated());
     }
+    report.wait = ports.states.wait_report();
     Ok(report)
 }
 

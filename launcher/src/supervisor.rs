@@ -25,7 +25,7 @@ use xneck_plant::flexible_process::FlexiblePlantReport;
 use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel, PlantReport};
 use xneck_runtime::control::{Conductor, FaultCause};
 use xneck_runtime::gateway::GatewayReport;
-use xneck_runtime::ipc::{StopFlag, clean_stale_runs, finish_run};
+use xneck_runtime::ipc::{StopFlag, WaitReport, clean_stale_runs, finish_run};
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeGranted;
 use xneck_runtime::services::RunServices;
@@ -88,6 +88,15 @@ impl ProcessReport {
             Self::Shaper(r) => Some(&r.realtime),
             Self::FakeDevice(r) => Some(&r.realtime),
             Self::Gateway(_) => None,
+        }
+    }
+
+    /// How the process waited for its loop input (plant: answers; controller: states).
+    pub fn wait(&self) -> Option<&WaitReport> {
+        match self {
+            Self::Plant(r) => Some(&r.wait),
+            Self::Controller(r) => Some(&r.wait),
+            _ => None,
         }
     }
 
@@ -305,6 +314,15 @@ impl RunSummary {
             .collect();
         if !granted.is_empty() {
             lines.push(("real time", granted.join(", ")));
+        }
+        let waits: Vec<String> = self
+            .processes
+            .iter()
+            .filter_map(|p| Some((p.name, p.report.as_ref()?.wait()?)))
+            .map(|(name, w)| format!("{name} {}", wait_text(w)))
+            .collect();
+        if !waits.is_empty() {
+            lines.push(("waiting", waits.join(", ")));
         }
         if !self.hosts.is_empty() {
             let parts: Vec<String> = self
@@ -1120,4 +1138,18 @@ mod tests {
         assert_eq!(next_failure(&mut children), Some(2));
         assert_eq!(next_failure(&mut children), None);
     }
+}
+
+/// One reader's waiting in a few words: strategy, where its samples were found, and what `auto`
+/// measured (e.g. `auto (97 % spun, 2 % woken; wake-ups 23 µs late, fell back 0×)`).
+fn wait_text(w: &WaitReport) -> String {
+    let total = (w.ready + w.spun + w.woken).max(1) as f64;
+    let share = |n: u64| n as f64 / total * 100.0;
+    let mut text =
+        format!("{} ({:.0} % spun, {:.0} % woken", w.strategy.name(), share(w.spun), share(w.woken));
+    if let Some(late) = w.auto_wake_late_us {
+        text.push_str(&format!("; wake-ups {late:.0} µs late, fell back {}×", w.auto_fallbacks));
+    }
+    text.push(')');
+    text
 }

@@ -374,6 +374,7 @@ fn a_lockstep_run_prints_its_figures_and_tracks_like_the_offline_run() {
         "final angles",
         "deadline misses",
         "answer",
+        "waiting",
         "restarts/faults",
         "files",
     ] {
@@ -401,6 +402,19 @@ fn a_lockstep_run_prints_its_figures_and_tracks_like_the_offline_run() {
     );
     assert_eq!(tracking.saturated, verdict.saturated);
     assert!(tracking.max_error_deg >= tracking.rms_error_deg && tracking.max_error_deg > 0.0, "{tracking:?}");
+    // Every answer the plant waited for is counted where it was found (ready, spun or woken).
+    let plant = s.processes.iter().find_map(|p| match &p.report {
+        Some(ProcessReport::Plant(r)) => Some(r.clone()),
+        _ => None,
+    });
+    let plant = plant.expect("a plant report");
+    let waited = plant.wait.ready + plant.wait.spun + plant.wait.woken;
+    assert!(
+        waited >= plant.commands_applied && waited > 0,
+        "{:?}, {} applied",
+        plant.wait,
+        plant.commands_applied
+    );
     for plot in ["tracking.png", "latency.png", "angles.png", "tensions.png"] {
         assert!(std::fs::metadata(run_dir.join(plot)).unwrap().len() > 0, "{plot}");
     }

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use std::time::Duration;
 use xneck_common::params::first_broken_rule;
 use xneck_common::{ArmParams, TendonArm, TendonVector};
-use xneck_runtime::ipc::{IpcError, WaitStrategy, monotonic_ns};
+use xneck_runtime::ipc::{IpcError, WaitReport, WaitStrategy, monotonic_ns};
 use xneck_runtime::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
 pub use xneck_runtime::process::PlantPorts;
 use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
@@ -326,6 +326,8 @@ pub struct PlantReport {
     pub final_alpha_rad: Vec<f64>,
     /// The real-time settings granted (set by the process wrapper).
     pub realtime: RealtimeGranted,
+    /// How it waited for the controller's answers.
+    pub wait: WaitReport,
 }
 
 /// Publishes state `seq`; returns its publish stamp (ns).
@@ -542,6 +544,7 @@ pub fn run<const N: usize>(
     report.watchdog_recoveries = watchdog.recoveries();
     report.final_time_s = plant.time_s();
     report.final_alpha_rad = plant.state().alpha.iter().copied().collect();
+    report.wait = ports.commands.wait_report();
     Ok(report)
 }
 

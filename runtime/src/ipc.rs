@@ -55,7 +55,9 @@ fn setup(what: &str, e: impl Debug) -> IpcError {
 }
 
 /// How a reader waits for the next sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitStrategy {
     /// Picks per reader from what it measures (the default): for a periodic stream, blocks
@@ -115,6 +117,31 @@ impl WaitStrategy {
     fn predicts(self) -> bool {
         matches!(self, Self::Auto | Self::Predictive)
     }
+}
+
+/// How one reader waited over a run (in its process's report): where it found its samples, and
+/// for [`WaitStrategy::Auto`] what it measured and chose.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+#[serde(deny_unknown_fields)]
+pub struct WaitReport {
+    /// The reader's strategy.
+    pub strategy: WaitStrategy,
+    /// Samples already there when the reader asked.
+    pub ready: u64,
+    /// Samples found while spinning: no wake-up needed.
+    pub spun: u64,
+    /// Samples found after blocking: a wake-up (notify or timer) was needed.
+    pub woken: u64,
+    /// `auto`: the measured lateness of its timed wake-ups at the end (decaying maximum, µs);
+    /// its lead before a predicted sample is this plus 5 µs, at most a quarter period.
+    pub auto_wake_late_us: Option<f64>,
+    /// `auto`: how late samples came past their prediction at the end (decaying maximum, µs);
+    /// its spin past the prediction is this plus 5 µs, at most a quarter period.
+    pub auto_arrival_late_us: Option<f64>,
+    /// `auto`: times it found the stream unpredictable and blocked as `event` for a while.
+    pub auto_fallbacks: u64,
 }
 
 /// How long [`WaitStrategy::Hybrid`] and [`WaitStrategy::WaiterFlag`] spin before they block.
@@ -613,6 +640,8 @@ pub struct Inlet<T: Debug + Copy + ZeroCopySend + 'static> {
     arrivals: Cell<[Option<Instant>; 3]>,
     /// What a [`WaitStrategy::Auto`] reader measured.
     tuning: Cell<AutoTuning>,
+    /// Samples found ready, while spinning, after blocking ([`WaitReport`]).
+    found: Cell<[u64; 3]>,
     timed_out_with_sample: Cell<u64>,
     subscriber: Subscriber<ipc::Service, T, ()>,
     waker: Waker,
@@ -635,6 +664,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             announced: Cell::new(None),
             arrivals: Cell::new([None; 3]),
             tuning: Cell::new(AutoTuning::default()),
+            found: Cell::new([0; 3]),
             timed_out_with_sample: Cell::new(0),
             subscriber: pubsub
                 .subscriber_builder()
@@ -694,9 +724,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         let plan = match strategy {
             WaitStrategy::Event => None,
             WaitStrategy::BusyPoll => Some(Window::spin(start, deadline)),
-            WaitStrategy::Hybrid | WaitStrategy::WaiterFlag => {
-                Some(Window::spin(start, start + HYBRID_SPIN))
-            }
+            WaitStrategy::Hybrid | WaitStrategy::WaiterFlag => Some(Window::spin(start, start + HYBRID_SPIN)),
             WaitStrategy::Predictive => Some(match self.prediction() {
                 Some((due, _)) => Window {
                     due: Some(due),
@@ -712,9 +740,10 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             Some(w) => (w.wake_at.clamp(start, deadline), w.spin_until.min(deadline)),
             None => (start, start),
         };
+        let mut found = Found::Ready;
         loop {
             if let Some(value) = self.poll()? {
-                self.on_arrival(strategy, plan);
+                self.on_arrival(strategy, plan, found);
                 return Ok(Some(value));
             }
             let now = Instant::now();
@@ -723,6 +752,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             }
             if now >= wake_at && now < spin_until {
                 self.announce(SPINNING)?;
+                found = Found::Spun;
                 std::hint::spin_loop();
                 continue;
             }
@@ -740,6 +770,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             // Wake-ups can be for a sample already consumed; loop re-checks the subscriber.
             let blocked = self.block(listener, wait)?;
             let woke = Instant::now();
+            found = Found::Woken;
             if until == wake_at && wait < WAITER_SAFETY_NET && woke >= wake_at {
                 // The lead's timer was due at `wake_at`: however the reader woke (the timer, or a
                 // sample that came while it was not yet running), it was this late.
@@ -747,9 +778,12 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             }
             match blocked {
                 Blocked::TimedOut if self.flag.is_some() && until > now + WAITER_SAFETY_NET => {
-                    // The safety net ended the wait, not a notify: a sample now present was
-                    // published without a wake-up reaching us (should not happen).
-                    if self.subscriber.has_samples().unwrap_or(false) {
+                    // The safety net ended the wait, not a notify: a sample now present with
+                    // no notification pending was published without a wake-up (should not
+                    // happen; a notify that landed just after the time-out is pending).
+                    if self.subscriber.has_samples().unwrap_or(false)
+                        && !matches!(listener.try_wait(|_| {}), Ok(n) if n > 0)
+                    {
                         self.timed_out_with_sample.set(self.timed_out_with_sample.get() + 1);
                     }
                 }
@@ -814,8 +848,12 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         Ok(())
     }
 
-    /// Records an arrival: its time for the prediction, and for `auto` where it fell.
-    fn on_arrival(&self, strategy: WaitStrategy, plan: Option<Window>) {
+    /// Records an arrival: how it was found, its time for the prediction, and for `auto` where
+    /// it fell.
+    fn on_arrival(&self, strategy: WaitStrategy, plan: Option<Window>, found: Found) {
+        let mut counts = self.found.get();
+        counts[found as usize] += 1;
+        self.found.set(counts);
         if !strategy.predicts() {
             return;
         }
@@ -864,12 +902,34 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         })
     }
 
-    /// `auto`: the wake-up lead, the spin after the predicted time, and whether it is blocking
-    /// as `event` now (for tests and reports).
-    pub fn auto_state(&self) -> (Duration, Duration, bool) {
+    /// How this reader waited so far (samples taken with [`Self::receive_within`]).
+    pub fn wait_report(&self) -> WaitReport {
+        let strategy = match self.waker {
+            Waker::Listener { strategy, .. } => strategy,
+            Waker::Polled { .. } => WaitStrategy::BusyPoll,
+        };
+        let [ready, spun, woken] = self.found.get();
         let tuning = self.tuning.get();
-        (tuning.wake_late + AUTO_GUARD, tuning.arrival_late + AUTO_GUARD, tuning.blocking_for > 0)
+        let auto = strategy == WaitStrategy::Auto;
+        let us = |d: Duration| auto.then_some(d.as_secs_f64() * 1e6);
+        WaitReport {
+            strategy,
+            ready,
+            spun,
+            woken,
+            auto_wake_late_us: us(tuning.wake_late),
+            auto_arrival_late_us: us(tuning.arrival_late),
+            auto_fallbacks: tuning.fallbacks,
+        }
     }
+}
+
+/// Where [`Inlet::receive_within`] found a sample (an index of [`Inlet::found`]).
+#[derive(Debug, Clone, Copy)]
+enum Found {
+    Ready = 0,
+    Spun = 1,
+    Woken = 2,
 }
 
 /// When a reader spins: from `wake_at` to `spin_until`, around the predicted arrival `due`.
@@ -902,6 +962,8 @@ struct AutoTuning {
     window_predictable: u32,
     /// Arrivals left during which it blocks as `event` does.
     blocking_for: u32,
+    /// Times it started blocking as `event` does.
+    fallbacks: u64,
 }
 
 impl Default for AutoTuning {
@@ -912,6 +974,7 @@ impl Default for AutoTuning {
             window_arrivals: 0,
             window_predictable: 0,
             blocking_for: 0,
+            fallbacks: 0,
         }
     }
 }
@@ -934,6 +997,7 @@ impl AutoTuning {
         if self.window_arrivals == AUTO_WINDOW {
             if self.window_predictable * 4 < AUTO_WINDOW {
                 self.blocking_for = AUTO_BLOCKING_ARRIVALS;
+                self.fallbacks += 1;
             }
             self.window_arrivals = 0;
             self.window_predictable = 0;

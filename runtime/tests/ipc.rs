@@ -1,7 +1,7 @@
 //! Round trips through real iceoryx2 shared memory, with a unique run id per test.
 
 use std::time::Duration;
-use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run, leftover_files};
+use xneck_runtime::ipc::{RunNode, WaitReport, WaitStrategy, finish_run, leftover_files};
 use xneck_runtime::messages::{JointState, TensionCommand};
 use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
 
@@ -85,7 +85,11 @@ fn auto_round_trips_work_and_leave_no_files() {
 }
 
 /// Sends `count` states, sleeping `interval(i)` before the i-th; returns the notifies skipped.
-fn auto_reader_of(tag: &str, count: u64, interval: impl Fn(u64) -> Duration + Send + 'static) -> (u64, bool) {
+fn auto_reader_of(
+    tag: &str,
+    count: u64,
+    interval: impl Fn(u64) -> Duration + Send + 'static,
+) -> (u64, WaitReport) {
     let run = unique_run(tag);
     let result = {
         let node = RunNode::new(&run, "auto").unwrap();
@@ -110,29 +114,31 @@ fn auto_reader_of(tag: &str, count: u64, interval: impl Fn(u64) -> Duration + Se
         }
         assert_eq!(received, count);
         assert_eq!(reader.timed_out_with_sample(), 0, "a wake-up was lost");
-        (writer.join().unwrap(), reader.auto_state().2)
+        (writer.join().unwrap(), reader.wait_report())
     };
     assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "files left behind");
     result
 }
 
 /// A periodic stream: the reader spins around the predicted samples, so the writer skips
-/// notifies; an irregular one (intervals 0.1–12.8 ms, a random power of two): the spin
+/// notifies; an irregular one (intervals 0.1–6.4 ms, a random power of two): the spin
 /// catches too few, and the reader goes back to blocking as `event` does.
 #[test]
 fn auto_spins_for_a_periodic_stream_and_blocks_for_an_irregular_one() {
-    let (skipped, blocking) = auto_reader_of("auto-periodic", 600, |_| Duration::from_millis(2));
+    let (skipped, report) = auto_reader_of("auto-periodic", 600, |_| Duration::from_millis(2));
     assert!(skipped > 0, "no notify was ever skipped: auto never caught a periodic sample spinning");
-    assert!(!blocking, "auto gave up spinning on a periodic stream");
-    let (_, blocking) = auto_reader_of("auto-irregular", 300, |seq| {
+    assert!(report.spun > 0, "{report:?}");
+    assert_eq!(report.ready + report.spun + report.woken, 600);
+    assert_eq!(report.auto_fallbacks, 0, "auto gave up spinning on a periodic stream");
+    let (_, report) = auto_reader_of("auto-irregular", 300, |seq| {
         // xorshift of the sequence number: deterministic, no pattern the prediction can follow.
         let mut x = seq.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
         x ^= x << 13;
         x ^= x >> 7;
         x ^= x << 17;
-        Duration::from_micros(100 << (x % 8))
+        Duration::from_micros(100 << (x % 7))
     });
-    assert!(blocking, "auto kept spinning on a stream it cannot predict");
+    assert!(report.auto_fallbacks > 0, "auto kept spinning on a stream it cannot predict: {report:?}");
 }
 
 /// The writer skips the notify exactly while its only reader is known to spin, and notifies

@@ -472,8 +472,11 @@ fn auto_targets(runs: &[LatencyVariant], bare: &[VariantResult]) -> Vec<TargetCh
             met: auto.deadline_misses.zip(event.deadline_misses).map(|(a, e)| a <= e),
         });
     }
-    let periodic_at = |t: &VariantResult, rate_hz: f64| t.payload_size == 0 && t.mode == Mode::Periodic { rate_hz };
-    for auto in bare.iter().filter(|v| v.payload_size == 0 && v.transport == Transport::Iceoryx2(WaitStrategy::Auto)) {
+    let periodic_at =
+        |t: &VariantResult, rate_hz: f64| t.payload_size == 0 && t.mode == Mode::Periodic { rate_hz };
+    for auto in
+        bare.iter().filter(|v| v.payload_size == 0 && v.transport == Transport::Iceoryx2(WaitStrategy::Auto))
+    {
         let Mode::Periodic { rate_hz } = auto.mode else { continue };
         let Some(udp) = bare.iter().find(|u| periodic_at(u, rate_hz) && u.transport == Transport::Udp) else {
             continue;
