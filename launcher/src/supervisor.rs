@@ -946,6 +946,20 @@ impl Progress {
     }
 }
 
+/// One reader's waiting in a few words: strategy, where its samples were found, and what `auto`
+/// measured (e.g. `auto (97 % spun, 2 % woken; wake-ups 23 µs late, fell back 0×)`).
+fn wait_text(w: &WaitReport) -> String {
+    let total = (w.ready + w.spun + w.woken).max(1) as f64;
+    let share = |n: u64| n as f64 / total * 100.0;
+    let mut text =
+        format!("{} ({:.0} % spun, {:.0} % woken", w.strategy.name(), share(w.spun), share(w.woken));
+    if let Some(late) = w.auto_wake_late_us {
+        text.push_str(&format!("; wake-ups {late:.0} µs late, fell back {}×", w.auto_fallbacks));
+    }
+    text.push(')');
+    text
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1138,18 +1152,4 @@ mod tests {
         assert_eq!(next_failure(&mut children), Some(2));
         assert_eq!(next_failure(&mut children), None);
     }
-}
-
-/// One reader's waiting in a few words: strategy, where its samples were found, and what `auto`
-/// measured (e.g. `auto (97 % spun, 2 % woken; wake-ups 23 µs late, fell back 0×)`).
-fn wait_text(w: &WaitReport) -> String {
-    let total = (w.ready + w.spun + w.woken).max(1) as f64;
-    let share = |n: u64| n as f64 / total * 100.0;
-    let mut text =
-        format!("{} ({:.0} % spun, {:.0} % woken", w.strategy.name(), share(w.spun), share(w.woken));
-    if let Some(late) = w.auto_wake_late_us {
-        text.push_str(&format!("; wake-ups {late:.0} µs late, fell back {}×", w.auto_fallbacks));
-    }
-    text.push(')');
-    text
 }
