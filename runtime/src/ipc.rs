@@ -64,10 +64,9 @@ pub enum WaitStrategy {
     /// (waiter flag set) until shortly before the predicted sample, then spins until it comes
     /// (flag clear: the writer skips the notify), like [`Self::Predictive`], but with the
     /// wake-up lead and the spin sized from the reader's own measured timer wake-up lateness
-    /// and the stream's arrival lateness, each at most a quarter of the stream's period; while
-    /// the stream is not periodic (fewer than a quarter of its samples within a quarter period
-    /// of their prediction) it blocks as [`Self::Event`] does. A sample the spin misses costs
-    /// what it costs under `event`.
+    /// and the stream's arrival lateness, each at most a quarter of the stream's period. While
+    /// the spin catches fewer than half of the samples (an irregular stream, or wake-ups later
+    /// than a quarter period) it blocks as [`Self::Event`] does, and tries again later.
     #[default]
     Auto,
     /// Block on the event listener (a wake-up per sample).
@@ -165,8 +164,8 @@ const AUTO_SHARE_OF_PERIOD: u32 = 4;
 /// wake-up widens the next windows and a few dozen quiet periods narrow them again.
 const AUTO_DECAY_SHIFT: u32 = 4;
 /// [`WaitStrategy::Auto`]: arrivals per verdict on whether spinning pays: a window in which
-/// fewer than a quarter of the samples came within a quarter period of their prediction sends
-/// the reader to block as `event` does for [`AUTO_BLOCKING_ARRIVALS`] arrivals.
+/// the spin caught fewer than half of the samples sends the reader to block as `event` does
+/// for [`AUTO_BLOCKING_ARRIVALS`] arrivals.
 const AUTO_WINDOW: u32 = 256;
 /// [`WaitStrategy::Auto`]: how many arrivals a reader blocks for before it tries spinning again.
 const AUTO_BLOCKING_ARRIVALS: u32 = 1024;
@@ -730,7 +729,6 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                     due: Some(due),
                     wake_at: due.checked_sub(PREDICT_MARGIN).unwrap_or(start),
                     spin_until: due + PREDICT_SPIN_AFTER,
-                    share: Duration::ZERO,
                 },
                 None => Window::spin(start, start + HYBRID_SPIN),
             }),
@@ -862,7 +860,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         self.arrivals.set([Some(now), last, before]);
         if strategy == WaitStrategy::Auto {
             let mut tuning = self.tuning.get();
-            tuning.on_arrival(now, plan);
+            tuning.on_arrival(now, plan, found);
             self.tuning.set(tuning);
         }
     }
@@ -898,7 +896,6 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             due: Some(due),
             wake_at: due.checked_sub(lead).unwrap_or(start),
             spin_until: due + spin_after,
-            share,
         })
     }
 
@@ -938,14 +935,12 @@ struct Window {
     due: Option<Instant>,
     wake_at: Instant,
     spin_until: Instant,
-    /// `auto`: the most the window may open on either side of `due` (a quarter period).
-    share: Duration,
 }
 
 impl Window {
     /// Spinning from `wake_at` to `spin_until`, with no prediction.
     fn spin(wake_at: Instant, spin_until: Instant) -> Self {
-        Self { due: None, wake_at, spin_until, share: Duration::ZERO }
+        Self { due: None, wake_at, spin_until }
     }
 }
 
@@ -956,10 +951,9 @@ struct AutoTuning {
     wake_late: Duration,
     /// How late samples came past their predicted time (decaying maximum).
     arrival_late: Duration,
-    /// Arrivals of the current verdict window, and those that came within a quarter period of
-    /// their prediction (a spin of the widest allowed size would have caught them).
+    /// Arrivals of the current verdict window, and those found while spinning.
     window_arrivals: u32,
-    window_predictable: u32,
+    window_caught: u32,
     /// Arrivals left during which it blocks as `event` does.
     blocking_for: u32,
     /// Times it started blocking as `event` does.
@@ -972,7 +966,7 @@ impl Default for AutoTuning {
             wake_late: AUTO_INITIAL_WAKE_LATE,
             arrival_late: Duration::ZERO,
             window_arrivals: 0,
-            window_predictable: 0,
+            window_caught: 0,
             blocking_for: 0,
             fallbacks: 0,
         }
@@ -980,27 +974,26 @@ impl Default for AutoTuning {
 }
 
 impl AutoTuning {
-    fn on_arrival(&mut self, now: Instant, plan: Option<Window>) {
+    fn on_arrival(&mut self, now: Instant, plan: Option<Window>, found: Found) {
         if self.blocking_for > 0 {
             self.blocking_for -= 1;
             return;
         }
-        let Some(Window { due: Some(due), share, .. }) = plan else { return };
+        let Some(Window { due: Some(due), .. }) = plan else { return };
         // Lateness is measured from what the reader saw: an arrival it was blocked for adds
         // the wake-up, which only widens the next spin (bounded by the share of the period).
         self.arrival_late = decaying_max(self.arrival_late, now.saturating_duration_since(due));
-        // A periodic stream whose reader wakes late is still worth spinning for (the lead
-        // grows); one whose samples come anywhere in the period is not.
-        let off = if now >= due { now - due } else { due - now };
+        // A sample the spin misses costs two wake-ups (the lead's timer, then the notify)
+        // where `event` pays one: spinning pays only while it catches most samples.
         self.window_arrivals += 1;
-        self.window_predictable += u32::from(off <= share);
+        self.window_caught += u32::from(matches!(found, Found::Spun));
         if self.window_arrivals == AUTO_WINDOW {
-            if self.window_predictable * 4 < AUTO_WINDOW {
+            if self.window_caught * 2 < AUTO_WINDOW {
                 self.blocking_for = AUTO_BLOCKING_ARRIVALS;
                 self.fallbacks += 1;
             }
             self.window_arrivals = 0;
-            self.window_predictable = 0;
+            self.window_caught = 0;
         }
     }
 }
@@ -1073,7 +1066,7 @@ mod tests {
     use super::*;
 
     fn window(due: Instant, share: Duration) -> Option<Window> {
-        Some(Window { due: Some(due), wake_at: due - share, spin_until: due + share, share })
+        Some(Window { due: Some(due), wake_at: due - share, spin_until: due + share })
     }
 
     #[test]
@@ -1083,31 +1076,30 @@ mod tests {
         assert_eq!(decaying_max(us(160), us(400)), us(400));
         let mut tuning = AutoTuning::default();
         let due = Instant::now();
-        tuning.on_arrival(due + us(30), window(due, us(250)));
+        tuning.on_arrival(due + us(30), window(due, us(250)), Found::Spun);
         assert_eq!(tuning.arrival_late, us(30));
-        tuning.on_arrival(due, window(due, us(250)));
+        tuning.on_arrival(due, window(due, us(250)), Found::Spun);
         assert_eq!(tuning.arrival_late, us(30) - us(30) / 16);
     }
 
     #[test]
-    fn auto_blocks_after_a_window_of_unpredictable_samples_and_tries_again_later() {
-        let share = Duration::from_micros(250);
+    fn auto_blocks_after_a_window_in_which_its_spin_caught_under_half_and_tries_again_later() {
         let due = Instant::now();
+        let plan = window(due, Duration::from_micros(20));
         let mut tuning = AutoTuning::default();
-        // A quarter of a window near the prediction keeps it spinning …
+        let found = |caught: bool| if caught { Found::Spun } else { Found::Woken };
+        // Half of a window caught spinning keeps it spinning …
         for i in 0..AUTO_WINDOW {
-            let off = if i % 4 == 0 { share } else { share * 3 };
-            tuning.on_arrival(due + off, window(due, share));
+            tuning.on_arrival(due, plan, found(i % 2 == 0));
         }
-        assert_eq!(tuning.blocking_for, 0);
-        // … one sample fewer sends it to block for a while.
+        assert_eq!((tuning.blocking_for, tuning.fallbacks), (0, 0));
+        // … one fewer sends it to block for a while.
         for i in 0..AUTO_WINDOW {
-            let off = if i % 4 == 0 && i > 0 { share } else { share * 3 };
-            tuning.on_arrival(due + off, window(due, share));
+            tuning.on_arrival(due, plan, found(i % 2 == 0 && i > 0));
         }
-        assert_eq!(tuning.blocking_for, AUTO_BLOCKING_ARRIVALS);
+        assert_eq!((tuning.blocking_for, tuning.fallbacks), (AUTO_BLOCKING_ARRIVALS, 1));
         for _ in 0..AUTO_BLOCKING_ARRIVALS {
-            tuning.on_arrival(due, None);
+            tuning.on_arrival(due, None, Found::Woken);
         }
         assert_eq!(tuning.blocking_for, 0, "it never tries spinning again");
     }

@@ -121,7 +121,8 @@ fn auto_reader_of(
 }
 
 /// A periodic stream: the reader spins around the predicted samples, so the writer skips
-/// notifies; an irregular one (intervals 0.1–6.4 ms, a random power of two): the spin
+/// notifies (how often depends on the machine's load: the verdict's arithmetic is a unit test
+/// in `ipc.rs`); an irregular one (intervals 0.1–6.4 ms, a random power of two): the spin
 /// catches too few, and the reader goes back to blocking as `event` does.
 #[test]
 fn auto_spins_for_a_periodic_stream_and_blocks_for_an_irregular_one() {
@@ -129,7 +130,6 @@ fn auto_spins_for_a_periodic_stream_and_blocks_for_an_irregular_one() {
     assert!(skipped > 0, "no notify was ever skipped: auto never caught a periodic sample spinning");
     assert!(report.spun > 0, "{report:?}");
     assert_eq!(report.ready + report.spun + report.woken, 600);
-    assert_eq!(report.auto_fallbacks, 0, "auto gave up spinning on a periodic stream");
     let (_, report) = auto_reader_of("auto-irregular", 300, |seq| {
         // xorshift of the sequence number: deterministic, no pattern the prediction can follow.
         let mut x = seq.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
