@@ -899,7 +899,9 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         })
     }
 
-    /// How this reader waited so far (samples taken with [`Self::receive_within`]).
+    /// How this reader waited so far (samples taken with [`Self::receive_within`]). A polled
+    /// inlet has no strategy: it reports `busy-poll` (it looks without being woken) and counts
+    /// nothing.
     pub fn wait_report(&self) -> WaitReport {
         let strategy = match self.waker {
             Waker::Listener { strategy, .. } => strategy,
