@@ -65,8 +65,8 @@ pub enum WaitStrategy {
     /// (flag clear: the writer skips the notify), like [`Self::Predictive`], but with the
     /// wake-up lead and the spin sized from the reader's own measured timer wake-up lateness
     /// and the stream's arrival lateness, each at most a quarter of the stream's period. While
-    /// the spin catches fewer than half of the samples (an irregular stream, or wake-ups later
-    /// than a quarter period) it blocks as [`Self::Event`] does, and tries again later.
+    /// more than half of the samples still need a wake-up (an irregular stream, or wake-ups
+    /// later than a quarter period) it blocks as [`Self::Event`] does, and tries again later.
     #[default]
     Auto,
     /// Block on the event listener (a wake-up per sample).
@@ -164,7 +164,8 @@ const AUTO_SHARE_OF_PERIOD: u32 = 4;
 /// wake-up widens the next windows and a few dozen quiet periods narrow them again.
 const AUTO_DECAY_SHIFT: u32 = 4;
 /// [`WaitStrategy::Auto`]: arrivals per verdict on whether spinning pays: a window in which
-/// the spin caught fewer than half of the samples sends the reader to block as `event` does
+/// fewer than half of the samples were found without a wake-up (caught spinning, or already
+/// there) sends the reader to block as `event` does
 /// for [`AUTO_BLOCKING_ARRIVALS`] arrivals.
 const AUTO_WINDOW: u32 = 256;
 /// [`WaitStrategy::Auto`]: how many arrivals a reader blocks for before it tries spinning again.
@@ -953,7 +954,7 @@ struct AutoTuning {
     wake_late: Duration,
     /// How late samples came past their predicted time (decaying maximum).
     arrival_late: Duration,
-    /// Arrivals of the current verdict window, and those found while spinning.
+    /// Arrivals of the current verdict window, and those found without a wake-up.
     window_arrivals: u32,
     window_caught: u32,
     /// Arrivals left during which it blocks as `event` does.
@@ -986,9 +987,10 @@ impl AutoTuning {
         // the wake-up, which only widens the next spin (bounded by the share of the period).
         self.arrival_late = decaying_max(self.arrival_late, now.saturating_duration_since(due));
         // A sample the spin misses costs two wake-ups (the lead's timer, then the notify)
-        // where `event` pays one: spinning pays only while it catches most samples.
+        // where `event` pays one: spinning pays only while most samples need no wake-up
+        // (caught spinning, or already there).
         self.window_arrivals += 1;
-        self.window_caught += u32::from(matches!(found, Found::Spun));
+        self.window_caught += u32::from(!matches!(found, Found::Woken));
         if self.window_arrivals == AUTO_WINDOW {
             if self.window_caught * 2 < AUTO_WINDOW {
                 self.blocking_for = AUTO_BLOCKING_ARRIVALS;

@@ -29,7 +29,9 @@ use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use xneck_runtime::ipc::{Inlet, Outlet, RunNode, StopFlag, WaitStrategy, finish_run, monotonic_ns};
+use xneck_runtime::ipc::{
+    Inlet, Outlet, RunNode, StopFlag, WaitReport, WaitStrategy, finish_run, monotonic_ns,
+};
 use xneck_runtime::messages::{JointState, TensionCommand};
 use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions, sleep_until_ns};
 use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
@@ -200,6 +202,9 @@ pub struct EchoReport {
     pub notifies_skipped: u64,
     /// iceoryx2 waiter-flag strategies: blocks ended by the safety net with a sample waiting.
     pub lost_wakeups: u64,
+    /// iceoryx2: how the echo's reader of the pings waited (none for sockets).
+    #[serde(default)]
+    pub wait: Option<WaitReport>,
 }
 
 /// One variant's result.
@@ -242,6 +247,9 @@ pub struct VariantResult {
     pub ping_cpu: CpuTime,
     /// iceoryx2: pings sent without a notify.
     pub ping_notifies_skipped: u64,
+    /// iceoryx2: how the pinging side's reader of the answers waited (none for sockets).
+    #[serde(default)]
+    pub ping_wait: Option<WaitReport>,
     /// iceoryx2: shared-memory files of the variant left after both sides ended (should be none).
     pub leftover_files: Vec<PathBuf>,
     /// (µs since the first measured ping, round trip µs) of the first measured exchanges (at
@@ -292,6 +300,7 @@ macro_rules! with_padding {
 struct LinkStats {
     notifies_skipped: u64,
     lost_wakeups: u64,
+    wait: Option<WaitReport>,
 }
 
 /// The pinging side of a transport.
@@ -326,6 +335,7 @@ impl<const SP: usize, const CP: usize> PingLink for IcePing<SP, CP> {
         LinkStats {
             notifies_skipped: self.states.notifies_skipped(),
             lost_wakeups: self.commands.timed_out_with_sample(),
+            wait: Some(self.commands.wait_report()),
         }
     }
 }
@@ -348,6 +358,7 @@ impl<const SP: usize, const CP: usize> EchoLink for IceEcho<SP, CP> {
         LinkStats {
             notifies_skipped: self.commands.notifies_skipped(),
             lost_wakeups: self.states.timed_out_with_sample(),
+            wait: Some(self.states.wait_report()),
         }
     }
 }
@@ -568,6 +579,7 @@ fn run_variant(
         echo: EchoReport::default(),
         ping_cpu: CpuTime::default(),
         ping_notifies_skipped: 0,
+        ping_wait: None,
         leftover_files: Vec::new(),
         series: Vec::new(),
     };
@@ -595,6 +607,7 @@ fn run_variant(
             let (echo, stats) = outcome?;
             result.echo = echo;
             result.ping_notifies_skipped = stats.notifies_skipped;
+            result.ping_wait = stats.wait;
             result.echo.lost_wakeups += stats.lost_wakeups;
         }
         Transport::Udp | Transport::Unix => {
@@ -934,6 +947,7 @@ fn echo_loop(link: &mut impl EchoLink, stop: &StopFlag) -> Result<EchoReport, Be
     let stats = link.stats();
     report.notifies_skipped = stats.notifies_skipped;
     report.lost_wakeups = stats.lost_wakeups;
+    report.wait = stats.wait;
     Ok(report)
 }
 
