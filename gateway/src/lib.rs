@@ -8,6 +8,7 @@
 //! process. `docs/distributed.md` describes the design, the trust model and what is not done yet.
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod config;
 pub mod gateway;
 pub mod watch;

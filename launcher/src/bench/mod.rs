@@ -40,6 +40,9 @@ pub enum BenchError {
     /// A real run of the process set could not be launched or recorded.
     #[error("run: {0}")]
     Run(String),
+    /// A link implemented outside this crate (Zenoh, in the gateway crate) failed.
+    #[error("link: {0}")]
+    Link(String),
 }
 
 impl BenchError {

@@ -2,7 +2,12 @@
 //! publishes a [`JointState`]; a separate answering process (this executable's hidden
 //! `__bench-echo` subcommand, [`echo_main`]) answers each with a [`TensionCommand`] echoing the
 //! state's stamp. Transports: iceoryx2 through xneck's own IPC layer with each
-//! [`WaitStrategy`], UDP on loopback and a Unix datagram socket (the same struct bytes).
+//! [`WaitStrategy`], UDP on loopback and a Unix datagram socket (the same struct bytes), and
+//! Zenoh: the gateway path between two hosts on this machine, and Zenoh peer to peer. Zenoh is
+//! linked by the gateway crate only: its rows run its executables (`xneck-gateway`,
+//! `xneck-zenoh-bench`, beside this one) and are skipped, with the reason, when they are not
+//! built; the Zenoh peer-to-peer side runs this module's loops through [`PingLink`] and
+//! [`EchoLink`].
 //!
 //! Stamps (CLOCK_MONOTONIC, one clock for both processes): t0 when the ping is sent, t1 when the
 //! echo sends its answer, t2 when the answer is read back. Round trip t2 − t0, forward one-way
@@ -29,6 +34,7 @@ use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use xneck_runtime::gateway::{GatewayConfig, GatewayReport, Stream};
 use xneck_runtime::ipc::{
     Inlet, Outlet, RunNode, StopFlag, WaitReport, WaitStrategy, finish_run, monotonic_ns,
 };
@@ -46,20 +52,36 @@ pub enum Transport {
     Udp,
     /// Unix datagram sockets, blocking receives.
     Unix,
+    /// The path between two hosts of a split run, on this machine: iceoryx2 at both ends (the
+    /// default wait strategy), in two iceoryx2 domains joined only by two `xneck-gateway`
+    /// processes over Zenoh on loopback TCP. The run's own message types only (natural size).
+    Gateway,
+    /// Zenoh peer to peer on loopback TCP, no iceoryx2: both sides are `xneck-zenoh-bench`
+    /// processes, Zenoh's blocking FIFO receive, the gateway's loop-stream publisher settings.
+    Zenoh,
 }
 
+/// The domain of the answering side of [`Transport::Gateway`]: its "other host".
+const ECHO_DOMAIN: &str = "echo";
+
 impl Transport {
-    /// Every transport: the iceoryx2 strategies, then the sockets.
+    /// Every transport: the iceoryx2 strategies, the sockets, then Zenoh.
     pub fn all() -> Vec<Transport> {
-        WaitStrategy::ALL.into_iter().map(Self::Iceoryx2).chain([Self::Udp, Self::Unix]).collect()
+        WaitStrategy::ALL
+            .into_iter()
+            .map(Self::Iceoryx2)
+            .chain([Self::Udp, Self::Unix, Self::Gateway, Self::Zenoh])
+            .collect()
     }
 
-    /// `iceoryx2/<strategy>`, `udp` or `unix`.
+    /// `iceoryx2/<strategy>`, `udp`, `unix`, `zenoh/gateway` or `zenoh/peer`.
     pub fn name(&self) -> String {
         match self {
             Self::Iceoryx2(s) => format!("iceoryx2/{}", s.name()),
             Self::Udp => "udp".into(),
             Self::Unix => "unix".into(),
+            Self::Gateway => "zenoh/gateway".into(),
+            Self::Zenoh => "zenoh/peer".into(),
         }
     }
 
@@ -68,6 +90,8 @@ impl Transport {
         match name {
             "udp" => Ok(Self::Udp),
             "unix" => Ok(Self::Unix),
+            "zenoh/gateway" => Ok(Self::Gateway),
+            "zenoh/peer" => Ok(Self::Zenoh),
             other => other
                 .strip_prefix("iceoryx2/")
                 .and_then(WaitStrategy::from_name)
@@ -185,6 +209,9 @@ pub struct EchoSpec {
     pub peer: String,
     /// Unix socket: the echo's own path.
     pub own: String,
+    /// iceoryx2: the echo's domain (the gateway path: the other "host"); none: the default.
+    #[serde(default)]
+    pub domain: Option<String>,
     /// Real-time settings.
     pub realtime: RealtimeOptions,
 }
@@ -243,13 +270,17 @@ pub struct VariantResult {
     pub ping_realtime: RealtimeGranted,
     /// The echo process's report.
     pub echo: EchoReport,
-    /// CPU time of the pinging thread while measuring.
+    /// CPU time of the pinging thread while measuring (Zenoh peer to peer: of the pinging
+    /// process, Zenoh's threads included).
     pub ping_cpu: CpuTime,
     /// iceoryx2: pings sent without a notify.
     pub ping_notifies_skipped: u64,
     /// iceoryx2: how the pinging side's reader of the answers waited (none for sockets).
     #[serde(default)]
     pub ping_wait: Option<WaitReport>,
+    /// The gateway path: both gateways' reports (forwarded, refused and dropped samples).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub gateways: Vec<GatewayReport>,
     /// iceoryx2: shared-memory files of the variant left after both sides ended (should be none).
     pub leftover_files: Vec<PathBuf>,
     /// (µs since the first measured ping, round trip µs) of the first measured exchanges (at
@@ -270,6 +301,10 @@ const HELLO_SEQ: u64 = u64::MAX - 1;
 const ANSWER_TIMEOUT: Duration = Duration::from_secs(1);
 /// How long the echo waits without a ping before it gives up (the pinging side died).
 const ECHO_IDLE: Duration = Duration::from_secs(20);
+/// `JointState.seq` of the probe pings before the warm-up.
+const PROBE_SEQ: u64 = u64::MAX - 2;
+/// How long the pinging side waits for the echo to connect and answer a probe.
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// State and command padded to a fixed size (`PAD` bytes after the message).
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -281,55 +316,116 @@ pub struct Padded<T: Debug + Copy + ZeroCopySend, const PAD: usize> {
     pub pad: [u8; PAD],
 }
 
-/// Calls `$f::<STATE_PAD, COMMAND_PAD>($args)` for a payload size of [`PAYLOAD_SIZES`].
-macro_rules! with_padding {
-    ($size:expr, $f:ident($($arg:expr),*)) => {
-        match $size {
-            256 => $f::<{ 256 - size_of::<JointState>() }, { 256 - size_of::<TensionCommand>() }>($($arg),*),
-            1024 => $f::<{ 1024 - size_of::<JointState>() }, { 1024 - size_of::<TensionCommand>() }>($($arg),*),
-            4096 => $f::<{ 4096 - size_of::<JointState>() }, { 4096 - size_of::<TensionCommand>() }>($($arg),*),
-            16_384 => $f::<{ 16_384 - size_of::<JointState>() }, { 16_384 - size_of::<TensionCommand>() }>($($arg),*),
-            65_536 => $f::<{ 65_536 - size_of::<JointState>() }, { 65_536 - size_of::<TensionCommand>() }>($($arg),*),
-            _ => $f::<0, 0>($($arg),*),
+/// A bench message as it crosses iceoryx2: the run's own type at the natural size (the type a
+/// gateway forwards), or the message padded to a larger size.
+trait OnWire<T>: Debug + Copy + ZeroCopySend + 'static {
+    fn carrying(msg: T) -> Self;
+    fn set(&mut self, msg: T);
+    fn msg(&self) -> T;
+}
+
+macro_rules! natural_on_wire {
+    ($($t:ty),*) => {$(
+        impl OnWire<$t> for $t {
+            fn carrying(msg: $t) -> Self {
+                msg
+            }
+            fn set(&mut self, msg: $t) {
+                *self = msg;
+            }
+            fn msg(&self) -> $t {
+                *self
+            }
         }
-    };
+    )*};
+}
+natural_on_wire!(JointState, TensionCommand);
+
+impl<T: Debug + Copy + ZeroCopySend + 'static, const PAD: usize> OnWire<T> for Padded<T, PAD> {
+    fn carrying(msg: T) -> Self {
+        Padded { msg, pad: [0; PAD] }
+    }
+    fn set(&mut self, msg: T) {
+        self.msg = msg;
+    }
+    fn msg(&self) -> T {
+        self.msg
+    }
+}
+
+/// Calls `$f::<State, Command>($args)` with the (padded) message types of a payload size of
+/// [`PAYLOAD_SIZES`].
+macro_rules! with_padding {
+    ($size:expr, $f:ident($($arg:expr),*)) => {{
+        macro_rules! padded {
+            ($bytes:literal) => {
+                $f::<
+                    Padded<JointState, { $bytes - size_of::<JointState>() }>,
+                    Padded<TensionCommand, { $bytes - size_of::<TensionCommand>() }>,
+                >($($arg),*)
+            };
+        }
+        match $size {
+            256 => padded!(256),
+            1024 => padded!(1024),
+            4096 => padded!(4096),
+            16_384 => padded!(16_384),
+            65_536 => padded!(65_536),
+            _ => $f::<JointState, TensionCommand>($($arg),*),
+        }
+    }};
 }
 
 /// Counters a link keeps.
 #[derive(Debug, Clone, Copy, Default)]
-struct LinkStats {
-    notifies_skipped: u64,
-    lost_wakeups: u64,
-    wait: Option<WaitReport>,
+pub struct LinkStats {
+    /// Messages sent without a notify (iceoryx2 waiter-flag strategies).
+    pub notifies_skipped: u64,
+    /// Blocks ended by the safety net with a sample waiting (iceoryx2 waiter-flag strategies).
+    pub lost_wakeups: u64,
+    /// How the link's reader waited (iceoryx2).
+    pub wait: Option<WaitReport>,
 }
 
-/// The pinging side of a transport.
-trait PingLink {
+/// The pinging side of a transport. `receive` returns `None` when nothing came within
+/// `timeout` (or the link's own read time-out).
+pub trait PingLink {
+    /// Sends a ping.
     fn send(&mut self, state: &JointState) -> Result<(), BenchError>;
+    /// The next answer, if one comes in time.
     fn receive(&mut self, timeout: Duration) -> Result<Option<TensionCommand>, BenchError>;
+    /// The link's counters.
     fn stats(&self) -> LinkStats;
+    /// The CPU clock this side is measured on: the pinging thread, or the whole process for a
+    /// link with threads of its own (Zenoh's runtime).
+    fn cpu_now(&self) -> CpuTime {
+        CpuTime::thread()
+    }
 }
 
 /// The answering side of a transport.
-trait EchoLink {
+pub trait EchoLink {
+    /// The next ping, if one comes in time.
     fn receive(&mut self, timeout: Duration) -> Result<Option<JointState>, BenchError>;
+    /// Sends an answer.
     fn send(&mut self, command: &TensionCommand) -> Result<(), BenchError>;
+    /// The link's counters.
     fn stats(&self) -> LinkStats;
 }
 
-struct IcePing<const SP: usize, const CP: usize> {
-    states: Outlet<Padded<JointState, SP>>,
-    commands: Inlet<Padded<TensionCommand, CP>>,
-    value: Padded<JointState, SP>,
+struct IcePing<S: OnWire<JointState>, C: OnWire<TensionCommand>> {
+    states: Outlet<S>,
+    commands: Inlet<C>,
+    value: S,
 }
 
-impl<const SP: usize, const CP: usize> PingLink for IcePing<SP, CP> {
+impl<S: OnWire<JointState>, C: OnWire<TensionCommand>> PingLink for IcePing<S, C> {
     fn send(&mut self, state: &JointState) -> Result<(), BenchError> {
-        self.value.msg = *state;
+        self.value.set(*state);
         Ok(self.states.send(self.value)?)
     }
     fn receive(&mut self, timeout: Duration) -> Result<Option<TensionCommand>, BenchError> {
-        Ok(self.commands.receive_within(timeout)?.map(|p| p.msg))
+        Ok(self.commands.receive_within(timeout)?.map(|p| p.msg()))
     }
     fn stats(&self) -> LinkStats {
         LinkStats {
@@ -340,18 +436,18 @@ impl<const SP: usize, const CP: usize> PingLink for IcePing<SP, CP> {
     }
 }
 
-struct IceEcho<const SP: usize, const CP: usize> {
-    states: Inlet<Padded<JointState, SP>>,
-    commands: Outlet<Padded<TensionCommand, CP>>,
-    value: Padded<TensionCommand, CP>,
+struct IceEcho<S: OnWire<JointState>, C: OnWire<TensionCommand>> {
+    states: Inlet<S>,
+    commands: Outlet<C>,
+    value: C,
 }
 
-impl<const SP: usize, const CP: usize> EchoLink for IceEcho<SP, CP> {
+impl<S: OnWire<JointState>, C: OnWire<TensionCommand>> EchoLink for IceEcho<S, C> {
     fn receive(&mut self, timeout: Duration) -> Result<Option<JointState>, BenchError> {
-        Ok(self.states.receive_within(timeout)?.map(|p| p.msg))
+        Ok(self.states.receive_within(timeout)?.map(|p| p.msg()))
     }
     fn send(&mut self, command: &TensionCommand) -> Result<(), BenchError> {
-        self.value.msg = *command;
+        self.value.set(*command);
         Ok(self.commands.send(self.value)?)
     }
     fn stats(&self) -> LinkStats {
@@ -501,16 +597,19 @@ fn ping_side(
     Ok(results)
 }
 
-struct Spawned {
+/// The answering process of a variant; its [`EchoReport`] comes as JSON on its stdout.
+#[derive(Debug)]
+pub struct EchoProcess {
     child: std::process::Child,
 }
 
-impl Spawned {
-    fn start(spec: &EchoSpec) -> Result<Self, BenchError> {
-        let exe = std::env::current_exe().map_err(BenchError::io("locating this executable"))?;
+impl EchoProcess {
+    /// Starts `exe args… --spec <spec as JSON>`.
+    pub fn start(exe: &Path, args: &[&str], spec: &EchoSpec) -> Result<Self, BenchError> {
         let json = serde_json::to_string(spec).map_err(|e| BenchError::Echo(e.to_string()))?;
         let child = Command::new(exe)
-            .args(["__bench-echo", "--spec", &json])
+            .args(args)
+            .args(["--spec", &json])
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -518,35 +617,116 @@ impl Spawned {
         Ok(Self { child })
     }
 
+    /// This executable's echo (`__bench-echo`).
+    fn own(spec: &EchoSpec) -> Result<Self, BenchError> {
+        let exe = std::env::current_exe().map_err(BenchError::io("locating this executable"))?;
+        Self::start(&exe, &["__bench-echo"], spec)
+    }
+
     /// Waits for the echo to end (it was sent the stop ping) and reads its report.
     fn finish(mut self) -> Result<EchoReport, BenchError> {
-        let give_up = Instant::now() + Duration::from_secs(5);
-        loop {
-            match self.child.try_wait().map_err(BenchError::io("waiting for the echo process"))? {
-                Some(_) => break,
-                None if Instant::now() > give_up => {
-                    let _ = self.child.kill();
-                    let _ = self.child.wait();
-                    return Err(BenchError::Echo("did not end within 5 s of the stop ping".into()));
-                }
-                None => std::thread::sleep(Duration::from_millis(5)),
-            }
-        }
-        let mut text = String::new();
-        use std::io::Read as _;
-        if let Some(mut out) = self.child.stdout.take() {
-            out.read_to_string(&mut text).map_err(BenchError::io("reading the echo report"))?;
-        }
-        let status = self.child.wait().map_err(BenchError::io("waiting for the echo process"))?;
-        if !status.success() {
-            return Err(BenchError::Echo(format!("exited with {status}")));
-        }
+        let text = finish_child(&mut self.child, "the echo process", Duration::from_secs(5))?;
         serde_json::from_str(text.trim()).map_err(|e| BenchError::Echo(format!("report '{text}': {e}")))
     }
 
     fn kill(mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+}
+
+/// Waits up to `within` for `child` to end (killing it after that) and returns its stdout; an
+/// error unless it ended by itself with success.
+fn finish_child(child: &mut std::process::Child, what: &str, within: Duration) -> Result<String, BenchError> {
+    let give_up = Instant::now() + within;
+    loop {
+        match child.try_wait().map_err(BenchError::io(format!("waiting for {what}")))? {
+            Some(_) => break,
+            None if Instant::now() > give_up => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(BenchError::Echo(format!("{what} did not end within {} s", within.as_secs())));
+            }
+            None => std::thread::sleep(Duration::from_millis(5)),
+        }
+    }
+    let mut text = String::new();
+    use std::io::Read as _;
+    if let Some(mut out) = child.stdout.take() {
+        out.read_to_string(&mut text).map_err(BenchError::io(format!("reading the report of {what}")))?;
+    }
+    let status = child.wait().map_err(BenchError::io(format!("waiting for {what}")))?;
+    if !status.success() {
+        return Err(BenchError::Echo(format!("{what} exited with {status}")));
+    }
+    Ok(text)
+}
+
+/// The executable `name` beside this one, if it was built.
+fn beside_this(name: &str) -> Option<PathBuf> {
+    let path = std::env::current_exe().ok()?.with_file_name(name);
+    path.is_file().then_some(path)
+}
+
+/// The log filter of the bench's Zenoh processes: the user's `RUST_LOG`, else warnings and
+/// errors (their start-up and link lines, and Zenoh's warning that gossip is off, which it is
+/// on purpose, would interleave with the bench's progress).
+fn quiet_log() -> String {
+    std::env::var("RUST_LOG").unwrap_or_else(|_| "warn,zenoh=error".into())
+}
+
+/// The Zenoh peer-to-peer bench's executable (the gateway crate).
+pub const ZENOH_BENCH: &str = "xneck-zenoh-bench";
+/// The gateway's executable.
+const GATEWAY: &str = "xneck-gateway";
+
+impl VariantResult {
+    /// A variant about to run: what it is, nothing measured yet.
+    pub fn planned(transport: Transport, mode: Mode, size: usize, ping_realtime: RealtimeGranted) -> Self {
+        Self {
+            transport,
+            mode,
+            payload_size: size,
+            message_bytes: message_sizes(size),
+            skipped: None,
+            exchanges: 0,
+            lost: 0,
+            measured_s: 0.0,
+            round_trip: None,
+            round_trip_uncorrected: None,
+            coordinated_omission_corrected: matches!(mode, Mode::Periodic { .. }),
+            forward: None,
+            back: None,
+            send_lateness: None,
+            ping_realtime,
+            echo: EchoReport::default(),
+            ping_cpu: CpuTime::default(),
+            ping_notifies_skipped: 0,
+            ping_wait: None,
+            gateways: Vec::new(),
+            leftover_files: Vec::new(),
+            series: Vec::new(),
+        }
+    }
+}
+
+/// Why a variant cannot run here, if it cannot.
+fn skip_reason(transport: Transport, size: usize) -> Option<String> {
+    let sizes = message_sizes(size);
+    match transport {
+        Transport::Udp if sizes.0.max(sizes.1) > UDP_MAX_PAYLOAD => {
+            Some(format!("{} B exceeds UDP's datagram limit of {UDP_MAX_PAYLOAD} B", sizes.0))
+        }
+        Transport::Gateway if size != 0 => {
+            Some("the gateway forwards the run's own message types only (payload size 0)".into())
+        }
+        Transport::Gateway if beside_this(GATEWAY).is_none() => {
+            Some(format!("{GATEWAY} is not built beside this executable (cargo build -p xneck-gateway)"))
+        }
+        Transport::Zenoh if beside_this(ZENOH_BENCH).is_none() => {
+            Some(format!("{ZENOH_BENCH} is not built beside this executable (cargo build -p xneck-gateway)"))
+        }
+        _ => None,
     }
 }
 
@@ -559,32 +739,9 @@ fn run_variant(
     ping_realtime: &RealtimeGranted,
     stop: &StopFlag,
 ) -> Result<VariantResult, BenchError> {
-    let sizes = message_sizes(size);
-    let mut result = VariantResult {
-        transport,
-        mode,
-        payload_size: size,
-        message_bytes: sizes,
-        skipped: None,
-        exchanges: 0,
-        lost: 0,
-        measured_s: 0.0,
-        round_trip: None,
-        round_trip_uncorrected: None,
-        coordinated_omission_corrected: matches!(mode, Mode::Periodic { .. }),
-        forward: None,
-        back: None,
-        send_lateness: None,
-        ping_realtime: ping_realtime.clone(),
-        echo: EchoReport::default(),
-        ping_cpu: CpuTime::default(),
-        ping_notifies_skipped: 0,
-        ping_wait: None,
-        leftover_files: Vec::new(),
-        series: Vec::new(),
-    };
-    if transport == Transport::Udp && sizes.0.max(sizes.1) > UDP_MAX_PAYLOAD {
-        result.skipped = Some(format!("{} B exceeds UDP's datagram limit of {UDP_MAX_PAYLOAD} B", sizes.0));
+    let mut result = VariantResult::planned(transport, mode, size, ping_realtime.clone());
+    if let Some(reason) = skip_reason(transport, size) {
+        result.skipped = Some(reason);
         return Ok(result);
     }
     let run_id = format!("bench-{}-{n}", std::process::id());
@@ -594,22 +751,40 @@ fn run_variant(
         run_id: run_id.clone(),
         peer: String::new(),
         own: String::new(),
+        domain: None,
         realtime: plan.echo_realtime,
     };
-    let mut recorder = Recording::new(mode, plan.duration);
     match transport {
         Transport::Iceoryx2(strategy) => {
             let services = RunServices::new(&run_id).map_err(|e| BenchError::Option(e.to_string()))?;
-            let outcome =
-                with_padding!(size, ice_ping(&services, strategy, &spec, plan, &mut recorder, stop));
+            let outcome = with_padding!(size, ice_ping(&services, strategy, &spec, plan, &mut result, stop));
             // Both sides have ended (or been killed): the run's files must all be gone.
             result.leftover_files = finish_run(&services);
-            let (echo, stats) = outcome?;
-            result.echo = echo;
-            result.ping_notifies_skipped = stats.notifies_skipped;
-            result.ping_wait = stats.wait;
-            result.echo.lost_wakeups += stats.lost_wakeups;
+            outcome?;
         }
+        Transport::Gateway => {
+            let services = RunServices::new(&run_id).map_err(|e| BenchError::Option(e.to_string()))?;
+            let far = services
+                .clone()
+                .in_domain(Some(ECHO_DOMAIN))
+                .map_err(|e| BenchError::Option(e.to_string()))?;
+            spec.domain = Some(ECHO_DOMAIN.into());
+            let gateways = Gateways::start(plan, &run_id, n)?;
+            let outcome = ice_ping::<JointState, TensionCommand>(
+                &services,
+                WaitStrategy::default(),
+                &spec,
+                plan,
+                &mut result,
+                stop,
+            );
+            let reports = gateways.finish();
+            result.leftover_files = finish_run(&services);
+            result.leftover_files.extend(finish_run(&far));
+            outcome?;
+            result.gateways = reports?;
+        }
+        Transport::Zenoh => zenoh_variant(plan, &run_id, &mut result)?,
         Transport::Udp | Transport::Unix => {
             let (socket, own_path) = match transport {
                 Transport::Udp => {
@@ -626,65 +801,161 @@ fn run_variant(
                     (Socket::Unix(s), Some(own))
                 }
             };
-            let outcome = socket_ping(socket, &spec, sizes, plan, &mut recorder, stop);
+            let outcome = socket_ping(socket, &spec, plan, &mut result, stop);
             if let Some(path) = own_path {
                 let _ = std::fs::remove_file(path);
             }
             let _ = std::fs::remove_file(&spec.own);
-            result.echo = outcome?;
+            outcome?;
         }
     }
-    recorder.finish(&mut result);
     Ok(result)
 }
 
-fn ice_ping<const SP: usize, const CP: usize>(
+/// The two gateways of [`Transport::Gateway`]: this side's (default domain) listens on a free
+/// loopback port, the echo's ([`ECHO_DOMAIN`]) connects to it.
+struct Gateways {
+    children: Vec<std::process::Child>,
+    files: Vec<PathBuf>,
+}
+
+impl Gateways {
+    fn start(plan: &TransportPlan, run_id: &str, n: usize) -> Result<Self, BenchError> {
+        let exe = beside_this(GATEWAY).ok_or_else(|| BenchError::Echo(format!("{GATEWAY} is missing")))?;
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .map_err(BenchError::io("finding a free loopback port"))?
+            .port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let near = GatewayConfig {
+            run_id: run_id.into(),
+            export: vec![Stream::JointState],
+            import: vec![Stream::TensionCommand],
+            listen: vec![endpoint.clone()],
+            linger_after_stop_ms: 0,
+            ..GatewayConfig::default()
+        };
+        let far = GatewayConfig {
+            ipc_domain: Some(ECHO_DOMAIN.into()),
+            export: vec![Stream::TensionCommand],
+            import: vec![Stream::JointState],
+            listen: Vec::new(),
+            connect: vec![endpoint],
+            ..near.clone()
+        };
+        let mut gateways = Self { children: Vec::new(), files: Vec::new() };
+        for (side, config) in [("near", near), ("far", far)] {
+            let file = plan.socket_dir.join(format!("gateway-{side}-{n}.toml"));
+            let text = toml::to_string(&config).map_err(|e| BenchError::Echo(e.to_string()))?;
+            std::fs::write(&file, text).map_err(BenchError::io("writing a gateway's settings"))?;
+            gateways.files.push(file.clone());
+            let child = Command::new(&exe)
+                .arg("--config")
+                .arg(&file)
+                .env("RUST_LOG", quiet_log())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::inherit())
+                .spawn()
+                .map_err(BenchError::io("starting a gateway"))?;
+            gateways.children.push(child);
+        }
+        Ok(gateways)
+    }
+
+    /// Stops both (SIGTERM) and returns their reports.
+    fn finish(mut self) -> Result<Vec<GatewayReport>, BenchError> {
+        for child in &self.children {
+            let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+            let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        }
+        let mut reports = Vec::new();
+        for child in &mut self.children {
+            let text = finish_child(child, "a gateway", Duration::from_secs(10))?;
+            reports.push(
+                serde_json::from_str(text.trim())
+                    .map_err(|e| BenchError::Echo(format!("gateway report '{text}': {e}")))?,
+            );
+        }
+        Ok(reports)
+    }
+}
+
+impl Drop for Gateways {
+    fn drop(&mut self) {
+        for child in &mut self.children {
+            if child.try_wait().ok().flatten().is_none() {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+        }
+        for file in &self.files {
+            let _ = std::fs::remove_file(file);
+        }
+    }
+}
+
+/// [`Transport::Zenoh`]: the pinging side runs in [`ZENOH_BENCH`] (it links Zenoh), which
+/// measures this variant alone and prints its [`VariantResult`].
+fn zenoh_variant(plan: &TransportPlan, run_id: &str, result: &mut VariantResult) -> Result<(), BenchError> {
+    let exe =
+        beside_this(ZENOH_BENCH).ok_or_else(|| BenchError::Echo(format!("{ZENOH_BENCH} is missing")))?;
+    let single = TransportPlan {
+        transports: vec![result.transport],
+        modes: vec![result.mode],
+        sizes: vec![result.payload_size],
+        ..plan.clone()
+    };
+    let json = serde_json::to_string(&single).map_err(|e| BenchError::Echo(e.to_string()))?;
+    let mut child = Command::new(exe)
+        .args(["ping", "--run-id", run_id, "--plan", &json])
+        .env("RUST_LOG", quiet_log())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(BenchError::io("starting the Zenoh bench"))?;
+    let within = plan.warmup + plan.duration + Duration::from_secs(30);
+    let text = finish_child(&mut child, ZENOH_BENCH, within)?;
+    *result = serde_json::from_str(text.trim())
+        .map_err(|e| BenchError::Echo(format!("{ZENOH_BENCH} report '{text}': {e}")))?;
+    Ok(())
+}
+
+fn ice_ping<S: OnWire<JointState>, C: OnWire<TensionCommand>>(
     services: &RunServices,
     strategy: WaitStrategy,
     spec: &EchoSpec,
     plan: &TransportPlan,
-    recording: &mut Recording,
+    result: &mut VariantResult,
     stop: &StopFlag,
-) -> Result<(EchoReport, LinkStats), BenchError> {
-    let node = RunNode::new(services, "bench-ping")?.with_stream_depth(CONTROL_BUFFER);
+) -> Result<(), BenchError> {
+    let node = bench_node(services, "bench-ping", spec.transport)?;
     // Inlet first (the plant's convention): the echo's answers have a reader when it starts.
-    let commands =
-        node.inlet::<Padded<TensionCommand, CP>>(&services.tension_command(), CONTROL_BUFFER, strategy)?;
-    let states = node.outlet::<Padded<JointState, SP>>(&services.joint_state())?;
-    let echo = Spawned::start(spec)?;
-    let give_up = Instant::now() + Duration::from_secs(10);
+    let commands = node.inlet::<C>(&services.tension_command(), CONTROL_BUFFER, strategy)?;
+    let states = node.outlet::<S>(&services.joint_state())?;
+    let echo = EchoProcess::own(spec)?;
+    let give_up = Instant::now() + CONNECT_TIMEOUT;
     while commands.writers() == 0 || states.readers() == 0 {
         if Instant::now() > give_up || stop.is_set() {
             echo.kill();
-            return Err(BenchError::Echo("did not connect within 10 s".into()));
+            return Err(BenchError::Echo(format!("did not connect within {} s", CONNECT_TIMEOUT.as_secs())));
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    let value = Padded { msg: JointState::zeroed(), pad: [0; SP] };
-    let mut link = IcePing { states, commands, value };
-    let measured = ping_loop(&mut link, plan, recording, stop);
-    let stats = link.stats();
-    let stopped = link.send(&stop_ping());
-    match (measured, stopped) {
-        (Ok(()), Ok(())) => Ok((echo.finish()?, stats)),
-        (Err(e), _) | (_, Err(e)) => {
-            echo.kill();
-            Err(e)
-        }
-    }
+    let value = S::carrying(JointState::zeroed());
+    ping_over(&mut IcePing { states, commands, value }, echo, plan, result, stop)
 }
 
 fn socket_ping(
     socket: Socket,
     spec: &EchoSpec,
-    sizes: (usize, usize),
     plan: &TransportPlan,
-    recording: &mut Recording,
+    result: &mut VariantResult,
     stop: &StopFlag,
-) -> Result<EchoReport, BenchError> {
-    let echo = Spawned::start(spec)?;
+) -> Result<(), BenchError> {
+    let sizes = result.message_bytes;
+    let echo = EchoProcess::own(spec)?;
     // The echo's hello tells its address; from then on the socket talks to it only.
-    socket.set_read_timeout(Duration::from_secs(10)).map_err(BenchError::io("socket read time-out"))?;
+    socket.set_read_timeout(CONNECT_TIMEOUT).map_err(BenchError::io("socket read time-out"))?;
     let mut hello = vec![0; sizes.1];
     let connected = match &socket {
         Socket::Udp(s) => s.recv_from(&mut hello).and_then(|(_, from)| s.connect(from)),
@@ -698,15 +969,49 @@ fn socket_ping(
         return Err(BenchError::Echo(format!("no hello from the echo process: {e}")));
     }
     let mut link = SocketLink::new(socket, sizes.0, sizes.1, ANSWER_TIMEOUT)?;
-    let measured = ping_loop(&mut link, plan, recording, stop);
-    let stopped = PingLink::send(&mut link, &stop_ping());
-    match (measured, stopped) {
-        (Ok(()), Ok(())) => echo.finish(),
-        (Err(e), _) | (_, Err(e)) => {
-            echo.kill();
-            Err(e)
+    ping_over(&mut link, echo, plan, result, stop)
+}
+
+/// The pinging side of a variant once `link` is set up and `echo` started: probe pings until
+/// one is answered (a path through gateways carries nothing until every hop is up), the
+/// warm-up and measured pings, the stop ping, then the echo's report and the link's counters
+/// into `result`. The echo is killed on any error.
+pub fn ping_over(
+    link: &mut impl PingLink,
+    echo: EchoProcess,
+    plan: &TransportPlan,
+    result: &mut VariantResult,
+    stop: &StopFlag,
+) -> Result<(), BenchError> {
+    let mut recording = Recording::new(result.mode, plan.duration);
+    let measured = first_answer(link, stop).and_then(|()| ping_loop(link, plan, &mut recording, stop));
+    let stats = link.stats();
+    let stopped = link.send(&stop_ping());
+    if let Err(e) = measured.and(stopped) {
+        echo.kill();
+        return Err(e);
+    }
+    result.echo = echo.finish()?;
+    result.ping_notifies_skipped = stats.notifies_skipped;
+    result.ping_wait = stats.wait;
+    result.echo.lost_wakeups += stats.lost_wakeups;
+    recording.finish(result);
+    Ok(())
+}
+
+/// Sends probe pings until one is answered, for at most [`CONNECT_TIMEOUT`].
+fn first_answer(link: &mut impl PingLink, stop: &StopFlag) -> Result<(), BenchError> {
+    let give_up = Instant::now() + CONNECT_TIMEOUT;
+    let probe = JointState { seq: PROBE_SEQ, ..JointState::zeroed() };
+    while Instant::now() < give_up && !stop.is_set() {
+        link.send(&probe)?;
+        while let Some(answer) = link.receive(Duration::from_millis(100))? {
+            if answer.state_seq == PROBE_SEQ {
+                return Ok(());
+            }
         }
     }
+    Err(BenchError::Echo(format!("no answer to a probe ping within {} s", CONNECT_TIMEOUT.as_secs())))
 }
 
 fn stop_ping() -> JointState {
@@ -807,7 +1112,7 @@ fn ping_loop(
         // not add pings); back to back by its send time.
         let measuring = if period_ns.is_some() { deadline >= measure_from } else { t0 >= measure_from };
         if measuring && cpu_start.is_none() {
-            cpu_start = Some((CpuTime::thread(), t0));
+            cpu_start = Some((link.cpu_now(), t0));
         }
         state.seq = seq;
         state.publish_stamp_ns = t0;
@@ -848,27 +1153,27 @@ fn ping_loop(
         }
     }
     if let Some((cpu, t)) = cpu_start {
-        rec.cpu = CpuTime::thread().since(cpu);
+        rec.cpu = link.cpu_now().since(cpu);
         rec.measured_ns = monotonic_ns() - t;
     }
     Ok(())
 }
 
-/// The echo process: answers pings until the stop ping; prints an [`EchoReport`] as JSON.
+/// The echo process (`__bench-echo`): answers pings until the stop ping; prints an
+/// [`EchoReport`] as JSON.
 pub fn echo_main(spec_json: &str) -> Result<(), BenchError> {
-    let spec: EchoSpec =
-        serde_json::from_str(spec_json).map_err(|e| BenchError::Option(format!("echo spec: {e}")))?;
-    let stop = StopFlag::on_termination_signals()?;
-    // Spawned by the pinging thread: its SCHED_FIFO and CPU are not this side's settings.
-    let reset = xneck_runtime::realtime::reset_inherited();
-    let mut granted = xneck_runtime::realtime::apply(&spec.realtime);
-    if let Err(e) = reset {
-        granted.warnings.push(format!("resetting the scheduling inherited from the pinging side: {e}"));
-    }
-    let mut report = match spec.transport {
-        Transport::Iceoryx2(strategy) => {
-            let services = RunServices::new(&spec.run_id).map_err(|e| BenchError::Option(e.to_string()))?;
-            with_padding!(spec.size, ice_echo(&services, strategy, &stop))?
+    serve_echo(spec_json, |spec, stop| match spec.transport {
+        Transport::Iceoryx2(_) | Transport::Gateway => {
+            let strategy = match spec.transport {
+                Transport::Iceoryx2(strategy) => strategy,
+                _ => WaitStrategy::default(),
+            };
+            let option = |e: &dyn std::fmt::Display| BenchError::Option(e.to_string());
+            let services = RunServices::new(&spec.run_id)
+                .map_err(|e| option(&e))?
+                .in_domain(spec.domain.as_deref())
+                .map_err(|e| option(&e))?;
+            with_padding!(spec.size, ice_echo(&services, spec.transport, strategy, stop))
         }
         Transport::Udp | Transport::Unix => {
             let sizes = message_sizes(spec.size);
@@ -888,33 +1193,61 @@ pub fn echo_main(spec_json: &str) -> Result<(), BenchError> {
             };
             let mut link = SocketLink::new(socket, sizes.1, sizes.0, Duration::from_millis(100))?;
             EchoLink::send(&mut link, &TensionCommand { seq: HELLO_SEQ, ..TensionCommand::zeroed() })?;
-            let report = echo_loop(&mut link, &stop)?;
+            let report = echo_loop(&mut link, stop)?;
             if !spec.own.is_empty() {
                 let _ = std::fs::remove_file(&spec.own);
             }
-            report
+            Ok(report)
         }
-    };
+        Transport::Zenoh => Err(BenchError::Option(format!("the Zenoh echo is {ZENOH_BENCH}'s"))),
+    })
+}
+
+/// The frame of an answering process: parses its [`EchoSpec`], drops the scheduling inherited
+/// from the pinging side and applies its own, answers through `answer`, then prints the
+/// [`EchoReport`] as one JSON line.
+pub fn serve_echo(
+    spec_json: &str,
+    answer: impl FnOnce(&EchoSpec, &StopFlag) -> Result<EchoReport, BenchError>,
+) -> Result<(), BenchError> {
+    let spec: EchoSpec =
+        serde_json::from_str(spec_json).map_err(|e| BenchError::Option(format!("echo spec: {e}")))?;
+    let stop = StopFlag::on_termination_signals()?;
+    // Spawned by the pinging thread: its SCHED_FIFO and CPU are not this side's settings.
+    let reset = xneck_runtime::realtime::reset_inherited();
+    let mut granted = xneck_runtime::realtime::apply(&spec.realtime);
+    if let Err(e) = reset {
+        granted.warnings.push(format!("resetting the scheduling inherited from the pinging side: {e}"));
+    }
+    let mut report = answer(&spec, &stop)?;
     report.realtime = granted;
     println!("{}", serde_json::to_string(&report).map_err(|e| BenchError::Report(e.to_string()))?);
     Ok(())
 }
 
-fn ice_echo<const SP: usize, const CP: usize>(
+/// A node of the bench: streams one sample deep (shared memory for large payloads), except on
+/// the gateway path, whose streams are the run's (the gateway opens them as a run's process).
+fn bench_node(services: &RunServices, name: &str, transport: Transport) -> Result<RunNode, BenchError> {
+    let node = RunNode::new(services, name)?;
+    Ok(if transport == Transport::Gateway { node } else { node.with_stream_depth(CONTROL_BUFFER) })
+}
+
+fn ice_echo<S: OnWire<JointState>, C: OnWire<TensionCommand>>(
     services: &RunServices,
+    transport: Transport,
     strategy: WaitStrategy,
     stop: &StopFlag,
 ) -> Result<EchoReport, BenchError> {
-    let node = RunNode::new(services, "bench-echo")?.with_stream_depth(CONTROL_BUFFER);
-    let states = node.inlet::<Padded<JointState, SP>>(&services.joint_state(), CONTROL_BUFFER, strategy)?;
-    let commands = node.outlet::<Padded<TensionCommand, CP>>(&services.tension_command())?;
-    let value = Padded { msg: TensionCommand::zeroed(), pad: [0; CP] };
-    let mut link = IceEcho { states, commands, value };
-    echo_loop(&mut link, stop)
+    let node = bench_node(services, "bench-echo", transport)?;
+    let states = node.inlet::<S>(&services.joint_state(), CONTROL_BUFFER, strategy)?;
+    let commands = node.outlet::<C>(&services.tension_command())?;
+    let value = C::carrying(TensionCommand::zeroed());
+    echo_loop(&mut IceEcho { states, commands, value }, stop)
 }
 
-/// Answers every ping at once. No allocation, lock or log per ping.
-fn echo_loop(link: &mut impl EchoLink, stop: &StopFlag) -> Result<EchoReport, BenchError> {
+/// Answers every ping at once. No allocation, lock or log per ping (in this loop: a Zenoh
+/// link allocates inside Zenoh).
+pub fn echo_loop(link: &mut impl EchoLink, stop: &StopFlag) -> Result<EchoReport, BenchError> {
     let mut report = EchoReport::default();
     let mut cpu_start = None;
     let mut idle_since: Option<Instant> = None;
@@ -966,7 +1299,7 @@ mod tests {
             assert_eq!(Transport::from_name(&t.name()).unwrap(), t);
         }
         assert!(Transport::from_name("iceoryx2/nope").is_err());
-        assert_eq!(Transport::all().len(), 8);
+        assert_eq!(Transport::all().len(), 10);
     }
 
     #[test]

@@ -19,7 +19,8 @@ use xneck_runtime::realtime::RealtimeOptions;
 #[derive(Debug, Subcommand)]
 pub enum BenchCmd {
     /// Bare two-process ping-pong (JointState → TensionCommand) over iceoryx2 with each wait
-    /// strategy, UDP loopback and a Unix datagram socket.
+    /// strategy, UDP loopback, a Unix datagram socket and Zenoh (through two gateways, and peer
+    /// to peer).
     Transport(TransportArgs),
     /// The real process set in real time per rate and wait strategy, with the bare ping-pong
     /// (iceoryx2 and UDP) at the same rates in the same invocation.
@@ -65,8 +66,10 @@ pub struct TransportArgs {
     /// Leave out the back-to-back mode.
     #[arg(long)]
     no_back_to_back: bool,
-    /// Transports (iceoryx2/event, iceoryx2/busy-poll, iceoryx2/hybrid, iceoryx2/waiter-flag,
-    /// iceoryx2/predictive, udp, unix), comma-separated; all by default.
+    /// Transports, comma-separated; all by default: iceoryx2/<strategy> (auto, event,
+    /// busy-poll, hybrid, waiter-flag, predictive), udp, unix, zenoh/gateway (two xneck-gateway
+    /// processes between two iceoryx2 domains) and zenoh/peer (Zenoh alone); the Zenoh rows
+    /// need `cargo build -p xneck-gateway` (skipped, with the reason, without it).
     #[arg(long, value_delimiter = ',')]
     transports: Vec<String>,
     /// Payload sizes in bytes per direction (0 = the messages as they are; else one of 256,
@@ -171,6 +174,7 @@ fn transport_notes() -> Vec<String> {
         "Round trip = ping sent → answer read back, both stamped with CLOCK_MONOTONIC (`xneck_runtime::ipc::monotonic_ns`); forward = ping sent → echo sending its answer (includes the echo's wake-up); return = that → answer read.".into(),
         "Periodic modes: the pinging side sleeps to absolute deadlines (clock_nanosleep TIMER_ABSTIME) and round trips are recorded with HdrHistogram's coordinated-omission correction (`record_correct` with the period); `raw` columns are without it.".into(),
         "iceoryx2 variants go through xneck's IPC layer (`Outlet::send` copies the payload into shared memory and notifies per the wait strategy; `Inlet::receive_within` waits by it), both sides using the same strategy. Sockets use blocking receives.".into(),
+        "zenoh/gateway: the pinging side (default iceoryx2 domain) and the echo (domain `echo`, the other \"host\") use iceoryx2 with the default wait strategy; two `xneck-gateway` processes forward the state and the command between the domains over Zenoh on loopback TCP (their CPU is not in the CPU column). zenoh/peer: Zenoh alone, one publisher and subscriber per direction with the gateway's loop-stream settings; CPU is of each whole process (Zenoh's threads included).".into(),
         "Percentiles have HdrHistogram's 3 significant digits.".into(),
     ]
 }

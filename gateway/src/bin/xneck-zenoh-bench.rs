@@ -1,0 +1,90 @@
+//! `xneck-zenoh-bench`: the Zenoh peer-to-peer rows of `xneck bench transport`, which starts it
+//! (`ping`: one variant's pinging side, printing its result; `ping` starts `echo`, the answering
+//! side). Not meant to be run by hand.
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use xneck_gateway::bench::{ZenohLink, answer_key, ping_key};
+use xneck_launcher::bench::transport::{
+    EchoProcess, EchoSpec, Transport, TransportPlan, VariantResult, echo_loop, message_sizes, ping_over,
+    serve_echo,
+};
+use xneck_runtime::ipc::StopFlag;
+
+/// Command line of the Zenoh bench.
+#[derive(Debug, Parser)]
+#[command(name = "xneck-zenoh-bench", about = "Zenoh peer-to-peer ping-pong of `xneck bench transport`")]
+struct Args {
+    #[command(subcommand)]
+    side: Side,
+}
+
+#[derive(Debug, Subcommand)]
+enum Side {
+    /// Measures one variant (the plan's first mode and size) and prints its result as JSON.
+    Ping {
+        /// The bench's run id (the keys live under `xneck/<run-id>/bench/`).
+        #[arg(long)]
+        run_id: String,
+        /// The plan (JSON, as `xneck bench transport` writes it).
+        #[arg(long)]
+        plan: String,
+    },
+    /// Answers the pings until the stop ping; prints its report as JSON.
+    Echo {
+        /// The echo's spec (JSON).
+        #[arg(long)]
+        spec: String,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    let _logging = xneck_runtime::logging::init();
+    match Args::parse().side {
+        Side::Ping { run_id, plan } => ping(&run_id, &plan),
+        Side::Echo { spec } => Ok(serve_echo(&spec, |spec, stop| {
+            let sizes = message_sizes(spec.size);
+            let keys = (answer_key(&spec.run_id), ping_key(&spec.run_id));
+            let mut link = ZenohLink::open(Vec::new(), vec![spec.peer.clone()], keys.0, keys.1, sizes.1)?;
+            let report = echo_loop(&mut link, stop);
+            link.close()?;
+            report
+        })?),
+    }
+}
+
+fn ping(run_id: &str, plan: &str) -> anyhow::Result<()> {
+    let plan: TransportPlan = serde_json::from_str(plan).context("the plan")?;
+    plan.validate()?;
+    let (Some(&mode), Some(&size)) = (plan.modes.first(), plan.sizes.first()) else {
+        anyhow::bail!("the plan has no mode or size");
+    };
+    let stop = StopFlag::on_termination_signals()?;
+    // Started by the bench's pinging thread: drop its scheduling, then take the plan's.
+    let reset = xneck_runtime::realtime::reset_inherited();
+    let mut granted = xneck_runtime::realtime::apply(&plan.ping_realtime);
+    if let Err(e) = reset {
+        granted.warnings.push(format!("resetting the scheduling inherited from the bench: {e}"));
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let sizes = message_sizes(size);
+    let mut link =
+        ZenohLink::open(vec![endpoint.clone()], Vec::new(), ping_key(run_id), answer_key(run_id), sizes.0)?;
+    let spec = EchoSpec {
+        transport: Transport::Zenoh,
+        size,
+        run_id: run_id.into(),
+        peer: endpoint,
+        own: String::new(),
+        domain: None,
+        realtime: plan.echo_realtime,
+    };
+    let echo = EchoProcess::start(&std::env::current_exe()?, &["echo"], &spec)?;
+    let mut result = VariantResult::planned(Transport::Zenoh, mode, size, granted);
+    let measured = ping_over(&mut link, echo, &plan, &mut result, &stop);
+    link.close()?;
+    measured?;
+    println!("{}", serde_json::to_string(&result)?);
+    Ok(())
+}
