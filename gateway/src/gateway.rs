@@ -22,6 +22,7 @@ use xneck_runtime::ipc::{RunNode, StopFlag, WaitStrategy};
 use xneck_runtime::messages::{
     FlexibleLoadState, JointState, Reference, RunCommand, RunControl, TensionCommand, ToolPoseCommand,
 };
+use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_runtime::services::RunServices;
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
@@ -127,6 +128,10 @@ struct Shared {
     quit: AtomicBool,
     /// When a Stop crossed on the control stream.
     stop_seen: OnceLock<Instant>,
+    /// Real-time settings of every stream thread.
+    realtime: RealtimeOptions,
+    /// What the first stream thread got of them.
+    granted: OnceLock<RealtimeGranted>,
 }
 
 impl Shared {
@@ -250,7 +255,7 @@ fn start_import<T: Message>(
         .wait()
         .map_err(|e| zenoh_error(key, e))?;
     let run = run.clone();
-    let thread = spawn(stream, move || {
+    let thread = spawn(stream, &shared.clone(), move || {
         if !shared.wait_linked() {
             return Ok(());
         }
@@ -335,7 +340,8 @@ fn forward(
     session: &zenoh::Session,
     opened: Instant,
 ) -> Result<GatewayReport, GatewayError> {
-    let shared = Arc::new(Shared { exports: config.export.len(), ..Shared::default() });
+    let shared =
+        Arc::new(Shared { exports: config.export.len(), realtime: config.realtime, ..Shared::default() });
     let mut reports = Vec::new();
     let mut threads: Vec<StreamThread> = Vec::new();
     let mut exports = Vec::new();
@@ -359,7 +365,7 @@ fn forward(
         for (export, (.., counters)) in exports.into_iter().zip(&reports) {
             let Export { stream, publisher } = export;
             let (run, counters, shared) = (run.clone(), counters.clone(), shared.clone());
-            threads.push(spawn(stream, move || {
+            threads.push(spawn(stream, &shared.clone(), move || {
                 with_message!(stream, T => export_loop::<T>(&run, stream, &publisher, &counters, &shared))
             })?);
         }
@@ -387,6 +393,7 @@ fn forward(
         link_wait_ms,
         ended_by: ended_by.to_string(),
         streams,
+        realtime: shared.granted.get().cloned().unwrap_or_default(),
     })
 }
 
@@ -413,13 +420,22 @@ fn supervise(
     }
 }
 
+/// Starts `stream`'s thread, which takes the real-time settings before `body`.
 fn spawn(
     stream: Stream,
+    shared: &Arc<Shared>,
     body: impl FnOnce() -> Result<(), GatewayError> + Send + 'static,
 ) -> Result<StreamThread, GatewayError> {
+    let shared = shared.clone();
     std::thread::Builder::new()
         .name(format!("gateway-{stream}"))
-        .spawn(body)
+        .spawn(move || {
+            let granted =
+                xneck_runtime::process::apply_realtime(&format!("gateway-{stream}"), &shared.realtime);
+            let _ = shared.granted.set(granted);
+            drop(shared);
+            body()
+        })
         .map_err(|e| GatewayError::Thread(e.to_string()))
 }
 

@@ -5,6 +5,10 @@
 //! publishes nothing, answers no gateway's probe (so no host counts it as its partner) and never
 //! touches iceoryx2.
 //!
+//! With a live view (`--live`), the same samples feed the launcher's Foxglove channels
+//! (`xneck_launcher::recorder::live`, as `xneck run --live` serves them): a monitoring host
+//! can plot a run it takes no part in.
+//!
 //! Everything comes from the messages themselves: the round trip is the plant's own
 //! (`answer_received_ns` of a state against the previous state's `publish_stamp_ns`, both on the
 //! plant's clock), the tracking error is the controller's q − q_d carried by each command. A
@@ -17,6 +21,7 @@ use crate::wire;
 use serde::Serialize;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender};
 use std::time::{Duration, Instant};
+use xneck_launcher::recorder::live::LiveView;
 use xneck_runtime::gateway::{GatewaySettingError, Stream, not_an_endpoint};
 use xneck_runtime::ipc::StopFlag;
 use xneck_runtime::messages::{
@@ -134,11 +139,9 @@ impl Window {
         self.states += 1;
         if let Some(p) = previous {
             self.states_unseen += state.seq.saturating_sub(p.seq + 1);
-            // The answer stamp is of the previous state's answer: only consecutive states pair.
-            if p.seq + 1 == state.seq && state.answer_received_ns != 0 {
-                let round_trip_ns = state.answer_received_ns.saturating_sub(p.publish_stamp_ns);
-                self.round_trips_us.push(round_trip_ns as f64 * 1e-3);
-            }
+        }
+        if let Some(round_trip_ns) = loop_round_trip_ns(state, previous) {
+            self.round_trips_us.push(round_trip_ns as f64 * 1e-3);
         }
         for t in state.tension_n {
             self.tension_range_n = [self.tension_range_n[0].min(t), self.tension_range_n[1].max(t)];
@@ -218,6 +221,14 @@ impl WatchLine {
     }
 }
 
+/// The plant's round trip that `state` reports: its answer stamp is of the answer to the state
+/// before it, so only consecutive states pair (ns, on the plant's clock).
+pub fn loop_round_trip_ns(state: &JointState, previous: Option<&JointState>) -> Option<u64> {
+    let p = previous?;
+    (p.seq + 1 == state.seq && state.answer_received_ns != 0)
+        .then(|| state.answer_received_ns.saturating_sub(p.publish_stamp_ns))
+}
+
 /// A sample a subscriber's callback hands to the watching thread.
 #[derive(Debug)]
 enum Seen {
@@ -272,10 +283,12 @@ fn subscribe(
 }
 
 /// Watches until the run stops, `duration_s` passes or `stop` is set, handing every window's
-/// line to `print`. Fails when no state arrived within `wait_s`.
+/// line to `print` and, with `live`, every state and command of the run to the live view.
+/// Fails when no state arrived within `wait_s`.
 pub fn watch(
     options: &WatchOptions,
     stop: &StopFlag,
+    live: Option<&mut LiveView>,
     mut print: impl FnMut(&WatchLine),
 ) -> Result<WatchEnd, GatewayError> {
     let setting = |field, rule: String| GatewayError::Config(GatewaySettingError { field, rule });
@@ -308,7 +321,7 @@ pub fn watch(
             stop.then_some(Seen::Stop(run))
         })?,
     ];
-    let ended = follow(options, stop, &queue, &mut print);
+    let ended = follow(options, stop, &queue, live, &mut print);
     drop(subscribers);
     let _ = session.close().wait();
     ended
@@ -319,6 +332,7 @@ fn follow(
     options: &WatchOptions,
     stop: &StopFlag,
     queue: &Receiver<Seen>,
+    mut live: Option<&mut LiveView>,
     print: &mut impl FnMut(&WatchLine),
 ) -> Result<WatchEnd, GatewayError> {
     let started = Instant::now();
@@ -365,9 +379,18 @@ fn follow(
         match seen {
             Seen::State(_, state) => {
                 window.state(&state, previous.as_ref());
+                if let Some(live) = live.as_deref_mut() {
+                    live.on_state(&state, loop_round_trip_ns(&state, previous.as_ref()));
+                }
                 previous = Some(state);
             }
-            Seen::Command(_, command) => window.command(&command),
+            Seen::Command(_, command) => {
+                window.command(&command);
+                // Timed by the newest state: the one it answers, unless the next one overtook it.
+                if let (Some(live), Some(newest)) = (live.as_deref_mut(), &previous) {
+                    live.on_command(&command, newest.sim_time_s);
+                }
+            }
             Seen::Stop(_) => return Ok(finish(run, print, WatchEnd::RunStopped)),
         }
     }

@@ -1,6 +1,6 @@
 //! The `xneck-gateway` binary: two of them (two iceoryx2 domains of one run, loopback TCP) forward
-//! states, end on SIGTERM with a clean exit, print their report as one JSON line and leave no
-//! shared memory.
+//! states, end on SIGTERM with a clean exit, print their report as one JSON line (with what their
+//! stream threads got of the real-time settings) and leave no shared memory.
 
 use std::io::Read;
 use std::net::TcpListener;
@@ -70,7 +70,7 @@ fn two_gateway_processes_forward_and_end_cleanly_on_sigterm() {
             &dir,
             "b",
             &format!(
-                "run_id = \"{run_id}\"\nipc_domain = \"b\"\nimport = [\"joint-state\"]\nconnect = [\"tcp/127.0.0.1:{port}\"]\n"
+                "run_id = \"{run_id}\"\nipc_domain = \"b\"\nimport = [\"joint-state\"]\nconnect = [\"tcp/127.0.0.1:{port}\"]\nrealtime = {{ cpu = 0 }}\n"
             ),
         );
         let give_up = Instant::now() + PATIENCE;
@@ -96,6 +96,10 @@ fn two_gateway_processes_forward_and_end_cleanly_on_sigterm() {
             (stream["direction"].as_str(), stream["forwarded"].as_u64()),
             (Some(direction), Some(states))
         );
+        // b's stream thread asked to be pinned to CPU 0 (no privilege needed); a asked nothing.
+        let pinned = if name == "b" { serde_json::json!(0) } else { serde_json::Value::Null };
+        assert_eq!(report["realtime"]["cpu"], pinned, "{report}");
+        assert_eq!(report["realtime"]["warnings"], serde_json::json!([]), "{report}");
     }
     std::fs::remove_dir_all(dir).unwrap();
     assert_eq!(finish_run(&run_a), Vec::<std::path::PathBuf>::new());

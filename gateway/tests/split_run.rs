@@ -2,13 +2,20 @@
 //! own iceoryx2 domain, joined only by the hosts' `xneck-gateway` processes over loopback TCP.
 //! Lockstep across the gateways equals the in-process run bit for bit; real time at 1 kHz
 //! completes with its round trip recorded; a gateway killed mid-run ends the run with the
-//! gateway named, the record complete to the end and no shared memory left on either host.
+//! gateway named, the record complete to the end and no shared memory left on either host; a
+//! controller killed on its own host (each host's part by its own launcher) is named by the
+//! plant's host; a watcher on a third host sees the loop and serves it to a Foxglove client.
 
+#[path = "../../launcher/tests/support/foxglove_client.rs"]
+mod foxglove_client;
+
+use std::io::BufRead;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use xneck_common::ArmParams;
 use xneck_launcher::experiment::Experiment;
 use xneck_launcher::supervisor::{ProcessReport, RunOutcome, RunSummary};
+use xneck_runtime::control::FaultCause;
 use xneck_runtime::gateway::Stream;
 use xneck_runtime::messages::ProcessRole;
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
@@ -139,19 +146,28 @@ fn real_time_at_1_khz_across_the_gateways_completes_with_its_round_trip() {
     assert!(rt.p50_us > 0.0 && rt.p999_us >= rt.p50_us);
 }
 
-/// The pid of the gateway whose settings file is `config`, once it runs.
-fn gateway_pid(config: &std::path::Path, give_up: Instant) -> i32 {
+/// The pid of the process (a gateway, a role) whose settings file is `config`, once it runs.
+fn pid_of(config: &std::path::Path, give_up: Instant) -> i32 {
     loop {
         for entry in std::fs::read_dir("/proc").unwrap().flatten() {
             let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
             let cmdline = String::from_utf8_lossy(&cmdline);
-            if cmdline.contains("xneck-gateway") && cmdline.contains(config.to_str().unwrap()) {
+            if cmdline.contains("--config") && cmdline.contains(config.to_str().unwrap()) {
                 return entry.file_name().to_str().unwrap().parse().unwrap();
             }
         }
-        assert!(Instant::now() < give_up, "no gateway runs with {}", config.display());
+        assert!(Instant::now() < give_up, "no process runs with {}", config.display());
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// Waits until the plant of the run in `run_dir` started, then a second more: mid-run.
+fn wait_mid_run(run_dir: &std::path::Path, give_up: Instant) {
+    while !std::fs::read_to_string(run_dir.join("logs/plant.jsonl")).is_ok_and(|t| t.contains("\"start\"")) {
+        assert!(Instant::now() < give_up, "the run did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_secs(1));
 }
 
 #[test]
@@ -172,13 +188,8 @@ fn a_killed_gateway_ends_the_run_naming_it_and_leaves_nothing() {
         assert!(Instant::now() < give_up, "no run directory in {}", dir.display());
         std::thread::sleep(Duration::from_millis(20));
     };
-    let pid = gateway_pid(&run_dir.join("gateway-rt-pc.toml"), give_up);
-    // Mid-run: a second after the plant published its first states.
-    while !std::fs::read_to_string(run_dir.join("logs/plant.jsonl")).is_ok_and(|t| t.contains("\"start\"")) {
-        assert!(Instant::now() < give_up, "the run did not start");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_secs(1));
+    let pid = pid_of(&run_dir.join("gateway-rt-pc.toml"), give_up);
+    wait_mid_run(&run_dir, give_up);
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL).unwrap();
     let summary = finish(child, dir);
     assert_eq!(summary.outcome, RunOutcome::Failed, "{summary:?}");
@@ -194,6 +205,58 @@ fn a_killed_gateway_ends_the_run_naming_it_and_leaves_nothing() {
 }
 
 #[test]
+fn a_controller_killed_on_its_own_host_is_named_by_the_plants_host() {
+    // 20 s: without its launcher's report the run would go on (the plant's watchdog applying
+    // the safe tensions) to its end.
+    let text = split_experiment("split_controller.toml", "split-remote", |doc| {
+        doc["plant"].as_table_mut().unwrap().insert("duration_s".into(), 20.0.into());
+    });
+    let dir = std::env::temp_dir().join(unique_run_id("split-remote"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("experiment.toml");
+    std::fs::write(&file, &text).unwrap();
+    let run_id = format!("split-remote-{}", std::process::id());
+    // Each host's part by its own launcher, as on two machines.
+    let host = |name: &str| {
+        Command::new(binary("xneck"))
+            .args(["run", "--json", file.to_str().unwrap(), "--results", dir.join(name).to_str().unwrap()])
+            .args(["--host", name, "--run-id", &run_id, "--gateway", env!("CARGO_BIN_EXE_xneck-gateway")])
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (robot, rt_pc) = (host("robot"), host("rt-pc"));
+    let give_up = Instant::now() + Duration::from_secs(90);
+    wait_mid_run(&dir.join("robot").join(&run_id), give_up);
+    let controller = pid_of(&dir.join("rt-pc").join(&run_id).join("controller.toml"), give_up);
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(controller), nix::sys::signal::Signal::SIGKILL)
+        .unwrap();
+    let summary_of = |mut child: Child, name: &str| -> RunSummary {
+        wait_with_timeout(&mut child, Duration::from_secs(120), name);
+        let mut out = String::new();
+        std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
+        serde_json::from_str(&out).unwrap_or_else(|e| panic!("{name}: {e}: {out}"))
+    };
+    let (robot, rt_pc) = (summary_of(robot, "robot's launcher"), summary_of(rt_pc, "rt-pc's launcher"));
+    std::fs::remove_dir_all(&dir).unwrap();
+    // The plant's host named the role and its cause, and stopped the run well before its end.
+    assert_eq!(robot.outcome, RunOutcome::Failed, "{robot:?}");
+    assert_eq!(robot.failed_process, Some(ProcessRole::Controller), "{robot:?}");
+    assert!(
+        robot.faults.iter().any(|f| f.role == ProcessRole::Controller && f.cause == FaultCause::Killed),
+        "{robot:?}"
+    );
+    let ProcessReport::Plant(plant) = process(&robot, ProcessRole::Plant, "robot") else { panic!() };
+    assert!(plant.states_published < 10_000, "stopped at the fault, not at 20 s: {robot:?}");
+    assert_every_state_recorded(&robot);
+    // The controller's host saw the signal; neither host left shared memory.
+    assert_eq!(rt_pc.failed_process, Some(ProcessRole::Controller), "{rt_pc:?}");
+    let killed = rt_pc.processes.iter().find(|p| p.name == ProcessRole::Controller);
+    assert!(killed.is_some_and(|p| p.exit.contains("SIGKILL")), "{rt_pc:?}");
+    assert!(robot.leftover_files.is_empty() && rt_pc.leftover_files.is_empty(), "{robot:?} {rt_pc:?}");
+}
+
+#[test]
 fn a_watcher_on_a_third_host_sees_the_loop_and_ends_with_the_run() {
     let text = split_experiment("split_controller.toml", "split-watch", |doc| {
         doc["plant"].as_table_mut().unwrap().insert("duration_s".into(), 2.0.into());
@@ -202,13 +265,26 @@ fn a_watcher_on_a_third_host_sees_the_loop_and_ends_with_the_run() {
     let endpoint = doc["hosts"]["robot"]["listen"][0].as_str().unwrap().to_string();
     // Started before the run: it waits for the robot's gateway to listen.
     let mut watcher = Command::new(env!("CARGO_BIN_EXE_xneck-watch"))
-        .args(["--connect", &endpoint, "--json", "--wait-s", "120"])
+        .args(["--connect", &endpoint, "--json", "--wait-s", "120", "--live", "127.0.0.1:0"])
         .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // Its live view's URL on stderr; a Foxglove client subscribes before the run starts.
+    let stderr = std::io::BufReader::new(watcher.stderr.take().unwrap());
+    let mut lines = stderr.lines();
+    let url = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .find_map(|l| l.split_whitespace().find(|w| w.starts_with("ws://")).map(str::to_string))
+        .expect("the watcher prints its live view's URL");
+    let client = std::thread::spawn(move || foxglove_client::watch(&url, Duration::from_secs(120)).unwrap());
+    std::thread::spawn(move || lines.for_each(drop));
+    std::thread::sleep(Duration::from_millis(500));
     let (child, dir) = start(&text, "split-watch");
     let summary = finish(child, dir);
     let status = wait_with_timeout(&mut watcher, Duration::from_secs(60), "xneck-watch");
+    let channels = client.join().unwrap();
     let mut out = String::new();
     std::io::Read::read_to_string(&mut watcher.stdout.take().unwrap(), &mut out).unwrap();
     assert!(status.success(), "the watcher ends with the run's stop: {out}");
@@ -232,6 +308,24 @@ fn a_watcher_on_a_third_host_sees_the_loop_and_ends_with_the_run() {
     }
     assert!(lines.iter().any(|l| l["round_trip_p50_us"].as_f64().is_some_and(|v| v > 0.0)), "{out}");
     assert!(lines.iter().any(|l| l["tracking_error_max_deg"].is_number()), "{out}");
+    // The live view carried the loop within its schemas, at most at its rate cap (200 Hz) in
+    // simulated time.
+    for topic in ["/live/joint_state", "/live/tensions", "/live/output", "/live/round_trip_us"] {
+        let channel = channels.values().find(|c| c.topic == topic).unwrap_or_else(|| panic!("no {topic}"));
+        let validator = jsonschema::validator_for(&channel.schema).unwrap();
+        assert!(
+            channel.messages.iter().all(|(_, m)| validator.is_valid(m)),
+            "{topic} against {}",
+            channel.schema
+        );
+        let times: Vec<f64> =
+            channel.messages.iter().map(|(_, m)| m["sim_time_s"].as_f64().unwrap()).collect();
+        assert!(times.len() > 10 && times.len() <= 401, "{topic}: {} messages", times.len());
+        assert!(
+            times.windows(2).all(|w| w[1] > w[0]) && times.iter().all(|t| (0.0..=2.0).contains(t)),
+            "{topic}"
+        );
+    }
 }
 
 #[test]

@@ -9,6 +9,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use xneck_runtime::gateway::{GatewayConfig, MAX_WAIT_MS, Stream, endpoint_shape_ok};
 use xneck_runtime::messages::ProcessRole;
+use xneck_runtime::realtime::RealtimeOptions;
 use xneck_runtime::services::RunServices;
 
 /// One host of a split run (`[hosts.<name>]`; the name is also its iceoryx2 domain).
@@ -30,6 +31,9 @@ pub struct HostConfig {
     /// How long this host's gateway waits for the other hosts (ms, 1..=3600000; the
     /// experiment's `ready_timeout_ms`, default 10000, must be longer). Default 5000.
     pub link_timeout_ms: u64,
+    /// Real-time settings of this host's gateway's stream threads, e.g. `{ fifo_priority = 40 }`
+    /// (Zenoh's own threads keep the normal scheduler; `docs/distributed.md`). Default none.
+    pub gateway_realtime: RealtimeOptions,
 }
 
 impl Default for HostConfig {
@@ -40,6 +44,7 @@ impl Default for HostConfig {
             connect: Vec::new(),
             zenoh_config: None,
             link_timeout_ms: 5_000,
+            gateway_realtime: RealtimeOptions::default(),
         }
     }
 }
@@ -212,6 +217,7 @@ impl Placement {
             zenoh_config: config.zenoh_config.clone(),
             link_timeout_ms: config.link_timeout_ms,
             lossless_loop: self.lockstep,
+            realtime: config.gateway_realtime,
             ..GatewayConfig::default()
         }
     }

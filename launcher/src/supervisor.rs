@@ -15,6 +15,7 @@ use anyhow::{Context, Result, bail};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::io::IsTerminal as _;
+use std::os::unix::process::ExitStatusExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -23,7 +24,7 @@ use xneck_bridge::device::FakeDeviceReport;
 use xneck_controller::process::ControllerReport;
 use xneck_plant::flexible_process::FlexiblePlantReport;
 use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel, PlantReport};
-use xneck_runtime::control::{Conductor, FaultCause};
+use xneck_runtime::control::{Conductor, FaultCause, FaultRelay};
 use xneck_runtime::gateway::GatewayReport;
 use xneck_runtime::ipc::{StopFlag, WaitReport, clean_stale_runs, finish_run};
 use xneck_runtime::messages::ProcessRole;
@@ -495,6 +496,13 @@ pub fn execute_with(
         .transpose()?;
     // Before the processes: no Ready may be missed.
     let mut conductor = conducts.then(|| Conductor::new(&services)).transpose()?;
+    // Another host's launcher speaks for its processes that die without a word.
+    let mut relay = match (conducts, domains.as_slice()) {
+        (false, [domain]) => {
+            Some(FaultRelay::new(&RunServices::new(&run_id)?.in_domain(domain.as_deref())?)?)
+        }
+        _ => None,
+    };
     let hosts_note = match &options.host {
         Some(h) => format!(", host {h} of {}", experiment.hosts.len()),
         None if plant_domain.is_some() => format!(", {} hosts on this machine", experiment.hosts.len()),
@@ -555,6 +563,7 @@ pub fn execute_with(
             let progress = recorder.as_ref().map(RecorderThread::progress);
             let mut watch = Supervision {
                 conductor: conductor.as_mut(),
+                relay: relay.as_mut(),
                 stop: &stop,
                 limit,
                 progress: progress.as_deref(),
@@ -603,7 +612,7 @@ pub fn execute_with(
         }
         None => None,
     };
-    drop(conductor);
+    drop((conductor, relay));
     let mut leftover_files = Vec::new();
     for domain in &domains {
         leftover_files.extend(finish_run(&RunServices::new(&run_id)?.in_domain(domain.as_deref())?));
@@ -762,6 +771,8 @@ struct Supervision<'a> {
     /// The run's handshake, on the plant's host; `None` on another host of a split run, whose
     /// processes end on the Stop that crosses from the plant's host.
     conductor: Option<&'a mut Conductor>,
+    /// On another host of a split run: reports its processes killed by a signal.
+    relay: Option<&'a mut FaultRelay>,
     stop: &'a StopFlag,
     limit: Duration,
     progress: Option<&'a RecordProgress>,
@@ -769,10 +780,12 @@ struct Supervision<'a> {
 }
 
 impl Supervision<'_> {
-    /// Waits for every child. On the plant's host the end of the plant's run, the first failure,
-    /// a Ctrl-C, or the time limit stops the others: the stop message, then SIGTERM after 2 s,
-    /// then SIGKILL after 2 s more; on another host only a Ctrl-C or the time limit does (with
-    /// SIGTERM). Shows progress meanwhile. Returns the first failed process.
+    /// Waits for every child. On the plant's host the end of the plant's run, the first failure
+    /// (of a child, or a Fault from a process of another host), a Ctrl-C, or the time limit
+    /// stops the others: the stop message, then SIGTERM after 2 s, then SIGKILL after 2 s more;
+    /// on another host only a Ctrl-C or the time limit does (with SIGTERM), and a child killed
+    /// by a signal is reported on the status stream. Shows progress meanwhile. Returns the first
+    /// failed process.
     fn supervise(&mut self, children: &mut [Supervised], restarter: &mut Restarter) -> Option<ProcessRole> {
         let started = Instant::now();
         let mut failed = None;
@@ -792,8 +805,25 @@ impl Supervision<'_> {
                 if !restarted {
                     eprintln!("the {role} process exited with an error: stopping the others");
                     failed = Some(role);
+                    // Killed, it could not send its Fault: the plant's host must hear of it.
+                    if let Some(relay) = self.relay.as_deref_mut()
+                        && children[i].status.is_some_and(|s| s.signal().is_some())
+                        && let Err(e) = relay.report(role, FaultCause::Killed)
+                    {
+                        tracing::warn!(%role, "reporting the killed process to the plant's host: {e}");
+                    }
                     break;
                 }
+            }
+            // A process of another host failed (its Fault, or its launcher's for it).
+            if failed.is_none()
+                && stopping_since.is_none()
+                && let Some(conductor) = self.conductor.as_deref_mut()
+                && let Some(&(role, cause)) =
+                    conductor.faults().iter().find(|(role, _)| children.iter().all(|c| c.role != *role))
+            {
+                eprintln!("the {role} process of another host failed ({cause}): stopping the run");
+                failed = Some(role);
             }
             if children.iter().all(|c| c.status.is_some()) {
                 shown.finish();
@@ -1027,6 +1057,7 @@ mod tests {
                         link_wait_ms: 12.5,
                         ended_by: "the run's stop".into(),
                         streams: Vec::new(),
+                        realtime: RealtimeGranted::default(),
                     }),
                 ),
             ],

@@ -47,13 +47,16 @@ pub enum FaultCause {
     DeviceLink,
     /// The process panicked.
     Panic,
+    /// It ended by a signal without a word (killed, crashed): reported for it by the launcher
+    /// of its host, when that host does not conduct the run.
+    Killed,
     /// A code this version does not know (sent by a newer process).
     Unknown(u32),
 }
 
 impl FaultCause {
     /// Every known cause, in code order.
-    pub const KNOWN: [FaultCause; 9] = [
+    pub const KNOWN: [FaultCause; 10] = [
         FaultCause::Other,
         FaultCause::Setup,
         FaultCause::Timeout,
@@ -63,9 +66,11 @@ impl FaultCause {
         FaultCause::Reference,
         FaultCause::DeviceLink,
         FaultCause::Panic,
+        FaultCause::Killed,
     ];
 
-    /// The wire code, also the process's exit code (1..=9; never 0, which means success).
+    /// The wire code, also the process's exit code (1..=9; never 0, which means success; 10,
+    /// [`FaultCause::Killed`], is never an exit code: only a launcher sends it).
     pub fn code(self) -> u32 {
         match self {
             FaultCause::Other => 1,
@@ -77,6 +82,7 @@ impl FaultCause {
             FaultCause::Reference => 7,
             FaultCause::DeviceLink => 8,
             FaultCause::Panic => 9,
+            FaultCause::Killed => 10,
             FaultCause::Unknown(code) => code,
         }
     }
@@ -98,6 +104,7 @@ impl FaultCause {
             FaultCause::Reference => "reference",
             FaultCause::DeviceLink => "device-link",
             FaultCause::Panic => "panic",
+            FaultCause::Killed => "killed",
             FaultCause::Unknown(_) => "unknown",
         }
     }
@@ -251,6 +258,32 @@ impl ProcessControl {
     /// Tells the launcher this process failed (best effort: it is about to exit anyway).
     pub fn report_fault(&mut self, cause: FaultCause) {
         let _ = self.send(RunCommand::Fault, cause.code());
+    }
+}
+
+/// The status-stream voice of a launcher on a host that does not conduct the run (`xneck run
+/// --host`, not the plant's): a process of its host killed by a signal cannot send its Fault,
+/// so the launcher sends it in its name, and the plant's host names the role.
+#[derive(Debug)]
+pub struct FaultRelay {
+    status: Outlet<RunControl>,
+    seq: u64,
+    // Declared last: dropped after the port it created.
+    _node: RunNode,
+}
+
+impl FaultRelay {
+    /// Opens the status stream of `run` (this host's domain).
+    pub fn new(run: &RunServices) -> Result<Self, IpcError> {
+        let node = RunNode::new(run, "launcher-relay")?;
+        Ok(Self { status: node.outlet(&run.status())?, seq: 0, _node: node })
+    }
+
+    /// Reports that `role` failed with `cause`.
+    pub fn report(&mut self, role: ProcessRole, cause: FaultCause) -> Result<(), IpcError> {
+        self.status.send(RunControl::new(self.seq, RunCommand::Fault, role, cause.code()))?;
+        self.seq += 1;
+        Ok(())
     }
 }
 

@@ -2,6 +2,7 @@
 //! launcher that writes its settings and reads its report: the streams of a run that can cross
 //! hosts, the settings file, the report. No Zenoh here; the gateway adds the full endpoint check.
 
+use crate::realtime::{RealtimeGranted, RealtimeOptions};
 pub use crate::services::{Class, Stream};
 use crate::services::{InvalidDomain, InvalidRunId, RunServices};
 use schemars::JsonSchema;
@@ -44,6 +45,11 @@ pub struct GatewayConfig {
     /// For lockstep runs, whose plant waits for the answer to each state (a dropped one stalls
     /// the loop until its time-out). Default: false (real time: a late sample is worth nothing).
     pub lossless_loop: bool,
+    /// Real-time settings of the gateway's stream threads (one per forwarded stream: the
+    /// iceoryx2 side of each), e.g. `{ fifo_priority = 40, cpu = 1 }`. Zenoh's own threads (its
+    /// tokio runtime: the TCP link and the subscribers' callbacks) keep the normal scheduler.
+    /// Default: none (the normal scheduler, not pinned).
+    pub realtime: RealtimeOptions,
 }
 
 impl Default for GatewayConfig {
@@ -60,6 +66,7 @@ impl Default for GatewayConfig {
             link_timeout_ms: DEFAULT_LINK_TIMEOUT_MS,
             linger_after_stop_ms: 500,
             lossless_loop: false,
+            realtime: RealtimeOptions::default(),
         }
     }
 }
@@ -201,6 +208,9 @@ pub struct GatewayReport {
     pub ended_by: String,
     /// One entry per stream, exported ones first.
     pub streams: Vec<StreamReport>,
+    /// What the stream threads got of `realtime` (each asks for the same).
+    #[serde(default)]
+    pub realtime: RealtimeGranted,
 }
 
 impl GatewayReport {

@@ -3,7 +3,9 @@
 
 use anyhow::Context;
 use clap::Parser;
+use std::net::SocketAddr;
 use xneck_gateway::watch::{WatchEnd, WatchOptions, watch};
+use xneck_launcher::recorder::live::{DEFAULT_ADDR, LiveConfig, LiveView, MAX_RATE_HZ};
 use xneck_runtime::ipc::StopFlag;
 
 /// Command line of the watcher.
@@ -31,6 +33,13 @@ struct Args {
     /// One JSON object per window instead of the human line.
     #[arg(long)]
     json: bool,
+    /// Serve what is watched live to Foxglove over WebSocket at ADDR, on the channels of
+    /// `xneck run --live` (default 127.0.0.1:8765; port 0: any free port; or --live=ADDR).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = DEFAULT_ADDR)]
+    live: Option<SocketAddr>,
+    /// Messages per second of simulated time on each live channel, at most (Hz, > 0 and ≤ 200).
+    #[arg(long, value_name = "HZ", default_value_t = MAX_RATE_HZ, requires = "live")]
+    live_rate_hz: f64,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -43,9 +52,22 @@ fn main() -> anyhow::Result<()> {
         duration_s: args.duration_s,
         wait_s: args.wait_s,
     };
+    let mut live = match args.live {
+        Some(addr) => {
+            let config = LiveConfig { addr, rate_hz: args.live_rate_hz, ..LiveConfig::default() };
+            let view = LiveView::start(&config).context("starting the live view")?;
+            eprintln!(
+                "live view: {} (open Foxglove → Open connection → Foxglove WebSocket; layout: \
+                 docs/foxglove/xneck-default-layout.json)",
+                view.handle().url()
+            );
+            Some(view)
+        }
+        None => None,
+    };
     let stop = StopFlag::on_termination_signals().context("installing the signal handlers")?;
     let mut announced = false;
-    let end = watch(&options, &stop, |line| {
+    let end = watch(&options, &stop, live.as_mut(), |line| {
         if args.json {
             println!("{}", serde_json::to_string(line).unwrap_or_default());
             return;
