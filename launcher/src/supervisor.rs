@@ -25,7 +25,7 @@ use xneck_controller::process::ControllerReport;
 use xneck_plant::flexible_process::FlexiblePlantReport;
 use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel, PlantReport};
 use xneck_runtime::control::{Conductor, FaultCause, FaultRelay};
-use xneck_runtime::gateway::GatewayReport;
+use xneck_runtime::gateway::{GATEWAY_EXECUTABLE, GatewayReport};
 use xneck_runtime::ipc::{StopFlag, WaitReport, clean_stale_runs, finish_run};
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeGranted;
@@ -422,7 +422,7 @@ fn parts_here(experiment: &Experiment, host: Option<&str>) -> Result<(Vec<Option
 fn gateway_executable(explicit: Option<&Path>, executable: &Path) -> Result<PathBuf> {
     let path = match explicit {
         Some(p) => p.to_path_buf(),
-        None => executable.with_file_name("xneck-gateway"),
+        None => executable.with_file_name(GATEWAY_EXECUTABLE),
     };
     if !path.is_file() {
         bail!(

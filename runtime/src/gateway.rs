@@ -71,6 +71,16 @@ impl Default for GatewayConfig {
     }
 }
 
+/// The gateway's executable, which the launcher looks for beside `xneck`.
+pub const GATEWAY_EXECUTABLE: &str = "xneck-gateway";
+
+/// A Zenoh endpoint on a loopback TCP port that was free a moment ago (the OS picked it), for
+/// gateways and links that stay on this machine.
+pub fn free_loopback_endpoint() -> std::io::Result<String> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}
+
 /// Default `link_timeout_ms`.
 pub const DEFAULT_LINK_TIMEOUT_MS: u64 = 10_000;
 /// Longest `link_timeout_ms` and `linger_after_stop_ms`: an hour.

@@ -99,6 +99,17 @@ pub fn reset_inherited() -> Result<(), String> {
     nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &all).map_err(|e| e.to_string())
 }
 
+/// [`reset_inherited`], then [`apply`] `options`: the settings of a process started from a
+/// real-time thread, which are its own and not its creator's. A failed reset is a warning.
+pub fn apply_own(options: &RealtimeOptions) -> RealtimeGranted {
+    let reset = reset_inherited();
+    let mut granted = apply(options);
+    if let Err(e) = reset {
+        granted.warnings.push(format!("resetting the scheduling inherited from the parent: {e}"));
+    }
+    granted
+}
+
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute: a late wake-up does not
 /// shift the next deadline; signals resume the sleep). The last `spin` before the deadline is
 /// busy-waited, since a timer fires late by the scheduler's wake-up latency.

@@ -61,13 +61,8 @@ fn ping(run_id: &str, plan: &str) -> anyhow::Result<()> {
     };
     let stop = StopFlag::on_termination_signals()?;
     // Started by the bench's pinging thread: drop its scheduling, then take the plan's.
-    let reset = xneck_runtime::realtime::reset_inherited();
-    let mut granted = xneck_runtime::realtime::apply(&plan.ping_realtime);
-    if let Err(e) = reset {
-        granted.warnings.push(format!("resetting the scheduling inherited from the bench: {e}"));
-    }
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let granted = xneck_runtime::realtime::apply_own(&plan.ping_realtime);
+    let endpoint = xneck_runtime::gateway::free_loopback_endpoint()?;
     let sizes = message_sizes(size);
     let mut link =
         ZenohLink::open(vec![endpoint.clone()], Vec::new(), ping_key(run_id), answer_key(run_id), sizes.0)?;

@@ -34,7 +34,9 @@ use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use xneck_runtime::gateway::{GatewayConfig, GatewayReport, Stream};
+use xneck_runtime::gateway::{
+    GATEWAY_EXECUTABLE as GATEWAY, GatewayConfig, GatewayReport, Stream, free_loopback_endpoint,
+};
 use xneck_runtime::ipc::{
     Inlet, Outlet, RunNode, StopFlag, WaitReport, WaitStrategy, finish_run, monotonic_ns,
 };
@@ -677,8 +679,6 @@ fn quiet_log() -> String {
 
 /// The Zenoh peer-to-peer bench's executable (the gateway crate).
 pub const ZENOH_BENCH: &str = "xneck-zenoh-bench";
-/// The gateway's executable.
-const GATEWAY: &str = "xneck-gateway";
 
 impl VariantResult {
     /// A variant about to run: what it is, nothing measured yet.
@@ -822,11 +822,7 @@ struct Gateways {
 impl Gateways {
     fn start(plan: &TransportPlan, run_id: &str, n: usize) -> Result<Self, BenchError> {
         let exe = beside_this(GATEWAY).ok_or_else(|| BenchError::Echo(format!("{GATEWAY} is missing")))?;
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .map_err(BenchError::io("finding a free loopback port"))?
-            .port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let endpoint = free_loopback_endpoint().map_err(BenchError::io("finding a free loopback port"))?;
         let near = GatewayConfig {
             run_id: run_id.into(),
             export: vec![Stream::JointState],
@@ -1214,11 +1210,7 @@ pub fn serve_echo(
         serde_json::from_str(spec_json).map_err(|e| BenchError::Option(format!("echo spec: {e}")))?;
     let stop = StopFlag::on_termination_signals()?;
     // Spawned by the pinging thread: its SCHED_FIFO and CPU are not this side's settings.
-    let reset = xneck_runtime::realtime::reset_inherited();
-    let mut granted = xneck_runtime::realtime::apply(&spec.realtime);
-    if let Err(e) = reset {
-        granted.warnings.push(format!("resetting the scheduling inherited from the pinging side: {e}"));
-    }
+    let granted = xneck_runtime::realtime::apply_own(&spec.realtime);
     let mut report = answer(&spec, &stop)?;
     report.realtime = granted;
     println!("{}", serde_json::to_string(&report).map_err(|e| BenchError::Report(e.to_string()))?);
