@@ -2,8 +2,10 @@
 //! each panel a set of named (x, y) series.
 
 use anyhow::{Context, Result};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
+use std::sync::OnceLock;
 
 /// One named curve.
 #[derive(Debug, Clone)]
@@ -45,17 +47,49 @@ pub struct Panel {
 pub fn save_png(path: &Path, width: u32, panels: &[Panel]) -> Result<()> {
     let panel_height = 360;
     let height = panel_height * panels.len().max(1) as u32;
-    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let areas = root.split_evenly((panels.len().max(1), 1));
-    for (panel, area) in panels.iter().zip(areas.iter()) {
-        draw_panel(panel, area).with_context(|| format!("drawing panel '{}'", panel.title))?;
-    }
-    root.present().with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+    render_png(path, (width, height), |root| {
+        for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1)).iter()) {
+            draw_panel(panel, area).with_context(|| format!("drawing panel '{}'", panel.title))?;
+        }
+        Ok(())
+    })
 }
 
-fn draw_panel(panel: &Panel, area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>) -> Result<()> {
+/// The drawing area every figure is drawn on: an RGB buffer.
+pub type Canvas<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+/// DejaVu Sans (licence: `launcher/assets/LICENSE-DejaVu.txt`), built in so that plotting needs
+/// no system font, fontconfig or freetype; it has the Greek letters the labels use.
+static SANS_SERIF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Draws a white `size` (width, height) figure with `draw` and writes it to `path` as a PNG.
+pub fn render_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&Canvas<'_>) -> Result<()>) -> Result<()> {
+    static FONT: OnceLock<bool> = OnceLock::new();
+    let registered = *FONT
+        .get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, SANS_SERIF).is_ok());
+    anyhow::ensure!(registered, "the built-in font launcher/assets/DejaVuSans.ttf does not parse");
+    let (width, height) = size;
+    let mut rgb = vec![0u8; width as usize * height as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        root.fill(&WHITE)?;
+        draw(&root)?;
+        root.present()?;
+    }
+    let write = || -> Result<()> {
+        let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+        let mut encoder = png::Encoder::new(file, width, height);
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header()?;
+        writer.write_image_data(&rgb)?;
+        writer.finish()?;
+        Ok(())
+    };
+    write().with_context(|| format!("writing {}", path.display()))
+}
+
+fn draw_panel(panel: &Panel, area: &Canvas<'_>) -> Result<()> {
     let (x_range, y_range) = bounds(panel);
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 20))

@@ -4,6 +4,7 @@
 use super::latency::{LatencyVariant, Overhead};
 use super::transport::{Mode, VariantResult};
 use super::{BenchError, Distribution, Machine};
+use crate::plot::{Canvas, render_png};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -318,10 +319,7 @@ macro_rules! draw_curves {
     }};
 }
 
-fn draw_log_panel<'a>(
-    panel: &LogPanel,
-    area: &DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>,
-) -> Result<(), Box<dyn std::error::Error + 'a>> {
+fn draw_log_panel<'a>(panel: &LogPanel, area: &Canvas<'a>) -> Result<(), Box<dyn std::error::Error + 'a>> {
     let (x0, x1) = range(panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)), panel.log_x);
     let (y0, y1) = range(panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)), true);
     let mut builder = ChartBuilder::on(area);
@@ -338,14 +336,13 @@ fn draw_log_panel<'a>(
 
 /// Writes `panels` stacked vertically into a PNG.
 pub fn save_log_png(path: &Path, width: u32, panels: &[LogPanel]) -> Result<(), BenchError> {
-    let err = |e: String| BenchError::Report(format!("{}: {e}", path.display()));
-    let root = BitMapBackend::new(path, (width, 380 * panels.len().max(1) as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1)).iter()) {
-        draw_log_panel(panel, area).map_err(|e| err(e.to_string()))?;
-    }
-    root.present().map_err(|e| err(e.to_string()))?;
-    Ok(())
+    render_png(path, (width, 380 * panels.len().max(1) as u32), |root| {
+        for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1)).iter()) {
+            draw_log_panel(panel, area).map_err(|e| anyhow::anyhow!("panel '{}': {e}", panel.title))?;
+        }
+        Ok(())
+    })
+    .map_err(|e| BenchError::Report(format!("{}: {e:#}", path.display())))
 }
 
 /// CCDF panels of the natural-size variants, one per mode; a timeline of the fastest periodic
