@@ -4,10 +4,14 @@
 //! completes with its round trip recorded; a gateway killed mid-run ends the run with the
 //! gateway named, the record complete to the end and no shared memory left on either host; a
 //! controller killed on its own host (each host's part by its own launcher) is named by the
-//! plant's host; a watcher on a third host sees the loop and serves it to a Foxglove client.
+//! plant's host; a watcher on a third host sees the loop and serves it to a Foxglove client; a
+//! link delayed 1 ms each way makes every answer late and the summary says why; a link cut for
+//! 0.5 s trips the plant's watchdog and the run recovers.
 
 #[path = "../../launcher/tests/support/foxglove_client.rs"]
 mod foxglove_client;
+#[path = "support/relay.rs"]
+mod relay;
 
 use std::io::BufRead;
 use std::process::{Child, Command, Stdio};
@@ -170,24 +174,111 @@ fn wait_mid_run(run_dir: &std::path::Path, give_up: Instant) {
     std::thread::sleep(Duration::from_secs(1));
 }
 
+/// The run directory of experiment `name` under `dir`, once the launcher has its run id and
+/// has written the hosts' gateway settings.
+fn run_dir_of(dir: &std::path::Path, name: &str, give_up: Instant) -> std::path::PathBuf {
+    loop {
+        let found = std::fs::read_dir(dir).unwrap().flatten().find(|e| {
+            e.file_name().to_string_lossy().starts_with(name) && e.path().join("gateway-rt-pc.toml").is_file()
+        });
+        if let Some(entry) = found {
+            return entry.path();
+        }
+        assert!(Instant::now() < give_up, "no run directory in {}", dir.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `experiments/split_controller.toml` at `rate_hz` for `duration_s`, rt-pc reaching robot
+/// through a relay that delays each direction by `delay`.
+fn relayed_experiment(tag: &str, rate_hz: f64, duration_s: f64, delay: Duration) -> (String, relay::Relay) {
+    let mut relay = None;
+    let text = split_experiment("split_controller.toml", tag, |doc| {
+        doc["plant"].as_table_mut().unwrap().insert("duration_s".into(), duration_s.into());
+        for role in ["plant", "controller"] {
+            doc[role].as_table_mut().unwrap().insert("rate_hz".into(), rate_hz.into());
+        }
+        let hosts = doc["hosts"].as_table_mut().unwrap();
+        let listen =
+            hosts["robot"]["listen"][0].as_str().unwrap().trim_start_matches("tcp/").parse().unwrap();
+        let started = relay::Relay::start(listen, delay);
+        let endpoint = toml::Value::Array(vec![started.endpoint.clone().into()]);
+        hosts["rt-pc"].as_table_mut().unwrap().insert("connect".into(), endpoint);
+        relay = Some(started);
+    });
+    (text, relay.unwrap())
+}
+
+#[test]
+fn a_1_ms_delay_each_way_makes_every_answer_late_and_the_summary_says_why() {
+    let (text, _relay) = relayed_experiment("split-delay", 1000.0, 2.0, Duration::from_millis(1));
+    let (child, dir) = start(&text, "split-delay");
+    let human = dir.clone();
+    let summary = finish(child, dir);
+    assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");
+    assert_every_state_recorded(&summary);
+    assert!(summary.leftover_files.is_empty(), "{summary:?}");
+    let ProcessReport::Plant(plant) = process(&summary, ProcessRole::Plant, "robot") else { panic!() };
+    let (p50, max) = (plant.late_round_trip_p50_us.unwrap(), plant.late_round_trip_max_us.unwrap());
+    eprintln!(
+        "1 ms each way at 1 kHz: late answers {} (round trip p50 {p50:.0} us, max {max:.0} us), deadline \
+         misses {} of {} ticks, commands applied {}, safe-mode ticks {}",
+        plant.late_answers,
+        plant.deadline_misses,
+        plant.states_published - 1,
+        plant.commands_applied,
+        plant.safe_mode_ticks
+    );
+    // 2 ms added to a round trip that must end within the 1 ms period: no answer but the first
+    // (tick 0 waits for it) is on time, so the watchdog keeps the safe tensions on.
+    assert!(p50 >= 2000.0, "the relay adds 2 ms: {plant:?}");
+    assert_eq!(plant.commands_applied, 1, "{plant:?}");
+    assert_eq!(plant.deadline_misses + plant.commands_applied, plant.states_published - 1, "{plant:?}");
+    assert!(plant.late_answers > plant.deadline_misses / 2, "{plant:?}");
+    assert_eq!(plant.watchdog_trips, 1, "{plant:?}");
+    let text = summary.human(&human);
+    assert!(text.contains("too slow for this rate"), "{text}");
+}
+
+#[test]
+fn a_half_second_cut_of_the_link_trips_the_watchdog_and_the_run_recovers() {
+    // 500 Hz: this 2-core VM's split loop (two gateways, five processes) often needs more than a
+    // millisecond without a relay; the cut, not that, is under test.
+    let (text, relay) = relayed_experiment("split-cut", 500.0, 3.0, Duration::ZERO);
+    let (child, dir) = start(&text, "split-cut");
+    let give_up = Instant::now() + Duration::from_secs(60);
+    let run_dir = run_dir_of(&dir, "split-cut", give_up);
+    wait_mid_run(&run_dir, give_up);
+    relay.cut(Duration::from_millis(500));
+    let summary = finish(child, dir);
+    assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");
+    assert_every_state_recorded(&summary);
+    assert!(summary.leftover_files.is_empty(), "{summary:?}");
+    let ProcessReport::Plant(plant) = process(&summary, ProcessRole::Plant, "robot") else { panic!() };
+    eprintln!(
+        "0.5 s cut at 500 Hz: watchdog trips {}, recoveries {}, safe-mode ticks {}, deadline misses {}, late \
+         answers {}, first fault at state {:?}",
+        plant.watchdog_trips,
+        plant.watchdog_recoveries,
+        plant.safe_mode_ticks,
+        plant.deadline_misses,
+        plant.late_answers,
+        plant.first_fault_seq
+    );
+    assert!(plant.watchdog_trips >= 1 && plant.watchdog_recoveries >= 1, "{plant:?}");
+    // The watchdog trips after 50 missed periods of the 250 cut ones, and the loop answers again
+    // once the held bytes are delivered.
+    assert!(plant.safe_mode_ticks >= 180, "{plant:?}");
+    assert!(plant.commands_applied > 750, "the loop ran on its commands before and after: {plant:?}");
+}
+
 #[test]
 fn a_killed_gateway_ends_the_run_naming_it_and_leaves_nothing() {
     let text = split_experiment("split_controller.toml", "split-kill", |_| {});
     let (child, dir) = start(&text, "split-kill");
     let name = text.lines().find_map(|l| l.strip_prefix("name = ")).unwrap().trim_matches('"').to_string();
     let give_up = Instant::now() + Duration::from_secs(60);
-    // The run directory appears once the launcher has its run id.
-    let run_dir = loop {
-        let found = std::fs::read_dir(&dir).unwrap().flatten().find(|e| {
-            e.file_name().to_string_lossy().starts_with(&name)
-                && e.path().join("gateway-rt-pc.toml").is_file()
-        });
-        if let Some(entry) = found {
-            break entry.path();
-        }
-        assert!(Instant::now() < give_up, "no run directory in {}", dir.display());
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let run_dir = run_dir_of(&dir, &name, give_up);
     let pid = pid_of(&run_dir.join("gateway-rt-pc.toml"), give_up);
     wait_mid_run(&run_dir, give_up);
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL).unwrap();

@@ -267,6 +267,24 @@ impl RunSummary {
                         "final angles",
                         format!("[{}] deg at {:.3} s", alpha.join(", "), r.final_time_s),
                     ));
+                    if let (Some(p50), Some(max)) = (r.late_round_trip_p50_us, r.late_round_trip_max_us) {
+                        let period_us = 1e6 / self.experiment.plant.rate_hz;
+                        let verdict = if r.late_answers > r.commands_applied && p50 > period_us {
+                            format!(
+                                ": most answers came after their deadline, later than the {period_us:.0} us \
+                                 period — the loop (its link between hosts?) is too slow for this rate"
+                            )
+                        } else {
+                            String::new()
+                        };
+                        lines.push((
+                            "late answers",
+                            format!(
+                                "{} (round trip p50 {:.1} us, max {:.1} us){verdict}",
+                                r.late_answers, p50, max
+                            ),
+                        ));
+                    }
                 }
                 Some(ProcessReport::FlexiblePlant(r)) => {
                     lines.push(("final time", format!("{:.3} s", r.final_time_s)));

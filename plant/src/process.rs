@@ -302,6 +302,11 @@ pub struct PlantReport {
     pub deadline_misses: u64,
     /// Answers to an earlier state that arrived after their deadline (real time).
     pub late_answers: u64,
+    /// The late answers' round trip from their state's publication (µs): median and maximum.
+    /// Above the period, the loop (e.g. a link between hosts) is slower than the rate.
+    pub late_round_trip_p50_us: Option<f64>,
+    /// See `late_round_trip_p50_us`.
+    pub late_round_trip_max_us: Option<f64>,
     /// Commands answering a state not yet published.
     pub commands_rejected: u64,
     /// Commands with a NaN or infinite tension (dropped).
@@ -363,6 +368,7 @@ fn sort(
     seq: u64,
     limits: &TensionLimits,
     report: &mut PlantReport,
+    late: &mut RoundTrips,
 ) -> Option<[f64; 2]> {
     if cmd.state_seq > seq {
         report.commands_rejected += 1;
@@ -370,6 +376,7 @@ fn sort(
     }
     if cmd.state_seq < seq {
         report.late_answers += 1;
+        late.record(monotonic_ns().saturating_sub(cmd.state_stamp_ns));
         return None;
     }
     let admission = limits.admit(cmd.tension_n);
@@ -389,6 +396,7 @@ fn wait_for_answer(
     seq: u64,
     limits: &TensionLimits,
     report: &mut PlantReport,
+    late: &mut RoundTrips,
     stop: &mut impl FnMut() -> bool,
     config: &PlantConfig,
 ) -> Result<Option<[f64; 2]>, PlantError> {
@@ -400,7 +408,7 @@ fn wait_for_answer(
             }
             return Err(PlantError::NoAnswer { seq, timeout_ms: config.answer_timeout_ms });
         };
-        if let Some(f) = sort(&cmd, seq, limits, report) {
+        if let Some(f) = sort(&cmd, seq, limits, report, late) {
             return Ok(Some(f));
         }
     }
@@ -443,12 +451,13 @@ pub fn run<const N: usize>(
     let mut published_ns = publish(ports, &plant, 0, &applied, 0, 0)?;
     report.states_published += 1;
     let mut second = SecondSummary::new(config.rate_hz);
+    let mut late = RoundTrips::new();
     // Real time, closed loop: tick 0 waits for its answer as in lockstep (the controller's and
     // the shaper's first cycle is start-up, not a deadline), and the clock starts when it comes.
     let mut primed = None;
     if config.pacing == Pacing::RealTime && config.open_loop_tension_n.is_none() {
-        primed =
-            wait_for_answer(ports, 0, &limits, &mut report, &mut stop, config)?.map(|f| (f, monotonic_ns()));
+        primed = wait_for_answer(ports, 0, &limits, &mut report, &mut late, &mut stop, config)?
+            .map(|f| (f, monotonic_ns()));
     }
     let clock = TickClock::start(period);
     for seq in 0..config.ticks() {
@@ -464,7 +473,9 @@ pub fn run<const N: usize>(
                 applied = TendonVector::from(f);
             }
             (Pacing::Lockstep, None) => {
-                if let Some(f) = wait_for_answer(ports, seq, &limits, &mut report, &mut stop, config)? {
+                if let Some(f) =
+                    wait_for_answer(ports, seq, &limits, &mut report, &mut late, &mut stop, config)?
+                {
                     report.commands_applied += 1;
                     applied = slew(&limits, &applied, f, period, &mut report);
                 }
@@ -486,14 +497,14 @@ pub fn run<const N: usize>(
                     let Some(cmd) = ports.commands.receive_within(Duration::from_nanos(left_ns))? else {
                         break;
                     };
-                    answer = sort(&cmd, seq, &limits, &mut report);
+                    answer = sort(&cmd, seq, &limits, &mut report, &mut late);
                     if answer.is_some() {
                         answer_received_ns = monotonic_ns();
                     }
                 }
                 clock.sleep_until(seq + 1);
                 while let Some(cmd) = ports.commands.try_receive()? {
-                    let later = sort(&cmd, seq, &limits, &mut report);
+                    let later = sort(&cmd, seq, &limits, &mut report, &mut late);
                     if later.is_some() && answer.is_none() {
                         answer_received_ns = monotonic_ns();
                     }
@@ -540,6 +551,8 @@ pub fn run<const N: usize>(
         second.tick(flags & STATE_HELD_COMMAND != 0, round_trip_ns);
     }
     second.finish();
+    report.late_round_trip_p50_us = late.p50_ns().map(|ns| ns as f64 * 1e-3);
+    report.late_round_trip_max_us = late.max_ns().map(|ns| ns as f64 * 1e-3);
     report.watchdog_trips = watchdog.trips();
     report.watchdog_recoveries = watchdog.recoveries();
     report.final_time_s = plant.time_s();
@@ -557,9 +570,42 @@ pub(crate) struct SecondSummary {
     second: u64,
     ticks: u64,
     misses: u64,
+    round_trips: RoundTrips,
+}
+
+/// Round trips (ns) in a fixed log histogram: recording one costs a few operations and never
+/// allocates, so the loop keeps it per tick.
+pub(crate) struct RoundTrips {
     timed: u64,
     max_ns: u64,
     buckets: [u32; ROUND_TRIP_BUCKETS],
+}
+
+impl RoundTrips {
+    pub(crate) fn new() -> Self {
+        Self { timed: 0, max_ns: 0, buckets: [0; ROUND_TRIP_BUCKETS] }
+    }
+
+    pub(crate) fn record(&mut self, ns: u64) {
+        self.timed += 1;
+        self.max_ns = self.max_ns.max(ns);
+        self.buckets[bucket(ns)] += 1;
+    }
+
+    /// The median, as its bucket's upper bound (never above the maximum).
+    pub(crate) fn p50_ns(&self) -> Option<u64> {
+        let half = self.timed.div_ceil(2);
+        let mut seen = 0;
+        let b = self.buckets.iter().position(|&n| {
+            seen += u64::from(n);
+            self.timed > 0 && seen >= half
+        })?;
+        Some(bucket_upper_ns(b).min(self.max_ns))
+    }
+
+    pub(crate) fn max_ns(&self) -> Option<u64> {
+        (self.timed > 0).then_some(self.max_ns)
+    }
 }
 
 /// Round-trip histogram buckets: one per value below 8 ns, then 8 per octave up to 2^64 ns (at
@@ -593,9 +639,7 @@ impl SecondSummary {
             second: 0,
             ticks: 0,
             misses: 0,
-            timed: 0,
-            max_ns: 0,
-            buckets: [0; ROUND_TRIP_BUCKETS],
+            round_trips: RoundTrips::new(),
         }
     }
 
@@ -604,9 +648,7 @@ impl SecondSummary {
         self.ticks += 1;
         self.misses += u64::from(missed);
         if let Some(ns) = round_trip_ns {
-            self.timed += 1;
-            self.max_ns = self.max_ns.max(ns);
-            self.buckets[bucket(ns)] += 1;
+            self.round_trips.record(ns);
         }
         if self.ticks == self.ticks_per_s {
             self.emit();
@@ -620,25 +662,14 @@ impl SecondSummary {
         }
     }
 
-    /// The median round trip (ns), as its bucket's upper bound (never above the maximum).
-    fn p50_ns(&self) -> Option<u64> {
-        let half = self.timed.div_ceil(2);
-        let mut seen = 0;
-        let b = self.buckets.iter().position(|&n| {
-            seen += u64::from(n);
-            self.timed > 0 && seen >= half
-        })?;
-        Some(bucket_upper_ns(b).min(self.max_ns))
-    }
-
     fn emit(&mut self) {
         let us = |ns: u64| ns as f64 * 1e-3;
         tracing::info!(
             second = self.second,
             ticks = self.ticks,
             deadline_misses = self.misses,
-            round_trip_p50_us = self.p50_ns().map(us),
-            round_trip_max_us = (self.timed > 0).then(|| us(self.max_ns)),
+            round_trip_p50_us = self.round_trips.p50_ns().map(us),
+            round_trip_max_us = self.round_trips.max_ns().map(us),
             "loop second"
         );
         *self = Self { second: self.second + 1, ..Self::new(self.ticks_per_s as f64) };
@@ -704,13 +735,13 @@ mod tests {
         {
             s.tick(missed, rt);
             if s.ticks == 3 {
-                assert_eq!((s.misses, s.timed, s.max_ns), (1, 2, 20_000));
+                assert_eq!((s.misses, s.round_trips.timed, s.round_trips.max_ns()), (1, 2, Some(20_000)));
                 // The median of {10, 20} µs: the bucket of 10 µs, at most 1/8 above it.
-                let p50 = s.p50_ns().unwrap();
+                let p50 = s.round_trips.p50_ns().unwrap();
                 assert!((10_000..=11_250).contains(&p50), "{p50}");
             }
         }
         // The fourth tick completed the second: a fresh one starts.
-        assert_eq!((s.second, s.ticks, s.misses, s.p50_ns()), (1, 0, 0, None));
+        assert_eq!((s.second, s.ticks, s.misses, s.round_trips.p50_ns()), (1, 0, 0, None));
     }
 }
