@@ -324,13 +324,29 @@ pub fn run(
     stop: &StopFlag,
 ) -> Result<GatewayReport, GatewayError> {
     let opened = Instant::now();
-    let session =
-        zenoh::open(zenoh_config(config)?).wait().map_err(|e| zenoh_error("opening the session", e))?;
-    let result = forward(config, run, stop, &session, opened);
+    let (session, zenoh_granted) = open_session(config)?;
+    let result = forward(config, run, stop, &session, opened, zenoh_granted);
     let closed = session.close().wait().map_err(|e| zenoh_error("closing the session", e));
     let report = result?;
     closed?;
     Ok(report)
+}
+
+/// Opens the Zenoh session on a thread with `zenoh_realtime` applied: the runtime threads Zenoh
+/// starts for its first session inherit that thread's policy, priority and CPU set.
+fn open_session(config: &GatewayConfig) -> Result<(zenoh::Session, RealtimeGranted), GatewayError> {
+    let zenoh = zenoh_config(config)?;
+    let options = config.zenoh_realtime;
+    std::thread::Builder::new()
+        .name("gateway-zenoh".into())
+        .spawn(move || {
+            let granted = xneck_runtime::process::apply_realtime("gateway-zenoh", &options);
+            let session = zenoh::open(zenoh).wait().map_err(|e| zenoh_error("opening the session", e))?;
+            Ok((session, granted))
+        })
+        .map_err(|e| GatewayError::Thread(e.to_string()))?
+        .join()
+        .map_err(|_| GatewayError::Thread("the thread opening the Zenoh session panicked".into()))?
 }
 
 fn forward(
@@ -339,6 +355,7 @@ fn forward(
     stop: &StopFlag,
     session: &zenoh::Session,
     opened: Instant,
+    zenoh_realtime: RealtimeGranted,
 ) -> Result<GatewayReport, GatewayError> {
     let shared =
         Arc::new(Shared { exports: config.export.len(), realtime: config.realtime, ..Shared::default() });
@@ -394,6 +411,7 @@ fn forward(
         ended_by: ended_by.to_string(),
         streams,
         realtime: shared.granted.get().cloned().unwrap_or_default(),
+        zenoh_realtime,
     })
 }
 

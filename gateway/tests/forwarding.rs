@@ -6,9 +6,9 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use xneck_gateway::{GatewayConfig, GatewayReport, Stream, wire};
 use xneck_runtime::gateway::Direction;
-use xneck_runtime::ipc::{RunNode, StopFlag, WaitStrategy, finish_run};
+use xneck_runtime::ipc::{Inlet, Outlet, RunNode, StopFlag, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, ProcessRole, RunCommand, RunControl, TensionCommand};
-use xneck_runtime::services::{CONTROL_BUFFER, CONTROL_MESSAGES};
+use xneck_runtime::services::{CONTROL_BUFFER, CONTROL_MESSAGES, RunServices};
 use zenoh::Wait;
 
 /// Every wait of these tests gives up after this long (a broken link fails, never hangs).
@@ -109,11 +109,15 @@ fn configs(run_id: &str, endpoint: &str) -> (GatewayConfig, GatewayConfig) {
 
 /// A Zenoh peer that is not a gateway, joined to host A's gateway: what a foreign or broken
 /// sender could put on the run's keys.
-fn foreign_puts(endpoint: &str, key: &str, samples: &[Vec<u8>]) {
-    let mut config = zenoh::Config::default();
+fn foreign_session(endpoint: &str, config: Option<zenoh::Config>) -> zenoh::Session {
+    let mut config = config.unwrap_or_default();
     config.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
     config.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    let session = zenoh::open(config).wait().unwrap();
+    zenoh::open(config).wait().unwrap()
+}
+
+/// Puts `samples` on `key` from `session` once host A's gateway subscribes to it.
+fn foreign_puts(session: &zenoh::Session, key: &str, samples: &[Vec<u8>]) {
     let publisher = session.declare_publisher(key.to_string()).wait().unwrap();
     wait_until("the foreign peer sees the gateway's subscriber", || {
         publisher.matching_status().wait().unwrap().matching()
@@ -121,8 +125,86 @@ fn foreign_puts(endpoint: &str, key: &str, samples: &[Vec<u8>]) {
     for sample in samples {
         publisher.put(sample.as_slice()).wait().unwrap();
     }
-    drop(publisher);
-    session.close().wait().unwrap();
+}
+
+/// The test's ports: host A plays the plant and the launcher, host B the controller.
+struct Hosts {
+    states_a: Outlet<JointState>,
+    commands_a: Inlet<TensionCommand>,
+    control_a: Outlet<RunControl>,
+    states_b: Inlet<JointState>,
+    control_b: Inlet<RunControl>,
+    commands_b: Outlet<TensionCommand>,
+    _nodes: [RunNode; 2],
+}
+
+impl Hosts {
+    fn open(run_a: &RunServices, run_b: &RunServices) -> Self {
+        let plant = RunNode::new(run_a, "plant").unwrap();
+        let controller = RunNode::new(run_b, "controller").unwrap();
+        let hosts = Self {
+            commands_a: plant.inlet(&run_a.tension_command(), CONTROL_BUFFER, WaitStrategy::Event).unwrap(),
+            states_a: plant.outlet(&run_a.joint_state()).unwrap(),
+            control_a: plant.outlet(&run_a.control()).unwrap(),
+            states_b: controller.inlet(&run_b.joint_state(), CONTROL_BUFFER, WaitStrategy::Event).unwrap(),
+            control_b: controller.inlet(&run_b.control(), CONTROL_MESSAGES, WaitStrategy::Event).unwrap(),
+            commands_b: controller.outlet(&run_b.tension_command()).unwrap(),
+            _nodes: [plant, controller],
+        };
+        // Same run, same service names, separate domains: shared memory does not join them.
+        assert_eq!(
+            (hosts.states_a.readers(), hosts.states_b.writers(), hosts.commands_a.writers()),
+            (0, 0, 0)
+        );
+        hosts
+    }
+
+    /// Waits until both gateways have their ports on both hosts.
+    fn wait_linked(&self) {
+        wait_until("both gateways' ports", || {
+            self.states_a.readers() > 0
+                && self.commands_a.writers() > 0
+                && self.states_b.writers() > 0
+                && self.commands_b.readers() > 0
+        });
+    }
+
+    /// `rounds` states from A to B, each answered from B to A, every byte unchanged.
+    fn exchange(&self, rounds: u64) {
+        for seq in 0..rounds {
+            let sent = state(seq);
+            self.states_a.send(sent).unwrap();
+            let got = self.states_b.receive_within(PATIENCE).unwrap().expect("the state crossed to host B");
+            assert_eq!(bytemuck::bytes_of(&got), bytemuck::bytes_of(&sent), "state {seq} changed on the way");
+            self.commands_b.send(command(&got)).unwrap();
+            let answer =
+                self.commands_a.receive_within(PATIENCE).unwrap().expect("the command crossed to host A");
+            assert_eq!(answer, command(&sent));
+        }
+    }
+
+    /// The launcher's Stop crosses on the control stream (and ends both gateways).
+    fn stop(&self) {
+        self.control_a.send(RunControl::new(0, RunCommand::Stop, ProcessRole::Launcher, 0)).unwrap();
+        let stop = self.control_b.receive_within(PATIENCE).unwrap().expect("the stop crossed to host B");
+        assert_eq!(stop.command(), Some(RunCommand::Stop));
+    }
+}
+
+/// (direction, forwarded, refused, dropped) of `stream` in `report`.
+fn counts(report: &GatewayReport, stream: Stream) -> (Direction, u64, u64, u64) {
+    let s = report.stream(stream).unwrap();
+    (s.direction, s.forwarded, s.refused.total(), s.dropped)
+}
+
+/// Both gateways forwarded `rounds` states and commands and the one Stop, refusing nothing.
+fn assert_clean_exchange(a: &GatewayReport, b: &GatewayReport, rounds: u64) {
+    assert_eq!((a.ended_by.as_str(), b.ended_by.as_str()), ("the run's stop", "the run's stop"));
+    assert_eq!(counts(a, Stream::JointState), (Direction::Export, rounds, 0, 0));
+    assert_eq!(counts(b, Stream::JointState), (Direction::Import, rounds, 0, 0));
+    assert_eq!(counts(b, Stream::TensionCommand), (Direction::Export, rounds, 0, 0));
+    assert_eq!(counts(a, Stream::Control), (Direction::Export, 1, 0, 0));
+    assert_eq!(counts(b, Stream::Control), (Direction::Import, 1, 0, 0));
 }
 
 #[test]
@@ -134,39 +216,11 @@ fn states_and_commands_cross_and_bad_samples_are_refused() {
     let run_b = config_b.validate().unwrap();
     let rounds = 50u64;
     {
-        let plant = RunNode::new(&run_a, "plant").unwrap();
-        let commands_a = plant
-            .inlet::<TensionCommand>(&run_a.tension_command(), CONTROL_BUFFER, WaitStrategy::Event)
-            .unwrap();
-        let states_a = plant.outlet::<JointState>(&run_a.joint_state()).unwrap();
-        let control_a = plant.outlet::<RunControl>(&run_a.control()).unwrap();
-        let controller = RunNode::new(&run_b, "controller").unwrap();
-        let states_b = controller
-            .inlet::<JointState>(&run_b.joint_state(), CONTROL_BUFFER, WaitStrategy::Event)
-            .unwrap();
-        let control_b =
-            controller.inlet::<RunControl>(&run_b.control(), CONTROL_MESSAGES, WaitStrategy::Event).unwrap();
-        let commands_b = controller.outlet::<TensionCommand>(&run_b.tension_command()).unwrap();
-        // Same run, same service names, separate domains: shared memory does not join them.
-        assert_eq!((states_a.readers(), states_b.writers(), commands_a.writers()), (0, 0, 0));
-
+        let hosts = Hosts::open(&run_a, &run_b);
         let gateway_a = start(config_a);
         let gateway_b = start(config_b);
-        wait_until("both gateways' ports", || {
-            states_a.readers() > 0
-                && commands_a.writers() > 0
-                && states_b.writers() > 0
-                && commands_b.readers() > 0
-        });
-        for seq in 0..rounds {
-            let sent = state(seq);
-            states_a.send(sent).unwrap();
-            let got = states_b.receive_within(PATIENCE).unwrap().expect("the state crossed to host B");
-            assert_eq!(bytemuck::bytes_of(&got), bytemuck::bytes_of(&sent), "state {seq} changed on the way");
-            commands_b.send(command(&got)).unwrap();
-            let answer = commands_a.receive_within(PATIENCE).unwrap().expect("the command crossed to host A");
-            assert_eq!(answer, command(&sent));
-        }
+        hosts.wait_linked();
+        hosts.exchange(rounds);
 
         // Host A's gateway imports commands: samples that are not a TensionCommand.v1 of its size
         // are refused, and nothing reaches host A's reader.
@@ -180,26 +234,15 @@ fn states_and_commands_cross_and_bad_samples_are_refused() {
         wire::encode(&command(&state(2)), &mut wrong_size);
         wrong_size[8..12].copy_from_slice(&16u32.to_le_bytes());
         let garbage = b"not an xneck sample".to_vec();
-        foreign_puts(&endpoint, &run_a.tension_command(), &[wrong_type, wrong_version, wrong_size, garbage]);
-        let after_foreign = commands_a.receive_within(Duration::from_millis(300)).unwrap();
+        let foreign = foreign_session(&endpoint, None);
+        foreign_puts(&foreign, &run_a.tension_command(), &[wrong_type, wrong_version, wrong_size, garbage]);
+        foreign.close().wait().unwrap();
+        let after_foreign = hosts.commands_a.receive_within(Duration::from_millis(300)).unwrap();
         assert_eq!(after_foreign, None, "a refused sample was applied");
 
-        // The launcher's Stop crosses on the control stream and ends both gateways.
-        control_a.send(RunControl::new(0, RunCommand::Stop, ProcessRole::Launcher, 0)).unwrap();
-        let stop = control_b.receive_within(PATIENCE).unwrap().expect("the stop crossed to host B");
-        assert_eq!(stop.command(), Some(RunCommand::Stop));
+        hosts.stop();
         let (a, b) = (gateway_a.report(), gateway_b.report());
-        assert_eq!((a.ended_by.as_str(), b.ended_by.as_str()), ("the run's stop", "the run's stop"));
-
-        let counts = |r: &GatewayReport, s: Stream| {
-            let s = r.stream(s).unwrap();
-            (s.direction, s.forwarded, s.refused.total(), s.dropped)
-        };
-        assert_eq!(counts(&a, Stream::JointState), (Direction::Export, rounds, 0, 0));
-        assert_eq!(counts(&b, Stream::JointState), (Direction::Import, rounds, 0, 0));
-        assert_eq!(counts(&b, Stream::TensionCommand), (Direction::Export, rounds, 0, 0));
-        assert_eq!(counts(&a, Stream::Control), (Direction::Export, 1, 0, 0));
-        assert_eq!(counts(&b, Stream::Control), (Direction::Import, 1, 0, 0));
+        assert_clean_exchange(&a, &b, rounds);
         let commands = a.stream(Stream::TensionCommand).unwrap();
         assert_eq!((commands.forwarded, commands.dropped), (rounds, 0));
         let r = commands.refused;
@@ -211,6 +254,75 @@ fn states_and_commands_cross_and_bad_samples_are_refused() {
     // Gateways and test ports gone: neither host keeps shared memory.
     assert_eq!(finish_run(&run_a), Vec::<std::path::PathBuf>::new());
     assert_eq!(finish_run(&run_b), Vec::<std::path::PathBuf>::new());
+}
+
+/// Mutual TLS between the gateways (`--features tls`), with the test certificates of
+/// `tests/tls` (README there): a lab CA that signed `robot` and `rt-pc`, another CA that signed
+/// `stranger`.
+#[cfg(feature = "tls")]
+mod tls {
+    use super::*;
+
+    /// The Zenoh configuration file of a host presenting certificate `name`, trusting `ca`.
+    fn zenoh_file(dir: &std::path::Path, name: &str, ca: &str) -> std::path::PathBuf {
+        let pem = |file: &str| format!("{}/tests/tls/{file}.pem", env!("CARGO_MANIFEST_DIR"));
+        let text = format!(
+            "{{ transport: {{ link: {{ tls: {{ root_ca_certificate: {ca:?}, enable_mtls: true, \
+             listen_certificate: {cert:?}, listen_private_key: {key:?}, connect_certificate: {cert:?}, \
+             connect_private_key: {key:?}, verify_name_on_connect: true }} }} }} }}",
+            ca = pem(ca),
+            cert = pem(name),
+            key = pem(&format!("{name}-key")),
+        );
+        let path = dir.join(format!("{name}.json5"));
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    #[test]
+    fn gateways_linked_by_mutual_tls_forward_and_a_peer_of_another_ca_is_not_linked() {
+        let run_id = unique_run("tls");
+        let endpoint = free_tcp_endpoint().replace("tcp/", "tls/");
+        let dir = std::env::temp_dir().join(&run_id);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (mut config_a, mut config_b) = configs(&run_id, &endpoint);
+        config_a.zenoh_config = Some(zenoh_file(&dir, "robot", "lab-ca"));
+        config_b.zenoh_config = Some(zenoh_file(&dir, "rt-pc", "lab-ca"));
+        let run_a = config_a.validate().unwrap();
+        let run_b = config_b.validate().unwrap();
+        let rounds = 20u64;
+        {
+            let hosts = Hosts::open(&run_a, &run_b);
+            let gateway_a = start(config_a);
+            let gateway_b = start(config_b);
+            hosts.wait_linked();
+            hosts.exchange(rounds);
+
+            // A host whose certificate another CA signed: the TLS handshake fails, so its
+            // publisher never meets host A's subscriber and nothing it puts arrives.
+            let stranger = zenoh::Config::from_file(zenoh_file(&dir, "stranger", "lab-ca")).unwrap();
+            let session = foreign_session(&endpoint, Some(stranger));
+            let publisher = session.declare_publisher(run_a.tension_command()).wait().unwrap();
+            let give_up = Instant::now() + Duration::from_secs(2);
+            while Instant::now() < give_up {
+                assert!(!publisher.matching_status().wait().unwrap().matching(), "the stranger was linked");
+                publisher.put(b"not from the lab".as_slice()).wait().unwrap();
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            drop(publisher);
+            session.close().wait().unwrap();
+            assert_eq!(hosts.commands_a.receive_within(Duration::from_millis(100)).unwrap(), None);
+
+            hosts.stop();
+            let (a, b) = (gateway_a.report(), gateway_b.report());
+            assert_clean_exchange(&a, &b, rounds);
+            // Nothing of the stranger's reached the gateway, not even to be refused.
+            assert_eq!(counts(&a, Stream::TensionCommand), (Direction::Import, rounds, 0, 0));
+        }
+        assert_eq!(finish_run(&run_a), Vec::<std::path::PathBuf>::new());
+        assert_eq!(finish_run(&run_b), Vec::<std::path::PathBuf>::new());
+        std::fs::remove_dir_all(dir).unwrap();
+    }
 }
 
 #[test]

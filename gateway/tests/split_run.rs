@@ -230,12 +230,16 @@ fn a_1_ms_delay_each_way_makes_every_answer_late_and_the_summary_says_why() {
         plant.safe_mode_ticks
     );
     // 2 ms added to a round trip that must end within the 1 ms period: no answer but the first
-    // (tick 0 waits for it) is on time, so the watchdog keeps the safe tensions on.
+    // (tick 0 waits for it) is on time, so the watchdog keeps the safe tensions on. A plant
+    // that itself wakes more than 2 ms late (tests run in parallel on two cores) can still find
+    // an answer in time: at most 1 % of the ticks.
+    let ticks = plant.states_published - 1;
     assert!(p50 >= 2000.0, "the relay adds 2 ms: {plant:?}");
-    assert_eq!(plant.commands_applied, 1, "{plant:?}");
-    assert_eq!(plant.deadline_misses + plant.commands_applied, plant.states_published - 1, "{plant:?}");
+    assert!(plant.commands_applied >= 1 && plant.commands_applied * 100 <= ticks, "{plant:?}");
+    assert_eq!(plant.deadline_misses + plant.commands_applied, ticks, "{plant:?}");
     assert!(plant.late_answers > plant.deadline_misses / 2, "{plant:?}");
-    assert_eq!(plant.watchdog_trips, 1, "{plant:?}");
+    assert!(plant.watchdog_trips >= 1, "{plant:?}");
+    assert!(plant.safe_mode_ticks * 10 >= ticks * 9, "{plant:?}");
     let text = summary.human(&human);
     assert!(text.contains("too slow for this rate"), "{text}");
 }

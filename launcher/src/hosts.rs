@@ -31,9 +31,12 @@ pub struct HostConfig {
     /// How long this host's gateway waits for the other hosts (ms, 1..=3600000; the
     /// experiment's `ready_timeout_ms`, default 10000, must be longer). Default 5000.
     pub link_timeout_ms: u64,
-    /// Real-time settings of this host's gateway's stream threads, e.g. `{ fifo_priority = 40 }`
-    /// (Zenoh's own threads keep the normal scheduler; `docs/distributed.md`). Default none.
+    /// Real-time settings of this host's gateway's stream threads, e.g. `{ fifo_priority = 40 }`.
+    /// Default none.
     pub gateway_realtime: RealtimeOptions,
+    /// Real-time settings of its Zenoh threads (they inherit them from the thread that opens
+    /// the session; `docs/distributed.md`), e.g. `{ fifo_priority = 30 }`. Default none.
+    pub zenoh_realtime: RealtimeOptions,
 }
 
 impl Default for HostConfig {
@@ -45,6 +48,7 @@ impl Default for HostConfig {
             zenoh_config: None,
             link_timeout_ms: 5_000,
             gateway_realtime: RealtimeOptions::default(),
+            zenoh_realtime: RealtimeOptions::default(),
         }
     }
 }
@@ -218,6 +222,7 @@ impl Placement {
             link_timeout_ms: config.link_timeout_ms,
             lossless_loop: self.lockstep,
             realtime: config.gateway_realtime,
+            zenoh_realtime: config.zenoh_realtime,
             ..GatewayConfig::default()
         }
     }

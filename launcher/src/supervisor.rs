@@ -1076,6 +1076,7 @@ mod tests {
                         ended_by: "the run's stop".into(),
                         streams: Vec::new(),
                         realtime: RealtimeGranted::default(),
+                        zenoh_realtime: RealtimeGranted::default(),
                     }),
                 ),
             ],

@@ -46,10 +46,14 @@ pub struct GatewayConfig {
     /// the loop until its time-out). Default: false (real time: a late sample is worth nothing).
     pub lossless_loop: bool,
     /// Real-time settings of the gateway's stream threads (one per forwarded stream: the
-    /// iceoryx2 side of each), e.g. `{ fifo_priority = 40, cpu = 1 }`. Zenoh's own threads (its
-    /// tokio runtime: the TCP link and the subscribers' callbacks) keep the normal scheduler.
-    /// Default: none (the normal scheduler, not pinned).
+    /// iceoryx2 side of each), e.g. `{ fifo_priority = 40, cpu = 1 }`. Default: none (the
+    /// normal scheduler, not pinned).
     pub realtime: RealtimeOptions,
+    /// Real-time settings of Zenoh's own threads (its tokio runtimes: the links, the
+    /// subscribers' callbacks), e.g. `{ fifo_priority = 30 }`: applied to the thread that opens
+    /// the session, whose policy, priority and CPU set the threads Zenoh starts inherit (Linux
+    /// threads inherit them from their creator). Default: none.
+    pub zenoh_realtime: RealtimeOptions,
 }
 
 impl Default for GatewayConfig {
@@ -67,6 +71,7 @@ impl Default for GatewayConfig {
             linger_after_stop_ms: 500,
             lossless_loop: false,
             realtime: RealtimeOptions::default(),
+            zenoh_realtime: RealtimeOptions::default(),
         }
     }
 }
@@ -221,6 +226,10 @@ pub struct GatewayReport {
     /// What the stream threads got of `realtime` (each asks for the same).
     #[serde(default)]
     pub realtime: RealtimeGranted,
+    /// What the thread that opened the Zenoh session got of `zenoh_realtime` (and with it the
+    /// threads Zenoh started).
+    #[serde(default)]
+    pub zenoh_realtime: RealtimeGranted,
 }
 
 impl GatewayReport {
