@@ -1,8 +1,9 @@
 //! Two hosts as two network namespaces joined by a veth pair (10.x addresses on the veth only),
-//! a gateway binary in each: states and commands cross; with `tc netem` (where the kernel has
-//! it) a 1 ms delay each way lengthens the round trip and a 0.5 s cut loses only what was sent
-//! during it. Needs root and network namespaces: skipped with the reason otherwise. Everything
-//! it sets up is torn down on every exit, a hard timeout included.
+//! a gateway binary in each: states and commands cross; the link cut for 0.5 s in the kernel
+//! (B's veth down: every packet either way dropped, as netem's loss 100 % does) and the states
+//! flow again after it, in order; with `tc netem` (where the kernel has it) a 1 ms delay each way
+//! lengthens the round trip. Needs root and network namespaces: skipped with the reason
+//! otherwise. Everything it sets up is torn down on every exit, a hard timeout included.
 
 use std::io::Read;
 use std::process::{Child, Command, Stdio};
@@ -74,6 +75,12 @@ impl Net {
             sh(&args)?;
         }
         Ok(())
+    }
+
+    /// Host B's end of the veth pair `up` or `down` (down: the pair has no carrier, the kernel
+    /// drops what either end sends).
+    fn link(&self, state: &str) {
+        sh(&["ip", "-n", &self.namespaces[1], "link", "set", &self.veths[1], state]).unwrap();
     }
 
     /// The gateway binary in namespace `i` with `settings`.
@@ -207,7 +214,7 @@ impl Asker {
 }
 
 #[test]
-fn gateways_in_two_network_namespaces_forward_and_feel_netem() {
+fn gateways_in_two_network_namespaces_forward_survive_a_cut_and_feel_netem() {
     let net = match Net::new() {
         Ok(net) => net,
         Err(e) => {
@@ -277,48 +284,53 @@ fn gateways_in_two_network_namespaces_forward_and_feel_netem() {
         let plain = asker.p50();
         println!("round trip p50 over the veth, no netem: {plain:?}");
 
+        // A state every ms; the link cut for 0.5 s in the middle.
+        let period = Duration::from_millis(1);
+        let send_for = |asker: &mut Asker, time: Duration| {
+            let first = asker.next_seq;
+            let end = Instant::now() + time;
+            while Instant::now() < end {
+                asker.states.send(state(asker.next_seq)).unwrap();
+                asker.next_seq += 1;
+                std::thread::sleep(period);
+            }
+            first..asker.next_seq
+        };
+        send_for(&mut asker, Duration::from_millis(200));
+        net.link("down");
+        let cut = send_for(&mut asker, Duration::from_millis(500));
+        net.link("up");
+        let after = send_for(&mut asker, Duration::from_millis(200)).start;
+        let give_up = Instant::now() + PATIENCE;
+        while !seen.lock().unwrap().iter().any(|&s| s >= after) {
+            assert!(Instant::now() < give_up, "no state sent after the cut arrived within {PATIENCE:?}");
+            asker.states.send(state(asker.next_seq)).unwrap();
+            asker.next_seq += 1;
+            std::thread::sleep(period);
+        }
+        {
+            let seen = seen.lock().unwrap();
+            assert!(seen.windows(2).all(|w| w[0] < w[1]), "states arrived out of order");
+            let arrived = seen.iter().filter(|s| cut.contains(s)).count();
+            println!(
+                "link down for 0.5 s: {} of {} states sent during the cut arrived after it",
+                arrived,
+                cut.end - cut.start
+            );
+        }
+        // Answers flow again, at the veth's round trip.
+        let give_up = Instant::now() + PATIENCE;
+        while asker.round_trip(Duration::from_millis(100)).is_none() {
+            assert!(Instant::now() < give_up, "no answer after the cut within {PATIENCE:?}");
+        }
+        println!("round trip p50 after the cut: {:?}", asker.p50());
+
         match net.netem("add", &["delay", "1ms"]) {
-            Err(e) => println!("skipped the netem delay and cut: {e}"),
+            Err(e) => println!("skipped the netem delay: {e}"),
             Ok(()) => {
                 let delayed = asker.p50();
                 println!("round trip p50 with netem delay 1ms each way: {delayed:?}");
                 assert!(delayed >= plain + Duration::from_micros(1500), "{plain:?} -> {delayed:?}");
-                net.netem("change", &["delay", "0ms"]).unwrap();
-                // A state every ms; the link cut for 0.5 s in the middle.
-                let period = Duration::from_millis(1);
-                let send_for = |asker: &mut Asker, time: Duration| {
-                    let first = asker.next_seq;
-                    let end = Instant::now() + time;
-                    while Instant::now() < end {
-                        asker.states.send(state(asker.next_seq)).unwrap();
-                        asker.next_seq += 1;
-                        std::thread::sleep(period);
-                    }
-                    first..asker.next_seq
-                };
-                send_for(&mut asker, Duration::from_millis(200));
-                net.netem("change", &["loss", "100%"]).unwrap();
-                let cut = send_for(&mut asker, Duration::from_millis(500));
-                net.netem("change", &["loss", "0%"]).unwrap();
-                let after = send_for(&mut asker, Duration::from_millis(200)).start;
-                let give_up = Instant::now() + PATIENCE;
-                while !seen.lock().unwrap().iter().any(|&s| s >= after) {
-                    assert!(
-                        Instant::now() < give_up,
-                        "no state sent after the cut arrived within {PATIENCE:?}"
-                    );
-                    asker.states.send(state(asker.next_seq)).unwrap();
-                    asker.next_seq += 1;
-                    std::thread::sleep(period);
-                }
-                let seen = seen.lock().unwrap();
-                assert!(seen.windows(2).all(|w| w[0] < w[1]), "states arrived out of order");
-                let arrived = seen.iter().filter(|s| cut.contains(s)).count();
-                println!(
-                    "netem loss 100% for 0.5 s: {} of {} states sent during the cut dropped",
-                    cut.end - cut.start - arrived as u64,
-                    cut.end - cut.start
-                );
             }
         }
         answering.store(false, Ordering::Relaxed);
