@@ -322,6 +322,9 @@ impl RunSummary {
                 if g.memory_locked {
                     got.push("memory locked".into());
                 }
+                if let Some(us) = g.max_wakeup_latency_us {
+                    got.push(format!("idle wake-up ≤ {us} µs"));
+                }
                 if !g.warnings.is_empty() {
                     got.push(format!("{} refused", g.warnings.len()));
                 }
@@ -1033,6 +1036,7 @@ mod tests {
             cpu: Some(1),
             memory_locked: true,
             fifo_priority: None,
+            max_wakeup_latency_us: None,
             warnings: vec!["no".into()],
         };
         let plant = PlantReport {

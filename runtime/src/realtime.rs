@@ -1,5 +1,5 @@
-//! Optional real-time settings for a process: CPU pinning, locked memory, SCHED_FIFO. Each is
-//! tried when asked for; a refusal (no privilege, no such CPU) becomes a warning in the report
+//! Optional real-time settings for a process: CPU pinning, locked memory, SCHED_FIFO, a bound
+//! on the CPUs' idle-state wake-up latency. Each is tried when asked for; a refusal (no privilege, no such CPU) becomes a warning in the report
 //! and the process carries on without it.
 
 use serde::{Deserialize, Serialize};
@@ -14,6 +14,12 @@ pub struct RealtimeOptions {
     pub lock_memory: bool,
     /// SCHED_FIFO at this priority (1..=99). Default: the normal scheduler.
     pub fifo_priority: Option<u8>,
+    /// Bound the wake-up latency of every CPU's idle state to this many µs until the process
+    /// exits (a PM QoS request: `/dev/cpu_dma_latency`, root only). 0 keeps idle CPUs polling
+    /// instead of halting: in a VM a halted vCPU takes the hypervisor's wake-up path, which
+    /// cost 40–100 µs per wake-up here (`docs/benchmarks.md`, "Where the time goes"), at the
+    /// price of idle CPUs running hot. Typical: 0. Default: no request.
+    pub max_wakeup_latency_us: Option<u32>,
 }
 
 /// What the process got.
@@ -25,6 +31,9 @@ pub struct RealtimeGranted {
     pub memory_locked: bool,
     /// SCHED_FIFO priority in force.
     pub fifo_priority: Option<u8>,
+    /// The idle-state wake-up latency bound in force (µs), held until the process exits.
+    #[serde(default)]
+    pub max_wakeup_latency_us: Option<u32>,
     /// Why something asked for was not granted.
     pub warnings: Vec<String>,
 }
@@ -44,6 +53,12 @@ pub fn apply(options: &RealtimeOptions) -> RealtimeGranted {
         match mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
             Ok(()) => granted.memory_locked = true,
             Err(e) => granted.warnings.push(format!("mlockall refused: {e}")),
+        }
+    }
+    if let Some(latency_us) = options.max_wakeup_latency_us {
+        match hold_wakeup_latency(latency_us) {
+            Ok(()) => granted.max_wakeup_latency_us = Some(latency_us),
+            Err(e) => granted.warnings.push(format!("wake-up latency bound of {latency_us} µs refused: {e}")),
         }
     }
     if let Some(priority) = options.fifo_priority {
@@ -67,6 +82,21 @@ pub fn apply(options: &RealtimeOptions) -> RealtimeGranted {
         }
     }
     granted
+}
+
+/// The PM QoS requests of this process: the kernel keeps a request while its file is open.
+static WAKEUP_LATENCY_REQUESTS: std::sync::Mutex<Vec<std::fs::File>> = std::sync::Mutex::new(Vec::new());
+
+/// Asks the kernel to keep every CPU's idle-state exit latency ≤ `latency_us` for the rest of
+/// the process's life.
+fn hold_wakeup_latency(latency_us: u32) -> Result<(), String> {
+    use std::io::Write;
+    let value = i32::try_from(latency_us).map_err(|_| format!("{latency_us} µs is above i32::MAX"))?;
+    let path = "/dev/cpu_dma_latency";
+    let mut file = std::fs::OpenOptions::new().write(true).open(path).map_err(|e| format!("{path}: {e}"))?;
+    file.write_all(&value.to_ne_bytes()).map_err(|e| format!("{path}: {e}"))?;
+    WAKEUP_LATENCY_REQUESTS.lock().unwrap_or_else(|e| e.into_inner()).push(file);
+    Ok(())
 }
 
 /// Puts the calling thread on the normal scheduler (SCHED_OTHER) at nice 0. A thread inherits its
@@ -164,6 +194,24 @@ mod tests {
         let granted = apply(&RealtimeOptions { cpu: Some(100_000), ..Default::default() });
         assert_eq!(granted.cpu, None);
         assert_eq!(granted.warnings.len(), 1, "{:?}", granted.warnings);
+    }
+
+    #[test]
+    fn a_wakeup_latency_bound_is_held_by_the_kernel_or_refused_with_the_reason() {
+        let too_large =
+            apply(&RealtimeOptions { max_wakeup_latency_us: Some(u32::MAX), ..Default::default() });
+        assert_eq!(too_large.max_wakeup_latency_us, None);
+        assert!(too_large.warnings[0].contains("above i32::MAX"), "{:?}", too_large.warnings);
+
+        let granted = apply(&RealtimeOptions { max_wakeup_latency_us: Some(0), ..Default::default() });
+        if granted.max_wakeup_latency_us.is_none() {
+            // Not root, or no PM QoS device: the warning names the file.
+            assert!(granted.warnings[0].contains("/dev/cpu_dma_latency"), "{:?}", granted.warnings);
+            return;
+        }
+        // Reading the device gives the bound in force: this process's request holds it at 0.
+        let value = std::fs::read("/dev/cpu_dma_latency").unwrap();
+        assert_eq!(i32::from_ne_bytes(value[..4].try_into().unwrap()), 0);
     }
 
     #[test]

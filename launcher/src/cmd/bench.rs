@@ -42,11 +42,20 @@ pub struct RealtimeArgs {
     /// mlockall on both sides.
     #[arg(long)]
     lock_memory: bool,
+    /// Bound the CPUs' idle-state wake-up latency (µs, a PM QoS request held by both sides;
+    /// 0: idle CPUs poll instead of halting); refused without privilege (reported).
+    #[arg(long)]
+    max_wakeup_latency_us: Option<u32>,
 }
 
 impl RealtimeArgs {
     fn options(&self) -> (RealtimeOptions, RealtimeOptions) {
-        let side = |cpu| RealtimeOptions { cpu, lock_memory: self.lock_memory, fifo_priority: self.fifo };
+        let side = |cpu| RealtimeOptions {
+            cpu,
+            lock_memory: self.lock_memory,
+            fifo_priority: self.fifo,
+            max_wakeup_latency_us: self.max_wakeup_latency_us,
+        };
         (side(self.ping_cpu), side(self.echo_cpu))
     }
 }
@@ -149,7 +158,12 @@ fn realtime_text(
     asked: &RealtimeArgs,
     granted: &[(String, xneck_runtime::realtime::RealtimeGranted)],
 ) -> String {
-    if asked.fifo.is_none() && !asked.lock_memory && asked.ping_cpu.is_none() && asked.echo_cpu.is_none() {
+    if asked.fifo.is_none()
+        && !asked.lock_memory
+        && asked.ping_cpu.is_none()
+        && asked.echo_cpu.is_none()
+        && asked.max_wakeup_latency_us.is_none()
+    {
         return "Real-time scheduling: not requested (normal scheduler, no pinning, memory not locked)."
             .into();
     }
@@ -158,12 +172,13 @@ fn realtime_text(
         let fifo = g.fifo_priority.map_or("no SCHED_FIFO".to_string(), |p| format!("SCHED_FIFO {p}"));
         let cpu = g.cpu.map_or("not pinned".to_string(), |c| format!("CPU {c}"));
         let lock = if g.memory_locked { "memory locked" } else { "memory not locked" };
+        let idle = g.max_wakeup_latency_us.map_or(String::new(), |us| format!(", idle wake-up ≤ {us} µs"));
         let warn = if g.warnings.is_empty() {
             String::new()
         } else {
             format!(" (refused: {})", g.warnings.join("; "))
         };
-        parts.push(format!("{who}: {fifo}, {cpu}, {lock}{warn}"));
+        parts.push(format!("{who}: {fifo}, {cpu}, {lock}{idle}{warn}"));
     }
     parts.dedup();
     format!("Real-time settings granted — {}.", parts.join("; "))
