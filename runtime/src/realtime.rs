@@ -1,6 +1,6 @@
 //! Optional real-time settings for a process: CPU pinning, locked memory, SCHED_FIFO, a bound
-//! on the CPUs' idle-state wake-up latency. Each is tried when asked for; a refusal (no privilege, no such CPU) becomes a warning in the report
-//! and the process carries on without it.
+//! on the CPUs' idle-state wake-up latency. Each is tried when asked for; a refusal (no
+//! privilege, no such CPU) becomes a warning in the report and the process carries on without it.
 
 use serde::{Deserialize, Serialize};
 
@@ -17,7 +17,7 @@ pub struct RealtimeOptions {
     /// Bound the wake-up latency of every CPU's idle state to this many µs until the process
     /// exits (a PM QoS request: `/dev/cpu_dma_latency`, root only). 0 keeps idle CPUs polling
     /// instead of halting: in a VM a halted vCPU takes the hypervisor's wake-up path, which
-    /// cost 40–100 µs per wake-up here (`docs/benchmarks.md`, "Where the time goes"), at the
+    /// cost 40–100 µs per wake-up here (`docs/benchmarks.md`, "The idle vCPU's wake-up"), at the
     /// price of idle CPUs running hot. Typical: 0. Default: no request.
     pub max_wakeup_latency_us: Option<u32>,
 }
