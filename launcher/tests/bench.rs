@@ -95,6 +95,7 @@ fn the_latency_plan_runs_the_process_set_once_per_load_rate_and_strategy() {
         duration_s: 0.2,
         plant_realtime: RealtimeOptions::default(),
         controller_realtime: RealtimeOptions::default(),
+        shaper_realtime: RealtimeOptions::default(),
         runs_dir: results.clone(),
         executable: env!("CARGO_BIN_EXE_xneck").into(),
     };

@@ -66,7 +66,8 @@ pub enum WaitStrategy {
     /// wake-up lead and the spin sized from the reader's own measured timer wake-up lateness
     /// and the stream's arrival lateness, each at most a quarter of the stream's period. While
     /// more than half of the samples still need a wake-up (an irregular stream, or wake-ups
-    /// later than a quarter period) it blocks as [`Self::Event`] does, and tries again later.
+    /// later than a quarter period) it blocks as [`Self::Event`] does, and tries again later,
+    /// twice as late after each trial in a row that did not pay.
     #[default]
     Auto,
     /// Block on the event listener (a wake-up per sample).
@@ -168,8 +169,15 @@ const AUTO_DECAY_SHIFT: u32 = 4;
 /// there) sends the reader to block as `event` does
 /// for [`AUTO_BLOCKING_ARRIVALS`] arrivals.
 const AUTO_WINDOW: u32 = 256;
-/// [`WaitStrategy::Auto`]: how many arrivals a reader blocks for before it tries spinning again.
+/// [`WaitStrategy::Auto`]: how many arrivals a reader blocks for before it tries spinning again,
+/// after one verdict against spinning; each further verdict against it in a row doubles that,
+/// up to [`AUTO_MAX_BACKOFF`] doublings (64 Ki arrivals: 6.5 s at 10 kHz). A trial window costs
+/// up to two wake-ups per sample where `event` pays one, so where spinning never pays the trials
+/// must become rare: at 10 kHz on 2026-12-19 a fixed 1024 made auto fall back 16–23 times in 3 s
+/// and miss more deadlines than `event`.
 const AUTO_BLOCKING_ARRIVALS: u32 = 1024;
+/// [`WaitStrategy::Auto`]: at most this many doublings of [`AUTO_BLOCKING_ARRIVALS`].
+const AUTO_MAX_BACKOFF: u32 = 6;
 /// [`WaitStrategy::Auto`]: the wake-up lateness assumed before the first measurement (a normal
 /// thread's default timer slack); measurements replace it within a few periods.
 const AUTO_INITIAL_WAKE_LATE: Duration = Duration::from_micros(50);
@@ -959,6 +967,8 @@ struct AutoTuning {
     window_caught: u32,
     /// Arrivals left during which it blocks as `event` does.
     blocking_for: u32,
+    /// Verdicts against spinning in a row (each doubles the next block).
+    failed_in_a_row: u32,
     /// Times it started blocking as `event` does.
     fallbacks: u64,
 }
@@ -971,6 +981,7 @@ impl Default for AutoTuning {
             window_arrivals: 0,
             window_caught: 0,
             blocking_for: 0,
+            failed_in_a_row: 0,
             fallbacks: 0,
         }
     }
@@ -993,8 +1004,11 @@ impl AutoTuning {
         self.window_caught += u32::from(!matches!(found, Found::Woken));
         if self.window_arrivals == AUTO_WINDOW {
             if self.window_caught * 2 < AUTO_WINDOW {
-                self.blocking_for = AUTO_BLOCKING_ARRIVALS;
+                self.blocking_for = AUTO_BLOCKING_ARRIVALS << self.failed_in_a_row.min(AUTO_MAX_BACKOFF);
+                self.failed_in_a_row += 1;
                 self.fallbacks += 1;
+            } else {
+                self.failed_in_a_row = 0;
             }
             self.window_arrivals = 0;
             self.window_caught = 0;
@@ -1087,24 +1101,36 @@ mod tests {
     }
 
     #[test]
-    fn auto_blocks_after_a_window_in_which_its_spin_caught_under_half_and_tries_again_later() {
+    fn auto_blocks_after_a_window_in_which_its_spin_caught_under_half_twice_as_long_each_time_in_a_row() {
         let due = Instant::now();
         let plan = window(due, Duration::from_micros(20));
         let mut tuning = AutoTuning::default();
         let found = |caught: bool| if caught { Found::Spun } else { Found::Woken };
+        let window_of = |tuning: &mut AutoTuning, caught: u32| {
+            for i in 0..AUTO_WINDOW {
+                tuning.on_arrival(due, plan, found(i < caught));
+            }
+        };
         // Half of a window caught spinning keeps it spinning …
-        for i in 0..AUTO_WINDOW {
-            tuning.on_arrival(due, plan, found(i % 2 == 0));
-        }
+        window_of(&mut tuning, AUTO_WINDOW / 2);
         assert_eq!((tuning.blocking_for, tuning.fallbacks), (0, 0));
-        // … one fewer sends it to block for a while.
-        for i in 0..AUTO_WINDOW {
-            tuning.on_arrival(due, plan, found(i % 2 == 0 && i > 0));
+        // … one fewer sends it to block for a while, and again for twice as long, …
+        for (fallbacks, blocks) in
+            (1..=AUTO_MAX_BACKOFF + 2).map(|n| (n as u64, n.min(AUTO_MAX_BACKOFF + 1) - 1))
+        {
+            window_of(&mut tuning, AUTO_WINDOW / 2 - 1);
+            assert_eq!(
+                (tuning.blocking_for, tuning.fallbacks),
+                (AUTO_BLOCKING_ARRIVALS << blocks, fallbacks)
+            );
+            for _ in 0..tuning.blocking_for {
+                tuning.on_arrival(due, None, Found::Woken);
+            }
+            assert_eq!(tuning.blocking_for, 0, "it never tries spinning again");
         }
-        assert_eq!((tuning.blocking_for, tuning.fallbacks), (AUTO_BLOCKING_ARRIVALS, 1));
-        for _ in 0..AUTO_BLOCKING_ARRIVALS {
-            tuning.on_arrival(due, None, Found::Woken);
-        }
-        assert_eq!(tuning.blocking_for, 0, "it never tries spinning again");
+        // … until a window in which spinning paid: the next block is the first one's length.
+        window_of(&mut tuning, AUTO_WINDOW);
+        window_of(&mut tuning, 0);
+        assert_eq!(tuning.blocking_for, AUTO_BLOCKING_ARRIVALS);
     }
 }

@@ -199,6 +199,8 @@ pub struct LatencyPlan {
     pub plant_realtime: RealtimeOptions,
     /// Real-time settings of the controller process.
     pub controller_realtime: RealtimeOptions,
+    /// Real-time settings of the shaper process ([`shaper_realtime`] of the loop's).
+    pub shaper_realtime: RealtimeOptions,
     /// Parent directory of the runs' results.
     pub runs_dir: PathBuf,
     /// The `xneck` executable whose hidden subcommands run the processes.
@@ -217,8 +219,21 @@ impl LatencyPlan {
         experiment.plant.realtime = self.plant_realtime;
         experiment.controller.rate_hz = rate_hz;
         experiment.controller_realtime = self.controller_realtime;
+        experiment.shaper.realtime = self.shaper_realtime;
         experiment.validate().map_err(invalid)?;
         Ok(experiment)
+    }
+}
+
+/// The shaper's settings for a loop run with `looping`'s: SCHED_FIFO one priority below the
+/// loop's (it must publish ahead of the plant, and a normal-priority shaper on two cores shared
+/// with two FIFO loop threads fell up to 95 ms behind at 10 kHz; below them it never delays
+/// them), memory locked as theirs, unpinned, no wake-up bound of its own. Without FIFO, none.
+pub fn shaper_realtime(looping: &RealtimeOptions) -> RealtimeOptions {
+    RealtimeOptions {
+        fifo_priority: looping.fifo_priority.map(|p| p.saturating_sub(1).max(1)),
+        lock_memory: looping.lock_memory && looping.fifo_priority.is_some(),
+        ..RealtimeOptions::default()
     }
 }
 
@@ -408,6 +423,23 @@ mod tests {
     }
 
     #[test]
+    fn the_shaper_runs_one_fifo_priority_below_the_loop_or_on_the_normal_scheduler_with_it() {
+        let looping = |fifo_priority, lock_memory| RealtimeOptions {
+            cpu: Some(1),
+            fifo_priority,
+            lock_memory,
+            max_wakeup_latency_us: Some(0),
+        };
+        let shaper = shaper_realtime(&looping(Some(50), true));
+        assert_eq!(
+            shaper,
+            RealtimeOptions { fifo_priority: Some(49), lock_memory: true, ..Default::default() }
+        );
+        assert_eq!(shaper_realtime(&looping(Some(1), false)).fifo_priority, Some(1));
+        assert_eq!(shaper_realtime(&looping(None, true)), RealtimeOptions::default());
+    }
+
+    #[test]
     fn the_plan_sets_rate_strategy_and_duration() {
         let plan = LatencyPlan {
             loads: vec![Load::Quiet],
@@ -417,6 +449,7 @@ mod tests {
             duration_s: 0.5,
             plant_realtime: RealtimeOptions::default(),
             controller_realtime: RealtimeOptions { cpu: Some(1), ..RealtimeOptions::default() },
+            shaper_realtime: RealtimeOptions::default(),
             runs_dir: "runs".into(),
             executable: "xneck".into(),
         };

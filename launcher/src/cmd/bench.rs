@@ -6,7 +6,9 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use xneck_launcher::bench::latency::{LatencyPlan, LatencyVariant, overheads, run_process_set};
+use xneck_launcher::bench::latency::{
+    LatencyPlan, LatencyVariant, overheads, run_process_set, shaper_realtime,
+};
 use xneck_launcher::bench::load::{Load, default_hog_cpu};
 use xneck_launcher::bench::report::{self, BenchReport, TargetCheck, fmt_us};
 use xneck_launcher::bench::transport::{self, Mode, Transport, TransportPlan, VariantResult};
@@ -349,6 +351,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
         duration_s,
         plant_realtime: plant_rt,
         controller_realtime: controller_rt,
+        shaper_realtime: shaper_realtime(&controller_rt),
         runs_dir: dir.join("runs"),
         executable: std::env::current_exe()?,
     };

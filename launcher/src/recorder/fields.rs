@@ -4,6 +4,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 use serde_json::{Map, Value, json};
 use std::fmt::{Debug, Write as _};
+use std::io::Write as _;
 use xneck_runtime::messages::{FlexibleLoadState, JointState, Reference, TensionCommand, ToolPoseCommand};
 use xneck_runtime::services::RunServices;
 
@@ -214,22 +215,57 @@ pub fn write_csv_row<T: Recorded, W: std::io::Write>(
     writer.write_record(None::<&[u8]>)
 }
 
-/// The message as a JSON object (non-finite numbers become `null`).
-pub fn to_json<T: Recorded>(sample: &T) -> Value {
-    struct Object(Map<String, Value>);
-    impl FieldSink for Object {
-        fn field(&mut self, name: &str, value: FieldValue<'_>) {
-            let value = match value {
-                FieldValue::Integer(v) => Value::from(v),
-                FieldValue::Number(v) => Value::from(v),
-                FieldValue::Numbers(values, _) => values.iter().copied().map(Value::from).collect(),
-            };
-            self.0.insert(name.to_string(), value);
+/// Writes the message as a JSON object into `out` (cleared first; non-finite numbers become
+/// `null`). Straight to bytes, allocating nothing once `out` has grown: the recorder writes one
+/// per sample, 30 000 a second at 10 kHz, on the cores the loop runs on.
+pub fn write_json<T: Recorded>(sample: &T, out: &mut Vec<u8>) {
+    struct Object<'a> {
+        out: &'a mut Vec<u8>,
+        first: bool,
+    }
+    impl Object<'_> {
+        fn number(&mut self, v: f64) {
+            // Debug of f64 is the shortest text that parses back to the same bits, with an
+            // exponent for very large or small magnitudes: valid JSON for every finite value.
+            if v.is_finite() {
+                let _ = write!(self.out, "{v:?}");
+            } else {
+                self.out.extend_from_slice(b"null");
+            }
         }
     }
-    let mut object = Object(Map::new());
+    impl FieldSink for Object<'_> {
+        fn field(&mut self, name: &str, value: FieldValue<'_>) {
+            debug_assert!(name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_'), "{name}");
+            self.out.extend_from_slice(if self.first { b"{\"" } else { b",\"" });
+            self.first = false;
+            self.out.extend_from_slice(name.as_bytes());
+            self.out.extend_from_slice(b"\":");
+            match value {
+                FieldValue::Integer(v) => {
+                    let _ = write!(self.out, "{v}");
+                }
+                FieldValue::Number(v) => self.number(v),
+                FieldValue::Numbers(values, _) => {
+                    self.out.push(b'[');
+                    for (i, v) in values.iter().enumerate() {
+                        if i > 0 {
+                            self.out.push(b',');
+                        }
+                        self.number(*v);
+                    }
+                    self.out.push(b']');
+                }
+            }
+        }
+    }
+    out.clear();
+    let mut object = Object { out, first: true };
     sample.visit(sample.joints(), &mut object);
-    Value::Object(object.0)
+    if object.first {
+        object.out.push(b'{');
+    }
+    object.out.push(b'}');
 }
 
 /// A JSON schema (draft 2020-12) of the payload, built from a sample's fields.
@@ -261,6 +297,30 @@ pub fn json_schema<T: Recorded>(sample: &T) -> Value {
 mod tests {
     use super::*;
 
+    fn json_of<T: Recorded>(sample: &T) -> Value {
+        let mut bytes = Vec::new();
+        write_json(sample, &mut bytes);
+        serde_json::from_slice(&bytes).unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&bytes)))
+    }
+
+    #[test]
+    fn json_messages_parse_back_to_the_same_bits_with_null_for_non_finite_numbers() {
+        let awkward = [0.1 + 0.2, -0.0, 1e-300, 5e-324, 1.7976931348623157e308, 1e16, 123456.75, -1e-7];
+        let mut out = Vec::new();
+        for (i, &a) in awkward.iter().enumerate() {
+            let b = awkward[(i + 3) % awkward.len()];
+            let sample = JointState::new(u64::MAX - i as u64, a, &[b, f64::NAN], &[f64::INFINITY, a], [b, a]);
+            write_json(&sample, &mut out);
+            let json: Value = serde_json::from_slice(&out).unwrap();
+            let bits = |v: &Value| v.as_f64().map(f64::to_bits);
+            assert_eq!(json["seq"].as_u64(), Some(u64::MAX - i as u64));
+            assert_eq!(bits(&json["sim_time_s"]), Some(a.to_bits()), "{}", String::from_utf8_lossy(&out));
+            assert_eq!(bits(&json["alpha_rad"][0]), Some(b.to_bits()));
+            assert_eq!((&json["alpha_rad"][1], &json["alpha_dot_rad_s"][0]), (&Value::Null, &Value::Null));
+            assert_eq!(bits(&json["tension_n"][1]), Some(a.to_bits()));
+        }
+    }
+
     fn state() -> JointState {
         JointState::new(7, 0.25, &[0.1, -0.2], &[1.5, 2.5], [20.0, 10.0])
     }
@@ -285,7 +345,7 @@ mod tests {
                 "tension_n_r"
             ]
         );
-        let json = to_json(&state());
+        let json = json_of(&state());
         assert_eq!(json["alpha_rad"], json!([0.1, -0.2]));
         assert_eq!(json["seq"], json!(7));
     }
@@ -316,7 +376,7 @@ mod tests {
             deflection_m: [0.0; 2],
         };
         let schema = json_schema(&sample);
-        let message = to_json(&sample);
+        let message = json_of(&sample);
         let properties = schema["properties"].as_object().unwrap();
         let keys: Vec<_> = message.as_object().unwrap().keys().collect();
         assert_eq!(properties.keys().collect::<Vec<_>>(), keys);

@@ -222,7 +222,9 @@ pub struct Recorder {
     tool_poses: StreamRecorder<ToolPoseCommand>,
     flexible_states: StreamRecorder<FlexibleLoadState>,
     mcap: McapFile,
+    /// Reused buffers for CSV cells and MCAP messages.
     text: String,
+    json: Vec<u8>,
     stats: stats::LoopStats,
     trace: plots::StateTrace,
     tracking: tracking::Tracking,
@@ -273,6 +275,7 @@ impl Recorder {
             flexible_states: StreamRecorder::subscribe(&node, run, out_dir, every)?,
             mcap,
             text: String::new(),
+            json: Vec::new(),
             stats: stats::LoopStats::new(config.nominal_period),
             trace: plots::StateTrace::default(),
             tracking: tracking::Tracking::default(),
@@ -297,7 +300,7 @@ impl Recorder {
     pub fn poll(&mut self) -> Result<u64, RecorderError> {
         let Self { states, commands, references, tool_poses, flexible_states, stats, trace, pending, .. } =
             self;
-        let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text };
+        let mut sinks = Sinks { mcap: &mut self.mcap, text: &mut self.text, json: &mut self.json };
         let (sim_time, arrivals) = (&mut self.sim_time_s, &mut self.arrivals_ns);
         let load_sim_time = &mut self.load_sim_time_s;
         let flexible = &mut self.flexible;

@@ -1,7 +1,7 @@
 //! One recorded stream: its subscriber, its CSV file, its MCAP channel and its sequence log.
 
 use super::RecorderError;
-use super::fields::{Recorded, csv_header, to_json, write_csv_row};
+use super::fields::{Recorded, csv_header, write_csv_row, write_json};
 use super::mcap_file::McapFile;
 use super::sequence::SequenceLog;
 use super::yielding::{InPieces, give_way};
@@ -32,13 +32,15 @@ pub struct StreamRecorder<T: Recorded> {
     sequence: SequenceLog,
 }
 
-/// What the streams share: the run's MCAP file and a formatting buffer for CSV cells.
+/// What the streams share: the run's MCAP file and reused buffers.
 #[derive(Debug)]
 pub struct Sinks<'a> {
     /// The run's MCAP file.
     pub mcap: &'a mut McapFile,
-    /// Reused text buffer.
+    /// CSV cells are formatted here.
     pub text: &'a mut String,
+    /// MCAP messages are written here.
+    pub json: &'a mut Vec<u8>,
 }
 
 impl<T: Recorded> StreamRecorder<T> {
@@ -99,8 +101,8 @@ impl<T: Recorded> StreamRecorder<T> {
             log_time: arrival_ns,
             publish_time: sample.publish_stamp_ns().unwrap_or(arrival_ns),
         };
-        let payload = serde_json::to_vec(&to_json(sample)).expect("a JSON value always serializes");
-        sinks.mcap.write(&header, &payload)
+        write_json(sample, sinks.json);
+        sinks.mcap.write(&header, sinks.json)
     }
 
     fn open(&self, sinks: &mut Sinks<'_>, first: &T) -> Result<Opened, RecorderError> {
