@@ -89,6 +89,7 @@ fn the_latency_plan_runs_the_process_set_once_per_load_rate_and_strategy() {
     let results = std::env::temp_dir().join(format!("xneck-bench-latency-test-{}", std::process::id()));
     let plan = LatencyPlan {
         loads: vec![Load::Quiet, Load::Hog],
+        rounds: 1,
         hog_cpu: default_hog_cpu(None),
         rates: vec![500.0],
         strategies: vec![WaitStrategy::Event, WaitStrategy::BusyPoll],

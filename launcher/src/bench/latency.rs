@@ -32,6 +32,9 @@ pub struct ProcessCpu {
 pub struct LatencyVariant {
     /// What else the machine did during the run.
     pub load: Load,
+    /// The sweep's round it belongs to (0 first; `--rounds`).
+    #[serde(default)]
+    pub round: u32,
     /// Control rate (Hz).
     pub rate_hz: f64,
     /// Every process's wait strategy.
@@ -86,6 +89,7 @@ impl LatencyVariant {
         let jitter = record.and_then(|r| r.period_jitter.as_ref());
         Self {
             load,
+            round: 0,
             rate_hz,
             strategy,
             duration_s: summary.experiment.plant.duration_s,
@@ -187,6 +191,9 @@ pub fn overheads(runs: &[LatencyVariant], bare: &[VariantResult]) -> Vec<Overhea
 pub struct LatencyPlan {
     /// The sweep runs once per load, in order.
     pub loads: Vec<Load>,
+    /// Per load, the sweep runs this many rounds (1..=100), each every rate × strategy once:
+    /// strategies compared over interleaved rounds, not one run each.
+    pub rounds: u32,
     /// The CPU of [`Load::Hog`]'s busy thread.
     pub hog_cpu: usize,
     /// Control rates (Hz): `plant.rate_hz` and `controller.rate_hz`.
@@ -237,8 +244,8 @@ pub fn shaper_realtime(looping: &RealtimeOptions) -> RealtimeOptions {
     }
 }
 
-/// Runs every rate × strategy of `plan` (rates outermost) through the run supervisor until
-/// `stop` is set; `on_run` sees each run's figures as it ends.
+/// Runs every rate × strategy of `plan` (per load and round; rates outermost) through the run
+/// supervisor until `stop` is set; `on_run` sees each run's figures as it ends.
 pub fn run_process_set(
     plan: &LatencyPlan,
     stop: &StopFlag,
@@ -251,17 +258,77 @@ pub fn run_process_set(
             Load::Hog => Some(CpuHog::start(plan.hog_cpu)?),
             Load::Quiet => None,
         };
-        for &rate in &plan.rates {
-            for &strategy in &plan.strategies {
-                if stop.is_set() {
-                    return Ok(runs);
+        for round in 0..plan.rounds {
+            for &rate in &plan.rates {
+                for &strategy in &plan.strategies {
+                    if stop.is_set() {
+                        return Ok(runs);
+                    }
+                    let mut v = run_one(plan, load, rate, strategy)?;
+                    v.round = round;
+                    runs.push(v);
+                    on_run(runs.last().expect("just pushed"));
                 }
-                runs.push(run_one(plan, load, rate, strategy)?);
-                on_run(runs.last().expect("just pushed"));
             }
         }
     }
     Ok(runs)
+}
+
+/// The deadline misses of the runs of one load, rate and strategy, over every round of the sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Misses {
+    /// Per round, in order: misses, or `None` where the plant did not report them.
+    pub per_round: Vec<Option<u64>>,
+    /// Summed over the rounds that reported, with the states those rounds published.
+    pub total: Option<(u64, u64)>,
+}
+
+impl Misses {
+    /// The runs of `runs` with this load, rate and strategy; `None` if there are none.
+    pub fn of(runs: &[LatencyVariant], load: Load, rate_hz: f64, strategy: WaitStrategy) -> Option<Self> {
+        let mut matching: Vec<&LatencyVariant> = runs
+            .iter()
+            .filter(|r| r.load == load && r.rate_hz == rate_hz && r.strategy == strategy)
+            .collect();
+        if matching.is_empty() {
+            return None;
+        }
+        matching.sort_by_key(|r| r.round);
+        let per_round: Vec<Option<u64>> = matching.iter().map(|r| r.deadline_misses).collect();
+        let total = matching
+            .iter()
+            .try_fold((0, 0), |(m, n), r| Some((m + r.deadline_misses?, n + r.states_published?)));
+        Some(Self { per_round, total })
+    }
+
+    /// Total misses over total states.
+    pub fn ratio(&self) -> Option<f64> {
+        self.total.and_then(|(m, n)| (n > 0).then(|| m as f64 / n as f64))
+    }
+
+    /// `m of n = q %`, with the rounds' misses when there are several.
+    pub fn text(&self) -> String {
+        let Some((m, n)) = self.total else { return "not reported".into() };
+        let total = format!("{m} of {n} = {:.3} %", self.ratio().unwrap_or(f64::NAN) * 100.0);
+        if self.per_round.len() < 2 {
+            return total;
+        }
+        let rounds: Vec<String> =
+            self.per_round.iter().map(|r| r.map_or("–".into(), |m| m.to_string())).collect();
+        format!("{total} (rounds {})", rounds.join(" / "))
+    }
+}
+
+/// The (load, rate) pairs of the runs, in the order they first ran.
+pub fn load_rate_pairs(runs: &[LatencyVariant]) -> Vec<(Load, f64)> {
+    let mut pairs: Vec<(Load, f64)> = Vec::new();
+    for r in runs {
+        if !pairs.contains(&(r.load, r.rate_hz)) {
+            pairs.push((r.load, r.rate_hz));
+        }
+    }
+    pairs
 }
 
 /// One real run of the sweep.
@@ -423,6 +490,35 @@ mod tests {
     }
 
     #[test]
+    fn misses_add_up_over_the_rounds_and_a_round_without_a_report_leaves_no_total() {
+        let run = |round, load, strategy, misses: Option<u64>| {
+            let mut v = LatencyVariant::from_summary(&summary(), Path::new("r"), load, 1000.0, strategy);
+            (v.round, v.deadline_misses, v.states_published) = (round, misses, Some(1000));
+            v
+        };
+        let (auto, event, quiet, hog) = (WaitStrategy::Auto, WaitStrategy::Event, Load::Quiet, Load::Hog);
+        let runs = [
+            run(1, quiet, auto, Some(3)),
+            run(0, quiet, auto, Some(5)),
+            run(0, quiet, event, Some(2)),
+            run(0, hog, auto, None),
+            run(1, hog, auto, Some(1)),
+        ];
+        let m = Misses::of(&runs, quiet, 1000.0, auto).unwrap();
+        assert_eq!((&m.per_round, m.total), (&vec![Some(5), Some(3)], Some((8, 2000))));
+        assert_eq!(m.ratio(), Some(0.004));
+        assert_eq!(
+            Misses::of(&runs, quiet, 1000.0, auto).unwrap().text(),
+            "8 of 2000 = 0.400 % (rounds 5 / 3)"
+        );
+        assert_eq!(Misses::of(&runs, quiet, 1000.0, event).unwrap().text(), "2 of 1000 = 0.200 %");
+        let hogged = Misses::of(&runs, hog, 1000.0, auto).unwrap();
+        assert_eq!((hogged.total, hogged.text()), (None, "not reported".to_string()));
+        assert_eq!(Misses::of(&runs, quiet, 2000.0, auto), None);
+        assert_eq!(load_rate_pairs(&runs), [(quiet, 1000.0), (hog, 1000.0)]);
+    }
+
+    #[test]
     fn the_shaper_runs_one_fifo_priority_below_the_loop_or_on_the_normal_scheduler_with_it() {
         let looping = |fifo_priority, lock_memory| RealtimeOptions {
             cpu: Some(1),
@@ -443,6 +539,7 @@ mod tests {
     fn the_plan_sets_rate_strategy_and_duration() {
         let plan = LatencyPlan {
             loads: vec![Load::Quiet],
+            rounds: 1,
             hog_cpu: 0,
             rates: vec![2000.0],
             strategies: vec![WaitStrategy::BusyPoll],

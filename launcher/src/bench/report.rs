@@ -153,9 +153,9 @@ pub fn markdown(report: &BenchReport) -> String {
         );
         let _ = writeln!(
             s,
-            "| load | rate | strategy | states | misses | miss % | RT p50 | RT p99 | RT p99.9 | RT max | answer p50 | answer p99.9 | jitter p50 | jitter p99.9 | jitter max | CPU s (user+sys) |"
+            "| load | round | rate | strategy | states | misses | miss % | RT p50 | RT p99 | RT p99.9 | RT max | answer p50 | answer p99.9 | jitter p50 | jitter p99.9 | jitter max | CPU s (user+sys) |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for v in &report.latency {
             let cpu: Vec<String> = v
                 .processes
@@ -167,8 +167,9 @@ pub fn markdown(report: &BenchReport) -> String {
             let ji = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.period_jitter.as_ref().map(f));
             let _ = writeln!(
                 s,
-                "| {} | {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 v.load.name(),
+                v.round + 1,
                 v.rate_hz,
                 v.strategy.name(),
                 v.states_published.map_or("–".into(), |n| n.to_string()),

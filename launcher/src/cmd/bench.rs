@@ -7,7 +7,7 @@ use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use xneck_launcher::bench::latency::{
-    LatencyPlan, LatencyVariant, overheads, run_process_set, shaper_realtime,
+    LatencyPlan, LatencyVariant, Misses, load_rate_pairs, overheads, run_process_set, shaper_realtime,
 };
 use xneck_launcher::bench::load::{Load, default_hog_cpu};
 use xneck_launcher::bench::report::{self, BenchReport, TargetCheck, fmt_us};
@@ -116,6 +116,10 @@ pub struct LatencyArgs {
     /// The hog's CPU (default: the highest-numbered CPU the plant is not pinned to).
     #[arg(long)]
     hog_cpu: Option<usize>,
+    /// Rounds of the process-set sweep per load, each every rate × strategy once (1..=100):
+    /// the targets compare strategies over all rounds, the tables list every run.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+    rounds: u32,
     #[command(flatten)]
     realtime: RealtimeArgs,
     /// Parent directory of the results.
@@ -345,6 +349,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     eprintln!("process set ({} s per run):", duration_s);
     let plan = LatencyPlan {
         loads: loads.clone(),
+        rounds: args.rounds,
         hog_cpu,
         rates: args.rates.clone(),
         strategies,
@@ -376,17 +381,19 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     let mut targets = load_targets(&runs);
     targets.extend(auto_targets(&runs, &bare));
     if let Some(top) = top {
-        let at_top: Vec<&LatencyVariant> = runs.iter().filter(|r| r.rate_hz == top).collect();
-        for r in &at_top {
-            targets.push(TargetCheck {
-                target: format!(
-                    "{top} Hz, all processes, {duration_s} s, {}: deadline misses < 0.1 % ({})",
-                    r.load.name(),
-                    r.strategy.name()
-                ),
-                measured: misses_text(r),
-                met: r.deadline_miss_ratio.map(|q| q < 0.001),
-            });
+        for (load, _) in load_rate_pairs(&runs).into_iter().filter(|&(_, rate)| rate == top) {
+            for &strategy in &plan.strategies {
+                let Some(misses) = Misses::of(&runs, load, top, strategy) else { continue };
+                targets.push(TargetCheck {
+                    target: format!(
+                        "{top} Hz, all processes, {duration_s} s, {}: deadline misses < 0.1 % ({})",
+                        load.name(),
+                        strategy.name()
+                    ),
+                    measured: misses.text(),
+                    met: misses.ratio().map(|q| q < 0.001),
+                });
+            }
         }
         targets.extend(transport_targets(&bare, top));
         for o in overhead.iter().filter(|o| o.rate_hz == top) {
@@ -439,59 +446,58 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     Ok(())
 }
 
-/// `m of n = q %`, the deadline misses of a run.
-fn misses_text(r: &LatencyVariant) -> String {
-    match (r.deadline_misses, r.states_published, r.deadline_miss_ratio) {
-        (Some(m), Some(n), Some(q)) => format!("{m} of {n} = {:.3} %", q * 100.0),
-        _ => "not reported".into(),
-    }
-}
-
-/// The targets of the default experiment at 1 kHz (its own wait strategy): ≤ 0.1 % deadline
-/// misses quiet, ≤ 0.5 % under the hog.
+/// The targets of the default experiment at 1 kHz (its own wait strategy), over every round:
+/// ≤ 0.1 % deadline misses quiet, ≤ 0.5 % under the hog.
 fn load_targets(runs: &[LatencyVariant]) -> Vec<TargetCheck> {
     let Ok(default) = Experiment::from_toml(DEFAULT_EXPERIMENT) else { return Vec::new() };
-    runs.iter()
-        .filter(|r| r.rate_hz == 1000.0 && r.strategy == default.wait)
-        .map(|r| {
-            let limit = match r.load {
+    load_rate_pairs(runs)
+        .into_iter()
+        .filter(|&(_, rate)| rate == 1000.0)
+        .filter_map(|(load, rate)| {
+            let misses = Misses::of(runs, load, rate, default.wait)?;
+            let limit = match load {
                 Load::Quiet => 0.001,
                 Load::Hog => 0.005,
             };
-            TargetCheck {
+            Some(TargetCheck {
                 target: format!(
                     "1000 Hz default experiment ({}), {}: deadline misses ≤ {} %",
-                    r.strategy.name(),
-                    r.load.name(),
+                    default.wait.name(),
+                    load.name(),
                     limit * 100.0
                 ),
-                measured: misses_text(r),
-                met: r.deadline_miss_ratio.map(|q| q <= limit),
-            }
+                measured: misses.text(),
+                met: misses.ratio().map(|q| q <= limit),
+            })
         })
         .collect()
 }
 
 /// `auto`'s targets at every rate of the run: in the process set, no more deadline misses
-/// than `event` under the same load; bare, a round-trip p50 at least 2× under UDP's, the two
-/// sides together using at most one core. Only where the run has what the check compares.
+/// than `event` under the same load (summed over the rounds, which interleave the two); bare,
+/// a round-trip p50 at least 2× under UDP's, the two sides together using at most one core.
+/// Only where the run has what the check compares.
 fn auto_targets(runs: &[LatencyVariant], bare: &[VariantResult]) -> Vec<TargetCheck> {
     let mut checks = Vec::new();
-    for auto in runs.iter().filter(|r| r.strategy == WaitStrategy::Auto) {
-        let Some(event) = runs
-            .iter()
-            .find(|e| e.strategy == WaitStrategy::Event && e.load == auto.load && e.rate_hz == auto.rate_hz)
-        else {
+    for (load, rate) in load_rate_pairs(runs) {
+        let (Some(auto), Some(event)) = (
+            Misses::of(runs, load, rate, WaitStrategy::Auto),
+            Misses::of(runs, load, rate, WaitStrategy::Event),
+        ) else {
             continue;
+        };
+        let rounds = if auto.per_round.len() > 1 {
+            format!(", {} rounds", auto.per_round.len())
+        } else {
+            String::new()
         };
         checks.push(TargetCheck {
             target: format!(
-                "{} Hz, {}: auto's deadline misses ≤ event's (same run)",
-                auto.rate_hz,
-                auto.load.name()
+                "{rate} Hz, {}: auto's deadline misses ≤ event's (same run{rounds})",
+                load.name()
             ),
-            measured: format!("auto {}, event {}", misses_text(auto), misses_text(event)),
-            met: auto.deadline_misses.zip(event.deadline_misses).map(|(a, e)| a <= e),
+            measured: format!("auto {}, event {}", auto.text(), event.text()),
+            met: auto.total.zip(event.total).map(|((a, _), (e, _))| a <= e),
         });
     }
     let periodic_at =
