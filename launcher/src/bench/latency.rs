@@ -280,7 +280,7 @@ pub fn run_process_set(
 pub struct Misses {
     /// Per round, in order: misses, or `None` where the plant did not report them.
     pub per_round: Vec<Option<u64>>,
-    /// Summed over the rounds that reported, with the states those rounds published.
+    /// Misses and states published, summed over the rounds; `None` if a round did not report.
     pub total: Option<(u64, u64)>,
 }
 
