@@ -173,8 +173,8 @@ const AUTO_WINDOW: u32 = 256;
 /// after one verdict against spinning; each further verdict against it in a row doubles that,
 /// up to [`AUTO_MAX_BACKOFF`] doublings (64 Ki arrivals: 6.5 s at 10 kHz). A trial window costs
 /// up to two wake-ups per sample where `event` pays one, so where spinning never pays the trials
-/// must become rare: at 10 kHz on 2026-12-19 a fixed 1024 made auto fall back 16–23 times in 3 s
-/// and miss more deadlines than `event`.
+/// must become rare (without the doubling, a 10 kHz reader that never caught its samples spent
+/// a fifth of its samples in trials: 16–23 fallbacks in 3 s, more misses than `event`).
 const AUTO_BLOCKING_ARRIVALS: u32 = 1024;
 /// [`WaitStrategy::Auto`]: at most this many doublings of [`AUTO_BLOCKING_ARRIVALS`].
 const AUTO_MAX_BACKOFF: u32 = 6;
