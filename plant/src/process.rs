@@ -490,7 +490,7 @@ pub fn run<const N: usize>(
                     (answer, answer_received_ns) = (Some(f), at_ns);
                 }
                 while answer.is_none() {
-                    let left_ns = clock.wait_end_ns(seq + 1).saturating_sub(monotonic_ns());
+                    let left_ns = clock.answer_end_ns(seq + 1, published_ns).saturating_sub(monotonic_ns());
                     if left_ns == 0 {
                         break;
                     }
@@ -707,6 +707,17 @@ impl TickClock {
         self.deadline_ns(k).saturating_sub(self.spin.as_nanos() as u64)
     }
 
+    /// Until when the answer to the state published at `published_ns`, the one before tick `k`,
+    /// is waited for: the start of the spin before tick `k`; on a tick already overdue (the plant
+    /// stalled and is catching up), a quarter period after the state. Without that window an
+    /// overdue state's answer had only the plant's own publish time to arrive in, so each
+    /// overdue tick was a near-certain miss and the count depended on how fast the plant
+    /// published; with it the plant still catches up whenever a tick's work takes less than
+    /// three quarters of a period.
+    pub(crate) fn answer_end_ns(&self, k: u64, published_ns: u64) -> u64 {
+        self.wait_end_ns(k).max(published_ns + self.period_ns / 4)
+    }
+
     /// Sleeps until tick `k`.
     pub(crate) fn sleep_until(&self, k: u64) {
         xneck_runtime::realtime::sleep_until_ns(self.deadline_ns(k), self.spin);
@@ -716,6 +727,17 @@ impl TickClock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_overdue_tick_still_waits_a_quarter_period_for_its_answer() {
+        let clock = TickClock { start_ns: 1_000_000, period_ns: 200_000, spin: Duration::from_micros(50) };
+        // On time: the state of tick 3 goes out at tick 3; its answer is waited for until the
+        // spin before tick 4.
+        assert_eq!(clock.answer_end_ns(4, clock.deadline_ns(3) + 2_000), clock.deadline_ns(4) - 50_000);
+        // Overdue: the state of tick 3 goes out 1 ms late, after tick 4 was due.
+        let late = clock.deadline_ns(3) + 1_000_000;
+        assert_eq!(clock.answer_end_ns(4, late), late + 50_000);
+    }
 
     #[test]
     fn round_trip_buckets_hold_their_values_within_an_eighth_of_an_octave() {
