@@ -6,4 +6,5 @@ pub mod experiment;
 pub mod hosts;
 pub mod plot;
 pub mod recorder;
+pub mod steal;
 pub mod supervisor;

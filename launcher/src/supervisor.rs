@@ -207,6 +207,11 @@ pub struct RunSummary {
     pub record_complete: bool,
     /// The recorder's summary: streams, sequence gaps, round-trip and jitter statistics, files.
     pub record: Option<RecordSummary>,
+    /// How long the hypervisor kept this machine's CPUs from running, from the processes' start
+    /// to their end (`/proc/stat`; none where it cannot be read). Misses on a virtual machine
+    /// follow it.
+    #[serde(default)]
+    pub host_steal: Option<crate::steal::HostSteal>,
 }
 
 impl RunSummary {
@@ -345,6 +350,9 @@ impl RunSummary {
             .collect();
         if !waits.is_empty() {
             lines.push(("waiting", waits.join(", ")));
+        }
+        if let Some(steal) = &self.host_steal {
+            lines.push(("host steal", steal.text()));
         }
         if !self.hosts.is_empty() {
             let parts: Vec<String> = self
@@ -556,6 +564,7 @@ pub fn execute_with(
         std::fs::write(&path, &launch.config)?;
         children.push(spawn(&programs, launch, &out, &run_id, &path, &experiment)?);
     }
+    let steal_clock = crate::steal::StealClock::now();
     let timeout = Duration::from_millis(experiment.ready_timeout_ms);
     let mut error = None;
     let mut abandon = || {
@@ -612,6 +621,7 @@ pub fn execute_with(
             failed
         }
     };
+    let host_steal = steal_clock.and_then(|clock| clock.since());
     if let Some(name) = failed
         && error.is_none()
     {
@@ -687,6 +697,7 @@ pub fn execute_with(
         stale_runs_cleaned,
         record_complete,
         record,
+        host_steal,
     };
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok((out, summary))
@@ -1088,7 +1099,17 @@ mod tests {
             stale_runs_cleaned: vec!["old-1-1".into()],
             record_complete: false,
             record: None,
+            host_steal: Some(crate::steal::HostSteal { wall_s: 6.4, per_cpu_ms: vec![10.0, 30.0] }),
         }
+    }
+
+    #[test]
+    fn the_end_of_run_names_the_hosts_steal_per_cpu() {
+        let text = summary().human(Path::new("/results/default-1-2"));
+        let line = text.lines().find(|l| l.starts_with("host steal")).unwrap_or_default();
+        assert!(line.ends_with("cpu0 10 ms, cpu1 30 ms of 6.4 s (0.31 %)"), "{text}");
+        let quiet = RunSummary { host_steal: None, ..summary() }.human(Path::new("/r"));
+        assert!(!quiet.contains("host steal"), "no line where /proc/stat could not be read");
     }
 
     #[test]

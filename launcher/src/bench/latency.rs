@@ -7,6 +7,7 @@ use super::load::{CpuHog, Load};
 use super::transport::{Mode, Transport, VariantResult};
 use crate::experiment::{DEFAULT_EXPERIMENT, Experiment};
 use crate::recorder::LatencySummary;
+use crate::steal::HostSteal;
 use crate::supervisor::{ProcessReport, RunSummary, execute_with};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -67,6 +68,9 @@ pub struct LatencyVariant {
     pub leftover_files: usize,
     /// CPU time per process.
     pub processes: Vec<ProcessCpu>,
+    /// The hypervisor's steal time during the run, per CPU (the summary's `host_steal`).
+    #[serde(default)]
+    pub host_steal: Option<HostSteal>,
     /// (s since the first state, interval − period µs) of the plant's ticks; plots only.
     #[serde(skip)]
     pub jitter_series: Vec<(f64, f64)>,
@@ -118,6 +122,7 @@ impl LatencyVariant {
                     realtime: p.report.as_ref().and_then(ProcessReport::realtime).cloned(),
                 })
                 .collect(),
+            host_steal: summary.host_steal.clone(),
             jitter_series: Vec::new(),
         }
     }
@@ -429,6 +434,7 @@ mod tests {
                 safe_mode_states: 0,
                 files: Vec::new(),
             }),
+            host_steal: Some(HostSteal { wall_s: 3.5, per_cpu_ms: vec![0.0, 20.0] }),
         }
     }
 
@@ -452,6 +458,7 @@ mod tests {
         assert_eq!((v.processes[0].name, v.processes[0].cpu_user_s), (ProcessRole::Plant, 0.5));
         assert_eq!(v.processes[1].realtime, Some(RealtimeGranted::default()));
         assert_eq!(v.processes[2].realtime, None);
+        assert_eq!(v.host_steal.as_ref().map(|h| h.per_cpu_ms.clone()), Some(vec![0.0, 20.0]));
     }
 
     #[test]

@@ -149,13 +149,14 @@ pub fn markdown(report: &BenchReport) -> String {
             "Round trip: state published → its answer received by the plant (ticks without one in time are \
              the misses, not in it); answer: state published → answer \
              published (controller wake-up + read + control step); jitter: |tick interval − period| of the \
-             plant's states. µs; CPU s (user+system) per process over the whole run.\n"
+             plant's states. µs; CPU s (user+system) per process over the whole run; steal: the \
+             hypervisor's steal time per CPU during the run (ms, cpu0+cpu1+…; misses follow it).\n"
         );
         let _ = writeln!(
             s,
-            "| load | round | rate | strategy | states | misses | miss % | RT p50 | RT p99 | RT p99.9 | RT max | answer p50 | answer p99.9 | jitter p50 | jitter p99.9 | jitter max | CPU s (user+sys) |"
+            "| load | round | rate | strategy | states | misses | miss % | steal ms | RT p50 | RT p99 | RT p99.9 | RT max | answer p50 | answer p99.9 | jitter p50 | jitter p99.9 | jitter max | CPU s (user+sys) |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for v in &report.latency {
             let cpu: Vec<String> = v
                 .processes
@@ -167,7 +168,7 @@ pub fn markdown(report: &BenchReport) -> String {
             let ji = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.period_jitter.as_ref().map(f));
             let _ = writeln!(
                 s,
-                "| {} | {} | {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 v.load.name(),
                 v.round + 1,
                 v.rate_hz,
@@ -175,6 +176,9 @@ pub fn markdown(report: &BenchReport) -> String {
                 v.states_published.map_or("–".into(), |n| n.to_string()),
                 v.deadline_misses.map_or("–".into(), |n| n.to_string()),
                 v.deadline_miss_ratio.map_or("–".into(), |r| format!("{:.3}", r * 100.0)),
+                v.host_steal.as_ref().map_or("–".into(), |h| {
+                    h.per_cpu_ms.iter().map(|ms| format!("{ms:.0}")).collect::<Vec<_>>().join("+")
+                }),
                 rt(|x| x.p50_us),
                 rt(|x| x.p99_us),
                 rt(|x| x.p999_us),
