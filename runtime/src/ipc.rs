@@ -64,9 +64,9 @@ pub enum WaitStrategy {
     /// (waiter flag set) until shortly before the predicted sample, then spins until it comes
     /// (flag clear: the writer skips the notify), like [`Self::Predictive`], but with the
     /// wake-up lead and the spin sized from the reader's own measured timer wake-up lateness
-    /// and the stream's arrival lateness, each at most a quarter of the stream's period. While
-    /// more than half of the samples still need a wake-up (an irregular stream, or wake-ups
-    /// later than a quarter period) it blocks as [`Self::Event`] does, and tries again later,
+    /// and the stream's arrival lateness (the lead at most half the stream's period, the spin a
+    /// quarter). While more than half of the samples still need a wake-up (an irregular stream,
+    /// or wake-ups later than half a period) it blocks as [`Self::Event`] does, and tries again later,
     /// twice as late after each trial in a row that did not pay.
     #[default]
     Auto,
@@ -135,7 +135,7 @@ pub struct WaitReport {
     /// Samples found after blocking: a wake-up (notify or timer) was needed.
     pub woken: u64,
     /// `auto`: the measured lateness of its timed wake-ups at the end (decaying maximum, µs);
-    /// its lead before a predicted sample is this plus 5 µs, at most a quarter period.
+    /// its lead before a predicted sample is this plus 5 µs, at most half a period.
     pub auto_wake_late_us: Option<f64>,
     /// `auto`: how late samples came past their prediction at the end (decaying maximum, µs);
     /// its spin past the prediction is this plus 5 µs, at most a quarter period.
@@ -157,10 +157,15 @@ const PREDICT_SPIN_AFTER: Duration = Duration::from_micros(20);
 /// [`WaitStrategy::Auto`]: added to the measured lateness of wake-ups and arrivals when sizing
 /// the lead and the spin (the measurements are of past periods; the next may be a little worse).
 const AUTO_GUARD: Duration = Duration::from_micros(5);
-/// [`WaitStrategy::Auto`]: the lead and the spin are each at most this fraction of the period
-/// (1/4: both readers of a loop spinning their full share take half a core; a SCHED_FIFO
+/// [`WaitStrategy::Auto`]: the spin past the predicted arrival is at most this fraction of the
+/// period (1/4: both readers of a loop spinning their full share take half a core; a SCHED_FIFO
 /// reader that spins the whole period is throttled by the kernel).
-const AUTO_SHARE_OF_PERIOD: u32 = 4;
+const AUTO_SPIN_SHARE_OF_PERIOD: u32 = 4;
+/// [`WaitStrategy::Auto`]: the lead (how long before the predicted arrival the timer is set) is
+/// at most this fraction of the period. It has to cover the timer's lateness (40–75 µs on the
+/// project's VM, more than a quarter of a 10 kHz period), and only what is left of it after the
+/// late wake-up is spun, so a long lead costs little where timers are late.
+const AUTO_LEAD_SHARE_OF_PERIOD: u32 = 2;
 /// [`WaitStrategy::Auto`]: the measured lateness decays by 1/16 per observation, so one late
 /// wake-up widens the next windows and a few dozen quiet periods narrow them again.
 const AUTO_DECAY_SHIFT: u32 = 4;
@@ -898,9 +903,8 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
             return None;
         }
         let (due, interval) = self.prediction()?;
-        let share = interval / AUTO_SHARE_OF_PERIOD;
-        let lead = (tuning.wake_late + AUTO_GUARD).min(share);
-        let spin_after = (tuning.arrival_late + AUTO_GUARD).min(share);
+        let lead = (tuning.wake_late + AUTO_GUARD).min(interval / AUTO_LEAD_SHARE_OF_PERIOD);
+        let spin_after = (tuning.arrival_late + AUTO_GUARD).min(interval / AUTO_SPIN_SHARE_OF_PERIOD);
         Some(Window {
             due: Some(due),
             wake_at: due.checked_sub(lead).unwrap_or(start),
