@@ -23,7 +23,7 @@ use xneck_bridge::bridge::BridgeReport;
 use xneck_bridge::device::FakeDeviceReport;
 use xneck_controller::process::ControllerReport;
 use xneck_plant::flexible_process::FlexiblePlantReport;
-use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel, PlantReport};
+use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel, PlantReport, STALL};
 use xneck_runtime::control::{Conductor, FaultCause, FaultRelay};
 use xneck_runtime::gateway::{GATEWAY_EXECUTABLE, GatewayReport};
 use xneck_runtime::ipc::{StopFlag, WaitReport, clean_stale_runs, finish_run};
@@ -76,6 +76,15 @@ impl ProcessReport {
             | Self::Shaper(_)
             | Self::FakeDevice(_)
             | Self::Gateway(_) => None,
+        }
+    }
+
+    /// The plant's runs of misses lasting [`STALL`] or more and the misses in them, if the
+    /// process is the arm's simulated plant (the one that counts them).
+    pub fn stalls(&self) -> Option<(u64, u64)> {
+        match self {
+            Self::Plant(r) => Some((r.stalls, r.stall_misses)),
+            _ => None,
         }
     }
 
@@ -311,6 +320,22 @@ impl RunSummary {
                     format!("p50 {:.1} us, p99.9 {:.1} us, max {:.1} us", rt.p50_us, rt.p999_us, rt.max_us),
                 ));
             }
+        }
+        let plant = self.processes.iter().find_map(|p| match &p.report {
+            Some(ProcessReport::Plant(plant)) => Some(plant),
+            _ => None,
+        });
+        if let Some(p) = plant.filter(|p| p.deadline_misses > 0) {
+            lines.push((
+                "stalls",
+                format!(
+                    "{} runs of misses lasting ≥ {} ms ({} of the misses; longest run {} ticks)",
+                    p.stalls,
+                    STALL.as_millis(),
+                    p.stall_misses,
+                    p.longest_miss_run
+                ),
+            ));
         }
         let granted: Vec<String> = self
             .processes
@@ -1052,6 +1077,10 @@ mod tests {
         };
         let plant = PlantReport {
             states_published: 3001,
+            deadline_misses: 9,
+            stalls: 1,
+            stall_misses: 7,
+            longest_miss_run: 7,
             final_alpha_rad: vec![0.1, -0.2],
             first_fault_seq: Some(17),
             realtime: realtime.clone(),
@@ -1104,10 +1133,15 @@ mod tests {
     }
 
     #[test]
-    fn the_end_of_run_names_the_hosts_steal_per_cpu() {
+    fn the_end_of_run_names_the_hosts_steal_per_cpu_and_the_plants_stalls() {
         let text = summary().human(Path::new("/results/default-1-2"));
         let line = text.lines().find(|l| l.starts_with("host steal")).unwrap_or_default();
         assert!(line.ends_with("cpu0 10 ms, cpu1 30 ms of 6.4 s (0.31 %)"), "{text}");
+        let stalls = text.lines().find(|l| l.starts_with("stalls")).unwrap_or_default();
+        assert!(
+            stalls.ends_with("1 runs of misses lasting ≥ 1 ms (7 of the misses; longest run 7 ticks)"),
+            "{text}"
+        );
         let quiet = RunSummary { host_steal: None, ..summary() }.human(Path::new("/r"));
         assert!(!quiet.contains("host steal"), "no line where /proc/stat could not be read");
     }

@@ -317,6 +317,14 @@ pub struct PlantReport {
     pub commands_out_of_range: u64,
     /// Commands the slew-rate limit held back.
     pub commands_slew_limited: u64,
+    /// Real time: runs of consecutive deadline misses that lasted [`STALL`] or more — a stall of
+    /// the host or of a process (on a VM mostly the hypervisor taking a vCPU away), not a late
+    /// wake-up, which costs tens of µs.
+    pub stalls: u64,
+    /// The deadline misses within those runs (part of `deadline_misses`).
+    pub stall_misses: u64,
+    /// Real time: the longest run of consecutive deadline misses (ticks).
+    pub longest_miss_run: u64,
     /// Times the watchdog applied the safe tensions (real time).
     pub watchdog_trips: u64,
     /// Times valid commands came back after a trip.
@@ -451,6 +459,7 @@ pub fn run<const N: usize>(
     let mut published_ns = publish(ports, &plant, 0, &applied, 0, 0)?;
     report.states_published += 1;
     let mut second = SecondSummary::new(config.rate_hz);
+    let mut runs = MissRuns::new(period);
     let mut late = RoundTrips::new();
     // Real time, closed loop: tick 0 waits for its answer as in lockstep (the controller's and
     // the shaper's first cycle is start-up, not a deadline), and the clock starts when it comes.
@@ -548,8 +557,13 @@ pub fn run<const N: usize>(
             (answer_received_ns != 0).then(|| answer_received_ns.saturating_sub(published_ns));
         published_ns = publish(ports, &plant, seq + 1, &applied, flags, answer_received_ns)?;
         report.states_published += 1;
-        second.tick(flags & STATE_HELD_COMMAND != 0, round_trip_ns);
+        let missed = flags & STATE_HELD_COMMAND != 0;
+        if config.pacing == Pacing::RealTime {
+            runs.tick(missed, &mut report);
+        }
+        second.tick(missed, round_trip_ns);
     }
+    runs.end(&mut report);
     second.finish();
     report.late_round_trip_p50_us = late.p50_ns().map(|ns| ns as f64 * 1e-3);
     report.late_round_trip_max_us = late.max_ns().map(|ns| ns as f64 * 1e-3);
@@ -565,6 +579,40 @@ pub fn run<const N: usize>(
 /// of wall time in real time), logged as one `loop second` event when the second is full and for
 /// the last, partial one. Fixed-size counters and a fixed log histogram of the round trip: a tick
 /// costs a few additions, no allocation; only the once-per-second event formats anything.
+/// A run of consecutive missed ticks this long or longer counts as a stall ([`PlantReport::stalls`]).
+pub const STALL: Duration = Duration::from_millis(1);
+
+/// Counts the runs of consecutive missed ticks, and the stalls among them.
+struct MissRuns {
+    /// Ticks a run needs to last [`STALL`].
+    stall_ticks: u64,
+    current: u64,
+}
+
+impl MissRuns {
+    fn new(period: Duration) -> Self {
+        Self { stall_ticks: STALL.as_nanos().div_ceil(period.as_nanos().max(1)).max(1) as u64, current: 0 }
+    }
+
+    fn tick(&mut self, missed: bool, report: &mut PlantReport) {
+        if missed {
+            self.current += 1;
+            report.longest_miss_run = report.longest_miss_run.max(self.current);
+        } else {
+            self.end(report);
+        }
+    }
+
+    /// Closes the current run (at an answered tick, or at the end of the loop).
+    fn end(&mut self, report: &mut PlantReport) {
+        if self.current >= self.stall_ticks {
+            report.stalls += 1;
+            report.stall_misses += self.current;
+        }
+        self.current = 0;
+    }
+}
+
 pub(crate) struct SecondSummary {
     ticks_per_s: u64,
     second: u64,
@@ -727,6 +775,26 @@ impl TickClock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn runs_of_misses_a_millisecond_long_are_stalls() {
+        // 5 kHz: a stall is 5 missed ticks in a row or more.
+        let mut runs = MissRuns::new(Duration::from_micros(200));
+        let mut report = PlantReport::default();
+        let ticks = "x.xxxx.xxxxx..xxxxxxx.x";
+        for t in ticks.chars() {
+            runs.tick(t == 'x', &mut report);
+        }
+        runs.end(&mut report);
+        assert_eq!((report.stalls, report.stall_misses, report.longest_miss_run), (2, 12, 7));
+        // An open run at the end of the loop counts too; at 1 kHz one missed tick is a stall.
+        let mut runs = MissRuns::new(Duration::from_millis(1));
+        let mut report = PlantReport::default();
+        runs.tick(false, &mut report);
+        runs.tick(true, &mut report);
+        runs.end(&mut report);
+        assert_eq!((report.stalls, report.stall_misses, report.longest_miss_run), (1, 1, 1));
+    }
 
     #[test]
     fn an_overdue_tick_still_waits_a_quarter_period_for_its_answer() {

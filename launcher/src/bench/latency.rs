@@ -52,6 +52,10 @@ pub struct LatencyVariant {
     pub deadline_misses: Option<u64>,
     /// `deadline_misses / states_published`.
     pub deadline_miss_ratio: Option<f64>,
+    /// Runs of misses lasting 1 ms or more (stalls, not late wake-ups) and the misses in them
+    /// (the plant's `stalls`, `stall_misses`).
+    #[serde(default)]
+    pub stalls: Option<(u64, u64)>,
     /// State published → answer published (the controller's wake-up, read and compute).
     pub answer: Option<LatencySummary>,
     /// State published → its answer received by the plant: the loop's round trip.
@@ -105,6 +109,7 @@ impl LatencyVariant {
                 (Some(m), Some(n)) if n > 0 => Some(m as f64 / n as f64),
                 _ => None,
             },
+            stalls: plant_report.and_then(ProcessReport::stalls),
             answer: record.and_then(|r| r.round_trip.answer.clone()),
             round_trip: record.and_then(|r| r.round_trip.at_plant.clone()),
             record_lag: record.and_then(|r| r.round_trip.record_lag.clone()),
@@ -392,7 +397,14 @@ mod tests {
     fn summary() -> RunSummary {
         let mut experiment = Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap();
         experiment.plant.duration_s = 2.0;
-        let plant = PlantReport { states_published: 2001, deadline_misses: 2, ..PlantReport::default() };
+        let plant = PlantReport {
+            states_published: 2001,
+            deadline_misses: 2,
+            stalls: 1,
+            stall_misses: 2,
+            longest_miss_run: 2,
+            ..PlantReport::default()
+        };
         let controller = ControllerReport { commands_sent: 2000, ..ControllerReport::default() };
         RunSummary {
             run_id: "bench-event-1000-1-1".into(),
@@ -459,6 +471,7 @@ mod tests {
         assert_eq!(v.processes[1].realtime, Some(RealtimeGranted::default()));
         assert_eq!(v.processes[2].realtime, None);
         assert_eq!(v.host_steal.as_ref().map(|h| h.per_cpu_ms.clone()), Some(vec![0.0, 20.0]));
+        assert_eq!(v.stalls, Some((1, 2)), "both misses in one stall");
     }
 
     #[test]

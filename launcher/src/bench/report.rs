@@ -150,13 +150,15 @@ pub fn markdown(report: &BenchReport) -> String {
              the misses, not in it); answer: state published → answer \
              published (controller wake-up + read + control step); jitter: |tick interval − period| of the \
              plant's states. µs; CPU s (user+system) per process over the whole run; steal: the \
-             hypervisor's steal time per CPU during the run (ms, cpu0+cpu1+…; misses follow it).\n"
+             hypervisor's steal time per CPU during the run (ms, cpu0+cpu1+…; misses follow it); in \
+             stalls: the misses in runs of misses lasting ≥ 1 ms (how many such runs), a stall of the \
+             host or of a process rather than a late wake-up.\n"
         );
         let _ = writeln!(
             s,
-            "| load | round | rate | strategy | states | misses | miss % | steal ms | RT p50 | RT p99 | RT p99.9 | RT max | answer p50 | answer p99.9 | jitter p50 | jitter p99.9 | jitter max | CPU s (user+sys) |"
+            "| load | round | rate | strategy | states | misses | in stalls | miss % | steal ms | RT p50 | RT p99 | RT p99.9 | RT max | answer p50 | answer p99.9 | jitter p50 | jitter p99.9 | jitter max | CPU s (user+sys) |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for v in &report.latency {
             let cpu: Vec<String> = v
                 .processes
@@ -168,13 +170,14 @@ pub fn markdown(report: &BenchReport) -> String {
             let ji = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.period_jitter.as_ref().map(f));
             let _ = writeln!(
                 s,
-                "| {} | {} | {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 v.load.name(),
                 v.round + 1,
                 v.rate_hz,
                 v.strategy.name(),
                 v.states_published.map_or("–".into(), |n| n.to_string()),
                 v.deadline_misses.map_or("–".into(), |n| n.to_string()),
+                v.stalls.map_or("–".into(), |(runs, misses)| format!("{misses} ({runs})")),
                 v.deadline_miss_ratio.map_or("–".into(), |r| format!("{:.3}", r * 100.0)),
                 v.host_steal.as_ref().map_or("–".into(), |h| {
                     h.per_cpu_ms.iter().map(|ms| format!("{ms:.0}")).collect::<Vec<_>>().join("+")
