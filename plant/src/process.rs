@@ -575,10 +575,6 @@ pub fn run<const N: usize>(
     Ok(report)
 }
 
-/// The plant loop's figures over one second of ticks (rate_hz ticks: a second of simulated time,
-/// of wall time in real time), logged as one `loop second` event when the second is full and for
-/// the last, partial one. Fixed-size counters and a fixed log histogram of the round trip: a tick
-/// costs a few additions, no allocation; only the once-per-second event formats anything.
 /// A run of consecutive missed ticks this long or longer counts as a stall ([`PlantReport::stalls`]).
 pub const STALL: Duration = Duration::from_millis(1);
 
@@ -613,6 +609,10 @@ impl MissRuns {
     }
 }
 
+/// The plant loop's figures over one second of ticks (rate_hz ticks: a second of simulated time,
+/// of wall time in real time), logged as one `loop second` event when the second is full and for
+/// the last, partial one. Fixed-size counters and a fixed log histogram of the round trip: a tick
+/// costs a few additions, no allocation; only the once-per-second event formats anything.
 pub(crate) struct SecondSummary {
     ticks_per_s: u64,
     second: u64,
@@ -757,11 +757,10 @@ impl TickClock {
 
     /// Until when the answer to the state published at `published_ns`, the one before tick `k`,
     /// is waited for: the start of the spin before tick `k`; on a tick already overdue (the plant
-    /// stalled and is catching up), a quarter period after the state. Without that window an
-    /// overdue state's answer had only the plant's own publish time to arrive in, so each
-    /// overdue tick was a near-certain miss and the count depended on how fast the plant
-    /// published; with it the plant still catches up whenever a tick's work takes less than
-    /// three quarters of a period.
+    /// stalled and is catching up), a quarter period after the state, so an overdue state's
+    /// answer has a window of its own rather than only the plant's publish time (a near-certain
+    /// miss, and one that depended on how fast the plant published). The plant still catches up
+    /// whenever a tick's work takes less than three quarters of a period.
     pub(crate) fn answer_end_ns(&self, k: u64, published_ns: u64) -> u64 {
         self.wait_end_ns(k).max(published_ns + self.period_ns / 4)
     }
