@@ -169,6 +169,7 @@ fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
     let (ok, s) = summary(start(&experiment(&dir, "lockstep", 0.2, 2000.0), &dir));
     assert!(ok, "{s:?}");
     let cleaned = &s.stale_runs_cleaned;
+    // A launcher of a test running beside this one may clean it first (.config/nextest.toml).
     assert!(cleaned.iter().any(|id| id == run.run_id()), "{cleaned:?} (files were {left:?})");
     assert_eq!(xneck_runtime::ipc::leftover_files(&run), Vec::<PathBuf>::new());
     std::fs::remove_dir_all(dir).unwrap();
