@@ -343,7 +343,29 @@ impl Experiment {
 
     /// What the plant process runs.
     pub fn plant_config(&self) -> PlantConfig {
-        PlantConfig { wait: self.wait, ..self.plant.clone() }
+        PlantConfig { wait: self.loop_wait(), ..self.plant.clone() }
+    }
+
+    /// The plant and the controller (or the bridge and the controller) are pinned to one CPU of
+    /// one host: a host that stops that vCPU stops the whole loop, which then catches up,
+    /// instead of one half of it (docs/benchmarks.md, "One vCPU for the loop").
+    pub fn loop_shares_a_cpu(&self) -> bool {
+        let plant_side = match self.plant.kind {
+            PlantKind::Udp => &self.bridge.realtime,
+            _ => &self.plant.realtime,
+        };
+        let one_host = match self.placement() {
+            Ok(None) => true,
+            Ok(Some(p)) => p.host_of(ProcessRole::Plant) == p.host_of(ProcessRole::Controller),
+            Err(_) => false,
+        };
+        one_host && plant_side.shares_cpu_with(&self.controller_realtime)
+    }
+
+    /// How the loop's two processes wait for each other: `wait`, except that `auto` blocks as
+    /// `event` where they share a CPU ([`WaitStrategy::beside_its_writer`]).
+    pub fn loop_wait(&self) -> WaitStrategy {
+        if self.loop_shares_a_cpu() { self.wait.beside_its_writer() } else { self.wait }
     }
 
     /// What the controller process runs. In real time a reference later than a quarter period
@@ -356,7 +378,7 @@ impl Experiment {
         ControllerProcessConfig {
             controller: self.controller.clone(),
             reference_wait_ms,
-            wait: self.wait,
+            wait: self.loop_wait(),
             realtime: self.controller_realtime,
             inversion: self.inversion.as_ref().map(|settings| ControllerInversion {
                 settings: settings.clone(),
@@ -370,7 +392,7 @@ impl Experiment {
         UdpPlantConfig {
             joints: self.plant.joints,
             device_period_ms: 1e3 / self.plant.rate_hz,
-            wait: self.wait,
+            wait: self.loop_wait(),
             ..self.bridge.clone()
         }
     }
@@ -600,6 +622,39 @@ mod tests {
             assert!(e.contains(expected), "{text}: expected {expected:?} in {e:?}");
             assert!(!e.contains("reference_wait_ms"), "{e}");
         }
+    }
+
+    #[test]
+    fn a_loop_on_one_cpu_blocks_where_auto_would_spin_and_the_controller_runs_above_the_plant() {
+        let default = Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap();
+        assert!(default.loop_shares_a_cpu());
+        assert_eq!(default.wait, WaitStrategy::Auto);
+        assert_eq!(default.plant_config().wait, WaitStrategy::Event);
+        assert_eq!(default.controller_config().wait, WaitStrategy::Event);
+        assert_eq!(default.shaper_config().wait, WaitStrategy::Auto, "the shaper is not in the loop");
+        assert!(default.controller_realtime.fifo_priority > default.plant.realtime.fifo_priority);
+        // A strategy asked for by name is kept.
+        let hybrid = Experiment { wait: WaitStrategy::Hybrid, ..default.clone() };
+        assert_eq!(hybrid.controller_config().wait, WaitStrategy::Hybrid);
+        let split = Experiment {
+            controller_realtime: RealtimeOptions { cpu: Some(0), ..default.controller_realtime },
+            ..default.clone()
+        };
+        assert!(!split.loop_shares_a_cpu());
+        assert_eq!(split.plant_config().wait, WaitStrategy::Auto);
+        // The same CPU number on two hosts is two CPUs.
+        let mut hosts =
+            Experiment::from_toml(include_str!("../../experiments/split_controller.toml")).unwrap();
+        let cpu1 = RealtimeOptions { cpu: Some(1), ..RealtimeOptions::default() };
+        (hosts.plant.realtime, hosts.controller_realtime) = (cpu1, cpu1);
+        assert!(!hosts.loop_shares_a_cpu());
+        // The bridge plays the plant's part.
+        let bridge = Experiment::from_toml(
+            "name = \"b\"\ncontroller_realtime = { cpu = 1 }\n[plant]\nkind = \"udp\"\n[bridge]\nrealtime = { cpu = 1 }\n",
+        )
+        .unwrap();
+        assert!(bridge.loop_shares_a_cpu());
+        assert_eq!(bridge.bridge_config().wait, WaitStrategy::Event);
     }
 
     #[test]

@@ -82,6 +82,13 @@ enum Command {
 
 fn main() -> anyhow::Result<ExitCode> {
     let command = Cli::parse().command;
+    if matches!(command, Command::BenchEcho(_)) {
+        // Started by the bench's pinging thread: undo its SCHED_FIFO and CPU before the log
+        // writer thread starts, or that thread keeps them (a SCHED_FIFO echo on the same CPU
+        // then spins forever in the writer's shutdown handshake). A failure is reported by the
+        // echo's own settings (`apply_own`).
+        let _ = xneck_runtime::realtime::reset_inherited();
+    }
     // A process of a run sets up its own logging (`run_process`); every other command logs to
     // stderr, and `xneck run` also to its run's `logs/launcher.jsonl` once the run has an id.
     let _logging = match command {

@@ -337,6 +337,15 @@ impl RunSummary {
                 ),
             ));
         }
+        if let Some(p) = plant.filter(|p| p.late_states > 0) {
+            lines.push((
+                "plant late",
+                format!(
+                    "{} of {} states published over half a period after their tick (its CPU was taken)",
+                    p.late_states, p.states_published
+                ),
+            ));
+        }
         let granted: Vec<String> = self
             .processes
             .iter()
@@ -1081,6 +1090,7 @@ mod tests {
             stalls: 1,
             stall_misses: 7,
             longest_miss_run: 7,
+            late_states: 3,
             final_alpha_rad: vec![0.1, -0.2],
             first_fault_seq: Some(17),
             realtime: realtime.clone(),
@@ -1133,13 +1143,20 @@ mod tests {
     }
 
     #[test]
-    fn the_end_of_run_names_the_hosts_steal_per_cpu_and_the_plants_stalls() {
+    fn the_end_of_run_names_the_hosts_steal_per_cpu_the_plants_stalls_and_its_late_states() {
         let text = summary().human(Path::new("/results/default-1-2"));
         let line = text.lines().find(|l| l.starts_with("host steal")).unwrap_or_default();
         assert!(line.ends_with("cpu0 10 ms, cpu1 30 ms of 6.4 s (0.31 %)"), "{text}");
         let stalls = text.lines().find(|l| l.starts_with("stalls")).unwrap_or_default();
         assert!(
             stalls.ends_with("1 runs of misses lasting ≥ 1 ms (7 of the misses; longest run 7 ticks)"),
+            "{text}"
+        );
+        let late = text.lines().find(|l| l.starts_with("plant late")).unwrap_or_default();
+        assert!(
+            late.ends_with(
+                "3 of 3001 states published over half a period after their tick (its CPU was taken)"
+            ),
             "{text}"
         );
         let quiet = RunSummary { host_steal: None, ..summary() }.human(Path::new("/r"));

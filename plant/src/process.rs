@@ -325,6 +325,12 @@ pub struct PlantReport {
     pub stall_misses: u64,
     /// Real time: the longest run of consecutive deadline misses (ticks).
     pub longest_miss_run: u64,
+    /// Real time: states published more than half a period after their tick — the plant itself
+    /// was late (its CPU taken, by the host or another process). Their answers still count as
+    /// on time within the catch-up window ([`TickClock::answer_end_ns`]), so a loop the host
+    /// stops as a whole shows here, not in `deadline_misses`.
+    #[serde(default)]
+    pub late_states: u64,
     /// Times the watchdog applied the safe tensions (real time).
     pub watchdog_trips: u64,
     /// Times valid commands came back after a trip.
@@ -560,6 +566,7 @@ pub fn run<const N: usize>(
         let missed = flags & STATE_HELD_COMMAND != 0;
         if config.pacing == Pacing::RealTime {
             runs.tick(missed, &mut report);
+            report.late_states += u64::from(clock.is_late(seq + 1, published_ns));
         }
         second.tick(missed, round_trip_ns);
     }
@@ -765,6 +772,12 @@ impl TickClock {
         self.wait_end_ns(k).max(published_ns + self.period_ns / 4)
     }
 
+    /// The state of tick `k`, published at `published_ns`, went out more than half a period
+    /// after the tick ([`PlantReport::late_states`]).
+    pub(crate) fn is_late(&self, k: u64, published_ns: u64) -> bool {
+        published_ns > self.deadline_ns(k) + self.period_ns / 2
+    }
+
     /// Sleeps until tick `k`.
     pub(crate) fn sleep_until(&self, k: u64) {
         xneck_runtime::realtime::sleep_until_ns(self.deadline_ns(k), self.spin);
@@ -804,6 +817,15 @@ mod tests {
         // Overdue: the state of tick 3 goes out 1 ms late, after tick 4 was due.
         let late = clock.deadline_ns(3) + 1_000_000;
         assert_eq!(clock.answer_end_ns(4, late), late + 50_000);
+    }
+
+    #[test]
+    fn a_state_is_late_when_it_goes_out_more_than_half_a_period_after_its_tick() {
+        let clock = TickClock { start_ns: 1_000_000, period_ns: 200_000, spin: Duration::from_micros(50) };
+        assert!(!clock.is_late(3, clock.deadline_ns(3) + 100_000));
+        assert!(clock.is_late(3, clock.deadline_ns(3) + 100_001));
+        // A state that went out a period late is late for its own tick, not for the next.
+        assert!(!clock.is_late(4, clock.deadline_ns(3) + 200_000));
     }
 
     #[test]

@@ -110,6 +110,17 @@ impl WaitStrategy {
         Self::ALL.into_iter().find(|s| s.name() == name)
     }
 
+    /// The strategy of a reader pinned to the CPU its writer is pinned to: `auto` blocks as
+    /// `event` there, every other strategy is kept as asked. A spin on the writer's CPU cannot
+    /// catch its sample: at the writer's SCHED_FIFO priority or above it holds the writer off
+    /// the CPU until the spin ends, below it the writer runs first anyway.
+    pub fn beside_its_writer(self) -> Self {
+        match self {
+            Self::Auto => Self::Event,
+            other => other,
+        }
+    }
+
     fn uses_waiter_flag(self) -> bool {
         matches!(self, Self::Auto | Self::WaiterFlag | Self::Predictive)
     }

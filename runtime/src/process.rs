@@ -303,6 +303,9 @@ fn guarded(body: impl FnOnce() -> Result<(), ProcessFailure>) -> Result<(), Proc
 }
 
 fn exit(name: &str, result: Result<(), ProcessFailure>) -> ExitCode {
+    // The log writers' shutdown handshake spins (yielding) until the writer thread answers; a
+    // SCHED_FIFO caller would hold that thread off a CPU they share.
+    let _ = crate::realtime::normal_scheduling();
     let log_lines_dropped = crate::logging::lines_dropped();
     let Err(failure) = result else {
         tracing::info!(log_lines_dropped, "exit");

@@ -22,6 +22,13 @@ pub struct RealtimeOptions {
     pub max_wakeup_latency_us: Option<u32>,
 }
 
+impl RealtimeOptions {
+    /// Both are pinned, to the same CPU.
+    pub fn shares_cpu_with(&self, other: &RealtimeOptions) -> bool {
+        self.cpu.is_some() && self.cpu == other.cpu
+    }
+}
+
 /// What the process got.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RealtimeGranted {

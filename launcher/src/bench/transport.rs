@@ -745,6 +745,13 @@ fn run_variant(
         return Ok(result);
     }
     let run_id = format!("bench-{}-{n}", std::process::id());
+    // Both sides on one CPU: `auto` blocks as `event` on both (the report's waits say so).
+    let transport = match transport {
+        Transport::Iceoryx2(strategy) if plan.ping_realtime.shares_cpu_with(&plan.echo_realtime) => {
+            Transport::Iceoryx2(strategy.beside_its_writer())
+        }
+        other => other,
+    };
     let mut spec = EchoSpec {
         transport,
         size,
@@ -1211,7 +1218,10 @@ pub fn serve_echo(
     let stop = StopFlag::on_termination_signals()?;
     // Spawned by the pinging thread: its SCHED_FIFO and CPU are not this side's settings.
     let granted = xneck_runtime::realtime::apply_own(&spec.realtime);
-    let mut report = answer(&spec, &stop)?;
+    let answered = answer(&spec, &stop);
+    // Before the log writer's shutdown handshake, which spins until the writer thread answers.
+    let _ = xneck_runtime::realtime::normal_scheduling();
+    let mut report = answered?;
     report.realtime = granted;
     println!("{}", serde_json::to_string(&report).map_err(|e| BenchError::Report(e.to_string()))?);
     Ok(())

@@ -38,7 +38,9 @@ pub struct RealtimeArgs {
     /// Pin the answering side (transport) or the controller (latency) to this CPU.
     #[arg(long)]
     echo_cpu: Option<usize>,
-    /// SCHED_FIFO priority for both sides (1..=99); refused without privilege (reported).
+    /// SCHED_FIFO priority for both sides (1..=99); refused without privilege (reported). With
+    /// both sides on one CPU the answering side runs one above the pinging side (so it takes
+    /// the CPU when pinged): P and P + 1, or 98 and 99 for P = 99.
     #[arg(long)]
     fifo: Option<u8>,
     /// mlockall on both sides.
@@ -52,13 +54,18 @@ pub struct RealtimeArgs {
 
 impl RealtimeArgs {
     fn options(&self) -> (RealtimeOptions, RealtimeOptions) {
-        let side = |cpu| RealtimeOptions {
+        let side = |cpu, fifo_priority| RealtimeOptions {
             cpu,
             lock_memory: self.lock_memory,
-            fifo_priority: self.fifo,
+            fifo_priority,
             max_wakeup_latency_us: self.max_wakeup_latency_us,
         };
-        (side(self.ping_cpu), side(self.echo_cpu))
+        let (mut ping, mut echo) = (side(self.ping_cpu, self.fifo), side(self.echo_cpu, self.fifo));
+        if let (Some(p), true) = (self.fifo, ping.shares_cpu_with(&echo)) {
+            let above = p.saturating_add(1).min(99);
+            (ping.fifo_priority, echo.fifo_priority) = (Some(above - 1), Some(above));
+        }
+        (ping, echo)
     }
 }
 
@@ -356,7 +363,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
         duration_s,
         plant_realtime: plant_rt,
         controller_realtime: controller_rt,
-        shaper_realtime: shaper_realtime(&controller_rt),
+        shaper_realtime: shaper_realtime(&plant_rt),
         runs_dir: dir.join("runs"),
         executable: std::env::current_exe()?,
     };
@@ -542,4 +549,26 @@ pub struct EchoArgs {
 /// The answering side of the ping-pong (started by `xneck bench`).
 pub fn echo(args: EchoArgs) -> Result<()> {
     Ok(transport::echo_main(&args.spec)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(ping_cpu: Option<usize>, echo_cpu: Option<usize>, fifo: Option<u8>) -> RealtimeArgs {
+        RealtimeArgs { ping_cpu, echo_cpu, fifo, lock_memory: false, max_wakeup_latency_us: None }
+    }
+
+    #[test]
+    fn on_one_cpu_the_answering_side_runs_one_priority_above_the_pinging_side() {
+        let fifo = |a: RealtimeArgs| {
+            let (ping, echo) = a.options();
+            (ping.fifo_priority, echo.fifo_priority)
+        };
+        assert_eq!(fifo(args(Some(1), Some(1), Some(50))), (Some(50), Some(51)));
+        assert_eq!(fifo(args(Some(1), Some(1), Some(99))), (Some(98), Some(99)));
+        assert_eq!(fifo(args(Some(0), Some(1), Some(50))), (Some(50), Some(50)));
+        assert_eq!(fifo(args(None, None, Some(50))), (Some(50), Some(50)));
+        assert_eq!(fifo(args(Some(1), Some(1), None)), (None, None));
+    }
 }
