@@ -327,8 +327,8 @@ pub struct PlantReport {
     pub longest_miss_run: u64,
     /// Real time: states published more than half a period after their tick — the plant itself
     /// was late (its CPU taken, by the host or another process). Their answers still count as
-    /// on time within the catch-up window ([`TickClock::answer_end_ns`]), so a loop the host
-    /// stops as a whole shows here, not in `deadline_misses`.
+    /// on time within the catch-up window (a quarter period after the state), so a loop the
+    /// host stops as a whole shows here, not in `deadline_misses`.
     #[serde(default)]
     pub late_states: u64,
     /// Times the watchdog applied the safe tensions (real time).
