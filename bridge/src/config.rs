@@ -31,9 +31,9 @@ impl From<PlantConfigError> for ConfigError {
     }
 }
 
+use xneck_plant::config::{MAX_WATCHDOG_S, PlantConfigError};
 pub use xneck_plant::guard::RangePolicy;
 use xneck_plant::guard::TensionLimits;
-use xneck_plant::process::{MAX_WATCHDOG_S, PlantConfigError};
 
 /// Settings of the bridge to a device speaking the UDP protocol of [`crate::protocol`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -24,8 +24,8 @@ use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 use xneck_common::{ArmParams, TendonArm, TendonVector};
 use xneck_plant::arm::ArmPlant;
+use xneck_plant::config::{Pacing, PlantConfig, PlantModel};
 use xneck_plant::guard::{Watchdog, WatchdogEvent};
-use xneck_plant::process::{Pacing, PlantConfig, PlantModel};
 use xneck_runtime::realtime::RealtimeGranted;
 
 /// Settings of the fake device.

@@ -36,7 +36,7 @@ impl Fault for FakeDeviceError {
     }
 }
 
-xneck_runtime::process_settings!(FakeDeviceConfig);
+xneck_common::checked_settings!(FakeDeviceConfig);
 xneck_runtime::process_reports!(FakeDeviceReport);
 
 /// Runs the fake device with `args`; prints its report as JSON on stdout.

@@ -30,7 +30,7 @@ impl Fault for BridgeError {
 }
 
 xneck_runtime::single_cause!(ConfigError => FaultCause::Setup);
-xneck_runtime::process_settings!(UdpPlantConfig);
+xneck_common::checked_settings!(UdpPlantConfig);
 xneck_runtime::process_reports!(BridgeReport);
 
 /// Runs the bridge process with `args`; prints its report as JSON on stdout.

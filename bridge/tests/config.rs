@@ -3,7 +3,7 @@
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::FakeDeviceConfig;
 use xneck_bridge::impair::Impairment;
-use xneck_plant::process::{PlantConfig, PlantModel};
+use xneck_plant::config::{PlantConfig, PlantModel};
 
 #[test]
 fn defaults_are_valid_and_round_trip_through_toml() {
@@ -103,7 +103,7 @@ fn fake_device_rules_name_their_field() {
 fn each_upper_bound_is_refused_just_above_it_and_accepted_at_it() {
     use xneck_bridge::config::{MAX_DEVICE_PERIOD_MS, MAX_TIMEOUT_MS};
     use xneck_bridge::impair::MAX_LATENCY_MS;
-    use xneck_plant::process::MAX_WATCHDOG_S;
+    use xneck_plant::config::MAX_WATCHDOG_S;
     let above = |bound: f64| bound * (1.0 + 1e-9);
     let b = UdpPlantConfig::default;
     // An hour of device periods at the default 1 ms period.

@@ -8,7 +8,7 @@ use common::*;
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::impair::Impairment;
 use xneck_common::Output;
-use xneck_plant::process::{Pacing, PlantConfig};
+use xneck_plant::config::{Pacing, PlantConfig};
 
 const DURATION_S: f64 = 2.0;
 

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device;
 use xneck_common::ArmParams;
-use xneck_plant::process::{Pacing, PlantConfig};
+use xneck_plant::config::{Pacing, PlantConfig};
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, TensionCommand};
 use xneck_runtime::services::REFERENCE_BUFFER;

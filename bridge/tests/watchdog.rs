@@ -12,7 +12,7 @@ use xneck_bridge::bridge::{BridgeFault, BridgeReport};
 use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::{self, FakeDeviceConfig, FakeDeviceReport};
 use xneck_common::ArmParams;
-use xneck_plant::process::{Pacing, PlantConfig};
+use xneck_plant::config::{Pacing, PlantConfig};
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, STATE_SAFE_MODE, TensionCommand};
 use xneck_runtime::services::{CONTROL_BUFFER, RunServices};

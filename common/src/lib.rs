@@ -14,6 +14,7 @@ pub mod inversion;
 pub mod output;
 pub mod params;
 pub mod reference;
+pub mod settings;
 pub mod xjoint;
 
 pub use arm::{Dynamics, JointMatrix, JointVector, TendonArm, TendonVector};

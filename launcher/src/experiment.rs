@@ -10,10 +10,10 @@ use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::FakeDeviceConfig;
 use xneck_common::inversion::InversionSettings;
 use xneck_common::{ArmParams, Output, with_joints};
-use xneck_controller::process::{ControllerInversion, ControllerProcessConfig};
 use xneck_controller::{ControllerConfig, ControllerError};
+use xneck_controller_node::control::{ControllerInversion, ControllerProcessConfig};
 pub use xneck_offline::experiment::{ClosedLoopVerdict, ExperimentParts, FlexibleOutcome, OfflineRun};
-use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel};
+use xneck_plant::config::{Pacing, PlantConfig, PlantKind, PlantModel};
 use xneck_runtime::ipc::WaitStrategy;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
@@ -22,9 +22,9 @@ use xneck_runtime::services::{MAX_RUN_ID_LEN, RunServices};
 /// What the launcher adds to an experiment's name to make the run id: `-<unix seconds>-<pid>`
 /// (10 digits, a pid of up to 7).
 pub const RUN_ID_SUFFIX_LEN: usize = 19;
-use xneck_shaper::process::{ShaperInversion, ShaperMode, ShaperProcessConfig, ShaperProcessError};
 use xneck_shaper::reference::ReferenceConfig;
 use xneck_shaper::tool_move::ToolMoveConfig;
+use xneck_shaper_node::reference::{ShaperInversion, ShaperMode, ShaperProcessConfig, ShaperProcessError};
 
 /// The experiment `xneck run` uses without an argument.
 pub const DEFAULT_EXPERIMENT: &str = include_str!("../../experiments/default.toml");

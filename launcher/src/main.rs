@@ -65,10 +65,10 @@ enum Command {
     BenchEcho(cmd::bench::EchoArgs),
     /// The plant process (started by `xneck run`).
     #[command(name = "__plant", hide = true)]
-    PlantProcess(xneck_plant::process_cli::PlantArgs),
+    PlantProcess(xneck_plant_node::cli::PlantArgs),
     /// The controller process (started by `xneck run`).
     #[command(name = "__controller", hide = true)]
-    ControllerProcess(xneck_controller::process_cli::ControllerArgs),
+    ControllerProcess(xneck_controller_node::cli::ControllerArgs),
     /// The bridge to a UDP device, playing the plant (started by `xneck run`).
     #[command(name = "__bridge", hide = true)]
     BridgeProcess(xneck_bridge::process_cli::BridgeArgs),
@@ -77,7 +77,7 @@ enum Command {
     FakeDeviceProcess(xneck_bridge::fake_device_cli::FakeDeviceArgs),
     /// The shaper process (started by `xneck run`).
     #[command(name = "__shaper", hide = true)]
-    ShaperProcess(xneck_shaper::process_cli::ShaperArgs),
+    ShaperProcess(xneck_shaper_node::cli::ShaperArgs),
 }
 
 fn main() -> anyhow::Result<ExitCode> {
@@ -111,9 +111,9 @@ fn main() -> anyhow::Result<ExitCode> {
         Command::Bench(c) => cmd::bench::run(c),
         Command::Watch(a) => cmd::watch::watch(a),
         Command::BenchEcho(a) => cmd::bench::echo(a),
-        Command::PlantProcess(a) => return Ok(xneck_plant::process_cli::main(a)),
-        Command::ControllerProcess(a) => return Ok(xneck_controller::process_cli::main(a)),
-        Command::ShaperProcess(a) => return Ok(xneck_shaper::process_cli::main(a)),
+        Command::PlantProcess(a) => return Ok(xneck_plant_node::cli::main(a)),
+        Command::ControllerProcess(a) => return Ok(xneck_controller_node::cli::main(a)),
+        Command::ShaperProcess(a) => return Ok(xneck_shaper_node::cli::main(a)),
         Command::BridgeProcess(a) => return Ok(xneck_bridge::process_cli::main(a)),
         Command::FakeDeviceProcess(a) => return Ok(xneck_bridge::fake_device_cli::main(a)),
     };

@@ -21,16 +21,17 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 use xneck_bridge::bridge::BridgeReport;
 use xneck_bridge::device::FakeDeviceReport;
-use xneck_controller::process::ControllerReport;
-use xneck_plant::flexible_process::FlexiblePlantReport;
-use xneck_plant::process::{Pacing, PlantConfig, PlantKind, PlantModel, PlantReport, STALL};
+use xneck_controller_node::control::ControllerReport;
+use xneck_plant::config::{Pacing, PlantConfig, PlantKind, PlantModel};
+use xneck_plant_node::arm::{PlantReport, STALL};
+use xneck_plant_node::flexible::FlexiblePlantReport;
 use xneck_runtime::control::{Conductor, FaultCause, FaultRelay};
 use xneck_runtime::gateway::{GATEWAY_EXECUTABLE, GatewayReport};
 use xneck_runtime::ipc::{StopFlag, WaitReport, clean_stale_runs, finish_run};
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeGranted;
 use xneck_runtime::services::RunServices;
-use xneck_shaper::process::ShaperReport;
+use xneck_shaper_node::reference::ShaperReport;
 
 /// The JSON report a process prints on stdout when it ends, by what the process is. In
 /// `summary.json` it is the report object itself (no tag): the report types have disjoint

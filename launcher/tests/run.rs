@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use xneck_launcher::supervisor::{ProcessOutcome, ProcessReport, RunOutcome, RunSummary, summary_schema};
-use xneck_plant::process::PlantReport;
+use xneck_plant_node::arm::PlantReport;
 use xneck_runtime::messages::ProcessRole;
 
 fn results_dir(tag: &str) -> PathBuf {

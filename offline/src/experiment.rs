@@ -12,8 +12,8 @@ use xneck_common::inversion::{InversionPlan, InversionReference, InversionSettin
 use xneck_common::{ArmParams, TendonArm, TendonVector, with_joints};
 use xneck_controller::{ComputedTorque, ControllerConfig};
 use xneck_plant::arm::ArmPlant;
+use xneck_plant::config::{PlantConfig, PlantModel};
 use xneck_plant::open_loop::tension_step;
-use xneck_plant::process::{PlantConfig, PlantModel};
 use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
 use xneck_shaper::tool_move::ToolMoveConfig;
 

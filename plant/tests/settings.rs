@@ -2,7 +2,7 @@
 //! with its field and rule, never accepted (a huge time-out would panic converting to a
 //! `Duration`; a huge duration would overflow the launcher's time limit).
 
-use xneck_plant::process::{MAX_ANSWER_TIMEOUT_MS, MAX_DURATION_S, MAX_RATE_HZ, MAX_WATCHDOG_S, PlantConfig};
+use xneck_plant::config::{MAX_ANSWER_TIMEOUT_MS, MAX_DURATION_S, MAX_RATE_HZ, MAX_WATCHDOG_S, PlantConfig};
 
 fn error_of(config: PlantConfig) -> String {
     config.validate().unwrap_err().to_string()

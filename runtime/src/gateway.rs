@@ -150,7 +150,7 @@ impl GatewayConfig {
     }
 }
 
-crate::process_settings!(GatewayConfig);
+xneck_common::checked_settings!(GatewayConfig);
 
 /// The rule a malformed endpoint breaks.
 pub fn not_an_endpoint(endpoint: &str) -> String {

@@ -18,6 +18,7 @@ use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
+use xneck_common::settings::CheckedSettings;
 use xneck_common::{ArmParams, ModelError};
 
 /// `--config`: the settings file of a process.
@@ -208,28 +209,14 @@ impl<E: Fault> From<E> for ProcessFailure {
 }
 
 /// A process's settings: a TOML file, checked before anything else happens.
-pub trait ProcessSettings: serde::de::DeserializeOwned + Default {
-    /// Checks every rule; the error names the field.
-    fn check(&self) -> Result<(), Box<dyn Error + Send + Sync>>;
-}
+pub trait ProcessSettings: serde::de::DeserializeOwned + Default + CheckedSettings {}
+
+impl<T: serde::de::DeserializeOwned + Default + CheckedSettings> ProcessSettings for T {}
 
 /// What a process prints when it ends: a report with the real-time settings it got.
 pub trait ProcessReport: serde::Serialize + Default {
     /// Where the granted real-time settings go.
     fn realtime_mut(&mut self) -> &mut RealtimeGranted;
-}
-
-/// Implements [`ProcessSettings`] for config types whose `validate()` checks every rule and
-/// returns a `Result` with a `std::error::Error`.
-#[macro_export]
-macro_rules! process_settings {
-    ($($config:ty),+ $(,)?) => {$(
-        impl $crate::process::ProcessSettings for $config {
-            fn check(&self) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-                self.validate().map(drop).map_err(Into::into)
-            }
-        }
-    )+};
 }
 
 /// Implements [`ProcessReport`] for report types with a `realtime: RealtimeGranted` field.

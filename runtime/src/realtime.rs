@@ -4,30 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// What a process asks for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RealtimeOptions {
-    /// Pin the process to this CPU (0-based). Default: not pinned.
-    pub cpu: Option<usize>,
-    /// mlockall(MCL_CURRENT | MCL_FUTURE): no page faults on the loop. Default false.
-    pub lock_memory: bool,
-    /// SCHED_FIFO at this priority (1..=99). Default: the normal scheduler.
-    pub fifo_priority: Option<u8>,
-    /// Bound the wake-up latency of every CPU's idle state to this many µs until the process
-    /// exits (a PM QoS request: `/dev/cpu_dma_latency`, root only). 0 keeps idle CPUs polling
-    /// instead of halting: in a VM a halted vCPU takes the hypervisor's wake-up path, which
-    /// cost 40–100 µs per wake-up here (`docs/benchmarks.md`, "The idle vCPU's wake-up"), at the
-    /// price of idle CPUs running hot. Typical: 0. Default: no request.
-    pub max_wakeup_latency_us: Option<u32>,
-}
-
-impl RealtimeOptions {
-    /// Both are pinned, to the same CPU.
-    pub fn shares_cpu_with(&self, other: &RealtimeOptions) -> bool {
-        self.cpu.is_some() && self.cpu == other.cpu
-    }
-}
+pub use xneck_common::settings::RealtimeOptions;
 
 /// What the process got.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]

@@ -3,9 +3,8 @@
 //! impulse shapers with damping (ZV, ZVD, MZV, EI, 2- and 3-hump EI), deformation compensation
 //! (eq. 7, 10), sensitivity analysis (Figs. 5–6, eq. 13) and mode identification.
 //!
-//! Pure numerics (the process wrapper is [`process`]): no I/O, no clock, no allocation per sample
-//! once a [`Shaper`] is built. See
-//! `docs/shaping.md` for the model, definitions and measured figures.
+//! Pure numerics (the processes that publish them are `xneck-shaper-node`): no I/O, no clock, no
+//! allocation per sample once a [`Shaper`] is built. See `docs/shaping.md` for the model, definitions and measured figures.
 #![warn(missing_docs)]
 
 pub mod compensation;
@@ -13,14 +12,11 @@ pub mod error;
 pub mod filter;
 pub mod generator;
 pub mod identify;
-pub mod process;
-pub mod process_cli;
 pub mod profile;
 pub mod reference;
 pub mod sensitivity;
 pub mod stage;
 pub mod tool_move;
-pub mod tool_process;
 
 pub use compensation::Compensation;
 pub use error::ShaperError;

@@ -9,16 +9,16 @@ use xneck_bridge::config::UdpPlantConfig;
 use xneck_bridge::device::{self, FakeDeviceConfig, FakeDeviceReport};
 use xneck_bridge::link::UdpLink;
 use xneck_common::{ArmParams, Output, TendonArm};
-use xneck_controller::process::{ControllerPorts, ControllerReport};
 use xneck_controller::{ComputedTorque, ControllerConfig};
+use xneck_controller_node::control::{ControllerPorts, ControllerReport};
 use xneck_offline::closed_loop::{ClosedLoopSettings, RestToRest, StabilityCriterion, rest_to_rest};
 use xneck_plant::arm::DEFAULT_STEP_S;
-use xneck_plant::process::PlantConfig;
+use xneck_plant::config::PlantConfig;
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, TensionCommand};
 use xneck_runtime::services::{CONTROL_BUFFER, REFERENCE_BUFFER, RunServices};
-use xneck_shaper::process::{ShaperPorts, ShaperProcessConfig};
 use xneck_shaper::reference::{Profile, ReferenceConfig};
+use xneck_shaper_node::reference::{ShaperPorts, ShaperProcessConfig};
 
 pub const TARGET_DEG: f64 = 10.0;
 pub const MOVE_S: f64 = 1.0;
@@ -71,7 +71,7 @@ pub struct Reports {
 /// Generous limit for one in-process set (the machine is shared with other builds).
 const LIMIT: Duration = Duration::from_secs(90);
 
-/// The real shaper (`xneck_shaper::process::run`, the quintic of [`in_process_final_alpha`]) on
+/// The real shaper (`xneck_shaper_node::reference::run`, the quintic of [`in_process_final_alpha`]) on
 /// a thread.
 fn spawn_shaper(run: &RunServices, output: &Output) -> std::thread::JoinHandle<()> {
     let run = run.clone();
@@ -94,7 +94,7 @@ fn spawn_shaper(run: &RunServices, output: &Output) -> std::thread::JoinHandle<(
         };
         ready_tx.send(()).unwrap();
         let give_up = Instant::now() + LIMIT;
-        xneck_shaper::process::run(&config, None, &ports, Duration::from_millis(500), || {
+        xneck_shaper_node::reference::run(&config, None, &ports, Duration::from_millis(500), || {
             Instant::now() > give_up
         })
         .unwrap();
@@ -103,7 +103,7 @@ fn spawn_shaper(run: &RunServices, output: &Output) -> std::thread::JoinHandle<(
     handle
 }
 
-/// The real controller (`xneck_controller::process::run`) on a thread, fed by a shaper thread.
+/// The real controller (`xneck_controller_node::control::run`) on a thread, fed by a shaper thread.
 pub fn spawn_controller(run: &RunServices, output: &Output) -> std::thread::JoinHandle<ControllerReport> {
     let shaper = spawn_shaper(run, output);
     let run = run.clone();
@@ -121,7 +121,7 @@ pub fn spawn_controller(run: &RunServices, output: &Output) -> std::thread::Join
         let mut ctc =
             ComputedTorque::<2>::new(TendonArm::new(ArmParams::default()).unwrap(), &config).unwrap();
         let give_up = Instant::now() + LIMIT;
-        let report = xneck_controller::process::run(
+        let report = xneck_controller_node::control::run(
             &mut ctc,
             Duration::from_secs(2),
             &ports,

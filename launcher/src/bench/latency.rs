@@ -365,8 +365,8 @@ mod tests {
     use super::*;
     use crate::recorder::{PeriodJitter, RecordSummary, RoundTrip};
     use crate::supervisor::{ProcessOutcome, RunOutcome};
-    use xneck_controller::process::ControllerReport;
-    use xneck_plant::process::PlantReport;
+    use xneck_controller_node::control::ControllerReport;
+    use xneck_plant_node::arm::PlantReport;
 
     fn latency(samples: u64, p50_us: f64) -> Option<LatencySummary> {
         Some(LatencySummary {

@@ -16,7 +16,7 @@ use super::plots::FlexibleTrace;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use xneck_offline::table1::{CaseFigures, CaseMeter};
-use xneck_plant::flexible_process::output_of;
+use xneck_plant_node::flexible::output_of;
 use xneck_runtime::messages::{FlexibleLoadState, ToolPoseCommand, tilt_from_rotation};
 
 /// The tip-error plot's file name.

@@ -1,5 +1,5 @@
 //! The controller as a process: answers every joint state with a tension command. The control
-//! law ([`crate::ComputedTorque`]) knows nothing of this module.
+//! law ([`xneck_controller::ComputedTorque`]) knows nothing of this crate.
 //!
 //! The reference comes from the shaper process: the sample with the state's `seq` (the shaper
 //! publishes ahead of the plant). A state whose reference has not arrived within
@@ -11,12 +11,12 @@
 //! inversion the process designs at start on its own model ([`ControllerInversion`]), the same
 //! design the shaper makes; each step goes toward the target y_d the reference carries.
 
-use crate::{ComputedTorque, ControllerConfig, ControllerError, TargetSample};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 use xneck_common::inversion::{InversionPlan, InversionSettings};
 use xneck_common::reference::ReferenceSample;
 use xneck_common::{JointVector, TendonArm};
+use xneck_controller::{ComputedTorque, ControllerConfig, ControllerError, TargetSample};
 use xneck_runtime::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
 use xneck_runtime::messages::{
     COMMAND_SATURATED, JointState, REFERENCE_TARGET_AT_REST, Reference, TensionCommand,
@@ -87,10 +87,10 @@ impl Default for ControllerProcessConfig {
 
 impl ControllerProcessConfig {
     /// Checks every rule; the error names the field.
-    pub fn validate(&self) -> Result<(), crate::ControllerError> {
+    pub fn validate(&self) -> Result<(), ControllerError> {
         self.controller.validate()?;
         if !(self.reference_wait_ms >= 0.0 && self.reference_wait_ms <= 60_000.0) {
-            return Err(crate::ControllerError::InvalidSetting {
+            return Err(ControllerError::InvalidSetting {
                 field: "reference_wait_ms",
                 rule: "must be within 0..=60000",
                 value: self.reference_wait_ms,

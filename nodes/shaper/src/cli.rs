@@ -1,7 +1,7 @@
 //! Command line of the shaper process, shared by the `xneck-shaper` binary and `xneck run`.
 
-use crate::process::{ShaperMode, ShaperPorts, ShaperProcessConfig, ShaperProcessError, ShaperReport, run};
-use crate::tool_process::ToolShaperPorts;
+use crate::reference::{ShaperMode, ShaperPorts, ShaperProcessConfig, ShaperProcessError, ShaperReport, run};
+use crate::tool_pose::ToolShaperPorts;
 use clap::Parser;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -38,7 +38,7 @@ impl Fault for ShaperProcessError {
     }
 }
 
-xneck_runtime::process_settings!(ShaperProcessConfig);
+xneck_common::checked_settings!(ShaperProcessConfig);
 xneck_runtime::process_reports!(ShaperReport);
 
 /// Runs the shaper process with `args`; prints its report as JSON on stdout.
@@ -81,6 +81,6 @@ fn tool_pose(
     context.serve(
         &config.realtime,
         || ports.connected(),
-        |context| crate::tool_process::run(config, &ports, idle.idle(), || context.should_stop()),
+        |context| crate::tool_pose::run(config, &ports, idle.idle(), || context.should_stop()),
     )
 }

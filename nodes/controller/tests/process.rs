@@ -3,8 +3,8 @@
 
 use std::time::Duration;
 use xneck_common::{ArmParams, TendonArm};
-use xneck_controller::process::{ControllerPorts, run};
 use xneck_controller::{ComputedTorque, ControllerConfig};
+use xneck_controller_node::control::{ControllerPorts, run};
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, Reference, TensionCommand};
 use xneck_runtime::services::{REFERENCE_BUFFER, RunServices};

@@ -1,11 +1,11 @@
 //! Command line of the controller process, shared by the `xneck-controller` binary and `xneck run`.
 
-use crate::ControllerError;
-use crate::process::{ControllerPorts, ControllerProcessConfig, ControllerReport, run};
+use crate::control::{ControllerPorts, ControllerProcessConfig, ControllerReport, run};
 use clap::Parser;
 use std::process::ExitCode;
 use std::time::Duration;
 use xneck_common::{TendonArm, with_joints};
+use xneck_controller::ControllerError;
 use xneck_runtime::control::FaultCause;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::process::{IdleArg, ParamsArg, ProcessArgs, ProcessFailure, run_process};
@@ -35,8 +35,12 @@ pub struct ControllerArgs {
 /// How often a controller missing a reference looks for it again.
 const REFERENCE_POLL: Duration = Duration::from_micros(5);
 
-xneck_runtime::single_cause!(ControllerError => FaultCause::Controller);
-xneck_runtime::process_settings!(ControllerProcessConfig);
+/// A control law that refuses its settings or its model is the controller's fault.
+fn controller_fault(e: ControllerError) -> ProcessFailure {
+    ProcessFailure::new(FaultCause::Controller, e)
+}
+
+xneck_common::checked_settings!(ControllerProcessConfig);
 xneck_runtime::process_reports!(ControllerReport);
 
 /// Runs the controller process with `args`; prints its report as JSON on stdout.
@@ -54,7 +58,7 @@ pub fn main(args: ControllerArgs) -> ExitCode {
         let reference_wait = Duration::from_secs_f64(config.reference_wait_ms * 1e-3);
         with_joints!(args.joints, N => {
             // Built before the handshake: an inversion's design searches and linearizes.
-            let mut ctc = config.control_law::<N>(TendonArm::new(params)?)?;
+            let mut ctc = config.control_law::<N>(TendonArm::new(params)?).map_err(controller_fault)?;
             context.serve(
                 &config.realtime,
                 || ports.connected(),

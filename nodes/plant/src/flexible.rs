@@ -1,7 +1,7 @@
 //! The flexible load as a process (`[plant] model = "flexible-load"`): publishes the tool and
 //! beam state each tick, applies the tool pose commanded for that tick. The numeric core
-//! ([`crate::flexible::FlexibleLoad`]) knows nothing of this; here it is paced, as the arm is in
-//! [`crate::process`]: the plant is the clock.
+//! ([`xneck_plant::flexible::FlexibleLoad`]) knows nothing of this; here it is paced, as the arm is in
+//! [`crate::arm`]: the plant is the clock.
 //!
 //! - Tick k steps the load over one period dt = 1/rate_hz from state k to state k+1 with the
 //!   pose whose `seq` is k (the shaper publishes poses ahead of the states, so it is usually
@@ -14,10 +14,11 @@
 //! Poses are taken in order: one for an earlier tick is late (counted, dropped), one for a later
 //! tick is kept for that tick. Nothing on the tick path allocates, locks or logs.
 
-use crate::flexible::{FlexibleLoad, FlexibleOutput, ToolPose};
-use crate::process::{Pacing, PlantConfig, PlantError, SecondSummary, TickClock};
+use crate::arm::{PlantError, SecondSummary, TickClock};
 use serde::Serialize;
 use std::time::{Duration, Instant};
+use xneck_plant::config::{Pacing, PlantConfig};
+use xneck_plant::flexible::{FlexibleLoad, FlexibleOutput, ToolPose};
 use xneck_runtime::ipc::{Inlet, IpcError, Outlet, monotonic_ns};
 use xneck_runtime::messages::{FlexibleLoadState, ToolPoseCommand, rotation_from_tilt, tilt_from_rotation};
 use xneck_runtime::realtime::RealtimeGranted;
@@ -231,7 +232,7 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::flexible::FlexibleConfig;
+    use xneck_plant::flexible::FlexibleConfig;
 
     #[test]
     fn a_published_state_gives_back_the_plant_output() {

@@ -4,7 +4,7 @@
 //! The plant is the clock: on joint state k the shaper publishes every sample up to k + lead
 //! (sample j is for t = j·T). The move is planned from the output's value in the first state.
 //! Sample values depend only on their index, never on when a state arrived, so lockstep and
-//! real-time runs publish the same references — the ones [`crate::reference::SampledReference`]
+//! real-time runs publish the same references — the ones [`xneck_shaper::reference::SampledReference`]
 //! replays in process.
 //!
 //! With `inversion` set, the controlled output stands in for a target output (α1, say) that
@@ -12,9 +12,6 @@
 //! model at start ([`InversionPlan`]) and publishes q's reference from the preview filter with
 //! the target's y_d beside it ([`InversionReference`], the generator of the offline run too).
 
-use crate::error::ShaperError;
-use crate::reference::{Profile, ReferenceConfig, ReferenceTrack};
-use crate::tool_move::ToolMoveConfig;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 use xneck_common::inversion::{InversionPlan, InversionReference, InversionSettings, TargetedSample};
@@ -23,6 +20,9 @@ use xneck_runtime::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
 use xneck_runtime::messages::{JointState, REFERENCE_FINISHED, REFERENCE_TARGET_AT_REST, Reference};
 use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_runtime::services::MAX_REFERENCE_LEAD;
+use xneck_shaper::error::ShaperError;
+use xneck_shaper::reference::{Profile, ReferenceConfig, ReferenceTrack};
+use xneck_shaper::tool_move::ToolMoveConfig;
 
 /// What the shaper process publishes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -32,7 +32,7 @@ pub enum ShaperMode {
     #[default]
     Reference,
     /// Tool poses of a shaped move (`tool_move`) to the flexible-load plant, on its states
-    /// ([`crate::tool_process`]).
+    /// ([`crate::tool_pose`]).
     ToolPose,
 }
 

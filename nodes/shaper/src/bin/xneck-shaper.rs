@@ -1,6 +1,6 @@
 //! `xneck-shaper`: publishes the reference of the controlled output for one run (see
-//! [`xneck_shaper::process_cli`]).
+//! [`xneck_shaper_node::cli`]).
 
 fn main() -> std::process::ExitCode {
-    xneck_shaper::process_cli::main(clap::Parser::parse())
+    xneck_shaper_node::cli::main(clap::Parser::parse())
 }

@@ -1,10 +1,11 @@
 //! Command line of the plant process, shared by the `xneck-plant` binary and `xneck run`.
 
-use crate::flexible_process::{FlexiblePlantReport, FlexiblePorts};
-use crate::process::{PlantConfig, PlantError, PlantModel, PlantPorts, PlantReport, run};
+use crate::arm::{PlantError, PlantPorts, PlantReport, run};
+use crate::flexible::{FlexiblePlantReport, FlexiblePorts};
 use clap::Parser;
 use std::process::ExitCode;
 use xneck_common::with_joints;
+use xneck_plant::config::{PlantConfig, PlantModel};
 use xneck_runtime::control::FaultCause;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::process::{Fault, ParamsArg, ProcessArgs, ProcessContext, ProcessFailure, run_process};
@@ -37,7 +38,6 @@ impl Fault for PlantError {
     }
 }
 
-xneck_runtime::process_settings!(PlantConfig);
 xneck_runtime::process_reports!(PlantReport, FlexiblePlantReport);
 
 /// Runs the plant process with `args`; prints its report as JSON on stdout.
@@ -65,6 +65,6 @@ fn flexible(config: &PlantConfig, context: &mut ProcessContext) -> Result<(), Pr
     context.serve(
         &config.realtime,
         || ports.connected(),
-        |context| crate::flexible_process::run(config, &ports, || context.should_stop()),
+        |context| crate::flexible::run(config, &ports, || context.should_stop()),
     )
 }

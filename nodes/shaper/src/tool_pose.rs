@@ -7,11 +7,11 @@
 //! so lockstep and real-time runs publish the same poses — the ones `xneck shaper table1` steps
 //! the load with in process.
 
-use crate::process::{ShaperProcessConfig, ShaperProcessError, ShaperReport};
-use crate::tool_move::ToolMove;
+use crate::reference::{ShaperProcessConfig, ShaperProcessError, ShaperReport};
 use std::time::Duration;
 use xneck_runtime::ipc::{Inlet, Outlet};
 use xneck_runtime::messages::{FlexibleLoadState, ToolPoseCommand, rotation_from_tilt};
+use xneck_shaper::tool_move::ToolMove;
 
 /// The tool-pose shaper's ports.
 #[derive(Debug)]

@@ -1,4 +1,4 @@
-//! The shaper's process loop (`xneck_shaper::process::run`) on a thread over real shared memory,
+//! The shaper's process loop (`xneck_shaper_node::reference::run`) on a thread over real shared memory,
 //! fed states by this test: on state k it publishes every reference sample up to k + lead, no
 //! further, each with the value of the in-process reference (`xneck_shaper::reference`) for its
 //! index, whatever the later states say and whichever states were skipped.
@@ -9,8 +9,8 @@ use xneck_common::reference::Reference as _;
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, REFERENCE_FINISHED, Reference};
 use xneck_runtime::services::{REFERENCE_BUFFER, RunServices};
-use xneck_shaper::process::{ShaperPorts, ShaperProcessConfig, ShaperReport};
 use xneck_shaper::reference::{Profile, ReferenceConfig, ReferenceTrack, SampledReference};
+use xneck_shaper_node::reference::{ShaperPorts, ShaperProcessConfig, ShaperReport};
 
 /// The whole test gives up after this (the machine is shared with other builds).
 const LIMIT: Duration = Duration::from_secs(60);
@@ -37,7 +37,7 @@ fn spawn_shaper(run: &RunServices, config: &ShaperProcessConfig) -> std::thread:
         };
         ready_tx.send(()).unwrap();
         let give_up = Instant::now() + LIMIT;
-        xneck_shaper::process::run(&config, None, &ports, Duration::from_millis(300), || {
+        xneck_shaper_node::reference::run(&config, None, &ports, Duration::from_millis(300), || {
             Instant::now() > give_up
         })
         .unwrap()
