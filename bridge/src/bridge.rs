@@ -22,6 +22,7 @@ use crate::config::{BridgeSettings, ConfigError};
 use crate::link::{DeviceCommand, DeviceLink, DeviceState, LinkCounters, LinkError};
 use crate::protocol::{COMMAND_HOST_SAFE, CommandPayload, STATE_HELD_COMMAND, STATE_SAFE_MODE};
 use serde::Serialize;
+use std::ops::ControlFlow;
 use std::time::{Duration, Instant};
 use xneck_plant::guard::{Admission, Watchdog, WatchdogEvent};
 use xneck_runtime::ipc::{IpcError, monotonic_ns};
@@ -145,6 +146,7 @@ struct Pending {
     latest_at: Instant,
 }
 
+#[derive(Debug)]
 struct Bridge<'a> {
     settings: &'a BridgeSettings,
     report: BridgeReport,
@@ -318,54 +320,100 @@ pub fn run<L: DeviceLink>(
     ports: &BridgePorts,
     mut stop: impl FnMut() -> bool,
 ) -> Result<BridgeReport, BridgeError> {
-    let mut b = Bridge {
-        settings,
-        report: BridgeReport::default(),
-        newest: None,
-        pending: None,
-        last_sent: None,
-        last_controller_seq: None,
-        next_wire_seq: 0,
-        watchdog: Watchdog::new(settings.watchdog_periods),
-        answer_received_ns: 0,
-    };
     if !ports.wait_connected(true, settings.connect_timeout, &mut stop) {
         return Err(BridgeError::NoController { timeout_ms: settings.connect_timeout.as_secs_f64() * 1e3 });
     }
-    let period_us = (settings.device_period.as_micros()).min(u32::MAX as u128) as u32;
-    let started = Instant::now();
-    let mut next_hello = started;
-    let mut heard = (link.counters().packets_received, started);
-    // The device is lost after a watchdog's worth of silent periods, restored by its next packet.
-    let lost_after = settings.device_period * settings.watchdog_periods;
-    let mut link_lost = false;
-    // While idle, wake this often to look at `stop` and the timers.
-    let slice = settings.device_period.max(Duration::from_millis(1)).min(Duration::from_millis(10));
+    let mut bridge = BridgeLoop::new(settings, link);
     while !stop() {
+        if bridge.cycle(link, ports)?.is_break() {
+            break;
+        }
+    }
+    Ok(bridge.finish(link))
+}
+
+/// The bridge loop between two cycles: [`run`] is [`BridgeLoop::new`] once the ports are
+/// connected, [`BridgeLoop::cycle`] until `stop()` or the idle time-out, then
+/// [`BridgeLoop::finish`]. Public so that a test can drive single cycles over any
+/// [`DeviceLink`].
+#[derive(Debug)]
+pub struct BridgeLoop<'a> {
+    b: Bridge<'a>,
+    period_us: u32,
+    started: Instant,
+    next_hello: Instant,
+    /// The link's received-packet count when it last changed, and when.
+    heard: (u64, Instant),
+    /// The device is lost after a watchdog's worth of silent periods, restored by its next packet.
+    lost_after: Duration,
+    link_lost: bool,
+    /// While idle, wake this often to look at `stop` and the timers.
+    slice: Duration,
+}
+
+impl<'a> BridgeLoop<'a> {
+    /// A loop starting now, before the first hello, over `link` (read for its counters only).
+    pub fn new(settings: &'a BridgeSettings, link: &impl DeviceLink) -> Self {
+        let b = Bridge {
+            settings,
+            report: BridgeReport::default(),
+            newest: None,
+            pending: None,
+            last_sent: None,
+            last_controller_seq: None,
+            next_wire_seq: 0,
+            watchdog: Watchdog::new(settings.watchdog_periods),
+            answer_received_ns: 0,
+        };
+        let started = Instant::now();
+        Self {
+            b,
+            period_us: (settings.device_period.as_micros()).min(u32::MAX as u128) as u32,
+            started,
+            next_hello: started,
+            heard: (link.counters().packets_received, started),
+            lost_after: settings.device_period * settings.watchdog_periods,
+            link_lost: false,
+            slice: settings.device_period.max(Duration::from_millis(1)).min(Duration::from_millis(10)),
+        }
+    }
+
+    /// One cycle: the link's liveness and the hellos; every state the device sent (each new one
+    /// published); then, with a state waiting for its answer, the controller's command (guarded
+    /// and sent to the device) or, past the watchdog's deadline, the safe tensions, waiting for
+    /// at most one slice; with none waiting, the commands nobody waits for, then the device's
+    /// next state, waiting for at most one slice. `Break` once the device has been silent for
+    /// the idle time-out. Allocates nothing.
+    pub fn cycle(
+        &mut self,
+        link: &mut impl DeviceLink,
+        ports: &BridgePorts,
+    ) -> Result<ControlFlow<()>, BridgeError> {
+        let (settings, b) = (self.b.settings, &mut self.b);
         let now = Instant::now();
         let received = link.counters().packets_received;
-        if received != heard.0 {
-            if std::mem::take(&mut link_lost) {
-                tracing::info!(silent_ms = (now - heard.1).as_secs_f64() * 1e3, "device link restored");
+        if received != self.heard.0 {
+            if std::mem::take(&mut self.link_lost) {
+                tracing::info!(silent_ms = (now - self.heard.1).as_secs_f64() * 1e3, "device link restored");
             }
-            heard = (received, now);
-        } else if b.newest.is_some() && !link_lost && now - heard.1 > lost_after {
-            link_lost = true;
-            tracing::warn!(silent_ms = (now - heard.1).as_secs_f64() * 1e3, "device link lost");
+            self.heard = (received, now);
+        } else if b.newest.is_some() && !self.link_lost && now - self.heard.1 > self.lost_after {
+            self.link_lost = true;
+            tracing::warn!(silent_ms = (now - self.heard.1).as_secs_f64() * 1e3, "device link lost");
         }
         if b.newest.is_none() {
-            if now >= next_hello {
-                link.send_hello(settings.joints as u8, period_us)?;
+            if now >= self.next_hello {
+                link.send_hello(settings.joints as u8, self.period_us)?;
                 b.report.hellos_sent += 1;
-                next_hello = now + settings.hello_interval;
+                self.next_hello = now + settings.hello_interval;
             }
-            if now - started > settings.connect_timeout {
+            if now - self.started > settings.connect_timeout {
                 return Err(BridgeError::NoDevice {
                     timeout_ms: settings.connect_timeout.as_secs_f64() * 1e3,
                 });
             }
-        } else if now - heard.1 > settings.idle_timeout {
-            break;
+        } else if now - self.heard.1 > settings.idle_timeout {
+            return Ok(ControlFlow::Break(()));
         }
         while let Some(s) = link.poll_state(Duration::ZERO)? {
             b.on_state(&s, link, ports)?;
@@ -376,7 +424,7 @@ pub fn run<L: DeviceLink>(
                 let now = Instant::now();
                 if now >= deadline {
                     b.on_silence(p, link)?;
-                } else if let Some(c) = ports.commands.receive_within(deadline.min(now + slice) - now)? {
+                } else if let Some(c) = ports.commands.receive_within(deadline.min(now + self.slice) - now)? {
                     b.on_command(&c, link)?;
                 }
             }
@@ -386,25 +434,31 @@ pub fn run<L: DeviceLink>(
                     b.on_command(&c, link)?;
                 }
                 let wait = if b.newest.is_none() {
-                    next_hello.saturating_duration_since(now).min(slice)
+                    self.next_hello.saturating_duration_since(now).min(self.slice)
                 } else {
-                    slice
+                    self.slice
                 };
                 if let Some(s) = link.poll_state(wait)? {
                     b.on_state(&s, link, ports)?;
                 }
             }
         }
+        Ok(ControlFlow::Continue(()))
     }
-    let mut report = b.report;
-    report.link = link.counters();
-    report.watchdog_trips = b.watchdog.trips();
-    report.watchdog_recoveries = b.watchdog.recoveries();
-    report.watchdog_tripped_at_end = b.watchdog.tripped();
-    if let Some(s) = b.newest {
-        report.last_state_seq = Some(s.seq);
-        report.final_time_s = s.device_time_ns as f64 * 1e-9;
-        report.final_alpha_rad = s.state.alpha_rad[..s.state.joints as usize].to_vec();
+
+    /// The run's report, with the link's counters.
+    pub fn finish(self, link: &impl DeviceLink) -> BridgeReport {
+        let b = self.b;
+        let mut report = b.report;
+        report.link = link.counters();
+        report.watchdog_trips = b.watchdog.trips();
+        report.watchdog_recoveries = b.watchdog.recoveries();
+        report.watchdog_tripped_at_end = b.watchdog.tripped();
+        if let Some(s) = b.newest {
+            report.last_state_seq = Some(s.seq);
+            report.final_time_s = s.device_time_ns as f64 * 1e-9;
+            report.final_alpha_rad = s.state.alpha_rad[..s.state.joints as usize].to_vec();
+        }
+        report
     }
-    Ok(report)
 }

@@ -1,5 +1,5 @@
 //! The Zenoh peer-to-peer rows of `xneck bench transport` (`xneck-zenoh-bench`): the bench's
-//! own ping and echo loops (`xneck_launcher::bench::transport`) over one Zenoh publisher and
+//! own ping and echo loops (`xneck_pingpong::transport`) over one Zenoh publisher and
 //! subscriber per direction on loopback TCP — no iceoryx2, no gateway. The publishers have the
 //! gateway's loop-stream settings (express, real-time priority, dropped on congestion); a
 //! receiver blocks in Zenoh's FIFO channel. Unlike the bench's other links this one allocates
@@ -8,8 +8,8 @@
 use crate::GatewayConfig;
 use crate::gateway::zenoh_config;
 use std::time::Duration;
-use xneck_launcher::bench::transport::{EchoLink, LinkStats, PingLink};
-use xneck_launcher::bench::{BenchError, CpuTime};
+use xneck_pingpong::transport::{EchoLink, LinkStats, PingLink};
+use xneck_pingpong::{BenchError, CpuTime};
 use xneck_runtime::messages::{JointState, TensionCommand};
 use zenoh::Wait;
 use zenoh::handlers::FifoChannelHandler;

@@ -6,7 +6,7 @@
 //! touches iceoryx2.
 //!
 //! With a live view (`--live`), the same samples feed the launcher's Foxglove channels
-//! (`xneck_launcher::recorder::live`, as `xneck run --live` serves them): a monitoring host
+//! (`xneck_live`, as `xneck run --live` serves them): a monitoring host
 //! can plot a run it takes no part in.
 //!
 //! Everything comes from the messages themselves: the round trip is the plant's own
@@ -21,7 +21,7 @@ use crate::wire;
 use serde::Serialize;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender};
 use std::time::{Duration, Instant};
-use xneck_launcher::recorder::live::LiveView;
+use xneck_live::LiveView;
 use xneck_runtime::gateway::{GatewaySettingError, Stream, not_an_endpoint};
 use xneck_runtime::ipc::StopFlag;
 use xneck_runtime::messages::{

@@ -4,8 +4,8 @@
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
-use xneck_launcher::bench::report::BenchReport;
-use xneck_launcher::bench::transport::Transport;
+use xneck_bench::report::BenchReport;
+use xneck_pingpong::transport::Transport;
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
 
 #[test]

@@ -2,8 +2,10 @@
 //! a gateway binary in each: states and commands cross; the link cut for 0.5 s in the kernel
 //! (B's veth down: every packet either way dropped, as netem's loss 100 % does) and the states
 //! flow again after it, in order; with `tc netem` (where the kernel has it) a 1 ms delay each way
-//! lengthens the round trip. Needs root and network namespaces: skipped with the reason
-//! otherwise. Everything it sets up is torn down on every exit, a hard timeout included.
+//! lengthens the round trip. Needs root and network namespaces, so it is ignored by default;
+//! `.ci/run` runs it with `--run-ignored`, and run so it fails, naming the command that failed,
+//! if it cannot set them up. Everything it sets up is torn down on every exit, a hard timeout
+//! included.
 
 use std::io::Read;
 use std::process::{Child, Command, Stdio};
@@ -214,14 +216,14 @@ impl Asker {
 }
 
 #[test]
+#[ignore = "needs root and network namespaces: .ci/run runs it with --run-ignored"]
 fn gateways_in_two_network_namespaces_forward_survive_a_cut_and_feel_netem() {
-    let net = match Net::new() {
-        Ok(net) => net,
-        Err(e) => {
-            println!("skipped: network namespaces or veth unavailable (root needed): {e}");
-            return;
-        }
-    };
+    let net = Net::new().unwrap_or_else(|e| {
+        panic!(
+            "cannot set up two network namespaces joined by a veth pair (this test needs root and \
+             network namespaces; it is ignored unless asked for): {e}"
+        )
+    });
     let done = Arc::new(AtomicBool::new(false));
     net.hard_timeout(done.clone());
     let run_id = format!("gw-netns-{}", std::process::id());

@@ -3,7 +3,7 @@
 mod cmd;
 
 // Subcommands reach the PNG helper as `crate::plot`.
-use xneck_launcher::plot;
+use xneck_record::plot;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

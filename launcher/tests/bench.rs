@@ -80,9 +80,9 @@ fn short_transport_bench_reports_every_variant_and_cleans_up() {
 
 #[test]
 fn the_latency_plan_runs_the_process_set_once_per_load_rate_and_strategy() {
-    use xneck_launcher::bench::latency::{LatencyPlan, run_process_set};
-    use xneck_launcher::bench::load::{Load, default_hog_cpu};
-    use xneck_launcher::supervisor::RunOutcome;
+    use xneck_bench::latency::{LatencyPlan, run_process_set};
+    use xneck_bench::load::{Load, default_hog_cpu};
+    use xneck_run::supervisor::RunOutcome;
     use xneck_runtime::ipc::{StopFlag, WaitStrategy};
     use xneck_runtime::realtime::RealtimeOptions;
 

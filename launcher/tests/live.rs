@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
-use xneck_launcher::supervisor::{RunOutcome, RunSummary};
+use xneck_run::supervisor::{RunOutcome, RunSummary};
 
 /// Guards against a hang (a run that never starts, a client that never gets a close), not a speed.
 const HARD_TIMEOUT: Duration = Duration::from_secs(180);

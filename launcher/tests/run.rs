@@ -6,8 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use xneck_launcher::supervisor::{ProcessOutcome, ProcessReport, RunOutcome, RunSummary, summary_schema};
 use xneck_plant_node::arm::PlantReport;
+use xneck_run::supervisor::{ProcessOutcome, ProcessReport, RunOutcome, RunSummary, summary_schema};
 use xneck_runtime::messages::ProcessRole;
 
 fn results_dir(tag: &str) -> PathBuf {
@@ -393,7 +393,7 @@ fn a_lockstep_run_prints_its_figures_and_tracks_like_the_offline_run() {
     assert_eq!(s.record.as_ref().unwrap().deadline_misses_per_s, [0, 0], "one entry per simulated second");
     // The lockstep run is the offline closed loop, bit for bit.
     let experiment =
-        xneck_launcher::experiment::Experiment::from_toml(&std::fs::read_to_string(&file).unwrap()).unwrap();
+        xneck_run::experiment::Experiment::from_toml(&std::fs::read_to_string(&file).unwrap()).unwrap();
     let offline = experiment.offline(xneck_common::ArmParams::default()).unwrap();
     let verdict = offline.closed_loop.unwrap();
     let rms_deg = verdict.rms_error_rad.to_degrees();

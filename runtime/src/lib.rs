@@ -9,6 +9,7 @@
 pub mod control;
 pub mod gateway;
 pub mod ipc;
+pub mod latency;
 pub mod logging;
 pub mod messages;
 pub mod process;

@@ -78,6 +78,15 @@ pub struct TensionCommand {
     pub reserved: u32,
 }
 
+impl TensionCommand {
+    /// The controller's answer time: its state published → this command published (ns); `None`
+    /// when the stamps are missing (0) or out of order.
+    pub fn answer_ns(&self) -> Option<u64> {
+        let sent = self.state_stamp_ns;
+        (sent != 0 && self.publish_stamp_ns >= sent).then(|| self.publish_stamp_ns - sent)
+    }
+}
+
 /// Reference flag: the trajectory reached its target and holds it.
 pub const REFERENCE_FINISHED: u32 = 1 << 0;
 /// Reference flag: the target's y_d is at rest for good (the controller's outer integral on

@@ -10,9 +10,9 @@ use std::time::{Duration, Instant};
 /// The process binaries and the packages that own them.
 const BINARIES: [(&str, &str); 4] = [
     ("xneck", "xneck-launcher"),
-    ("xneck-plant", "xneck-plant"),
-    ("xneck-controller", "xneck-controller"),
-    ("xneck-shaper", "xneck-shaper"),
+    ("xneck-plant", "xneck-plant-node"),
+    ("xneck-controller", "xneck-controller-node"),
+    ("xneck-shaper", "xneck-shaper-node"),
 ];
 
 /// Path of process binary `name` in this test's target directory.

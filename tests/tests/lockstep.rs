@@ -9,8 +9,8 @@
 use std::process::{Command, Stdio};
 use std::time::Duration;
 use xneck_common::ArmParams;
-use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment, FlexibleOutcome};
-use xneck_launcher::supervisor::{ProcessReport, RunOutcome, RunSummary};
+use xneck_run::experiment::{DEFAULT_EXPERIMENT, Experiment, FlexibleOutcome};
+use xneck_run::supervisor::{ProcessReport, RunOutcome, RunSummary};
 use xneck_runtime::messages::ProcessRole;
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
 
@@ -66,7 +66,7 @@ fn bits(values: impl IntoIterator<Item = f64>) -> Vec<u64> {
 
 /// The process-set run equals the in-process run (within `ulps` units in the last place: 0 is bit
 /// for bit); returns the in-process outcome.
-fn check(text: &str, tag: &str, ulps: u64) -> xneck_launcher::experiment::OfflineRun {
+fn check(text: &str, tag: &str, ulps: u64) -> xneck_run::experiment::OfflineRun {
     let text = lockstep(text, tag);
     let offline = Experiment::from_toml(&text).unwrap().offline(ArmParams::default()).unwrap();
     let summary = process_set(&text, tag);

@@ -5,7 +5,7 @@ use anyhow::Context;
 use clap::Parser;
 use std::net::SocketAddr;
 use xneck_gateway::watch::{WatchEnd, WatchOptions, watch};
-use xneck_launcher::recorder::live::{DEFAULT_ADDR, LiveConfig, LiveView, MAX_RATE_HZ};
+use xneck_live::{DEFAULT_ADDR, LiveConfig, LiveView, MAX_RATE_HZ};
 use xneck_runtime::ipc::StopFlag;
 
 /// Command line of the watcher.

@@ -5,7 +5,7 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use xneck_gateway::bench::{ZenohLink, answer_key, ping_key};
-use xneck_launcher::bench::transport::{
+use xneck_pingpong::transport::{
     EchoProcess, EchoSpec, Transport, TransportPlan, VariantResult, echo_loop, message_sizes, ping_over,
     serve_echo,
 };

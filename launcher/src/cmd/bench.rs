@@ -6,14 +6,14 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use xneck_launcher::bench::latency::{
+use xneck_bench::latency::{
     LatencyPlan, LatencyVariant, Misses, load_rate_pairs, overheads, run_process_set, shaper_realtime,
 };
-use xneck_launcher::bench::load::{Load, default_hog_cpu};
-use xneck_launcher::bench::report::{self, BenchReport, TargetCheck, fmt_us};
-use xneck_launcher::bench::transport::{self, Mode, Transport, TransportPlan, VariantResult};
-use xneck_launcher::bench::{Machine, seconds, unix_seconds};
-use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
+use xneck_bench::load::{Load, default_hog_cpu};
+use xneck_bench::report::{self, BenchReport, TargetCheck, fmt_us};
+use xneck_bench::{Machine, seconds, unix_seconds};
+use xneck_pingpong::transport::{self, Mode, Transport, TransportPlan, VariantResult};
+use xneck_run::experiment::{DEFAULT_EXPERIMENT, Experiment};
 use xneck_runtime::ipc::{StopFlag, WaitStrategy};
 use xneck_runtime::realtime::RealtimeOptions;
 

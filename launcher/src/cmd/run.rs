@@ -1,5 +1,5 @@
 //! `xneck run [EXPERIMENT.toml]`: parses the options, runs the experiment through the run
-//! supervisor ([`xneck_launcher::supervisor`]) or in process (`--offline`), and prints a short
+//! supervisor ([`xneck_run::supervisor`]) or in process (`--offline`), and prints a short
 //! summary for a person (`--json`: `summary.json`); `--print-schema` prints the JSON Schema of
 //! `summary.json`; `--live` serves the run to Foxglove while it runs.
 
@@ -7,9 +7,9 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use xneck_launcher::experiment::{DEFAULT_EXPERIMENT, Experiment};
-use xneck_launcher::recorder::live::{DEFAULT_ADDR, LiveConfig, MAX_RATE_HZ};
-use xneck_launcher::supervisor::{RunOptions, execute, summary_schema_json};
+use xneck_live::{DEFAULT_ADDR, LiveConfig, MAX_RATE_HZ};
+use xneck_run::experiment::{DEFAULT_EXPERIMENT, Experiment};
+use xneck_run::supervisor::{RunOptions, execute, summary_schema_json};
 
 /// Options of `xneck run`.
 #[derive(Debug, Args)]

@@ -15,7 +15,7 @@ use xneck_common::{ArmParams, TendonArm, TendonVector};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::config::{Pacing, PlantConfig, PlantConfigError};
 use xneck_plant::guard::{Admission, TensionLimits, Watchdog, WatchdogEvent};
-use xneck_runtime::ipc::{IpcError, WaitReport, WaitStrategy, monotonic_ns};
+use xneck_runtime::ipc::{IpcError, WaitReport, monotonic_ns};
 use xneck_runtime::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
 pub use xneck_runtime::process::PlantPorts;
 use xneck_runtime::realtime::RealtimeGranted;

@@ -88,13 +88,6 @@ pub struct LoopStats {
     newest_round_trip_ns: Option<u64>,
 }
 
-/// The controller's answer time of `command`: its state published → it published (ns); `None`
-/// when the stamps are missing (0) or out of order.
-pub fn answer_ns(command: &TensionCommand) -> Option<u64> {
-    let sent = command.state_stamp_ns;
-    (sent != 0 && command.publish_stamp_ns >= sent).then(|| command.publish_stamp_ns - sent)
-}
-
 impl LoopStats {
     /// Statistics for a plant ticking at `nominal_period` (`None`: lockstep, no jitter).
     pub fn new(nominal_period: Option<Duration>) -> Self {
@@ -151,7 +144,7 @@ impl LoopStats {
 
     /// One tension command, read by the recorder at `arrival_ns`.
     pub fn on_command(&mut self, command: &TensionCommand, arrival_ns: u64) {
-        match answer_ns(command) {
+        match command.answer_ns() {
             Some(answer) if arrival_ns >= command.publish_stamp_ns => {
                 self.answer.saturating_record(answer);
                 self.record_lag.saturating_record(arrival_ns - command.state_stamp_ns);

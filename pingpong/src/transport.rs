@@ -22,7 +22,7 @@
 //! The measuring loops allocate nothing, take no lock and log nothing: histograms and the
 //! time series are allocated before the first ping.
 
-use super::{BenchError, CpuTime, Distribution, histogram};
+use crate::{BenchError, CpuTime};
 use bytemuck::Zeroable;
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ZeroCopySend;
@@ -40,6 +40,7 @@ use xneck_runtime::gateway::{
 use xneck_runtime::ipc::{
     Inlet, Outlet, RunNode, StopFlag, WaitReport, WaitStrategy, finish_run, monotonic_ns,
 };
+use xneck_runtime::latency::{Distribution, histogram};
 use xneck_runtime::messages::{JointState, TensionCommand};
 use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions, sleep_until_ns};
 use xneck_runtime::services::{CONTROL_BUFFER, RunServices};

@@ -1,5 +1,5 @@
-//! PNG line charts shared by every subcommand: a figure is a vertical stack of panels,
-//! each panel a set of named (x, y) series.
+//! PNG charts shared by every subcommand: a figure is a vertical stack of panels, each panel a
+//! set of named (x, y) series ([`save_png`]) or of curves on log axes ([`save_log_png`]).
 
 use anyhow::{Context, Result};
 use plotters::coord::Shift;
@@ -58,7 +58,7 @@ pub fn save_png(path: &Path, width: u32, panels: &[Panel]) -> Result<()> {
 /// The drawing area every figure is drawn on: an RGB buffer.
 pub type Canvas<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
-/// DejaVu Sans (licence: `launcher/assets/LICENSE-DejaVu.txt`), built in so that plotting needs
+/// DejaVu Sans (licence: `record/assets/LICENSE-DejaVu.txt`), built in so that plotting needs
 /// no system font, fontconfig or freetype; it has the Greek letters the labels use.
 static SANS_SERIF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
@@ -67,7 +67,7 @@ pub fn render_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&Canvas<'_>) 
     static FONT: OnceLock<bool> = OnceLock::new();
     let registered = *FONT
         .get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, SANS_SERIF).is_ok());
-    anyhow::ensure!(registered, "the built-in font launcher/assets/DejaVuSans.ttf does not parse");
+    anyhow::ensure!(registered, "the built-in font record/assets/DejaVuSans.ttf does not parse");
     let (width, height) = size;
     let mut rgb = vec![0u8; width as usize * height as usize * 3];
     {
@@ -134,4 +134,101 @@ fn bounds(panel: &Panel) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
         (lo - 0.05 * span)..(hi + 0.05 * span)
     };
     (pad(x0, x1), pad(y0, y1))
+}
+
+/// A curve on a log-y chart.
+#[derive(Debug, Clone)]
+pub struct Curve {
+    /// Legend text.
+    pub name: String,
+    /// Points.
+    pub points: Vec<(f64, f64)>,
+    /// Draw dots instead of a line (time series).
+    pub dots: bool,
+}
+
+/// One panel with a log y axis (and a log x axis when `log_x`).
+#[derive(Debug, Clone)]
+pub struct LogPanel {
+    /// Title.
+    pub title: String,
+    /// X label.
+    pub x_label: String,
+    /// Y label.
+    pub y_label: String,
+    /// Log x axis.
+    pub log_x: bool,
+    /// Curves.
+    pub curves: Vec<Curve>,
+}
+
+fn range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+    for v in values.filter(|v| v.is_finite() && (!log || *v > 0.0)) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if lo > hi {
+        return (1.0, 10.0);
+    }
+    if log {
+        (lo / 1.3, hi * 1.3)
+    } else {
+        let pad = ((hi - lo) * 0.03).max(1e-9);
+        (lo - pad, hi + pad)
+    }
+}
+
+macro_rules! draw_curves {
+    ($chart:expr, $panel:expr) => {{
+        let chart = &mut $chart;
+        chart.configure_mesh().x_desc(&$panel.x_label).y_desc(&$panel.y_label).draw()?;
+        for (i, c) in $panel.curves.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            let pts = c.points.iter().copied().filter(|(x, y)| *y > 0.0 && (!$panel.log_x || *x > 0.0));
+            if c.dots {
+                chart
+                    .draw_series(pts.map(|p| Circle::new(p, 1, color.filled())))?
+                    .label(&c.name)
+                    .legend(move |(x, y)| Circle::new((x + 9, y), 3, color.filled()));
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts, color.stroke_width(2)))?
+                    .label(&c.name)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+    }};
+}
+
+fn draw_log_panel<'a>(panel: &LogPanel, area: &Canvas<'a>) -> Result<(), Box<dyn std::error::Error + 'a>> {
+    let (x0, x1) = range(panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)), panel.log_x);
+    let (y0, y1) = range(panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)), true);
+    let mut builder = ChartBuilder::on(area);
+    builder.caption(&panel.title, ("sans-serif", 18)).margin(12).x_label_area_size(40).y_label_area_size(70);
+    if panel.log_x {
+        let mut chart = builder.build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())?;
+        draw_curves!(chart, panel);
+    } else {
+        let mut chart = builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
+        draw_curves!(chart, panel);
+    }
+    Ok(())
+}
+
+/// Writes `panels` stacked vertically into a PNG.
+pub fn save_log_png(path: &Path, width: u32, panels: &[LogPanel]) -> Result<()> {
+    render_png(path, (width, 380 * panels.len().max(1) as u32), |root| {
+        for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1)).iter()) {
+            draw_log_panel(panel, area).map_err(|e| anyhow::anyhow!("panel '{}': {e}", panel.title))?;
+        }
+        Ok(())
+    })
+    .with_context(|| path.display().to_string())
 }

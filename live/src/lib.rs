@@ -19,7 +19,6 @@
 //! per-client queue, which drops its oldest entry when full: a slow or absent client never holds
 //! the recorder up. The full-rate data stay in the MCAP file.
 
-use super::stats::answer_ns;
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{
     Context, FoxgloveError, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle,
@@ -426,7 +425,7 @@ impl LiveView {
 
     /// One command, answering the state of simulated time `sim_time_s`.
     pub fn on_command(&mut self, command: &TensionCommand, sim_time_s: f64) {
-        self.window.answer_max_ns = self.window.answer_max_ns.max(answer_ns(command));
+        self.window.answer_max_ns = self.window.answer_max_ns.max(command.answer_ns());
         let stamp = time_ns(sim_time_s);
         if !self.commands.due(stamp) {
             return;

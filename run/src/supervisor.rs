@@ -9,8 +9,6 @@
 //! has those subcommands (see [`execute_with`]).
 
 use crate::experiment::{Experiment, ExperimentKind, Launch, Program, RestartPolicy};
-use crate::recorder::live::LiveConfig;
-use crate::recorder::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
 use anyhow::{Context, Result, bail};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -22,9 +20,11 @@ use std::time::{Duration, Instant};
 use xneck_bridge::bridge::BridgeReport;
 use xneck_bridge::device::FakeDeviceReport;
 use xneck_controller_node::control::ControllerReport;
+use xneck_live::LiveConfig;
 use xneck_plant::config::{Pacing, PlantConfig, PlantKind, PlantModel};
 use xneck_plant_node::arm::{PlantReport, STALL};
 use xneck_plant_node::flexible::FlexiblePlantReport;
+use xneck_record::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
 use xneck_runtime::control::{Conductor, FaultCause, FaultRelay};
 use xneck_runtime::gateway::{GATEWAY_EXECUTABLE, GatewayReport};
 use xneck_runtime::ipc::{StopFlag, WaitReport, clean_stale_runs, finish_run};

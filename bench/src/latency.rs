@@ -4,13 +4,13 @@
 
 use super::BenchError;
 use super::load::{CpuHog, Load};
-use super::transport::{Mode, Transport, VariantResult};
-use crate::experiment::{DEFAULT_EXPERIMENT, Experiment};
-use crate::recorder::LatencySummary;
-use crate::steal::HostSteal;
-use crate::supervisor::{ProcessReport, RunSummary, execute_with};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use xneck_pingpong::transport::{Mode, Transport, VariantResult};
+use xneck_record::LatencySummary;
+use xneck_run::experiment::{DEFAULT_EXPERIMENT, Experiment};
+use xneck_run::steal::HostSteal;
+use xneck_run::supervisor::{ProcessReport, RunSummary, execute_with};
 use xneck_runtime::ipc::{StopFlag, WaitStrategy};
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
@@ -45,7 +45,7 @@ pub struct LatencyVariant {
     /// The run's results directory.
     pub run_dir: PathBuf,
     /// completed, interrupted or failed.
-    pub outcome: crate::supervisor::RunOutcome,
+    pub outcome: xneck_run::supervisor::RunOutcome,
     /// States the plant published.
     pub states_published: Option<u64>,
     /// Ticks without the answer to the previous state (the plant held its command).
@@ -363,10 +363,10 @@ fn run_one(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recorder::{PeriodJitter, RecordSummary, RoundTrip};
-    use crate::supervisor::{ProcessOutcome, RunOutcome};
     use xneck_controller_node::control::ControllerReport;
     use xneck_plant_node::arm::PlantReport;
+    use xneck_record::{PeriodJitter, RecordSummary, RoundTrip};
+    use xneck_run::supervisor::{ProcessOutcome, RunOutcome};
 
     fn latency(samples: u64, p50_us: f64) -> Option<LatencySummary> {
         Some(LatencySummary {
@@ -490,10 +490,8 @@ mod tests {
             run(Load::Hog, event, None, 10.0),
             run(Load::Hog, busy, Some(7), 99.0),
         ];
-        let best: Vec<(Load, WaitStrategy)> = crate::bench::report::best_per_load_and_rate(&runs)
-            .iter()
-            .map(|v| (v.load, v.strategy))
-            .collect();
+        let best: Vec<(Load, WaitStrategy)> =
+            crate::report::best_per_load_and_rate(&runs).iter().map(|v| (v.load, v.strategy)).collect();
         assert_eq!(best, [(Load::Quiet, hybrid), (Load::Hog, busy)]);
         assert_eq!(runs[4].label(), "busy-poll, hog");
         assert_eq!(runs[0].label(), "event");

@@ -1,4 +1,5 @@
-//! The recorder: subscribes to every stream of a run and writes `results/<run-id>/`.
+//! The record of a run: the recorder subscribes to every stream of a run and writes
+//! `results/<run-id>/`; the PNG charts every subcommand draws ([`plot`]).
 //!
 //! - one CSV per stream that published (`joint_state.csv`, `tension_command.csv`, …),
 //! - `run.mcap` (JSON messages with a JSON schema per channel; Foxglove Studio opens it),
@@ -8,16 +9,17 @@
 //! - `summary.json` ([`RecordSummary`]): samples and sequence gaps per stream, round trips, period
 //!   jitter, deadline misses (per simulated second too), the tracking figures;
 //! - with [`RecorderConfig::live`], the live view: a decimated copy of the arm's streams served
-//!   to Foxglove over WebSocket ([`live`]).
+//!   to Foxglove over WebSocket (`xneck-live`).
 //!
 //! Rows are flushed to the files every [`RecorderConfig::flush_interval`] (MCAP: a closed chunk),
 //! so whatever process dies later — another one or the recorder itself — the samples recorded
 //! before the last flush are on disk. See `docs/recording.md`.
+#![warn(missing_docs)]
 
 mod fields;
 mod flexible;
-pub mod live;
 mod mcap_file;
+pub mod plot;
 mod plots;
 mod sequence;
 mod stats;
@@ -30,7 +32,6 @@ pub use stats::{LatencySummary, PeriodJitter, RoundTrip};
 pub use tracking::TrackingSummary;
 
 use fields::Recorded;
-use live::{LiveConfig, LiveError, LiveHandle, LiveView};
 use mcap_file::McapFile;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -42,6 +43,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use stream::{Sinks, StreamRecorder};
+use xneck_live::{LiveConfig, LiveError, LiveHandle, LiveView};
 use xneck_runtime::ipc::{IpcError, RunNode};
 use xneck_runtime::messages::{FlexibleLoadState, JointState, Reference, TensionCommand, ToolPoseCommand};
 use xneck_runtime::services::RunServices;

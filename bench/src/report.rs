@@ -2,13 +2,13 @@
 //! plots (latency CCDFs on log axes, round trip and period jitter over time).
 
 use super::latency::{LatencyVariant, Overhead};
-use super::transport::{Mode, VariantResult};
-use super::{BenchError, Distribution, Machine};
-use crate::plot::{Canvas, render_png};
-use plotters::prelude::*;
+use super::{BenchError, Machine};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use xneck_pingpong::transport::{Mode, VariantResult};
+use xneck_record::plot::{Curve, LogPanel, save_log_png};
+use xneck_runtime::latency::{Distribution, Percentiles};
 
 /// One latency target of the project, as measured (never asserted).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -44,7 +44,7 @@ pub struct BenchReport {
     pub files: Vec<PathBuf>,
 }
 
-fn p(d: &Option<Distribution>, f: impl Fn(&super::Percentiles) -> f64) -> String {
+fn p(d: &Option<Distribution>, f: impl Fn(&Percentiles) -> f64) -> String {
     d.as_ref().map_or("–".into(), |d| fmt_us(f(&d.percentiles)))
 }
 
@@ -165,9 +165,9 @@ pub fn markdown(report: &BenchReport) -> String {
                 .iter()
                 .map(|c| format!("{} {:.2}+{:.2}", c.name, c.cpu_user_s, c.cpu_system_s))
                 .collect();
-            let rt = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.round_trip.as_ref().map(f));
-            let an = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.answer.as_ref().map(f));
-            let ji = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.period_jitter.as_ref().map(f));
+            let rt = |f: fn(&xneck_record::LatencySummary) -> f64| opt_us(v.round_trip.as_ref().map(f));
+            let an = |f: fn(&xneck_record::LatencySummary) -> f64| opt_us(v.answer.as_ref().map(f));
+            let ji = |f: fn(&xneck_record::LatencySummary) -> f64| opt_us(v.period_jitter.as_ref().map(f));
             let _ = writeln!(
                 s,
                 "| {} | {} | {} Hz | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -203,7 +203,7 @@ pub fn markdown(report: &BenchReport) -> String {
         let _ = writeln!(s, "| load | rate | best | misses | miss % | RT p50 | RT p99.9 |");
         let _ = writeln!(s, "|---|---|---|---|---|---|---|");
         for v in best_per_load_and_rate(&report.latency) {
-            let rt = |f: fn(&crate::recorder::LatencySummary) -> f64| opt_us(v.round_trip.as_ref().map(f));
+            let rt = |f: fn(&xneck_record::LatencySummary) -> f64| opt_us(v.round_trip.as_ref().map(f));
             let _ = writeln!(
                 s,
                 "| {} | {} Hz | {} | {} | {} | {} | {} |",
@@ -256,101 +256,9 @@ pub fn markdown(report: &BenchReport) -> String {
     s
 }
 
-/// A curve on a log-y chart.
-#[derive(Debug, Clone)]
-pub struct Curve {
-    /// Legend text.
-    pub name: String,
-    /// Points.
-    pub points: Vec<(f64, f64)>,
-    /// Draw dots instead of a line (time series).
-    pub dots: bool,
-}
-
-/// One panel with a log y axis (and a log x axis when `log_x`).
-#[derive(Debug, Clone)]
-pub struct LogPanel {
-    /// Title.
-    pub title: String,
-    /// X label.
-    pub x_label: String,
-    /// Y label.
-    pub y_label: String,
-    /// Log x axis.
-    pub log_x: bool,
-    /// Curves.
-    pub curves: Vec<Curve>,
-}
-
-fn range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
-    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
-    for v in values.filter(|v| v.is_finite() && (!log || *v > 0.0)) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if lo > hi {
-        return (1.0, 10.0);
-    }
-    if log {
-        (lo / 1.3, hi * 1.3)
-    } else {
-        let pad = ((hi - lo) * 0.03).max(1e-9);
-        (lo - pad, hi + pad)
-    }
-}
-
-macro_rules! draw_curves {
-    ($chart:expr, $panel:expr) => {{
-        let chart = &mut $chart;
-        chart.configure_mesh().x_desc(&$panel.x_label).y_desc(&$panel.y_label).draw()?;
-        for (i, c) in $panel.curves.iter().enumerate() {
-            let color = Palette99::pick(i).to_rgba();
-            let pts = c.points.iter().copied().filter(|(x, y)| *y > 0.0 && (!$panel.log_x || *x > 0.0));
-            if c.dots {
-                chart
-                    .draw_series(pts.map(|p| Circle::new(p, 1, color.filled())))?
-                    .label(&c.name)
-                    .legend(move |(x, y)| Circle::new((x + 9, y), 3, color.filled()));
-            } else {
-                chart
-                    .draw_series(LineSeries::new(pts, color.stroke_width(2)))?
-                    .label(&c.name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
-            }
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()?;
-    }};
-}
-
-fn draw_log_panel<'a>(panel: &LogPanel, area: &Canvas<'a>) -> Result<(), Box<dyn std::error::Error + 'a>> {
-    let (x0, x1) = range(panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)), panel.log_x);
-    let (y0, y1) = range(panel.curves.iter().flat_map(|c| c.points.iter().map(|p| p.1)), true);
-    let mut builder = ChartBuilder::on(area);
-    builder.caption(&panel.title, ("sans-serif", 18)).margin(12).x_label_area_size(40).y_label_area_size(70);
-    if panel.log_x {
-        let mut chart = builder.build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())?;
-        draw_curves!(chart, panel);
-    } else {
-        let mut chart = builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
-        draw_curves!(chart, panel);
-    }
-    Ok(())
-}
-
-/// Writes `panels` stacked vertically into a PNG.
-pub fn save_log_png(path: &Path, width: u32, panels: &[LogPanel]) -> Result<(), BenchError> {
-    render_png(path, (width, 380 * panels.len().max(1) as u32), |root| {
-        for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1)).iter()) {
-            draw_log_panel(panel, area).map_err(|e| anyhow::anyhow!("panel '{}': {e}", panel.title))?;
-        }
-        Ok(())
-    })
-    .map_err(|e| BenchError::Report(format!("{}: {e:#}", path.display())))
+/// [`save_log_png`], its failure a report error.
+fn save_log(path: &Path, width: u32, panels: &[LogPanel]) -> Result<(), BenchError> {
+    save_log_png(path, width, panels).map_err(|e| BenchError::Report(format!("{e:#}")))
 }
 
 /// CCDF panels of the natural-size variants, one per mode; a timeline of the fastest periodic
@@ -389,7 +297,7 @@ pub fn transport_plots(dir: &Path, variants: &[VariantResult]) -> Result<Vec<Pat
         .collect();
     if !panels.is_empty() {
         let path = dir.join("transport_ccdf.png");
-        save_log_png(&path, 1000, &panels)?;
+        save_log(&path, 1000, &panels)?;
         files.push(path);
     }
     let fastest = modes
@@ -416,7 +324,7 @@ pub fn transport_plots(dir: &Path, variants: &[VariantResult]) -> Result<Vec<Pat
             })
             .collect();
         let path = dir.join("transport_timeline.png");
-        save_log_png(&path, 1000, &panels)?;
+        save_log(&path, 1000, &panels)?;
         files.push(path);
     }
     let sizes: Vec<usize> = {
@@ -449,7 +357,7 @@ pub fn transport_plots(dir: &Path, variants: &[VariantResult]) -> Result<Vec<Pat
             }
         }
         let path = dir.join("transport_sizes.png");
-        save_log_png(
+        save_log(
             &path,
             1000,
             &[LogPanel {
@@ -525,23 +433,24 @@ pub fn latency_plots(dir: &Path, runs: &[LatencyVariant]) -> Result<Vec<PathBuf>
         .collect();
     if !panels.is_empty() {
         let path = dir.join("latency_ccdf.png");
-        save_log_png(&path, 1000, &panels)?;
+        save_log(&path, 1000, &panels)?;
         files.push(path);
     }
     if let Some(top) = rates.iter().copied().reduce(f64::max) {
-        let panels: Vec<crate::plot::Panel> = runs
+        let panels: Vec<xneck_record::plot::Panel> = runs
             .iter()
             .filter(|r| r.rate_hz == top && !r.jitter_series.is_empty())
-            .map(|r| crate::plot::Panel {
+            .map(|r| xneck_record::plot::Panel {
                 title: format!("plant tick interval − period at {top} Hz, {}", r.label()),
                 x_label: "time (s)".into(),
                 y_label: "interval − period (µs)".into(),
-                series: vec![crate::plot::Series::new(r.label(), r.jitter_series.clone())],
+                series: vec![xneck_record::plot::Series::new(r.label(), r.jitter_series.clone())],
             })
             .collect();
         if !panels.is_empty() {
             let path = dir.join("latency_jitter.png");
-            crate::plot::save_png(&path, 1000, &panels).map_err(|e| BenchError::Report(format!("{e:#}")))?;
+            xneck_record::plot::save_png(&path, 1000, &panels)
+                .map_err(|e| BenchError::Report(format!("{e:#}")))?;
             files.push(path);
         }
     }

@@ -5,13 +5,13 @@
 //! k doubling as the run grows), so a long 10 kHz run costs bounded memory.
 
 use super::RecorderError;
-use crate::bench::Distribution;
-use crate::bench::report::{Curve, LogPanel, save_log_png};
+use crate::plot::{Curve, LogPanel, save_log_png};
 use crate::plot::{Panel, Series, save_png};
 use hdrhistogram::Histogram;
 use std::path::Path;
 use xneck_common::MAX_JOINTS;
 use xneck_plant::flexible::FlexibleOutput;
+use xneck_runtime::latency::Distribution;
 use xneck_runtime::messages::{JointState, TensionCommand};
 
 /// Points kept per curve.

@@ -1,0 +1,9 @@
+//! Runs of xneck: experiment files and their in-process twin ([`experiment`]), the placement of
+//! a run over hosts ([`hosts`]), the supervisor that launches, supervises, records and cleans up
+//! a run ([`supervisor`]), and the hypervisor's steal time over a run ([`steal`]).
+#![warn(missing_docs)]
+
+pub mod experiment;
+pub mod hosts;
+pub mod steal;
+pub mod supervisor;
