@@ -1,9 +1,11 @@
 //! The process side of xneck: fixed-size messages, the one place that names services, the
 //! iceoryx2 layer (`ipc`), the ready/start/stop protocol (`control`), real-time settings, the
-//! structured logs of a process (`logging`) and what every process main shares (`process`).
+//! structured logs of a process (`logging`), what every process main shares (`process`) and the
+//! latency distributions every report gives (`latency`).
 //!
-//! The numeric cores (`xneck-common`, the plant, controller and shaper models) never depend on
-//! this crate's IPC types; only the processes' `process.rs`/`process_cli.rs` and the launcher do.
+//! The algorithm crates (`xneck-common`, the plant, controller and shaper models, the offline
+//! runs) never depend on this crate; the process nodes, the bridge, the run library and the
+//! gateway do.
 #![warn(missing_docs)]
 
 pub mod control;

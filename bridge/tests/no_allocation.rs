@@ -1,0 +1,386 @@
+//! One cycle of the bridge loop allocates nothing: a counting global allocator sees zero
+//! allocations on this thread across many `BridgeLoop::cycle` calls after a warm-up. A cycle
+//! takes the device's states from an in-memory `DeviceLink` and publishes them as `JointState`
+//! on real iceoryx2 ports (a unique run, removed at the end), then takes the controller's
+//! command, guards it and sends it to the device, or the watchdog's safe tensions; every branch
+//! (duplicates, reordering, stale, future and out-of-order commands, non-finite and
+//! out-of-range tensions, the slew limit, the host watchdog's trip and recovery) runs inside
+//! the counted region, under every wait strategy.
+#![allow(unsafe_code)] // GlobalAlloc is an unsafe trait; this one only counts and forwards.
+
+mod common;
+
+use common::unique_run;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+use xneck_bridge::bridge::{BridgeLoop, BridgePorts, BridgeReport};
+use xneck_bridge::config::{RangePolicy, UdpPlantConfig};
+use xneck_bridge::link::{DeviceCommand, DeviceLink, DeviceState, LinkCounters, LinkError};
+use xneck_bridge::protocol::{COMMAND_HOST_SAFE, STATE_SAFE_MODE, StatePayload};
+use xneck_runtime::ipc::{Inlet, Outlet, RunNode, WaitStrategy, finish_run};
+use xneck_runtime::messages::{JointState, TensionCommand};
+use xneck_runtime::services::CONTROL_BUFFER;
+
+struct Counting;
+
+thread_local! {
+    // Const-initialised and without destructor: touching it never allocates.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards every call unchanged to the system allocator.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations on this thread while `f` runs, and what it returned.
+fn allocations_in<R>(f: impl FnOnce() -> R) -> (usize, R) {
+    let before = ALLOCATIONS.with(Cell::get);
+    let r = f();
+    (ALLOCATIONS.with(Cell::get) - before, r)
+}
+
+const JOINTS: usize = 2;
+/// Tension range and slew limit of the guard (5 N per 1 ms device period).
+const F_MIN: f64 = 2.0;
+const F_MAX: f64 = 60.0;
+const SLEW_N_PER_S: f64 = 5000.0;
+const SAFE: [f64; 2] = [10.0, 10.0];
+
+/// The device end of an in-memory link: the states it sent that the bridge has not read yet
+/// (a fixed ring), and what it received. Allocates nothing.
+#[derive(Debug, Default)]
+struct MemoryLink {
+    inbox: [Option<DeviceState>; 4],
+    head: usize,
+    tail: usize,
+    last_command: Option<DeviceCommand>,
+    hellos: u64,
+    /// Commands whose tensions left the range or moved more than the slew limit allows.
+    unguarded: u64,
+    counters: LinkCounters,
+}
+
+impl MemoryLink {
+    fn deliver(&mut self, s: DeviceState) {
+        assert!(self.tail - self.head < self.inbox.len(), "inbox full");
+        self.inbox[self.tail % self.inbox.len()] = Some(s);
+        self.tail += 1;
+    }
+
+    /// The device has an answer (a forwarded command or the safe tensions) to state `seq`.
+    fn answered(&self, seq: u64) -> bool {
+        self.last_command.is_some_and(|c| c.command.state_seq == seq)
+    }
+}
+
+impl DeviceLink for MemoryLink {
+    fn send_command(&mut self, command: &DeviceCommand) -> Result<(), LinkError> {
+        let f = command.command.tension_n;
+        let from = self.last_command.map_or(f, |c| c.command.tension_n);
+        let step = SLEW_N_PER_S * 1e-3 + 1e-9;
+        let guarded = (0..2).all(|i| (F_MIN..=F_MAX).contains(&f[i]) && (f[i] - from[i]).abs() <= step);
+        self.unguarded += u64::from(!guarded);
+        self.last_command = Some(*command);
+        self.counters.packets_sent += 1;
+        Ok(())
+    }
+
+    fn send_hello(&mut self, _joints: u8, _period_us: u32) -> Result<(), LinkError> {
+        self.hellos += 1;
+        self.counters.packets_sent += 1;
+        Ok(())
+    }
+
+    fn poll_state(&mut self, timeout: Duration) -> Result<Option<DeviceState>, LinkError> {
+        if self.head == self.tail {
+            // Nothing sent: the wait a real link would spend on its socket.
+            std::thread::sleep(timeout);
+            return Ok(None);
+        }
+        let s = self.inbox[self.head % self.inbox.len()].take();
+        self.head += 1;
+        self.counters.packets_received += 1;
+        Ok(s)
+    }
+
+    fn counters(&self) -> LinkCounters {
+        self.counters
+    }
+}
+
+/// What happens around the device's state k, by k's place in the pattern.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Normal,
+    /// No answer: the host watchdog answers (and trips on the first of a run).
+    Silent,
+    /// A non-finite answer, then a valid one.
+    NonFinite,
+    /// An out-of-range answer (clamped, or dropped and then a valid one).
+    OutOfRange,
+    /// A jump the slew limit holds back.
+    Jump,
+    /// An answer to the previous state, then a valid one.
+    Stale,
+    /// An answer to the next state, then a valid one.
+    Future,
+    /// An answer with the previous command's number, then a valid one.
+    ReusedSeq,
+    /// The previous state again before this one: its answer goes out again.
+    Duplicate,
+    /// The state before the previous one, then this one.
+    Reordered,
+    /// A state of the wrong joint count, then this one.
+    WrongJoints,
+    /// This state flagged as in the device's safe mode.
+    DeviceSafe,
+}
+
+const KINDS: [Kind; 12] = [
+    Kind::Normal,
+    Kind::Silent,
+    Kind::NonFinite,
+    Kind::OutOfRange,
+    Kind::Jump,
+    Kind::Stale,
+    Kind::Future,
+    Kind::ReusedSeq,
+    Kind::Duplicate,
+    Kind::Reordered,
+    Kind::WrongJoints,
+    Kind::DeviceSafe,
+];
+
+/// States per pattern.
+const PATTERN: u64 = 200;
+
+fn kind(k: u64) -> Kind {
+    match k % PATTERN {
+        0 => Kind::Normal,
+        150..153 => Kind::Silent,
+        n if n % 37 == 0 => Kind::NonFinite,
+        n if n % 23 == 0 => Kind::OutOfRange,
+        n if n % 50 == 0 => Kind::Jump,
+        n if n % 29 == 0 => Kind::Stale,
+        n if n % 31 == 0 => Kind::Future,
+        n if n % 19 == 0 => Kind::ReusedSeq,
+        n if n % 41 == 0 => Kind::Duplicate,
+        n if n % 43 == 0 => Kind::Reordered,
+        n if n % 47 == 0 => Kind::WrongJoints,
+        n if n % 53 == 0 => Kind::DeviceSafe,
+        _ => Kind::Normal,
+    }
+}
+
+fn device_state(seq: u64, joints: usize, flags: u32) -> DeviceState {
+    let t = seq as f64 * 1e-3;
+    let alpha = [0.1 * t.sin(), -0.05 * t.cos(), 0.0];
+    let alpha_dot = [0.1 * t.cos(), 0.05 * t.sin(), 0.0];
+    DeviceState {
+        seq,
+        device_time_ns: seq * 1_000_000,
+        state: StatePayload::new(flags, &alpha[..joints], &alpha_dot[..joints], [20.0, 15.0]),
+    }
+}
+
+/// The stand-in controller: its ports, and the number of its next command.
+struct Controller {
+    states: Inlet<JointState>,
+    commands: Outlet<TensionCommand>,
+    next_seq: u64,
+    last_state: Option<u64>,
+}
+
+impl Controller {
+    fn send(&mut self, seq: u64, state_seq: u64, tension_n: [f64; 2]) {
+        let command = TensionCommand {
+            seq,
+            state_seq,
+            state_stamp_ns: 0,
+            publish_stamp_ns: 0,
+            tension_n,
+            q_rad: 0.0,
+            q_d_rad: 0.0,
+            flags: 0,
+            reserved: 0,
+        };
+        self.commands.send(command).unwrap();
+        self.next_seq = self.next_seq.max(seq + 1);
+    }
+
+    fn answer(&mut self, state_seq: u64, tension_n: [f64; 2]) {
+        self.send(self.next_seq, state_seq, tension_n);
+    }
+
+    fn drain_states(&mut self) {
+        while let Some(s) = self.states.try_receive().unwrap() {
+            self.last_state = Some(s.seq);
+        }
+    }
+}
+
+/// Allocations of the cycles per kind, and the run's report.
+struct Outcome {
+    per_kind: Vec<(Kind, usize)>,
+    cycles: u64,
+    report: BridgeReport,
+    link: MemoryLink,
+}
+
+/// Drives the bridge loop through `patterns` patterns after one of warm-up, counting the
+/// allocations of its cycles only (the stand-in device and controller work between them).
+fn cycles_allocate(wait: WaitStrategy, out_of_range: RangePolicy, patterns: u64) -> Outcome {
+    let config = UdpPlantConfig {
+        joints: JOINTS,
+        device_period_ms: 1.0,
+        connect_timeout_ms: 60_000.0,
+        idle_timeout_ms: 60_000.0,
+        watchdog_periods: 3,
+        safe_tension_n: SAFE,
+        f_min_n: F_MIN,
+        f_max_n: F_MAX,
+        out_of_range,
+        slew_limit_n_per_s: Some(SLEW_N_PER_S),
+        wait,
+        ..UdpPlantConfig::default()
+    };
+    let settings = config.settings().unwrap();
+    let run = unique_run(&format!("alloc-{}", wait.name()));
+    let mut per_kind = KINDS.map(|k| (k, 0));
+    let mut cycles = 0;
+    let mut link = MemoryLink::default();
+    let report = {
+        let plant = RunNode::new(&run, "plant").unwrap();
+        let ports = BridgePorts::open(&plant, &run, wait).unwrap();
+        let node = RunNode::new(&run, "controller").unwrap();
+        let mut controller = Controller {
+            states: node.inlet(&run.joint_state(), CONTROL_BUFFER, WaitStrategy::Event).unwrap(),
+            commands: node.outlet(&run.tension_command()).unwrap(),
+            next_seq: 0,
+            last_state: None,
+        };
+        assert!(ports.connected(true));
+        let mut bridge = BridgeLoop::new(&settings, &link);
+        for k in 0..(patterns + 1) * PATTERN {
+            let kind = kind(k);
+            let t = k as f64 * 1e-3;
+            let good = [20.0 + 5.0 * (7.0 * t).sin(), 15.0 + 3.0 * (3.0 * t).cos()];
+            let flags = if kind == Kind::DeviceSafe { STATE_SAFE_MODE } else { 0 };
+            match kind {
+                Kind::Duplicate => link.deliver(device_state(k - 1, JOINTS, 0)),
+                Kind::Reordered => link.deliver(device_state(k - 2, JOINTS, 0)),
+                Kind::WrongJoints => link.deliver(device_state(k, JOINTS + 1, 0)),
+                _ => {}
+            }
+            link.deliver(device_state(k, JOINTS, flags));
+            match kind {
+                Kind::Silent => {}
+                Kind::NonFinite => controller.answer(k, [f64::NAN, 10.0]),
+                Kind::OutOfRange => controller.answer(k, [150.0, -5.0]),
+                Kind::Jump => controller.answer(k, [55.0, 2.0]),
+                Kind::Stale => controller.answer(k - 1, good),
+                Kind::Future => controller.answer(k + 1, good),
+                Kind::ReusedSeq => controller.send(controller.next_seq - 1, k, good),
+                _ => controller.answer(k, good),
+            }
+            // The ports hold one command (the newest): a dropped one is taken by the cycle
+            // that publishes state k, before the valid one follows.
+            let dropped = matches!(kind, Kind::NonFinite | Kind::Stale | Kind::Future | Kind::ReusedSeq)
+                || (kind == Kind::OutOfRange && out_of_range == RangePolicy::Reject);
+            // Cycles until the device has its answer to state k (the watchdog's, if silent).
+            let give_up = Instant::now() + Duration::from_secs(10);
+            let mut first = true;
+            while first || !link.answered(k) {
+                assert!(Instant::now() < give_up, "state {k} ({kind:?}) unanswered");
+                let (n, flow) = allocations_in(|| bridge.cycle(&mut link, &ports));
+                assert!(flow.unwrap().is_continue());
+                if k >= PATTERN {
+                    per_kind[KINDS.iter().position(|&x| x == kind).unwrap()].1 += n;
+                    cycles += 1;
+                }
+                if std::mem::take(&mut first) && dropped {
+                    assert!(!link.answered(k), "state {k} ({kind:?}): the command was not dropped");
+                    controller.answer(k, good);
+                }
+            }
+            let safe = link.last_command.unwrap().command.flags & COMMAND_HOST_SAFE != 0;
+            assert_eq!(safe, kind == Kind::Silent, "state {k} ({kind:?})");
+            controller.drain_states();
+            assert_eq!(controller.last_state, Some(k), "state {k} ({kind:?}) published");
+        }
+        black_box(bridge.finish(&link))
+    };
+    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "shared-memory files left behind");
+    Outcome { per_kind: per_kind.to_vec(), cycles, report, link }
+}
+
+#[test]
+fn bridge_cycle_allocates_nothing() {
+    let patterns = 3;
+    let mut failures = Vec::new();
+    for wait in WaitStrategy::ALL {
+        for policy in [RangePolicy::Clamp, RangePolicy::Reject] {
+            let Outcome { per_kind, cycles, report: r, link } = cycles_allocate(wait, policy, patterns);
+            let label = format!("{} / {policy:?}", wait.name());
+            let all = patterns + 1;
+            // Every branch ran, in every pattern (the warm-up's included).
+            assert!(cycles >= patterns * PATTERN, "{label}: {cycles} cycles");
+            assert_eq!(link.unguarded, 0, "{label}: a command left the range or the slew limit");
+            assert_eq!(link.hellos, 1, "{label}");
+            assert_eq!(r.states_published, all * PATTERN, "{label}: {r:?}");
+            assert_eq!(r.watchdog_trips, all, "{label}: {r:?}");
+            assert_eq!(r.watchdog_recoveries, all, "{label}: {r:?}");
+            assert_eq!(r.safe_commands_sent, 3 * all, "{label}: {r:?}");
+            for (name, counted) in [
+                ("states_duplicate", r.states_duplicate),
+                ("commands_retransmitted", r.commands_retransmitted),
+                ("states_out_of_order", r.states_out_of_order),
+                ("states_wrong_joints", r.states_wrong_joints),
+                ("states_device_safe_mode", r.states_device_safe_mode),
+                ("commands_rejected_stale", r.commands_rejected_stale),
+                ("commands_rejected_future", r.commands_rejected_future),
+                ("commands_rejected_out_of_order", r.commands_rejected_out_of_order),
+                ("commands_rejected_non_finite", r.commands_rejected_non_finite),
+                ("commands_slew_limited", r.commands_slew_limited),
+            ] {
+                assert!(counted >= all, "{label}: {name} = {counted}: {r:?}");
+            }
+            match policy {
+                RangePolicy::Clamp => assert!(r.commands_clamped >= all, "{label}: {r:?}"),
+                RangePolicy::Reject => assert!(r.commands_rejected_out_of_range >= all, "{label}: {r:?}"),
+            }
+            let allocated: Vec<_> = per_kind.into_iter().filter(|(_, n)| *n > 0).collect();
+            if !allocated.is_empty() {
+                failures.push(format!("{label}: allocations per kind of cycle {allocated:?}"));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "bridge cycles allocated:\n{}", failures.join("\n"));
+}
+
+/// The counter does count: an allocation inside the counted region is seen, once per call.
+#[test]
+fn the_counter_sees_allocations() {
+    assert_eq!(allocations_in(|| drop(black_box(Box::new(7u64)))).0, 1);
+    assert_eq!(allocations_in(|| black_box(format!("{}", black_box(12345)))).0, 1);
+    assert_eq!(allocations_in(|| black_box(7u64)).0, 0);
+}
