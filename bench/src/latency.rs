@@ -352,9 +352,15 @@ fn run_one(
     // Earlier runs' files are still dirty in the page cache; the kernel's writeback of
     // them (non-preemptible here) stalled a pinned SCHED_FIFO plant for 20 ms. Flush now.
     nix::unistd::sync();
-    let (run_dir, summary) =
-        execute_with(&plan.executable, experiment, "xneck bench latency", &plan.runs_dir, Default::default())
-            .map_err(|e| BenchError::Run(format!("{e:#}")))?;
+    let (run_dir, summary) = execute_with(
+        &plan.executable,
+        experiment,
+        "xneck bench latency",
+        &plan.runs_dir,
+        Default::default(),
+        &mut (),
+    )
+    .map_err(|e| BenchError::Run(format!("{e:#}")))?;
     let mut v = LatencyVariant::from_summary(&summary, &run_dir, load, rate, strategy);
     v.load_jitter_series();
     Ok(v)

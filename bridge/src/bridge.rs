@@ -136,6 +136,31 @@ pub struct BridgeReport {
 /// The bridge's ports: those of the plant role (the command inlet is created first).
 pub use xneck_runtime::process::PlantPorts as BridgePorts;
 
+/// What a [`BridgeLoop`] cycle does with its ports: publish a state, take a command. The run's
+/// are the iceoryx2 [`BridgePorts`]; a test can drive cycles over in-memory ones.
+pub trait LoopPorts {
+    /// Publishes `state` to the controller.
+    fn publish_state(&self, state: JointState) -> Result<(), IpcError>;
+    /// The oldest unread command, without waiting.
+    fn try_take_command(&self) -> Result<Option<TensionCommand>, IpcError>;
+    /// The next command, waiting up to `timeout` (by the run's wait strategy).
+    fn take_command_within(&self, timeout: Duration) -> Result<Option<TensionCommand>, IpcError>;
+}
+
+impl LoopPorts for BridgePorts {
+    fn publish_state(&self, state: JointState) -> Result<(), IpcError> {
+        self.states.send(state)
+    }
+
+    fn try_take_command(&self) -> Result<Option<TensionCommand>, IpcError> {
+        self.commands.try_receive()
+    }
+
+    fn take_command_within(&self, timeout: Duration) -> Result<Option<TensionCommand>, IpcError> {
+        self.commands.receive_within(timeout)
+    }
+}
+
 /// The newest published state still waiting for its answer.
 #[derive(Debug, Clone, Copy)]
 struct Pending {
@@ -165,7 +190,7 @@ impl Bridge<'_> {
         &mut self,
         s: &DeviceState,
         link: &mut impl DeviceLink,
-        ports: &BridgePorts,
+        ports: &impl LoopPorts,
     ) -> Result<(), BridgeError> {
         let r = &mut self.report;
         r.states_received += 1;
@@ -195,7 +220,7 @@ impl Bridge<'_> {
         Ok(())
     }
 
-    fn publish(&mut self, s: &DeviceState, ports: &BridgePorts) -> Result<(), IpcError> {
+    fn publish(&mut self, s: &DeviceState, ports: &impl LoopPorts) -> Result<(), IpcError> {
         let j = s.state.joints as usize;
         let mut msg = JointState::new(
             s.seq,
@@ -214,7 +239,7 @@ impl Bridge<'_> {
         }
         msg.answer_received_ns = std::mem::take(&mut self.answer_received_ns);
         msg.publish_stamp_ns = monotonic_ns();
-        ports.states.send(msg)?;
+        ports.publish_state(msg)?;
         self.report.states_published += 1;
         Ok(())
     }
@@ -335,7 +360,7 @@ pub fn run<L: DeviceLink>(
 /// The bridge loop between two cycles: [`run`] is [`BridgeLoop::new`] once the ports are
 /// connected, [`BridgeLoop::cycle`] until `stop()` or the idle time-out, then
 /// [`BridgeLoop::finish`]. Public so that a test can drive single cycles over any
-/// [`DeviceLink`].
+/// [`DeviceLink`] and [`LoopPorts`].
 #[derive(Debug)]
 pub struct BridgeLoop<'a> {
     b: Bridge<'a>,
@@ -387,7 +412,7 @@ impl<'a> BridgeLoop<'a> {
     pub fn cycle(
         &mut self,
         link: &mut impl DeviceLink,
-        ports: &BridgePorts,
+        ports: &impl LoopPorts,
     ) -> Result<ControlFlow<()>, BridgeError> {
         let (settings, b) = (self.b.settings, &mut self.b);
         let now = Instant::now();
@@ -424,13 +449,13 @@ impl<'a> BridgeLoop<'a> {
                 let now = Instant::now();
                 if now >= deadline {
                     b.on_silence(p, link)?;
-                } else if let Some(c) = ports.commands.receive_within(deadline.min(now + self.slice) - now)? {
+                } else if let Some(c) = ports.take_command_within(deadline.min(now + self.slice) - now)? {
                     b.on_command(&c, link)?;
                 }
             }
             None => {
                 // Answers nobody waits for (late, repeated) are counted here.
-                while let Some(c) = ports.commands.try_receive()? {
+                while let Some(c) = ports.try_take_command()? {
                     b.on_command(&c, link)?;
                 }
                 let wait = if b.newest.is_none() {

@@ -1,11 +1,16 @@
 //! One cycle of the bridge loop allocates nothing: a counting global allocator sees zero
 //! allocations on this thread across many `BridgeLoop::cycle` calls after a warm-up. A cycle
-//! takes the device's states from an in-memory `DeviceLink` and publishes them as `JointState`
-//! on real iceoryx2 ports (a unique run, removed at the end), then takes the controller's
-//! command, guards it and sends it to the device, or the watchdog's safe tensions; every branch
-//! (duplicates, reordering, stale, future and out-of-order commands, non-finite and
-//! out-of-range tensions, the slew limit, the host watchdog's trip and recovery) runs inside
-//! the counted region, under every wait strategy.
+//! takes the device's states from an in-memory `DeviceLink` and publishes them as `JointState`,
+//! then takes the controller's command, guards it and sends it to the device, or the
+//! watchdog's safe tensions; every branch (duplicates, reordering, stale, future and
+//! out-of-order commands, non-finite and out-of-range tensions, the slew limit, the host
+//! watchdog's trip and recovery) runs inside the counted region.
+//!
+//! Over in-memory ports the count is zero. Over the run's iceoryx2 ports (a unique run, removed
+//! at the end), under every wait strategy, it is zero outside `Outlet::send`; each send
+//! allocates at most once: iceoryx2 0.10's `Publisher::loan_uninit` puts each loaned sample's
+//! shared state in an `Rc` (eclipse-iceoryx/iceoryx2#101, "Introduce `Rc` with custom
+//! allocator").
 #![allow(unsafe_code)] // GlobalAlloc is an unsafe trait; this one only counts and forwards.
 
 mod common;
@@ -15,13 +20,13 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
-use xneck_bridge::bridge::{BridgeLoop, BridgePorts, BridgeReport};
+use xneck_bridge::bridge::{BridgeLoop, BridgePorts, BridgeReport, LoopPorts};
 use xneck_bridge::config::{RangePolicy, UdpPlantConfig};
 use xneck_bridge::link::{DeviceCommand, DeviceLink, DeviceState, LinkCounters, LinkError};
 use xneck_bridge::protocol::{COMMAND_HOST_SAFE, STATE_SAFE_MODE, StatePayload};
-use xneck_runtime::ipc::{Inlet, Outlet, RunNode, WaitStrategy, finish_run};
+use xneck_runtime::ipc::{Inlet, IpcError, Outlet, RunNode, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, TensionCommand};
-use xneck_runtime::services::CONTROL_BUFFER;
+use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
 
 struct Counting;
 
@@ -202,53 +207,154 @@ fn device_state(seq: u64, joints: usize, flags: u32) -> DeviceState {
     }
 }
 
-/// The stand-in controller: its ports, and the number of its next command.
-struct Controller {
-    states: Inlet<JointState>,
-    commands: Outlet<TensionCommand>,
-    next_seq: u64,
-    last_state: Option<u64>,
+/// The controller's command `seq` answering state `state_seq` with `tension_n`.
+fn command(seq: u64, state_seq: u64, tension_n: [f64; 2]) -> TensionCommand {
+    TensionCommand {
+        seq,
+        state_seq,
+        state_stamp_ns: 0,
+        publish_stamp_ns: 0,
+        tension_n,
+        q_rad: 0.0,
+        q_d_rad: 0.0,
+        flags: 0,
+        reserved: 0,
+    }
 }
 
-impl Controller {
-    fn send(&mut self, seq: u64, state_seq: u64, tension_n: [f64; 2]) {
-        let command = TensionCommand {
-            seq,
-            state_seq,
-            state_stamp_ns: 0,
-            publish_stamp_ns: 0,
-            tension_n,
-            q_rad: 0.0,
-            q_d_rad: 0.0,
-            flags: 0,
-            reserved: 0,
-        };
-        self.commands.send(command).unwrap();
-        self.next_seq = self.next_seq.max(seq + 1);
+/// The bridge's ports ([`LoopPorts`]) and the stand-in controller's end of them.
+trait Harness: LoopPorts {
+    /// The controller sends `command`.
+    fn send_command(&self, command: TensionCommand);
+    /// `seq` of the newest state the controller has seen.
+    fn newest_state(&self) -> Option<u64>;
+    /// States published so far, and the allocations inside those publishes.
+    fn publishes(&self) -> (u64, usize);
+}
+
+/// In-memory ports: one command slot that the newest command replaces (as the run's command
+/// inlet of one sample with safe overflow), and the newest state published.
+#[derive(Debug, Default)]
+struct MemoryPorts {
+    command: Cell<Option<TensionCommand>>,
+    newest: Cell<Option<u64>>,
+}
+
+impl LoopPorts for MemoryPorts {
+    fn publish_state(&self, state: JointState) -> Result<(), IpcError> {
+        self.newest.set(Some(state.seq));
+        Ok(())
     }
 
-    fn answer(&mut self, state_seq: u64, tension_n: [f64; 2]) {
-        self.send(self.next_seq, state_seq, tension_n);
+    fn try_take_command(&self) -> Result<Option<TensionCommand>, IpcError> {
+        Ok(self.command.take())
     }
 
-    fn drain_states(&mut self) {
-        while let Some(s) = self.states.try_receive().unwrap() {
-            self.last_state = Some(s.seq);
+    fn take_command_within(&self, timeout: Duration) -> Result<Option<TensionCommand>, IpcError> {
+        let command = self.command.take();
+        if command.is_none() {
+            // No controller on another thread could answer meanwhile: the wait, and nothing.
+            std::thread::sleep(timeout);
+        }
+        Ok(command)
+    }
+}
+
+impl Harness for MemoryPorts {
+    fn send_command(&self, command: TensionCommand) {
+        self.command.set(Some(command));
+    }
+
+    fn newest_state(&self) -> Option<u64> {
+        self.newest.get()
+    }
+
+    fn publishes(&self) -> (u64, usize) {
+        (0, 0)
+    }
+}
+
+/// The run's iceoryx2 ports, the allocations inside their sends counted apart, and the
+/// controller's ports on a node of its own.
+struct Iceoryx2Ports {
+    ports: BridgePorts,
+    sends: Cell<u64>,
+    send_allocations: Cell<usize>,
+    states: Inlet<JointState>,
+    commands: Outlet<TensionCommand>,
+    newest: Cell<Option<u64>>,
+    // Dropped after the ports.
+    _nodes: [RunNode; 2],
+}
+
+impl Iceoryx2Ports {
+    fn open(run: &RunServices, wait: WaitStrategy) -> Self {
+        let plant = RunNode::new(run, "plant").unwrap();
+        let ports = BridgePorts::open(&plant, run, wait).unwrap();
+        let controller = RunNode::new(run, "controller").unwrap();
+        let states = controller.inlet(&run.joint_state(), CONTROL_BUFFER, WaitStrategy::Event).unwrap();
+        let commands = controller.outlet(&run.tension_command()).unwrap();
+        assert!(ports.connected(true));
+        Self {
+            ports,
+            sends: Cell::new(0),
+            send_allocations: Cell::new(0),
+            states,
+            commands,
+            newest: Cell::new(None),
+            _nodes: [plant, controller],
         }
     }
 }
 
-/// Allocations of the cycles per kind, and the run's report.
-struct Outcome {
-    per_kind: Vec<(Kind, usize)>,
-    cycles: u64,
-    report: BridgeReport,
-    link: MemoryLink,
+impl LoopPorts for Iceoryx2Ports {
+    fn publish_state(&self, state: JointState) -> Result<(), IpcError> {
+        let (n, sent) = allocations_in(|| self.ports.publish_state(state));
+        self.send_allocations.set(self.send_allocations.get() + n);
+        self.sends.set(self.sends.get() + 1);
+        sent
+    }
+
+    fn try_take_command(&self) -> Result<Option<TensionCommand>, IpcError> {
+        self.ports.try_take_command()
+    }
+
+    fn take_command_within(&self, timeout: Duration) -> Result<Option<TensionCommand>, IpcError> {
+        self.ports.take_command_within(timeout)
+    }
 }
 
-/// Drives the bridge loop through `patterns` patterns after one of warm-up, counting the
-/// allocations of its cycles only (the stand-in device and controller work between them).
-fn cycles_allocate(wait: WaitStrategy, out_of_range: RangePolicy, patterns: u64) -> Outcome {
+impl Harness for Iceoryx2Ports {
+    fn send_command(&self, command: TensionCommand) {
+        self.commands.send(command).unwrap();
+    }
+
+    fn newest_state(&self) -> Option<u64> {
+        while let Some(s) = self.states.try_receive().unwrap() {
+            self.newest.set(Some(s.seq));
+        }
+        self.newest.get()
+    }
+
+    fn publishes(&self) -> (u64, usize) {
+        (self.sends.get(), self.send_allocations.get())
+    }
+}
+
+/// What the counted cycles did.
+#[derive(Debug)]
+struct Outcome {
+    /// Per kind of cycle: (kind, cycles, allocations outside the ports' publishes, inside).
+    per_kind: Vec<(Kind, usize, usize, usize)>,
+    cycles: u64,
+    /// States the counted cycles published.
+    publishes: u64,
+}
+
+/// Drives the bridge loop over `ports` through `patterns` patterns after one of warm-up,
+/// counting the allocations of its cycles only (the stand-in device and controller work
+/// between them).
+fn drive(ports: &impl Harness, out_of_range: RangePolicy, patterns: u64) -> Outcome {
     let config = UdpPlantConfig {
         joints: JOINTS,
         device_period_ms: 1.0,
@@ -260,121 +366,160 @@ fn cycles_allocate(wait: WaitStrategy, out_of_range: RangePolicy, patterns: u64)
         f_max_n: F_MAX,
         out_of_range,
         slew_limit_n_per_s: Some(SLEW_N_PER_S),
-        wait,
         ..UdpPlantConfig::default()
     };
     let settings = config.settings().unwrap();
-    let run = unique_run(&format!("alloc-{}", wait.name()));
-    let mut per_kind = KINDS.map(|k| (k, 0));
-    let mut cycles = 0;
+    let mut per_kind = KINDS.map(|k| (k, 0, 0, 0));
+    let (mut cycles, mut publishes) = (0, 0);
     let mut link = MemoryLink::default();
-    let report = {
-        let plant = RunNode::new(&run, "plant").unwrap();
-        let ports = BridgePorts::open(&plant, &run, wait).unwrap();
-        let node = RunNode::new(&run, "controller").unwrap();
-        let mut controller = Controller {
-            states: node.inlet(&run.joint_state(), CONTROL_BUFFER, WaitStrategy::Event).unwrap(),
-            commands: node.outlet(&run.tension_command()).unwrap(),
-            next_seq: 0,
-            last_state: None,
-        };
-        assert!(ports.connected(true));
-        let mut bridge = BridgeLoop::new(&settings, &link);
-        for k in 0..(patterns + 1) * PATTERN {
-            let kind = kind(k);
-            let t = k as f64 * 1e-3;
-            let good = [20.0 + 5.0 * (7.0 * t).sin(), 15.0 + 3.0 * (3.0 * t).cos()];
-            let flags = if kind == Kind::DeviceSafe { STATE_SAFE_MODE } else { 0 };
-            match kind {
-                Kind::Duplicate => link.deliver(device_state(k - 1, JOINTS, 0)),
-                Kind::Reordered => link.deliver(device_state(k - 2, JOINTS, 0)),
-                Kind::WrongJoints => link.deliver(device_state(k, JOINTS + 1, 0)),
-                _ => {}
-            }
-            link.deliver(device_state(k, JOINTS, flags));
-            match kind {
-                Kind::Silent => {}
-                Kind::NonFinite => controller.answer(k, [f64::NAN, 10.0]),
-                Kind::OutOfRange => controller.answer(k, [150.0, -5.0]),
-                Kind::Jump => controller.answer(k, [55.0, 2.0]),
-                Kind::Stale => controller.answer(k - 1, good),
-                Kind::Future => controller.answer(k + 1, good),
-                Kind::ReusedSeq => controller.send(controller.next_seq - 1, k, good),
-                _ => controller.answer(k, good),
-            }
-            // The ports hold one command (the newest): a dropped one is taken by the cycle
-            // that publishes state k, before the valid one follows.
-            let dropped = matches!(kind, Kind::NonFinite | Kind::Stale | Kind::Future | Kind::ReusedSeq)
-                || (kind == Kind::OutOfRange && out_of_range == RangePolicy::Reject);
-            // Cycles until the device has its answer to state k (the watchdog's, if silent).
-            let give_up = Instant::now() + Duration::from_secs(10);
-            let mut first = true;
-            while first || !link.answered(k) {
-                assert!(Instant::now() < give_up, "state {k} ({kind:?}) unanswered");
-                let (n, flow) = allocations_in(|| bridge.cycle(&mut link, &ports));
-                assert!(flow.unwrap().is_continue());
-                if k >= PATTERN {
-                    per_kind[KINDS.iter().position(|&x| x == kind).unwrap()].1 += n;
-                    cycles += 1;
-                }
-                if std::mem::take(&mut first) && dropped {
-                    assert!(!link.answered(k), "state {k} ({kind:?}): the command was not dropped");
-                    controller.answer(k, good);
-                }
-            }
-            let safe = link.last_command.unwrap().command.flags & COMMAND_HOST_SAFE != 0;
-            assert_eq!(safe, kind == Kind::Silent, "state {k} ({kind:?})");
-            controller.drain_states();
-            assert_eq!(controller.last_state, Some(k), "state {k} ({kind:?}) published");
+    // The controller's next command number.
+    let mut next_seq = 0;
+    let mut bridge = BridgeLoop::new(&settings, &link);
+    for k in 0..(patterns + 1) * PATTERN {
+        let kind = kind(k);
+        let t = k as f64 * 1e-3;
+        let good = [20.0 + 5.0 * (7.0 * t).sin(), 15.0 + 3.0 * (3.0 * t).cos()];
+        let flags = if kind == Kind::DeviceSafe { STATE_SAFE_MODE } else { 0 };
+        match kind {
+            Kind::Duplicate => link.deliver(device_state(k - 1, JOINTS, 0)),
+            Kind::Reordered => link.deliver(device_state(k - 2, JOINTS, 0)),
+            Kind::WrongJoints => link.deliver(device_state(k, JOINTS + 1, 0)),
+            _ => {}
         }
-        black_box(bridge.finish(&link))
-    };
-    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "shared-memory files left behind");
-    Outcome { per_kind: per_kind.to_vec(), cycles, report, link }
+        link.deliver(device_state(k, JOINTS, flags));
+        let first = match kind {
+            Kind::Silent => None,
+            Kind::NonFinite => Some((k, [f64::NAN, 10.0])),
+            Kind::OutOfRange => Some((k, [150.0, -5.0])),
+            Kind::Jump => Some((k, [55.0, 2.0])),
+            Kind::Stale => Some((k - 1, good)),
+            Kind::Future => Some((k + 1, good)),
+            _ => Some((k, good)),
+        };
+        if let Some((state_seq, f)) = first {
+            // A reused number is the previous command's.
+            let seq = if kind == Kind::ReusedSeq { next_seq - 1 } else { next_seq };
+            ports.send_command(command(seq, state_seq, f));
+            next_seq = seq + 1;
+        }
+        // The command ports hold one command (the newest): a dropped one is taken by the
+        // cycle that publishes state k, before the valid one follows.
+        let dropped = matches!(kind, Kind::NonFinite | Kind::Stale | Kind::Future | Kind::ReusedSeq)
+            || (kind == Kind::OutOfRange && out_of_range == RangePolicy::Reject);
+        // Cycles until the device has its answer to state k (the watchdog's, if silent).
+        let give_up = Instant::now() + Duration::from_secs(10);
+        let mut first_cycle = true;
+        while first_cycle || !link.answered(k) {
+            assert!(Instant::now() < give_up, "state {k} ({kind:?}) unanswered");
+            let before = ports.publishes();
+            let (n, flow) = allocations_in(|| bridge.cycle(&mut link, ports));
+            assert!(flow.unwrap().is_continue());
+            let after = ports.publishes();
+            if k >= PATTERN {
+                let counts = &mut per_kind[KINDS.iter().position(|&x| x == kind).unwrap()];
+                let inside = after.1 - before.1;
+                counts.1 += 1;
+                (counts.2, counts.3) = (counts.2 + n - inside, counts.3 + inside);
+                cycles += 1;
+                publishes += after.0 - before.0;
+            }
+            if std::mem::take(&mut first_cycle) && dropped {
+                assert!(!link.answered(k), "state {k} ({kind:?}): the command was not dropped");
+                ports.send_command(command(next_seq, k, good));
+                next_seq += 1;
+            }
+        }
+        let safe = link.last_command.unwrap().command.flags & COMMAND_HOST_SAFE != 0;
+        assert_eq!(safe, kind == Kind::Silent, "state {k} ({kind:?})");
+        assert_eq!(ports.newest_state(), Some(k), "state {k} ({kind:?}) published");
+    }
+    let report = bridge.finish(&link);
+    check(&report, &link, out_of_range, patterns, cycles);
+    Outcome { per_kind: per_kind.to_vec(), cycles, publishes }
+}
+
+/// Every branch ran, in every pattern (the warm-up's included), and the guard held.
+fn check(r: &BridgeReport, link: &MemoryLink, out_of_range: RangePolicy, patterns: u64, cycles: u64) {
+    let all = patterns + 1;
+    assert!(cycles >= patterns * PATTERN, "{cycles} cycles");
+    assert_eq!(link.unguarded, 0, "a command left the range or the slew limit");
+    assert_eq!(link.hellos, 1);
+    assert_eq!(r.states_published, all * PATTERN, "{r:?}");
+    assert_eq!(r.watchdog_trips, all, "{r:?}");
+    assert_eq!(r.watchdog_recoveries, all, "{r:?}");
+    assert_eq!(r.safe_commands_sent, 3 * all, "{r:?}");
+    for (name, counted) in [
+        ("states_duplicate", r.states_duplicate),
+        ("commands_retransmitted", r.commands_retransmitted),
+        ("states_out_of_order", r.states_out_of_order),
+        ("states_wrong_joints", r.states_wrong_joints),
+        ("states_device_safe_mode", r.states_device_safe_mode),
+        ("commands_rejected_stale", r.commands_rejected_stale),
+        ("commands_rejected_future", r.commands_rejected_future),
+        ("commands_rejected_out_of_order", r.commands_rejected_out_of_order),
+        ("commands_rejected_non_finite", r.commands_rejected_non_finite),
+        ("commands_slew_limited", r.commands_slew_limited),
+    ] {
+        assert!(counted >= all, "{name} = {counted}: {r:?}");
+    }
+    match out_of_range {
+        RangePolicy::Clamp => assert!(r.commands_clamped >= all, "{r:?}"),
+        RangePolicy::Reject => assert!(r.commands_rejected_out_of_range >= all, "{r:?}"),
+    }
+}
+
+/// The kinds of cycle that allocated outside the ports' publishes, and how often.
+fn allocating(outcome: &Outcome) -> Vec<(Kind, usize)> {
+    outcome.per_kind.iter().filter(|(_, _, n, _)| *n > 0).map(|&(k, _, n, _)| (k, n)).collect()
 }
 
 #[test]
 fn bridge_cycle_allocates_nothing() {
-    let patterns = 3;
+    for policy in [RangePolicy::Clamp, RangePolicy::Reject] {
+        let outcome = drive(&MemoryPorts::default(), policy, 5);
+        let allocated = allocating(&outcome);
+        assert!(
+            allocated.is_empty(),
+            "{policy:?}: {} cycles allocated, per kind of cycle: {allocated:?}",
+            outcome.cycles
+        );
+    }
+}
+
+/// Over the run's ports every allocation is an iceoryx2 loan: one per state published, and,
+/// with a waiter-flag strategy, one per announcement of the reader's flag (spinning, then
+/// waiting: at most two per wait) in the cycles that waited in vain for a command.
+#[test]
+fn bridge_cycle_over_iceoryx2_allocates_only_in_iceoryx2_loans() {
     let mut failures = Vec::new();
     for wait in WaitStrategy::ALL {
-        for policy in [RangePolicy::Clamp, RangePolicy::Reject] {
-            let Outcome { per_kind, cycles, report: r, link } = cycles_allocate(wait, policy, patterns);
-            let label = format!("{} / {policy:?}", wait.name());
-            let all = patterns + 1;
-            // Every branch ran, in every pattern (the warm-up's included).
-            assert!(cycles >= patterns * PATTERN, "{label}: {cycles} cycles");
-            assert_eq!(link.unguarded, 0, "{label}: a command left the range or the slew limit");
-            assert_eq!(link.hellos, 1, "{label}");
-            assert_eq!(r.states_published, all * PATTERN, "{label}: {r:?}");
-            assert_eq!(r.watchdog_trips, all, "{label}: {r:?}");
-            assert_eq!(r.watchdog_recoveries, all, "{label}: {r:?}");
-            assert_eq!(r.safe_commands_sent, 3 * all, "{label}: {r:?}");
-            for (name, counted) in [
-                ("states_duplicate", r.states_duplicate),
-                ("commands_retransmitted", r.commands_retransmitted),
-                ("states_out_of_order", r.states_out_of_order),
-                ("states_wrong_joints", r.states_wrong_joints),
-                ("states_device_safe_mode", r.states_device_safe_mode),
-                ("commands_rejected_stale", r.commands_rejected_stale),
-                ("commands_rejected_future", r.commands_rejected_future),
-                ("commands_rejected_out_of_order", r.commands_rejected_out_of_order),
-                ("commands_rejected_non_finite", r.commands_rejected_non_finite),
-                ("commands_slew_limited", r.commands_slew_limited),
-            ] {
-                assert!(counted >= all, "{label}: {name} = {counted}: {r:?}");
-            }
-            match policy {
-                RangePolicy::Clamp => assert!(r.commands_clamped >= all, "{label}: {r:?}"),
-                RangePolicy::Reject => assert!(r.commands_rejected_out_of_range >= all, "{label}: {r:?}"),
-            }
-            let allocated: Vec<_> = per_kind.into_iter().filter(|(_, n)| *n > 0).collect();
-            if !allocated.is_empty() {
-                failures.push(format!("{label}: allocations per kind of cycle {allocated:?}"));
+        let run = unique_run(&format!("alloc-{}", wait.name()));
+        let outcome = drive(&Iceoryx2Ports::open(&run, wait), RangePolicy::Clamp, 2);
+        assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "shared-memory files left behind");
+        let in_publishes: usize = outcome.per_kind.iter().map(|k| k.3).sum();
+        let outside = allocating(&outcome);
+        println!(
+            "{}: {} cycles, {} states published: {in_publishes} allocations inside the publishes, \
+             outside them per kind of cycle {outside:?}",
+            wait.name(),
+            outcome.cycles,
+            outcome.publishes,
+        );
+        if in_publishes as u64 > outcome.publishes {
+            failures.push(format!(
+                "{}: {in_publishes} allocations in {} publishes",
+                wait.name(),
+                outcome.publishes
+            ));
+        }
+        for &(kind, cycles, n, _) in &outcome.per_kind {
+            let flag_loans = if kind == Kind::Silent && wait.uses_waiter_flag() { 2 * cycles } else { 0 };
+            if n > flag_loans {
+                failures.push(format!("{}: {kind:?}: {n} allocations outside the publishes", wait.name()));
             }
         }
     }
-    assert!(failures.is_empty(), "bridge cycles allocated:\n{}", failures.join("\n"));
+    assert!(failures.is_empty(), "bridge cycles over iceoryx2 allocated:\n{}", failures.join("\n"));
 }
 
 /// The counter does count: an allocation inside the counted region is seen, once per call.

@@ -30,6 +30,10 @@ Start here, in order:
     after_help = START_HERE
 )]
 struct Cli {
+    /// Show every event of the launcher and its processes on the terminal, not only warnings
+    /// and errors (they are always in `results/<run-id>/logs/`).
+    #[arg(short, long, global = true)]
+    verbose: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -81,7 +85,8 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<ExitCode> {
-    let command = Cli::parse().command;
+    let Cli { verbose, command } = Cli::parse();
+    let verbose = verbose || xneck_runtime::logging::verbose_from_env();
     if matches!(command, Command::BenchEcho(_)) {
         // Started by the bench's pinging thread: undo its SCHED_FIFO and CPU before the log
         // writer thread starts, or that thread keeps them (a SCHED_FIFO echo on the same CPU
@@ -97,7 +102,7 @@ fn main() -> anyhow::Result<ExitCode> {
         | Command::ShaperProcess(_)
         | Command::BridgeProcess(_)
         | Command::FakeDeviceProcess(_) => None,
-        _ => xneck_runtime::logging::init(),
+        _ => xneck_runtime::logging::init(verbose),
     };
     let done = match command {
         Command::Params(a) => cmd::model::params(a),
@@ -107,7 +112,7 @@ fn main() -> anyhow::Result<ExitCode> {
         Command::Stability(a) => cmd::model::stability(a),
         Command::Simulate(c) => cmd::simulate::run(c),
         Command::Shaper(c) => cmd::shaper::run(c),
-        Command::Run(a) => cmd::run::run(a),
+        Command::Run(a) => cmd::run::run(a, verbose),
         Command::Bench(c) => cmd::bench::run(c),
         Command::Watch(a) => cmd::watch::watch(a),
         Command::BenchEcho(a) => cmd::bench::echo(a),

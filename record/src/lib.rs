@@ -51,6 +51,9 @@ use xneck_runtime::services::RunServices;
 /// What stopped the recorder from writing its record.
 #[derive(Debug, thiserror::Error)]
 pub enum RecorderError {
+    /// [`RecorderConfig::fail_after`] passed.
+    #[error("an injected failure of the recorder")]
+    Injected,
     /// Subscribing or receiving failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
@@ -117,6 +120,9 @@ pub struct RecorderConfig {
     pub tool_target_m: Option<[f64; 3]>,
     /// Serve the live view (`None`, the default: no server).
     pub live: Option<LiveConfig>,
+    /// Fail with [`RecorderError::Injected`] this long after the start (the run guard's tests;
+    /// `None`, the default: never).
+    pub fail_after: Option<Duration>,
 }
 
 impl Default for RecorderConfig {
@@ -127,6 +133,7 @@ impl Default for RecorderConfig {
             poll_interval: Duration::from_millis(1),
             tool_target_m: None,
             live: None,
+            fail_after: None,
         }
     }
 }
@@ -359,9 +366,14 @@ impl Recorder {
     /// Records until `stop()` returns true, then takes what was published before the stop.
     /// Drains every stream each [`RecorderConfig::poll_interval`].
     pub fn run(&mut self, stop: impl Fn() -> bool) -> Result<(), RecorderError> {
+        let started = Instant::now();
         while !stop() {
             std::thread::sleep(self.config.poll_interval);
             self.poll()?;
+            if self.config.fail_after.is_some_and(|after| started.elapsed() > after) {
+                self.flush()?;
+                return Err(RecorderError::Injected);
+            }
         }
         self.poll()?;
         self.flush()
@@ -507,6 +519,11 @@ impl RecorderThread {
     /// The live view's handle, when it serves one.
     pub fn live(&self) -> Option<&LiveHandle> {
         self.live.as_ref()
+    }
+
+    /// The recorder thread has ended (on its own, it ends only by failing).
+    pub fn has_ended(&self) -> bool {
+        self.handle.is_finished()
     }
 
     /// Stops the recorder after it has taken what was published so far (stop it before the

@@ -12,7 +12,6 @@ use crate::experiment::{Experiment, ExperimentKind, Launch, Program, RestartPoli
 use anyhow::{Context, Result, bail};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use std::io::IsTerminal as _;
 use std::os::unix::process::ExitStatusExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -24,7 +23,7 @@ use xneck_live::LiveConfig;
 use xneck_plant::config::{Pacing, PlantConfig, PlantKind, PlantModel};
 use xneck_plant_node::arm::{PlantReport, STALL};
 use xneck_plant_node::flexible::FlexiblePlantReport;
-use xneck_record::{RecordProgress, RecordSummary, RecorderConfig, RecorderThread};
+use xneck_record::{RecordSummary, RecorderConfig, RecorderThread};
 use xneck_runtime::control::{Conductor, FaultCause, FaultRelay};
 use xneck_runtime::gateway::{GATEWAY_EXECUTABLE, GatewayReport};
 use xneck_runtime::ipc::{StopFlag, WaitReport, clean_stale_runs, finish_run};
@@ -450,18 +449,85 @@ pub struct RunOptions {
     /// The gateway executable of a split run; default `xneck-gateway` beside the `xneck`
     /// executable.
     pub gateway: Option<PathBuf>,
+    /// Fail the launcher itself at this stage of the run (the run guard's tests); default none.
+    pub inject: Option<InjectedFault>,
+    /// The processes print every event on stderr, not only warnings and errors.
+    pub verbose: bool,
+}
+
+/// A failure of the launcher itself, injected at one stage of a run, to show that every path
+/// after the first spawn stops every child, joins the recorder, removes the run's shared memory
+/// and writes a failed `summary.json` with the cause.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum InjectedFault {
+    /// A set-up step after the first process is spawned fails.
+    SetupAfterSpawn,
+    /// Spawning the last process fails.
+    Spawn,
+    /// The processes never report ready (the ready time-out passes at once).
+    ReadyTimeout,
+    /// The recorder fails while the run goes on.
+    Recorder,
+    /// The launcher panics while it supervises the run.
+    Panic,
+}
+
+/// What a run tells the one who started it, as it goes (`xneck run` draws a progress bar from
+/// it). Every method has a default that ignores the news; `()` ignores everything.
+pub trait RunObserver {
+    /// The run is set up and its processes are about to start.
+    fn started(&mut self, _run: &RunStarted) {}
+    /// The plant's progress, about five times a second (the plant's host only).
+    fn progress(&mut self, _progress: &RunProgress) {}
+    /// Every process has ended; the record is being finished.
+    fn ended(&mut self) {}
+}
+
+impl RunObserver for () {}
+
+/// A run about to start its processes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunStarted {
+    /// The run id.
+    pub run_id: String,
+    /// Where it records (`results/<run-id>`).
+    pub out: PathBuf,
+    /// The experiment in a few words: name, pacing, rate, duration, hosts, source.
+    pub description: String,
+    /// The live view's address (`ws://…`), when it serves one.
+    pub live_url: Option<String>,
+    /// The run waits for a live-view client to subscribe before it starts.
+    pub waits_for_live_client: bool,
+    /// Simulated seconds the plant runs.
+    pub duration_s: f64,
+}
+
+/// How far the plant of a running run is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunProgress {
+    /// Simulated time of the newest recorded state (s).
+    pub sim_time_s: f64,
+    /// The run's simulated duration (s).
+    pub duration_s: f64,
+    /// States recorded so far.
+    pub states: u64,
+    /// Deadline misses the plant reported so far.
+    pub deadline_misses: u64,
 }
 
 /// Launches, supervises and records one run of `experiment` under `results/<run-id>/`; returns
-/// that directory and the summary written there. A failed process is in the summary, not an error.
-/// The processes are this executable's hidden subcommands.
+/// that directory and the summary written there. A failed process, and a failure of the launcher
+/// after the first process started, are in the summary (outcome `failed`, with the cause), not an
+/// error. The processes are this executable's hidden subcommands.
 pub fn execute(
     experiment: Experiment,
     source: &str,
     results: &Path,
     options: RunOptions,
+    observer: &mut dyn RunObserver,
 ) -> Result<(PathBuf, RunSummary)> {
-    execute_with(&std::env::current_exe()?, experiment, source, results, options)
+    execute_with(&std::env::current_exe()?, experiment, source, results, options, observer)
 }
 
 /// The parts of a run this launcher starts: the hosts' iceoryx2 domains (`None`: the one default
@@ -498,14 +564,62 @@ fn gateway_executable(explicit: Option<&Path>, executable: &Path) -> Result<Path
     Ok(path)
 }
 
+/// What a run has started that must be stopped or removed on every way out: the children, the
+/// handshake, the recorder thread, the run's shared memory in each of its domains. Its `Drop` does
+/// all of it, so even a panic in the launcher's own ending leaves nothing behind; the normal
+/// ending calls the same steps in order and keeps what they return for the summary.
+struct RunGuard {
+    children: Vec<Supervised>,
+    conductor: Option<Conductor>,
+    relay: Option<FaultRelay>,
+    recorder: Option<RecorderThread>,
+    domains: Vec<RunServices>,
+}
+
+impl RunGuard {
+    /// Every child still running gets the stop message, then SIGTERM after 2 s, then SIGKILL
+    /// after 2 s more; returns once every child is reaped.
+    fn stop_children(&mut self) {
+        if self.children.iter().any(|c| c.status.is_none())
+            && let Some(conductor) = self.conductor.as_mut()
+        {
+            let _ = conductor.stop();
+        }
+        shut_down(&mut self.children);
+    }
+
+    /// Joins the recorder (after the processes: their linger lets it drain every stream first).
+    fn finish_recorder(&mut self) -> Option<Result<RecordSummary, xneck_record::RecorderError>> {
+        self.recorder.take().map(RecorderThread::finish)
+    }
+
+    /// Removes the run's shared memory; returns what could not be removed.
+    fn remove_files(&mut self) -> Vec<PathBuf> {
+        self.conductor = None;
+        self.relay = None;
+        self.domains.drain(..).flat_map(|run| finish_run(&run)).collect()
+    }
+}
+
+impl Drop for RunGuard {
+    fn drop(&mut self) {
+        self.stop_children();
+        drop(self.finish_recorder());
+        self.remove_files();
+    }
+}
+
 /// [`execute`] with the processes started from `executable` (an `xneck` binary), for callers
-/// that are not `xneck` themselves (tests, other tools).
+/// that are not `xneck` themselves (tests, other tools). The children are spawned from the
+/// calling thread, whose end is their parent's death (they stop on it): call it from a thread
+/// that lives as long as the run.
 pub fn execute_with(
     executable: &Path,
     experiment: Experiment,
     source: &str,
     results: &Path,
     options: RunOptions,
+    observer: &mut dyn RunObserver,
 ) -> Result<(PathBuf, RunSummary)> {
     experiment.validate()?;
     let (domains, plant_domain) = parts_here(&experiment, options.host.as_deref())?;
@@ -528,9 +642,13 @@ pub fn execute_with(
         ),
     };
     let services = RunServices::new(&run_id)?.in_domain(plant_domain.as_deref())?;
+    let domain_services = domains
+        .iter()
+        .map(|d| -> Result<RunServices> { Ok(RunServices::new(&run_id)?.in_domain(d.as_deref())?) })
+        .collect::<Result<Vec<_>>>()?;
     let stale_runs_cleaned = clean_stale_runs(Duration::from_secs(10));
     for id in &stale_runs_cleaned {
-        eprintln!("cleaned the shared memory left by crashed run {id}");
+        tracing::info!(run = %id, "cleaned the shared memory left by a crashed run");
     }
     let out = results.join(&run_id);
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -541,8 +659,15 @@ pub fn execute_with(
         launches.extend(experiment.launches_on(domain.as_deref(), &run_id)?);
     }
     let stop = StopFlag::on_termination_signals()?;
-    let live = options.live.filter(|_| conducts);
-    let recorder = conducts
+    let live = options.live.clone().filter(|_| conducts);
+    let mut guard = RunGuard {
+        children: Vec::new(),
+        conductor: None,
+        relay: None,
+        recorder: None,
+        domains: domain_services,
+    };
+    guard.recorder = conducts
         .then(|| {
             RecorderThread::start(
                 &services,
@@ -553,15 +678,17 @@ pub fn execute_with(
                     tool_target_m: (experiment.kind == ExperimentKind::FlexibleLoad)
                         .then_some(experiment.tool_move.target_m),
                     live: live.clone(),
+                    fail_after: (options.inject == Some(InjectedFault::Recorder))
+                        .then_some(Duration::from_millis(300)),
                     ..RecorderConfig::default()
                 },
             )
         })
         .transpose()?;
     // Before the processes: no Ready may be missed.
-    let mut conductor = conducts.then(|| Conductor::new(&services)).transpose()?;
+    guard.conductor = conducts.then(|| Conductor::new(&services)).transpose()?;
     // Another host's launcher speaks for its processes that die without a word.
-    let mut relay = match (conducts, domains.as_slice()) {
+    guard.relay = match (conducts, domains.as_slice()) {
         (false, [domain]) => {
             Some(FaultRelay::new(&RunServices::new(&run_id)?.in_domain(domain.as_deref())?)?)
         }
@@ -572,118 +699,77 @@ pub fn execute_with(
         None if plant_domain.is_some() => format!(", {} hosts on this machine", experiment.hosts.len()),
         None => String::new(),
     };
-    eprintln!(
-        "run {run_id}: {} ({:?}, {} Hz, {} s{hosts_note}) from {source}",
-        experiment.name, plant_config.pacing, plant_config.rate_hz, plant_config.duration_s
-    );
-    if let Some(handle) = recorder.as_ref().and_then(RecorderThread::live) {
-        eprintln!(
-            "live view: {} (open Foxglove → Open connection → Foxglove WebSocket; layout: \
-             docs/foxglove/xneck-default-layout.json)",
-            handle.url()
-        );
-        if live.as_ref().is_some_and(|l| l.wait_for_client) {
-            eprintln!("waiting for a Foxglove client to subscribe before starting the run (Ctrl-C stops)");
-            if !handle.wait_for_subscriber(|| stop.is_set()) {
-                drop(conductor);
-                let _ = recorder.map(RecorderThread::finish);
-                let _ = finish_run(&services);
-                bail!("stopped before a live-view client subscribed; nothing was run");
-            }
-        }
+    let live_handle = guard.recorder.as_ref().and_then(RecorderThread::live).cloned();
+    observer.started(&RunStarted {
+        run_id: run_id.clone(),
+        out: out.clone(),
+        description: format!(
+            "{} ({:?}, {} Hz, {} s{hosts_note}) from {source}",
+            experiment.name, plant_config.pacing, plant_config.rate_hz, plant_config.duration_s
+        ),
+        live_url: live_handle.as_ref().map(|h| h.url()),
+        waits_for_live_client: live_handle.is_some() && live.as_ref().is_some_and(|l| l.wait_for_client),
+        duration_s: plant_config.duration_s,
+    });
+    if let Some(handle) = &live_handle
+        && live.as_ref().is_some_and(|l| l.wait_for_client)
+        && !handle.wait_for_subscriber(|| stop.is_set())
+    {
+        drop(guard);
+        bail!("stopped before a live-view client subscribed; nothing was run");
     }
-    let programs = Programs { xneck: executable, gateway: gateway.as_deref() };
-    let mut children = Vec::new();
-    for launch in &launches {
-        let path = out.join(format!("{}.toml", launch.file_stem()));
-        std::fs::write(&path, &launch.config)?;
-        children.push(spawn(&programs, launch, &out, &run_id, &path, &experiment)?);
-    }
+    let programs = Programs { xneck: executable, gateway: gateway.as_deref(), verbose: options.verbose };
     let steal_clock = crate::steal::StealClock::now();
-    let timeout = Duration::from_millis(experiment.ready_timeout_ms);
-    let mut error = None;
-    let mut abandon = || {
-        reap(&mut children);
-        stop.is_set() || children.iter().any(|c| c.status.is_some())
+    let conducted = {
+        let setting = Conduct {
+            programs: &programs,
+            experiment: &experiment,
+            launches: &launches,
+            out: &out,
+            run_id: &run_id,
+            plant: &plant_config,
+            stop: &stop,
+            inject: options.inject,
+        };
+        // A panic of the launcher while the run goes on ends the run as any failure does.
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| setting.run(&mut guard, observer)))
+            .unwrap_or_else(|panic| Err(anyhow::anyhow!("the launcher panicked: {}", panic_text(&*panic))))
     };
-    let ready = match conductor.as_mut() {
-        Some(conductor) => conductor.wait_ready(&experiment.roles(), timeout, &mut abandon),
-        None => Ok(()),
-    };
-    let failed = match ready {
-        Ok(()) => {
-            if let Some(conductor) = conductor.as_mut() {
-                conductor.start()?;
-            }
-            let limit = Duration::from_secs_f64(plant_config.duration_s * 20.0 + 60.0)
-                + Duration::from_millis(experiment.ready_timeout_ms);
-            let mut restarter = Restarter {
-                programs: &programs,
-                experiment: &experiment,
-                launches: &launches,
-                out: &out,
-                run_id: &run_id,
-                left: experiment.max_restarts,
-            };
-            let progress = recorder.as_ref().map(RecorderThread::progress);
-            let mut watch = Supervision {
-                conductor: conductor.as_mut(),
-                relay: relay.as_mut(),
-                stop: &stop,
-                limit,
-                progress: progress.as_deref(),
-                plant: &plant_config,
-            };
-            watch.supervise(&mut children, &mut restarter)
-        }
+    let (failed, mut error) = match conducted {
+        Ok(Conducted { failed, error }) => (failed, error),
         Err(e) => {
-            eprintln!("{e}: stopping the run");
-            // A process that died while the others waited is the one to name.
-            let failed =
-                children.iter().find(|c| c.status.is_some_and(|s| !s.success())).map(|c| c.role).or_else(
-                    || match &e {
-                        xneck_runtime::control::ControlError::NotReady { missing, .. } => {
-                            missing.first().copied()
-                        }
-                        _ => None,
-                    },
-                );
-            error = Some(e.to_string());
-            if let Some(conductor) = conductor.as_mut() {
-                let _ = conductor.stop();
-            }
-            shut_down(&mut children);
-            failed
+            tracing::error!("{e:#}: stopping the run");
+            (None, Some(format!("{e:#}")))
         }
     };
+    guard.stop_children();
+    observer.ended();
     let host_steal = steal_clock.and_then(|clock| clock.since());
     if let Some(name) = failed
         && error.is_none()
     {
         error = Some(format!("the {name} process exited with an error"));
     }
-    let faults: Vec<ReportedFault> = conductor
+    let faults: Vec<ReportedFault> = guard
+        .conductor
         .as_mut()
         .map(|c| c.faults().iter().map(|&(role, cause)| ReportedFault { role, cause }).collect())
         .unwrap_or_default();
     for f in &faults {
-        eprintln!("the {} process reported fault {}", f.role, f.cause);
+        tracing::warn!(role = %f.role, cause = %f.cause, "a process reported a fault");
     }
-    // After the processes: their 100 ms linger lets the recorder drain every stream first.
-    let record = match recorder.map(RecorderThread::finish) {
+    let record = match guard.finish_recorder() {
         Some(Ok(record)) => Some(record),
         Some(Err(e)) => {
-            eprintln!("recorder: {e}");
+            tracing::error!("recorder: {e}");
+            error.get_or_insert_with(|| format!("recorder: {e}"));
             None
         }
         None => None,
     };
-    drop((conductor, relay));
-    let mut leftover_files = Vec::new();
-    for domain in &domains {
-        leftover_files.extend(finish_run(&RunServices::new(&run_id)?.in_domain(domain.as_deref())?));
-    }
-    let processes: Vec<ProcessOutcome> = children
+    let leftover_files = guard.remove_files();
+    let processes: Vec<ProcessOutcome> = guard
+        .children
         .iter()
         .zip(&launches)
         .map(|(c, launch)| {
@@ -701,10 +787,10 @@ pub fn execute_with(
             }
         })
         .collect();
-    let outcome = match (failed, stop.is_set()) {
-        (Some(_), _) => RunOutcome::Failed,
-        (None, true) => RunOutcome::Interrupted,
-        (None, false) => RunOutcome::Completed,
+    let outcome = match (failed.is_some() || error.is_some(), stop.is_set()) {
+        (true, _) => RunOutcome::Failed,
+        (false, true) => RunOutcome::Interrupted,
+        (false, false) => RunOutcome::Completed,
     };
     let published = processes
         .iter()
@@ -738,21 +824,127 @@ pub fn execute_with(
     Ok((out, summary))
 }
 
+/// A panic's message, when it has one.
+fn panic_text(panic: &(dyn std::any::Any + Send)) -> &str {
+    panic
+        .downcast_ref::<&str>()
+        .copied()
+        .or_else(|| panic.downcast_ref::<String>().map(String::as_str))
+        .unwrap_or("")
+}
+
+/// What the conduct of a run needs, set up before its first process starts.
+struct Conduct<'a> {
+    programs: &'a Programs<'a>,
+    experiment: &'a Experiment,
+    launches: &'a [Launch],
+    out: &'a Path,
+    run_id: &'a str,
+    plant: &'a PlantConfig,
+    stop: &'a StopFlag,
+    inject: Option<InjectedFault>,
+}
+
+/// How a run's conduct ended, when the launcher itself did not fail.
+struct Conducted {
+    /// The first process that failed or never got ready.
+    failed: Option<ProcessRole>,
+    /// What went wrong, when the handshake did.
+    error: Option<String>,
+}
+
+impl Conduct<'_> {
+    /// Spawns every process into `guard`, waits until all are ready, starts and supervises them.
+    /// An error is a failure of the launcher; the caller stops whatever `guard` holds.
+    fn run(&self, guard: &mut RunGuard, observer: &mut dyn RunObserver) -> Result<Conducted> {
+        let last = self.launches.len().saturating_sub(1);
+        for (i, launch) in self.launches.iter().enumerate() {
+            let path = self.out.join(format!("{}.toml", launch.file_stem()));
+            std::fs::write(&path, &launch.config).with_context(|| format!("writing {}", path.display()))?;
+            let programs = match self.inject {
+                Some(InjectedFault::Spawn) if i == last && i > 0 => {
+                    &Programs { xneck: Path::new("/nonexistent/xneck"), ..*self.programs }
+                }
+                _ => self.programs,
+            };
+            guard.children.push(spawn(programs, launch, self.out, self.run_id, &path, self.experiment)?);
+            if self.inject == Some(InjectedFault::SetupAfterSpawn) {
+                bail!("injected: a set-up step after the first spawn failed");
+            }
+        }
+        let timeout = match self.inject {
+            Some(InjectedFault::ReadyTimeout) => Duration::ZERO,
+            _ => Duration::from_millis(self.experiment.ready_timeout_ms),
+        };
+        let RunGuard { children, conductor, relay, recorder, .. } = guard;
+        let mut abandon = || {
+            reap(children);
+            self.stop.is_set() || children.iter().any(|c| c.status.is_some())
+        };
+        let ready = match conductor.as_mut() {
+            Some(conductor) => conductor.wait_ready(&self.experiment.roles(), timeout, &mut abandon),
+            None => Ok(()),
+        };
+        if let Err(e) = ready {
+            tracing::warn!("{e}: stopping the run");
+            // A process that died while the others waited is the one to name.
+            let failed =
+                children.iter().find(|c| c.status.is_some_and(|s| !s.success())).map(|c| c.role).or_else(
+                    || match &e {
+                        xneck_runtime::control::ControlError::NotReady { missing, .. } => {
+                            missing.first().copied()
+                        }
+                        _ => None,
+                    },
+                );
+            return Ok(Conducted { failed, error: Some(e.to_string()) });
+        }
+        if let Some(conductor) = conductor.as_mut() {
+            conductor.start()?;
+        }
+        let limit = Duration::from_secs_f64(self.plant.duration_s * 20.0 + 60.0)
+            + Duration::from_millis(self.experiment.ready_timeout_ms);
+        let mut restarter = Restarter {
+            programs: self.programs,
+            experiment: self.experiment,
+            launches: self.launches,
+            out: self.out,
+            run_id: self.run_id,
+            left: self.experiment.max_restarts,
+        };
+        let mut watch = Supervision {
+            conductor: conductor.as_mut(),
+            relay: relay.as_mut(),
+            recorder: recorder.as_ref(),
+            stop: self.stop,
+            limit,
+            plant: self.plant,
+            panic_after: (self.inject == Some(InjectedFault::Panic)).then_some(Duration::from_millis(300)),
+        };
+        watch.supervise(children, &mut restarter, observer)
+    }
+}
+
 /// The report a process printed, if it printed one (a process killed early prints none); one
 /// that does not parse as its type is named on stderr and left out.
 fn read_report(path: &Path, role: ProcessRole, experiment: &Experiment) -> Option<ProcessReport> {
     let text = std::fs::read_to_string(path).ok().filter(|t| !t.trim().is_empty())?;
     ProcessReport::parse(&text, role, experiment)
-        .inspect_err(|e| eprintln!("the {role} process's report {}: {e}", path.display()))
+        .inspect_err(
+            |e| tracing::warn!(%role, path = %path.display(), "the process's report does not parse: {e}"),
+        )
         .ok()
 }
 
 /// The executables a run starts its processes from.
+#[derive(Clone, Copy)]
 struct Programs<'a> {
     /// `xneck`, whose hidden subcommands are the roles.
     xneck: &'a Path,
     /// `xneck-gateway`, in a run over `[hosts]`.
     gateway: Option<&'a Path>,
+    /// Their stderr shows every event.
+    verbose: bool,
 }
 
 fn spawn(
@@ -776,6 +968,9 @@ fn spawn(
     };
     command.arg("--config").arg(config);
     command.env(xneck_runtime::logging::LOG_DIR_ENV, out.join("logs"));
+    if programs.verbose {
+        command.env(xneck_runtime::logging::VERBOSE_ENV, "1");
+    }
     if launch.supervised {
         let timeout = experiment.ready_timeout_ms.to_string();
         command.args(["--run-id", run_id, "--supervised", "--ready-timeout-ms", &timeout]);
@@ -833,6 +1028,9 @@ fn next_failure(children: &mut [Supervised]) -> Option<usize> {
     Some(i)
 }
 
+/// How often the observer hears of the plant's progress.
+const PROGRESS_EVERY: Duration = Duration::from_millis(200);
+
 /// What [`Supervision::supervise`] watches besides the children.
 struct Supervision<'a> {
     /// The run's handshake, on the plant's host; `None` on another host of a split run, whose
@@ -840,10 +1038,13 @@ struct Supervision<'a> {
     conductor: Option<&'a mut Conductor>,
     /// On another host of a split run: reports its processes killed by a signal.
     relay: Option<&'a mut FaultRelay>,
+    /// The recorder (the plant's host): its progress is shown, and its early end fails the run.
+    recorder: Option<&'a RecorderThread>,
     stop: &'a StopFlag,
     limit: Duration,
-    progress: Option<&'a RecordProgress>,
     plant: &'a PlantConfig,
+    /// Panic this long after the start (an injected fault of the launcher).
+    panic_after: Option<Duration>,
 }
 
 impl Supervision<'_> {
@@ -851,14 +1052,23 @@ impl Supervision<'_> {
     /// (of a child, or a Fault from a process of another host), a Ctrl-C, or the time limit
     /// stops the others: the stop message, then SIGTERM after 2 s, then SIGKILL after 2 s more;
     /// on another host only a Ctrl-C or the time limit does (with SIGTERM), and a child killed
-    /// by a signal is reported on the status stream. Shows progress meanwhile. Returns the first
-    /// failed process.
-    fn supervise(&mut self, children: &mut [Supervised], restarter: &mut Restarter) -> Option<ProcessRole> {
+    /// by a signal is reported on the status stream. A recorder that ends early stops the run
+    /// too. Tells `observer` the progress meanwhile. Returns the first failed process.
+    fn supervise(
+        &mut self,
+        children: &mut [Supervised],
+        restarter: &mut Restarter,
+        observer: &mut dyn RunObserver,
+    ) -> Result<Conducted> {
         let started = Instant::now();
         let mut failed = None;
+        let mut error = None;
         let mut stopping_since: Option<Instant> = None;
-        let mut shown = Progress::new();
+        let mut shown = Instant::now();
         loop {
+            if self.panic_after.is_some_and(|after| started.elapsed() > after) {
+                panic!("injected: the launcher panics while it supervises the run");
+            }
             reap(children);
             // Failures while stopping (a process killed by the escalation) are not the run's.
             while let Some(i) = next_failure(children)
@@ -870,7 +1080,7 @@ impl Supervision<'_> {
                     None => false,
                 };
                 if !restarted {
-                    eprintln!("the {role} process exited with an error: stopping the others");
+                    tracing::warn!(%role, "the process exited with an error: stopping the others");
                     failed = Some(role);
                     // Killed, it could not send its Fault: the plant's host must hear of it.
                     if let Some(relay) = self.relay.as_deref_mut()
@@ -889,17 +1099,26 @@ impl Supervision<'_> {
                 && let Some(&(role, cause)) =
                     conductor.faults().iter().find(|(role, _)| children.iter().all(|c| c.role != *role))
             {
-                eprintln!("the {role} process of another host failed ({cause}): stopping the run");
+                tracing::warn!(%role, %cause, "a process of another host failed: stopping the run");
                 failed = Some(role);
             }
+            // The recorder ends only when told to: an early end is its failure (the cause comes
+            // with its join).
+            if error.is_none()
+                && stopping_since.is_none()
+                && self.recorder.is_some_and(RecorderThread::has_ended)
+            {
+                tracing::error!("the recorder stopped: stopping the run");
+                error = Some("the recorder stopped during the run".to_string());
+            }
             if children.iter().all(|c| c.status.is_some()) {
-                shown.finish();
-                return failed;
+                return Ok(Conducted { failed, error });
             }
             // The plant's end is the run's end (a device behind a bridge ends first; the bridge
             // notices its silence and ends after it).
             let plant_finished = children.iter().any(|c| c.role == ProcessRole::Plant && c.status.is_some());
-            let conducted_end = self.conductor.is_some() && (plant_finished || failed.is_some());
+            let conducted_end =
+                self.conductor.is_some() && (plant_finished || failed.is_some() || error.is_some());
             if stopping_since.is_none()
                 && (conducted_end || self.stop.is_set() || started.elapsed() > self.limit)
             {
@@ -918,8 +1137,17 @@ impl Supervision<'_> {
                 }
                 _ => {}
             }
-            if let Some(progress) = self.progress {
-                shown.show(progress, self.plant);
+            if let Some(recorder) = self.recorder
+                && shown.elapsed() >= PROGRESS_EVERY
+            {
+                shown = Instant::now();
+                let progress = recorder.progress();
+                observer.progress(&RunProgress {
+                    sim_time_s: progress.sim_time_s(),
+                    duration_s: self.plant.duration_s,
+                    states: progress.states(),
+                    deadline_misses: progress.deadline_misses(),
+                });
             }
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -1000,46 +1228,6 @@ fn shut_down(children: &mut [Supervised]) {
 fn signal_all(children: &[Supervised], signal: nix::sys::signal::Signal) {
     for c in children.iter().filter(|c| c.status.is_none()) {
         let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(c.child.id() as i32), signal);
-    }
-}
-
-/// The progress line on stderr: rewritten in place on a terminal, a line a second otherwise.
-struct Progress {
-    last: Instant,
-    terminal: bool,
-    printed: bool,
-}
-
-impl Progress {
-    fn new() -> Self {
-        Self { last: Instant::now(), terminal: std::io::stderr().is_terminal(), printed: false }
-    }
-
-    fn show(&mut self, progress: &RecordProgress, plant: &PlantConfig) {
-        let every = if self.terminal { Duration::from_millis(200) } else { Duration::from_secs(1) };
-        if self.last.elapsed() < every {
-            return;
-        }
-        self.last = Instant::now();
-        let line = format!(
-            "  t = {:6.2} / {:.2} s   states {:>7}   deadline misses {}",
-            progress.sim_time_s(),
-            plant.duration_s,
-            progress.states(),
-            progress.deadline_misses()
-        );
-        if self.terminal {
-            eprint!("\r{line}");
-        } else {
-            eprintln!("{line}");
-        }
-        self.printed = true;
-    }
-
-    fn finish(&self) {
-        if self.terminal && self.printed {
-            eprintln!();
-        }
     }
 }
 

@@ -1,10 +1,15 @@
 //! Thin layer over iceoryx2: one node per process, and for every stream a publisher with the
 //! notifier that wakes its readers ([`Outlet`]) or a subscriber with its listener ([`Inlet`]).
 //!
-//! Each run gets its own iceoryx2 file prefix (`xneck_<run-id>_`), so the shared-memory and node
-//! files of a run can be found, checked for leaks and cleaned after a crash without touching any
-//! other run. Sending and receiving allocate nothing; waiting blocks on the listener (no busy
-//! polling) unless the [`WaitStrategy`] says otherwise.
+//! Each user's runs live under an iceoryx2 root of their own (`/tmp/xneck-<uid>/`, 0700, or
+//! [`IPC_ROOT_ENV`]), and each run gets its own iceoryx2 file prefix (`xneck<uid>_<run-id>_`), so
+//! the shared-memory and node files of a run can be found, checked for leaks and cleaned after a
+//! crash without touching any other run or any other user's, and another user's runs neither
+//! block nor see them. The run's files are made private (0600, directories 0700) once iceoryx2
+//! created them; each process of a run leaves an owner record under the root, so a run is only
+//! cleaned as stale once none of its processes lives ([`clean_stale_runs`]). Sending and
+//! receiving allocate nothing; waiting blocks on the listener (no busy polling) unless the
+//! [`WaitStrategy`] says otherwise.
 //!
 //! Waiter flags ([`WaitStrategy::WaiterFlag`], [`WaitStrategy::Predictive`]): a reader that may
 //! block announces it on a small side stream of its service (`<service>/waiters`) before it
@@ -32,13 +37,16 @@ use std::time::{Duration, Instant};
 /// Failures of the IPC layer, with the service they concern.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
-    /// Creating the node, a service or a port failed.
-    #[error("iceoryx2 set-up of '{what}': {detail}")]
+    /// Creating the node, a service or a port failed, or the run's root directory is unusable.
+    #[error("iceoryx2 set-up of '{what}': {detail}{hint}")]
     Setup {
         /// Node or service name.
         what: String,
         /// iceoryx2's message.
         detail: String,
+        /// What to check, starting with " — " (the root directory and file prefix used, and
+        /// what may be in the way); empty when there is nothing to add.
+        hint: String,
     },
     /// Sending or receiving failed at run time.
     #[error("iceoryx2 transfer on '{what}': {detail}")]
@@ -51,7 +59,7 @@ pub enum IpcError {
 }
 
 fn setup(what: &str, e: impl Debug) -> IpcError {
-    IpcError::Setup { what: what.to_string(), detail: format!("{e:?}") }
+    IpcError::Setup { what: what.to_string(), detail: format!("{e:?}"), hint: String::new() }
 }
 
 pub use xneck_common::settings::WaitStrategy;
@@ -155,57 +163,366 @@ fn waiters_service(service: &str) -> String {
     format!("{service}/waiters")
 }
 
-/// The iceoryx2 file prefix of a run: every file the run creates starts with it. A named domain
-/// adds `.<domain>` (a character no run id has, so no domain's prefix starts with another's).
+/// Environment variable: the directory under which this process's runs keep their iceoryx2
+/// files (node, service and socket files) instead of the user's default `/tmp/xneck-<uid>/`.
+///
+/// Read once per process; every process of a run must see the same value (the launcher's
+/// children inherit it). A relative path is taken from the working directory at that moment.
+/// Tests give each test a directory of its own with it: the shared-memory files of its runs in
+/// /dev/shm then carry a tag of the directory too ([`file_prefix`]), so runs under two roots
+/// never share a file, and [`leftover_files`], [`finish_run`] and [`clean_stale_runs`] see only
+/// the runs under this root.
+pub const IPC_ROOT_ENV: &str = "XNECK_IPC_ROOT";
+
+/// The longest iceoryx2 root and file prefix together. An event service's socket is
+/// `<root><prefix><listener id>.event`, and a Unix socket's path has at most 108 bytes; the id is
+/// a u128 in decimal (31 digits in a young process, 32 once it made about 130 ids, 33 after
+/// about 1300). 70 is what ran before: `/tmp/iceoryx2/` with a 56-character prefix worked, 58
+/// failed (`ResourceCreationFailed`).
+pub const MAX_ROOT_AND_PREFIX_LEN: usize = 70;
+
+/// Where this process's runs live: the iceoryx2 root and the start of every file name.
+#[derive(Debug)]
+struct IpcRoot {
+    /// The directory, absolute, with a trailing `/` (iceoryx2's form).
+    dir: String,
+    /// `xneck<uid>_` under the default root, `xneck<uid>-<hash of the root>_` under another.
+    stem: String,
+}
+
+/// The root of this process, resolved once ([`IPC_ROOT_ENV`], else `/tmp/xneck-<uid>/`).
+fn ipc_root_state() -> &'static IpcRoot {
+    static ROOT: std::sync::OnceLock<IpcRoot> = std::sync::OnceLock::new();
+    ROOT.get_or_init(|| {
+        let uid = nix::unistd::geteuid().as_raw();
+        let chosen = std::env::var_os(IPC_ROOT_ENV).filter(|v| !v.is_empty()).map(PathBuf::from);
+        match chosen {
+            None => IpcRoot { dir: format!("/tmp/xneck-{uid}/"), stem: format!("xneck{uid}_") },
+            Some(path) => {
+                let absolute = if path.is_absolute() {
+                    path
+                } else {
+                    std::env::current_dir().unwrap_or_else(|_| PathBuf::from("/")).join(path)
+                };
+                // `components` drops `.`, repeated and trailing slashes: one directory, one tag.
+                let normal: PathBuf = absolute.components().collect();
+                let dir = format!("{}/", normal.to_string_lossy().trim_end_matches('/'));
+                let stem = format!("xneck{uid}-{:08x}_", fnv1a(dir.as_bytes()));
+                IpcRoot { dir, stem }
+            }
+        }
+    })
+}
+
+/// FNV-1a, 32 bits: a tag of the root that every process computes alike (std's hashers promise
+/// no stable output).
+fn fnv1a(bytes: &[u8]) -> u32 {
+    bytes.iter().fold(0x811c_9dc5, |h, &b| (h ^ u32::from(b)).wrapping_mul(0x0100_0193))
+}
+
+/// The iceoryx2 root directory of this process's runs (see [`IPC_ROOT_ENV`]).
+pub fn ipc_root() -> PathBuf {
+    PathBuf::from(&ipc_root_state().dir)
+}
+
+/// The longest run id (with `.<domain>` in a named domain) whose files fit under this process's
+/// root ([`MAX_ROOT_AND_PREFIX_LEN`]), at most [`crate::services::MAX_RUN_ID_LEN`].
+pub fn max_run_id_len() -> usize {
+    let root = ipc_root_state();
+    MAX_ROOT_AND_PREFIX_LEN
+        .saturating_sub(root.dir.len() + root.stem.len() + 1)
+        .min(crate::services::MAX_RUN_ID_LEN)
+}
+
+/// The iceoryx2 file prefix of a run: every file the run creates starts with it, in /dev/shm and
+/// under [`ipc_root`]: `xneck<uid>_<run-id>_`, so two users' runs never share a file (with
+/// [`IPC_ROOT_ENV`] set, `xneck<uid>-<tag of the root>_<run-id>_`). A named domain adds
+/// `.<domain>` to the run id (a character no run id has, so no domain's prefix starts with
+/// another's).
 pub fn file_prefix(run: &RunServices) -> String {
+    let stem = &ipc_root_state().stem;
     match run.domain() {
-        None => format!("xneck_{}_", run.run_id()),
-        Some(domain) => format!("xneck_{}.{domain}_", run.run_id()),
+        None => format!("{stem}{}_", run.run_id()),
+        Some(domain) => format!("{stem}{}.{domain}_", run.run_id()),
     }
+}
+
+/// What to check when an iceoryx2 set-up under `prefix` fails (appended to its message).
+fn root_hint(prefix: &str) -> String {
+    let dir = &ipc_root_state().dir;
+    format!(
+        " — under {dir} (file prefix {prefix}): check that this directory is yours and writable; \
+         files of a crashed run there or in /dev/shm may be in the way (the next `xneck run` \
+         removes them, or remove {dir} while no run of yours is active; {IPC_ROOT_ENV} chooses \
+         another directory)"
+    )
+}
+
+impl IpcError {
+    /// A set-up error with the root's hint, unless it has one.
+    fn with_hint(self, prefix: &str) -> Self {
+        match self {
+            IpcError::Setup { what, detail, hint } if hint.is_empty() => {
+                IpcError::Setup { what, detail, hint: root_hint(prefix) }
+            }
+            other => other,
+        }
+    }
+}
+
+/// Creates the root (0700) if it is missing and checks that it is this user's own directory
+/// (not a link, no one else's); one that is open to others is closed to 0700.
+fn prepare_root(dir: &str) -> Result<(), String> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    let path = std::path::Path::new(dir);
+    std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(path)
+        .map_err(|e| format!("cannot create {dir}: {e}"))?;
+    let meta = std::fs::symlink_metadata(path).map_err(|e| format!("cannot look at {dir}: {e}"))?;
+    if meta.file_type().is_symlink() {
+        return Err(format!("{dir} is a symbolic link, not a directory of its own"));
+    }
+    if !meta.is_dir() {
+        return Err(format!("{dir} is not a directory"));
+    }
+    let uid = nix::unistd::geteuid().as_raw();
+    if meta.uid() != uid {
+        return Err(format!("{dir} belongs to uid {}, not to this user (uid {uid})", meta.uid()));
+    }
+    if meta.mode() & 0o077 != 0 {
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o700))
+            .map_err(|e| format!("cannot make {dir} private (0700): {e}"))?;
+    }
+    Ok(())
 }
 
 /// The iceoryx2 settings every run starts from: iceoryx2's defaults, set explicitly rather than
 /// looked up in configuration files, so a run does not depend on (or warn about) what the
-/// machine has under /etc or the home directory.
+/// machine has under /etc or the home directory; the root is this process's ([`ipc_root`]).
 fn base_config() -> &'static Config {
     static BASE: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
-    BASE.get_or_init(Config::default)
+    BASE.get_or_init(|| {
+        let mut config = Config::default();
+        let dir = &ipc_root_state().dir;
+        // A root iceoryx2 cannot name stays iceoryx2's default; `run_config` refuses it.
+        if let Ok(path) = iceoryx2::prelude::Path::new(dir.as_bytes()) {
+            config.global.set_root_path(&path);
+        }
+        config
+    })
 }
 
+/// The settings of `run`, its root prepared. Fails when the root is unusable or too long for
+/// the run's prefix ([`MAX_ROOT_AND_PREFIX_LEN`]).
 fn run_config(run: &RunServices) -> Result<Config, IpcError> {
-    let mut config = base_config().clone();
+    let root = ipc_root_state();
     let prefix = file_prefix(run);
+    let what = || match run.domain() {
+        None => format!("run {}", run.run_id()),
+        Some(domain) => format!("run {} in domain {domain}", run.run_id()),
+    };
+    if base_config().global.root_path().as_bytes() != root.dir.as_bytes() {
+        return Err(IpcError::Setup {
+            what: what(),
+            detail: format!("iceoryx2 does not take {} as its root directory", root.dir),
+            hint: format!(" — set {IPC_ROOT_ENV} to a plain absolute path"),
+        });
+    }
+    let length = root.dir.len() + prefix.len();
+    if length > MAX_ROOT_AND_PREFIX_LEN {
+        return Err(IpcError::Setup {
+            what: what(),
+            detail: format!(
+                "the iceoryx2 root {} and the file prefix {prefix} are {length} characters together, \
+                 more than the {MAX_ROOT_AND_PREFIX_LEN} that fit a socket path",
+                root.dir
+            ),
+            hint: format!(
+                " — use a run id (experiment name) of at most {} characters, or set {IPC_ROOT_ENV} \
+                 to a shorter directory",
+                max_run_id_len()
+            ),
+        });
+    }
+    prepare_root(&root.dir).map_err(|detail| IpcError::Setup {
+        what: "the iceoryx2 root".to_string(),
+        detail,
+        hint: root_hint(&prefix),
+    })?;
+    let mut config = base_config().clone();
     config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| setup(&prefix, e))?;
     Ok(config)
 }
 
-/// Files of `run` still present in /dev/shm or under iceoryx2's root directory (for leak checks).
-/// They are found by [`file_prefix`], so the files of a run whose prefix begins with this one's
-/// (its run id or domain extends this one's after a `_`) are listed too.
+/// Files of `run` still present in /dev/shm or under [`ipc_root`] (for leak checks), its owner
+/// records included. They are found by [`file_prefix`], so the files of a run whose prefix begins
+/// with this one's (its run id or domain extends this one's after a `_`) are listed too.
 pub fn leftover_files(run: &RunServices) -> Vec<PathBuf> {
     let prefix = file_prefix(run);
-    let root = PathBuf::from(base_config().global.root_path().to_string());
     let mut found = Vec::new();
-    let mut stack = vec![PathBuf::from("/dev/shm"), root];
+    for_each_file(|path, name| {
+        if name.starts_with(&prefix) {
+            found.push(path.to_path_buf());
+        }
+    });
+    found
+}
+
+/// Calls `f` with every file (not directory) in /dev/shm and under [`ipc_root`], and its name.
+fn for_each_file(mut f: impl FnMut(&std::path::Path, &str)) {
+    let mut stack = vec![PathBuf::from("/dev/shm"), ipc_root()];
     while let Some(dir) = stack.pop() {
         let Ok(entries) = std::fs::read_dir(&dir) else { continue };
         for entry in entries.flatten() {
             let path = entry.path();
-            if path.is_dir() {
+            // Not followed: a link under the root is not the run's.
+            let is_dir = entry.file_type().is_ok_and(|t| t.is_dir());
+            if is_dir {
                 stack.push(path);
-            } else if entry.file_name().to_string_lossy().starts_with(&prefix) {
-                found.push(path);
+            } else {
+                f(&path, &entry.file_name().to_string_lossy());
             }
         }
     }
-    found
+}
+
+/// Takes group and other access away from every file of `run` and every directory under the
+/// root: iceoryx2 creates its node counter segment in /dev/shm with mode 0666 (no setting turns
+/// that off) and its directories with 0750. Only bits are cleared, never set, so a file another
+/// process of the run is still initializing is left as it is.
+fn restrict_permissions(run: &RunServices) {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let restrict = |path: &std::path::Path| {
+        if let Ok(meta) = std::fs::symlink_metadata(path)
+            && !meta.file_type().is_symlink()
+            && meta.mode() & 0o077 != 0
+        {
+            let _ = std::fs::set_permissions(path, std::fs::Permissions::from_mode(meta.mode() & 0o700));
+        }
+    };
+    for path in leftover_files(run) {
+        restrict(&path);
+    }
+    let mut stack = vec![ipc_root()];
+    while let Some(dir) = stack.pop() {
+        restrict(&dir);
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        stack.extend(entries.flatten().filter(|e| e.file_type().is_ok_and(|t| t.is_dir())).map(|e| e.path()));
+    }
+}
+
+/// Directory under the root of the runs' owner records.
+const OWNER_DIR: &str = "owners";
+/// Suffix of an owner record, `<prefix><pid>.owner`.
+const OWNER_SUFFIX: &str = ".owner";
+
+/// Records this process as one of `run`'s (once per process and run): a run with a live
+/// recorded process is never cleaned as stale ([`clean_stale_runs`]), even while it has no node
+/// (the launcher before its first or after its last port). The record holds the process id and
+/// its start time (so a recycled pid does not count).
+fn record_owner(run: &RunServices) -> Result<(), String> {
+    use std::io::Write;
+    use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
+    let dir = ipc_root().join(OWNER_DIR);
+    match std::fs::DirBuilder::new().mode(0o700).create(&dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::AlreadyExists => {
+            return Err(format!("cannot create {}: {e}", dir.display()));
+        }
+        _ => {}
+    }
+    let pid = std::process::id();
+    let path = dir.join(format!("{}{pid}{OWNER_SUFFIX}", file_prefix(run)));
+    let start = process_start_time(pid).map_or_else(String::new, |t| t.to_string());
+    match std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(&path) {
+        Ok(mut file) => file
+            .write_all(format!("{pid} {start}\n").as_bytes())
+            .map_err(|e| format!("{}: {e}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
+        Err(e) => Err(format!("cannot create {}: {e}", path.display())),
+    }
+}
+
+/// The owner records of `run` (exactly its own, not those of a run whose prefix extends it):
+/// their paths, and whether the process of each may be alive.
+fn owners_of(run: &RunServices) -> Vec<(PathBuf, bool)> {
+    let prefix = file_prefix(run);
+    let Ok(entries) = std::fs::read_dir(ipc_root().join(OWNER_DIR)) else { return Vec::new() };
+    entries
+        .flatten()
+        .filter_map(|entry| {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let pid = name.strip_prefix(&prefix)?.strip_suffix(OWNER_SUFFIX)?;
+            let pid: u32 = pid.parse().ok().filter(|_| pid.bytes().all(|b| b.is_ascii_digit()))?;
+            let path = entry.path();
+            // A record that cannot be read or parsed (being written?) counts as alive.
+            let alive = match std::fs::read_to_string(&path).ok().and_then(|text| parse_owner(&text)) {
+                Some((recorded, start)) if recorded == pid => process_alive(pid, start),
+                _ => true,
+            };
+            Some((path, alive))
+        })
+        .collect()
+}
+
+/// `<pid> <start time or nothing>` of an owner record.
+fn parse_owner(text: &str) -> Option<(u32, Option<u64>)> {
+    let mut fields = text.split_whitespace();
+    let pid = fields.next()?.parse().ok()?;
+    let start = match fields.next() {
+        None => None,
+        Some(t) => Some(t.parse().ok()?),
+    };
+    Some((pid, start))
+}
+
+/// Whether the owner record at `path` is one of `run`'s own (not a longer prefix's).
+fn is_owner_record_of(run: &RunServices, path: &std::path::Path) -> bool {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    path.parent().and_then(|p| p.file_name()).is_some_and(|d| d == OWNER_DIR)
+        && name
+            .strip_prefix(&file_prefix(run))
+            .and_then(|rest| rest.strip_suffix(OWNER_SUFFIX))
+            .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// The start time of process `pid` (clock ticks after boot, /proc/<pid>/stat field 22).
+fn process_start_time(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name (field 2) is in parentheses and may hold anything: count after it.
+    stat.rsplit_once(')')?.1.split_whitespace().nth(19)?.parse().ok()
+}
+
+/// Whether process `pid` (started at `start`, when known) may still be alive. Anything not
+/// known to be dead counts as alive.
+fn process_alive(pid: u32, start: Option<u64>) -> bool {
+    if std::path::Path::new("/proc/self/stat").exists() {
+        let stat = match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+            Ok(stat) => stat,
+            Err(e) => return e.kind() != std::io::ErrorKind::NotFound,
+        };
+        let Some((_, rest)) = stat.rsplit_once(')') else { return true };
+        let mut fields = rest.split_whitespace();
+        // A zombie has exited; only its exit status is left for its parent.
+        if matches!(fields.next(), Some("Z" | "X" | "x")) {
+            return false;
+        }
+        return match (start, fields.nth(18).and_then(|t| t.parse::<u64>().ok())) {
+            (Some(recorded), Some(now)) => recorded == now,
+            _ => true,
+        };
+    }
+    let Ok(pid) = i32::try_from(pid) else { return true };
+    !matches!(nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), None), Err(nix::errno::Errno::ESRCH))
 }
 
 /// Ends a run's iceoryx2 domain once every process of the run has exited: removes what dead
-/// processes left, then the domain's
-/// node counter (iceoryx2 keeps that 16-byte segment on purpose, one per file prefix, so a
-/// per-run prefix would otherwise leave one behind per run) and returns any other file of the
-/// run still present — a leak, or a process that is still alive.
+/// processes left, then the domain's node counter (iceoryx2 keeps that 16-byte segment on
+/// purpose, one per file prefix, so a per-run prefix would otherwise leave one behind per run)
+/// and the run's owner records, and returns any other file of the run still present — a leak,
+/// or a process that is still alive (its files are then made private too, and the records
+/// stay, so the run is not cleaned as stale while it lives).
 pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
     // A process killed with SIGKILL leaves its node and ports behind: iceoryx2 removes them once
     // it can tell the owner is dead.
@@ -213,80 +530,89 @@ pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
         remove_dead_nodes(&config);
     }
     let suffix = base_config().global.node.global_mgmt_suffix.to_string();
-    let (counter, other): (Vec<PathBuf>, Vec<PathBuf>) =
-        leftover_files(run).into_iter().partition(|p| p.to_string_lossy().ends_with(&suffix));
+    let (bookkeeping, other): (Vec<PathBuf>, Vec<PathBuf>) = leftover_files(run)
+        .into_iter()
+        .partition(|p| p.to_string_lossy().ends_with(&suffix) || is_owner_record_of(run, p));
     if other.is_empty() {
-        for path in counter {
+        for path in bookkeeping {
             let _ = std::fs::remove_file(path);
         }
+    } else {
+        restrict_permissions(run);
     }
     other
 }
 
-/// Cleans what crashed earlier runs left behind (any run id, not only the caller's): a run whose
-/// files are all older than `min_age`, with dead nodes and no live one, is over, so every file
-/// of it is removed (after iceoryx2's own dead-node cleanup). A run with a younger file is skipped: it
-/// may be starting right now (a node being created can look dead for a moment). Returns the
-/// runs whose files were removed: the run id, followed by `.<domain>` for a run in a named domain.
+/// Cleans what crashed earlier runs under this process's root left behind (any run id, not
+/// only the caller's; never another root's or another user's, whose file names differ): a run
+/// none of whose processes is alive — no live node, no live process in its owner records — and
+/// whose files are all older than `min_age` is over, so every file of it is removed (after
+/// iceoryx2's own dead-node cleanup). A run with a younger file is skipped: it may be starting
+/// right now (a node being created can look dead for a moment). A run without a dead node or an
+/// owner record is not known to be a run, and is left alone. Returns the runs whose files were
+/// removed: the run id, followed by `.<domain>` for a run in a named domain.
 pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
-    let root = PathBuf::from(base_config().global.root_path().to_string());
+    let stem = ipc_root_state().stem.clone();
     let mut candidates = std::collections::BTreeSet::new();
-    let mut stack = vec![PathBuf::from("/dev/shm"), root];
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
-        for entry in entries.flatten() {
-            if entry.path().is_dir() {
-                stack.push(entry.path());
-                continue;
-            }
-            let name = entry.file_name().to_string_lossy().into_owned();
-            let Some(rest) = name.strip_prefix("xneck_") else { continue };
-            // The prefix (run id, then `.<domain>` in a named domain) ends at one of the
-            // underscores; every split that parses is tried (a wrong one matches no node and
-            // leaves the files alone).
-            for (i, _) in rest.match_indices('_') {
-                if let Some(run) = parse_prefix(&rest[..i]) {
-                    candidates.insert((run.run_id().to_string(), run.domain().map(str::to_string)));
-                }
+    for_each_file(|_, name| {
+        let Some(rest) = name.strip_prefix(&stem) else { return };
+        // The prefix (run id, then `.<domain>` in a named domain) ends at one of the
+        // underscores; every split that parses is tried (a wrong one matches no node and no
+        // record, and leaves the files alone).
+        for (i, _) in rest.match_indices('_') {
+            if let Some(run) = parse_prefix(&rest[..i]) {
+                candidates.insert((run.run_id().to_string(), run.domain().map(str::to_string)));
             }
         }
-    }
+    });
     let young = |p: &PathBuf| {
-        std::fs::metadata(p)
+        std::fs::symlink_metadata(p)
             .and_then(|m| m.modified())
             .map_or(true, |t| t.elapsed().unwrap_or_default() < min_age)
     };
-    let runs: Vec<(RunServices, Config, Option<NodeCount>)> = candidates
+    let runs: Vec<(RunServices, Config, Option<NodeCount>, Vec<(PathBuf, bool)>)> = candidates
         .into_iter()
         .filter_map(|(id, domain)| {
             let run = RunServices::new(&id).ok()?.in_domain(domain.as_deref()).ok()?;
             let config = run_config(&run).ok()?;
             let nodes = count_nodes(&config);
-            Some((run, config, nodes))
+            let owners = owners_of(&run);
+            Some((run, config, nodes, owners))
         })
         .collect();
-    // A run id or domain may contain `_`, so one run's prefix can begin another's (`xneck_r_`
-    // and `xneck_r_x_`, `xneck_r.d_` and `xneck_r.d_x_`): a file under the longer prefix of a run
-    // with nodes (or whose nodes cannot be listed) is that run's, never the shorter one's.
-    let owners: Vec<String> = runs
+    // A run id or domain may contain `_`, so one run's prefix can begin another's (`xneck0_r_`
+    // and `xneck0_r_x_`, `xneck0_r.d_` and `xneck0_r.d_x_`): a file under the longer prefix of a
+    // run with nodes or owners (or whose nodes cannot be listed) is that run's, never the
+    // shorter one's.
+    let claimed: Vec<String> = runs
         .iter()
-        .filter(|(_, _, nodes)| nodes.as_ref().is_none_or(|n| n.alive + n.dead > 0))
-        .map(|(run, _, _)| file_prefix(run))
+        .filter(|(_, _, nodes, owners)| {
+            !owners.is_empty() || nodes.as_ref().is_none_or(|n| n.alive + n.dead > 0)
+        })
+        .map(|(run, ..)| file_prefix(run))
         .collect();
     let own_files = |run: &RunServices| {
         let prefix = file_prefix(run);
         let mut files = leftover_files(run);
         files.retain(|path| {
             let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            !owners.iter().any(|o| o.len() > prefix.len() && o.starts_with(&prefix) && name.starts_with(o))
+            !claimed.iter().any(|o| o.len() > prefix.len() && o.starts_with(&prefix) && name.starts_with(o))
         });
         files
     };
     let mut cleaned = Vec::new();
-    for (run, config, nodes) in &runs {
-        // Only a run with dead nodes and no live one is over. A candidate that is not a run
-        // id (a longer split of a live run's file names) has no node at all: never touched.
-        let Some(NodeCount { alive: 0, dead: 1.. }) = nodes else { continue };
+    for (run, config, nodes, owners) in &runs {
+        // Nodes that cannot be listed, or one alive: in use. A live recorded process: in use,
+        // nodes or not.
+        let Some(NodeCount { alive: 0, dead }) = nodes else { continue };
+        if owners.iter().any(|(_, alive)| *alive) {
+            continue;
+        }
+        // A candidate that is not a run id (a longer split of a run's file names) has no node
+        // and no record: never touched.
+        if *dead == 0 && owners.is_empty() {
+            continue;
+        }
         if own_files(run).iter().any(young) {
             continue;
         }
@@ -302,7 +628,7 @@ pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
     cleaned
 }
 
-/// The run of a [`file_prefix`] without its `xneck_` and its final `_`: `<run-id>` or
+/// The run of a [`file_prefix`] without its `xneck<uid>_` and its final `_`: `<run-id>` or
 /// `<run-id>.<domain>`; `None` if either part is not a valid name.
 fn parse_prefix(text: &str) -> Option<RunServices> {
     let (id, domain) = match text.split_once('.') {
@@ -318,25 +644,41 @@ pub struct RunNode {
     node: Node<ipc::Service>,
     config: Config,
     depth: usize,
+    run: RunServices,
+    /// The run's [`file_prefix`], for the hint of a set-up error.
+    prefix: String,
 }
 
 impl RunNode {
     /// Creates the node `name` in `run` after removing what dead nodes of the same run left behind.
+    ///
+    /// Prepares the run's root directory ([`ipc_root`], 0700) and records this process as one of
+    /// the run's (so [`clean_stale_runs`] leaves the run alone while the process lives); the run's
+    /// files are then made private (iceoryx2 creates some of them open to everyone).
     pub fn new(run: &RunServices, name: &str) -> Result<Self, IpcError> {
         // iceoryx2's messages go to `tracing` (RUST_LOG filters them further); below `warn` it
         // would format messages that the default filter drops.
         set_log_level_from_env_or(LogLevel::Warn);
         let config = run_config(run)?;
+        let prefix = file_prefix(run);
+        let fail = |e: &dyn Debug| setup(name, e).with_hint(&prefix);
+        record_owner(run).map_err(|e| fail(&e))?;
         remove_dead_nodes(&config);
-        let node_name = NodeName::new(name).map_err(|e| setup(name, e))?;
+        let node_name = NodeName::new(name).map_err(|e| fail(&e))?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
             // Termination is the process's business ([`StopFlag`]): one atomic load per tick.
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| setup(name, e))?;
-        Ok(Self { node, config, depth: RECORDER_BUFFER })
+            .map_err(|e| fail(&e))?;
+        restrict_permissions(run);
+        Ok(Self { node, config, depth: RECORDER_BUFFER, run: run.clone(), prefix })
+    }
+
+    /// A set-up error of this node's run, with the root's hint.
+    fn setup(&self, what: &str, e: impl Debug) -> IpcError {
+        setup(what, e).with_hint(&self.prefix)
     }
 
     /// Streams this node creates or opens allow subscriber buffers of at most `depth` samples
@@ -360,13 +702,13 @@ impl RunNode {
         let (pubsub, event) = self.open::<T>(service)?;
         let waiters = self.open_waiters(service)?;
         Ok(Outlet {
-            publisher: pubsub.publisher_builder().create().map_err(|e| setup(service, e))?,
-            notifier: event.notifier_builder().create().map_err(|e| setup(service, e))?,
+            publisher: pubsub.publisher_builder().create().map_err(|e| self.setup(service, e))?,
+            notifier: event.notifier_builder().create().map_err(|e| self.setup(service, e))?,
             waiters: waiters
                 .subscriber_builder()
                 .buffer_size(WAITER_BUFFER)
                 .create()
-                .map_err(|e| setup(service, e))?,
+                .map_err(|e| self.setup(service, e))?,
             known_readers: Cell::new([(0, SPINNING); WAITER_SLOTS]),
             notifies_skipped: Cell::new(0),
             name: service.to_string(),
@@ -391,12 +733,18 @@ impl RunNode {
             crate::realtime::precise_timers();
         }
         let flag = if strategy.uses_waiter_flag() {
-            Some(self.open_waiters(service)?.publisher_builder().create().map_err(|e| setup(service, e))?)
+            Some(
+                self.open_waiters(service)?
+                    .publisher_builder()
+                    .create()
+                    .map_err(|e| self.setup(service, e))?,
+            )
         } else {
             None
         };
-        let listener = Box::new(event.listener_builder().create().map_err(|e| setup(service, e))?);
-        let inlet = Inlet::new(service, pubsub, buffer, Waker::Listener { listener, strategy }, flag)?;
+        let listener = Box::new(event.listener_builder().create().map_err(|e| self.setup(service, e))?);
+        let inlet = Inlet::new(service, pubsub, buffer, Waker::Listener { listener, strategy }, flag)
+            .map_err(|e| e.with_hint(&self.prefix))?;
         // Registered as spinning: a reader that only polls never needs a notify; one that
         // blocks says so first.
         inlet.announce(SPINNING)?;
@@ -415,6 +763,7 @@ impl RunNode {
     ) -> Result<Inlet<T>, IpcError> {
         let (pubsub, _) = self.open::<T>(service)?;
         Inlet::new(service, pubsub, buffer, Waker::Polled { every }, None)
+            .map_err(|e| e.with_hint(&self.prefix))
     }
 
     /// Both sides open the same QoS, so whichever process comes first creates the service.
@@ -423,7 +772,7 @@ impl RunNode {
         service: &str,
     ) -> Result<(PubSubService<T>, iceoryx2::service::port_factory::event::PortFactory<ipc::Service>), IpcError>
     {
-        let name = ServiceName::new(service).map_err(|e| setup(service, e))?;
+        let name = ServiceName::new(service).map_err(|e| self.setup(service, e))?;
         let pubsub = self
             .node
             .service_builder(&name)
@@ -437,9 +786,11 @@ impl RunNode {
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_publishers(MAX_PUBLISHERS)
             .open_or_create()
-            .map_err(|e| setup(service, e))?;
+            .map_err(|e| self.setup(service, e))?;
         let event =
-            self.node.service_builder(&name).event().open_or_create().map_err(|e| setup(service, e))?;
+            self.node.service_builder(&name).event().open_or_create().map_err(|e| self.setup(service, e))?;
+        // The service's files, if this node created them, are private like the node's.
+        restrict_permissions(&self.run);
         Ok((pubsub, event))
     }
 
@@ -447,7 +798,7 @@ impl RunNode {
     /// subscribes. Its files carry the run's prefix like every other service of the run.
     fn open_waiters(&self, service: &str) -> Result<PubSubService<WaiterFlag>, IpcError> {
         let side = waiters_service(service);
-        let name = ServiceName::new(&side).map_err(|e| setup(&side, e))?;
+        let name = ServiceName::new(&side).map_err(|e| self.setup(&side, e))?;
         self.node
             .service_builder(&name)
             .publish_subscribe::<WaiterFlag>()
@@ -459,7 +810,7 @@ impl RunNode {
             .max_subscribers(MAX_PUBLISHERS)
             .max_publishers(WAITER_SLOTS + 1)
             .open_or_create()
-            .map_err(|e| setup(&side, e))
+            .map_err(|e| self.setup(&side, e))
     }
 }
 

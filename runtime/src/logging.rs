@@ -1,5 +1,7 @@
 //! Structured logs of a process: one `tracing` subscriber per process ([`init`]), compact lines
 //! on stderr and, once the run is known ([`log_run`]), JSON lines to `<log-dir>/<role>.jsonl`.
+//! The terminal gets warnings and errors only, unless asked for more ([`VERBOSE_ENV`], `xneck
+//! -v`, or a `RUST_LOG` of one's own): the events of every process stay in their files.
 //!
 //! Both writers are non-blocking and lossy: an event is handed to a writer thread through a
 //! bounded channel, and a full channel drops the line (counted, [`lines_dropped`]) instead of
@@ -23,6 +25,10 @@ use tracing_subscriber::prelude::*;
 /// The environment variable through which the launcher tells its processes where the run's logs
 /// go (`results/<run-id>/logs`).
 pub const LOG_DIR_ENV: &str = "XNECK_LOG_DIR";
+
+/// Set to `1` (by `xneck -v` for the processes it starts): stderr gets every event the filter
+/// lets through, not only warnings and errors.
+pub const VERBOSE_ENV: &str = "XNECK_VERBOSE";
 
 /// The filter without `RUST_LOG`: xneck's crates (every target starting with `xneck`) at `info`,
 /// everything else at `warn`.
@@ -104,10 +110,17 @@ fn lossy<W: std::io::Write + Send + 'static>(writer: W, name: &str) -> (NonBlock
         .finish(writer)
 }
 
-/// Installs this process's subscriber: `RUST_LOG`'s filter, compact lines on stderr, and the
-/// JSON lines of the run's file once [`log_run`] opened it. `None` if a subscriber was installed
-/// already (a test harness's): events then go there.
-pub fn init() -> Option<Logging> {
+/// Whether stderr shows every event: [`VERBOSE_ENV`] is `1` or `RUST_LOG` is set.
+pub fn verbose_from_env() -> bool {
+    std::env::var(VERBOSE_ENV).is_ok_and(|v| v == "1")
+        || std::env::var("RUST_LOG").is_ok_and(|v| !v.trim().is_empty())
+}
+
+/// Installs this process's subscriber: `RUST_LOG`'s filter, compact lines on stderr (warnings
+/// and errors only unless `verbose`), and the JSON lines of the run's file once [`log_run`]
+/// opened it. `None` if a subscriber was installed already (a test harness's): events then go
+/// there.
+pub fn init(verbose: bool) -> Option<Logging> {
     let (stderr, guard) = lossy(std::io::stderr(), "xneck-log-stderr");
     let stderr_dropped = stderr.error_counter();
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -120,7 +133,12 @@ pub fn init() -> Option<Logging> {
     let subscriber = tracing_subscriber::registry()
         .with(env_filter())
         .with(
-            tracing_subscriber::fmt::layer().compact().with_target(false).with_ansi(ansi).with_writer(stderr),
+            tracing_subscriber::fmt::layer()
+                .compact()
+                .with_target(false)
+                .with_ansi(ansi)
+                .with_writer(stderr)
+                .with_filter(filter_fn(move |meta| verbose || *meta.level() <= tracing::Level::WARN)),
         )
         .with(json);
     tracing::subscriber::set_global_default(subscriber).ok()?;
@@ -173,7 +191,7 @@ pub fn run_span(role: &str, run_id: Option<&str>) -> tracing::Span {
 /// [`LOG_DIR_ENV`] when the launcher set it (otherwise, or when the file cannot be opened, stderr
 /// only, with the run's span).
 pub fn init_process(role: &str, run_id: Option<&str>) -> ProcessLog {
-    let logging = init();
+    let logging = init(verbose_from_env());
     let stderr_only = || RunLog { _span: run_span(role, run_id).entered(), _file: None };
     let run = match std::env::var_os(LOG_DIR_ENV) {
         Some(dir) => log_run(Path::new(&dir), role, run_id).unwrap_or_else(|e| {

@@ -74,7 +74,8 @@ pub struct ProcessArgs {
     #[arg(long)]
     pub ipc_domain: Option<String>,
     /// Started by `xneck run`: report ready and wait for its start message (otherwise begin as
-    /// soon as every port is connected).
+    /// soon as every port is connected); the launcher's death stops it (its pid in
+    /// XNECK_PARENT_PID, else the parent at start).
     #[arg(long)]
     pub supervised: bool,
     /// How long to wait for the other processes' ports and for the start message (ms;
@@ -112,6 +113,9 @@ pub enum ProcessError {
     /// The report could not be written.
     #[error("writing the report: {0}")]
     Report(String),
+    /// The launcher's death could not be made this process's stop.
+    #[error("watching the launcher: {0}")]
+    Launcher(String),
 }
 
 /// Implements [`Fault`] for error types of one cause: `single_cause!(MyError => FaultCause::Setup)`.
@@ -146,9 +150,10 @@ impl Fault for ControlError {
 impl Fault for ProcessError {
     fn fault_cause(&self) -> FaultCause {
         match self {
-            ProcessError::RunId(_) | ProcessError::Domain(_) | ProcessError::ConfigFile { .. } => {
-                FaultCause::Setup
-            }
+            ProcessError::RunId(_)
+            | ProcessError::Domain(_)
+            | ProcessError::ConfigFile { .. }
+            | ProcessError::Launcher(_) => FaultCause::Setup,
             ProcessError::Ipc(e) => e.fault_cause(),
             ProcessError::Control(e) => e.fault_cause(),
             ProcessError::Report(_) => FaultCause::Other,
@@ -326,12 +331,74 @@ pub fn print_report(report: &impl serde::Serialize) -> Result<(), ProcessError> 
     Ok(())
 }
 
+/// Environment variable: the pid of the launcher that started this process. A supervised
+/// process stops when its parent is no longer this process ([`stop_with_launcher`]); without it
+/// the parent at start is the reference, which misses a launcher that died before the child
+/// looked. The launcher sets it on every process it spawns (its own `std::process::id()`).
+pub const PARENT_PID_ENV: &str = "XNECK_PARENT_PID";
+
+/// The launcher's pid from [`PARENT_PID_ENV`], if set to a pid.
+pub fn launcher_pid_from_env() -> Option<u32> {
+    std::env::var(PARENT_PID_ENV).ok()?.trim().parse().ok().filter(|&pid| pid > 0)
+}
+
+/// The launcher a supervised process stops with ([`stop_with_launcher`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Launcher {
+    pid: nix::unistd::Pid,
+}
+
+impl Launcher {
+    /// The launcher's pid.
+    pub fn pid(&self) -> u32 {
+        self.pid.as_raw().unsigned_abs()
+    }
+
+    /// Whether the launcher is gone: this process's parent is no longer it (one system call).
+    pub fn is_gone(&self) -> bool {
+        nix::unistd::getppid() != self.pid
+    }
+}
+
+/// Makes the death of the launcher this process's stop: the kernel sends SIGTERM when the
+/// parent (precisely: the parent's thread that spawned this process) exits (PR_SET_PDEATHSIG),
+/// and SIGTERM sets `stop`, so the loop leaves by its normal stop path (the plant or bridge as on
+/// any stop) within a cycle. `launcher` is the launcher's pid ([`launcher_pid_from_env`]); `None`
+/// takes the parent now. A launcher that died before the signal was armed is caught here: the
+/// parent is then no longer it, and `stop` is set at once.
+///
+/// Register `stop` for SIGTERM ([`StopFlag::on_termination_signals`]) before: SIGTERM's default
+/// would end the process without its stop path.
+pub fn stop_with_launcher(stop: &StopFlag, launcher: Option<u32>) -> Result<Launcher, ProcessError> {
+    let parent = nix::unistd::getppid();
+    let pid = match launcher {
+        Some(pid) => nix::unistd::Pid::from_raw(
+            i32::try_from(pid).map_err(|_| ProcessError::Launcher(format!("pid {pid} out of range")))?,
+        ),
+        None => parent,
+    };
+    nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
+        .map_err(|e| ProcessError::Launcher(format!("PR_SET_PDEATHSIG: {e}")))?;
+    let launcher = Launcher { pid };
+    if launcher.is_gone() {
+        tracing::warn!(
+            launcher = launcher.pid(),
+            parent = nix::unistd::getppid().as_raw(),
+            "the launcher is gone: stopping"
+        );
+        stop.set();
+    }
+    Ok(launcher)
+}
+
 /// One process of a run.
 #[derive(Debug)]
 pub struct ProcessContext {
     role: ProcessRole,
     ready_timeout: Duration,
     stop: StopFlag,
+    /// Supervised: the launcher whose death stops this process.
+    launcher: Option<Launcher>,
     control: Option<ProcessControl>,
     /// Why [`Self::should_stop`] said stop.
     stop_reason: Option<&'static str>,
@@ -343,15 +410,23 @@ pub struct ProcessContext {
 }
 
 impl ProcessContext {
-    /// Joins the run of `args` as `role`; registers SIGINT/SIGTERM.
+    /// Joins the run of `args` as `role`; registers SIGINT/SIGTERM. Supervised, the launcher's
+    /// death stops the process ([`stop_with_launcher`], the launcher's pid from
+    /// [`PARENT_PID_ENV`]); a launcher already gone makes [`Self::should_stop`] true at once.
     pub fn new(args: &ProcessArgs, role: ProcessRole) -> Result<Self, ProcessError> {
         let services = RunServices::new(&args.run_id)?.in_domain(args.ipc_domain.as_deref())?;
+        // Before anything that takes time, and before the parent-death signal is armed: a SIGTERM
+        // from here on sets the flag instead of ending the process on the spot.
+        let stop = StopFlag::on_termination_signals()?;
+        let launcher =
+            args.supervised.then(|| stop_with_launcher(&stop, launcher_pid_from_env())).transpose()?;
         let node = RunNode::new(&services, role.name())?;
         let control = args.supervised.then(|| ProcessControl::new(&node, &services, role)).transpose()?;
         Ok(Self {
             role,
             ready_timeout: Duration::from_millis(args.ready_timeout_ms),
-            stop: StopFlag::on_termination_signals()?,
+            stop,
+            launcher,
             control,
             stop_reason: None,
             services,
@@ -424,11 +499,11 @@ impl ProcessContext {
         Ok(Handshake::Started)
     }
 
-    /// The per-cycle stop check: a termination signal or the launcher's stop message. No
-    /// allocation, no system call.
+    /// The per-cycle stop check: a termination signal (the launcher's death is one) or the
+    /// launcher's stop message. No allocation, and no system call until it says stop.
     pub fn should_stop(&mut self) -> bool {
         if self.stop.is_set() {
-            self.stop_reason = Some("termination signal");
+            self.stop_reason = Some(self.signal_reason());
         } else if self.control.as_mut().is_some_and(|c| c.stop_requested()) {
             self.stop_reason = Some("the launcher's stop");
         } else {
@@ -442,9 +517,22 @@ impl ProcessContext {
     fn stop_reason(&self) -> &'static str {
         match self.stop_reason {
             Some(reason) => reason,
-            None if self.stop.is_set() => "termination signal",
+            None if self.stop.is_set() => self.signal_reason(),
             None => "the loop ended",
         }
+    }
+
+    /// What the stop flag stands for: the launcher's death, or a signal.
+    fn signal_reason(&self) -> &'static str {
+        match self.launcher {
+            Some(launcher) if launcher.is_gone() => "the launcher is gone",
+            _ => "termination signal",
+        }
+    }
+
+    /// Supervised: the launcher whose death stops this process.
+    pub fn launcher(&self) -> Option<Launcher> {
+        self.launcher
     }
 
     /// Tells the launcher (if any) that this process failed.

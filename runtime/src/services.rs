@@ -1,15 +1,19 @@
 //! The one place that owns service names and their quality of service.
 //!
 //! Every name lives under a per-run prefix, `xneck/<run-id>/…`, so concurrent runs and parallel
-//! tests never share a service.
+//! tests never share a service (and each user's runs live under an iceoryx2 root of their own:
+//! [`crate::ipc::ipc_root`]).
 
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Longest run id, and longest run id, `.` and domain together: they make the iceoryx2 file
-/// prefix (`xneck_<run-id>[.<domain>]_`), and iceoryx2 fails to create an event service
-/// (`ResourceCreationFailed`) once that prefix is longer than 56 characters under its default
-/// root `/tmp/iceoryx2/` (measured: 56 works, 58 fails).
+/// prefix (`xneck<uid>_<run-id>[.<domain>]_`), and iceoryx2 fails to create an event service
+/// (`ResourceCreationFailed`) once its root directory and that prefix are longer than
+/// [`crate::ipc::MAX_ROOT_AND_PREFIX_LEN`] together (measured under `/tmp/iceoryx2/`: a
+/// 56-character prefix works, 58 fails). 49 fits uid 0's default root, `/tmp/xneck-0/`; a longer
+/// uid or root leaves less ([`crate::ipc::max_run_id_len`]: a run id too long for its root is
+/// refused when the run's first node is created).
 pub const MAX_RUN_ID_LEN: usize = 49;
 
 /// Characters allowed in a run id or domain (they become part of shared-memory file names).

@@ -44,7 +44,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let _logging = xneck_runtime::logging::init();
+    let _logging = xneck_runtime::logging::init(xneck_runtime::logging::verbose_from_env());
     let options = WatchOptions {
         connect: args.connect,
         run_id: args.run_id,

@@ -42,7 +42,7 @@ fn main() -> anyhow::Result<()> {
     // Started by the bench's pinging thread: its SCHED_FIFO and CPU must not pass to the log
     // writer thread (`xneck __bench-echo` does the same; a failure is reported by `apply_own`).
     let _ = xneck_runtime::realtime::reset_inherited();
-    let _logging = xneck_runtime::logging::init();
+    let _logging = xneck_runtime::logging::init(xneck_runtime::logging::verbose_from_env());
     match Args::parse().side {
         Side::Ping { run_id, plan } => ping(&run_id, &plan),
         Side::Echo { spec } => Ok(serve_echo(&spec, |spec, stop| {

@@ -5,11 +5,16 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal as _;
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
 use xneck_live::{DEFAULT_ADDR, LiveConfig, MAX_RATE_HZ};
 use xneck_run::experiment::{DEFAULT_EXPERIMENT, Experiment};
-use xneck_run::supervisor::{RunOptions, execute, summary_schema_json};
+use xneck_run::supervisor::{
+    InjectedFault, RunObserver, RunOptions, RunOutcome, RunProgress, RunStarted, execute, summary_schema_json,
+};
 
 /// Options of `xneck run`.
 #[derive(Debug, Args)]
@@ -51,10 +56,13 @@ pub struct RunArgs {
     /// The gateway executable of a run over `[hosts]` (default: xneck-gateway beside xneck).
     #[arg(long, value_name = "PATH", conflicts_with_all = ["offline", "print_schema"])]
     gateway: Option<PathBuf>,
+    /// Fail the launcher at this stage, to check that the run still cleans up (tests).
+    #[arg(long, value_name = "STAGE", hide = true)]
+    inject_fault: Option<InjectedFault>,
 }
 
-/// Runs one experiment.
-pub fn run(args: RunArgs) -> Result<()> {
+/// Runs one experiment; `verbose`: the processes print every event, not only warnings.
+pub fn run(args: RunArgs, verbose: bool) -> Result<()> {
     if args.print_schema {
         print!("{}", summary_schema_json());
         return Ok(());
@@ -80,15 +88,91 @@ pub fn run(args: RunArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&outcome)?);
         return Ok(());
     }
-    let options = RunOptions { live, host: args.host, run_id: args.run_id, gateway: args.gateway };
-    let (out, summary) = execute(experiment, &source, &args.results, options)?;
+    let options = RunOptions {
+        live,
+        host: args.host,
+        run_id: args.run_id,
+        gateway: args.gateway,
+        inject: args.inject_fault,
+        verbose,
+    };
+    let (out, summary) = execute(experiment, &source, &args.results, options, &mut Terminal::new())?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         print!("{}", summary.human(&out));
     }
-    if let Some(name) = summary.failed_process {
-        bail!("process '{name}' failed; see {}", out.display());
+    match (summary.outcome, summary.failed_process) {
+        (RunOutcome::Failed, Some(name)) => bail!("process '{name}' failed; see {}", out.display()),
+        (RunOutcome::Failed, None) => bail!("the run failed; see {}", out.display()),
+        _ => Ok(()),
     }
-    Ok(())
+}
+
+/// What a person sees while a run goes: its header, then on a terminal a progress bar redrawn
+/// in place (elapsed time, simulated time, states, deadline misses), elsewhere (CI, a pipe) one
+/// line a second.
+struct Terminal {
+    bar: Option<ProgressBar>,
+    last_line: Instant,
+}
+
+impl Terminal {
+    fn new() -> Self {
+        Self { bar: None, last_line: Instant::now() }
+    }
+}
+
+/// Simulated milliseconds: the bar's unit.
+fn sim_ms(s: f64) -> u64 {
+    (s * 1e3).round().max(0.0) as u64
+}
+
+impl RunObserver for Terminal {
+    fn started(&mut self, run: &RunStarted) {
+        eprintln!("run {}: {}", run.run_id, run.description);
+        if let Some(url) = &run.live_url {
+            eprintln!(
+                "live view: {url} (open Foxglove → Open connection → Foxglove WebSocket; layout: \
+                 docs/foxglove/xneck-default-layout.json)"
+            );
+        }
+        if run.waits_for_live_client {
+            eprintln!("waiting for a Foxglove client to subscribe before starting the run (Ctrl-C stops)");
+        }
+        if std::io::stderr().is_terminal() {
+            let bar =
+                ProgressBar::with_draw_target(Some(sim_ms(run.duration_s)), ProgressDrawTarget::stderr());
+            let style = ProgressStyle::with_template("  {elapsed:>4} [{bar:30}] t = {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> ");
+            bar.set_style(style);
+            bar.enable_steady_tick(Duration::from_millis(200));
+            self.bar = Some(bar);
+        }
+    }
+
+    fn progress(&mut self, p: &RunProgress) {
+        let line = format!(
+            "{:6.2} / {:.2} s   states {:>7}   deadline misses {}",
+            p.sim_time_s, p.duration_s, p.states, p.deadline_misses
+        );
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(sim_ms(p.sim_time_s));
+                bar.set_message(line);
+            }
+            None if self.last_line.elapsed() >= Duration::from_secs(1) => {
+                self.last_line = Instant::now();
+                eprintln!("  t = {line}");
+            }
+            None => {}
+        }
+    }
+
+    fn ended(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish();
+        }
+    }
 }
