@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use xneck_pingpong::transport::{Mode, Transport, VariantResult};
 use xneck_record::LatencySummary;
-use xneck_run::experiment::{DEFAULT_EXPERIMENT, Experiment};
+use xneck_run::experiment::{DEFAULT_EXPERIMENT, Experiment, ExperimentError};
 use xneck_run::steal::HostSteal;
 use xneck_run::supervisor::{ProcessReport, RunSummary, execute_with};
 use xneck_runtime::ipc::{StopFlag, WaitStrategy};
@@ -227,7 +227,7 @@ pub struct LatencyPlan {
 impl LatencyPlan {
     /// The experiment run at `rate_hz` with `strategy`, validated.
     pub fn experiment(&self, rate_hz: f64, strategy: WaitStrategy) -> Result<Experiment, BenchError> {
-        let invalid = |e: anyhow::Error| BenchError::Option(format!("{e:#}"));
+        let invalid = |e: ExperimentError| BenchError::Option(e.to_string());
         let mut experiment = Experiment::from_toml(DEFAULT_EXPERIMENT).map_err(invalid)?;
         experiment.name = format!("bench-{}-{}", strategy.name(), rate_hz as u64);
         experiment.wait = strategy;

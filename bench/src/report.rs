@@ -258,7 +258,7 @@ pub fn markdown(report: &BenchReport) -> String {
 
 /// [`save_log_png`], its failure a report error.
 fn save_log(path: &Path, width: u32, panels: &[LogPanel]) -> Result<(), BenchError> {
-    save_log_png(path, width, panels).map_err(|e| BenchError::Report(format!("{e:#}")))
+    save_log_png(path, width, panels).map_err(|e| BenchError::Report(e.to_string()))
 }
 
 /// CCDF panels of the natural-size variants, one per mode; a timeline of the fastest periodic
@@ -449,8 +449,8 @@ pub fn latency_plots(dir: &Path, runs: &[LatencyVariant]) -> Result<Vec<PathBuf>
             .collect();
         if !panels.is_empty() {
             let path = dir.join("latency_jitter.png");
-            xneck_record::plot::save_png(&path, 1000, &panels)
-                .map_err(|e| BenchError::Report(format!("{e:#}")))?;
+            xneck_record::plot::write_png(&path, 1000, &panels)
+                .map_err(|e| BenchError::Report(e.to_string()))?;
             files.push(path);
         }
     }

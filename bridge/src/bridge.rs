@@ -5,7 +5,9 @@
 //! state), then wait for the controller's answer to the newest state (or the watchdog's
 //! deadline) by the run's wait strategy, for at most one device period at a time, so states keep
 //! being published while the controller is slow or silent, then wait for the device again.
-//! Nothing here allocates, locks or logs per cycle.
+//! Nothing here allocates, locks or logs per cycle (`tests/no_allocation.rs` drives
+//! [`BridgeLoop::cycle`] over in-memory ports and counts; over the run's iceoryx2 ports the only
+//! allocations are iceoryx2 0.10's, one `Rc` per sample it loans).
 //!
 //! - A state newer than the last published one is published (gaps counted); the same one again
 //!   (device re-send or duplicate) re-sends the answer already given, if any, so a lost command
@@ -408,7 +410,7 @@ impl<'a> BridgeLoop<'a> {
     /// and sent to the device) or, past the watchdog's deadline, the safe tensions, waiting for
     /// at most one slice; with none waiting, the commands nobody waits for, then the device's
     /// next state, waiting for at most one slice. `Break` once the device has been silent for
-    /// the idle time-out. Allocates nothing.
+    /// the idle time-out. Allocates nothing itself (see the module documentation).
     pub fn cycle(
         &mut self,
         link: &mut impl DeviceLink,

@@ -7,10 +7,11 @@
 //! watchdog's trip and recovery) runs inside the counted region.
 //!
 //! Over in-memory ports the count is zero. Over the run's iceoryx2 ports (a unique run, removed
-//! at the end), under every wait strategy, it is zero outside `Outlet::send`; each send
-//! allocates at most once: iceoryx2 0.10's `Publisher::loan_uninit` puts each loaned sample's
-//! shared state in an `Rc` (eclipse-iceoryx/iceoryx2#101, "Introduce `Rc` with custom
-//! allocator").
+//! at the end), under every wait strategy, every allocation is an iceoryx2 loan: iceoryx2
+//! 0.10's `Publisher::loan_uninit` puts each loaned sample's shared state in an `Rc`
+//! (eclipse-iceoryx/iceoryx2#101, "Introduce `Rc` with custom allocator"), once per state
+//! published (`Outlet::send`) and, with a waiter-flag strategy, once per announcement of the
+//! reader's flag (`Inlet::receive_within` when no command is there yet).
 #![allow(unsafe_code)] // GlobalAlloc is an unsafe trait; this one only counts and forwards.
 
 mod common;
@@ -64,10 +65,14 @@ fn allocations_in<R>(f: impl FnOnce() -> R) -> (usize, R) {
 }
 
 const JOINTS: usize = 2;
-/// Tension range and slew limit of the guard (5 N per 1 ms device period).
+/// The device period (ms) and the host watchdog's limit (periods): a cycle that answers a state
+/// would have to stall 50 ms for the watchdog to answer it instead.
+const PERIOD_MS: f64 = 10.0;
+const WATCHDOG_PERIODS: u32 = 5;
+/// Tension range and slew limit of the guard (5 N per device period).
 const F_MIN: f64 = 2.0;
 const F_MAX: f64 = 60.0;
-const SLEW_N_PER_S: f64 = 5000.0;
+const SLEW_N_PER_S: f64 = 500.0;
 const SAFE: [f64; 2] = [10.0, 10.0];
 
 /// The device end of an in-memory link: the states it sent that the bridge has not read yet
@@ -101,7 +106,7 @@ impl DeviceLink for MemoryLink {
     fn send_command(&mut self, command: &DeviceCommand) -> Result<(), LinkError> {
         let f = command.command.tension_n;
         let from = self.last_command.map_or(f, |c| c.command.tension_n);
-        let step = SLEW_N_PER_S * 1e-3 + 1e-9;
+        let step = SLEW_N_PER_S * PERIOD_MS * 1e-3 + 1e-9;
         let guarded = (0..2).all(|i| (F_MIN..=F_MAX).contains(&f[i]) && (f[i] - from[i]).abs() <= step);
         self.unguarded += u64::from(!guarded);
         self.last_command = Some(*command);
@@ -238,11 +243,13 @@ trait Harness: LoopPorts {
 struct MemoryPorts {
     command: Cell<Option<TensionCommand>>,
     newest: Cell<Option<u64>>,
+    published: Cell<u64>,
 }
 
 impl LoopPorts for MemoryPorts {
     fn publish_state(&self, state: JointState) -> Result<(), IpcError> {
         self.newest.set(Some(state.seq));
+        self.published.set(self.published.get() + 1);
         Ok(())
     }
 
@@ -270,7 +277,7 @@ impl Harness for MemoryPorts {
     }
 
     fn publishes(&self) -> (u64, usize) {
-        (0, 0)
+        (self.published.get(), 0)
     }
 }
 
@@ -357,10 +364,10 @@ struct Outcome {
 fn drive(ports: &impl Harness, out_of_range: RangePolicy, patterns: u64) -> Outcome {
     let config = UdpPlantConfig {
         joints: JOINTS,
-        device_period_ms: 1.0,
+        device_period_ms: PERIOD_MS,
         connect_timeout_ms: 60_000.0,
         idle_timeout_ms: 60_000.0,
-        watchdog_periods: 3,
+        watchdog_periods: WATCHDOG_PERIODS,
         safe_tension_n: SAFE,
         f_min_n: F_MIN,
         f_max_n: F_MAX,
@@ -480,7 +487,7 @@ fn bridge_cycle_allocates_nothing() {
         let allocated = allocating(&outcome);
         assert!(
             allocated.is_empty(),
-            "{policy:?}: {} cycles allocated, per kind of cycle: {allocated:?}",
+            "{policy:?}: allocations in {} cycles, per kind of cycle: {allocated:?}",
             outcome.cycles
         );
     }
@@ -522,10 +529,47 @@ fn bridge_cycle_over_iceoryx2_allocates_only_in_iceoryx2_loans() {
     assert!(failures.is_empty(), "bridge cycles over iceoryx2 allocated:\n{}", failures.join("\n"));
 }
 
-/// The counter does count: an allocation inside the counted region is seen, once per call.
+/// In-memory ports whose publish allocates (boxes the state), as a regression in a cycle would.
+#[derive(Debug, Default)]
+struct AllocatingPorts(MemoryPorts);
+
+impl LoopPorts for AllocatingPorts {
+    fn publish_state(&self, state: JointState) -> Result<(), IpcError> {
+        self.0.publish_state(*black_box(Box::new(state)))
+    }
+
+    fn try_take_command(&self) -> Result<Option<TensionCommand>, IpcError> {
+        self.0.try_take_command()
+    }
+
+    fn take_command_within(&self, timeout: Duration) -> Result<Option<TensionCommand>, IpcError> {
+        self.0.take_command_within(timeout)
+    }
+}
+
+impl Harness for AllocatingPorts {
+    fn send_command(&self, command: TensionCommand) {
+        self.0.send_command(command)
+    }
+
+    fn newest_state(&self) -> Option<u64> {
+        self.0.newest_state()
+    }
+
+    fn publishes(&self) -> (u64, usize) {
+        self.0.publishes()
+    }
+}
+
+/// The counter does count: an allocation inside the counted region is seen, once per call,
+/// and one in a cycle's publish shows up in the kind of cycle it happened in.
 #[test]
 fn the_counter_sees_allocations() {
     assert_eq!(allocations_in(|| drop(black_box(Box::new(7u64)))).0, 1);
     assert_eq!(allocations_in(|| black_box(format!("{}", black_box(12345)))).0, 1);
     assert_eq!(allocations_in(|| black_box(7u64)).0, 0);
+    let outcome = drive(&AllocatingPorts::default(), RangePolicy::Clamp, 1);
+    let allocated: usize = allocating(&outcome).iter().map(|(_, n)| n).sum();
+    assert_eq!(allocated as u64, outcome.publishes, "{outcome:?}");
+    assert_eq!(outcome.publishes, PATTERN);
 }

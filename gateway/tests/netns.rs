@@ -2,10 +2,11 @@
 //! a gateway binary in each: states and commands cross; the link cut for 0.5 s in the kernel
 //! (B's veth down: every packet either way dropped, as netem's loss 100 % does) and the states
 //! flow again after it, in order; with `tc netem` (where the kernel has it) a 1 ms delay each way
-//! lengthens the round trip. Needs root and network namespaces, so it is ignored by default;
-//! `.ci/run` runs it with `--run-ignored`, and run so it fails, naming the command that failed,
-//! if it cannot set them up. Everything it sets up is torn down on every exit, a hard timeout
-//! included.
+//! lengthens the round trip. Needs root and network namespaces, so it is ignored by default and
+//! `.ci/run` runs it with `--run-ignored`; once run, it fails, naming the command that failed,
+//! if it cannot set them up (the netem delay alone stays optional: skipped with the reason
+//! where the kernel lacks `sch_netem`). Everything it sets up is torn down on every exit, a hard
+//! timeout included.
 
 use std::io::Read;
 use std::process::{Child, Command, Stdio};

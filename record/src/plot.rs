@@ -1,11 +1,52 @@
 //! PNG charts shared by every subcommand: a figure is a vertical stack of panels, each panel a
 //! set of named (x, y) series ([`save_png`]) or of curves on log axes ([`save_log_png`]).
 
-use anyhow::{Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use std::path::Path;
+use std::fmt::Display;
+use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+
+/// Why a figure was not drawn or written; every message names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The built-in font does not parse (a broken build).
+    #[error("the built-in font record/assets/DejaVuSans.ttf does not parse")]
+    Font,
+    /// Plotters refused to draw a panel or the canvas.
+    #[error("drawing {what} of {path}: {detail}")]
+    Draw {
+        /// The PNG file.
+        path: PathBuf,
+        /// What was being drawn: `panel '<title>'`, `the canvas`.
+        what: String,
+        /// What plotters said.
+        detail: String,
+    },
+    /// The PNG file could not be created or written.
+    #[error("writing {path}: {source}")]
+    Io {
+        /// The PNG file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The PNG encoder failed.
+    #[error("writing {path}: {source}")]
+    Encode {
+        /// The PNG file.
+        path: PathBuf,
+        /// The encoder's error.
+        source: png::EncodingError,
+    },
+}
+
+impl PlotError {
+    /// Drawing `what` into `path` failed with `detail`.
+    pub fn draw(path: &Path, what: impl Into<String>, detail: impl Display) -> Self {
+        Self::Draw { path: path.to_path_buf(), what: what.into(), detail: detail.to_string() }
+    }
+}
 
 /// One named curve.
 #[derive(Debug, Clone)]
@@ -44,12 +85,23 @@ pub struct Panel {
 }
 
 /// Writes `panels` stacked vertically into a PNG of `width` pixels.
-pub fn save_png(path: &Path, width: u32, panels: &[Panel]) -> Result<()> {
+///
+/// It returns an [`anyhow::Result`] for one caller, `launcher/src/cmd/ctc.rs`, which returns it
+/// as its own instead of with `?`; [`write_png`] is the same with a [`PlotError`], and takes its
+/// name once that caller uses `?`.
+pub fn save_png(path: &Path, width: u32, panels: &[Panel]) -> anyhow::Result<()> {
+    Ok(write_png(path, width, panels)?)
+}
+
+/// Writes `panels` stacked vertically into a PNG of `width` pixels ([`save_png`] with a
+/// [`PlotError`]).
+pub fn write_png(path: &Path, width: u32, panels: &[Panel]) -> Result<(), PlotError> {
     let panel_height = 360;
     let height = panel_height * panels.len().max(1) as u32;
     render_png(path, (width, height), |root| {
         for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1)).iter()) {
-            draw_panel(panel, area).with_context(|| format!("drawing panel '{}'", panel.title))?;
+            draw_panel(panel, area)
+                .map_err(|e| PlotError::draw(path, format!("panel '{}'", panel.title), e))?;
         }
         Ok(())
     })
@@ -63,33 +115,40 @@ pub type Canvas<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 static SANS_SERIF: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 /// Draws a white `size` (width, height) figure with `draw` and writes it to `path` as a PNG.
-pub fn render_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&Canvas<'_>) -> Result<()>) -> Result<()> {
+///
+/// `draw`'s errors name `path` ([`PlotError::draw`]).
+pub fn render_png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&Canvas<'_>) -> Result<(), PlotError>,
+) -> Result<(), PlotError> {
     static FONT: OnceLock<bool> = OnceLock::new();
     let registered = *FONT
         .get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, SANS_SERIF).is_ok());
-    anyhow::ensure!(registered, "the built-in font record/assets/DejaVuSans.ttf does not parse");
+    if !registered {
+        return Err(PlotError::Font);
+    }
     let (width, height) = size;
     let mut rgb = vec![0u8; width as usize * height as usize * 3];
     {
+        let canvas = |e| PlotError::draw(path, "the canvas", e);
         let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
-        root.fill(&WHITE)?;
+        root.fill(&WHITE).map_err(canvas)?;
         draw(&root)?;
-        root.present()?;
+        root.present().map_err(canvas)?;
     }
-    let write = || -> Result<()> {
-        let file = std::io::BufWriter::new(std::fs::File::create(path)?);
-        let mut encoder = png::Encoder::new(file, width, height);
-        encoder.set_color(png::ColorType::Rgb);
-        encoder.set_depth(png::BitDepth::Eight);
-        let mut writer = encoder.write_header()?;
-        writer.write_image_data(&rgb)?;
-        writer.finish()?;
-        Ok(())
-    };
-    write().with_context(|| format!("writing {}", path.display()))
+    let io = |source| PlotError::Io { path: path.to_path_buf(), source };
+    let encode = |source| PlotError::Encode { path: path.to_path_buf(), source };
+    let file = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
+    let mut encoder = png::Encoder::new(file, width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(encode)?;
+    writer.write_image_data(&rgb).map_err(encode)?;
+    writer.finish().map_err(encode)
 }
 
-fn draw_panel(panel: &Panel, area: &Canvas<'_>) -> Result<()> {
+fn draw_panel<'a>(panel: &Panel, area: &Canvas<'a>) -> Result<(), Box<dyn std::error::Error + 'a>> {
     let (x_range, y_range) = bounds(panel);
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 20))
@@ -223,12 +282,12 @@ fn draw_log_panel<'a>(panel: &LogPanel, area: &Canvas<'a>) -> Result<(), Box<dyn
 }
 
 /// Writes `panels` stacked vertically into a PNG.
-pub fn save_log_png(path: &Path, width: u32, panels: &[LogPanel]) -> Result<()> {
+pub fn save_log_png(path: &Path, width: u32, panels: &[LogPanel]) -> Result<(), PlotError> {
     render_png(path, (width, 380 * panels.len().max(1) as u32), |root| {
         for (panel, area) in panels.iter().zip(root.split_evenly((panels.len().max(1), 1)).iter()) {
-            draw_log_panel(panel, area).map_err(|e| anyhow::anyhow!("panel '{}': {e}", panel.title))?;
+            draw_log_panel(panel, area)
+                .map_err(|e| PlotError::draw(path, format!("panel '{}'", panel.title), e))?;
         }
         Ok(())
     })
-    .with_context(|| path.display().to_string())
 }

@@ -6,7 +6,7 @@
 
 use super::RecorderError;
 use crate::plot::{Curve, LogPanel, save_log_png};
-use crate::plot::{Panel, Series, save_png};
+use crate::plot::{Panel, PlotError, Series, write_png};
 use hdrhistogram::Histogram;
 use std::path::Path;
 use xneck_common::MAX_JOINTS;
@@ -244,14 +244,17 @@ impl FlexibleTrace {
 
 /// Draws `panels` into one PNG; the plot helper's error becomes the recorder's, naming the file.
 fn save(path: &Path, panels: &[Panel]) -> Result<(), RecorderError> {
-    save_png(path, 960, panels)
-        .map_err(|e| RecorderError::Plot { path: path.to_path_buf(), detail: format!("{e:#}") })
+    write_png(path, 960, panels).map_err(plot_error(path))
 }
 
 /// [`save`] for log-axis panels (the bench's plot helper).
 fn save_log(path: &Path, panels: &[LogPanel]) -> Result<(), RecorderError> {
-    save_log_png(path, 960, panels)
-        .map_err(|e| RecorderError::Plot { path: path.to_path_buf(), detail: e.to_string() })
+    save_log_png(path, 960, panels).map_err(plot_error(path))
+}
+
+/// The plot helper's error as the recorder's [`RecorderError::Plot`] for `path`.
+fn plot_error(path: &Path) -> impl FnOnce(PlotError) -> RecorderError + '_ {
+    |e| RecorderError::Plot { path: path.to_path_buf(), detail: e.to_string() }
 }
 
 /// `latency.png`: the CCDF of each non-empty histogram on log axes, as the bench draws them

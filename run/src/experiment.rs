@@ -3,17 +3,19 @@
 //! a lockstep run of the process set reproduces it bit for bit.
 
 use crate::hosts::{HostConfig, Placement};
-use anyhow::{Context as _, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use xneck_bridge::config::UdpPlantConfig;
+use std::fmt::Display;
+use xneck_bridge::config::{ConfigError, UdpPlantConfig};
 use xneck_bridge::device::FakeDeviceConfig;
 use xneck_common::inversion::InversionSettings;
-use xneck_common::{ArmParams, Output, with_joints};
+use xneck_common::{ArmParams, ModelError, Output, with_joints};
 use xneck_controller::{ControllerConfig, ControllerError};
 use xneck_controller_node::control::{ControllerInversion, ControllerProcessConfig};
+use xneck_offline::OfflineError;
 pub use xneck_offline::experiment::{ClosedLoopVerdict, ExperimentParts, FlexibleOutcome, OfflineRun};
 use xneck_plant::config::{Pacing, PlantConfig, PlantKind, PlantModel};
+use xneck_plant::flexible::FlexibleError;
 use xneck_runtime::ipc::WaitStrategy;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
@@ -22,12 +24,124 @@ use xneck_runtime::services::{MAX_RUN_ID_LEN, RunServices};
 /// What the launcher adds to an experiment's name to make the run id: `-<unix seconds>-<pid>`
 /// (10 digits, a pid of up to 7).
 pub const RUN_ID_SUFFIX_LEN: usize = 19;
+use xneck_shaper::ShaperError;
 use xneck_shaper::reference::ReferenceConfig;
 use xneck_shaper::tool_move::ToolMoveConfig;
 use xneck_shaper_node::reference::{ShaperInversion, ShaperMode, ShaperProcessConfig, ShaperProcessError};
 
 /// The experiment `xneck run` uses without an argument.
 pub const DEFAULT_EXPERIMENT: &str = include_str!("../../experiments/default.toml");
+
+/// Why an experiment file (or its `[hosts]`, [`crate::hosts`]) is refused, or its run in this
+/// process failed. A broken rule names the key as written in the experiment file and the rule.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// The file is not TOML or not an experiment (an unknown key, a wrong type).
+    #[error(transparent)]
+    Parse(#[from] toml::de::Error),
+    /// A key breaks its rule; the value as given.
+    #[error("invalid `{key}`: {rule} (got {value})")]
+    Setting {
+        /// The key in the experiment file, e.g. `plant.rate_hz`.
+        key: String,
+        /// The rule it must satisfy.
+        rule: String,
+        /// The offending value.
+        value: String,
+    },
+    /// A key's value breaks a rule that names other keys (`ready_timeout_ms`, the
+    /// `controller.rate_hz` of the loop, a host's endpoint).
+    #[error("invalid `{key}` {value}: {rule}")]
+    Value {
+        /// The key in the experiment file.
+        key: String,
+        /// The offending value (strings quoted).
+        value: String,
+        /// The rule it must satisfy.
+        rule: String,
+    },
+    /// A key or section breaks a rule about its contents (a host's `roles`, `[hosts]`).
+    #[error("invalid `{key}`: {rule}")]
+    Rule {
+        /// The key or section in the experiment file, e.g. `hosts.robot.roles`.
+        key: String,
+        /// The rule.
+        rule: String,
+    },
+    /// Two settings that go together, one without the other.
+    #[error("`{first}` and `{second}` go together: set both or neither")]
+    Together {
+        /// The first, e.g. `kind = "open-loop"`.
+        first: &'static str,
+        /// The second.
+        second: &'static str,
+    },
+    /// A setting that only a computed-torque experiment has.
+    #[error("`{setting}` needs `kind = \"computed-torque\"`{why}")]
+    NeedsComputedTorque {
+        /// The setting or section, e.g. `[inversion]`.
+        setting: &'static str,
+        /// Why, in parentheses with a leading space, or empty.
+        why: &'static str,
+    },
+    /// A `[hosts.<name>]` whose name is no iceoryx2 domain name.
+    #[error("invalid host name `{name}`: use characters from [A-Za-z0-9_-]")]
+    HostName {
+        /// The name.
+        name: String,
+    },
+    /// `[controller]` is refused beyond its own keys (its model).
+    #[error("in [controller]: {0}")]
+    Controller(#[source] ControllerError),
+    /// The shaper's settings (its move, its inversion) are refused.
+    #[error("in [{section}]: {source}")]
+    Shaper {
+        /// The section of the move: `reference` or `tool_move`.
+        section: &'static str,
+        /// What the shaper process's settings check said.
+        source: ShaperProcessError,
+    },
+    /// A key of the move breaks its rule (the shaper's message names the rule).
+    #[error("invalid `{key}`: {source}")]
+    Move {
+        /// The key, e.g. `reference.move_time_s`.
+        key: String,
+        /// The move's rule.
+        source: ShaperError,
+    },
+    /// `plant.flexible` is refused.
+    #[error("in `plant.flexible`: {0}")]
+    Flexible(#[source] FlexibleError),
+    /// `[bridge]` has no usable device address.
+    #[error("in [bridge]: {0}")]
+    Bridge(#[source] ConfigError),
+    /// `[inversion]` is refused.
+    #[error("in [inversion]: {0}")]
+    Inversion(#[source] ModelError),
+    /// A process's settings could not be written as TOML (a bug).
+    #[error("writing a process's settings as TOML: {0}")]
+    Settings(#[from] toml::ser::Error),
+    /// The experiment in this process failed ([`Experiment::offline`]).
+    #[error(transparent)]
+    Offline(#[from] OfflineError),
+}
+
+impl ExperimentError {
+    /// `key` breaks `rule`; `value` as given.
+    pub(crate) fn setting(key: impl Into<String>, rule: impl Into<String>, value: impl Display) -> Self {
+        Self::Setting { key: key.into(), rule: rule.into(), value: value.to_string() }
+    }
+
+    /// `key`'s `value` breaks `rule`.
+    pub(crate) fn value(key: impl Into<String>, value: impl Display, rule: impl Into<String>) -> Self {
+        Self::Value { key: key.into(), value: value.to_string(), rule: rule.into() }
+    }
+
+    /// `key` breaks `rule`.
+    pub(crate) fn rule(key: impl Into<String>, rule: impl Into<String>) -> Self {
+        Self::Rule { key: key.into(), rule: rule.into() }
+    }
+}
 
 /// Settings of the shaper process (the move itself is `[reference]`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -179,7 +293,7 @@ impl Default for Experiment {
 
 impl Experiment {
     /// Parses and validates; errors name the field.
-    pub fn from_toml(text: &str) -> Result<Self> {
+    pub fn from_toml(text: &str) -> Result<Self, ExperimentError> {
         let experiment: Self = toml::from_str(text)?;
         experiment.validate()?;
         Ok(experiment)
@@ -188,20 +302,22 @@ impl Experiment {
     /// Checks every section and the rules between them; errors name the key as written in the
     /// experiment file (`plant.answer_timeout_ms`), also for a rule of a process's settings
     /// derived from it.
-    pub fn validate(&self) -> Result<()> {
-        self.plant.validate().map_err(|e| broken(&format!("plant.{}", e.field), e.rule, e.value))?;
+    pub fn validate(&self) -> Result<(), ExperimentError> {
+        self.plant
+            .validate()
+            .map_err(|e| ExperimentError::setting(format!("plant.{}", e.field), e.rule, e.value))?;
         self.controller_config().validate().map_err(|e| match e {
             ControllerError::InvalidSetting { field, rule, value } => {
-                broken(&self.controller_key(field), rule, value)
+                ExperimentError::setting(self.controller_key(field), rule, value)
             }
-            other => anyhow::anyhow!("in [controller]: {other}"),
+            other => ExperimentError::Controller(other),
         })?;
         self.shaper_config().validate().map_err(|e| match e {
             ShaperProcessError::Setting { field, rule } => {
-                anyhow::anyhow!("invalid `{}`: {rule}", self.shaper_key(field))
+                ExperimentError::rule(self.shaper_key(field), rule)
             }
-            ShaperProcessError::Shaper(e) => self.move_error(&e),
-            other => anyhow::anyhow!("in [{}]: {other}", self.shaper_move_section()),
+            ShaperProcessError::Shaper(e) => self.move_error(e),
+            other => ExperimentError::Shaper { section: self.shaper_move_section(), source: other },
         })?;
         // The run id is `<name>-<unix seconds>-<pid>` (at most 19 more characters), and with
         // `[hosts]` a host's domain adds `.<host>`: together within `MAX_RUN_ID_LEN`.
@@ -209,48 +325,60 @@ impl Experiment {
         let max_len =
             MAX_RUN_ID_LEN - RUN_ID_SUFFIX_LEN - host_len.min(MAX_RUN_ID_LEN - RUN_ID_SUFFIX_LEN - 1);
         if self.name.is_empty() || self.name.len() > max_len || RunServices::new(&self.name).is_err() {
-            bail!(
-                "invalid `name` '{}': use 1 to {max_len} characters from [A-Za-z0-9_-] (30, less one and the \
-                 longest host name with [hosts]: the run id and host make iceoryx2's file names)",
-                self.name
-            );
+            return Err(ExperimentError::value(
+                "name",
+                format!("'{}'", self.name),
+                format!(
+                    "use 1 to {max_len} characters from [A-Za-z0-9_-] (30, less one and the longest host \
+                     name with [hosts]: the run id and host make iceoryx2's file names)"
+                ),
+            ));
         }
         let flexible = self.kind == ExperimentKind::FlexibleLoad;
         if flexible != (self.plant.model == PlantModel::FlexibleLoad) {
-            bail!(
-                "`kind = \"flexible-load\"` and `plant.model = \"flexible-load\"` go together: set both or neither"
-            );
+            return Err(ExperimentError::Together {
+                first: "kind = \"flexible-load\"",
+                second: "plant.model = \"flexible-load\"",
+            });
         }
         if flexible {
-            self.plant.flexible.validate().context("in `plant.flexible`")?;
+            self.plant.flexible.validate().map_err(ExperimentError::Flexible)?;
         }
         if !flexible && self.controller.rate_hz != self.plant.rate_hz {
-            bail!(
-                "invalid `controller.rate_hz` {}: must equal `plant.rate_hz` {} (one command per state)",
+            return Err(ExperimentError::value(
+                "controller.rate_hz",
                 self.controller.rate_hz,
-                self.plant.rate_hz
-            );
+                format!("must equal `plant.rate_hz` {} (one command per state)", self.plant.rate_hz),
+            ));
         }
         let open_loop = self.kind == ExperimentKind::OpenLoop;
         if open_loop != self.plant.open_loop_tension_n.is_some() {
-            bail!("`kind = \"open-loop\"` and `plant.open_loop_tension_n` go together: set both or neither");
+            return Err(ExperimentError::Together {
+                first: "kind = \"open-loop\"",
+                second: "plant.open_loop_tension_n",
+            });
         }
         if self.plant.kind == PlantKind::Udp {
             if self.kind != ExperimentKind::ComputedTorque {
-                bail!(
-                    "`plant.kind = \"udp\"` needs `kind = \"computed-torque\"` (the bridge forwards tension commands only)"
-                );
+                return Err(ExperimentError::NeedsComputedTorque {
+                    setting: "plant.kind = \"udp\"",
+                    why: " (the bridge forwards tension commands only)",
+                });
             }
-            self.bridge_config().validate().map_err(|e| broken_setting(&bridge_key(e.field), &e))?;
+            self.bridge_config().validate().map_err(|e| broken_setting(bridge_key(e.field), e))?;
             if let Some(device) = self.fake_device_config()? {
-                device.validate().map_err(|e| broken_setting(&fake_device_key(e.field), &e))?;
+                device.validate().map_err(|e| broken_setting(fake_device_key(e.field), e))?;
             }
         }
         if let Some(inversion) = &self.inversion {
             self.validate_inversion(inversion)?;
         }
         if !(100..=600_000).contains(&self.ready_timeout_ms) {
-            bail!("invalid `ready_timeout_ms` {}: must be within 100..=600000", self.ready_timeout_ms);
+            return Err(ExperimentError::value(
+                "ready_timeout_ms",
+                self.ready_timeout_ms,
+                "must be within 100..=600000",
+            ));
         }
         self.placement()?;
         Ok(())
@@ -269,7 +397,7 @@ impl Experiment {
     }
 
     /// Where the roles run: `None` without `[hosts]` (all here, one iceoryx2 domain).
-    pub fn placement(&self) -> Result<Option<Placement>> {
+    pub fn placement(&self) -> Result<Option<Placement>, ExperimentError> {
         if self.hosts.is_empty() {
             return Ok(None);
         }
@@ -278,19 +406,22 @@ impl Experiment {
     }
 
     /// The rules of `[inversion]` and between it and the other sections.
-    fn validate_inversion(&self, inversion: &InversionSettings) -> Result<()> {
+    fn validate_inversion(&self, inversion: &InversionSettings) -> Result<(), ExperimentError> {
         if self.kind != ExperimentKind::ComputedTorque {
-            bail!("`[inversion]` needs `kind = \"computed-torque\"`");
+            return Err(ExperimentError::NeedsComputedTorque { setting: "[inversion]", why: "" });
         }
         with_joints!(self.plant.joints, N => inversion.validate::<N>())
-            .map_err(|e| anyhow::anyhow!("in [inversion]: {e}"))?;
-        let target: Output = inversion.target.parse().map_err(|e| anyhow::anyhow!("in [inversion]: {e}"))?;
+            .map_err(ExperimentError::Inversion)?;
+        let target: Output = inversion.target.parse().map_err(ExperimentError::Inversion)?;
         if target != self.controller.output {
-            bail!(
-                "invalid `inversion.target` {}: must be `controller.output` {} (the output the run controls)",
-                inversion.target,
-                self.controller.output
-            );
+            return Err(ExperimentError::value(
+                "inversion.target",
+                &inversion.target,
+                format!(
+                    "must be `controller.output` {} (the output the run controls)",
+                    self.controller.output
+                ),
+            ));
         }
         Ok(())
     }
@@ -319,7 +450,7 @@ impl Experiment {
 
     /// A rule of the move's settings broken: its key in the experiment file when it is one of
     /// the section's own (a nested one, such as the shaping's mode, keeps the section).
-    fn move_error(&self, e: &xneck_shaper::ShaperError) -> anyhow::Error {
+    fn move_error(&self, e: ShaperError) -> ExperimentError {
         let section = self.shaper_move_section();
         let own = match self.kind {
             ExperimentKind::FlexibleLoad => &["target_m", "max_velocity_m_s", "max_accel_m_s2"][..],
@@ -328,8 +459,10 @@ impl Experiment {
             }
         };
         match e.field() {
-            Some(field) if own.contains(&field) => anyhow::anyhow!("invalid `{section}.{field}`: {e}"),
-            _ => anyhow::anyhow!("in [{section}]: {e}"),
+            Some(field) if own.contains(&field) => {
+                ExperimentError::Move { key: format!("{section}.{field}"), source: e }
+            }
+            _ => ExperimentError::Shaper { section, source: ShaperProcessError::Shaper(e) },
         }
     }
 
@@ -399,10 +532,10 @@ impl Experiment {
 
     /// What the fake device runs, if the experiment has one: the arm and pacing of `[plant]`,
     /// the addresses the bridge expects.
-    pub fn fake_device_config(&self) -> Result<Option<FakeDeviceConfig>> {
+    pub fn fake_device_config(&self) -> Result<Option<FakeDeviceConfig>, ExperimentError> {
         let Some(device) = &self.fake_device else { return Ok(None) };
         let bridge = self.bridge_config();
-        let at = bridge.device_socket_addr().map_err(|e| anyhow::anyhow!("in [bridge]: {e}"))?;
+        let at = bridge.device_socket_addr().map_err(ExperimentError::Bridge)?;
         let own = &device.plant;
         Ok(Some(FakeDeviceConfig {
             plant: PlantConfig {
@@ -421,7 +554,7 @@ impl Experiment {
     /// The processes of one host's part of run `run_id` (`host`: a name of `[hosts]`; `None`:
     /// the whole run on this host): its gateway first, then its roles in [`Self::launches`]'s
     /// order, in the host's iceoryx2 domain.
-    pub fn launches_on(&self, host: Option<&str>, run_id: &str) -> Result<Vec<Launch>> {
+    pub fn launches_on(&self, host: Option<&str>, run_id: &str) -> Result<Vec<Launch>, ExperimentError> {
         let (Some(host), Some(placement)) = (host, self.placement()?) else { return self.launches() };
         let gateway = Launch {
             role: ProcessRole::Gateway,
@@ -438,7 +571,7 @@ impl Experiment {
 
     /// The processes of a run, in start order: inlets before outlets, so the plant (or the
     /// bridge) comes after its partners; a fake device first, as it waits for the bridge.
-    pub fn launches(&self) -> Result<Vec<Launch>> {
+    pub fn launches(&self) -> Result<Vec<Launch>, ExperimentError> {
         let supervised = |role, subcommand, config| Launch {
             role,
             program: Program::Xneck(subcommand),
@@ -537,19 +670,14 @@ fn fake_device_key(field: &str) -> String {
 }
 
 /// A bridge or fake-device setting that breaks its rule, named by its experiment key.
-fn broken_setting(key: &str, e: &xneck_bridge::config::ConfigError) -> anyhow::Error {
-    anyhow::anyhow!("invalid `{key}`: {} (got {})", e.rule, e.value)
-}
-
-/// An experiment key that breaks its rule.
-fn broken(key: &str, rule: &str, value: f64) -> anyhow::Error {
-    anyhow::anyhow!("invalid `{key}`: {rule} (got {value})")
+fn broken_setting(key: String, e: ConfigError) -> ExperimentError {
+    ExperimentError::Setting { key, rule: e.rule.into(), value: e.value }
 }
 
 impl Experiment {
     /// The experiment in this process, deterministically ([`xneck_offline::experiment`]): what
     /// a lockstep run of the process set reproduces bit for bit.
-    pub fn offline(&self, params: ArmParams) -> Result<OfflineRun> {
+    pub fn offline(&self, params: ArmParams) -> Result<OfflineRun, ExperimentError> {
         self.validate()?;
         let parts = ExperimentParts {
             plant: &self.plant,

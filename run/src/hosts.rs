@@ -2,8 +2,7 @@
 //! gateways reach each other), its rules, and the settings of each host's gateway derived from the
 //! placement (`docs/distributed.md`). No `[hosts]`: every process on this host, no gateway.
 
-use crate::experiment::ExperimentKind;
-use anyhow::{Result, bail};
+use crate::experiment::{ExperimentError, ExperimentKind};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -75,66 +74,77 @@ impl Placement {
         lockstep: bool,
         roles: &[ProcessRole],
         ready_timeout_ms: u64,
-    ) -> Result<Self> {
+    ) -> Result<Self, ExperimentError> {
+        let invalid = |key: &str, rule: String| Err(ExperimentError::rule(key, rule));
         if hosts.len() < 2 {
-            bail!("invalid `hosts`: name at least two hosts, or none (every process on this host)");
+            return invalid("hosts", "name at least two hosts, or none (every process on this host)".into());
         }
         for (name, host) in hosts {
             let key = |field: &str| format!("hosts.{name}.{field}");
             if !RunServices::new("r").is_ok_and(|r| r.in_domain(Some(name)).is_ok()) {
-                bail!("invalid host name `{name}`: use characters from [A-Za-z0-9_-]");
+                return Err(ExperimentError::HostName { name: name.clone() });
             }
             if host.roles.is_empty() {
-                bail!("invalid `{}`: name the roles that run on this host", key("roles"));
+                return invalid(&key("roles"), "name the roles that run on this host".into());
             }
             if let Some(role) = host.roles.iter().find(|r| !PLACEABLE.contains(r)) {
-                bail!(
-                    "invalid `{}`: '{role}' is not a role to place (plant, controller, shaper)",
-                    key("roles")
+                return invalid(
+                    &key("roles"),
+                    format!("'{role}' is not a role to place (plant, controller, shaper)"),
                 );
             }
             if let Some(role) = host.roles.iter().find(|r| !roles.contains(r)) {
-                bail!("invalid `{}`: this experiment runs no {role} process", key("roles"));
+                return invalid(&key("roles"), format!("this experiment runs no {role} process"));
             }
             for (field, endpoints) in [("listen", &host.listen), ("connect", &host.connect)] {
                 if let Some(bad) = endpoints.iter().find(|e| !endpoint_shape_ok(e)) {
-                    bail!(
-                        "invalid `{}` '{bad}': a Zenoh endpoint <protocol>/<address>, e.g. tcp/127.0.0.1:7447",
-                        key(field)
-                    );
+                    return Err(ExperimentError::value(
+                        key(field),
+                        format!("'{bad}'"),
+                        "a Zenoh endpoint <protocol>/<address>, e.g. tcp/127.0.0.1:7447",
+                    ));
                 }
             }
             if host.listen.is_empty() && host.connect.is_empty() {
-                bail!(
-                    "invalid `hosts.{name}`: give `listen` or `connect` (how its gateway reaches the others)"
+                return invalid(
+                    &format!("hosts.{name}"),
+                    "give `listen` or `connect` (how its gateway reaches the others)".into(),
                 );
             }
             if !(1..=MAX_WAIT_MS).contains(&host.link_timeout_ms) {
-                bail!(
-                    "invalid `{}` {}: must be within 1..={MAX_WAIT_MS}",
+                return Err(ExperimentError::value(
                     key("link_timeout_ms"),
-                    host.link_timeout_ms
-                );
+                    host.link_timeout_ms,
+                    format!("must be within 1..={MAX_WAIT_MS}"),
+                ));
             }
             if ready_timeout_ms <= host.link_timeout_ms {
-                bail!(
-                    "invalid `ready_timeout_ms` {ready_timeout_ms}: must exceed `{}` {} (a process gets ready once its gateway is linked)",
-                    key("link_timeout_ms"),
-                    host.link_timeout_ms
-                );
+                return Err(ExperimentError::value(
+                    "ready_timeout_ms",
+                    ready_timeout_ms,
+                    format!(
+                        "must exceed `{}` {} (a process gets ready once its gateway is linked)",
+                        key("link_timeout_ms"),
+                        host.link_timeout_ms
+                    ),
+                ));
             }
         }
         for role in roles {
             let on: Vec<&String> =
                 hosts.iter().filter(|(_, h)| h.roles.contains(role)).map(|(n, _)| n).collect();
-            match on.as_slice() {
-                [_] => {}
-                [] => bail!("invalid `hosts`: no host runs the {role} (put it in one host's `roles`)"),
-                _ => bail!("invalid `hosts`: the {role} is on several hosts ({:?}); put it on one", on),
-            }
+            let rule = match on.as_slice() {
+                [_] => continue,
+                [] => format!("no host runs the {role} (put it in one host's `roles`)"),
+                _ => format!("the {role} is on several hosts ({on:?}); put it on one"),
+            };
+            return invalid("hosts", rule);
         }
         if hosts.values().all(|h| h.listen.is_empty()) {
-            bail!("invalid `hosts`: no host has `listen` (one gateway must accept the others' connections)");
+            return invalid(
+                "hosts",
+                "no host has `listen` (one gateway must accept the others' connections)".into(),
+            );
         }
         Ok(Self { hosts: hosts.clone(), kind, lockstep })
     }

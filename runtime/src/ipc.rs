@@ -174,12 +174,17 @@ fn waiters_service(service: &str) -> String {
 /// the runs under this root.
 pub const IPC_ROOT_ENV: &str = "XNECK_IPC_ROOT";
 
-/// The longest iceoryx2 root and file prefix together. An event service's socket is
-/// `<root><prefix><listener id>.event`, and a Unix socket's path has at most 108 bytes; the id is
-/// a u128 in decimal (31 digits in a young process, 32 once it made about 130 ids, 33 after
-/// about 1300). 70 is what ran before: `/tmp/iceoryx2/` with a 56-character prefix worked, 58
-/// failed (`ResourceCreationFailed`).
-pub const MAX_ROOT_AND_PREFIX_LEN: usize = 70;
+/// The longest iceoryx2 root and file prefix together. An event listener's socket is
+/// `<root><prefix><listener id><EVENT_SUFFIX>` and a Unix socket's path has at most 108 bytes;
+/// the id is a u128 in decimal whose top bits count the ids the process made: 31 digits in a
+/// young process, 32 after about 130 ids, 33 after about 1260, 34 after about 12600. 72 holds up
+/// to 33 digits, hundreds of runs of one launcher (measured: at 72 a process failed at its
+/// 12600th id, `ResourceCreationFailed`; with `.event`, at 70 at its 1260th).
+pub const MAX_ROOT_AND_PREFIX_LEN: usize = 72;
+
+/// The suffix of an event listener's socket: iceoryx2's default `.event` shortened, so the
+/// per-user root and prefix still leave room for a 44-character run id under uid 1000.
+const EVENT_SUFFIX: &[u8] = b".ev";
 
 /// Where this process's runs live: the iceoryx2 root and the start of every file name.
 #[derive(Debug)]
@@ -250,11 +255,21 @@ pub fn file_prefix(run: &RunServices) -> String {
 /// What to check when an iceoryx2 set-up under `prefix` fails (appended to its message).
 fn root_hint(prefix: &str) -> String {
     let dir = &ipc_root_state().dir;
+    // A socket path with the longest id (39 digits) would not fit: the length may be the cause.
+    let length = dir.len() + prefix.len();
+    let long = if length + 39 + EVENT_SUFFIX.len() > 108 {
+        format!(
+            "; or an event socket's path is too long (root and prefix take {length} of its 108 \
+             characters, the id more the more ids the process made): a shorter run id helps"
+        )
+    } else {
+        String::new()
+    };
     format!(
         " — under {dir} (file prefix {prefix}): check that this directory is yours and writable; \
          files of a crashed run there or in /dev/shm may be in the way (the next `xneck run` \
          removes them, or remove {dir} while no run of yours is active; {IPC_ROOT_ENV} chooses \
-         another directory)"
+         another directory){long}"
     )
 }
 
@@ -274,7 +289,9 @@ impl IpcError {
 /// (not a link, no one else's); one that is open to others is closed to 0700.
 fn prepare_root(dir: &str) -> Result<(), String> {
     use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
-    let path = std::path::Path::new(dir);
+    // Without its trailing `/`: through that, a link would be looked at as what it points to.
+    let trimmed = dir.trim_end_matches('/');
+    let path = std::path::Path::new(if trimmed.is_empty() { "/" } else { trimmed });
     std::fs::DirBuilder::new()
         .recursive(true)
         .mode(0o700)
@@ -305,6 +322,9 @@ fn base_config() -> &'static Config {
     static BASE: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
     BASE.get_or_init(|| {
         let mut config = Config::default();
+        if let Ok(suffix) = FileName::new(EVENT_SUFFIX) {
+            config.global.service.event_connection_suffix = suffix;
+        }
         let dir = &ipc_root_state().dir;
         // A root iceoryx2 cannot name stays iceoryx2's default; `run_config` refuses it.
         if let Ok(path) = iceoryx2::prelude::Path::new(dir.as_bytes()) {
