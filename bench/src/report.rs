@@ -449,7 +449,7 @@ pub fn latency_plots(dir: &Path, runs: &[LatencyVariant]) -> Result<Vec<PathBuf>
             .collect();
         if !panels.is_empty() {
             let path = dir.join("latency_jitter.png");
-            xneck_record::plot::write_png(&path, 1000, &panels)
+            xneck_record::plot::save_png(&path, 1000, &panels)
                 .map_err(|e| BenchError::Report(e.to_string()))?;
             files.push(path);
         }

@@ -85,17 +85,7 @@ pub struct Panel {
 }
 
 /// Writes `panels` stacked vertically into a PNG of `width` pixels.
-///
-/// It returns an [`anyhow::Result`] for one caller, `launcher/src/cmd/ctc.rs`, which returns it
-/// as its own instead of with `?`; [`write_png`] is the same with a [`PlotError`], and takes its
-/// name once that caller uses `?`.
-pub fn save_png(path: &Path, width: u32, panels: &[Panel]) -> anyhow::Result<()> {
-    Ok(write_png(path, width, panels)?)
-}
-
-/// Writes `panels` stacked vertically into a PNG of `width` pixels ([`save_png`] with a
-/// [`PlotError`]).
-pub fn write_png(path: &Path, width: u32, panels: &[Panel]) -> Result<(), PlotError> {
+pub fn save_png(path: &Path, width: u32, panels: &[Panel]) -> Result<(), PlotError> {
     let panel_height = 360;
     let height = panel_height * panels.len().max(1) as u32;
     render_png(path, (width, height), |root| {

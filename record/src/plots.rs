@@ -6,7 +6,7 @@
 
 use super::RecorderError;
 use crate::plot::{Curve, LogPanel, save_log_png};
-use crate::plot::{Panel, PlotError, Series, write_png};
+use crate::plot::{Panel, PlotError, Series, save_png};
 use hdrhistogram::Histogram;
 use std::path::Path;
 use xneck_common::MAX_JOINTS;
@@ -244,7 +244,7 @@ impl FlexibleTrace {
 
 /// Draws `panels` into one PNG; the plot helper's error becomes the recorder's, naming the file.
 fn save(path: &Path, panels: &[Panel]) -> Result<(), RecorderError> {
-    write_png(path, 960, panels).map_err(plot_error(path))
+    save_png(path, 960, panels).map_err(plot_error(path))
 }
 
 /// [`save`] for log-axis panels (the bench's plot helper).

@@ -8,8 +8,7 @@
 //! standalone binaries run the same code. A caller other than `xneck` passes the executable that
 //! has those subcommands (see [`execute_with`]).
 
-use crate::experiment::{Experiment, ExperimentKind, Launch, Program, RestartPolicy};
-use anyhow::{Context, Result, bail};
+use crate::experiment::{Experiment, ExperimentError, ExperimentKind, Launch, Program, RestartPolicy};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::os::unix::process::ExitStatusExt as _;
@@ -29,7 +28,7 @@ use xneck_runtime::gateway::{GATEWAY_EXECUTABLE, GatewayReport};
 use xneck_runtime::ipc::{StopFlag, WaitReport, clean_stale_runs, finish_run};
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeGranted;
-use xneck_runtime::services::RunServices;
+use xneck_runtime::services::{InvalidDomain, InvalidRunId, RunServices};
 use xneck_shaper_node::reference::ShaperReport;
 
 /// The JSON report a process prints on stdout when it ends, by what the process is. In
@@ -435,6 +434,79 @@ struct Supervised {
     failure_handled: bool,
 }
 
+/// Why a run could not be launched, or what the launcher itself failed at during it (after its
+/// first spawn such a failure is in the summary instead: outcome `failed`, with this text).
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The experiment breaks a rule.
+    #[error(transparent)]
+    Experiment(#[from] ExperimentError),
+    /// `--host` (or `--run-id`) does not fit the experiment.
+    #[error("--host {host}: {rule}")]
+    Host {
+        /// The host named (empty when none was).
+        host: String,
+        /// What is wrong with it.
+        rule: String,
+    },
+    /// A split run's gateway executable is not there.
+    #[error(
+        "the gateway executable {} is missing: a run over [hosts] needs it (`cargo build -p xneck-gateway`, \
+         or name it with --gateway)",
+        path.display()
+    )]
+    GatewayMissing {
+        /// Where it was looked for.
+        path: PathBuf,
+    },
+    /// A file, directory or process could not be created.
+    #[error("{what} {}: {source}", path.display())]
+    Io {
+        /// What was being done.
+        what: &'static str,
+        /// The file, directory or executable.
+        path: PathBuf,
+        /// The system's error.
+        source: std::io::Error,
+    },
+    /// The run id is not a valid service name.
+    #[error(transparent)]
+    RunId(#[from] InvalidRunId),
+    /// A host's iceoryx2 domain is not a valid name.
+    #[error(transparent)]
+    Domain(#[from] InvalidDomain),
+    /// Shared memory could not be set up.
+    #[error(transparent)]
+    Ipc(#[from] xneck_runtime::ipc::IpcError),
+    /// The ready/start/stop handshake failed.
+    #[error(transparent)]
+    Control(#[from] xneck_runtime::control::ControlError),
+    /// The recorder could not start.
+    #[error(transparent)]
+    Recorder(#[from] xneck_record::RecorderError),
+    /// Ctrl-C came before a live-view client subscribed.
+    #[error("stopped before a live-view client subscribed; nothing was run")]
+    NoLiveClient,
+    /// A failure injected by [`RunOptions::inject`].
+    #[error("injected: {0}")]
+    Injected(&'static str),
+    /// The launcher panicked during the run.
+    #[error("the launcher panicked: {0}")]
+    Panicked(String),
+    /// `summary.json` could not be written.
+    #[error("summary.json: {0}")]
+    Summary(#[from] serde_json::Error),
+}
+
+impl RunError {
+    fn io(what: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> Self {
+        let path = path.to_path_buf();
+        move |source| Self::Io { what, path, source }
+    }
+}
+
+type Result<T, E = RunError> = std::result::Result<T, E>;
+
 /// Which part of a run this launcher runs, and how.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
@@ -527,7 +599,9 @@ pub fn execute(
     options: RunOptions,
     observer: &mut dyn RunObserver,
 ) -> Result<(PathBuf, RunSummary)> {
-    execute_with(&std::env::current_exe()?, experiment, source, results, options, observer)
+    let executable =
+        std::env::current_exe().map_err(RunError::io("finding", Path::new("this executable")))?;
+    execute_with(&executable, experiment, source, results, options, observer)
 }
 
 /// The parts of a run this launcher starts: the hosts' iceoryx2 domains (`None`: the one default
@@ -535,7 +609,8 @@ pub fn execute(
 fn parts_here(experiment: &Experiment, host: Option<&str>) -> Result<(Vec<Option<String>>, Option<String>)> {
     let Some(placement) = experiment.placement()? else {
         if let Some(host) = host {
-            bail!("--host {host}: the experiment has no [hosts] (it runs on one host)");
+            let rule = "the experiment has no [hosts] (it runs on one host)".to_string();
+            return Err(RunError::Host { host: host.to_string(), rule });
         }
         return Ok((vec![None], None));
     };
@@ -544,7 +619,10 @@ fn parts_here(experiment: &Experiment, host: Option<&str>) -> Result<(Vec<Option
     match host {
         None => Ok((hosts.into_iter().map(Some).collect(), plant)),
         Some(h) if hosts.iter().any(|x| x == h) => Ok((vec![Some(h.to_string())], plant)),
-        Some(h) => bail!("--host {h}: not a host of the experiment ({})", hosts.join(", ")),
+        Some(h) => Err(RunError::Host {
+            host: h.to_string(),
+            rule: format!("not a host of the experiment ({})", hosts.join(", ")),
+        }),
     }
 }
 
@@ -554,14 +632,10 @@ fn gateway_executable(explicit: Option<&Path>, executable: &Path) -> Result<Path
         Some(p) => p.to_path_buf(),
         None => executable.with_file_name(GATEWAY_EXECUTABLE),
     };
-    if !path.is_file() {
-        bail!(
-            "the gateway executable {} is missing: a run over [hosts] needs it (`cargo build -p xneck-gateway`, \
-             or name it with --gateway)",
-            path.display()
-        );
+    match path.is_file() {
+        true => Ok(path),
+        false => Err(RunError::GatewayMissing { path }),
     }
-    Ok(path)
 }
 
 /// What a run has started that must be stopped or removed on every way out: the children, the
@@ -632,14 +706,19 @@ pub fn execute_with(
     let run_id = match &options.run_id {
         Some(id) => id.clone(),
         None if conducts => {
-            let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH)?.as_secs();
-            format!("{}-{stamp}-{}", experiment.name, std::process::id())
+            let stamp =
+                std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+            format!("{}-{}-{}", experiment.name, stamp.as_secs(), std::process::id())
         }
-        None => bail!(
-            "--host {}: give --run-id, the run id the plant's host ({}) printed",
-            options.host.as_deref().unwrap_or_default(),
-            plant_domain.as_deref().unwrap_or_default()
-        ),
+        None => {
+            return Err(RunError::Host {
+                host: options.host.clone().unwrap_or_default(),
+                rule: format!(
+                    "give --run-id, the run id the plant's host ({}) printed",
+                    plant_domain.as_deref().unwrap_or_default()
+                ),
+            });
+        }
     };
     let services = RunServices::new(&run_id)?.in_domain(plant_domain.as_deref())?;
     let domain_services = domains
@@ -651,7 +730,7 @@ pub fn execute_with(
         tracing::info!(run = %id, "cleaned the shared memory left by a crashed run");
     }
     let out = results.join(&run_id);
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(&out).map_err(RunError::io("creating", &out))?;
     let _log = xneck_runtime::logging::log_run(&out.join("logs"), "launcher", Some(&run_id)).ok();
     let plant_config = experiment.plant_config();
     let mut launches = Vec::new();
@@ -716,7 +795,7 @@ pub fn execute_with(
         && !handle.wait_for_subscriber(|| stop.is_set())
     {
         drop(guard);
-        bail!("stopped before a live-view client subscribed; nothing was run");
+        return Err(RunError::NoLiveClient);
     }
     let programs = Programs { xneck: executable, gateway: gateway.as_deref(), verbose: options.verbose };
     let steal_clock = crate::steal::StealClock::now();
@@ -733,13 +812,13 @@ pub fn execute_with(
         };
         // A panic of the launcher while the run goes on ends the run as any failure does.
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| setting.run(&mut guard, observer)))
-            .unwrap_or_else(|panic| Err(anyhow::anyhow!("the launcher panicked: {}", panic_text(&*panic))))
+            .unwrap_or_else(|panic| Err(RunError::Panicked(panic_text(&*panic).to_string())))
     };
     let (failed, mut error) = match conducted {
         Ok(Conducted { failed, error }) => (failed, error),
         Err(e) => {
-            tracing::error!("{e:#}: stopping the run");
-            (None, Some(format!("{e:#}")))
+            tracing::error!("{e}: stopping the run");
+            (None, Some(e.to_string()))
         }
     };
     guard.stop_children();
@@ -820,7 +899,8 @@ pub fn execute_with(
         record,
         host_steal,
     };
-    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    let path = out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)?).map_err(RunError::io("writing", &path))?;
     Ok((out, summary))
 }
 
@@ -860,7 +940,7 @@ impl Conduct<'_> {
         let last = self.launches.len().saturating_sub(1);
         for (i, launch) in self.launches.iter().enumerate() {
             let path = self.out.join(format!("{}.toml", launch.file_stem()));
-            std::fs::write(&path, &launch.config).with_context(|| format!("writing {}", path.display()))?;
+            std::fs::write(&path, &launch.config).map_err(RunError::io("writing", &path))?;
             let programs = match self.inject {
                 Some(InjectedFault::Spawn) if i == last && i > 0 => {
                     &Programs { xneck: Path::new("/nonexistent/xneck"), ..*self.programs }
@@ -869,7 +949,7 @@ impl Conduct<'_> {
             };
             guard.children.push(spawn(programs, launch, self.out, self.run_id, &path, self.experiment)?);
             if self.inject == Some(InjectedFault::SetupAfterSpawn) {
-                bail!("injected: a set-up step after the first spawn failed");
+                return Err(RunError::Injected("a set-up step after the first spawn failed"));
             }
         }
         let timeout = match self.inject {
@@ -957,14 +1037,18 @@ fn spawn(
 ) -> Result<Supervised> {
     let role = launch.role;
     let report_path = out.join(format!("{}_report.json", launch.file_stem()));
-    let stdout = std::fs::File::create(&report_path)?;
+    let stdout = std::fs::File::create(&report_path).map_err(RunError::io("creating", &report_path))?;
     let mut command = match launch.program {
         Program::Xneck(subcommand) => {
             let mut command = Command::new(programs.xneck);
             command.arg(subcommand);
             command
         }
-        Program::Gateway => Command::new(programs.gateway.context("a gateway needs its executable")?),
+        Program::Gateway => {
+            let path =
+                programs.gateway.ok_or(RunError::GatewayMissing { path: GATEWAY_EXECUTABLE.into() })?;
+            Command::new(path)
+        }
     };
     command.arg("--config").arg(config);
     command.env(xneck_runtime::logging::LOG_DIR_ENV, out.join("logs"));
@@ -981,11 +1065,9 @@ fn spawn(
     if role == ProcessRole::Controller {
         command.args(["--joints", &experiment.plant.joints.to_string()]);
     }
-    let child = command
-        .stdout(Stdio::from(stdout))
-        .stderr(Stdio::inherit())
-        .spawn()
-        .with_context(|| format!("starting the {} process", launch.file_stem()))?;
+    let child = command.stdout(Stdio::from(stdout)).stderr(Stdio::inherit()).spawn().map_err(|source| {
+        RunError::Io { what: "starting the process", path: command.get_program().into(), source }
+    })?;
     Ok(Supervised {
         role,
         child,

@@ -314,5 +314,5 @@ fn plot_run<const N: usize>(path: &Path, config: &ControllerConfig, run: &Closed
             ],
         });
     }
-    save_png(path, 1000, &panels)
+    Ok(save_png(path, 1000, &panels)?)
 }

@@ -14,10 +14,16 @@ use xneck_runtime::services::RunServices;
 /// Set in a child: the part of its test it runs.
 pub const PART: &str = "XNECK_TEST_PART";
 
-/// The part of its test this process runs; `None` in the test itself.
+/// The part of its test this process runs; `None` in the test itself. A child says its file
+/// stem first, so that the test can remove what it leaves in /dev/shm should it fail.
 pub fn part() -> Option<String> {
-    std::env::var(PART).ok()
+    let part = std::env::var(PART).ok()?;
+    say(STEM, &stem());
+    Some(part)
 }
+
+/// The tag of a child's [`stem`] line.
+const STEM: &str = "xneck-test-stem";
 
 /// A fresh private directory (0700) under /tmp, short (the root's length counts against the run
 /// id's), removed with everything in it when dropped.
@@ -35,10 +41,24 @@ impl TempRoot {
 }
 
 impl Drop for TempRoot {
+    /// Also removes what the runs of the children under it left in /dev/shm (nothing, unless
+    /// the test failed).
     fn drop(&mut self) {
+        let stems: Vec<String> = STEMS
+            .lock()
+            .map(|s| {
+                s.iter().filter(|(root, _)| root.starts_with(&self.0)).map(|(_, stem)| stem.clone()).collect()
+            })
+            .unwrap_or_default();
+        for stem in stems {
+            remove_shm_files_of(&stem);
+        }
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
+
+/// The stems the children of [`run_part`] said, with their roots.
+static STEMS: std::sync::Mutex<Vec<(PathBuf, String)>> = std::sync::Mutex::new(Vec::new());
 
 /// Runs `part` of the test `test` (its function name) in a child of this test binary with
 /// `XNECK_IPC_ROOT` set to `root` and `env` added; panics unless the child passes. Returns what
@@ -49,7 +69,12 @@ pub fn run_part(test: &str, part: &str, root: &Path, env: &[(&str, String)]) -> 
     for (key, value) in env {
         command.env(key, value);
     }
-    passed(command.output().unwrap(), part)
+    let output = command.output().unwrap();
+    if let Ok(mut stems) = STEMS.lock() {
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        stems.extend(tagged(&stdout, STEM).into_iter().map(|stem| (root.to_path_buf(), stem.to_string())));
+    }
+    passed(output, part)
 }
 
 /// The command that runs `part` of `test` in a child of this test binary (stdout piped, stderr
@@ -65,12 +90,30 @@ pub fn child(test: &str, part: &str) -> Command {
     command
 }
 
-/// The stdout of a child that passed; panics with its output otherwise.
+/// The stdout of a child that passed; panics with its output otherwise, after removing what
+/// its runs left in /dev/shm (its root is the test's to remove).
 pub fn passed(output: Output, part: &str) -> String {
     let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+    if !output.status.success() {
+        remove_shm_files(&stdout);
+    }
     assert!(output.status.success(), "part '{part}' failed ({}):\n{stdout}", output.status);
-    // libtest's own lines ("running 1 test", ...) are around the part's.
     stdout
+}
+
+/// Removes the /dev/shm files of the stems a child said.
+pub fn remove_shm_files(stdout: &str) {
+    for stem in tagged(stdout, STEM) {
+        remove_shm_files_of(stem);
+    }
+}
+
+fn remove_shm_files_of(stem: &str) {
+    for entry in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+        if entry.file_name().to_string_lossy().starts_with(stem) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
 }
 
 /// Prints `tag text` on a line of its own (libtest's "test … " before it has no newline) for
