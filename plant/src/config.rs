@@ -3,6 +3,7 @@
 //! bridge, the fake device and the in-process twin.
 
 use crate::arm::DEFAULT_STEP_S;
+pub use crate::error::PlantConfigError;
 use crate::flexible::FlexibleConfig;
 use crate::guard::{RangePolicy, TensionLimits};
 use serde::{Deserialize, Serialize};
@@ -128,18 +129,6 @@ impl Default for PlantConfig {
             realtime: RealtimeOptions::default(),
         }
     }
-}
-
-/// A plant setting that breaks its rule.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("invalid plant setting `{field}`: {rule} (got {value})")]
-pub struct PlantConfigError {
-    /// Field name in the experiment file.
-    pub field: &'static str,
-    /// The rule.
-    pub rule: &'static str,
-    /// Offending value.
-    pub value: f64,
 }
 
 impl PlantConfig {

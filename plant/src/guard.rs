@@ -3,7 +3,7 @@
 //! applies safe tensions once commands stop coming. Pure and allocation-free; each caller counts
 //! the outcomes in its own report.
 
-use crate::config::PlantConfigError;
+use crate::error::PlantConfigError;
 use serde::{Deserialize, Serialize};
 
 /// What to do with a tension outside [f_min_n, f_max_n].

@@ -7,6 +7,7 @@
 
 pub mod arm;
 pub mod config;
+mod error;
 pub mod flexible;
 pub mod guard;
 pub mod integrate;

@@ -2,20 +2,19 @@
 //! experiment in one process ([`Experiment::offline`]): no IPC, no wall clock, deterministic —
 //! a lockstep run of the process set reproduces it bit for bit.
 
+pub use crate::error::ExperimentError;
 use crate::hosts::{HostConfig, Placement};
+pub use crate::kind::ExperimentKind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::fmt::Display;
 use xneck_bridge::config::{ConfigError, UdpPlantConfig};
 use xneck_bridge::device::FakeDeviceConfig;
 use xneck_common::inversion::InversionSettings;
-use xneck_common::{ArmParams, ModelError, Output, with_joints};
+use xneck_common::{ArmParams, Output, with_joints};
 use xneck_controller::{ControllerConfig, ControllerError};
 use xneck_controller_node::control::{ControllerInversion, ControllerProcessConfig};
-use xneck_offline::OfflineError;
 pub use xneck_offline::experiment::{ClosedLoopVerdict, ExperimentParts, FlexibleOutcome, OfflineRun};
 use xneck_plant::config::{Pacing, PlantConfig, PlantKind, PlantModel};
-use xneck_plant::flexible::FlexibleError;
 use xneck_runtime::ipc::WaitStrategy;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
@@ -32,117 +31,6 @@ use xneck_shaper_node::reference::{ShaperInversion, ShaperMode, ShaperProcessCon
 /// The experiment `xneck run` uses without an argument.
 pub const DEFAULT_EXPERIMENT: &str = include_str!("../../experiments/default.toml");
 
-/// Why an experiment file (or its `[hosts]`, [`crate::hosts`]) is refused, or its run in this
-/// process failed. A broken rule names the key as written in the experiment file and the rule.
-#[derive(Debug, thiserror::Error)]
-pub enum ExperimentError {
-    /// The file is not TOML or not an experiment (an unknown key, a wrong type).
-    #[error(transparent)]
-    Parse(#[from] toml::de::Error),
-    /// A key breaks its rule; the value as given.
-    #[error("invalid `{key}`: {rule} (got {value})")]
-    Setting {
-        /// The key in the experiment file, e.g. `plant.rate_hz`.
-        key: String,
-        /// The rule it must satisfy.
-        rule: String,
-        /// The offending value.
-        value: String,
-    },
-    /// A key's value breaks a rule that names other keys (`ready_timeout_ms`, the
-    /// `controller.rate_hz` of the loop, a host's endpoint).
-    #[error("invalid `{key}` {value}: {rule}")]
-    Value {
-        /// The key in the experiment file.
-        key: String,
-        /// The offending value (strings quoted).
-        value: String,
-        /// The rule it must satisfy.
-        rule: String,
-    },
-    /// A key or section breaks a rule about its contents (a host's `roles`, `[hosts]`).
-    #[error("invalid `{key}`: {rule}")]
-    Rule {
-        /// The key or section in the experiment file, e.g. `hosts.robot.roles`.
-        key: String,
-        /// The rule.
-        rule: String,
-    },
-    /// Two settings that go together, one without the other.
-    #[error("`{first}` and `{second}` go together: set both or neither")]
-    Together {
-        /// The first, e.g. `kind = "open-loop"`.
-        first: &'static str,
-        /// The second.
-        second: &'static str,
-    },
-    /// A setting that only a computed-torque experiment has.
-    #[error("`{setting}` needs `kind = \"computed-torque\"`{why}")]
-    NeedsComputedTorque {
-        /// The setting or section, e.g. `[inversion]`.
-        setting: &'static str,
-        /// Why, in parentheses with a leading space, or empty.
-        why: &'static str,
-    },
-    /// A `[hosts.<name>]` whose name is no iceoryx2 domain name.
-    #[error("invalid host name `{name}`: use characters from [A-Za-z0-9_-]")]
-    HostName {
-        /// The name.
-        name: String,
-    },
-    /// `[controller]` is refused beyond its own keys (its model).
-    #[error("in [controller]: {0}")]
-    Controller(#[source] ControllerError),
-    /// The shaper's settings (its move, its inversion) are refused.
-    #[error("in [{section}]: {source}")]
-    Shaper {
-        /// The section of the move: `reference` or `tool_move`.
-        section: &'static str,
-        /// What the shaper process's settings check said.
-        source: ShaperProcessError,
-    },
-    /// A key of the move breaks its rule (the shaper's message names the rule).
-    #[error("invalid `{key}`: {source}")]
-    Move {
-        /// The key, e.g. `reference.move_time_s`.
-        key: String,
-        /// The move's rule.
-        source: ShaperError,
-    },
-    /// `plant.flexible` is refused.
-    #[error("in `plant.flexible`: {0}")]
-    Flexible(#[source] FlexibleError),
-    /// `[bridge]` has no usable device address.
-    #[error("in [bridge]: {0}")]
-    Bridge(#[source] ConfigError),
-    /// `[inversion]` is refused.
-    #[error("in [inversion]: {0}")]
-    Inversion(#[source] ModelError),
-    /// A process's settings could not be written as TOML (a bug).
-    #[error("writing a process's settings as TOML: {0}")]
-    Settings(#[from] toml::ser::Error),
-    /// The experiment in this process failed ([`Experiment::offline`]).
-    #[error(transparent)]
-    Offline(#[from] OfflineError),
-}
-
-impl ExperimentError {
-    /// `key` breaks `rule`; `value` as given.
-    pub(crate) fn setting(key: impl Into<String>, rule: impl Into<String>, value: impl Display) -> Self {
-        Self::Setting { key: key.into(), rule: rule.into(), value: value.to_string() }
-    }
-
-    /// `key`'s `value` breaks `rule`.
-    pub(crate) fn value(key: impl Into<String>, value: impl Display, rule: impl Into<String>) -> Self {
-        Self::Value { key: key.into(), value: value.to_string(), rule: rule.into() }
-    }
-
-    /// `key` breaks `rule`.
-    pub(crate) fn rule(key: impl Into<String>, rule: impl Into<String>) -> Self {
-        Self::Rule { key: key.into(), rule: rule.into() }
-    }
-}
-
 /// Settings of the shaper process (the move itself is `[reference]`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -157,20 +45,6 @@ impl Default for ShaperSection {
     fn default() -> Self {
         Self { lead: ShaperProcessConfig::default().lead, realtime: RealtimeOptions::default() }
     }
-}
-
-/// What kind of experiment, hence which processes run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ExperimentKind {
-    /// Computed-torque control of one output: plant, controller, shaper.
-    #[default]
-    ComputedTorque,
-    /// A tension step with no controller (`plant.open_loop_tension_n`): the plant alone.
-    OpenLoop,
-    /// A shaped tool move on the flexible load (Table I, `plant.model = "flexible-load"`,
-    /// `[tool_move]`): the shaper in tool-pose mode and the flexible plant, no controller.
-    FlexibleLoad,
 }
 
 /// One experiment file: what each process runs.

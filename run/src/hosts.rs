@@ -2,7 +2,8 @@
 //! gateways reach each other), its rules, and the settings of each host's gateway derived from the
 //! placement (`docs/distributed.md`). No `[hosts]`: every process on this host, no gateway.
 
-use crate::experiment::{ExperimentError, ExperimentKind};
+use crate::error::ExperimentError;
+use crate::kind::ExperimentKind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;

@@ -3,7 +3,9 @@
 //! a run ([`supervisor`]), and the hypervisor's steal time over a run ([`steal`]).
 #![warn(missing_docs)]
 
+mod error;
 pub mod experiment;
 pub mod hosts;
+mod kind;
 pub mod steal;
 pub mod supervisor;

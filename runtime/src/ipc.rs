@@ -563,6 +563,15 @@ pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
     other
 }
 
+/// A run [`clean_stale_runs`] found files of: its settings, its nodes (`None`: they cannot be
+/// listed) and its owner records (path, whether the process may be alive).
+struct Candidate {
+    run: RunServices,
+    config: Config,
+    nodes: Option<NodeCount>,
+    owners: Vec<(PathBuf, bool)>,
+}
+
 /// Cleans what crashed earlier runs under this process's root left behind (any run id, not
 /// only the caller's; never another root's or another user's, whose file names differ): a run
 /// none of whose processes is alive — no live node, no live process in its owner records — and
@@ -590,14 +599,14 @@ pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
             .and_then(|m| m.modified())
             .map_or(true, |t| t.elapsed().unwrap_or_default() < min_age)
     };
-    let runs: Vec<(RunServices, Config, Option<NodeCount>, Vec<(PathBuf, bool)>)> = candidates
+    let runs: Vec<Candidate> = candidates
         .into_iter()
         .filter_map(|(id, domain)| {
             let run = RunServices::new(&id).ok()?.in_domain(domain.as_deref()).ok()?;
             let config = run_config(&run).ok()?;
             let nodes = count_nodes(&config);
             let owners = owners_of(&run);
-            Some((run, config, nodes, owners))
+            Some(Candidate { run, config, nodes, owners })
         })
         .collect();
     // A run id or domain may contain `_`, so one run's prefix can begin another's (`xneck0_r_`
@@ -606,10 +615,8 @@ pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
     // shorter one's.
     let claimed: Vec<String> = runs
         .iter()
-        .filter(|(_, _, nodes, owners)| {
-            !owners.is_empty() || nodes.as_ref().is_none_or(|n| n.alive + n.dead > 0)
-        })
-        .map(|(run, ..)| file_prefix(run))
+        .filter(|c| !c.owners.is_empty() || c.nodes.as_ref().is_none_or(|n| n.alive + n.dead > 0))
+        .map(|c| file_prefix(&c.run))
         .collect();
     let own_files = |run: &RunServices| {
         let prefix = file_prefix(run);
@@ -621,7 +628,7 @@ pub fn clean_stale_runs(min_age: Duration) -> Vec<String> {
         files
     };
     let mut cleaned = Vec::new();
-    for (run, config, nodes, owners) in &runs {
+    for Candidate { run, config, nodes, owners } in &runs {
         // Nodes that cannot be listed, or one alive: in use. A live recorded process: in use,
         // nodes or not.
         let Some(NodeCount { alive: 0, dead }) = nodes else { continue };
@@ -1394,6 +1401,50 @@ impl StopFlag {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_owner_record_is_its_runs_and_not_a_longer_runs() {
+        let run = RunServices::new("r").unwrap();
+        let longer = RunServices::new("r_12").unwrap();
+        let record = |run: &RunServices, pid: &str| {
+            ipc_root().join(OWNER_DIR).join(format!("{}{pid}{OWNER_SUFFIX}", file_prefix(run)))
+        };
+        assert!(is_owner_record_of(&run, &record(&run, "12")));
+        // `r_12`'s record starts with `r`'s prefix, and `r`'s record of pid 12 with `r_12`'s
+        // run id: neither is the other's.
+        assert!(!is_owner_record_of(&run, &record(&longer, "7")));
+        assert!(!is_owner_record_of(&longer, &record(&run, "12")));
+        assert!(!is_owner_record_of(&run, &record(&run, "")));
+        assert!(!is_owner_record_of(
+            &run,
+            &ipc_root().join(format!("{}12{OWNER_SUFFIX}", file_prefix(&run)))
+        ));
+        assert_eq!(parse_owner("12 345\n"), Some((12, Some(345))));
+        assert_eq!(parse_owner("12 \n"), Some((12, None)));
+        assert_eq!(parse_owner("12 x"), None);
+        assert_eq!(parse_owner(""), None);
+    }
+
+    #[test]
+    fn a_process_is_alive_until_it_exits_and_a_recycled_pid_is_not_it() {
+        let me = std::process::id();
+        let start = process_start_time(me).expect("this process's start time");
+        assert!(process_alive(me, Some(start)));
+        assert!(process_alive(me, None));
+        assert!(!process_alive(me, Some(start + 1)), "another process under this pid");
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let pid = child.id();
+        child.wait().unwrap();
+        assert!(!process_alive(pid, None));
+    }
+
+    #[test]
+    fn the_root_tag_is_the_same_in_every_process() {
+        // FNV-1a's published test vectors: a tag no std hasher would promise to keep.
+        assert_eq!(fnv1a(b""), 0x811c_9dc5);
+        assert_eq!(fnv1a(b"a"), 0xe40c_292c);
+        assert_eq!(fnv1a(b"foobar"), 0xbf9c_f968);
+    }
 
     fn window(due: Instant, share: Duration) -> Option<Window> {
         Some(Window { due: Some(due), wake_at: due - share, spin_until: due + share })

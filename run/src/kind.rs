@@ -1,0 +1,17 @@
+//! The kinds of experiment.
+
+use serde::{Deserialize, Serialize};
+
+/// What kind of experiment, hence which processes run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExperimentKind {
+    /// Computed-torque control of one output: plant, controller, shaper.
+    #[default]
+    ComputedTorque,
+    /// A tension step with no controller (`plant.open_loop_tension_n`): the plant alone.
+    OpenLoop,
+    /// A shaped tool move on the flexible load (Table I, `plant.model = "flexible-load"`,
+    /// `[tool_move]`): the shaper in tool-pose mode and the flexible plant, no controller.
+    FlexibleLoad,
+}
