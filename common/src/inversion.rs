@@ -31,7 +31,7 @@
 //! construction and the analysis do.
 
 use crate::analysis::{ComplexPair, Linearization, Tendon, equilibrium, is_minimum_phase, linearize};
-use crate::reference::{Quintic, Reference, ReferenceSample};
+use crate::reference::{Quintic, ReferenceProfile, ReferenceSample};
 use crate::{JointVector, ModelError, Output, TendonArm, TendonVector};
 use nalgebra::{Complex, DMatrix, DVector};
 use serde::{Deserialize, Serialize};
@@ -45,7 +45,7 @@ const SERIES_BELOW: f64 = 0.5;
 
 /// One first-order mode r/(s − z) of a partial-fraction expansion.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Mode {
+pub struct FirstOrderMode {
     /// The pole of the mode (a zero of y/f_b for the inverse map) (1/s).
     pub root: Complex<f64>,
     /// Its residue.
@@ -55,13 +55,13 @@ pub struct Mode {
     pub weight: f64,
 }
 
-/// d + Σ r_i/(s − z_i), conjugate pairs kept once (see [`Mode::weight`]).
+/// d + Σ r_i/(s − z_i), conjugate pairs kept once (see [`FirstOrderMode::weight`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PartialFraction {
     /// The direct term d (value at s → ∞).
     pub direct: f64,
     /// The first-order modes.
-    pub modes: Vec<Mode>,
+    pub modes: Vec<FirstOrderMode>,
 }
 
 impl PartialFraction {
@@ -109,7 +109,7 @@ impl PartialFraction {
             let real = a.im.abs() <= SEPARATION * scale;
             let (root, residue) =
                 if real { (Complex::new(a.re, 0.0), Complex::new(residue.re, 0.0)) } else { (a, residue) };
-            modes.push(Mode { root, residue, weight: if real { 1.0 } else { 2.0 } });
+            modes.push(FirstOrderMode { root, residue, weight: if real { 1.0 } else { 2.0 } });
         }
         Ok(Self { direct, modes })
     }
@@ -853,7 +853,7 @@ impl InversionReference {
 mod tests {
     use super::*;
     use crate::ArmParams;
-    use crate::reference::{Quintic, Reference};
+    use crate::reference::{Quintic, ReferenceProfile};
 
     /// The reference check of the map: no pulleys, springs unloaded at α = 0, f = [10, 10] N.
     fn simple_map() -> (InversionMap, Linearization<2>) {
@@ -938,7 +938,7 @@ mod tests {
 
     fn filter_all(
         filter: &mut InversionFilter,
-        reference: &dyn Reference,
+        reference: &dyn ReferenceProfile,
         h: f64,
         steps: usize,
     ) -> Vec<ReferenceSample> {

@@ -13,7 +13,7 @@ pub struct ReferenceSample {
 }
 
 /// A desired trajectory of the output, sampled at any time.
-pub trait Reference {
+pub trait ReferenceProfile {
     /// The sample at `time_s` (s from the start of the run); constant outside the motion.
     fn sample(&self, time_s: f64) -> ReferenceSample;
     /// When the reference comes to rest for good (s).
@@ -34,7 +34,7 @@ pub struct Quintic {
     pub duration_s: f64,
 }
 
-impl Reference for Quintic {
+impl ReferenceProfile for Quintic {
     fn sample(&self, time_s: f64) -> ReferenceSample {
         let tau = ((time_s - self.start_s) / self.duration_s).clamp(0.0, 1.0);
         let span = self.to - self.from;

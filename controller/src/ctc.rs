@@ -1,6 +1,6 @@
 //! The computed-torque control law of eqs. 7–9 on one output q = J·α.
 
-use crate::distribution::{Distribution, TensionLimits, TensionStatus, distribute};
+use crate::distribution::{TensionDistribution, TensionRange, TensionStatus, distribute};
 use crate::{ControllerConfig, ControllerError};
 use xneck_common::inversion::InversionPlan;
 use xneck_common::reference::ReferenceSample;
@@ -47,7 +47,7 @@ pub struct ControlOutput {
     /// JB = J·M⁻¹·Z as [JB_L, JB_R] (rad/(s²·N)).
     pub jb: TendonVector,
     /// The tension distribution, with the commanded tensions and whether a limit was hit.
-    pub distribution: Distribution,
+    pub distribution: TensionDistribution,
 }
 
 impl ControlOutput {
@@ -69,7 +69,7 @@ pub struct ComputedTorque<const N: usize> {
     model: TendonArm<N>,
     row: JointVector<N>,
     gains: Gains,
-    limits: TensionLimits,
+    limits: TensionRange,
     period_s: f64,
     /// ∫e dt (rad·s).
     integral: f64,
@@ -92,7 +92,7 @@ impl<const N: usize> ComputedTorque<N> {
             model,
             row: config.row::<N>()?,
             gains: Gains { kp: config.kp_per_s2, kd: config.kd_per_s, ki: config.ki_per_s3 },
-            limits: TensionLimits { min_n: config.f_min_n, max_n: config.f_max_n },
+            limits: TensionRange { min_n: config.f_min_n, max_n: config.f_max_n },
             period_s: config.period_s(),
             integral: 0.0,
             windup: 0.0,
@@ -192,7 +192,7 @@ impl<const N: usize> ComputedTorque<N> {
     }
 
     /// The tension limits in force.
-    pub fn limits(&self) -> &TensionLimits {
+    pub fn limits(&self) -> &TensionRange {
         &self.limits
     }
 

@@ -22,7 +22,7 @@ const SINGULAR_GAIN: f64 = 1e-12;
 
 /// The tension limits (N).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TensionLimits {
+pub struct TensionRange {
     /// f_min: both tensions stay at or above it.
     pub min_n: f64,
     /// f_max: each tension is clamped to it.
@@ -42,7 +42,7 @@ pub enum TensionStatus {
 
 /// Result of one distribution.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Distribution {
+pub struct TensionDistribution {
     /// Commanded tensions [f_L, f_R] (N), within the limits.
     pub tensions: TendonVector,
     /// λ of eq. 8 (N), along the unit null vector.
@@ -53,7 +53,7 @@ pub struct Distribution {
     pub status: TensionStatus,
 }
 
-impl Distribution {
+impl TensionDistribution {
     /// A limit changed the tensions, so JB·f ≠ w_c.
     pub fn saturated(&self) -> bool {
         self.status != TensionStatus::Exact
@@ -62,14 +62,14 @@ impl Distribution {
 
 /// Distributes the requested output acceleration `w_c` (JB·f = w_c) over the two tendons.
 /// `jb` holds the row JB = J·M⁻¹·Z as [JB_L, JB_R]. Allocates nothing.
-pub fn distribute(jb: &TendonVector, w_c: f64, limits: &TensionLimits) -> Distribution {
+pub fn distribute(jb: &TendonVector, w_c: f64, limits: &TensionRange) -> TensionDistribution {
     let floor = TendonVector::from_element(limits.min_n);
     let gain_sq = jb.norm_squared();
     let mut null = TendonVector::new(-jb[1], jb[0]);
     if null.sum() < 0.0 {
         null = -null;
     }
-    let held = |null_direction| Distribution {
+    let held = |null_direction| TensionDistribution {
         tensions: floor,
         lambda: f64::NAN,
         null_direction,
@@ -101,7 +101,7 @@ pub fn distribute(jb: &TendonVector, w_c: f64, limits: &TensionLimits) -> Distri
     let exact = particular + null * lambda;
     let tensions = exact.map(|f| f.min(limits.max_n));
     let status = if tensions == exact { TensionStatus::Exact } else { TensionStatus::CappedAtMax };
-    Distribution { tensions, lambda, null_direction: null, status }
+    TensionDistribution { tensions, lambda, null_direction: null, status }
 }
 
 #[cfg(test)]
@@ -109,7 +109,7 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    const LIMITS: TensionLimits = TensionLimits { min_n: 10.0, max_n: 60.0 };
+    const LIMITS: TensionRange = TensionRange { min_n: 10.0, max_n: 60.0 };
 
     /// The paper's α₁ row at the Fig. 2 point: B_1L < 0 < B_1R.
     #[test]

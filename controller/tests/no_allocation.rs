@@ -4,7 +4,7 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use xneck_common::reference::{Quintic, Reference};
+use xneck_common::reference::{Quintic, ReferenceProfile};
 use xneck_common::{ArmParams, JointVector, TendonArm};
 use xneck_controller::{ComputedTorque, ControllerConfig};
 

@@ -5,7 +5,7 @@
 //! It lives here, beside the other offline experiments, so that neither the controller crate
 //! nor the plant crate links the other.
 
-use xneck_common::reference::{Quintic, Reference, ReferenceSample};
+use xneck_common::reference::{Quintic, ReferenceProfile, ReferenceSample};
 use xneck_common::{JointVector, TendonArm, TendonVector};
 use xneck_controller::{ComputedTorque, ControllerError};
 use xneck_plant::arm::{ArmPlant, ArmState};
@@ -74,7 +74,7 @@ pub struct ClosedLoopSettings {
 
 /// What a run did, in SI units.
 #[derive(Debug, Clone, PartialEq)]
-pub struct RunSummary<const N: usize> {
+pub struct ClosedLoopSummary<const N: usize> {
     /// The [`StabilityCriterion`] holds.
     pub stable: bool,
     /// Some state or tension became non-finite, or a joint left its range.
@@ -107,7 +107,7 @@ pub struct ClosedLoopRun<const N: usize> {
     /// One sample per control step, t = 0 first.
     pub samples: Vec<ClosedLoopSample<N>>,
     /// Verdict and figures.
-    pub summary: RunSummary<N>,
+    pub summary: ClosedLoopSummary<N>,
 }
 
 fn invalid(field: &'static str, rule: &'static str, value: f64) -> ControllerError {
@@ -118,7 +118,7 @@ fn invalid(field: &'static str, rule: &'static str, value: f64) -> ControllerErr
 pub fn simulate<const N: usize>(
     plant: &mut ArmPlant<N>,
     controller: &mut ComputedTorque<N>,
-    reference: &dyn Reference,
+    reference: &dyn ReferenceProfile,
     settings: &ClosedLoopSettings,
 ) -> Result<ClosedLoopRun<N>, ControllerError> {
     let period = controller.period_s();
@@ -172,7 +172,7 @@ fn summarize<const N: usize>(
     window_start_s: f64,
     move_span: f64,
     criterion: &StabilityCriterion,
-) -> RunSummary<N> {
+) -> ClosedLoopSummary<N> {
     let error = |s: &ClosedLoopSample<N>| (s.reference.position - s.q).abs();
     let physical = |s: &ClosedLoopSample<N>| {
         let finite = s.state.alpha_dot.iter().chain(s.tensions.iter()).all(|v| v.is_finite());
@@ -194,7 +194,7 @@ fn summarize<const N: usize>(
     let tension_range_n =
         tensions.fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], f| [lo.min(f), hi.max(f)]);
     let stable = !diverged && !saturated_in_window && window_max_error_rad <= band_rad;
-    RunSummary {
+    ClosedLoopSummary {
         stable,
         diverged,
         rms_error_rad,

@@ -219,16 +219,16 @@ pub trait ProcessSettings: serde::de::DeserializeOwned + Default + CheckedSettin
 impl<T: serde::de::DeserializeOwned + Default + CheckedSettings> ProcessSettings for T {}
 
 /// What a process prints when it ends: a report with the real-time settings it got.
-pub trait ProcessReport: serde::Serialize + Default {
+pub trait PrintedReport: serde::Serialize + Default {
     /// Where the granted real-time settings go.
     fn realtime_mut(&mut self) -> &mut RealtimeGranted;
 }
 
-/// Implements [`ProcessReport`] for report types with a `realtime: RealtimeGranted` field.
+/// Implements [`PrintedReport`] for report types with a `realtime: RealtimeGranted` field.
 #[macro_export]
 macro_rules! process_reports {
     ($($report:ty),+ $(,)?) => {$(
-        impl $crate::process::ProcessReport for $report {
+        impl $crate::process::PrintedReport for $report {
             fn realtime_mut(&mut self) -> &mut $crate::realtime::RealtimeGranted {
                 &mut self.realtime
             }
@@ -391,6 +391,9 @@ pub fn stop_with_launcher(stop: &StopFlag, launcher: Option<u32>) -> Result<Laun
     Ok(launcher)
 }
 
+/// [`ProcessContext::should_stop`]'s reason for the stop flag, told apart when logged.
+const SIGNAL: &str = "termination signal";
+
 /// One process of a run.
 #[derive(Debug)]
 pub struct ProcessContext {
@@ -437,7 +440,7 @@ impl ProcessContext {
     /// Applies `realtime`, waits for the partners (`connected`) and, supervised, for the start;
     /// then runs `run` and prints its report with the real-time settings granted. Stopped before
     /// the start: the default report.
-    pub fn serve<R: ProcessReport, E>(
+    pub fn serve<R: PrintedReport, E>(
         &mut self,
         realtime: &RealtimeOptions,
         connected: impl Fn() -> bool,
@@ -500,10 +503,10 @@ impl ProcessContext {
     }
 
     /// The per-cycle stop check: a termination signal (the launcher's death is one) or the
-    /// launcher's stop message. No allocation, and no system call until it says stop.
+    /// launcher's stop message. No allocation, no system call.
     pub fn should_stop(&mut self) -> bool {
         if self.stop.is_set() {
-            self.stop_reason = Some(self.signal_reason());
+            self.stop_reason = Some(SIGNAL);
         } else if self.control.as_mut().is_some_and(|c| c.stop_requested()) {
             self.stop_reason = Some("the launcher's stop");
         } else {
@@ -516,13 +519,16 @@ impl ProcessContext {
     /// an idle time-out).
     fn stop_reason(&self) -> &'static str {
         match self.stop_reason {
+            Some(SIGNAL) => self.signal_reason(),
             Some(reason) => reason,
             None if self.stop.is_set() => self.signal_reason(),
             None => "the loop ended",
         }
     }
 
-    /// What the stop flag stands for: the launcher's death, or a signal.
+    /// What the stop flag stands for, asked when the stop is logged: the launcher's death, or a
+    /// signal. (A dying launcher's spawning thread sends the signal; its pid goes a moment
+    /// later, with its last thread.)
     fn signal_reason(&self) -> &'static str {
         match self.launcher {
             Some(launcher) if launcher.is_gone() => "the launcher is gone",

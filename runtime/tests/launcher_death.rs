@@ -83,6 +83,12 @@ fn a_supervised_process_stops_within_100_ms_of_its_launchers_death() {
                 std::thread::sleep(Duration::from_millis(1));
             }
             let stopped = monotonic_ns();
+            // The signal comes when the thread that spawned this process exits; the launcher's
+            // other threads may take a moment more.
+            let give_up = Instant::now() + Duration::from_secs(1);
+            while !launcher.is_gone() && Instant::now() < give_up {
+                std::thread::sleep(Duration::from_millis(1));
+            }
             let gone = launcher.is_gone();
             drop(context);
             mark(&marks, "stopped", &format!("{stopped} {gone}"));
@@ -102,7 +108,12 @@ fn a_supervised_process_stops_within_100_ms_of_its_launchers_death() {
             let mut launcher = launcher.spawn().unwrap();
             let lines = BufReader::new(launcher.stdout.take().unwrap()).lines().map_while(Result::ok);
             let process: u32 = lines
-                .filter_map(|l| l.strip_prefix("launcher ").and_then(|pid| pid.parse().ok()))
+                .filter_map(|l| {
+                    // Its stem is the process's: should this test fail, dropping the root
+                    // removes what the run left in /dev/shm.
+                    common::note_stems(&root.0, &l);
+                    l.strip_prefix("launcher ").and_then(|pid| pid.parse().ok())
+                })
                 .next()
                 .expect("the launcher did not start its process");
             let ready = wait_for_mark(&marks.0, "ready", Duration::from_secs(20));

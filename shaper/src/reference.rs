@@ -10,7 +10,7 @@ use crate::generator::{Shaper, ShaperInput, ShaperOutput, ShaperSetup, Shaping};
 use crate::profile::Trapezoid;
 use crate::stage::{ModeEstimate, ShaperKind};
 use serde::{Deserialize, Serialize};
-use xneck_common::reference::{Quintic, Reference, ReferenceSample};
+use xneck_common::reference::{Quintic, ReferenceProfile, ReferenceSample};
 
 /// The shape of the move.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -201,7 +201,7 @@ impl SampledReference {
     }
 }
 
-impl Reference for SampledReference {
+impl ReferenceProfile for SampledReference {
     fn sample(&self, time_s: f64) -> ReferenceSample {
         let k = (time_s / self.period_s).round().max(0.0) as usize;
         self.samples[k.min(self.samples.len() - 1)]

@@ -5,7 +5,7 @@
 
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
-use xneck_common::reference::Reference as _;
+use xneck_common::reference::ReferenceProfile as _;
 use xneck_runtime::ipc::{RunNode, WaitStrategy, finish_run};
 use xneck_runtime::messages::{JointState, REFERENCE_FINISHED, Reference};
 use xneck_runtime::services::{REFERENCE_BUFFER, RunServices};

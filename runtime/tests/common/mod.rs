@@ -70,11 +70,16 @@ pub fn run_part(test: &str, part: &str, root: &Path, env: &[(&str, String)]) -> 
         command.env(key, value);
     }
     let output = command.output().unwrap();
-    if let Ok(mut stems) = STEMS.lock() {
-        let stdout = String::from_utf8_lossy(&output.stdout);
-        stems.extend(tagged(&stdout, STEM).into_iter().map(|stem| (root.to_path_buf(), stem.to_string())));
-    }
+    note_stems(root, &String::from_utf8_lossy(&output.stdout));
     passed(output, part)
+}
+
+/// Notes the stems a child under `root` said in `stdout`: dropping the root removes their files
+/// in /dev/shm. For children started with [`child`] ([`run_part`] notes its own).
+pub fn note_stems(root: &Path, stdout: &str) {
+    if let Ok(mut stems) = STEMS.lock() {
+        stems.extend(tagged(stdout, STEM).into_iter().map(|stem| (root.to_path_buf(), stem.to_string())));
+    }
 }
 
 /// The command that runs `part` of `test` in a child of this test binary (stdout piped, stderr
