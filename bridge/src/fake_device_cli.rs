@@ -7,7 +7,8 @@ use xneck_common::with_joints;
 use xneck_runtime::control::FaultCause;
 use xneck_runtime::ipc::StopFlag;
 use xneck_runtime::process::{
-    Fault, ParamsArg, ProcessFailure, SettingsArg, apply_realtime, print_report, run_standalone,
+    Fault, ParamsArg, ProcessFailure, SettingsArg, apply_realtime, launcher_pid_from_env, print_report,
+    run_standalone, stop_with_launcher,
 };
 
 /// Command line of the fake device.
@@ -48,6 +49,10 @@ pub fn main(args: FakeDeviceArgs) -> ExitCode {
             .map_err(|e| ProcessFailure::new(FaultCause::Setup, format!("binding UDP {local}: {e}")))?;
         let host = config.host_socket()?;
         let stop = StopFlag::on_termination_signals()?;
+        // Started by a launcher: its death is this process's stop.
+        if let Some(launcher) = launcher_pid_from_env() {
+            stop_with_launcher(&stop, Some(launcher))?;
+        }
         let granted = apply_realtime("fake-device", &config.plant.realtime);
         let mut report = with_joints!(config.plant.joints, N => {
             run::<N>(config, params, socket, host, || stop.is_set()).map_err(ProcessFailure::from)

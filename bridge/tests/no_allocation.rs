@@ -1,10 +1,10 @@
-//! One cycle of the bridge loop allocates nothing: a counting global allocator sees zero
-//! allocations on this thread across many `BridgeLoop::cycle` calls after a warm-up. A cycle
-//! takes the device's states from an in-memory `DeviceLink` and publishes them as `JointState`,
-//! then takes the controller's command, guards it and sends it to the device, or the
-//! watchdog's safe tensions; every branch (duplicates, reordering, stale, future and
-//! out-of-order commands, non-finite and out-of-range tensions, the slew limit, the host
-//! watchdog's trip and recovery) runs inside the counted region.
+//! One cycle of the bridge loop allocates nothing: the counting global allocator of
+//! `allocation_counter` sees zero allocations on this thread across many `BridgeLoop::cycle`
+//! calls after a warm-up. A cycle takes the device's states from an in-memory `DeviceLink` and
+//! publishes them as `JointState`, then takes the controller's command, guards it and sends it
+//! to the device, or the watchdog's safe tensions; every branch (duplicates, reordering, stale,
+//! future and out-of-order commands, non-finite and out-of-range tensions, the slew limit, the
+//! host watchdog's trip and recovery) runs inside the counted region.
 //!
 //! Over in-memory ports the count is zero. Over the run's iceoryx2 ports (a unique run, removed
 //! at the end), under every wait strategy, every allocation is an iceoryx2 loan: iceoryx2
@@ -12,12 +12,10 @@
 //! (eclipse-iceoryx/iceoryx2#101, "Introduce `Rc` with custom allocator"), once per state
 //! published (`Outlet::send`) and, with a waiter-flag strategy, once per announcement of the
 //! reader's flag (`Inlet::receive_within` when no command is there yet).
-#![allow(unsafe_code)] // GlobalAlloc is an unsafe trait; this one only counts and forwards.
 
 mod common;
 
 use common::unique_run;
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -29,39 +27,12 @@ use xneck_runtime::ipc::{Inlet, IpcError, Outlet, RunNode, WaitStrategy, finish_
 use xneck_runtime::messages::{JointState, TensionCommand};
 use xneck_runtime::services::{CONTROL_BUFFER, RunServices};
 
-struct Counting;
-
-thread_local! {
-    // Const-initialised and without destructor: touching it never allocates.
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards every call unchanged to the system allocator.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Allocations on this thread while `f` runs, and what it returned.
+/// Allocations on this thread while `f` runs, and what it returned; those of a call nested in
+/// `f` count in both.
 fn allocations_in<R>(f: impl FnOnce() -> R) -> (usize, R) {
-    let before = ALLOCATIONS.with(Cell::get);
-    let r = f();
-    (ALLOCATIONS.with(Cell::get) - before, r)
+    let mut r = None;
+    let n = allocation_counter::measure(|| r = Some(f())).count_total;
+    (n as usize, r.expect("measure ran the closure"))
 }
 
 const JOINTS: usize = 2;

@@ -5,7 +5,9 @@ use clap::Parser;
 use std::process::ExitCode;
 use xneck_gateway::GatewayConfig;
 use xneck_runtime::ipc::StopFlag;
-use xneck_runtime::process::{ProcessFailure, SettingsArg, print_report, run_standalone};
+use xneck_runtime::process::{
+    ProcessFailure, SettingsArg, launcher_pid_from_env, print_report, run_standalone, stop_with_launcher,
+};
 
 /// Command line of the gateway.
 #[derive(Debug, Parser)]
@@ -21,6 +23,10 @@ fn main() -> ExitCode {
     run_standalone("gateway", &args.settings, |config: &GatewayConfig| {
         let run = xneck_gateway::check(config)?;
         let stop = StopFlag::on_termination_signals()?;
+        // Started by a launcher: its death is this process's stop.
+        if let Some(launcher) = launcher_pid_from_env() {
+            stop_with_launcher(&stop, Some(launcher))?;
+        }
         let report = xneck_gateway::run(config, &run, &stop)?;
         print_report(&report)?;
         Ok::<(), ProcessFailure>(())

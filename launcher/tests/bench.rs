@@ -67,7 +67,9 @@ fn short_transport_bench_reports_every_variant_and_cleans_up() {
     }
     assert!(dir.join("bench.md").exists() && dir.join("transport_ccdf.png").exists());
     // The benchmark's iceoryx2 files carry its run ids, bench-<pid>-<n>.
-    let prefix = format!("xneck_bench-{pid}-");
+    let run_prefix =
+        xneck_runtime::ipc::file_prefix(&xneck_runtime::services::RunServices::new("r").unwrap());
+    let prefix = format!("{}bench-{pid}-", run_prefix.strip_suffix("r_").unwrap());
     let left: Vec<String> = std::fs::read_dir("/dev/shm")
         .unwrap()
         .flatten()

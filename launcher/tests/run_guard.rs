@@ -223,6 +223,19 @@ fn the_launchers_death_stops_every_process_of_the_run() {
     launcher.wait().unwrap();
     std::thread::sleep(Duration::from_millis(500));
     assert_eq!(marked_processes(&mark), Vec::<String>::new(), "alive 0.5 s after the launcher's death");
+    // The killed launcher removed nothing; the next run under the same root does.
+    let killed = std::fs::read_dir(dir.join("results")).unwrap().flatten().next().unwrap().file_name();
+    let killed = killed.to_string_lossy().into_owned();
+    assert!(!files_of_run(&ipc_root(&dir), &killed).is_empty(), "the killed run left its files");
+    std::thread::sleep(Duration::from_secs(2));
+    let next = dir.join("next.toml");
+    let text = "name = \"next\"\n[plant]\nduration_s = 0.2\n[controller]\noutput = \"alpha2\"\n";
+    std::fs::write(&next, text).unwrap();
+    let out = finish(launch(&dir, &next, &mark, &[]), Duration::from_secs(60));
+    let summary: RunSummary = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");
+    assert_eq!(summary.stale_runs_cleaned, vec![killed.clone()]);
+    assert_eq!(files_of_run(&ipc_root(&dir), &killed), Vec::<PathBuf>::new());
     let _ = std::fs::remove_dir_all(ipc_root(&dir));
     std::fs::remove_dir_all(&dir).unwrap();
 }

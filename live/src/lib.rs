@@ -19,6 +19,8 @@
 //! per-client queue, which drops its oldest entry when full: a slow or absent client never holds
 //! the recorder up. The full-rate data stay in the MCAP file.
 
+#![warn(missing_docs)]
+
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{
     Context, FoxgloveError, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle,

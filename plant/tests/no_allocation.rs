@@ -1,12 +1,9 @@
-//! One plant tick allocates nothing: a counting global allocator sees zero allocations on this
-//! thread across many ticks after a warm-up. A tick is what the plant role does per period
-//! (`xneck-plant-node`): the command guard (range check, slew limit, watchdog and its safe
-//! tensions) and then the substeps of `ArmPlant::step`; for the flexible load,
-//! `FlexibleLoad::step` and its output.
-#![allow(unsafe_code)] // GlobalAlloc is an unsafe trait; this one only counts and forwards.
+//! One plant tick allocates nothing: the counting global allocator of `allocation_counter` sees
+//! zero allocations on this thread across many ticks after a warm-up. A tick is what the plant
+//! role does per period (`xneck-plant-node`): the command guard (range check, slew limit,
+//! watchdog and its safe tensions) and then the substeps of `ArmPlant::step`; for the flexible
+//! load, `FlexibleLoad::step` and its output.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::hint::black_box;
 use xneck_common::{ArmParams, TendonArm, TendonVector};
 use xneck_plant::arm::ArmPlant;
@@ -14,39 +11,9 @@ use xneck_plant::config::PlantConfig;
 use xneck_plant::flexible::{FlexibleConfig, FlexibleLoad, ToolPose};
 use xneck_plant::guard::{Admission, RangePolicy, TensionLimits, Watchdog, WatchdogEvent};
 
-struct Counting;
-
-thread_local! {
-    // Const-initialised and without destructor: touching it never allocates.
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards every call unchanged to the system allocator.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
 /// Allocations on this thread while `f` runs.
-fn allocations_in(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.with(Cell::get);
-    f();
-    ALLOCATIONS.with(Cell::get) - before
+fn allocations_in(f: impl FnOnce()) -> u64 {
+    allocation_counter::measure(f).count_total
 }
 
 /// Ticks of the repeating command pattern.
@@ -150,7 +117,7 @@ impl<const N: usize> ArmTick<N> {
 }
 
 /// Allocations over `PATTERN`·5 arm ticks after one pattern of warm-up.
-fn arm_ticks_allocate<const N: usize>(out_of_range: RangePolicy) -> usize {
+fn arm_ticks_allocate<const N: usize>(out_of_range: RangePolicy) -> u64 {
     let mut plant = ArmTick::<N>::new(out_of_range);
     for k in 0..PATTERN {
         plant.tick(command(k));

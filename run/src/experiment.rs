@@ -16,9 +16,10 @@ use xneck_controller_node::control::{ControllerInversion, ControllerProcessConfi
 pub use xneck_offline::experiment::{ClosedLoopVerdict, ExperimentParts, FlexibleOutcome, OfflineRun};
 use xneck_plant::config::{Pacing, PlantConfig, PlantKind, PlantModel};
 use xneck_runtime::ipc::WaitStrategy;
+use xneck_runtime::ipc::max_run_id_len;
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
-use xneck_runtime::services::{MAX_RUN_ID_LEN, RunServices};
+use xneck_runtime::services::RunServices;
 
 /// What the launcher adds to an experiment's name to make the run id: `-<unix seconds>-<pid>`
 /// (10 digits, a pid of up to 7).
@@ -194,17 +195,19 @@ impl Experiment {
             other => ExperimentError::Shaper { section: self.shaper_move_section(), source: other },
         })?;
         // The run id is `<name>-<unix seconds>-<pid>` (at most 19 more characters), and with
-        // `[hosts]` a host's domain adds `.<host>`: together within `MAX_RUN_ID_LEN`.
+        // `[hosts]` a host's domain adds `.<host>`: together within what fits this user's iceoryx2
+        // root (`max_run_id_len`, at most `MAX_RUN_ID_LEN`).
+        let id_len = max_run_id_len();
         let host_len = self.hosts.keys().map(|h| h.len() + 1).max().unwrap_or(0);
-        let max_len =
-            MAX_RUN_ID_LEN - RUN_ID_SUFFIX_LEN - host_len.min(MAX_RUN_ID_LEN - RUN_ID_SUFFIX_LEN - 1);
+        let names_len = id_len.saturating_sub(RUN_ID_SUFFIX_LEN);
+        let max_len = names_len.saturating_sub(host_len.min(names_len.saturating_sub(1)));
         if self.name.is_empty() || self.name.len() > max_len || RunServices::new(&self.name).is_err() {
             return Err(ExperimentError::value(
                 "name",
                 format!("'{}'", self.name),
                 format!(
-                    "use 1 to {max_len} characters from [A-Za-z0-9_-] (30, less one and the longest host \
-                     name with [hosts]: the run id and host make iceoryx2's file names)"
+                    "use 1 to {max_len} characters from [A-Za-z0-9_-] ({names_len}, less one and the longest \
+                     host name with [hosts]: the run id and host make iceoryx2's file names)"
                 ),
             ));
         }

@@ -725,7 +725,8 @@ pub fn execute_with(
         .iter()
         .map(|d| -> Result<RunServices> { Ok(RunServices::new(&run_id)?.in_domain(d.as_deref())?) })
         .collect::<Result<Vec<_>>>()?;
-    let stale_runs_cleaned = clean_stale_runs(Duration::from_secs(10));
+    // A node being created looks dead for a moment (milliseconds): 2 s is far past that.
+    let stale_runs_cleaned = clean_stale_runs(Duration::from_secs(2));
     for id in &stale_runs_cleaned {
         tracing::info!(run = %id, "cleaned the shared memory left by a crashed run");
     }
@@ -1052,6 +1053,9 @@ fn spawn(
     };
     command.arg("--config").arg(config);
     command.env(xneck_runtime::logging::LOG_DIR_ENV, out.join("logs"));
+    // Its parent's death is its stop (`stop_with_launcher`): the kernel's signal, and this pid
+    // for a launcher that died before the child looked.
+    command.env(xneck_runtime::process::PARENT_PID_ENV, std::process::id().to_string());
     if programs.verbose {
         command.env(xneck_runtime::logging::VERBOSE_ENV, "1");
     }

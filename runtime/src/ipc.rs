@@ -689,7 +689,11 @@ impl RunNode {
         let config = run_config(run)?;
         let prefix = file_prefix(run);
         let fail = |e: &dyn Debug| setup(name, e).with_hint(&prefix);
-        record_owner(run).map_err(|e| fail(&e))?;
+        record_owner(run).map_err(|detail| IpcError::Setup {
+            what: name.to_string(),
+            detail,
+            hint: root_hint(&prefix),
+        })?;
         remove_dead_nodes(&config);
         let node_name = NodeName::new(name).map_err(|e| fail(&e))?;
         let node = NodeBuilder::new()
@@ -1044,7 +1048,15 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
                 if now >= deadline {
                     return Ok(None);
                 }
-                std::thread::sleep((*every).min(deadline - now));
+                // A signal (the stop, the launcher's death) ends the wait as it ends a blocking one.
+                let pause = (*every).min(deadline - now);
+                let pause = nix::sys::time::TimeSpec::from_duration(pause);
+                let relative = nix::time::ClockNanosleepFlags::empty();
+                if nix::time::clock_nanosleep(nix::time::ClockId::CLOCK_MONOTONIC, relative, &pause)
+                    == Err(nix::errno::Errno::EINTR)
+                {
+                    return Ok(None);
+                }
             },
         };
         // Phases: block until `wake_at` (flag set), spin until `spin_until` (flag clear),

@@ -320,7 +320,13 @@ pub fn apply_realtime(name: &str, options: &RealtimeOptions) -> RealtimeGranted 
     for warning in &granted.warnings {
         tracing::warn!(process = name, "real-time setting refused: {warning}; continuing without it");
     }
-    tracing::info!(granted = ?granted, "real-time settings applied");
+    tracing::info!(
+        cpu = granted.cpu.map(|c| c as i64).unwrap_or(-1),
+        memory_locked = granted.memory_locked,
+        fifo_priority = granted.fifo_priority.map(i64::from).unwrap_or(0),
+        max_wakeup_latency_us = granted.max_wakeup_latency_us.map(i64::from).unwrap_or(-1),
+        "real-time settings applied (cpu -1: not pinned; fifo 0: normal scheduler; wake-up -1: no bound)"
+    );
     granted
 }
 

@@ -316,7 +316,8 @@ pub fn run<const N: usize>(
                             tracing::warn!(
                                 seq,
                                 missed_periods = watchdog.limit(),
-                                safe_tension_n = ?config.safe_tension_n,
+                                safe_left_n = config.safe_tension_n[0],
+                                safe_right_n = config.safe_tension_n[1],
                                 "watchdog tripped: safe mode entered"
                             );
                         }
