@@ -7,6 +7,10 @@
 
 #[path = "support/foxglove_client.rs"]
 mod foxglove_client;
+#[path = "support/isolated.rs"]
+mod isolated;
+
+use isolated::Isolated;
 
 use foxglove_client::{Received, watch};
 use serde_json::Value;
@@ -14,7 +18,7 @@ use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Output, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 use xneck_run::supervisor::{RunOutcome, RunSummary};
@@ -39,9 +43,9 @@ fn experiment(dir: &Path) -> PathBuf {
     path
 }
 
-fn xneck_run(dir: &Path, live: &[&str]) -> Child {
+fn xneck_run(root: &Isolated, dir: &Path, live: &[&str]) -> Child {
     let experiment = experiment(dir);
-    Command::new(env!("CARGO_BIN_EXE_xneck"))
+    root.xneck()
         .args(["run", experiment.to_str().unwrap(), "--json", "--results", dir.to_str().unwrap()])
         .args(live)
         .stdout(Stdio::piped())
@@ -94,10 +98,11 @@ fn number(value: &Value, field: &str) -> f64 {
 #[test]
 fn a_foxglove_client_sees_every_channel_of_a_lockstep_run_within_its_schema_and_rate() {
     let dir = results_dir("client");
+    let root = Isolated::new();
     let started = Instant::now();
     let rate = RATE_HZ.to_string();
     let mut child =
-        xneck_run(&dir, &["--live", "127.0.0.1:0", "--live-rate-hz", &rate, "--live-wait-client"]);
+        xneck_run(&root, &dir, &["--live", "127.0.0.1:0", "--live-rate-hz", &rate, "--live-wait-client"]);
     let (url, stderr) = watch_stderr(&mut child);
     let url = url.recv_timeout(HARD_TIMEOUT).expect("the launcher prints the live view's URL");
     let channels = watch(&url, HARD_TIMEOUT).unwrap();
@@ -184,8 +189,9 @@ fn layout_plots_fields_of_the_channels(channels: &BTreeMap<u32, Received>) {
 #[test]
 fn a_run_nobody_watches_completes() {
     let dir = results_dir("alone");
+    let root = Isolated::new();
     let started = Instant::now();
-    let mut child = xneck_run(&dir, &["--live=127.0.0.1:0"]);
+    let mut child = xneck_run(&root, &dir, &["--live=127.0.0.1:0"]);
     let (url, stderr) = watch_stderr(&mut child);
     let output = wait(child, started);
     let stderr = stderr.join().unwrap();
@@ -200,15 +206,16 @@ fn a_run_nobody_watches_completes() {
 #[test]
 fn a_bad_rate_or_a_taken_port_is_refused_naming_it() {
     let dir = results_dir("refused");
+    let root = Isolated::new();
     for rate in ["0", "500", "NaN"] {
-        let output = wait(xneck_run(&dir, &["--live", "--live-rate-hz", rate]), Instant::now());
+        let output = wait(xneck_run(&root, &dir, &["--live", "--live-rate-hz", rate]), Instant::now());
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert!(!output.status.success());
         assert!(stderr.contains("--live-rate-hz") && stderr.contains("at most 200"), "{stderr}");
     }
     let taken = TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = taken.local_addr().unwrap().to_string();
-    let output = wait(xneck_run(&dir, &["--live", &addr]), Instant::now());
+    let output = wait(xneck_run(&root, &dir, &["--live", &addr]), Instant::now());
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success());
     assert!(stderr.contains(&format!("starting the live view on {addr}")), "{stderr}");

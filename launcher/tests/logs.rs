@@ -2,8 +2,11 @@
 //! lines labelled with the run and its role to `results/<run-id>/logs/<role>.jsonl`, with the
 //! events of its life; `RUST_LOG` filters them.
 
+#[path = "support/isolated.rs"]
+mod isolated;
+
+use isolated::Isolated;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 /// Runs a short lockstep experiment under `results` with `RUST_LOG` set to `filter` (unset
 /// without one) and returns the run's log directory.
@@ -15,7 +18,8 @@ fn run(results: &Path, filter: Option<&str>) -> PathBuf {
         "name = \"logs\"\n[plant]\npacing = \"lockstep\"\nduration_s = 0.2\n[controller]\noutput = \"alpha2\"\n",
     )
     .unwrap();
-    let mut command = Command::new(env!("CARGO_BIN_EXE_xneck"));
+    let root = Isolated::new();
+    let mut command = root.xneck();
     command.args(["run", experiment.to_str().unwrap(), "--results", results.to_str().unwrap()]);
     command.env_remove("RUST_LOG");
     if let Some(filter) = filter {

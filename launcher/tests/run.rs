@@ -3,6 +3,10 @@
 //! every summary is read as the typed `RunSummary`, and a real one is checked against the
 //! published schema (`docs/summary.schema.json`, which must equal the generated one).
 
+#[path = "support/isolated.rs"]
+mod isolated;
+
+use isolated::Isolated;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -14,8 +18,8 @@ fn results_dir(tag: &str) -> PathBuf {
     std::env::temp_dir().join(format!("xneck-run-{tag}-{}", std::process::id()))
 }
 
-fn start(experiment: &Path, results: &Path) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_xneck"))
+fn start(root: &Isolated, experiment: &Path, results: &Path) -> Child {
+    root.xneck()
         .args(["run", "--json", experiment.to_str().unwrap(), "--results", results.to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -27,15 +31,6 @@ fn summary(child: Child) -> (bool, RunSummary) {
     let out = child.wait_with_output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     (out.status.success(), serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}")))
-}
-
-fn xneck_files_in_dev_shm(run_id: &str) -> Vec<String> {
-    std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.contains(run_id))
-        .collect()
 }
 
 fn experiment(dir: &Path, pacing: &str, duration_s: f64, timeout_ms: f64) -> PathBuf {
@@ -83,12 +78,13 @@ fn plant_report(summary: &RunSummary) -> &PlantReport {
 #[test]
 fn lockstep_experiment_completes_without_leftovers() {
     let dir = results_dir("ok");
-    let (ok, s) = summary(start(&experiment(&dir, "lockstep", 2.0, 2000.0), &dir));
+    let root = Isolated::new();
+    let (ok, s) = summary(start(&root, &experiment(&dir, "lockstep", 2.0, 2000.0), &dir));
     assert!(ok, "{s:?}");
     assert_eq!(s.outcome, RunOutcome::Completed);
     assert!(s.leftover_files.is_empty() && s.faults.is_empty(), "{s:?}");
     assert_eq!(plant_report(&s).commands_applied, 2000);
-    assert!(xneck_files_in_dev_shm(&s.run_id).is_empty());
+    assert!(root.files_of_run(&s.run_id).is_empty());
     // summary.json is the printed summary, of the published schema.
     let text = std::fs::read_to_string(dir.join(&s.run_id).join("summary.json")).unwrap();
     let written: RunSummary = serde_json::from_str(&text).unwrap();
@@ -123,7 +119,8 @@ fn child_running(parent: u32, subcommand: &str) -> Option<i32> {
 #[test]
 fn killed_controller_is_named_and_leaves_no_files() {
     let dir = results_dir("kill");
-    let launcher = start(&experiment(&dir, "real-time", 60.0, 500.0), &dir);
+    let root = Isolated::new();
+    let launcher = start(&root, &experiment(&dir, "real-time", 60.0, 500.0), &dir);
     let controller = child_pid(&launcher, "__controller", Duration::from_millis(500));
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(controller), nix::sys::signal::Signal::SIGKILL)
         .unwrap();
@@ -137,7 +134,7 @@ fn killed_controller_is_named_and_leaves_no_files() {
     assert!(controller.exit.contains("signal: 9"), "{controller:?}");
     assert!(controller.report.is_none(), "a killed process prints no report: {controller:?}");
     assert!(s.leftover_files.is_empty(), "{s:?}");
-    assert!(xneck_files_in_dev_shm(&s.run_id).is_empty());
+    assert!(root.files_of_run(&s.run_id).is_empty());
     std::fs::remove_dir_all(dir).unwrap();
 }
 
@@ -145,19 +142,21 @@ fn killed_controller_is_named_and_leaves_no_files() {
 fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
     let run = xneck_runtime::services::RunServices::new(&format!("stale-{}", std::process::id())).unwrap();
     // A plant alone waits for its controller; killing it leaves its node and ports behind.
-    let mut orphan = Command::new(env!("CARGO_BIN_EXE_xneck"))
+    let root = Isolated::new();
+    let mut orphan = root
+        .xneck()
         .args(["__plant", "--run-id", run.run_id(), "--ready-timeout-ms", "60000"])
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
     let give_up = Instant::now() + Duration::from_secs(30);
-    while xneck_runtime::ipc::leftover_files(&run).len() < 3 {
+    while root.files_of_run(run.run_id()).len() < 3 {
         assert!(Instant::now() < give_up, "the plant never created its ports");
         std::thread::sleep(Duration::from_millis(20));
     }
     orphan.kill().unwrap();
     orphan.wait().unwrap();
-    let left = xneck_runtime::ipc::leftover_files(&run);
+    let left = root.files_of_run(run.run_id());
     // Age them past the launcher's guard for runs that may be starting.
     let old = nix::sys::time::TimeVal::new(1_000_000_000, 0);
     for file in &left {
@@ -166,19 +165,19 @@ fn a_crashed_earlier_run_is_cleaned_at_the_next_start() {
     }
 
     let dir = results_dir("stale");
-    let (ok, s) = summary(start(&experiment(&dir, "lockstep", 0.2, 2000.0), &dir));
+    let (ok, s) = summary(start(&root, &experiment(&dir, "lockstep", 0.2, 2000.0), &dir));
     assert!(ok, "{s:?}");
     let cleaned = &s.stale_runs_cleaned;
-    // A launcher of a test running beside this one may clean it first (.config/nextest.toml).
     assert!(cleaned.iter().any(|id| id == run.run_id()), "{cleaned:?} (files were {left:?})");
-    assert_eq!(xneck_runtime::ipc::leftover_files(&run), Vec::<PathBuf>::new());
+    assert_eq!(root.files_of_run(run.run_id()), Vec::<PathBuf>::new());
     std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn short_real_time_run_completes_with_a_full_record() {
     let dir = results_dir("rt");
-    let (ok, s) = summary(start(&experiment(&dir, "real-time", 0.5, 2000.0), &dir));
+    let root = Isolated::new();
+    let (ok, s) = summary(start(&root, &experiment(&dir, "real-time", 0.5, 2000.0), &dir));
     assert!(ok, "{s:?}");
     assert_eq!(s.outcome, RunOutcome::Completed);
     assert!(s.record_complete, "{s:?}");
@@ -197,19 +196,20 @@ fn short_real_time_run_completes_with_a_full_record() {
     for p in &s.processes {
         assert!(p.success && p.cpu_user_s >= 0.0, "{p:?}");
     }
-    assert!(xneck_files_in_dev_shm(&s.run_id).is_empty());
+    assert!(root.files_of_run(&s.run_id).is_empty());
     std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn a_killed_controller_is_restarted_while_the_plant_holds_safe_tensions() {
     let dir = results_dir("restart");
+    let root = Isolated::new();
     let file = experiment_with(
         &dir,
         "restart = \"on-failure\"\n",
         "pacing = \"real-time\"\nduration_s = 3.0\nwatchdog_periods = 5\nsafe_tension_n = [12.0, 12.0]\n",
     );
-    let launcher = start(&file, &dir);
+    let launcher = start(&root, &file, &dir);
     let controller = child_pid(&launcher, "__controller", Duration::from_millis(800));
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(controller), nix::sys::signal::Signal::SIGKILL)
         .unwrap();
@@ -266,7 +266,8 @@ fn a_killed_controller_is_restarted_while_the_plant_holds_safe_tensions() {
 #[test]
 fn a_killed_plant_stops_the_others_cleanly() {
     let dir = results_dir("plantkill");
-    let launcher = start(&experiment(&dir, "real-time", 60.0, 500.0), &dir);
+    let root = Isolated::new();
+    let launcher = start(&root, &experiment(&dir, "real-time", 60.0, 500.0), &dir);
     let plant = child_pid(&launcher, "__plant", Duration::from_millis(500));
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(plant), nix::sys::signal::Signal::SIGKILL).unwrap();
     let (ok, s) = summary(launcher);
@@ -278,14 +279,15 @@ fn a_killed_plant_stops_the_others_cleanly() {
         assert!(p.report.is_some(), "{role} left no report: {p:?}");
     }
     assert!(s.leftover_files.is_empty(), "{s:?}");
-    assert!(xneck_files_in_dev_shm(&s.run_id).is_empty());
+    assert!(root.files_of_run(&s.run_id).is_empty());
     std::fs::remove_dir_all(dir).unwrap();
 }
 
 #[test]
 fn ctrl_c_interrupts_the_run_cleanly() {
     let dir = results_dir("sigint");
-    let launcher = start(&experiment(&dir, "real-time", 60.0, 500.0), &dir);
+    let root = Isolated::new();
+    let launcher = start(&root, &experiment(&dir, "real-time", 60.0, 500.0), &dir);
     child_pid(&launcher, "__plant", Duration::from_millis(800));
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(launcher.id() as i32),
@@ -359,8 +361,10 @@ fn summary_schema_is_checked_in() {
 #[test]
 fn a_lockstep_run_prints_its_figures_and_tracks_like_the_offline_run() {
     let dir = results_dir("human");
+    let root = Isolated::new();
     let file = experiment(&dir, "lockstep", 2.0, 2000.0);
-    let out = Command::new(env!("CARGO_BIN_EXE_xneck"))
+    let out = root
+        .xneck()
         .args(["run", file.to_str().unwrap(), "--results", dir.to_str().unwrap()])
         .stderr(Stdio::null())
         .output()

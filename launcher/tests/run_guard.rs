@@ -1,11 +1,16 @@
 //! A run always cleans up: whatever stage the launcher fails at after its first spawn (a set-up
 //! error, a spawn that fails, the ready time-out, the recorder's failure, a panic of its own),
 //! on Ctrl-C, and when it is killed outright, no process of the run is left and no file of the
-//! run stays in shared memory. Each test runs its launcher under an iceoryx2 root of its own and
-//! finds the run's processes by a mark in their environment, so tests beside it cannot interfere.
+//! run stays in shared memory. Each test runs its launcher under an iceoryx2 root of its own
+//! (`support/isolated.rs`) and finds the run's processes by a mark in their environment, so tests
+//! beside it cannot interfere.
 
+#[path = "support/isolated.rs"]
+mod isolated;
+
+use isolated::Isolated;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Output, Stdio};
 use std::time::{Duration, Instant};
 use xneck_run::supervisor::{RunOutcome, RunSummary};
 
@@ -20,16 +25,6 @@ fn test_dir(tag: &str) -> PathBuf {
     dir
 }
 
-/// The iceoryx2 root of the test that owns `dir`: short (its socket paths must fit 108 bytes),
-/// beside `dir` in name only.
-fn ipc_root(dir: &Path) -> PathBuf {
-    let tag: String =
-        dir.file_name().unwrap().to_string_lossy().chars().filter(char::is_ascii_digit).collect();
-    let stage: String =
-        dir.file_name().unwrap().to_string_lossy().split('-').skip(2).map(|w| &w[..1]).collect();
-    std::env::temp_dir().join(format!("xg{stage}{tag}"))
-}
-
 /// A real-time computed-torque experiment long enough to be caught running (no real-time
 /// requests: the tests run beside others).
 fn experiment(dir: &Path, extra: &str) -> PathBuf {
@@ -42,14 +37,13 @@ fn experiment(dir: &Path, extra: &str) -> PathBuf {
     path
 }
 
-/// `xneck run --json` of `experiment` under `dir`, its processes marked with `mark`.
-fn launch(dir: &Path, experiment: &Path, mark: &str, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_xneck"))
+/// `xneck run --json` of `experiment` under `dir` and `root`, its processes marked with `mark`.
+fn launch(root: &Isolated, dir: &Path, experiment: &Path, mark: &str, extra: &[&str]) -> Child {
+    root.xneck()
         .args(["run", "--json", experiment.to_str().unwrap(), "--results"])
         .arg(dir.join("results"))
         .args(extra)
         .env(MARK, mark)
-        .env("XNECK_IPC_ROOT", ipc_root(dir))
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -91,23 +85,6 @@ fn marked_processes(mark: &str) -> Vec<String> {
     found
 }
 
-/// Every file under `dir` (recursively) or in /dev/shm whose name contains `run_id`.
-fn files_of_run(dir: &Path, run_id: &str) -> Vec<PathBuf> {
-    let mut found = Vec::new();
-    let mut stack = vec![dir.to_path_buf(), PathBuf::from("/dev/shm")];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
-            let path = entry.path();
-            if entry.file_type().is_ok_and(|t| t.is_dir()) {
-                stack.push(path);
-            } else if entry.file_name().to_string_lossy().contains(run_id) {
-                found.push(path);
-            }
-        }
-    }
-    found
-}
-
 /// The pid of the launcher's child that runs `subcommand` (waits until it is there).
 fn child_running(launcher: u32, subcommand: &str) -> u32 {
     let give_up = Instant::now() + Duration::from_secs(30);
@@ -129,9 +106,9 @@ fn child_running(launcher: u32, subcommand: &str) -> u32 {
 /// Runs the launcher with `--inject-fault stage` and checks that it failed with a cause naming
 /// `cause`, and left no process and no file of the run.
 fn fails_cleanly(stage: &str, cause: &str) {
-    let dir = test_dir(stage);
+    let (root, dir) = (Isolated::new(), test_dir(stage));
     let mark = format!("{stage}-{}", std::process::id());
-    let launcher = launch(&dir, &experiment(&dir, ""), &mark, &["--inject-fault", stage]);
+    let launcher = launch(&root, &dir, &experiment(&dir, ""), &mark, &["--inject-fault", stage]);
     let out = finish(launcher, Duration::from_secs(60));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "the launcher must fail: {stderr}");
@@ -141,13 +118,12 @@ fn fails_cleanly(stage: &str, cause: &str) {
     let error = summary.error.clone().unwrap_or_default();
     assert!(error.contains(cause), "the cause is named ({cause}): {error}");
     assert!(summary.leftover_files.is_empty(), "{summary:?}");
-    assert_eq!(files_of_run(&ipc_root(&dir), &summary.run_id), Vec::<PathBuf>::new());
+    assert_eq!(root.files_of_run(&summary.run_id), Vec::<PathBuf>::new());
     let written: RunSummary = serde_json::from_str(
         &std::fs::read_to_string(dir.join("results").join(&summary.run_id).join("summary.json")).unwrap(),
     )
     .unwrap();
     assert_eq!(written, summary, "summary.json is what was printed");
-    let _ = std::fs::remove_dir_all(ipc_root(&dir));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -178,9 +154,9 @@ fn a_panic_of_the_launcher_stops_the_run() {
 
 #[test]
 fn ctrl_c_stops_every_process_and_removes_the_files() {
-    let dir = test_dir("ctrl-c");
+    let (root, dir) = (Isolated::new(), test_dir("ctrl-c"));
     let mark = format!("ctrl-c-{}", std::process::id());
-    let launcher = launch(&dir, &experiment(&dir, ""), &mark, &[]);
+    let launcher = launch(&root, &dir, &experiment(&dir, ""), &mark, &[]);
     child_running(launcher.id(), "__controller");
     std::thread::sleep(Duration::from_millis(500));
     nix::sys::signal::kill(
@@ -194,8 +170,7 @@ fn ctrl_c_stops_every_process_and_removes_the_files() {
     let summary: RunSummary = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {stderr}"));
     assert_eq!(summary.outcome, RunOutcome::Interrupted, "{summary:?}");
     assert!(summary.leftover_files.is_empty(), "{summary:?}");
-    assert_eq!(files_of_run(&ipc_root(&dir), &summary.run_id), Vec::<PathBuf>::new());
-    let _ = std::fs::remove_dir_all(ipc_root(&dir));
+    assert_eq!(root.files_of_run(&summary.run_id), Vec::<PathBuf>::new());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -203,7 +178,7 @@ fn ctrl_c_stops_every_process_and_removes_the_files() {
 /// fake device, shaper, controller) stops on its parent's death, within half a second.
 #[test]
 fn the_launchers_death_stops_every_process_of_the_run() {
-    let dir = test_dir("kill-9");
+    let (root, dir) = (Isolated::new(), test_dir("kill-9"));
     let mark = format!("kill-9-{}", std::process::id());
     let port = 20_000 + (std::process::id() % 20_000) as u16;
     let bridge = format!(
@@ -214,7 +189,7 @@ fn the_launchers_death_stops_every_process_of_the_run() {
     text = text.replace("[plant]\n", "[plant]\nkind = \"udp\"\n") + &bridge;
     let path = dir.join("udp.toml");
     std::fs::write(&path, text).unwrap();
-    let mut launcher = launch(&dir, &path, &mark, &[]);
+    let mut launcher = launch(&root, &dir, &path, &mark, &[]);
     child_running(launcher.id(), "__controller");
     child_running(launcher.id(), "__fake-device");
     std::thread::sleep(Duration::from_millis(500));
@@ -226,16 +201,15 @@ fn the_launchers_death_stops_every_process_of_the_run() {
     // The killed launcher removed nothing; the next run under the same root does.
     let killed = std::fs::read_dir(dir.join("results")).unwrap().flatten().next().unwrap().file_name();
     let killed = killed.to_string_lossy().into_owned();
-    assert!(!files_of_run(&ipc_root(&dir), &killed).is_empty(), "the killed run left its files");
+    assert!(!root.files_of_run(&killed).is_empty(), "the killed run left its files");
     std::thread::sleep(Duration::from_secs(2));
     let next = dir.join("next.toml");
     let text = "name = \"next\"\n[plant]\nduration_s = 0.2\n[controller]\noutput = \"alpha2\"\n";
     std::fs::write(&next, text).unwrap();
-    let out = finish(launch(&dir, &next, &mark, &[]), Duration::from_secs(60));
+    let out = finish(launch(&root, &dir, &next, &mark, &[]), Duration::from_secs(60));
     let summary: RunSummary = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");
     assert_eq!(summary.stale_runs_cleaned, vec![killed.clone()]);
-    assert_eq!(files_of_run(&ipc_root(&dir), &killed), Vec::<PathBuf>::new());
-    let _ = std::fs::remove_dir_all(ipc_root(&dir));
+    assert_eq!(root.files_of_run(&killed), Vec::<PathBuf>::new());
     std::fs::remove_dir_all(&dir).unwrap();
 }
