@@ -62,6 +62,7 @@ fn setup(what: &str, e: impl Debug) -> IpcError {
     IpcError::Setup { what: what.to_string(), detail: format!("{e:?}"), hint: String::new() }
 }
 
+pub use crate::realtime::monotonic_ns;
 pub use xneck_common::settings::WaitStrategy;
 
 /// How one reader waited over a run (in its process's report): where it found its samples, and
@@ -1370,14 +1371,6 @@ enum Blocked {
     TimedOut,
     /// A signal ended the wait.
     Interrupted,
-}
-
-/// CLOCK_MONOTONIC in nanoseconds: the same clock in every process of one machine, so stamps
-/// taken in two processes can be subtracted. (std's `Instant` reads it too but hides the value.)
-pub fn monotonic_ns() -> u64 {
-    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
-        .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
-        .unwrap_or(0)
 }
 
 /// Set once SIGINT or SIGTERM arrived; checking it is one atomic load (no system call).

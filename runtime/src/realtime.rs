@@ -6,6 +6,14 @@ use serde::{Deserialize, Serialize};
 
 pub use xneck_common::settings::RealtimeOptions;
 
+/// CLOCK_MONOTONIC in nanoseconds: the same clock in every process of one machine, so stamps
+/// taken in two processes can be subtracted. (std's `Instant` reads it too but hides the value.)
+pub fn monotonic_ns() -> u64 {
+    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
+        .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
+        .unwrap_or(0)
+}
+
 /// What the process got.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RealtimeGranted {
@@ -134,7 +142,7 @@ pub fn sleep_until_ns(deadline_ns: u64, spin: std::time::Duration) {
     while let Err(nix::errno::Errno::EINTR) =
         clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts)
     {}
-    while crate::ipc::monotonic_ns() < deadline_ns {
+    while monotonic_ns() < deadline_ns {
         std::hint::spin_loop();
     }
 }
@@ -202,9 +210,9 @@ mod tests {
     fn sleeps_to_the_deadline_and_not_before() {
         precise_timers();
         for spin_us in [0, 30] {
-            let deadline = crate::ipc::monotonic_ns() + 2_000_000;
+            let deadline = monotonic_ns() + 2_000_000;
             sleep_until_ns(deadline, std::time::Duration::from_micros(spin_us));
-            assert!(crate::ipc::monotonic_ns() >= deadline, "woke before the deadline (spin {spin_us} µs)");
+            assert!(monotonic_ns() >= deadline, "woke before the deadline (spin {spin_us} µs)");
         }
     }
 }
