@@ -1519,21 +1519,27 @@ mod tests {
     #[test]
     fn a_restart_gives_up_on_ctrl_c_the_plant_end_or_its_own_death() {
         let stop = StopFlag::never();
-        let mut children =
-            vec![supervised(ProcessRole::Plant, "exec sleep 30"), supervised(ProcessRole::Controller, "exec sleep 30")];
+        let mut children = vec![
+            supervised(ProcessRole::Plant, "exec sleep 30"),
+            supervised(ProcessRole::Controller, "exec sleep 30"),
+        ];
         assert!(!restart_abandoned(&mut children, 1, &stop));
         stop.set();
         assert!(restart_abandoned(&mut children, 1, &stop), "Ctrl-C");
         end(children);
 
         let stop = StopFlag::never();
-        let mut children =
-            vec![supervised(ProcessRole::Plant, "exec sleep 30"), supervised(ProcessRole::Controller, "exit 3")];
+        let mut children = vec![
+            supervised(ProcessRole::Plant, "exec sleep 30"),
+            supervised(ProcessRole::Controller, "exit 3"),
+        ];
         wait_reaped(&mut children, 1);
         assert!(restart_abandoned(&mut children, 1, &stop), "the restarted process died");
         end(children);
-        let mut children =
-            vec![supervised(ProcessRole::Plant, "exit 0"), supervised(ProcessRole::Controller, "exec sleep 30")];
+        let mut children = vec![
+            supervised(ProcessRole::Plant, "exit 0"),
+            supervised(ProcessRole::Controller, "exec sleep 30"),
+        ];
         wait_reaped(&mut children, 0);
         assert!(restart_abandoned(&mut children, 1, &stop), "the plant ended");
         end(children);
