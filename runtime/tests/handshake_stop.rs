@@ -2,22 +2,15 @@
 //! partners' ports and, after Ready, for the launcher's Start. The time-outs are an hour, so
 //! only the stop flag can end them. One test in this binary: the signal is process-wide.
 
+mod common;
+
+use common::supervised as args;
 use std::sync::mpsc;
 use std::time::Duration;
 use xneck_runtime::control::{Conductor, Handshake};
 use xneck_runtime::ipc::finish_run;
 use xneck_runtime::messages::ProcessRole;
-use xneck_runtime::process::{ProcessArgs, ProcessContext, SettingsArg};
-
-fn args(run_id: &str) -> ProcessArgs {
-    ProcessArgs {
-        run_id: run_id.into(),
-        ipc_domain: None,
-        supervised: true,
-        ready_timeout_ms: 3_600_000,
-        settings: SettingsArg::default(),
-    }
-}
+use xneck_runtime::process::ProcessContext;
 
 fn sigterm_after(wait: Duration) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{TempRoot, files_of_this_root, part, run_part, say, tagged};
+use common::{TempRoot, files_of_this_root, part, run_part, say, supervised, tagged};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -12,24 +12,13 @@ use std::time::{Duration, Instant};
 use xneck_runtime::control::Handshake;
 use xneck_runtime::ipc::{IPC_ROOT_ENV, finish_run, monotonic_ns};
 use xneck_runtime::messages::ProcessRole;
-use xneck_runtime::process::{PARENT_PID_ENV, ProcessArgs, ProcessContext, SettingsArg};
+use xneck_runtime::process::{PARENT_PID_ENV, ProcessContext};
 use xneck_runtime::services::RunServices;
 
 /// The run id a part joins.
 const RUN_ID: &str = "XNECK_TEST_RUN_ID";
 /// Where the supervised process leaves its marks (`ready`, `stopped`, `exited`).
 const MARKS: &str = "XNECK_TEST_MARKS";
-
-fn supervised(run_id: &str) -> ProcessArgs {
-    ProcessArgs {
-        run_id: run_id.into(),
-        ipc_domain: None,
-        supervised: true,
-        // Only the stop flag can end a wait this long.
-        ready_timeout_ms: 3_600_000,
-        settings: SettingsArg::default(),
-    }
-}
 
 /// Writes `text` to `dir/name` at once (write, then rename).
 fn mark(dir: &Path, name: &str, text: &str) {

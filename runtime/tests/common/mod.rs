@@ -9,6 +9,7 @@ use std::os::unix::fs::DirBuilderExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use xneck_runtime::ipc::{IPC_ROOT_ENV, file_prefix, ipc_root};
+use xneck_runtime::process::{ProcessArgs, SettingsArg};
 use xneck_runtime::services::RunServices;
 
 /// Set in a child: the part of its test it runs.
@@ -174,5 +175,17 @@ pub fn age(paths: &[PathBuf]) {
     );
     for path in paths {
         nix::sys::stat::utimes(path, &old, &old).unwrap();
+    }
+}
+
+/// The arguments of a supervised process of run `run_id` whose ready wait (an hour) only its
+/// stop flag or the handshake ends.
+pub fn supervised(run_id: &str) -> ProcessArgs {
+    ProcessArgs {
+        run_id: run_id.into(),
+        ipc_domain: None,
+        supervised: true,
+        ready_timeout_ms: 3_600_000,
+        settings: SettingsArg::default(),
     }
 }
