@@ -15,7 +15,7 @@
 
 mod common;
 
-use common::unique_run;
+use common::{command, unique_run};
 use std::cell::Cell;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -180,21 +180,6 @@ fn device_state(seq: u64, joints: usize, flags: u32) -> DeviceState {
         seq,
         device_time_ns: seq * 1_000_000,
         state: StatePayload::new(flags, &alpha[..joints], &alpha_dot[..joints], [20.0, 15.0]),
-    }
-}
-
-/// The controller's command `seq` answering state `state_seq` with `tension_n`.
-fn command(seq: u64, state_seq: u64, tension_n: [f64; 2]) -> TensionCommand {
-    TensionCommand {
-        seq,
-        state_seq,
-        state_stamp_ns: 0,
-        publish_stamp_ns: 0,
-        tension_n,
-        q_rad: 0.0,
-        q_d_rad: 0.0,
-        flags: 0,
-        reserved: 0,
     }
 }
 

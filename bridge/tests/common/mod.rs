@@ -186,12 +186,12 @@ pub fn device_with(plant: PlantConfig) -> FakeDeviceConfig {
     }
 }
 
-/// The command numbered `seq` answering `state` with `tension_n`.
-pub fn answer(seq: u64, state: &JointState, tension_n: [f64; 2]) -> TensionCommand {
+/// The command numbered `seq` answering state number `state_seq` with `tension_n` (no stamps).
+pub fn command(seq: u64, state_seq: u64, tension_n: [f64; 2]) -> TensionCommand {
     TensionCommand {
         seq,
-        state_seq: state.seq,
-        state_stamp_ns: state.publish_stamp_ns,
+        state_seq,
+        state_stamp_ns: 0,
         publish_stamp_ns: 0,
         tension_n,
         q_rad: 0.0,
@@ -199,4 +199,9 @@ pub fn answer(seq: u64, state: &JointState, tension_n: [f64; 2]) -> TensionComma
         flags: 0,
         reserved: 0,
     }
+}
+
+/// The command numbered `seq` answering `state` with `tension_n`, carrying the state's stamp.
+pub fn answer(seq: u64, state: &JointState, tension_n: [f64; 2]) -> TensionCommand {
+    TensionCommand { state_stamp_ns: state.publish_stamp_ns, ..command(seq, state.seq, tension_n) }
 }
