@@ -16,8 +16,8 @@ mod relay;
 use std::io::BufRead;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use xneck_common::ArmParams;
 use xneck_run::experiment::Experiment;
+use xneck_run::params::RoleParams;
 use xneck_run::supervisor::{ProcessReport, RunOutcome, RunSummary};
 use xneck_runtime::control::FaultCause;
 use xneck_runtime::gateway::Stream;
@@ -111,7 +111,7 @@ fn check_split(summary: &RunSummary) {
 #[test]
 fn lockstep_across_the_gateways_equals_the_in_process_run() {
     let text = split_experiment("split_controller_lockstep.toml", "split-ls", |_| {});
-    let offline = Experiment::from_toml(&text).unwrap().offline(ArmParams::default()).unwrap();
+    let offline = Experiment::from_toml(&text).unwrap().offline(&RoleParams::default()).unwrap();
     let (child, dir) = start(&text, "split-ls");
     let summary = finish(child, dir);
     check_split(&summary);
@@ -433,7 +433,7 @@ fn lockstep_with_the_udp_bridge_on_the_robot_and_the_controller_elsewhere_equals
         bridge.insert("device_address".into(), format!("127.0.0.1:{device_port}").into());
         doc["plant"].as_table_mut().unwrap().insert("pacing".into(), "lockstep".into());
     });
-    let offline = Experiment::from_toml(&text).unwrap().offline(ArmParams::default()).unwrap();
+    let offline = Experiment::from_toml(&text).unwrap().offline(&RoleParams::default()).unwrap();
     let (child, dir) = start(&text, "split-udp");
     let summary = finish(child, dir);
     assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");

@@ -398,7 +398,7 @@ fn a_lockstep_run_prints_its_figures_and_tracks_like_the_offline_run() {
     // The lockstep run is the offline closed loop, bit for bit.
     let experiment =
         xneck_run::experiment::Experiment::from_toml(&std::fs::read_to_string(&file).unwrap()).unwrap();
-    let offline = experiment.offline(xneck_common::ArmParams::default()).unwrap();
+    let offline = experiment.offline(&xneck_run::params::RoleParams::default()).unwrap();
     let verdict = offline.closed_loop.unwrap();
     let rms_deg = verdict.rms_error_rad.to_degrees();
     assert!(

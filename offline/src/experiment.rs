@@ -33,6 +33,15 @@ pub struct ExperimentParts<'a> {
     pub inversion: Option<&'a InversionSettings>,
 }
 
+/// The parameter sets of an experiment's two roles; both the embedded defaults by default.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RoleParams {
+    /// The world: the simulated arm the experiment runs on.
+    pub plant: ArmParams,
+    /// What the controller and the stable inversion believe the arm is.
+    pub model: ArmParams,
+}
+
 /// The closed-loop verdict of an in-process run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ClosedLoopVerdict {
@@ -75,8 +84,9 @@ pub struct OfflineRun {
     pub flexible: Option<FlexibleOutcome>,
 }
 
-/// Runs the experiment of `parts` on the arm `params`, in this process.
-pub fn run(parts: &ExperimentParts<'_>, params: ArmParams) -> Result<OfflineRun, OfflineError> {
+/// Runs the experiment of `parts` in this process: on the arm `params.plant`, under the
+/// controller and inversion designed on `params.model`.
+pub fn run(parts: &ExperimentParts<'_>, params: &RoleParams) -> Result<OfflineRun, OfflineError> {
     if parts.plant.model == PlantModel::FlexibleLoad {
         let period_s = 1.0 / parts.plant.rate_hz;
         let run = table1::simulate(
@@ -100,7 +110,8 @@ pub fn run(parts: &ExperimentParts<'_>, params: ArmParams) -> Result<OfflineRun,
         });
     }
     with_joints!(parts.plant.joints, N => {
-        let arm = TendonArm::<N>::new(params)?;
+        let arm = TendonArm::<N>::new(params.plant)?;
+        let model = TendonArm::<N>::new(params.model)?;
         let initial = TendonVector::from(parts.plant.initial_tension_n);
         if let Some(f) = parts.plant.open_loop_tension_n {
             let r = tension_step(&arm, &initial, &TendonVector::from(f), parts.plant.duration_s, parts.plant.step_s, usize::MAX)?;
@@ -108,10 +119,10 @@ pub fn run(parts: &ExperimentParts<'_>, params: ArmParams) -> Result<OfflineRun,
             return Ok(OfflineRun { final_alpha_rad: last.state.alpha.iter().copied().collect(), closed_loop: None, flexible: None });
         }
         if let Some(settings) = parts.inversion {
-            return by_inversion(&arm, parts, settings);
+            return by_inversion(&arm, &model, parts, settings);
         }
         let output = &parts.controller.output;
-        let mut controller = ComputedTorque::new(arm.clone(), parts.controller)?;
+        let mut controller = ComputedTorque::new(model, parts.controller)?;
         let (mut plant, start) = ArmPlant::at_equilibrium(arm, &initial)?;
         let from = output.value(start.alpha.as_slice())?;
         let track = ReferenceTrack::new(parts.reference, from, 1.0 / parts.plant.rate_hz)?;
@@ -135,18 +146,19 @@ pub fn run(parts: &ExperimentParts<'_>, params: ArmParams) -> Result<OfflineRun,
     })
 }
 
-/// The inversion experiment as the process set runs it: the shaper's generator, the
-/// controller's law and the plant's ticks, in one loop.
+/// The inversion experiment as the process set runs it: the shaper's generator and the
+/// controller's law, both designed on `model`, and the ticks of the plant `arm`, in one loop.
 fn by_inversion<const N: usize>(
     arm: &TendonArm<N>,
+    model: &TendonArm<N>,
     parts: &ExperimentParts<'_>,
     settings: &InversionSettings,
 ) -> Result<OfflineRun, OfflineError> {
     let (plant, controller) = (parts.plant, parts.controller);
     let target = settings.target_row::<N>()?;
     let target_rad = parts.reference.target_deg.to_radians();
-    let plan = InversionPlan::new(arm, &target, &settings.via_row::<N>()?, target_rad, controller.f_min_n)?;
-    let mut ctc = ComputedTorque::for_inversion(arm.clone(), controller, &plan, settings.outer_ki_per_s)?;
+    let plan = InversionPlan::new(model, &target, &settings.via_row::<N>()?, target_rad, controller.f_min_n)?;
+    let mut ctc = ComputedTorque::for_inversion(model.clone(), controller, &plan, settings.outer_ki_per_s)?;
     let initial = TendonVector::from(plant.initial_tension_n);
     let (_, start) = ArmPlant::at_equilibrium(arm.clone(), &initial)?;
     let period = 1.0 / plant.rate_hz;

@@ -7,6 +7,7 @@ pub use crate::error::PlantConfigError;
 use crate::flexible::FlexibleConfig;
 use crate::guard::{RangePolicy, TensionLimits};
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 use xneck_common::params::first_broken_rule;
 use xneck_common::settings::{RealtimeOptions, WaitStrategy};
 
@@ -66,6 +67,11 @@ pub struct PlantConfig {
     pub flexible: FlexibleConfig,
     /// Number of X-joints (1..=8). Default 2.
     pub joints: usize,
+    /// The world's arm parameters (TOML, as `xneck params` prints), in an experiment: the file
+    /// of the simulated arm or the fake device, relative to the experiment file; `xneck run`
+    /// reads it once and hands the process the resolved set (`--params`), so a process's own
+    /// settings never carry it (a process ignores it). Default: none, the embedded defaults.
+    pub params: Option<PathBuf>,
     /// Lockstep or real time. Default lockstep.
     pub pacing: Pacing,
     /// Control rate: states published per second (Hz). Default 1000; 1..=10000.
@@ -112,6 +118,7 @@ impl Default for PlantConfig {
             model: PlantModel::Arm,
             flexible: FlexibleConfig::default(),
             joints: 2,
+            params: None,
             pacing: Pacing::Lockstep,
             rate_hz: 1000.0,
             step_s: DEFAULT_STEP_S,

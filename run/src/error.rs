@@ -95,6 +95,16 @@ pub enum ExperimentError {
     /// `[inversion]` is refused.
     #[error("in [inversion]: {0}")]
     Inversion(#[source] ModelError),
+    /// A role's parameter file (`plant.params`, `model.params`) cannot be read or is refused.
+    #[error("invalid `{key}` {}: {detail}", path.display())]
+    Params {
+        /// The key: `plant.params` or `model.params`.
+        key: &'static str,
+        /// The file as read (relative paths start at the experiment file's directory).
+        path: std::path::PathBuf,
+        /// Why: the system's error, or the parameter file's broken rule.
+        detail: String,
+    },
     /// A process's settings could not be written as TOML (a bug).
     #[error("writing a process's settings as TOML: {0}")]
     Settings(#[from] toml::ser::Error),

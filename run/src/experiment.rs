@@ -5,12 +5,14 @@
 pub use crate::error::ExperimentError;
 use crate::hosts::{HostConfig, Placement};
 pub use crate::kind::ExperimentKind;
+use crate::params::{ModelSection, ParamsRole, ResolvedParams, ResolvedRoles, RoleParams};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::path::Path;
 use xneck_bridge::config::{ConfigError, UdpPlantConfig};
 use xneck_bridge::device::FakeDeviceConfig;
 use xneck_common::inversion::InversionSettings;
-use xneck_common::{ArmParams, Output, with_joints};
+use xneck_common::{Output, with_joints};
 use xneck_controller::{ControllerConfig, ControllerError};
 use xneck_controller_node::control::{ControllerInversion, ControllerProcessConfig};
 pub use xneck_offline::experiment::{ClosedLoopVerdict, ExperimentParts, FlexibleOutcome, OfflineRun};
@@ -65,8 +67,11 @@ pub struct Experiment {
     pub restart: RestartPolicy,
     /// Restarts allowed per run with `restart = "on-failure"`. Default 3.
     pub max_restarts: u32,
-    /// The plant process.
+    /// The plant process; its `params` is the world's parameter file.
     pub plant: PlantConfig,
+    /// The model the controller and the shaper's inversion are designed on (`params`: its
+    /// parameter file). Default: the embedded defaults.
+    pub model: ModelSection,
     /// The control law.
     pub controller: ControllerConfig,
     /// The reference move the shaper publishes.
@@ -116,6 +121,9 @@ pub struct Launch {
     pub program: Program,
     /// Its settings file (TOML).
     pub config: String,
+    /// The role whose parameter set it is handed (`--params`): the world's or the model's;
+    /// `None`: it takes none.
+    pub params: Option<ParamsRole>,
     /// Takes part in the ready/start/stop protocol (the fake device speaks only UDP).
     pub supervised: bool,
     /// The iceoryx2 domain of its host in a run split over hosts (`--ipc-domain`); `None`: the
@@ -153,6 +161,7 @@ impl Default for Experiment {
             restart: RestartPolicy::Never,
             max_restarts: 3,
             plant: PlantConfig::default(),
+            model: ModelSection::default(),
             controller: ControllerConfig::default(),
             reference: ReferenceConfig::default(),
             tool_move: ToolMoveConfig::default(),
@@ -351,9 +360,9 @@ impl Experiment {
         }
     }
 
-    /// What the plant process runs.
+    /// What the plant process runs (its parameters come as `--params`).
     pub fn plant_config(&self) -> PlantConfig {
-        PlantConfig { wait: self.loop_wait(), ..self.plant.clone() }
+        PlantConfig { wait: self.loop_wait(), params: None, ..self.plant.clone() }
     }
 
     /// The plant and the controller (or the bridge and the controller) are pinned to one CPU of
@@ -419,6 +428,7 @@ impl Experiment {
                 watchdog_periods: own.watchdog_periods,
                 safe_tension_n: own.safe_tension_n,
                 realtime: own.realtime,
+                params: None,
                 ..self.plant.clone()
             },
             bind_address: at.ip().to_string(),
@@ -437,6 +447,7 @@ impl Experiment {
             role: ProcessRole::Gateway,
             program: Program::Gateway,
             config: toml::to_string(&placement.gateway_config(host, run_id))?,
+            params: None,
             supervised: false,
             ipc_domain: Some(host.to_string()),
         };
@@ -449,10 +460,11 @@ impl Experiment {
     /// The processes of a run, in start order: inlets before outlets, so the plant (or the
     /// bridge) comes after its partners; a fake device first, as it waits for the bridge.
     pub fn launches(&self) -> Result<Vec<Launch>, ExperimentError> {
-        let supervised = |role, subcommand, config| Launch {
+        let supervised = |role, subcommand, config, params| Launch {
             role,
             program: Program::Xneck(subcommand),
             config,
+            params,
             supervised: true,
             ipc_domain: None,
         };
@@ -465,6 +477,7 @@ impl Experiment {
                 role: ProcessRole::Device,
                 program: Program::Xneck("__fake-device"),
                 config,
+                params: Some(ParamsRole::Plant),
                 supervised: false,
                 ipc_domain: None,
             });
@@ -474,6 +487,7 @@ impl Experiment {
                 ProcessRole::Shaper,
                 "__shaper",
                 toml::to_string(&self.shaper_config())?,
+                Some(ParamsRole::Model),
             ));
         }
         if self.kind == ExperimentKind::ComputedTorque {
@@ -481,14 +495,19 @@ impl Experiment {
                 ProcessRole::Controller,
                 "__controller",
                 toml::to_string(&self.controller_config())?,
+                Some(ParamsRole::Model),
             ));
         }
         launches.push(match self.plant.kind {
-            PlantKind::Sim => {
-                supervised(ProcessRole::Plant, "__plant", toml::to_string(&self.plant_config())?)
-            }
+            PlantKind::Sim => supervised(
+                ProcessRole::Plant,
+                "__plant",
+                toml::to_string(&self.plant_config())?,
+                Some(ParamsRole::Plant),
+            ),
+            // The bridge forwards tensions: no model (the device behind it has the world's).
             PlantKind::Udp => {
-                supervised(ProcessRole::Plant, "__bridge", toml::to_string(&self.bridge_config())?)
+                supervised(ProcessRole::Plant, "__bridge", toml::to_string(&self.bridge_config())?, None)
             }
         });
         Ok(launches)
@@ -552,9 +571,20 @@ fn broken_setting(key: String, e: ConfigError) -> ExperimentError {
 }
 
 impl Experiment {
-    /// The experiment in this process, deterministically ([`xneck_offline::experiment`]): what
-    /// a lockstep run of the process set reproduces bit for bit.
-    pub fn offline(&self, params: ArmParams) -> Result<OfflineRun, ExperimentError> {
+    /// The parameter sets of the world (`plant.params`) and the model (`model.params`), read
+    /// from `dir` (the experiment file's directory) when relative; the embedded defaults for a
+    /// role without a file. The error names the key and the path.
+    pub fn role_params(&self, dir: &Path) -> Result<ResolvedRoles, ExperimentError> {
+        Ok(ResolvedRoles {
+            plant: ResolvedParams::read(ParamsRole::Plant, self.plant.params.as_deref(), dir)?,
+            model: ResolvedParams::read(ParamsRole::Model, self.model.params.as_deref(), dir)?,
+        })
+    }
+
+    /// The experiment in this process, deterministically ([`xneck_offline::experiment`]), on
+    /// the world `params.plant` under the model `params.model`: what a lockstep run of the
+    /// process set reproduces bit for bit.
+    pub fn offline(&self, params: &RoleParams) -> Result<OfflineRun, ExperimentError> {
         self.validate()?;
         let parts = ExperimentParts {
             plant: &self.plant,

@@ -9,6 +9,7 @@
 //! has those subcommands (see [`execute_with`]).
 
 use crate::experiment::{Experiment, ExperimentError, ExperimentKind, Launch, Program, RestartPolicy};
+use crate::params::{ParamsRole, ResolvedRoles, RunParams};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::os::unix::process::ExitStatusExt as _;
@@ -196,6 +197,9 @@ pub struct RunSummary {
     /// The experiment as run, defaults filled in: the experiment file's sections and keys.
     #[schemars(with = "serde_json::Map<String, serde_json::Value>")]
     pub experiment: Experiment,
+    /// The parameter sets of the world (`plant.params`) and the model (`model.params`): each
+    /// one's file and the SHA-256 of its resolved set.
+    pub params: RunParams,
     /// completed, interrupted or failed.
     pub outcome: RunOutcome,
     /// The first process that failed (or never got ready), if any.
@@ -510,6 +514,9 @@ type Result<T, E = RunError> = std::result::Result<T, E>;
 /// Which part of a run this launcher runs, and how.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
+    /// The directory of the experiment file: its relative `plant.params` and `model.params`
+    /// are read from there. Default: the current directory.
+    pub experiment_dir: Option<PathBuf>,
     /// Serve the run's live view (the plant's host: where the recorder is).
     pub live: Option<LiveConfig>,
     /// Run only this host's part of an experiment with `[hosts]` (`xneck run --host`); default:
@@ -696,6 +703,8 @@ pub fn execute_with(
     observer: &mut dyn RunObserver,
 ) -> Result<(PathBuf, RunSummary)> {
     experiment.validate()?;
+    // Once, before anything starts: every process of a role gets this set.
+    let params = experiment.role_params(options.experiment_dir.as_deref().unwrap_or(Path::new(".")))?;
     let (domains, plant_domain) = parts_here(&experiment, options.host.as_deref())?;
     // The plant's host conducts the run: the handshake of every role, the recorder, the record.
     let conducts = domains.contains(&plant_domain);
@@ -733,6 +742,7 @@ pub fn execute_with(
     let out = results.join(&run_id);
     std::fs::create_dir_all(&out).map_err(RunError::io("creating", &out))?;
     let _log = xneck_runtime::logging::log_run(&out.join("logs"), "launcher", Some(&run_id)).ok();
+    write_params(&params, &out)?;
     let plant_config = experiment.plant_config();
     let mut launches = Vec::new();
     for domain in &domains {
@@ -889,6 +899,7 @@ pub fn execute_with(
         run_id,
         hosts: domains.into_iter().flatten().collect(),
         experiment,
+        params: params.record(),
         outcome,
         failed_process: failed,
         error,
@@ -903,6 +914,15 @@ pub fn execute_with(
     let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)?).map_err(RunError::io("writing", &path))?;
     Ok((out, summary))
+}
+
+/// Writes each role's resolved set into the run directory, where its processes read it.
+fn write_params(params: &ResolvedRoles, out: &Path) -> Result<()> {
+    for role in [ParamsRole::Plant, ParamsRole::Model] {
+        let path = out.join(role.file_name());
+        std::fs::write(&path, params.of(role).toml()).map_err(RunError::io("writing", &path))?;
+    }
+    Ok(())
 }
 
 /// A panic's message, when it has one.
@@ -1052,6 +1072,9 @@ fn spawn(
         }
     };
     command.arg("--config").arg(config);
+    if let Some(role) = launch.params {
+        command.arg("--params").arg(out.join(role.file_name()));
+    }
     command.env(xneck_runtime::logging::LOG_DIR_ENV, out.join("logs"));
     // Its parent's death is its stop (`stop_with_launcher`): the kernel's signal, and this pid
     // for a launcher that died before the child looked.
@@ -1379,6 +1402,7 @@ mod tests {
             run_id: "default-1-2".into(),
             hosts: vec!["robot".into()],
             experiment: Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap(),
+            params: Experiment::default().role_params(Path::new(".")).unwrap().record(),
             outcome: RunOutcome::Failed,
             failed_process: Some(ProcessRole::Controller),
             error: Some("the controller process exited with an error".into()),

@@ -8,8 +8,8 @@
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
-use xneck_common::ArmParams;
 use xneck_run::experiment::{DEFAULT_EXPERIMENT, Experiment, FlexibleOutcome};
+use xneck_run::params::RoleParams;
 use xneck_run::supervisor::{ProcessReport, RunOutcome, RunSummary};
 use xneck_runtime::messages::ProcessRole;
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
@@ -68,7 +68,7 @@ fn bits(values: impl IntoIterator<Item = f64>) -> Vec<u64> {
 /// for bit); returns the in-process outcome.
 fn check(text: &str, tag: &str, ulps: u64) -> xneck_run::experiment::OfflineRun {
     let text = lockstep(text, tag);
-    let offline = Experiment::from_toml(&text).unwrap().offline(ArmParams::default()).unwrap();
+    let offline = Experiment::from_toml(&text).unwrap().offline(&RoleParams::default()).unwrap();
     let summary = process_set(&text, tag);
     let got = bits(final_alpha_rad(plant_report(&summary)).iter().copied());
     let expected = bits(offline.final_alpha_rad.iter().copied());
@@ -138,7 +138,7 @@ fn table1_case(n: u8) -> FlexibleOutcome {
     let tag = format!("table1-case{n}");
     let text = lockstep(&std::fs::read_to_string(path).unwrap(), &tag);
     let experiment = Experiment::from_toml(&text).unwrap();
-    let offline = experiment.offline(ArmParams::default()).unwrap().flexible.unwrap();
+    let offline = experiment.offline(&RoleParams::default()).unwrap().flexible.unwrap();
     let summary = process_set(&text, &tag);
     let ProcessReport::FlexiblePlant(plant) = plant_report(&summary) else {
         panic!("not the flexible plant's report: {summary:?}")

@@ -52,9 +52,10 @@ pub struct CtcArgs {
     /// Controller settings (TOML: output, gains, tension limits, rate; see docs/controller.md).
     #[arg(long)]
     controller: Option<PathBuf>,
-    /// Parameter file of the controller's own model (model-error studies); the plant's otherwise.
-    #[arg(long)]
-    controller_params: Option<PathBuf>,
+    /// Parameter file of the controller's own model (model-error studies, a fitted model);
+    /// the plant's (`--params`) otherwise. Also `--controller-params`.
+    #[arg(long, visible_alias = "controller-params", value_name = "FILE")]
+    model_params: Option<PathBuf>,
     /// Final value of the output (deg); the move starts from its value at rest.
     #[arg(long, default_value_t = 10.0, allow_hyphen_values = true)]
     target: f64,
@@ -113,7 +114,7 @@ struct CtcSummary {
 pub fn run(args: CtcArgs) -> Result<()> {
     check_duration(args.duration, args.dt)?;
     let plant_params = args.arm.load()?;
-    let controller_params = match &args.controller_params {
+    let controller_params = match &args.model_params {
         Some(path) => load_params(Some(path))?,
         None => plant_params,
     };

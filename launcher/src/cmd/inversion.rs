@@ -64,9 +64,10 @@ pub struct InversionArgs {
     /// kp = 400 /s², kd = 40 /s, ki = 0, tensions in [10, 50] N, 1 kHz.
     #[arg(long)]
     controller: Option<PathBuf>,
-    /// Parameter file of the controller's own model (model-error studies); the plant's otherwise.
-    #[arg(long)]
-    controller_params: Option<PathBuf>,
+    /// Parameter file of the controller's own model (model-error studies, a fitted model);
+    /// the plant's (`--params`) otherwise. Also `--controller-params`.
+    #[arg(long, visible_alias = "controller-params", value_name = "FILE")]
+    model_params: Option<PathBuf>,
     /// Plant integration step (s); must divide the control period.
     #[arg(long, default_value_t = DEFAULT_STEP_S)]
     dt: f64,
@@ -98,7 +99,7 @@ struct Summary {
 /// Runs both simulations and writes the results.
 pub fn run(args: InversionArgs) -> Result<()> {
     let plant_params = args.arm.load()?;
-    let model_params = match &args.controller_params {
+    let model_params = match &args.model_params {
         Some(path) => load_params(Some(path))?,
         None => plant_params,
     };

@@ -8,7 +8,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal as _;
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use xneck_live::{DEFAULT_ADDR, LiveConfig, MAX_RATE_HZ};
 use xneck_run::experiment::{DEFAULT_EXPERIMENT, Experiment};
@@ -24,6 +24,14 @@ pub struct RunArgs {
     /// Parent directory of the run's results.
     #[arg(long, default_value = "results")]
     results: PathBuf,
+    /// The world's parameter file (the simulated plant, the fake device), in place of the
+    /// experiment's `plant.params`.
+    #[arg(long, value_name = "FILE")]
+    plant_params: Option<PathBuf>,
+    /// The model's parameter file (the controller, the shaper's inversion; e.g. a fitted one),
+    /// in place of the experiment's `model.params`.
+    #[arg(long, value_name = "FILE")]
+    model_params: Option<PathBuf>,
     /// Run the experiment in this process instead (no IPC, no wall clock; what a lockstep run
     /// of the process set reproduces bit for bit) and print its outcome as JSON.
     #[arg(long)]
@@ -82,13 +90,25 @@ pub fn run(args: RunArgs, verbose: bool) -> Result<()> {
             live.validate().map(|()| live).context("in --live-rate-hz")
         })
         .transpose()?;
-    let experiment = Experiment::from_toml(&text).with_context(|| format!("in experiment {source}"))?;
+    let mut experiment = Experiment::from_toml(&text).with_context(|| format!("in experiment {source}"))?;
+    // The command line's files are relative to here, the experiment's to its own directory.
+    for (file, key) in [
+        (&args.plant_params, &mut experiment.plant.params),
+        (&args.model_params, &mut experiment.model.params),
+    ] {
+        if let Some(file) = file {
+            *key = Some(std::path::absolute(file).with_context(|| format!("resolving {}", file.display()))?);
+        }
+    }
+    let experiment_dir = args.experiment.as_deref().and_then(Path::parent).map(Path::to_path_buf);
     if args.offline {
-        let outcome = experiment.offline(xneck_common::ArmParams::default())?;
+        let dir = experiment_dir.as_deref().unwrap_or(Path::new("."));
+        let outcome = experiment.offline(&experiment.role_params(dir)?.sets())?;
         println!("{}", serde_json::to_string_pretty(&outcome)?);
         return Ok(());
     }
     let options = RunOptions {
+        experiment_dir,
         live,
         host: args.host,
         run_id: args.run_id,
