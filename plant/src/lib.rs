@@ -8,7 +8,9 @@
 pub mod arm;
 pub mod config;
 mod error;
+pub mod excitation;
 pub mod flexible;
 pub mod guard;
 pub mod integrate;
 pub mod open_loop;
+pub mod sensors;
