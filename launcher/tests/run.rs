@@ -393,7 +393,8 @@ fn a_lockstep_run_prints_its_figures_and_tracks_like_the_offline_run() {
     let s: RunSummary =
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap()).unwrap();
     let tracking = s.record.as_ref().and_then(|r| r.tracking.clone()).expect("tracking figures");
-    assert!(text.contains(&format!("rms {:.4} deg", tracking.rms_error_deg)), "{text}");
+    assert!(text.contains(&format!("rms {:.4} deg", tracking.target.rms_error_deg)), "{text}");
+    assert_eq!(tracking.controlled_row, None, "the target is the controlled output: one figure");
     assert_eq!(s.record.as_ref().unwrap().deadline_misses_per_s, [0, 0], "one entry per simulated second");
     // The lockstep run is the offline closed loop, bit for bit.
     let experiment =
@@ -402,11 +403,12 @@ fn a_lockstep_run_prints_its_figures_and_tracks_like_the_offline_run() {
     let verdict = offline.closed_loop.unwrap();
     let rms_deg = verdict.rms_error_rad.to_degrees();
     assert!(
-        (tracking.rms_error_deg - rms_deg).abs() <= 1e-9 * rms_deg.max(1e-6),
+        (tracking.target.rms_error_deg - rms_deg).abs() <= 1e-9 * rms_deg.max(1e-6),
         "{tracking:?} vs {rms_deg}"
     );
     assert_eq!(tracking.saturated, verdict.saturated);
-    assert!(tracking.max_error_deg >= tracking.rms_error_deg && tracking.max_error_deg > 0.0, "{tracking:?}");
+    let target = &tracking.target;
+    assert!(target.max_error_deg >= target.rms_error_deg && target.max_error_deg > 0.0, "{tracking:?}");
     // Every answer the plant waited for is counted where it was found (ready, spun or woken).
     let plant = s.processes.iter().find_map(|p| match &p.report {
         Some(ProcessReport::Plant(r)) => Some(r.clone()),

@@ -3,11 +3,12 @@
 //!
 //! - one CSV per stream that published (`joint_state.csv`, `tension_command.csv`, …),
 //! - `run.mcap` (JSON messages with a JSON schema per channel; Foxglove Studio opens it),
-//! - `angles.png`, `tensions.png`, `tracking.png` (the controlled output, its reference and the
-//!   error), `latency.png` (CCDFs on log axes), `jitter.png` (real time: the plant's tick jitter),
+//! - `angles.png`, `tensions.png`, `tracking.png` (the target and its desired value, the error;
+//!   with a stand-in controlled row, that row and its reference apart), `latency.png` (CCDFs on log axes), `jitter.png` (real time: the plant's tick jitter),
 //! - flexible-load runs: `tip_error.png`, `tilt.png` and the case figures (`flexible.rs`),
 //! - `summary.json` ([`RecordSummary`]): samples and sequence gaps per stream, round trips, period
-//!   jitter, deadline misses (per simulated second too), the tracking figures;
+//!   jitter, deadline misses (per simulated second too), the tracking figures of the target
+//!   (and of the controlled row, where it is a stand-in for the target);
 //! - with [`RecorderConfig::live`], the live view: a decimated copy of the arm's streams served
 //!   to Foxglove over WebSocket (`xneck-live`).
 //!
@@ -29,7 +30,7 @@ mod yielding;
 
 pub use sequence::Segment;
 pub use stats::{LatencySummary, PeriodJitter, RoundTrip};
-pub use tracking::TrackingSummary;
+pub use tracking::{OutputTracking, TrackedTarget, TrackingSummary};
 
 use fields::Recorded;
 use mcap_file::McapFile;
@@ -118,6 +119,9 @@ pub struct RecorderConfig {
     /// A flexible-load run's move target (m): where the motion ends, for the case figures
     /// (`None`, the default: the whole run counts as motion).
     pub tool_target_m: Option<[f64; 3]>,
+    /// What the tracking figures follow: the controlled output (the default, named `q`), or a
+    /// target moved through a stand-in row.
+    pub target: TrackedTarget,
     /// Serve the live view (`None`, the default: no server).
     pub live: Option<LiveConfig>,
     /// Fail with [`RecorderError::Injected`] this long after the start (the run guard's tests;
@@ -132,6 +136,7 @@ impl Default for RecorderConfig {
             flush_interval: Duration::from_millis(100),
             poll_interval: Duration::from_millis(1),
             tool_target_m: None,
+            target: TrackedTarget::default(),
             live: None,
             fail_after: None,
         }
@@ -177,7 +182,8 @@ pub struct RecordSummary {
     pub deadline_misses: u64,
     /// The deadline misses per second of simulated time (entry k: k ≤ t < k + 1).
     pub deadline_misses_per_s: Vec<u64>,
-    /// How well the controlled output followed its reference (computed-torque runs).
+    /// How well the target followed its desired value, and a stand-in controlled row its
+    /// reference (computed-torque runs).
     pub tracking: Option<TrackingSummary>,
     /// The case figures of a flexible-load run (`xneck shaper table1`'s), from the recorded
     /// states and poses.
@@ -237,6 +243,8 @@ pub struct Recorder {
     stats: stats::LoopStats,
     trace: plots::StateTrace,
     tracking: tracking::Tracking,
+    /// Pairs states and references into the target's samples (a target by row only).
+    target_join: Option<tracking::TargetJoin>,
     tracking_trace: plots::TrackingTrace,
     jitter_trace: plots::JitterTrace,
     flexible: flexible::FlexibleRecord,
@@ -287,7 +295,11 @@ impl Recorder {
             json: Vec::new(),
             stats: stats::LoopStats::new(config.nominal_period),
             trace: plots::StateTrace::default(),
-            tracking: tracking::Tracking::default(),
+            tracking: tracking::Tracking::new(config.target.clone()),
+            target_join: match &config.target {
+                TrackedTarget::ByRow { row, .. } => Some(tracking::TargetJoin::new(row)),
+                TrackedTarget::Controlled { .. } => None,
+            },
             tracking_trace: plots::TrackingTrace::default(),
             jitter_trace: plots::JitterTrace::default(),
             flexible: flexible::FlexibleRecord::new(config.tool_target_m),
@@ -315,6 +327,8 @@ impl Recorder {
         let flexible = &mut self.flexible;
         let live = &mut self.live;
         let (state_times, jitter_trace) = (&mut self.state_times, &mut self.jitter_trace);
+        let (tracking, tracking_trace) = (&mut self.tracking, &mut self.tracking_trace);
+        let target_join = &mut self.target_join;
         // Commands before states: every command read now answers a state published before it,
         // which the states' drain below then takes.
         let mut count = commands.drain(&mut sinks, |c, arrival| {
@@ -326,6 +340,9 @@ impl Recorder {
                 jitter_trace.push(s.sim_time_s, deviation_ns as f64 * 1e-3);
             }
             state_times[s.seq as usize % STATE_TIMES] = (s.seq, s.sim_time_s);
+            if let Some(join) = target_join.as_mut() {
+                on_target(tracking, tracking_trace, join.on_state(s));
+            }
             note_arrival(arrivals, arrival);
             if let Some(live) = live {
                 live.on_state(s, stats.newest_round_trip_ns());
@@ -336,13 +353,18 @@ impl Recorder {
             // A command whose state is not in the record is timed by the newest state.
             let time_s =
                 if seq == command.state_seq { time_s } else { self.sim_time_s.map_or(0.0, |[_, t]| t) };
-            self.tracking.push(&command, time_s);
-            self.tracking_trace.push(&command, time_s);
+            tracking.push(&command, time_s);
+            tracking_trace.push(&command, time_s);
             if let Some(live) = &mut self.live {
                 live.on_command(&command, time_s);
             }
         }
-        count += references.drain(&mut sinks, |_, arrival| note_arrival(arrivals, arrival))?;
+        count += references.drain(&mut sinks, |r, arrival| {
+            if let Some(join) = target_join.as_mut() {
+                on_target(tracking, tracking_trace, join.on_reference(r));
+            }
+            note_arrival(arrivals, arrival);
+        })?;
         count += tool_poses.drain(&mut sinks, |p, arrival| {
             flexible.on_pose(p);
             note_arrival(arrivals, arrival);
@@ -422,7 +444,7 @@ impl Recorder {
             }
         }
         if self.tracking_trace.len() > 0 {
-            self.tracking_trace.save(&self.out_dir.join("tracking.png"))?;
+            self.tracking_trace.save(&self.out_dir.join("tracking.png"), &self.config.target)?;
             files.push("tracking.png".into());
         }
         if self.jitter_trace.len() > 0 {
@@ -567,6 +589,18 @@ fn on_command(
 ) {
     stats.on_command(command, arrival_ns);
     note_arrival(arrivals, arrival_ns);
+}
+
+/// A sample of a target by row, once its state and its reference are both recorded.
+fn on_target(
+    tracking: &mut tracking::Tracking,
+    trace: &mut plots::TrackingTrace,
+    sample: Option<tracking::TargetSample>,
+) {
+    if let Some(sample) = sample {
+        tracking.push_target(&sample);
+        trace.push_target(&sample);
+    }
 }
 
 fn note_arrival(arrivals: &mut Option<[u64; 2]>, arrival_ns: u64) {

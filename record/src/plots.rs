@@ -1,4 +1,4 @@
-//! The run's PNG figures: joint angles, tensions, the controlled output's tracking, the latency
+//! The run's PNG figures: joint angles, tensions, the target's tracking, the latency
 //! CCDFs, the plant's tick jitter, and on the flexible load the tip error and the tool's tilt.
 //!
 //! Curves are kept in memory decimated (at most [`TRACE_POINTS`] points, every k-th sample with
@@ -7,6 +7,7 @@
 use super::RecorderError;
 use crate::plot::{Curve, LogPanel, save_log_png};
 use crate::plot::{Panel, PlotError, Series, save_png};
+use crate::tracking::{TargetSample, TrackedTarget};
 use hdrhistogram::Histogram;
 use std::path::Path;
 use xneck_common::MAX_JOINTS;
@@ -109,40 +110,66 @@ impl StateTrace {
     }
 }
 
-/// A decimated time series of the commands: the controlled output q and its reference q_d (deg).
+/// Decimated time series of a computed-torque run's tracking (deg): the controlled output q and
+/// its reference q_d from the commands, and a target moved through a stand-in row, y and y_d.
 #[derive(Debug, Default)]
-pub struct TrackingTrace(Decimated<[f64; 2]>);
+pub struct TrackingTrace {
+    controlled: Decimated<[f64; 2]>,
+    target: Decimated<[f64; 2]>,
+}
 
 impl TrackingTrace {
     /// Adds a command answering the state of simulated time `time_s`.
     pub fn push(&mut self, command: &TensionCommand, time_s: f64) {
-        self.0.push(time_s, || [command.q_rad.to_degrees(), command.q_d_rad.to_degrees()]);
+        self.controlled.push(time_s, || [command.q_rad.to_degrees(), command.q_d_rad.to_degrees()]);
+    }
+
+    /// Adds a sample of a target moved through a stand-in row.
+    pub fn push_target(&mut self, sample: &TargetSample) {
+        self.target.push(sample.time_s, || [sample.y.to_degrees(), sample.y_d.to_degrees()]);
     }
 
     /// Points kept.
     pub fn len(&self) -> usize {
-        self.0.len()
+        self.controlled.len()
     }
 
-    /// `tracking.png`: q with q_d above, the error q_d − q below (the plot helper has no twin
-    /// axis, and the error is orders of magnitude smaller than the move).
-    pub fn save(&self, path: &Path) -> Result<(), RecorderError> {
-        let output = Panel {
-            title: "Controlled output and its reference".into(),
-            x_label: "simulated time (s)".into(),
-            y_label: "q (deg)".into(),
-            series: vec![
-                self.0.series("q", |p| p[0]),
-                Series::reference("q_d", self.0.series("", |p| p[1]).points),
-            ],
+    /// `tracking.png`: the target with its desired value above, the error below (the plot
+    /// helper has no twin axis, and the error is orders of magnitude smaller than the move);
+    /// with a stand-in row, the row q with q_d and its error after them.
+    pub fn save(&self, path: &Path, target: &TrackedTarget) -> Result<(), RecorderError> {
+        // `what` and its desired value, then its error.
+        let pair = |trace: &Decimated<[f64; 2]>, what: String, value: &str, desired: &str| {
+            let error = format!("{desired} - {value}");
+            [
+                Panel {
+                    title: format!("{what} and its desired value {desired}"),
+                    x_label: "simulated time (s)".into(),
+                    y_label: format!("{value} (deg)"),
+                    series: vec![
+                        trace.series(value, |p| p[0]),
+                        Series::reference(desired, trace.series("", |p| p[1]).points),
+                    ],
+                },
+                Panel {
+                    title: format!("{what}: tracking error"),
+                    x_label: "simulated time (s)".into(),
+                    y_label: format!("{error} (deg)"),
+                    series: vec![trace.series(error, |p| p[1] - p[0])],
+                },
+            ]
         };
-        let error = Panel {
-            title: "Tracking error".into(),
-            x_label: "simulated time (s)".into(),
-            y_label: "q_d - q (deg)".into(),
-            series: vec![self.0.series("q_d - q", |p| p[1] - p[0])],
+        let panels: Vec<Panel> = match target {
+            TrackedTarget::Controlled { name } => {
+                pair(&self.controlled, format!("Controlled output {name}"), "q", "q_d").into()
+            }
+            TrackedTarget::ByRow { name, controlled, .. } => {
+                let target = pair(&self.target, format!("Target {name}"), "y", "y_d");
+                let row = pair(&self.controlled, format!("Controlled row {controlled}"), "q", "q_d");
+                target.into_iter().chain(row).collect()
+            }
         };
-        save(path, &[output, error])
+        save(path, &panels)
     }
 }
 

@@ -18,12 +18,13 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 use xneck_bridge::bridge::BridgeReport;
 use xneck_bridge::device::FakeDeviceReport;
+use xneck_common::with_joints;
 use xneck_controller_node::control::ControllerReport;
 use xneck_live::LiveConfig;
 use xneck_plant::config::{Pacing, PlantConfig, PlantKind, PlantModel};
 use xneck_plant_node::arm::{PlantReport, STALL};
 use xneck_plant_node::flexible::FlexiblePlantReport;
-use xneck_record::{RecordSummary, RecorderConfig, RecorderThread};
+use xneck_record::{OutputTracking, RecordSummary, RecorderConfig, RecorderThread, TrackedTarget};
 use xneck_runtime::control::{Conductor, FaultCause, FaultRelay};
 use xneck_runtime::gateway::{GATEWAY_EXECUTABLE, GatewayReport};
 use xneck_runtime::ipc::{StopFlag, WaitReport, clean_stale_runs, finish_run};
@@ -236,17 +237,19 @@ impl RunSummary {
         }
         let record = self.record.as_ref();
         if let Some(t) = record.and_then(|r| r.tracking.as_ref()) {
-            let output = &self.experiment.controller.output;
-            lines.push((
-                "tracking",
+            let figures = |o: &OutputTracking| {
                 format!(
-                    "{output}: rms {:.4} deg, max {:.4} deg, final {:.4} deg",
-                    t.rms_error_deg, t.max_error_deg, t.final_error_deg
-                ),
-            ));
+                    "{}: rms {:.4} deg, max {:.4} deg, final {:.4} deg",
+                    o.output, o.rms_error_deg, o.max_error_deg, o.final_error_deg
+                )
+            };
+            lines.push(("tracking", figures(&t.target)));
+            if let Some(row) = &t.controlled_row {
+                lines.push(("controlled row", figures(row)));
+            }
             lines.push((
                 "settle time",
-                format!("{:.3} s (band {:.3} deg)", t.settle_time_s, t.settling_band_deg),
+                format!("{:.3} s (band {:.3} deg)", t.target.settle_time_s, t.target.settling_band_deg),
             ));
             lines.push((
                 "tensions",
@@ -744,6 +747,7 @@ pub fn execute_with(
     let _log = xneck_runtime::logging::log_run(&out.join("logs"), "launcher", Some(&run_id)).ok();
     write_params(&params, &out)?;
     let plant_config = experiment.plant_config();
+    let target = tracked_target(&experiment)?;
     let mut launches = Vec::new();
     for domain in &domains {
         launches.extend(experiment.launches_on(domain.as_deref(), &run_id)?);
@@ -767,6 +771,7 @@ pub fn execute_with(
                         .then(|| Duration::from_secs_f64(1.0 / plant_config.rate_hz)),
                     tool_target_m: (experiment.kind == ExperimentKind::FlexibleLoad)
                         .then_some(experiment.tool_move.target_m),
+                    target: target.clone(),
                     live: live.clone(),
                     fail_after: (options.inject == Some(InjectedFault::Recorder))
                         .then_some(Duration::from_millis(300)),
@@ -914,6 +919,23 @@ pub fn execute_with(
     let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)?).map_err(RunError::io("writing", &path))?;
     Ok((out, summary))
+}
+
+/// What the run's tracking figures follow: the controlled output, or with `[inversion]` its
+/// target y = T·α, the controlled row q = J·α apart.
+fn tracked_target(experiment: &Experiment) -> Result<TrackedTarget> {
+    let Some(inversion) = &experiment.inversion else {
+        return Ok(TrackedTarget::Controlled { name: experiment.controller.output.to_string() });
+    };
+    let row = with_joints!(experiment.plant.joints, N => {
+        inversion.target_row::<N>().map(|row| row.iter().copied().collect::<Vec<f64>>())
+    })
+    .map_err(ExperimentError::Inversion)?;
+    Ok(TrackedTarget::ByRow {
+        name: inversion.target.clone(),
+        row,
+        controlled: format!("q = J·α (via {})", inversion.via),
+    })
 }
 
 /// Writes each role's resolved set into the run directory, where its processes read it.
