@@ -121,6 +121,28 @@ fn ctc_writes_its_outputs_and_verdicts() {
 }
 
 #[test]
+fn the_controllers_model_is_model_params_and_controller_params_is_its_other_name() {
+    let dir = std::env::temp_dir().join(format!("xneck-cli-model-{}", std::process::id()));
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/params/inversion-model-error.toml");
+    for (command, figure) in [("ctc", "/rms_error_deg"), ("inversion", "/inversion/rms_error_deg")] {
+        let out = dir.join(command);
+        let run = |extra: &[&str]| {
+            let base = ["simulate", command, "--duration", "2", "--out", out.to_str().unwrap(), "--json"];
+            json(&[&base[..], extra].concat())
+        };
+        let own = run(&[]);
+        let by_new_name = run(&["--model-params", model]);
+        let by_old_name = run(&["--controller-params", model]);
+        assert_eq!(own["controller_model_differs"], false, "{command}");
+        assert_eq!(by_new_name["controller_model_differs"], true, "{command}");
+        assert_eq!(by_new_name, by_old_name, "{command}: the two names are one option");
+        assert_ne!(by_new_name.pointer(figure), own.pointer(figure), "{command}: the model was used");
+        assert!(own.pointer(figure).is_some_and(Value::is_f64), "{command}: {own}");
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
 fn ctc_bad_settings_are_named() {
     let config = std::env::temp_dir().join(format!("xneck-bad-ctc-{}.toml", std::process::id()));
     std::fs::write(&config, "f_min_n = 30.0\nf_max_n = 20.0\n").unwrap();

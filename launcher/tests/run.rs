@@ -427,3 +427,178 @@ fn a_lockstep_run_prints_its_figures_and_tracks_like_the_offline_run() {
     }
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// The repository's file `path`.
+fn repository_file(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
+/// `experiments/alpha1_inversion_lockstep.toml` written into `dir` with a world and a model of
+/// their own beside it, named relative to the experiment file: the plant's masses +10 %, the
+/// model of the inversion's model-error study.
+fn inversion_with_roles(dir: &Path) -> (PathBuf, String) {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::copy(repository_file("docs/params/mass+10.toml"), dir.join("world.toml")).unwrap();
+    std::fs::copy(repository_file("docs/params/inversion-model-error.toml"), dir.join("model.toml")).unwrap();
+    let text =
+        std::fs::read_to_string(repository_file("experiments/alpha1_inversion_lockstep.toml")).unwrap();
+    // A short name: the test's iceoryx2 root leaves the run id fewer characters.
+    let text = text.replacen("alpha1-inversion-lockstep", "roles", 1);
+    let text = text.replacen("[plant]\n", "[plant]\nparams = \"world.toml\"\n", 1)
+        + "\n[model]\nparams = \"model.toml\"\n";
+    let file = dir.join("experiment.toml");
+    std::fs::write(&file, &text).unwrap();
+    (file, text)
+}
+
+/// The largest |α₁ − y_d| (deg) of a run, from its `joint_state.csv` and `reference.csv`
+/// paired by sequence number.
+fn alpha1_max_error_from_csv(run_dir: &Path) -> f64 {
+    let column = |file: &str, seq_of: &str, value: &str| -> std::collections::BTreeMap<u64, f64> {
+        let mut reader = csv::Reader::from_path(run_dir.join(file)).unwrap();
+        let header = reader.headers().unwrap().clone();
+        let at =
+            |name: &str| header.iter().position(|h| h == name).unwrap_or_else(|| panic!("{file}: {name}"));
+        let (seq, value) = (at(seq_of), at(value));
+        reader
+            .records()
+            .map(|r| r.unwrap())
+            .map(|r| (r[seq].parse().unwrap(), r[value].parse().unwrap()))
+            .collect()
+    };
+    let alpha1 = column("joint_state.csv", "seq", "alpha_rad_1");
+    let y_d = column("reference.csv", "seq", "y_d");
+    let errors = alpha1.iter().map(|(seq, a)| (y_d[seq] - a).abs());
+    errors.fold(0.0, f64::max).to_degrees()
+}
+
+#[test]
+fn a_world_and_a_model_of_their_own_run_as_offline_and_the_summary_reports_the_target() {
+    let dir = results_dir("roles");
+    let root = Isolated::new();
+    let (file, text) = inversion_with_roles(&dir);
+    let results = dir.join("results");
+    let out = root
+        .xneck()
+        .args(["run", file.to_str().unwrap(), "--results", results.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let printed = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{printed}{}", String::from_utf8_lossy(&out.stderr));
+    let run_dir = std::fs::read_dir(&results).unwrap().flatten().find(|e| e.path().is_dir()).unwrap().path();
+    let s: RunSummary =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("summary.json")).unwrap()).unwrap();
+
+    // The world and the model are each the file next to the experiment, and they differ.
+    let experiment = xneck_run::experiment::Experiment::from_toml(&text).unwrap();
+    let roles = experiment.role_params(&dir).unwrap();
+    let world = xneck_common::ArmParams::from_toml(&std::fs::read_to_string(dir.join("world.toml")).unwrap());
+    assert_eq!(roles.plant.params, world.unwrap());
+    assert_ne!(roles.plant.params, roles.model.params);
+    // Lockstep: the process set is the offline run on the same two sets, bit for bit.
+    let offline = experiment.offline(&roles.sets()).unwrap();
+    let bits = |a: &[f64]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&plant_report(&s).final_alpha_rad), bits(&offline.final_alpha_rad), "{s:?}");
+    let defaults = experiment.offline(&xneck_run::params::RoleParams::default()).unwrap();
+    assert_ne!(bits(&offline.final_alpha_rad), bits(&defaults.final_alpha_rad), "the sets were used");
+
+    // The summary names both files and the hashes of the sets the processes were handed.
+    assert_eq!((s.params.plant.file.as_str(), s.params.model.file.as_str()), ("world.toml", "model.toml"));
+    assert_eq!(s.params, roles.record());
+    assert_ne!(s.params.plant.sha256, s.params.model.sha256);
+    for (name, resolved) in [("plant_params.toml", &roles.plant), ("model_params.toml", &roles.model)] {
+        assert_eq!(std::fs::read_to_string(run_dir.join(name)).unwrap(), resolved.toml(), "{name}");
+    }
+
+    // The target α₁ against y_d is the offline figure, and the recorded CSVs' too; the
+    // controlled row's figures are apart.
+    let tracking = s.record.as_ref().and_then(|r| r.tracking.clone()).expect("tracking figures");
+    let target = &tracking.target;
+    let offline_rms_deg = offline.closed_loop.unwrap().rms_error_rad.to_degrees();
+    assert_eq!((target.output.as_str(), target.samples), ("alpha1", 2001), "{tracking:?}");
+    assert!((target.rms_error_deg - offline_rms_deg).abs() <= 1e-9 * offline_rms_deg, "{tracking:?}");
+    let csv_max_deg = alpha1_max_error_from_csv(&run_dir);
+    assert!(
+        (target.max_error_deg - csv_max_deg).abs() <= 1e-9 * csv_max_deg,
+        "{tracking:?} vs {csv_max_deg}"
+    );
+    let row = tracking.controlled_row.as_ref().expect("the controlled row apart");
+    assert_eq!(row.output, "q = J·α (via auto)");
+    assert!((row.rms_error_deg - target.rms_error_deg).abs() > 1e-3 * target.rms_error_deg, "{tracking:?}");
+    let line = |label: &str| printed.lines().find(|l| l.starts_with(label)).unwrap_or_default().to_string();
+    assert!(line("tracking ").contains(&format!("alpha1: rms {:.4} deg", target.rms_error_deg)), "{printed}");
+    assert!(
+        line("controlled row").contains(&format!("q = J·α (via auto): rms {:.4} deg", row.rms_error_deg))
+    );
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn a_missing_or_refused_parameter_file_is_named_by_its_key_and_the_command_line_overrides_the_file() {
+    let dir = results_dir("bad-params");
+    let (file, text) = inversion_with_roles(&dir);
+    std::fs::write(dir.join("refused.toml"), "pulley_radius_m = -0.005\n").unwrap();
+    let run = |extra: &[&str]| {
+        let mut args = vec!["run", file.to_str().unwrap(), "--results", dir.to_str().unwrap()];
+        args.extend(extra);
+        Command::new(env!("CARGO_BIN_EXE_xneck")).args(args).output().unwrap()
+    };
+    let missing = dir.join("missing.toml");
+    let refused = dir.join("refused.toml");
+    let cases = [
+        (
+            vec!["--model-params", missing.to_str().unwrap()],
+            "invalid `model.params`",
+            &missing,
+            "No such file",
+        ),
+        (
+            vec!["--plant-params", refused.to_str().unwrap()],
+            "invalid `plant.params`",
+            &refused,
+            "pulley_radius_m",
+        ),
+        (
+            vec!["--offline", "--model-params", refused.to_str().unwrap()],
+            "invalid `model.params`",
+            &refused,
+            "must be >= 0",
+        ),
+    ];
+    for (args, key, path, why) in cases {
+        let out = run(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(
+            stderr.contains(&format!("{key} {}: ", path.display())) && stderr.contains(why),
+            "{args:?}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+    // The experiment's own key, relative to the experiment file.
+    std::fs::write(&file, text.replace("params = \"model.toml\"", "params = \"gone.toml\"")).unwrap();
+    let stderr = String::from_utf8_lossy(&run(&[]).stderr).to_string();
+    assert!(
+        stderr.contains(&format!("invalid `model.params` {}: ", dir.join("gone.toml").display())),
+        "{stderr}"
+    );
+    std::fs::write(&file, &text).unwrap();
+    // --offline honours the command line: the defaults as the model give the defaults' run.
+    let defaults = dir.join("defaults.toml");
+    std::fs::write(&defaults, "").unwrap();
+    let offline = |extra: &[&str]| -> serde_json::Value {
+        let out = run(&[&["--offline"], extra].concat());
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let experiment = xneck_run::experiment::Experiment::from_toml(&text).unwrap();
+    let world = experiment.role_params(&dir).unwrap().plant.params;
+    let expected = experiment
+        .offline(&xneck_run::params::RoleParams { plant: world, model: xneck_common::ArmParams::default() })
+        .unwrap();
+    let got = offline(&["--model-params", defaults.to_str().unwrap()]);
+    assert_eq!(got["final_alpha_rad"], serde_json::to_value(&expected.final_alpha_rad).unwrap());
+    assert_ne!(offline(&[])["final_alpha_rad"], got["final_alpha_rad"]);
+    assert!(std::fs::read_dir(&dir).unwrap().flatten().all(|e| !e.path().is_dir()), "nothing was run");
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -167,6 +167,37 @@ mod tests {
     }
 
     #[test]
+    fn each_process_is_handed_its_roles_set_and_no_settings_file_carries_a_path() {
+        use crate::experiment::Experiment;
+        use xneck_runtime::messages::ProcessRole;
+        let bridge = "name = \"t\"\n[plant]\nkind = \"udp\"\nparams = \"world.toml\"\n[fake_device]\n\
+                      [model]\nparams = \"model.toml\"\n";
+        let sim = "name = \"t\"\n[plant]\nparams = \"world.toml\"\n[model]\nparams = \"model.toml\"\n";
+        let handed = |text: &str| {
+            let launches = Experiment::from_toml(text).unwrap().launches().unwrap();
+            for launch in &launches {
+                assert!(!launch.config.contains("world.toml") && !launch.config.contains("model.toml"));
+            }
+            launches.iter().map(|l| (l.role, l.params)).collect::<Vec<_>>()
+        };
+        let (world, model) = (Some(ParamsRole::Plant), Some(ParamsRole::Model));
+        assert_eq!(
+            handed(bridge),
+            [
+                (ProcessRole::Device, world),
+                (ProcessRole::Shaper, model),
+                (ProcessRole::Controller, model),
+                (ProcessRole::Plant, None),
+            ],
+            "the bridge forwards; the fake device behind it is the world"
+        );
+        assert_eq!(
+            handed(sim),
+            [(ProcessRole::Shaper, model), (ProcessRole::Controller, model), (ProcessRole::Plant, world)]
+        );
+    }
+
+    #[test]
     fn a_missing_or_refused_file_names_the_key_and_the_path() {
         let dir = std::env::temp_dir().join(format!("xneck-params-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
