@@ -26,6 +26,7 @@ use xneck_common::{ArmParams, TendonArm, TendonVector};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::config::{Pacing, PlantConfig, PlantModel};
 use xneck_plant::guard::{Watchdog, WatchdogEvent};
+use xneck_plant::sensors::Sensors;
 use xneck_runtime::realtime::RealtimeGranted;
 
 /// Settings of the fake device.
@@ -394,14 +395,22 @@ pub fn run<const N: usize>(
     let mut applied = initial;
     let mut watchdog = Watchdog::new(plant_config.watchdog_periods);
     let mut flags = 0;
-    let send_state = |wire: &mut Wire, plant: &ArmPlant<N>, seq: u64, applied: &TendonVector, flags: u32| {
+    // The device's sensors: the encoders read every state sent, the tensions are recorded once
+    // per tick (a re-sent state repeats its reading).
+    let mut tension_sensor = Sensors::new(&plant_config.sensors).map_err(|e| {
+        FakeDeviceError::Config(ConfigError { field: "sensors", rule: e.rule, value: e.value.to_string() })
+    })?;
+    let encoders = tension_sensor.clone();
+    let send_state = |wire: &mut Wire, plant: &ArmPlant<N>, seq: u64, recorded: &TendonVector, flags: u32| {
         let s = plant.state();
+        let alpha = encoders.alpha(&s.alpha);
         let state =
-            StatePayload::new(flags, s.alpha.as_slice(), s.alpha_dot.as_slice(), [applied[0], applied[1]]);
+            StatePayload::new(flags, alpha.as_slice(), s.alpha_dot.as_slice(), [recorded[0], recorded[1]]);
         let stamp_ns = (plant.time_s() * 1e9).round() as u64;
         wire.send(&Packet { seq, stamp_ns, payload: Payload::State(state) })
     };
-    send_state(&mut wire, &plant, 0, &applied, flags)?;
+    let mut recorded = tension_sensor.tensions(&applied);
+    send_state(&mut wire, &plant, 0, &recorded, flags)?;
     commands.report.states_sent += 1;
     let mut stopped = false;
     for seq in 0..=ticks {
@@ -437,7 +446,7 @@ pub fn run<const N: usize>(
                     } else if watchdog.tripped() || logged_trip(watchdog.missed(), seq) {
                         break;
                     }
-                    send_state(&mut wire, &plant, seq, &applied, flags)?;
+                    send_state(&mut wire, &plant, seq, &recorded, flags)?;
                     commands.report.states_resent += 1;
                 }
             }
@@ -495,7 +504,8 @@ pub fn run<const N: usize>(
         for _ in 0..substeps {
             plant.step(&applied, plant_config.step_s);
         }
-        send_state(&mut wire, &plant, seq + 1, &applied, flags)?;
+        recorded = tension_sensor.tensions(&applied);
+        send_state(&mut wire, &plant, seq + 1, &recorded, flags)?;
         commands.report.states_sent += 1;
     }
     wire.drain()?;

@@ -13,6 +13,7 @@ use xneck_common::{ArmParams, TendonArm, TendonVector, with_joints};
 use xneck_controller::{ComputedTorque, ControllerConfig};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::config::{PlantConfig, PlantModel};
+use xneck_plant::excitation::ExcitationConfig;
 use xneck_plant::open_loop::tension_step;
 use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
 use xneck_shaper::tool_move::ToolMoveConfig;
@@ -31,6 +32,8 @@ pub struct ExperimentParts<'a> {
     /// Control a stand-in row for the target by stable inversion (the move of the target is
     /// `reference`, a quintic).
     pub inversion: Option<&'a InversionSettings>,
+    /// Open-loop experiments: the tension sequence the controller role plays.
+    pub excitation: Option<&'a ExcitationConfig>,
 }
 
 /// The parameter sets of an experiment's two roles; both the embedded defaults by default.
@@ -113,6 +116,9 @@ pub fn run(parts: &ExperimentParts<'_>, params: &RoleParams) -> Result<OfflineRu
         let arm = TendonArm::<N>::new(params.plant)?;
         let model = TendonArm::<N>::new(params.model)?;
         let initial = TendonVector::from(parts.plant.initial_tension_n);
+        if let Some(excitation) = parts.excitation {
+            return Ok(played(arm, &initial, parts.plant, excitation)?);
+        }
         if let Some(f) = parts.plant.open_loop_tension_n {
             let r = tension_step(&arm, &initial, &TendonVector::from(f), parts.plant.duration_s, parts.plant.step_s, usize::MAX)?;
             let last = r.samples.last().expect("the final sample");
@@ -144,6 +150,26 @@ pub fn run(parts: &ExperimentParts<'_>, params: &RoleParams) -> Result<OfflineRu
             flexible: None,
         })
     })
+}
+
+/// The excitation as the process set plays it: every tick the controller role answers state k
+/// with the sequence's tension at t_k = k / rate_hz, and the plant holds it over the tick.
+fn played<const N: usize>(
+    arm: TendonArm<N>,
+    initial: &TendonVector,
+    plant: &PlantConfig,
+    excitation: &ExcitationConfig,
+) -> Result<OfflineRun, xneck_common::ModelError> {
+    let sequence = excitation.sequence();
+    let (mut arm_plant, _) = ArmPlant::at_equilibrium(arm, initial)?;
+    for k in 0..plant.ticks() {
+        let tensions = sequence.tension_at(k as f64 / plant.rate_hz);
+        for _ in 0..plant.steps_per_tick() {
+            arm_plant.step(&tensions, plant.step_s);
+        }
+    }
+    let final_alpha_rad = arm_plant.state().alpha.iter().copied().collect();
+    Ok(OfflineRun { final_alpha_rad, closed_loop: None, flexible: None })
 }
 
 /// The inversion experiment as the process set runs it: the shaper's generator and the

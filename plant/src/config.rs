@@ -6,6 +6,7 @@ use crate::arm::DEFAULT_STEP_S;
 pub use crate::error::PlantConfigError;
 use crate::flexible::FlexibleConfig;
 use crate::guard::{RangePolicy, TensionLimits};
+use crate::sensors::SensorConfig;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use xneck_common::params::first_broken_rule;
@@ -105,6 +106,9 @@ pub struct PlantConfig {
     pub watchdog_periods: u32,
     /// Tensions the watchdog applies (N), within [f_min_n, f_max_n]. Default [10, 10].
     pub safe_tension_n: [f64; 2],
+    /// What the arm's sensors do to the published angles and the recorded tensions (encoder
+    /// counts, tension noise). Default exact.
+    pub sensors: SensorConfig,
     /// How the plant waits for commands. Default auto.
     pub wait: WaitStrategy,
     /// CPU pinning, locked memory, SCHED_FIFO (each optional, with fallback). Default none.
@@ -132,6 +136,7 @@ impl Default for PlantConfig {
             slew_limit_n_per_s: None,
             watchdog_periods: 50,
             safe_tension_n: [10.0, 10.0],
+            sensors: SensorConfig::default(),
             wait: WaitStrategy::default(),
             realtime: RealtimeOptions::default(),
         }
@@ -206,6 +211,9 @@ impl PlantConfig {
         if self.watchdog_periods == 0 {
             return err("watchdog_periods", "must be >= 1", 0.0);
         }
+        if let Err(e) = self.sensors.validate() {
+            return Err(PlantConfigError { field: sensor_key(e.field), rule: e.rule, value: e.value });
+        }
         self.limits().validate(self.safe_tension_n)
     }
 
@@ -231,3 +239,13 @@ impl PlantConfig {
 }
 
 xneck_common::checked_settings!(PlantConfig);
+
+/// The key of a sensor setting within `[plant]`.
+fn sensor_key(field: &'static str) -> &'static str {
+    match field {
+        "encoder_counts_per_rev" => "sensors.encoder_counts_per_rev",
+        "tension_noise_n" => "sensors.tension_noise_n",
+        "seed" => "sensors.seed",
+        _ => "sensors",
+    }
+}

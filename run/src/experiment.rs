@@ -17,6 +17,8 @@ use xneck_controller::{ControllerConfig, ControllerError};
 use xneck_controller_node::control::{ControllerInversion, ControllerProcessConfig};
 pub use xneck_offline::experiment::{ClosedLoopVerdict, ExperimentParts, FlexibleOutcome, OfflineRun};
 use xneck_plant::config::{Pacing, PlantConfig, PlantKind, PlantModel};
+use xneck_plant::excitation::ExcitationConfig;
+use xneck_plant::sensors::SensorConfig;
 use xneck_runtime::ipc::WaitStrategy;
 use xneck_runtime::ipc::max_run_id_len;
 use xneck_runtime::messages::ProcessRole;
@@ -94,6 +96,10 @@ pub struct Experiment {
     /// must be the section's `target`) by stable inversion with preview; `[reference]` is the
     /// target's quintic move (docs/inversion.md). Default: none.
     pub inversion: Option<InversionSettings>,
+    /// Open-loop experiments: the tension sequence the controller role plays instead of a
+    /// control law (an identification excitation, `docs/identification.md`), through any plant
+    /// kind. Without it an open-loop plant applies `plant.open_loop_tension_n` alone. Default: none.
+    pub excitation: Option<ExcitationConfig>,
     /// A run split over hosts: `[hosts.<name>]` tables naming the roles each runs and how its
     /// gateway reaches the others (`docs/distributed.md`). Default: none, every process here.
     pub hosts: BTreeMap<String, HostConfig>,
@@ -170,6 +176,7 @@ impl Default for Experiment {
             bridge: UdpPlantConfig::default(),
             fake_device: None,
             inversion: None,
+            excitation: None,
             hosts: BTreeMap::new(),
         }
     }
@@ -237,18 +244,12 @@ impl Experiment {
                 format!("must equal `plant.rate_hz` {} (one command per state)", self.plant.rate_hz),
             ));
         }
-        let open_loop = self.kind == ExperimentKind::OpenLoop;
-        if open_loop != self.plant.open_loop_tension_n.is_some() {
-            return Err(ExperimentError::Together {
-                first: "kind = \"open-loop\"",
-                second: "plant.open_loop_tension_n",
-            });
-        }
+        self.validate_open_loop()?;
         if self.plant.kind == PlantKind::Udp {
-            if self.kind != ExperimentKind::ComputedTorque {
+            if !self.answers_states() {
                 return Err(ExperimentError::NeedsComputedTorque {
                     setting: "plant.kind = \"udp\"",
-                    why: " (the bridge forwards tension commands only)",
+                    why: " or an `[excitation]` (the bridge forwards tension commands only)",
                 });
             }
             self.bridge_config().validate().map_err(|e| broken_setting(bridge_key(e.field), e))?;
@@ -270,13 +271,59 @@ impl Experiment {
         Ok(())
     }
 
+    /// An open-loop experiment has its tensions from the plant (`plant.open_loop_tension_n`) or
+    /// from the controller role playing `[excitation]`: one of the two. Only it may have
+    /// sensors other than exact (the offline twin of a closed loop reads exact states).
+    fn validate_open_loop(&self) -> Result<(), ExperimentError> {
+        let open_loop = self.kind == ExperimentKind::OpenLoop;
+        let step = self.plant.open_loop_tension_n.is_some();
+        match (open_loop, step, &self.excitation) {
+            (true, true, Some(_)) | (true, false, None) => {
+                return Err(ExperimentError::rule(
+                    "kind",
+                    "\"open-loop\" needs either `plant.open_loop_tension_n` (the plant alone) or \
+                     `[excitation]` (played by the controller role), not both",
+                ));
+            }
+            (false, true, _) => {
+                return Err(ExperimentError::Together {
+                    first: "kind = \"open-loop\"",
+                    second: "plant.open_loop_tension_n",
+                });
+            }
+            (false, false, Some(_)) => {
+                return Err(ExperimentError::rule("excitation", "needs `kind = \"open-loop\"`"));
+            }
+            _ => {}
+        }
+        if let Some(excitation) = &self.excitation {
+            excitation
+                .validate(self.plant.f_min_n, self.plant.f_max_n)
+                .map_err(|e| ExperimentError::setting(e.field, e.rule, e.value))?;
+        }
+        if !open_loop && self.plant.sensors != SensorConfig::default() {
+            return Err(ExperimentError::rule(
+                "plant.sensors",
+                "applies to open-loop experiments only (the offline twin of a closed loop reads \
+                 exact states)",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The controller role answers the plant's states: with the control law, or playing the
+    /// excitation.
+    pub fn answers_states(&self) -> bool {
+        self.kind == ExperimentKind::ComputedTorque || self.excitation.is_some()
+    }
+
     /// The roles of the ready/start/stop protocol this experiment runs.
     pub fn roles(&self) -> Vec<ProcessRole> {
         let mut roles = vec![ProcessRole::Plant];
         if self.kind != ExperimentKind::OpenLoop {
             roles.push(ProcessRole::Shaper);
         }
-        if self.kind == ExperimentKind::ComputedTorque {
+        if self.answers_states() {
             roles.push(ProcessRole::Controller);
         }
         roles
@@ -403,6 +450,7 @@ impl Experiment {
                 settings: settings.clone(),
                 target_deg: self.reference.target_deg,
             }),
+            excitation: self.excitation.clone(),
         }
     }
 
@@ -490,7 +538,7 @@ impl Experiment {
                 Some(ParamsRole::Model),
             ));
         }
-        if self.kind == ExperimentKind::ComputedTorque {
+        if self.answers_states() {
             launches.push(supervised(
                 ProcessRole::Controller,
                 "__controller",
@@ -592,6 +640,7 @@ impl Experiment {
             reference: &self.reference,
             tool_move: &self.tool_move,
             inversion: self.inversion.as_ref(),
+            excitation: self.excitation.as_ref(),
         };
         Ok(xneck_offline::experiment::run(&parts, params)?)
     }
@@ -657,6 +706,44 @@ mod tests {
             assert!(e.contains(expected), "{text}: expected {expected:?} in {e:?}");
             assert!(!e.contains("reference_wait_ms"), "{e}");
         }
+    }
+
+    #[test]
+    fn an_excitation_is_an_open_loop_experiment_played_by_the_controller_role() {
+        let step = "[[excitation.steps]]\ntension_n = [20.0, 10.0]\nhold_s = 1.0\n";
+        let open_loop = format!("kind = \"open-loop\"\n{step}");
+        let experiment = Experiment::from_toml(&format!("name = \"t\"\n{open_loop}")).unwrap();
+        assert_eq!(experiment.roles(), [ProcessRole::Plant, ProcessRole::Controller]);
+        let launches: Vec<_> = experiment.launches().unwrap().into_iter().map(|l| l.role).collect();
+        assert_eq!(launches, [ProcessRole::Controller, ProcessRole::Plant]);
+        assert_eq!(experiment.controller_config().excitation, experiment.excitation);
+        let cases = [
+            (step.to_string(), "invalid `excitation`: needs `kind = \"open-loop\"`"),
+            ("kind = \"open-loop\"\n".into(), "either `plant.open_loop_tension_n`"),
+            (
+                format!("{open_loop}[plant]\nopen_loop_tension_n = [20.0, 10.0]\n"),
+                "either `plant.open_loop_tension_n` (the plant alone) or `[excitation]`",
+            ),
+            (
+                format!("{open_loop}[plant]\nf_max_n = 15.0\n"),
+                "invalid `excitation.steps[0].tension_n`: must be within [0, 15] N (got 20)",
+            ),
+            (
+                "[plant.sensors]\nencoder_counts_per_rev = 4096\n".into(),
+                "invalid `plant.sensors`: applies to open-loop experiments only",
+            ),
+            (
+                format!("{open_loop}[plant.sensors]\ntension_noise_n = -0.1\n"),
+                "invalid `plant.sensors.tension_noise_n`",
+            ),
+        ];
+        for (text, expected) in cases {
+            let e = error_of(&text);
+            assert!(e.contains(expected), "{text}: expected {expected:?} in {e:?}");
+        }
+        // Through the bridge too: it forwards the player's commands like the controller's.
+        let udp = format!("name = \"t\"\n{open_loop}[plant]\nkind = \"udp\"\n");
+        assert!(Experiment::from_toml(&udp).is_ok());
     }
 
     #[test]

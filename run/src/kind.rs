@@ -9,7 +9,8 @@ pub enum ExperimentKind {
     /// Computed-torque control of one output: plant, controller, shaper.
     #[default]
     ComputedTorque,
-    /// A tension step with no controller (`plant.open_loop_tension_n`): the plant alone.
+    /// No control law: the plant alone applies a tension step (`plant.open_loop_tension_n`), or
+    /// the controller role plays an `[excitation]`'s tensions.
     OpenLoop,
     /// A shaped tool move on the flexible load (Table I, `plant.model = "flexible-load"`,
     /// `[tool_move]`): the shaper in tool-pose mode and the flexible plant, no controller.

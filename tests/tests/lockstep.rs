@@ -3,8 +3,9 @@
 //! experiment (α₂, jerk-limited reference: stable), for α₁ (non-minimum phase: not stable) and
 //! for the open-loop tension step (the plant alone), for the default experiment with the
 //! plant swapped for the fake device behind the UDP bridge, and for the four flexible-load
-//! cases of Table I (shaper in tool-pose mode and the flexible plant), and for α₁ by stable
-//! inversion (n = 2 and 3).
+//! cases of Table I (shaper in tool-pose mode and the flexible plant), for α₁ by stable
+//! inversion (n = 2 and 3), and for the identification excitation the controller role plays to
+//! a stand-in lab arm (simulated, and behind the UDP bridge).
 
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -178,4 +179,57 @@ fn alpha1_inversion_in_lockstep_equals_the_in_process_run() {
         let outcome = check(&std::fs::read_to_string(path).unwrap(), tag, 0).closed_loop.unwrap();
         assert!(outcome.stable && !outcome.saturated, "{file}: {outcome:?}");
     }
+}
+
+/// `experiments/identify_excitation_lockstep.toml` with its world's parameter file named by an
+/// absolute path (the test runs it from a directory of its own), and that world's sets.
+fn excitation_experiment() -> (toml::Table, RoleParams) {
+    let dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../experiments"));
+    let text = std::fs::read_to_string(dir.join("identify_excitation_lockstep.toml")).unwrap();
+    let params = Experiment::from_toml(&text).unwrap().role_params(dir).unwrap().sets();
+    assert_ne!(params.plant, params.model, "the excitation's world is not the default arm");
+    let mut doc: toml::Table = text.parse().unwrap();
+    let world = dir.join(doc["plant"]["params"].as_str().unwrap());
+    doc["plant"].as_table_mut().unwrap().insert("params".into(), world.to_str().unwrap().into());
+    (doc, params)
+}
+
+/// The process set's final angles equal the in-process run's bit for bit, on `params`.
+fn check_played(text: &str, tag: &str, params: &RoleParams) {
+    let text = lockstep(text, tag);
+    let offline = Experiment::from_toml(&text).unwrap().offline(params).unwrap();
+    let summary = process_set(&text, tag);
+    // The bridge reports what the device's encoders read; the fake device its arm's true angles.
+    let report = match summary.processes.iter().find_map(|p| match &p.report {
+        Some(ProcessReport::FakeDevice(device)) => Some(&device.final_alpha_rad),
+        _ => None,
+    }) {
+        Some(device) => device.as_slice(),
+        None => final_alpha_rad(plant_report(&summary)),
+    };
+    assert!(summary.record_complete, "{summary:?}");
+    assert_eq!(bits(report.iter().copied()), bits(offline.final_alpha_rad.iter().copied()), "{summary:?}");
+    let controller = summary.processes.iter().find(|p| p.name == ProcessRole::Controller).unwrap();
+    let Some(ProcessReport::Controller(report)) = &controller.report else { panic!("{controller:?}") };
+    assert_eq!(report.commands_sent, 10_001, "the player answers every state: {report:?}");
+}
+
+#[test]
+fn identification_excitation_in_lockstep_equals_the_in_process_run() {
+    let (doc, params) = excitation_experiment();
+    check_played(&doc.to_string(), "excite", &params);
+}
+
+#[test]
+fn identification_excitation_through_the_udp_bridge_equals_the_in_process_run() {
+    let (mut doc, params) = excitation_experiment();
+    let (bridge_port, device_port) = (free_port(), free_port());
+    doc["plant"].as_table_mut().unwrap().insert("kind".into(), "udp".into());
+    let bridge: toml::Table = toml::from_str(&format!(
+        "bind_address = \"127.0.0.1\"\nport = {bridge_port}\ndevice_address = \"127.0.0.1:{device_port}\""
+    ))
+    .unwrap();
+    doc.insert("bridge".into(), bridge.into());
+    doc.insert("fake_device".into(), toml::Table::new().into());
+    check_played(&doc.to_string(), "excite-udp", &params);
 }

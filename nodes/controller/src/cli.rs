@@ -1,14 +1,16 @@
 //! Command line of the controller process, shared by the `xneck-controller` binary and `xneck run`.
 
 use crate::control::{ControllerPorts, ControllerProcessConfig, ControllerReport, run};
+use crate::player::{PlayerPorts, play};
 use clap::Parser;
 use std::process::ExitCode;
 use std::time::Duration;
 use xneck_common::{TendonArm, with_joints};
 use xneck_controller::ControllerError;
+use xneck_plant::excitation::ExcitationConfig;
 use xneck_runtime::control::FaultCause;
 use xneck_runtime::messages::ProcessRole;
-use xneck_runtime::process::{IdleArg, ParamsArg, ProcessArgs, ProcessFailure, run_process};
+use xneck_runtime::process::{IdleArg, ParamsArg, ProcessArgs, ProcessContext, ProcessFailure, run_process};
 use xneck_runtime::services::{CONTROL_BUFFER, REFERENCE_BUFFER};
 
 /// Command line of the controller process.
@@ -48,6 +50,9 @@ pub fn main(args: ControllerArgs) -> ExitCode {
     run_process(&args.process, ProcessRole::Controller, |config: &ControllerProcessConfig, context| {
         let params = args.params.read()?;
         let services = &context.services;
+        if let Some(excitation) = &config.excitation {
+            return play_excitation(config, excitation, args.joints, context, args.idle.idle());
+        }
         let ports = ControllerPorts {
             states: context.node.inlet(&services.joint_state(), CONTROL_BUFFER, config.wait)?,
             // The shaper runs ahead: references are waited for only when one is missing, so no
@@ -69,4 +74,36 @@ pub fn main(args: ControllerArgs) -> ExitCode {
             )
         })
     })
+}
+
+/// The controller role playing `excitation` (no reference, no model): every state answered with
+/// the sequence's tensions at the state's time.
+fn play_excitation(
+    config: &ControllerProcessConfig,
+    excitation: &ExcitationConfig,
+    joints: usize,
+    context: &mut ProcessContext,
+    idle: Duration,
+) -> Result<(), ProcessFailure> {
+    let services = &context.services;
+    let ports = PlayerPorts {
+        states: context.node.inlet(&services.joint_state(), CONTROL_BUFFER, config.wait)?,
+        commands: context.node.outlet(&services.tension_command())?,
+    };
+    let sequence = excitation.sequence();
+    context.serve(
+        &config.realtime,
+        || ports.connected(),
+        |context| {
+            play(
+                |t| sequence.tension_at(t),
+                joints,
+                config.controller.rate_hz,
+                &ports,
+                idle,
+                || context.should_stop(),
+            )
+            .map_err(ProcessFailure::from)
+        },
+    )
 }

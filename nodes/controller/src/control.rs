@@ -17,6 +17,7 @@ use xneck_common::inversion::{InversionPlan, InversionSettings};
 use xneck_common::reference::ReferenceSample;
 use xneck_common::{JointVector, TendonArm};
 use xneck_controller::{ComputedTorque, ControllerConfig, ControllerError, TargetSample};
+use xneck_plant::excitation::ExcitationConfig;
 use xneck_runtime::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
 use xneck_runtime::messages::{
     COMMAND_SATURATED, JointState, REFERENCE_TARGET_AT_REST, Reference, TensionCommand,
@@ -39,6 +40,9 @@ pub struct ControllerProcessConfig {
     pub realtime: xneck_runtime::realtime::RealtimeOptions,
     /// Control a stand-in row for a target output by stable inversion. Default none.
     pub inversion: Option<ControllerInversion>,
+    /// Play this tension sequence instead of the control law (an identification excitation,
+    /// [`crate::player`]): no reference, no model. Default none.
+    pub excitation: Option<ExcitationConfig>,
 }
 
 /// The controller's inversion settings: the experiment's, and the move's end the design is for.
@@ -81,6 +85,7 @@ impl Default for ControllerProcessConfig {
             wait: WaitStrategy::default(),
             realtime: Default::default(),
             inversion: None,
+            excitation: None,
         }
     }
 }

@@ -15,6 +15,7 @@ use xneck_common::{ArmParams, TendonArm, TendonVector};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::config::{Pacing, PlantConfig, PlantConfigError};
 use xneck_plant::guard::{Admission, TensionLimits, Watchdog, WatchdogEvent};
+use xneck_plant::sensors::{SensorConfigError, Sensors};
 use xneck_runtime::ipc::{IpcError, WaitReport, monotonic_ns};
 use xneck_runtime::messages::{JointState, STATE_HELD_COMMAND, STATE_SAFE_MODE, TensionCommand};
 pub use xneck_runtime::process::PlantPorts;
@@ -124,22 +125,25 @@ pub struct PlantReport {
     pub wait: WaitReport,
 }
 
-/// Publishes state `seq`; returns its publish stamp (ns).
+/// Publishes state `seq` as the sensors read it (the encoders' angles, the recorded tensions;
+/// the rates exact); returns its publish stamp (ns).
 fn publish<const N: usize>(
     ports: &PlantPorts,
     plant: &ArmPlant<N>,
+    sensors: &mut Sensors,
     seq: u64,
     applied: &TendonVector,
     flags: u32,
     answer_received_ns: u64,
 ) -> Result<u64, IpcError> {
     let s = plant.state();
+    let (alpha, tensions) = (sensors.alpha(&s.alpha), sensors.tensions(applied));
     let mut msg = JointState::new(
         seq,
         plant.time_s(),
-        s.alpha.as_slice(),
+        alpha.as_slice(),
         s.alpha_dot.as_slice(),
-        [applied[0], applied[1]],
+        [tensions[0], tensions[1]],
     );
     msg.flags = flags;
     msg.answer_received_ns = answer_received_ns;
@@ -237,7 +241,8 @@ pub fn run<const N: usize>(
     if !ports.wait_connected(config.open_loop_tension_n.is_none(), timeout, &mut stop) {
         return Err(PlantError::NoController { timeout_ms: config.answer_timeout_ms });
     }
-    let mut published_ns = publish(ports, &plant, 0, &applied, 0, 0)?;
+    let mut sensors = Sensors::new(&config.sensors).map_err(sensor_error)?;
+    let mut published_ns = publish(ports, &plant, &mut sensors, 0, &applied, 0, 0)?;
     report.states_published += 1;
     let mut second = SecondSummary::new(config.rate_hz);
     let mut runs = MissRuns::new(period);
@@ -337,7 +342,7 @@ pub fn run<const N: usize>(
         }
         let round_trip_ns =
             (answer_received_ns != 0).then(|| answer_received_ns.saturating_sub(published_ns));
-        published_ns = publish(ports, &plant, seq + 1, &applied, flags, answer_received_ns)?;
+        published_ns = publish(ports, &plant, &mut sensors, seq + 1, &applied, flags, answer_received_ns)?;
         report.states_published += 1;
         let missed = flags & STATE_HELD_COMMAND != 0;
         if config.pacing == Pacing::RealTime {
@@ -356,6 +361,11 @@ pub fn run<const N: usize>(
     report.final_alpha_rad = plant.state().alpha.iter().copied().collect();
     report.wait = ports.commands.wait_report();
     Ok(report)
+}
+
+/// A sensor setting refused (`validate` checks it first: only a config built around it lands here).
+fn sensor_error(e: SensorConfigError) -> PlantError {
+    PlantError::Config(PlantConfigError { field: "sensors", rule: e.rule, value: e.value })
 }
 
 /// A run of consecutive missed ticks this long or longer counts as a stall ([`PlantReport::stalls`]).
