@@ -11,6 +11,7 @@
 pub mod bridge;
 pub mod config;
 pub mod device;
+pub mod dynamixel;
 pub mod fake_device_cli;
 pub mod impair;
 pub mod link;

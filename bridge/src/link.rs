@@ -41,6 +41,50 @@ pub enum LinkError {
     /// The operating system refused.
     #[error("device link: {0}")]
     Io(#[from] std::io::Error),
+    /// A device on the bus reported a hardware fault (a Dynamixel's Alert bit, its Hardware
+    /// Error Status decoded); the link has applied the safe tensions and turned the torque off.
+    #[error(
+        "device link: device {id} reports {cause} (hardware error status {status:#04x}); safe tensions applied, torque off"
+    )]
+    Fault {
+        /// The device's bus id.
+        id: u8,
+        /// The decoded cause.
+        cause: DeviceFault,
+        /// The raw status register.
+        status: u8,
+    },
+}
+
+/// Why a device on a bus stopped itself (a servo's hardware error).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeviceFault {
+    /// Electrical shock (or insufficient power).
+    ElectricalShock,
+    /// Overheating.
+    Overheating,
+    /// A persistent load past the maximum output.
+    Overload,
+    /// Input voltage out of range.
+    InputVoltage,
+    /// The motor's encoder failed.
+    MotorEncoder,
+    /// A fault the status register names with no known bit.
+    Unknown,
+}
+
+impl std::fmt::Display for DeviceFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::ElectricalShock => "electrical shock",
+            Self::Overheating => "overheating",
+            Self::Overload => "overload",
+            Self::InputVoltage => "input voltage",
+            Self::MotorEncoder => "motor encoder",
+            Self::Unknown => "an unknown hardware error",
+        })
+    }
 }
 
 /// What a link saw, for the bridge's report.

@@ -2,6 +2,8 @@
 //! and the controller on threads of this process, linked over loopback UDP and iceoryx2.
 #![allow(dead_code)]
 
+pub mod dynamixel;
+
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 use xneck_bridge::bridge::{self, BridgePorts, BridgeReport};

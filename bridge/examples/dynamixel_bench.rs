@@ -1,0 +1,105 @@
+//! The Dynamixel bus's benchmark (`docs/dynamixel.md`, "Measured"): the real-time set (fake bus
+//! with byte pacing, the bridge on the Dynamixel link, the real controller and shaper over
+//! iceoryx2) at a rate and baud, then the tracking of the bus's quantization against the sim
+//! plant's in-process run.
+//!
+//! `cargo run -p xneck-bridge --example dynamixel_bench -- [RATE_HZ] [BAUD] [SECONDS]`
+//! (defaults 1000, 4000000, 10). Prints markdown rows; asserts nothing.
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use common::dynamixel::{bridge_config, fake_config, in_process, run_set_with};
+use common::unique_run;
+use xneck_bridge::config::UdpPlantConfig;
+use xneck_bridge::dynamixel::fake::FakePty;
+use xneck_common::Output;
+use xneck_plant::config::{Pacing, PlantConfig};
+
+fn mean_max_us((sum, max): (u64, u64), n: u64) -> String {
+    format!("{:.1} / {:.1}", sum as f64 / n.max(1) as f64 * 1e-3, max as f64 * 1e-3)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let arg = |i: usize, default: f64| args.get(i).map_or(default, |a| a.parse().expect("a number"));
+    let (rate_hz, baud, seconds) = (arg(0, 1000.0), arg(1, 4e6) as u32, arg(2, 10.0));
+    let output = Output::Joint(2);
+    let mut fake = fake_config(PlantConfig {
+        pacing: Pacing::RealTime,
+        rate_hz,
+        duration_s: seconds,
+        ..PlantConfig::default()
+    });
+    fake.dynamixel.baud = baud;
+    let pty = FakePty::open(None).unwrap();
+    let mut config = bridge_config(pty.path().to_str().unwrap(), &fake.dynamixel, Pacing::RealTime);
+    config.bridge.device_period_ms = 1e3 / rate_hz;
+    config.dynamixel.reply_timeout_us = (0.7e6 / rate_hz) as u32;
+    let run = unique_run("dxl-bench");
+    let o = run_set_with(&run, &fake, &output, config, pty);
+    let (f, b) = (&o.fake, &o.bus);
+    let bridge = o.bridge.expect("the bridge ran");
+    let ticks = f.ticks;
+    println!(
+        "| rate | baud | ticks | deadline misses (fake: a period without a new Goal Current) | link cycles / failed / ticks skipped |"
+    );
+    println!(
+        "| {rate_hz} Hz | {baud} | {ticks} | {} ({:.3} %) | {} / {} / {} |",
+        f.deadline_misses,
+        100.0 * f.deadline_misses as f64 / ticks.max(1) as f64,
+        b.cycles,
+        b.failed_cycles,
+        b.ticks_skipped
+    );
+    let n = b.cycles + b.failed_cycles;
+    println!();
+    println!(
+        "| per cycle (µs, mean / max) | Sync Write (port write) | Sync Read (instruction to last reply) | Bulk Read | start past the tick |"
+    );
+    println!(
+        "| measured by the link | {} | {} | {} | {} |",
+        mean_max_us(b.write_ns, n),
+        mean_max_us(b.sync_read_ns, n),
+        mean_max_us(b.bulk_read_ns, n),
+        mean_max_us(b.start_late_ns, n)
+    );
+    let per = |ns: u64| ns as f64 / n.max(1) as f64 * 1e-3;
+    println!(
+        "| wire-time model (fake, per cycle) | {:.1} | {:.1} + replies {:.1} + return delay {:.1} | (in the read columns) | |",
+        per(f.wire.sync_write_ns),
+        per(f.wire.read_instructions_ns),
+        per(f.wire.replies_ns),
+        per(f.wire.return_delay_ns)
+    );
+    println!();
+    println!(
+        "late replies (past their wire-time schedule by > 50 µs): {} of {}",
+        f.wire.late_replies, f.replies_sent
+    );
+    println!(
+        "bridge: states published {}, watchdog trips {}",
+        bridge.states_published, bridge.watchdog_trips
+    );
+    // Tracking: the bus's quantization (lockstep through the bus equals it to 1e-12 rad, see
+    // tests/dynamixel.rs) against the sim plant's run of the same move.
+    let lockstep = fake_config(PlantConfig { rate_hz, duration_s: 2.0, ..PlantConfig::default() });
+    let limits = UdpPlantConfig::default();
+    let quantized = in_process(&output, &lockstep, (limits.f_min_n, limits.f_max_n), true);
+    let sim = in_process(&output, &lockstep, (limits.f_min_n, limits.f_max_n), false);
+    let worst = quantized.iter().zip(&sim).map(|(q, s)| (q[1] - s[1]).abs()).fold(0.0, f64::max);
+    let end = (quantized.last().unwrap()[1] - sim.last().unwrap()[1]).abs();
+    println!(
+        "tracking α₂, bus quantization vs the sim plant (2 s, {rate_hz} Hz): max |Δα₂| {:.4}°, at the end {:.4}°",
+        worst.to_degrees(),
+        end.to_degrees()
+    );
+    let final_rt = f.final_alpha_rad[1];
+    let sim_rt = in_process(&output, &fake, (limits.f_min_n, limits.f_max_n), false);
+    println!(
+        "real-time run's final α₂ vs the sim plant's: {:.4}° vs {:.4}° (Δ {:.4}°)",
+        final_rt.to_degrees(),
+        sim_rt.last().unwrap()[1].to_degrees(),
+        (final_rt - sim_rt.last().unwrap()[1]).abs().to_degrees()
+    );
+}

@@ -1,0 +1,195 @@
+//! The Dynamixel link against the fake bus, over a pseudo-terminal: lockstep through the bridge
+//! (with the real controller and shaper on iceoryx2) equals an in-process run that applies the
+//! bus's quantization (encoder counts, current units) exactly; a real-time run at 1 kHz
+//! completes; each fault injected by the fake bus is counted or named; the settings' rules name
+//! their key.
+
+mod common;
+
+use common::dynamixel::{bridge_config, fake_config, in_process_quantized, run_set};
+use common::unique_run;
+use std::time::{Duration, Instant};
+use xneck_bridge::config::UdpPlantConfig;
+use xneck_bridge::dynamixel::config::{DynamixelBridgeConfig, DynamixelConfig};
+use xneck_bridge::dynamixel::fake::{self, AlertInjection, FakeDynamixelConfig, FakePty};
+use xneck_bridge::dynamixel::link::DynamixelLink;
+use xneck_bridge::dynamixel::units::tension_to_units;
+use xneck_bridge::link::{DeviceFault, LinkError};
+use xneck_common::{ArmParams, Output};
+use xneck_plant::config::{Pacing, PlantConfig};
+
+#[test]
+fn lockstep_through_the_bridge_and_the_fake_bus_equals_the_quantized_in_process_run() {
+    let output = Output::Joint(2);
+    let fake = fake_config(PlantConfig { duration_s: 1.5, ..PlantConfig::default() });
+    let limits = UdpPlantConfig::default();
+    let expected = in_process_quantized(&output, &fake, (limits.f_min_n, limits.f_max_n));
+    let run = unique_run("dxl-lockstep");
+    let o = run_set(&run, &fake, &output);
+    let summary = format!("fake {:?}\nbus {:?}\nbridge {:?}", o.fake, o.bus, o.bridge);
+    assert!(o.fake.final_state_answered, "{summary}");
+    assert_eq!(o.fake.ticks, 1500, "{summary}");
+    for (got, want) in o.fake.final_alpha_rad.iter().zip(&expected) {
+        assert!((got - want).abs() <= 1e-12, "α {got} vs the in-process {want}\n{summary}");
+    }
+    let bridge = o.bridge.unwrap();
+    assert_eq!(bridge.states_missing, 0, "{summary}");
+    assert_eq!(bridge.watchdog_trips, 0, "{summary}");
+    // Moved by the controller to the target (in counts of the encoder).
+    assert!(expected[1].to_degrees() > 5.0, "{expected:?}");
+}
+
+fn total(counts: &[u64]) -> u64 {
+    counts.iter().sum()
+}
+
+/// Lockstep with seeded dropped replies and damaged CRCs from one servo: each is counted, on the
+/// id that sent it, by the link as by the fake bus; the cycle is read again, so the run still
+/// equals the in-process one.
+#[test]
+fn dropped_replies_and_bad_crcs_are_counted_per_id_and_lockstep_stays_exact() {
+    let output = Output::Joint(2);
+    let mut fake = fake_config(PlantConfig { duration_s: 1.2, ..PlantConfig::default() });
+    fake.seed = 7;
+    fake.impair.drop_reply = 0.01;
+    fake.impair.bad_crc = 0.01;
+    fake.impair.only_id = Some(2);
+    let limits = UdpPlantConfig::default();
+    let expected = in_process_quantized(&output, &fake, (limits.f_min_n, limits.f_max_n));
+    let run = unique_run("dxl-impair");
+    let o = run_set(&run, &fake, &output);
+    let summary = format!("fake {:?}\nbus {:?}\nbridge {:?}", o.fake, o.bus, o.bridge);
+    assert!(o.fake.replies_dropped > 0 && o.fake.replies_damaged > 0, "{summary}");
+    // Beyond the cycles the loaded machine let time out whole (every id missing, as id 1's
+    // count shows; rare with the lockstep wait of 100 ms), id 2's misses are the drops.
+    assert_eq!(o.bus.no_reply_of(2) - o.bus.no_reply_of(1), o.fake.replies_dropped, "{summary}");
+    assert_eq!(o.bus.crc_errors_of(2), o.fake.replies_damaged, "{summary}");
+    assert_eq!(total(&o.bus.crc_errors), o.fake.replies_damaged, "{summary}");
+    let bridge = o.bridge.unwrap();
+    assert_eq!(bridge.link.decode_errors.bad_crc, o.fake.replies_damaged, "{summary}");
+    assert_eq!(bridge.watchdog_trips, 0, "{summary}");
+    for (got, want) in o.fake.final_alpha_rad.iter().zip(&expected) {
+        assert!((got - want).abs() <= 1e-12, "α {got} vs the in-process {want}\n{summary}");
+    }
+}
+
+/// A servo's Alert (overload) at tick 100: the link reads Hardware Error Status, applies the safe
+/// tensions, turns both torques off and fails naming the id and the cause; the controller saw
+/// every state up to the fault; the run leaves no shared memory (checked in `run_set`).
+#[test]
+fn an_alert_is_named_with_its_id_and_cause_after_the_safe_tensions() {
+    let output = Output::Joint(2);
+    let mut fake = fake_config(PlantConfig { duration_s: 1.0, ..PlantConfig::default() });
+    fake.impair.alert = Some(AlertInjection { id: 2, at_tick: 100, hardware_error_status: 0x20 });
+    fake.idle_timeout_ms = 300.0;
+    let run = unique_run("dxl-alert");
+    let o = run_set(&run, &fake, &output);
+    let summary = format!("fake {:?}\nbus {:?}\nbridge {:?}", o.fake, o.bus, o.bridge);
+    let error = o.bridge.as_ref().expect_err(&summary);
+    assert!(error.contains("device 2 reports overload"), "{error}");
+    assert!(
+        error.contains(&format!(
+            "{:?}",
+            LinkError::Fault { id: 2, cause: DeviceFault::Overload, status: 0x20 }
+        )),
+        "{error}"
+    );
+    assert_eq!(o.fake.ticks, 100, "{summary}");
+    assert_eq!(o.commands, 100, "states 0..=99 answered, state 100 carried the Alert: {summary}");
+    assert_eq!(o.fake.final_torque, [false, false], "{summary}");
+    let bus = DynamixelConfig::default();
+    let safe = UdpPlantConfig::default().safe_tension_n;
+    let units = [0, 1].map(|t| tension_to_units(bus.actuator(t).unwrap(), safe[t]));
+    assert_eq!(o.fake.final_goal_units, units, "the safe tensions went out before the torque off: {summary}");
+    assert_eq!(o.bus.alerts[1], 1, "{summary}");
+}
+
+/// Real time at 1 kHz, byte pacing at 4 Mbps: the run completes, every tick of the fake bus is
+/// stepped and the bridge publishes states (how many deadlines hold is the benchmark's
+/// business, not a test's).
+#[test]
+fn real_time_at_one_kilohertz_completes() {
+    let output = Output::Joint(2);
+    let fake =
+        fake_config(PlantConfig { pacing: Pacing::RealTime, duration_s: 1.0, ..PlantConfig::default() });
+    let run = unique_run("dxl-rt");
+    let o = run_set(&run, &fake, &output);
+    let summary = format!("fake {:?}\nbus {:?}\nbridge {:?}", o.fake, o.bus, o.bridge);
+    assert_eq!(o.fake.ticks, 1000, "{summary}");
+    let bridge = o.bridge.unwrap();
+    assert!(bridge.states_published > 0, "{summary}");
+    assert_eq!(bridge.states_published, o.bus.cycles, "{summary}");
+}
+
+/// Set-up errors: a missing id and a wrong model number, each named with the id.
+#[test]
+fn a_missing_id_and_a_wrong_model_are_set_up_errors_naming_the_id() {
+    for (change, want) in [
+        (
+            Box::new(|c: &mut DynamixelConfig| c.actuators[1].id = 9) as Box<dyn Fn(&mut DynamixelConfig)>,
+            "id 9 (actuator) did not answer a ping",
+        ),
+        (
+            Box::new(|c: &mut DynamixelConfig| c.actuators[0].model = 1060),
+            "id 1 is model 1020, the settings say 1060",
+        ),
+        (
+            Box::new(|c: &mut DynamixelConfig| c.sensors[1].model = 7),
+            "id 12 is model 23040, the settings say 7",
+        ),
+    ] {
+        let pty = FakePty::open(None).unwrap();
+        let fake = fake_config(PlantConfig::default());
+        let mut config = bridge_config(pty.path().to_str().unwrap(), &fake.dynamixel, Pacing::Lockstep);
+        change(&mut config.dynamixel);
+        config.dynamixel.setup_timeout_ms = 20;
+        let served = std::thread::spawn(move || {
+            let give_up = Instant::now() + Duration::from_secs(5);
+            let fake = FakeDynamixelConfig { idle_timeout_ms: 200.0, ..fake };
+            fake::run::<2>(&fake, ArmParams::default(), &pty, || Instant::now() > give_up)
+        });
+        let error = DynamixelLink::open(&config).expect_err(want).to_string();
+        assert!(error.contains(want), "{error}");
+        served.join().unwrap().unwrap();
+    }
+}
+
+/// Bad settings: the error names the key.
+#[test]
+fn bad_settings_name_their_key() {
+    let cases: [(&str, &str); 9] = [
+        ("[dynamixel]\nbaud = 4500000\n", "invalid setting `dynamixel.baud`"),
+        ("[dynamixel]\nbaud = 12345\n", "invalid setting `dynamixel.baud`"),
+        (
+            "[[dynamixel.actuators]]\nid = 1\ntendon = \"left\"\n[[dynamixel.actuators]]\nid = 1\ntendon = \"right\"\n",
+            "invalid setting `dynamixel.actuators[1].id`: must be unique on the bus",
+        ),
+        (
+            "[[dynamixel.actuators]]\nid = 1\ntendon = \"left\"\n",
+            "invalid setting `dynamixel.actuators`: every tendon needs an actuator (left and right) (got none for the right tendon)",
+        ),
+        (
+            "[[dynamixel.sensors]]\nid = 11\naddress = 132\nbytes = 2\nindex = 0\n[[dynamixel.sensors]]\nid = 11\naddress = 133\nbytes = 2\nindex = 1\n",
+            "invalid setting `dynamixel.sensors[1].address`: must not overlap another register of the same board",
+        ),
+        (
+            "[[dynamixel.sensors]]\nid = 11\nindex = 0\n",
+            "invalid setting `dynamixel.sensors`: every joint needs an angle sensor (got none for joint 1)",
+        ),
+        (
+            "[[dynamixel.sensors]]\nid = 1\nindex = 0\n[[dynamixel.sensors]]\nid = 12\nindex = 1\n",
+            "invalid setting `dynamixel.sensors[0].id`: must not be an actuator's id",
+        ),
+        ("[dynamixel]\nreturn_delay_us = 3\n", "invalid setting `dynamixel.return_delay_us`"),
+        ("[bridge]\nwatchdog_periods = 0\n", "invalid setting `bridge.watchdog_periods`"),
+    ];
+    for (text, want) in cases {
+        let config: DynamixelBridgeConfig = toml::from_str(text).unwrap();
+        let error = config.validate().expect_err(text).to_string();
+        assert!(error.starts_with(want), "{text}: {error}");
+    }
+    let unknown =
+        toml::from_str::<DynamixelBridgeConfig>("[dynamixel]\nbaudrate = 1\n").unwrap_err().to_string();
+    assert!(unknown.contains("baudrate"), "{unknown}");
+    DynamixelBridgeConfig::default().validate().unwrap();
+}
