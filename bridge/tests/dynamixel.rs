@@ -142,7 +142,8 @@ fn a_missing_id_and_a_wrong_model_are_set_up_errors_naming_the_id() {
         let fake = fake_config(PlantConfig::default());
         let mut config = bridge_config(pty.path().to_str().unwrap(), &fake.dynamixel, Pacing::Lockstep);
         change(&mut config.dynamixel);
-        config.dynamixel.setup_timeout_ms = 20;
+        // Generous for the ids that answer (a loaded machine); the missing one waits it out.
+        config.dynamixel.setup_timeout_ms = 1000;
         let served = std::thread::spawn(move || {
             let give_up = Instant::now() + Duration::from_secs(5);
             let fake = FakeDynamixelConfig { idle_timeout_ms: 200.0, ..fake };

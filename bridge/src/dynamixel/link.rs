@@ -47,6 +47,8 @@ use xneck_plant::config::Pacing;
 
 /// Devices on one bus the link handles (two actuators and up to 14 boards).
 pub const MAX_DEVICES: usize = 16;
+/// Lockstep: how long the bus must stay silent after a failed cycle before the next read.
+const QUIET: Duration = Duration::from_millis(20);
 /// Bytes of the bus's read and write buffers (the largest cycle packet is far shorter).
 const BUFFER: usize = 512;
 
@@ -659,10 +661,27 @@ impl DynamixelLink {
         }
         if !complete {
             self.bus_counters.failed_cycles += 1;
+            if self.pacing == Pacing::Lockstep {
+                self.drain();
+            }
             return Ok(None);
         }
         self.bus_counters.cycles += 1;
         Ok(Some(self.state()))
+    }
+
+    /// Lockstep, after a cycle whose replies did not all come: reads until the bus has been
+    /// quiet for [`QUIET`], so that a reply later than the wait (a stalled fake bus, a loaded
+    /// host) is not taken for the next cycle's after the next Goal Current moved the arm.
+    fn drain(&mut self) {
+        self.slots = 0..0;
+        let give_up = Instant::now() + Duration::from_millis(u64::from(self.setup_timeout_ms));
+        while Instant::now() < give_up {
+            match self.next_status((Instant::now() + QUIET).min(give_up)) {
+                Ok(Some(_)) => self.counters.packets_received += 1,
+                _ => break,
+            }
+        }
     }
 
     /// The state of this cycle's read data.
