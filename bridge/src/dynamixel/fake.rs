@@ -27,7 +27,7 @@ use super::{
     CURRENT_LIMIT, FIRMWARE_VERSION, GOAL_CURRENT, HARDWARE_ERROR_STATUS, ID, MODEL_NUMBER, OPERATING_MODE,
     PRESENT_CURRENT, PRESENT_POSITION, PRESENT_VELOCITY, RETURN_DELAY_TIME, TORQUE_ENABLE, wire_ns,
 };
-use crate::config::{broken, check_ms};
+use crate::config::check_ms;
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
 use serde::{Deserialize, Serialize};
 use std::os::fd::{AsFd, OwnedFd};
@@ -121,14 +121,22 @@ impl FakeDynamixelConfig {
             value: e.value.to_string(),
         };
         self.plant.validate().map_err(plant)?;
+        // Its own keys, named as they are (the conversion from ConfigError is the bridge's).
+        let own = |e: crate::config::ConfigError| BusConfigError {
+            key: e.field.into(),
+            rule: e.rule,
+            value: e.value,
+        };
         if self.plant.model != PlantModel::Arm {
-            return Err(
-                broken("model", "must be \"arm\" (the bus drives the tendon arm)", "flexible-load").into()
-            );
+            return Err(BusConfigError {
+                key: "plant.model".into(),
+                rule: "must be \"arm\" (the bus drives the tendon arm)",
+                value: "flexible-load".into(),
+            });
         }
         self.dynamixel.validate(self.plant.joints)?;
-        check_ms("host_timeout_ms", self.host_timeout_ms)?;
-        check_ms("idle_timeout_ms", self.idle_timeout_ms)?;
+        check_ms("host_timeout_ms", self.host_timeout_ms).map_err(own)?;
+        check_ms("idle_timeout_ms", self.idle_timeout_ms).map_err(own)?;
         for (key, p) in
             [("impair.drop_reply", self.impair.drop_reply), ("impair.bad_crc", self.impair.bad_crc)]
         {
