@@ -61,6 +61,9 @@ enum Command {
     /// Latency benchmarks: the bare transport ping-pong, the process set in real time.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCmd),
+    /// Fit the arm's parameters to a record (an excitation run or a CSV).
+    #[command(subcommand)]
+    Identify(cmd::identify::IdentifyCmd),
     /// Watch a running split experiment from another machine (runs xneck-watch, built with the gateway).
     #[command(disable_help_flag = true)]
     Watch(cmd::watch::WatchArgs),
@@ -114,6 +117,7 @@ fn main() -> anyhow::Result<ExitCode> {
         Command::Shaper(c) => cmd::shaper::run(c),
         Command::Run(a) => cmd::run::run(a, verbose),
         Command::Bench(c) => cmd::bench::run(c),
+        Command::Identify(c) => cmd::identify::run(c),
         Command::Watch(a) => cmd::watch::watch(a),
         Command::BenchEcho(a) => cmd::bench::echo(a),
         Command::PlantProcess(a) => return Ok(xneck_plant_node::cli::main(a)),

@@ -65,9 +65,9 @@ impl Default for MultisineConfig {
         Self {
             mean_tension_n: [30.0, 30.0],
             amplitude_n: [18.0, 18.0],
-            min_frequency_hz: 0.5,
-            max_frequency_hz: 30.0,
-            components: 24,
+            min_frequency_hz: 10.0,
+            max_frequency_hz: 40.0,
+            components: 12,
             duration_s: 3.5,
             seed: 1,
         }
@@ -89,22 +89,37 @@ pub struct ExcitationConfig {
 }
 
 impl Default for ExcitationConfig {
-    /// 10 s within [10, 50] N: a rest at [10, 10] N, four equilibria (left dominant at two levels,
-    /// right dominant at two levels, each held 1.5 s: the 2-X arm's slow mode, 2.9 Hz, rings down
-    /// to about a count of a 4096-count encoder in that time), then 3.5 s of multisine over
-    /// 0.5–30 Hz (both modes of the 2-X arm, 2.9 and 23 Hz) within [12, 48] N.
+    /// 10 s of held steps within [10, 50] N (`experiments/identify_excitation.toml`): a rest at
+    /// [10, 10] N, the two extreme equilibria held 1.25 s each (left, then right dominant: the
+    /// largest angles, where the springs' nonlinearity tells k from l0), then fourteen 0.5 s
+    /// steps to levels spread over the range (both tendons dominant, several levels), each of
+    /// which re-excites both modes of the 2-X arm (2.9 and 23 Hz: the masses, the friction).
+    ///
+    /// No multisine: measured on the 2-X arm with σ = 0.1 N on the recorded tensions, a held
+    /// step's noise averages out in the fit, a multisine's does not, and 3.5 s of it (10–40 Hz)
+    /// tripled the spread of l0 (0.6 % against 0.1 % standard error) while the steps alone keep
+    /// the masses apart (correlation about −0.98).
     fn default() -> Self {
         let step = |tension_n, hold_s| ExcitationStep { tension_n, hold_s };
-        Self {
-            steps: vec![
-                step([10.0, 10.0], 0.5),
-                step([30.0, 10.0], 1.5),
-                step([50.0, 25.0], 1.5),
-                step([10.0, 35.0], 1.5),
-                step([20.0, 50.0], 1.5),
-            ],
-            multisine: Some(MultisineConfig::default()),
-        }
+        let levels = [
+            [30.0, 12.0],
+            [45.0, 40.0],
+            [15.0, 28.0],
+            [38.0, 20.0],
+            [22.0, 45.0],
+            [50.0, 32.0],
+            [12.0, 18.0],
+            [28.0, 50.0],
+            [42.0, 14.0],
+            [18.0, 38.0],
+            [48.0, 24.0],
+            [25.0, 25.0],
+            [35.0, 47.0],
+            [50.0, 15.0],
+        ];
+        let mut steps = vec![step([10.0, 10.0], 0.5), step([50.0, 10.0], 1.25), step([10.0, 50.0], 1.25)];
+        steps.extend(levels.into_iter().map(|f| step(f, 0.5)));
+        Self { steps, multisine: None }
     }
 }
 
@@ -336,9 +351,20 @@ mod tests {
         c.validate(LIMITS.0, LIMITS.1).unwrap_err().to_string()
     }
 
+    /// The default steps, shortened, then the default multisine: 10 s.
+    fn with_multisine() -> ExcitationConfig {
+        let mut c = ExcitationConfig::default();
+        c.steps.truncate(10);
+        c.multisine = Some(MultisineConfig::default());
+        c
+    }
+
     #[test]
     fn default_lasts_ten_seconds_within_the_limits() {
         let c = ExcitationConfig::default();
+        c.validate(LIMITS.0, LIMITS.1).unwrap();
+        assert!((c.duration_s() - 10.0).abs() < 1e-12);
+        let c = with_multisine();
         c.validate(LIMITS.0, LIMITS.1).unwrap();
         assert!((c.duration_s() - 10.0).abs() < 1e-12);
         let s = c.sequence();
@@ -361,7 +387,7 @@ mod tests {
 
     #[test]
     fn steps_hold_for_their_time_then_the_multisine_starts_at_its_mean() {
-        let c = ExcitationConfig::default();
+        let c = with_multisine();
         let s = c.sequence();
         let mut start = 0.0;
         for step in &c.steps {
@@ -391,7 +417,7 @@ mod tests {
 
     #[test]
     fn seeds_change_the_phases_reproducibly() {
-        let c = ExcitationConfig::default();
+        let c = with_multisine();
         let mut other = c.clone();
         other.multisine.as_mut().unwrap().seed = 2;
         let t = 8.0;
@@ -423,7 +449,7 @@ mod tests {
             (|m| m.duration_s = f64::NAN, "excitation.multisine.duration_s"),
         ];
         for (breaks, field) in cases {
-            let mut c = ExcitationConfig::default();
+            let mut c = with_multisine();
             breaks(c.multisine.as_mut().unwrap());
             let e = error_of(&c);
             assert!(e.contains(field), "{field}: {e}");
@@ -434,9 +460,10 @@ mod tests {
 
     #[test]
     fn toml_round_trips_and_rejects_unknown_keys() {
-        let c = ExcitationConfig::default();
-        let text = toml::to_string(&c).unwrap();
-        assert_eq!(toml::from_str::<ExcitationConfig>(&text).unwrap(), c);
+        for c in [ExcitationConfig::default(), with_multisine()] {
+            let text = toml::to_string(&c).unwrap();
+            assert_eq!(toml::from_str::<ExcitationConfig>(&text).unwrap(), c);
+        }
         let partial: ExcitationConfig = toml::from_str("[[steps]]\ntension_n = [20.0, 10.0]\n").unwrap();
         assert_eq!(partial.steps[0].hold_s, 1.0);
         assert!(partial.multisine.is_none());
@@ -446,7 +473,7 @@ mod tests {
 
     #[test]
     fn tension_at_allocates_nothing() {
-        let s = ExcitationConfig::default().sequence();
+        let s = with_multisine().sequence();
         let mut sum = TendonVector::zeros();
         let count = allocation_counter::measure(|| {
             for i in 0..20_000 {

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod ctc;
+pub mod identify;
 pub mod inversion;
 pub mod model;
 pub mod run;
