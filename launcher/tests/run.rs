@@ -318,7 +318,7 @@ fn bad_experiment_files_are_refused_with_the_field_and_the_rule() {
         ("", "colour = 1\n", "unknown field `colour`"),
         ("bogus = 1\n", "", "unknown field `bogus`"),
         ("ready_timeout_ms = 1\n", "", "`ready_timeout_ms` 1: must be within 100..=600000"),
-        ("kind = \"open-loop\"\n", "", "`plant.open_loop_tension_n` go together"),
+        ("kind = \"open-loop\"\n", "", "\"open-loop\" needs either `plant.open_loop_tension_n`"),
     ] {
         let file = experiment_with(&dir, top, plant);
         let out = Command::new(env!("CARGO_BIN_EXE_xneck"))
