@@ -298,7 +298,7 @@ impl Recorder {
             tracking: tracking::Tracking::new(config.target.clone()),
             target_join: match &config.target {
                 TrackedTarget::ByRow { row, .. } => Some(tracking::TargetJoin::new(row)),
-                TrackedTarget::Controlled { .. } => None,
+                TrackedTarget::Controlled { .. } | TrackedTarget::Untracked => None,
             },
             tracking_trace: plots::TrackingTrace::default(),
             jitter_trace: plots::JitterTrace::default(),
@@ -353,8 +353,10 @@ impl Recorder {
             // A command whose state is not in the record is timed by the newest state.
             let time_s =
                 if seq == command.state_seq { time_s } else { self.sim_time_s.map_or(0.0, |[_, t]| t) };
-            tracking.push(&command, time_s);
-            tracking_trace.push(&command, time_s);
+            if self.config.target != TrackedTarget::Untracked {
+                tracking.push(&command, time_s);
+                tracking_trace.push(&command, time_s);
+            }
             if let Some(live) = &mut self.live {
                 live.on_command(&command, time_s);
             }

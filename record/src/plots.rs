@@ -168,6 +168,7 @@ impl TrackingTrace {
                 let row = pair(&self.controlled, format!("Controlled row {controlled}"), "q", "q_d");
                 target.into_iter().chain(row).collect()
             }
+            TrackedTarget::Untracked => return Ok(()),
         };
         save(path, &panels)
     }

@@ -37,6 +37,9 @@ pub enum TrackedTarget {
         /// What the figures call the controlled row, e.g. `q = J·α (via auto)`.
         controlled: String,
     },
+    /// No desired value: the controller role plays tensions (an open-loop excitation), so the
+    /// run has no tracking figures.
+    Untracked,
 }
 
 impl Default for TrackedTarget {
@@ -253,10 +256,11 @@ impl Tracking {
     }
 
     /// The figures, or `None` when no command (or, with a stand-in row, no target sample) was
-    /// recorded.
+    /// recorded, or nothing is tracked.
     pub fn summary(&self) -> Option<TrackingSummary> {
         let [min_tension_n, max_tension_n] = self.tension?;
         let (target, controlled_row) = match &self.target {
+            TrackedTarget::Untracked => return None,
             TrackedTarget::Controlled { name } => (self.controlled.summary(name)?, None),
             TrackedTarget::ByRow { name, controlled, .. } => {
                 (self.by_row.summary(name)?, self.controlled.summary(controlled))
