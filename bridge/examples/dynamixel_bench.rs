@@ -3,8 +3,10 @@
 //! iceoryx2) at a rate and baud, then the tracking of the bus's quantization against the sim
 //! plant's in-process run.
 //!
-//! `cargo run -p xneck-bridge --example dynamixel_bench -- [RATE_HZ] [BAUD] [SECONDS]`
-//! (defaults 1000, 4000000, 10). Prints markdown rows; asserts nothing.
+//! `cargo run -p xneck-bridge --example dynamixel_bench -- [RATE_HZ] [BAUD] [SECONDS] [fifo]`
+//! (defaults 1000, 4000000, 10). The controller thread runs at 1 kHz's settings
+//! (`tests/common`), so only the 1 kHz run is the default experiment's loop; at other rates it
+//! measures the bus. Prints markdown rows; asserts nothing.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -24,6 +26,16 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize, default: f64| args.get(i).map_or(default, |a| a.parse().expect("a number"));
     let (rate_hz, baud, seconds) = (arg(0, 1000.0), arg(1, 4e6) as u32, arg(2, 10.0));
+    // `fifo`: SCHED_FIFO (priority 70) and locked memory for this process before its threads
+    // start (they inherit it), as `[bridge] realtime` and `[plant.realtime]` would do per process.
+    if args.get(3).is_some_and(|a| a == "fifo") {
+        let granted = xneck_runtime::realtime::apply(&xneck_common::settings::RealtimeOptions {
+            fifo_priority: Some(70),
+            lock_memory: true,
+            ..Default::default()
+        });
+        println!("real time: {granted:?}");
+    }
     let output = Output::Joint(2);
     let mut fake = fake_config(PlantConfig {
         pacing: Pacing::RealTime,
@@ -41,11 +53,13 @@ fn main() {
     let (f, b) = (&o.fake, &o.bus);
     let bridge = o.bridge.expect("the bridge ran");
     let ticks = f.ticks;
+    let missed = b.failed_cycles + b.ticks_skipped;
     println!(
-        "| rate | baud | ticks | deadline misses (fake: a period without a new Goal Current) | link cycles / failed / ticks skipped |"
+        "| rate | baud | ticks | missed ticks (link: no state in its period) | fake: a period without a new Goal Current | link cycles / failed / ticks skipped |"
     );
     println!(
-        "| {rate_hz} Hz | {baud} | {ticks} | {} ({:.3} %) | {} / {} / {} |",
+        "| {rate_hz} Hz | {baud} | {ticks} | {missed} ({:.3} %) | {} ({:.3} %) | {} / {} / {} |",
+        100.0 * missed as f64 / ticks.max(1) as f64,
         f.deadline_misses,
         100.0 * f.deadline_misses as f64 / ticks.max(1) as f64,
         b.cycles,

@@ -82,6 +82,12 @@ enum Command {
     /// The fake device behind the bridge (started by `xneck run`).
     #[command(name = "__fake-device", hide = true)]
     FakeDeviceProcess(xneck_bridge::fake_device_cli::FakeDeviceArgs),
+    /// The bridge on a Dynamixel bus, playing the plant (started by `xneck run`).
+    #[command(name = "__bridge-dynamixel", hide = true)]
+    BridgeDynamixelProcess(xneck_bridge::process_cli::BridgeArgs),
+    /// The fake Dynamixel bus behind the bridge (started by `xneck run`).
+    #[command(name = "__fake-dynamixel", hide = true)]
+    FakeDynamixelProcess(xneck_bridge::dynamixel::fake_cli::FakeDynamixelArgs),
     /// The shaper process (started by `xneck run`).
     #[command(name = "__shaper", hide = true)]
     ShaperProcess(xneck_shaper_node::cli::ShaperArgs),
@@ -104,7 +110,9 @@ fn main() -> anyhow::Result<ExitCode> {
         | Command::ControllerProcess(_)
         | Command::ShaperProcess(_)
         | Command::BridgeProcess(_)
-        | Command::FakeDeviceProcess(_) => None,
+        | Command::FakeDeviceProcess(_)
+        | Command::BridgeDynamixelProcess(_)
+        | Command::FakeDynamixelProcess(_) => None,
         _ => xneck_runtime::logging::init(verbose),
     };
     let done = match command {
@@ -125,6 +133,8 @@ fn main() -> anyhow::Result<ExitCode> {
         Command::ShaperProcess(a) => return Ok(xneck_shaper_node::cli::main(a)),
         Command::BridgeProcess(a) => return Ok(xneck_bridge::process_cli::main(a)),
         Command::FakeDeviceProcess(a) => return Ok(xneck_bridge::fake_device_cli::main(a)),
+        Command::BridgeDynamixelProcess(a) => return Ok(xneck_bridge::dynamixel::process_cli::main(a)),
+        Command::FakeDynamixelProcess(a) => return Ok(xneck_bridge::dynamixel::fake_cli::main(a)),
     };
     done.map(|()| ExitCode::SUCCESS)
 }

@@ -44,6 +44,9 @@ pub enum PlantKind {
     Sim,
     /// A device on UDP behind `xneck-bridge` (settings in the experiment's `[bridge]`).
     Udp,
+    /// Dynamixel Protocol 2.0 servos and sensor boards on a serial bus behind the bridge
+    /// (settings in the experiment's `[bridge]` and `[dynamixel]`, `docs/dynamixel.md`).
+    Dynamixel,
 }
 
 /// Largest `rate_hz` of a plant (Hz).

@@ -11,6 +11,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use xneck_bridge::config::{ConfigError, UdpPlantConfig};
 use xneck_bridge::device::FakeDeviceConfig;
+use xneck_bridge::dynamixel::config::{BusConfigError, DynamixelBridgeConfig, DynamixelConfig};
+use xneck_bridge::dynamixel::fake::{BusImpairment, FakeDynamixelConfig};
 use xneck_common::inversion::InversionSettings;
 use xneck_common::{Output, with_joints};
 use xneck_controller::{ControllerConfig, ControllerError};
@@ -92,6 +94,13 @@ pub struct Experiment {
     /// its addresses from `[bridge]`.
     /// Default: none (a real device is on the other end).
     pub fake_device: Option<FakeDeviceConfig>,
+    /// `plant.kind = "dynamixel"`: the bus (serial port, baud, the servos winding the tendons,
+    /// the sensor boards; `docs/dynamixel.md`). The bridge loop's keys come from `[bridge]`.
+    pub dynamixel: DynamixelConfig,
+    /// `plant.kind = "dynamixel"`: run the fake bus too (`xneck-fake-dynamixel`), with these
+    /// settings; its arm and pacing come from `[plant]`, its devices from `[dynamixel]`, where
+    /// `port` is the path of the link it makes to its pty. Default: none (a real bus).
+    pub fake_dynamixel: Option<FakeDynamixelSection>,
     /// Computed-torque experiments: control a stand-in row for `controller.output` (which
     /// must be the section's `target`) by stable inversion with preview; `[reference]` is the
     /// target's quintic move (docs/inversion.md). Default: none.
@@ -175,6 +184,8 @@ impl Default for Experiment {
             controller_realtime: RealtimeOptions::default(),
             bridge: UdpPlantConfig::default(),
             fake_device: None,
+            dynamixel: DynamixelConfig::default(),
+            fake_dynamixel: None,
             inversion: None,
             excitation: None,
             hosts: BTreeMap::new(),
@@ -255,6 +266,27 @@ impl Experiment {
             self.bridge_config().validate().map_err(|e| broken_setting(bridge_key(e.field), e))?;
             if let Some(device) = self.fake_device_config()? {
                 device.validate().map_err(|e| broken_setting(fake_device_key(e.field), e))?;
+            }
+        }
+        if self.plant.kind == PlantKind::Dynamixel {
+            if !self.answers_states() {
+                return Err(ExperimentError::NeedsComputedTorque {
+                    setting: "plant.kind = \"dynamixel\"",
+                    why: " or an `[excitation]` (the bridge forwards tension commands only)",
+                });
+            }
+            self.bridge_config().validate().map_err(|e| broken_setting(bridge_key(e.field), e))?;
+            self.dynamixel_bridge_config().validate().map_err(broken_bus_setting)?;
+            if let Some(fake) = self.fake_dynamixel_config() {
+                fake.validate().map_err(|e| {
+                    let key = match e.key.split_once('.') {
+                        Some(("plant", field)) => bridge_key(field).replace("bridge.", "plant."),
+                        Some(("impair", _)) => format!("fake_dynamixel.{}", e.key),
+                        _ if e.key.starts_with("dynamixel") => e.key.clone(),
+                        _ => format!("fake_dynamixel.{}", e.key),
+                    };
+                    broken_bus_setting(BusConfigError { key, ..e })
+                })?;
             }
         }
         if let Some(inversion) = &self.inversion {
@@ -417,7 +449,7 @@ impl Experiment {
     /// instead of one half of it (docs/benchmarks.md, "One vCPU for the loop").
     pub fn loop_shares_a_cpu(&self) -> bool {
         let plant_side = match self.plant.kind {
-            PlantKind::Udp => &self.bridge.realtime,
+            PlantKind::Udp | PlantKind::Dynamixel => &self.bridge.realtime,
             _ => &self.plant.realtime,
         };
         let one_host = match self.placement() {
@@ -462,6 +494,31 @@ impl Experiment {
             wait: self.loop_wait(),
             ..self.bridge.clone()
         }
+    }
+
+    /// What the bridge on a Dynamixel bus runs (`plant.kind = "dynamixel"`): `[bridge]`'s loop
+    /// settings, `[dynamixel]`, the pacing of `[plant]`.
+    pub fn dynamixel_bridge_config(&self) -> DynamixelBridgeConfig {
+        DynamixelBridgeConfig {
+            bridge: self.bridge_config(),
+            dynamixel: self.dynamixel.clone(),
+            pacing: self.plant.pacing,
+        }
+    }
+
+    /// What the fake Dynamixel bus runs, if the experiment has one: the arm and pacing of
+    /// `[plant]`, the devices of `[dynamixel]`.
+    pub fn fake_dynamixel_config(&self) -> Option<FakeDynamixelConfig> {
+        let own = self.fake_dynamixel.as_ref()?;
+        Some(FakeDynamixelConfig {
+            plant: PlantConfig { params: None, ..self.plant.clone() },
+            dynamixel: self.dynamixel.clone(),
+            host_timeout_ms: own.host_timeout_ms,
+            idle_timeout_ms: own.idle_timeout_ms,
+            pace_bytes: own.pace_bytes,
+            seed: own.seed,
+            impair: own.impair,
+        })
     }
 
     /// What the fake device runs, if the experiment has one: the arm and pacing of `[plant]`,
@@ -530,6 +587,18 @@ impl Experiment {
                 ipc_domain: None,
             });
         }
+        if self.plant.kind == PlantKind::Dynamixel
+            && let Some(fake) = self.fake_dynamixel_config()
+        {
+            launches.push(Launch {
+                role: ProcessRole::Device,
+                program: Program::Xneck("__fake-dynamixel"),
+                config: toml::to_string(&fake)?,
+                params: Some(ParamsRole::Plant),
+                supervised: false,
+                ipc_domain: None,
+            });
+        }
         if self.kind != ExperimentKind::OpenLoop {
             launches.push(supervised(
                 ProcessRole::Shaper,
@@ -557,6 +626,12 @@ impl Experiment {
             PlantKind::Udp => {
                 supervised(ProcessRole::Plant, "__bridge", toml::to_string(&self.bridge_config())?, None)
             }
+            PlantKind::Dynamixel => supervised(
+                ProcessRole::Plant,
+                "__bridge-dynamixel",
+                toml::to_string(&self.dynamixel_bridge_config())?,
+                None,
+            ),
         });
         Ok(launches)
     }
@@ -611,6 +686,42 @@ fn fake_device_key(field: &str) -> String {
         "host_address" => "bridge.bind_address".into(),
         field => format!("plant.{field}"),
     }
+}
+
+/// The fake Dynamixel bus's own keys (`[fake_dynamixel]`): the rest comes from `[plant]` and
+/// `[dynamixel]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FakeDynamixelSection {
+    /// Longest wait for the bridge's first instruction (ms). Default 10000; (0, 3600000].
+    pub host_timeout_ms: f64,
+    /// After the first instruction, this long without one ends the fake bus (ms). Default
+    /// 2000; (0, 3600000].
+    pub idle_timeout_ms: f64,
+    /// Pace each packet by its bytes at the baud rate plus the return delay. Default true.
+    pub pace_bytes: bool,
+    /// Seed of the impairments. Default 0.
+    pub seed: u64,
+    /// Dropped replies, damaged CRCs, an Alert. Default none.
+    pub impair: BusImpairment,
+}
+
+impl Default for FakeDynamixelSection {
+    fn default() -> Self {
+        let d = FakeDynamixelConfig::default();
+        Self {
+            host_timeout_ms: d.host_timeout_ms,
+            idle_timeout_ms: d.idle_timeout_ms,
+            pace_bytes: d.pace_bytes,
+            seed: d.seed,
+            impair: d.impair,
+        }
+    }
+}
+
+/// A Dynamixel setting that breaks its rule; its key is already the experiment's.
+fn broken_bus_setting(e: BusConfigError) -> ExperimentError {
+    ExperimentError::Setting { key: e.key, rule: e.rule.into(), value: e.value }
 }
 
 /// A bridge or fake-device setting that breaks its rule, named by its experiment key.
@@ -700,11 +811,62 @@ mod tests {
                 "[plant]\nkind = \"udp\"\n[fake_device.plant]\nwatchdog_periods = 3600001\n",
                 "invalid `fake_device.plant.watchdog_periods`: must be at most 3600 s",
             ),
+            (
+                "[plant]\nkind = \"dynamixel\"\n[dynamixel]\nbaud = 4500000\n",
+                "invalid `dynamixel.baud`: must be one of Dynamixel's baud rates",
+            ),
+            (
+                "[plant]\nkind = \"dynamixel\"\n[[dynamixel.actuators]]\nid = 3\ntendon = \"left\"\n",
+                "invalid `dynamixel.actuators`: every tendon needs an actuator",
+            ),
+            (
+                "[plant]\nkind = \"dynamixel\"\n[bridge]\nwatchdog_periods = 0\n",
+                "invalid `bridge.watchdog_periods`: must be >= 1",
+            ),
+            (
+                "[plant]\nkind = \"dynamixel\"\n[fake_dynamixel]\nidle_timeout_ms = 0\n",
+                "invalid `fake_dynamixel.idle_timeout_ms`: must be within (0, 3600000] ms",
+            ),
+            (
+                "[plant]\nkind = \"dynamixel\"\n[fake_dynamixel.impair]\ndrop_reply = 2.0\n",
+                "invalid `fake_dynamixel.impair.drop_reply`: must be within 0..=1",
+            ),
         ];
         for (text, expected) in cases {
             let e = error_of(text);
             assert!(e.contains(expected), "{text}: expected {expected:?} in {e:?}");
             assert!(!e.contains("reference_wait_ms"), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_dynamixel_experiment_starts_the_fake_bus_then_the_bridge_on_the_bus() {
+        for file in [
+            include_str!("../../experiments/ctc_alpha2_dynamixel.toml"),
+            include_str!("../../experiments/ctc_alpha2_dynamixel_lockstep.toml"),
+        ] {
+            let experiment = Experiment::from_toml(file).unwrap();
+            let launches = experiment.launches().unwrap();
+            let programs: Vec<_> = launches.iter().map(|l| (l.role, l.program)).collect();
+            assert_eq!(
+                programs,
+                [
+                    (ProcessRole::Device, Program::Xneck("__fake-dynamixel")),
+                    (ProcessRole::Shaper, Program::Xneck("__shaper")),
+                    (ProcessRole::Controller, Program::Xneck("__controller")),
+                    (ProcessRole::Plant, Program::Xneck("__bridge-dynamixel")),
+                ]
+            );
+            let bridge: DynamixelBridgeConfig = toml::from_str(&launches[3].config).unwrap();
+            let fake: FakeDynamixelConfig = toml::from_str(&launches[0].config).unwrap();
+            assert_eq!(
+                (bridge.pacing, fake.plant.pacing),
+                (experiment.plant.pacing, experiment.plant.pacing)
+            );
+            assert_eq!(bridge.dynamixel.port, fake.dynamixel.port, "the bridge opens the fake's link");
+            assert_eq!(bridge.bridge.device_period_ms, 1.0);
+            bridge.validate().unwrap();
+            fake.validate().unwrap();
         }
     }
 
@@ -817,5 +979,18 @@ mod tests {
         assert_eq!(experiment.shaper_key("output"), "controller.output");
         assert_eq!(experiment.shaper_key("poll_states_us"), "shaper.lead");
         assert_eq!(experiment.shaper_key("lead"), "shaper.lead");
+    }
+
+    #[test]
+    fn the_excitation_experiments_play_the_default_excitation() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../experiments");
+        for file in
+            ["identify_excitation.toml", "identify_excitation_lockstep.toml", "identify_excitation_udp.toml"]
+        {
+            let text = std::fs::read_to_string(format!("{dir}/{file}")).unwrap();
+            let experiment = Experiment::from_toml(&text).unwrap_or_else(|e| panic!("{file}: {e}"));
+            assert_eq!(experiment.excitation, Some(ExcitationConfig::default()), "{file}");
+            assert_eq!(experiment.plant.duration_s, ExcitationConfig::default().duration_s(), "{file}");
+        }
     }
 }

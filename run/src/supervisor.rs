@@ -18,6 +18,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 use xneck_bridge::bridge::BridgeReport;
 use xneck_bridge::device::FakeDeviceReport;
+use xneck_bridge::dynamixel::fake::FakeDynamixelReport;
 use xneck_common::with_joints;
 use xneck_controller_node::control::ControllerReport;
 use xneck_live::LiveConfig;
@@ -51,6 +52,8 @@ pub enum ProcessReport {
     Shaper(ShaperReport),
     /// The fake device behind the bridge.
     FakeDevice(FakeDeviceReport),
+    /// The fake Dynamixel bus behind the bridge (`plant.kind = "dynamixel"`).
+    FakeDynamixel(FakeDynamixelReport),
     /// A host's gateway of a run over `[hosts]`.
     Gateway(GatewayReport),
 }
@@ -62,7 +65,11 @@ impl ProcessReport {
             Self::Plant(r) => Some(r.states_published),
             Self::FlexiblePlant(r) => Some(r.states_published),
             Self::Bridge(r) => Some(r.states_published),
-            Self::Controller(_) | Self::Shaper(_) | Self::FakeDevice(_) | Self::Gateway(_) => None,
+            Self::Controller(_)
+            | Self::Shaper(_)
+            | Self::FakeDevice(_)
+            | Self::FakeDynamixel(_)
+            | Self::Gateway(_) => None,
         }
     }
 
@@ -76,6 +83,7 @@ impl ProcessReport {
             | Self::Controller(_)
             | Self::Shaper(_)
             | Self::FakeDevice(_)
+            | Self::FakeDynamixel(_)
             | Self::Gateway(_) => None,
         }
     }
@@ -98,6 +106,7 @@ impl ProcessReport {
             Self::Controller(r) => Some(&r.realtime),
             Self::Shaper(r) => Some(&r.realtime),
             Self::FakeDevice(r) => Some(&r.realtime),
+            Self::FakeDynamixel(r) => Some(&r.realtime),
             Self::Gateway(_) => None,
         }
     }
@@ -114,7 +123,7 @@ impl ProcessReport {
     /// Parses the report the process of `role` printed in `experiment`, as that process's type.
     pub fn parse(text: &str, role: ProcessRole, experiment: &Experiment) -> serde_json::Result<Self> {
         Ok(match role {
-            ProcessRole::Plant if experiment.plant.kind == PlantKind::Udp => {
+            ProcessRole::Plant if matches!(experiment.plant.kind, PlantKind::Udp | PlantKind::Dynamixel) => {
                 Self::Bridge(serde_json::from_str(text)?)
             }
             ProcessRole::Plant if experiment.plant.model == PlantModel::FlexibleLoad => {
@@ -122,6 +131,9 @@ impl ProcessReport {
             }
             ProcessRole::Controller => Self::Controller(serde_json::from_str(text)?),
             ProcessRole::Shaper => Self::Shaper(serde_json::from_str(text)?),
+            ProcessRole::Device if experiment.plant.kind == PlantKind::Dynamixel => {
+                Self::FakeDynamixel(serde_json::from_str(text)?)
+            }
             ProcessRole::Device => Self::FakeDevice(serde_json::from_str(text)?),
             ProcessRole::Gateway => Self::Gateway(serde_json::from_str(text)?),
             ProcessRole::Plant | ProcessRole::Launcher | ProcessRole::Recorder => {
@@ -922,8 +934,11 @@ pub fn execute_with(
 }
 
 /// What the run's tracking figures follow: the controlled output, or with `[inversion]` its
-/// target y = T·α, the controlled row q = J·α apart.
+/// target y = T·α, the controlled row q = J·α apart; nothing in an open-loop run.
 fn tracked_target(experiment: &Experiment) -> Result<TrackedTarget> {
+    if experiment.kind == ExperimentKind::OpenLoop {
+        return Ok(TrackedTarget::Untracked);
+    }
     let Some(inversion) = &experiment.inversion else {
         return Ok(TrackedTarget::Controlled { name: experiment.controller.output.to_string() });
     };

@@ -99,14 +99,19 @@ pub fn in_process(
     limits: (f64, f64),
     quantized: bool,
 ) -> Vec<[f64; 2]> {
-    let config = ControllerConfig { output: output.clone(), ..ControllerConfig::default() };
+    let config = ControllerConfig {
+        output: output.clone(),
+        rate_hz: fake.plant.rate_hz,
+        ..ControllerConfig::default()
+    };
     let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
     let mut ctc = ComputedTorque::new(arm.clone(), &config).unwrap();
     let plant_config = &fake.plant;
     let bus = &fake.dynamixel;
     let (mut plant, _) =
         ArmPlant::at_equilibrium(arm, &TendonVector::from(plant_config.initial_tension_n)).unwrap();
-    let period = Duration::from_secs_f64(UdpPlantConfig::default().device_period_ms * 1e-3);
+    // As the bridge's settings make it (device_period_ms = 1e3 / rate_hz).
+    let period = Duration::from_secs_f64(1e3 / plant_config.rate_hz * 1e-3);
     let mut velocity = VelocityFilter::<2>::new(period.as_secs_f64(), bus.velocity_cutoff_hz);
     let encoder = |j: usize| -> &SensorConfig {
         bus.sensors.iter().find(|s| s.quantity == Quantity::JointAngle && s.index == j).unwrap()
