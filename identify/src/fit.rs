@@ -231,8 +231,9 @@ fn identify_n<const N: usize>(
         .ok_or_else(|| solver_failed("joint", "the Jacobian at the fit cannot be simulated"))?;
     let j = DMatrix::from_fn(residual.len(), free.len(), |r, c| jacobian[c][r]);
     let residual_rms_rad = residual_rms::<N>(&data, &fitted)?;
-    check_columns(&j, &free)?;
+    // Unexplained first: on a record the model cannot follow, no column means anything.
     check_explained(&residual_rms_rad, &figures)?;
+    check_columns(&j, &free)?;
     let (quantization, tension) = covariance(&data, &model, &x, &j, options)?;
     let total = &quantization + &tension;
     let values: Vec<f64> = free.iter().map(|p| p.get(&fitted)).collect();
@@ -241,7 +242,12 @@ fn identify_n<const N: usize>(
         .map(|a| (0..free.len()).map(|b| total[(a, b)] / (total[(a, a)] * total[(b, b)]).sqrt()).collect())
         .collect();
     let relative: Vec<f64> = (0..free.len()).map(|i| total[(i, i)].max(0.0).sqrt()).collect();
-    let notes = check_identifiable(&free, &relative, &correlation)?;
+    let mut notes = check_identifiable(&free, &relative, &correlation)?;
+    notes.extend(
+        stages.iter().filter(|s| s.termination.starts_with("LostPatience")).map(|s| {
+            format!("the {} stage stopped at the solver's evaluation limit, not converged", s.stage)
+        }),
+    );
     let parameters = free
         .iter()
         .enumerate()
