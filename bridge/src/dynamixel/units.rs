@@ -83,3 +83,45 @@ impl TensionLoop {
         f_cmd + gains.kp * error + self.integral_n
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A winch that pulls 3 N less than its current says: the loop closes the gap, and its
+    /// integral stays within its bound when the gap cannot be closed.
+    #[test]
+    fn the_tension_loop_removes_a_bias_and_its_integral_is_bounded() {
+        let gains = TensionLoopConfig::default();
+        let dt = 1e-3;
+        let (mut pi, mut measured) = (TensionLoop::default(), 20.0);
+        for _ in 0..2000 {
+            let out = pi.step(&gains, 20.0, measured, dt, false);
+            measured = out - 3.0;
+        }
+        assert!((measured - 20.0).abs() < 1e-6, "{measured}");
+        let mut stuck = TensionLoop::default();
+        for _ in 0..100_000 {
+            stuck.step(&gains, 20.0, 0.0, dt, false);
+        }
+        assert_eq!(stuck.integral_n, gains.max_correction_n);
+        let frozen = stuck.integral_n;
+        stuck.step(&gains, 20.0, 40.0, dt, true);
+        assert_eq!(stuck.integral_n, frozen, "frozen while the current saturates");
+    }
+
+    #[test]
+    fn tension_and_current_units_round_trip_within_one_unit() {
+        let a = ActuatorConfig::default();
+        let unit_n = a.current_unit_ma * 1e-3 * a.torque_constant_nm_per_a / a.winch_radius_m;
+        for f in [0.0, 10.0, 18.4, 100.0] {
+            assert!((applied_tension(&a, f) - f).abs() <= unit_n / 2.0 + 1e-12, "{f}");
+        }
+        let reverse = ActuatorConfig { direction: -1, ..a.clone() };
+        assert_eq!(tension_to_units(&reverse, 10.0), -tension_to_units(&a, 10.0));
+        assert_eq!(units_to_tension(&reverse, tension_to_units(&reverse, 10.0)), applied_tension(&a, 10.0));
+        let limit = (a.current_limit_ma / a.current_unit_ma).floor() as i16;
+        assert_eq!(tension_to_units(&a, 1e6), limit, "saturated at the current limit");
+        assert_eq!(tension_to_units(&a, f64::NAN), 0);
+    }
+}
