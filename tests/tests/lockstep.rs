@@ -233,3 +233,37 @@ fn identification_excitation_through_the_udp_bridge_equals_the_in_process_run() 
     doc.insert("fake_device".into(), toml::Table::new().into());
     check_played(&doc.to_string(), "excite-udp", &params);
 }
+
+/// The default experiment through the bridge on a Dynamixel bus (`xneck-fake-dynamixel` on a
+/// pty, byte pacing at 4 Mbps), lockstep, through `xneck run`: it completes with every state
+/// recorded and answered, the fake bus's report in the summary, and ends within 0.2° of the sim
+/// plant (the bus's current units and encoder counts; its exact in-process twin with the same
+/// quantization is `bridge/tests/dynamixel.rs`, docs/dynamixel.md "Tracking").
+#[test]
+fn default_experiment_through_a_dynamixel_bus_completes_near_the_sim_plant() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../experiments/ctc_alpha2_dynamixel_lockstep.toml"
+    ))
+    .unwrap();
+    let mut doc: toml::Table = text.parse().unwrap();
+    let link = std::env::temp_dir().join(unique_run_id("dxl-link"));
+    doc["dynamixel"].as_table_mut().unwrap().insert("port".into(), link.to_str().unwrap().into());
+    let text = lockstep(&doc.to_string(), "dynamixel");
+    let experiment = Experiment::from_toml(&text).unwrap();
+    let offline = experiment.offline(&RoleParams::default()).unwrap();
+    let summary = process_set(&text, "dynamixel");
+    let ProcessReport::Bridge(bridge) = plant_report(&summary) else { panic!("{summary:?}") };
+    assert_eq!(bridge.states_published, experiment.plant.ticks() + 1, "{summary:?}");
+    let fake = summary.processes.iter().find_map(|p| match &p.report {
+        Some(ProcessReport::FakeDynamixel(fake)) => Some(fake),
+        _ => None,
+    });
+    let fake = fake.unwrap_or_else(|| panic!("no fake bus report: {summary:?}"));
+    assert!(fake.final_state_answered, "{fake:?}");
+    assert_eq!((fake.ticks, fake.crc_errors), (experiment.plant.ticks(), 0), "{fake:?}");
+    for (got, sim) in fake.final_alpha_rad.iter().zip(&offline.final_alpha_rad) {
+        assert!((got - sim).abs().to_degrees() < 0.2, "{got} vs the sim plant's {sim}");
+    }
+    assert!(!link.exists(), "the fake bus removed its link");
+}
