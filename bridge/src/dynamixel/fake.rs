@@ -445,6 +445,25 @@ impl<const N: usize> Bus<'_, N> {
         }
     }
 
+    /// Present Current and the load cells after a Goal Current or Torque Enable write: the
+    /// current loop is ideal, so both follow at once (position and velocity wait for the arm).
+    fn refresh_currents(&mut self) {
+        let applied = self.applied();
+        for t in 0..2 {
+            let d = &mut self.devices[self.tendon[t]];
+            let current = if d.torque() { d.i16_at(GOAL_CURRENT) } else { 0 };
+            d.set(PRESENT_CURRENT, &current.to_le_bytes());
+        }
+        for s in &self.config.dynamixel.sensors {
+            if s.quantity == Quantity::TendonTension {
+                let counts = s.counts(applied[s.index]).to_le_bytes();
+                if let Some(d) = self.devices.iter_mut().find(|d| d.id == s.id) {
+                    d.set(s.address, &counts[..usize::from(s.bytes)]);
+                }
+            }
+        }
+    }
+
     /// Steps the arm one period on the tensions applied now.
     fn step(&mut self) {
         let applied = self.applied();
@@ -665,8 +684,8 @@ fn execute<const N: usize>(bus: &mut Bus<'_, N>, frame: &Frame, p: &[u8], replie
                 };
                 if error == 0 {
                     bus.devices[d].set(u16_at(0), &p[2..]);
-                    if u16_at(0) == TORQUE_ENABLE {
-                        bus.refresh();
+                    if matches!(u16_at(0), TORQUE_ENABLE | GOAL_CURRENT) {
+                        bus.refresh_currents();
                     }
                 }
                 replies.push(Reply::Empty(d, error));
@@ -682,10 +701,11 @@ fn execute<const N: usize>(bus: &mut Bus<'_, N>, frame: &Frame, p: &[u8], replie
                     bus.devices[d].set(address, &entry[1..]);
                 }
             }
+            if address == GOAL_CURRENT || address == TORQUE_ENABLE {
+                bus.refresh_currents();
+            }
             if address == GOAL_CURRENT && count == 2 {
                 bus.on_goal();
-            } else if address == TORQUE_ENABLE {
-                bus.refresh();
             }
         }
         instruction::SYNC_READ if p.len() >= 4 => {
