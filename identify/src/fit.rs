@@ -155,6 +155,7 @@ struct Data<const N: usize> {
     measured: Vec<JointVector<N>>,
     /// Per sample: 1/σ, or 1/(σ·√m) inside a rest of m samples (one observation in all).
     weight: Vec<f64>,
+    /// The rests, then the second halves of the other holds: what the statics stage fits.
     rests: Vec<Rest<N>>,
     held: Vec<Segment>,
     sigma_alpha: f64,
@@ -196,8 +197,8 @@ fn identify_n<const N: usize>(
     let dynamics: Vec<FreeParam> = options.free.iter().copied().filter(|p| !p.is_static()).collect();
     if !statics.is_empty() {
         let model = Model { base: current, free: statics };
-        // Enough rests: their equilibria alone. Too few (steps held shorter than the ring-down):
-        // the whole record with the dynamics held, which the equilibria dominate all the same.
+        // Enough rests and holds: their equilibria alone. Too few: the whole record with the
+        // dynamics held, which the equilibria dominate all the same.
         let (x, report) = if data.rests.len() * N > model.free.len() {
             solve("statics", &model, &|x: &[f64]| static_residuals(&data, &model.params(x)))?
         } else {
@@ -309,7 +310,8 @@ fn prepare<const N: usize>(
     let quantization = count_rad.map_or(0.0, |q| q / 12f64.sqrt());
     // A floor keeps exact records weighable; it is far below any encoder's count.
     let sigma_alpha = quantization.max(noise::rest_angle_scatter_rad(record, &rest_segments)).max(1e-9);
-    let held = noise::held_segments(&record.tension_n, sigma_tension);
+    // Exact tensions: runs of one value (averaging them changes nothing; the statics read them).
+    let held = noise::held_segments(&record.tension_n, sigma_tension.max(1e-9));
     let mut input = record.tension_n.clone();
     for s in &held {
         let mean = noise::mean_tension(record, *s);
@@ -334,7 +336,7 @@ fn prepare<const N: usize>(
             let m = s.len() as f64;
             weight[s.start..s.end].fill(1.0 / (sigma_alpha * m.sqrt()));
             let alpha = measured[s.start..s.end].iter().sum::<JointVector<N>>() / m;
-            let tension = input[s.start];
+            let tension = input[s.start..s.end].iter().sum::<TendonVector>() / m;
             let tension_mean = noise::mean_tension(record, *s);
             let gain = tension_gain(&arm, &alpha, &tension_mean);
             let tension_var = sigma_tension * sigma_tension / m;
@@ -342,9 +344,25 @@ fn prepare<const N: usize>(
                 (sigma_alpha * sigma_alpha + tension_var * (gain[(j, 0)].powi(2) + gain[(j, 1)].powi(2)))
                     .sqrt()
             });
-            Rest { alpha, tension: if held.is_empty() { tension_mean } else { tension }, sigma }
+            Rest { alpha, tension, sigma }
         })
-        .collect();
+        .collect::<Vec<_>>();
+    // The statics' start also reads the holds that end before the arm rests: the second half of
+    // a hold averages the ring-down about its equilibrium (a small bias; the joint stage fits the
+    // ring-down itself). Its scatter widens its σ.
+    let mut points = rests.clone();
+    for h in &held {
+        if rest_segments.iter().any(|r| r.start < h.end && h.start < r.end) {
+            continue;
+        }
+        let window = &measured[h.start + h.len() / 2..h.end];
+        let m = window.len() as f64;
+        let alpha = window.iter().sum::<JointVector<N>>() / m;
+        let scatter =
+            window.iter().map(|a| (a - alpha).component_mul(&(a - alpha))).sum::<JointVector<N>>() / m;
+        let sigma = scatter.map(|v| (v + sigma_alpha * sigma_alpha).sqrt());
+        points.push(Rest { alpha, tension: input[h.start], sigma });
+    }
     let held_samples: usize = held.iter().map(Segment::len).sum();
     let figures = NoiseFigures {
         count_rad,
@@ -357,7 +375,7 @@ fn prepare<const N: usize>(
         held_segments: held.len(),
         held_share: held_samples as f64 / record.len() as f64,
     };
-    Ok((Data { substeps, input, measured, weight, rests, held, sigma_alpha, sigma_tension }, figures))
+    Ok((Data { substeps, input, measured, weight, rests: points, held, sigma_alpha, sigma_tension }, figures))
 }
 
 /// ∂α_eq/∂f at a rest: K⁻¹·Z (rad/N), from K·dα = Z·df.

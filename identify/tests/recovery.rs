@@ -47,10 +47,11 @@ fn two_joints_seed_11() {
     recovers::<2>(11);
 }
 
-// Open: this seed's fit runs off (residual RMS 6 rad, refused as unexplained); the staged start
-// (statics on the whole record with the masses held) is too weak for n = 3 at ±20 %.
+// Open: the default excitation is designed on the 2-X arm; on the 3-X arm this seed's fit
+// converges (residual at the noise) but misses the targets (measured: l0 −2.7 %, k −1.0 %,
+// diagonal mass +8.8 %).
 #[test]
-#[ignore = "open: the n = 3 fit of seed 13 runs off from the defaults"]
+#[ignore = "open: n = 3 misses the targets with the 2-X arm's excitation"]
 fn three_joints_seed_13() {
     recovers::<3>(13);
 }
