@@ -90,34 +90,49 @@ pub struct ExcitationConfig {
 
 impl Default for ExcitationConfig {
     /// 10 s of held steps within [10, 50] N (`experiments/identify_excitation.toml`): a rest at
-    /// [10, 10] N, the two extreme equilibria held 1.25 s each (left, then right dominant: the
-    /// largest angles, where the springs' nonlinearity tells k from l0), then fourteen 0.5 s
-    /// steps to levels spread over the range (both tendons dominant, several levels), each of
-    /// which re-excites both modes of the 2-X arm (2.9 and 23 Hz: the masses, the friction).
+    /// [10, 10] N, the two widest equilibria ([50, 10] and [10, 50] N, where the springs'
+    /// nonlinearity tells k from l0) held 1.25 s each and reached by a staircase of 0.25 s steps
+    /// of at most 10 N, then ten 0.5 s steps to levels spread over the range (both tendons
+    /// dominant, common modes from 23 to 43 N), each of which re-excites both modes of the 2-X
+    /// arm (2.9 and 23 Hz: the masses, the friction).
+    ///
+    /// The staircase is what keeps the arm in its range: it is lightly damped and overshoots a
+    /// step by about its static angle, and a direct 40 N step swung α₁ through a full turn. With
+    /// it no joint swings more than 15° past the widest rest, on the default arm and on arms 20 %
+    /// softer with 20 % larger pulleys and half the friction
+    /// (`the_default_excitation_swings_the_arm_little_past_its_widest_rest`). Gentler steps that
+    /// stay within ±48° leave k and l0 indistinguishable (correlation 0.9998, measured).
     ///
     /// No multisine: measured on the 2-X arm with σ = 0.1 N on the recorded tensions, a held
     /// step's noise averages out in the fit, a multisine's does not, and 3.5 s of it (10–40 Hz)
-    /// tripled the spread of l0 (0.6 % against 0.1 % standard error) while the steps alone keep
-    /// the masses apart (correlation about −0.98).
+    /// tripled the spread of l0 (0.6 % against 0.1 % standard error).
     fn default() -> Self {
         let step = |tension_n, hold_s| ExcitationStep { tension_n, hold_s };
         let levels = [
-            [30.0, 12.0],
-            [45.0, 40.0],
-            [15.0, 28.0],
-            [38.0, 20.0],
-            [22.0, 45.0],
-            [50.0, 32.0],
-            [12.0, 18.0],
-            [28.0, 50.0],
-            [42.0, 14.0],
-            [18.0, 38.0],
-            [48.0, 24.0],
-            [25.0, 25.0],
-            [35.0, 47.0],
-            [50.0, 15.0],
+            [34.0, 24.0],
+            [42.0, 32.0],
+            [34.0, 40.0],
+            [26.0, 36.0],
+            [20.0, 26.0],
+            [30.0, 22.0],
+            [40.0, 28.0],
+            [48.0, 38.0],
+            [38.0, 48.0],
+            [28.0, 40.0],
         ];
-        let mut steps = vec![step([10.0, 10.0], 0.5), step([50.0, 10.0], 1.25), step([10.0, 50.0], 1.25)];
+        let mut steps = vec![
+            step([10.0, 10.0], 0.5),
+            step([20.0, 10.0], 0.25),
+            step([30.0, 10.0], 0.25),
+            step([40.0, 10.0], 0.25),
+            step([50.0, 10.0], 1.25),
+            step([40.0, 16.0], 0.25),
+            step([30.0, 24.0], 0.25),
+            step([20.0, 32.0], 0.25),
+            step([10.0, 40.0], 0.25),
+            step([10.0, 50.0], 1.25),
+            step([18.0, 40.0], 0.25),
+        ];
         steps.extend(levels.into_iter().map(|f| step(f, 0.5)));
         Self { steps, multisine: None }
     }
@@ -354,7 +369,8 @@ mod tests {
     /// The default steps, shortened, then the default multisine: 10 s.
     fn with_multisine() -> ExcitationConfig {
         let mut c = ExcitationConfig::default();
-        c.steps.truncate(10);
+        // The two widest rests and three levels: 6.5 s.
+        c.steps.truncate(14);
         c.multisine = Some(MultisineConfig::default());
         c
     }
@@ -483,5 +499,66 @@ mod tests {
         .count_total;
         assert_eq!(count, 0);
         assert!(sum.iter().all(|f| f.is_finite()));
+    }
+
+    /// The largest |α_i| (deg) the default excitation drives `params`'s 2-X arm to, and the
+    /// largest of its steps' static equilibria.
+    fn widest_angles_deg(params: xneck_common::ArmParams) -> (f64, f64) {
+        let arm = xneck_common::TendonArm::<2>::new(params).unwrap();
+        let config = ExcitationConfig::default();
+        let statics = config
+            .steps
+            .iter()
+            .map(|s| {
+                let f = TendonVector::from(s.tension_n);
+                let eq = xneck_common::analysis::equilibrium(&arm, &f, &Default::default()).unwrap();
+                eq.alpha.amax()
+            })
+            .fold(0.0, f64::max);
+        let sequence = config.sequence();
+        let (mut plant, _) =
+            crate::arm::ArmPlant::at_equilibrium(arm, &TendonVector::new(10.0, 10.0)).unwrap();
+        let mut widest: f64 = 0.0;
+        for k in 0..(sequence.duration_s() * 1000.0).round() as usize {
+            let f = sequence.tension_at(k as f64 * 1e-3);
+            for _ in 0..10 {
+                plant.step(&f, crate::arm::DEFAULT_STEP_S);
+            }
+            widest = widest.max(plant.state().alpha.amax());
+        }
+        (widest.to_degrees(), statics.to_degrees())
+    }
+
+    #[test]
+    fn the_default_excitation_swings_the_arm_little_past_its_widest_rest() {
+        use xneck_common::ArmParams;
+        let d = ArmParams::default();
+        // The widest swings: larger pulleys (more torque), softer springs, less friction.
+        let soft = ArmParams {
+            pulley_radius_m: d.pulley_radius_m * 1.2,
+            spring_stiffness_n_per_m: d.spring_stiffness_n_per_m * 0.8,
+            pivot_friction_nm_s_per_rad: d.pivot_friction_nm_s_per_rad * 0.5,
+            ..d
+        };
+        let arms = [
+            d,
+            soft,
+            ArmParams { spring_free_length_m: d.spring_free_length_m * 1.2, ..soft },
+            ArmParams { spring_free_length_m: d.spring_free_length_m * 0.8, ..soft },
+            ArmParams {
+                top_bar_mass_kg: d.top_bar_mass_kg * 1.2,
+                diagonal_mass_kg: d.diagonal_mass_kg * 1.2,
+                ..soft
+            },
+        ];
+        for params in arms {
+            let (widest, rest) = widest_angles_deg(params);
+            assert!(
+                widest < rest + 15.0 && widest < 90.0,
+                "{params:?}: a joint swings to {widest:.1} deg, the widest rest is {rest:.1} deg"
+            );
+        }
+        // It does move the arm: the widest rests are tens of degrees out.
+        assert!(widest_angles_deg(d).1 > 40.0);
     }
 }
