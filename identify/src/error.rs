@@ -54,8 +54,13 @@ pub enum IdentifyError {
         min_s: f64,
     },
     /// A `--free` name that is no parameter.
-    #[error("`{0}` is no arm parameter (names: {names})", names = crate::free::FreeParam::NAMES.join(", "))]
-    UnknownParameter(String),
+    #[error("`{name}` is no arm parameter (names: {known})")]
+    UnknownParameter {
+        /// The name given.
+        name: String,
+        /// The parameters' names, comma-separated.
+        known: String,
+    },
     /// A fit option that breaks its rule.
     #[error("invalid identification option `{field}`: {rule} (got {value})")]
     InvalidOption {

@@ -66,11 +66,9 @@ impl FreeParam {
 
     /// The parameter named `name`.
     pub fn parse(name: &str) -> Result<Self, IdentifyError> {
-        Self::NAMES
-            .iter()
-            .position(|n| *n == name)
-            .map(|i| Self::ALL[i])
-            .ok_or_else(|| IdentifyError::UnknownParameter(name.to_string()))
+        Self::NAMES.iter().position(|n| *n == name).map(|i| Self::ALL[i]).ok_or_else(|| {
+            IdentifyError::UnknownParameter { name: name.to_string(), known: Self::NAMES.join(", ") }
+        })
     }
 
     /// A comma-separated list of names (`--free`), duplicates dropped, in the given order.

@@ -187,7 +187,7 @@ mod tests {
         let rests = rest_segments(&r, Some(q));
         assert_eq!(rests, vec![Segment { start: 0, end: 30 }, Segment { start: 40, end: 65 }]);
         assert!((rest_tension_scatter_n(&r, &rests) - 0.1).abs() < 0.01);
-        assert_eq!(rest_angle_scatter_rad(&r, &rests), 0.0);
+        assert!(rest_angle_scatter_rad(&r, &rests) < 1e-15, "constant angles within each rest");
         assert_eq!(inferred_count_rad(&record(&[0.1, 0.1 + 1e-9], &[[1.0, 1.0]; 2])), None);
     }
 
