@@ -415,6 +415,7 @@ mod tests {
         RunSummary {
             run_id: "bench-event-1000-1-1".into(),
             hosts: Vec::new(),
+            params: experiment.role_params(std::path::Path::new(".")).unwrap().record(),
             experiment,
             outcome: RunOutcome::Completed,
             failed_process: None,
