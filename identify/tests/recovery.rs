@@ -39,12 +39,16 @@ fn recovers<const N: usize>(seed: u64) {
     assert_eq!(back, fit.fitted);
 }
 
-// About 6 min in the dev profile (xneck crates at opt-level 1) on a loaded 2-core machine: run
-// with `cargo test -p xneck-identify --test recovery -- --ignored` (or `--release`).
+// About 17 s each (the crate is built at opt-level 3). Seeds 12 and 13 miss a target
+// (docs/identification.md, the recovery study): those stay open, not in the suite.
 #[test]
-#[ignore = "a 10 s fit in the dev profile takes minutes: run with --ignored"]
 fn two_joints_seed_11() {
     recovers::<2>(11);
+}
+
+#[test]
+fn two_joints_seed_14() {
+    recovers::<2>(14);
 }
 
 // Open: the default excitation is designed on the 2-X arm; on the 3-X arm this seed's fit
