@@ -98,3 +98,17 @@ fn a_missing_column_names_column_and_file() {
     let e = Record::from_path(Path::new("/nonexistent/record.csv")).unwrap_err().to_string();
     assert!(e.contains("/nonexistent/record.csv"), "{e}");
 }
+
+#[test]
+fn small_rests_do_not_tell_the_springs_stiffness_from_their_free_length() {
+    // Rests within about 15° of the middle: the springs stay in their linear range, where only
+    // k·(l − l0) shows.
+    let gentle = steps(&[([10.0, 10.0], 0.5), ([16.0, 12.0], 1.0), ([12.0, 16.0], 1.0), ([15.0, 15.0], 1.0)]);
+    let record = support::record::<2>(&ArmParams::default(), &gentle, 6);
+    let free =
+        xneck_identify::FreeParam::parse_list("spring_stiffness_n_per_m,spring_free_length_m").unwrap();
+    let e = refusal(&record, &FitOptions { free, ..options() });
+    let text = e.to_string();
+    assert!(matches!(e, IdentifyError::Indistinguishable { .. }), "{text}");
+    assert!(text.contains("cannot be told apart") && text.contains("fix one"), "{text}");
+}
