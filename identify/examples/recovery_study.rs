@@ -4,24 +4,12 @@
 //!
 //! `cargo run --release -p xneck-identify --example recovery_study -- FIRST_SEED COUNT`
 
-use rand::{RngExt, SeedableRng};
-use rand_xoshiro::Xoshiro256PlusPlus;
 use std::time::Instant;
 use xneck_common::ArmParams;
-use xneck_identify::{FitOptions, FreeParam, identify, synthetic};
+use xneck_identify::synthetic::{self, perturbed};
+use xneck_identify::{FitOptions, FreeParam, identify};
 use xneck_plant::excitation::ExcitationConfig;
 use xneck_plant::sensors::{SensorConfig, Sensors};
-
-fn perturbed(seed: u64) -> ArmParams {
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    let mut p = ArmParams::default();
-    for param in FreeParam::DEFAULT {
-        let span = if param == FreeParam::PivotFriction { 0.5 } else { 0.2 };
-        let value = param.get(&p) * (1.0 + span * (2.0 * rng.random::<f64>() - 1.0));
-        param.set(&mut p, value);
-    }
-    p
-}
 
 fn main() {
     let args: Vec<u64> = std::env::args().skip(1).map(|a| a.parse().expect("FIRST_SEED COUNT")).collect();

@@ -2,11 +2,27 @@
 //! the sensors, sampled as `xneck-plant`'s `run` records (row k: α at t_k, the tension applied
 //! over (t_{k−1}, t_k]; row 0: the initial tension, the arm at rest in its equilibrium).
 
+use crate::free::FreeParam;
 use crate::record::Record;
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use xneck_common::{ArmParams, ModelError, TendonArm, TendonVector};
 use xneck_plant::arm::{ArmPlant, DEFAULT_STEP_S};
 use xneck_plant::excitation::TensionSequence;
 use xneck_plant::sensors::Sensors;
+
+/// The defaults with each of [`FreeParam::DEFAULT`] off by up to ±20 % (the pivot friction
+/// ±50 %), uniformly, seeded: an arm unknown to a fit that starts from the defaults.
+pub fn perturbed(seed: u64) -> ArmParams {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let mut p = ArmParams::default();
+    for param in FreeParam::DEFAULT {
+        let span = if param == FreeParam::PivotFriction { 0.5 } else { 0.2 };
+        let value = param.get(&p) * (1.0 + span * (2.0 * rng.random::<f64>() - 1.0));
+        param.set(&mut p, value);
+    }
+    p
+}
 
 /// The record of `params`'s arm under `sequence` for its duration, at `rate_hz`, through
 /// `sensors`. The tension of each period is the sequence's at the period's start.

@@ -9,7 +9,7 @@ use xneck_identify::{FitOptions, FreeParam, identify};
 use xneck_plant::excitation::ExcitationConfig;
 
 fn recovers<const N: usize>(seed: u64) {
-    let truth = support::perturbed(seed);
+    let truth = xneck_identify::synthetic::perturbed(seed);
     let record = support::record::<N>(&truth, &ExcitationConfig::default(), seed);
     // Fewer noise draws than the default keep the suite's time modest; they only set the intervals.
     let options = FitOptions { tension_noise_draws: 12, seed, ..FitOptions::default() };
