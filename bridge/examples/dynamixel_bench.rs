@@ -11,12 +11,15 @@
 #[path = "../tests/common/mod.rs"]
 mod common;
 
-use common::dynamixel::{bridge_config, fake_config, in_process, run_set_with};
+use common::dynamixel::{bridge_config, fake_config, in_process, run_set_with, twin};
 use common::unique_run;
 use xneck_bridge::config::UdpPlantConfig;
+use xneck_bridge::dynamixel::config::{ActuatorConfig, DynamixelConfig, Quantity, SensorConfig};
 use xneck_bridge::dynamixel::fake::FakePty;
+use xneck_bridge::dynamixel::units::{VelocityFilter, applied_tension};
 use xneck_common::Output;
 use xneck_plant::config::{Pacing, PlantConfig};
+use xneck_plant::signal_path::{Direct, SignalPath};
 
 fn mean_max_us((sum, max): (u64, u64), n: u64) -> String {
     format!("{:.1} / {:.1}", sum as f64 / n.max(1) as f64 * 1e-3, max as f64 * 1e-3)
@@ -69,22 +72,26 @@ fn main() {
     let n = b.cycles + b.failed_cycles;
     println!();
     println!(
-        "| per cycle (µs, mean / max) | Sync Write (port write) | Sync Read (instruction to last reply) | Bulk Read | start past the tick |"
+        "| per cycle (µs, mean / max) | start past the tick | read instruction to first reply byte | to last reply | Bulk Read | state to command (bridge, controller) | Sync Write (port write) |"
     );
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
     println!(
-        "| measured by the link | {} | {} | {} | {} |",
-        mean_max_us(b.write_ns, n),
+        "| measured by the link ({}) | {} | {} | {} | {} | {} | {} |",
+        if b.fast_sync_read { "Fast Sync Read" } else { "Sync Read" },
+        mean_max_us(b.start_late_ns, n),
+        mean_max_us(b.first_reply_ns, n),
         mean_max_us(b.sync_read_ns, n),
         mean_max_us(b.bulk_read_ns, n),
-        mean_max_us(b.start_late_ns, n)
+        mean_max_us(b.answer_ns, b.cycles),
+        mean_max_us(b.write_ns, n),
     );
     let per = |ns: u64| ns as f64 / n.max(1) as f64 * 1e-3;
     println!(
-        "| wire-time model (fake, per cycle) | {:.1} | {:.1} + replies {:.1} + return delay {:.1} | (in the read columns) | |",
-        per(f.wire.sync_write_ns),
+        "| wire-time model (fake, per cycle) | | read instruction {:.1} + return delay {:.1} | + replies {:.1} | (in the read columns) | | {:.1} |",
         per(f.wire.read_instructions_ns),
+        per(f.wire.return_delay_ns),
         per(f.wire.replies_ns),
-        per(f.wire.return_delay_ns)
+        per(f.wire.sync_write_ns),
     );
     println!();
     println!(
@@ -96,24 +103,88 @@ fn main() {
         bridge.states_published, bridge.watchdog_trips
     );
     // Tracking: the bus's quantization (lockstep through the bus equals it to 1e-12 rad, see
-    // tests/dynamixel.rs) against the sim plant's run of the same move.
+    // tests/dynamixel.rs) against the sim plant's run of the same move, then each part of it
+    // alone: which one moves α₂.
     let lockstep = fake_config(PlantConfig { rate_hz, duration_s: 2.0, ..PlantConfig::default() });
-    let limits = UdpPlantConfig::default();
-    let quantized = in_process(&output, &lockstep, (limits.f_min_n, limits.f_max_n), true);
-    let sim = in_process(&output, &lockstep, (limits.f_min_n, limits.f_max_n), false);
-    let worst = quantized.iter().zip(&sim).map(|(q, s)| (q[1] - s[1]).abs()).fold(0.0, f64::max);
-    let end = (quantized.last().unwrap()[1] - sim.last().unwrap()[1]).abs();
-    println!(
-        "tracking α₂, bus quantization vs the sim plant (2 s, {rate_hz} Hz): max |Δα₂| {:.4}°, at the end {:.4}°",
-        worst.to_degrees(),
-        end.to_degrees()
-    );
+    let sim = in_process(&output, &lockstep, &mut Direct);
+    println!();
+    println!("| tracking α₂, 2 s, {rate_hz} Hz, against the sim plant | max abs Δα₂ (°) | at the end (°) |");
+    println!("| --- | --- | --- |");
+    let twin_path = twin(&lockstep);
+    let bus = &lockstep.dynamixel;
+    let cutoff = |hz: Option<f64>| DynamixelConfig { velocity_cutoff_hz: hz, ..bus.clone() };
+    let (c100, c50, raw) = (cutoff(Some(100.0)), cutoff(Some(50.0)), cutoff(None));
+    let parts: [(&str, Parts); 8] = [
+        ("the bus (encoders, velocity estimate, current units)", Parts::new(bus, rate_hz, true, true, true)),
+        ("encoder counts alone (α̇ exact)", Parts::new(bus, rate_hz, true, false, false)),
+        ("velocity estimate alone (on exact α)", Parts::new(bus, rate_hz, false, true, false)),
+        ("encoders and velocity estimate (current exact)", Parts::new(bus, rate_hz, true, true, false)),
+        ("current units alone", Parts::new(bus, rate_hz, false, false, true)),
+        ("the bus, α̇ low-passed at 100 Hz", Parts::new(&c100, rate_hz, true, true, true)),
+        ("the bus, α̇ low-passed at 50 Hz", Parts::new(&c50, rate_hz, true, true, true)),
+        ("the bus, α̇ the raw difference", Parts::new(&raw, rate_hz, true, true, true)),
+    ];
+    for (name, mut path) in parts {
+        let run = in_process(&output, &lockstep, &mut path);
+        let worst = run.iter().zip(&sim).map(|(q, s)| (q[1] - s[1]).abs()).fold(0.0, f64::max);
+        let end = (run.last().unwrap()[1] - sim.last().unwrap()[1]).abs();
+        println!("| {name} | {:.4} | {:.4} |", worst.to_degrees(), end.to_degrees());
+    }
+    let twin_run = in_process(&output, &lockstep, &mut twin_path.clone());
+    let all = in_process(&output, &lockstep, &mut Parts::new(bus, rate_hz, true, true, true));
+    assert_eq!(twin_run, all, "the parts together are the twin");
     let final_rt = f.final_alpha_rad[1];
-    let sim_rt = in_process(&output, &fake, (limits.f_min_n, limits.f_max_n), false);
+    let sim_rt = in_process(&output, &fake, &mut Direct);
     println!(
         "real-time run's final α₂ vs the sim plant's: {:.4}° vs {:.4}° (Δ {:.4}°)",
         final_rt.to_degrees(),
         sim_rt.last().unwrap()[1].to_degrees(),
         (final_rt - sim_rt.last().unwrap()[1]).abs().to_degrees()
     );
+}
+
+/// The bus's quantization in parts, each on or off (all on: the twin's).
+struct Parts {
+    encoders: Option<[SensorConfig; 2]>,
+    velocity: Option<VelocityFilter<2>>,
+    actuators: Option<[ActuatorConfig; 2]>,
+}
+
+impl Parts {
+    fn new(bus: &DynamixelConfig, rate_hz: f64, encoders: bool, velocity: bool, current: bool) -> Self {
+        let encoder = |j: usize| {
+            bus.sensors.iter().find(|s| s.quantity == Quantity::JointAngle && s.index == j).unwrap().clone()
+        };
+        let period = std::time::Duration::from_secs_f64(1e3 / rate_hz * 1e-3).as_secs_f64();
+        Self {
+            encoders: encoders.then(|| [encoder(0), encoder(1)]),
+            velocity: velocity.then(|| VelocityFilter::new(period, bus.velocity_cutoff_hz)),
+            actuators: current.then(|| [bus.actuator(0).unwrap().clone(), bus.actuator(1).unwrap().clone()]),
+        }
+    }
+}
+
+impl SignalPath for Parts {
+    fn angles(&self, alpha: &[f64], out: &mut [f64]) {
+        for j in 0..2 {
+            out[j] = self.encoders.as_ref().map_or(alpha[j], |e| e[j].quantize(alpha[j]));
+        }
+    }
+
+    fn measure(&mut self, alpha: &[f64], alpha_dot: &[f64], out_alpha: &mut [f64], out_rate: &mut [f64]) {
+        self.angles(alpha, out_alpha);
+        match &mut self.velocity {
+            Some(v) => out_rate.copy_from_slice(&v.update(out_alpha)),
+            None => out_rate.copy_from_slice(alpha_dot),
+        }
+    }
+
+    fn apply(&mut self, f: [f64; 2]) -> [f64; 2] {
+        let limits = UdpPlantConfig::default();
+        let f = f.map(|f| f.clamp(limits.f_min_n, limits.f_max_n));
+        match &self.actuators {
+            Some(a) => [applied_tension(&a[0], f[0]), applied_tension(&a[1], f[1])],
+            None => f,
+        }
+    }
 }

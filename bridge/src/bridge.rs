@@ -133,6 +133,24 @@ pub struct BridgeReport {
     pub final_alpha_rad: Vec<f64>,
     /// The real-time settings granted (set by the process wrapper).
     pub realtime: RealtimeGranted,
+    /// Per device of a bus (a Dynamixel bus's servos and sensor boards, in read order): what
+    /// the bus did; empty for a UDP device.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub servos: Vec<ServoCounters>,
+}
+
+/// What one device of a bus did over a run, named by its bus id.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ServoCounters {
+    /// The device's bus id.
+    pub id: u8,
+    /// Its replies that did not come within their cycle.
+    pub no_reply: u64,
+    /// Its replies whose CRC failed.
+    pub crc_errors: u64,
+    /// Its replies that carried the Alert bit.
+    pub alerts: u64,
 }
 
 /// The bridge's ports: those of the plant role (the command inlet is created first).

@@ -14,7 +14,8 @@ use xneck_bridge::dynamixel::config::{DynamixelBridgeConfig, DynamixelConfig};
 use xneck_bridge::dynamixel::fake::{self, AlertInjection, FakeDynamixelConfig, FakePty};
 use xneck_bridge::dynamixel::link::DynamixelLink;
 use xneck_bridge::dynamixel::units::tension_to_units;
-use xneck_bridge::link::{DeviceFault, LinkError};
+use xneck_bridge::link::{DeviceCommand, DeviceFault, DeviceLink, LinkError};
+use xneck_bridge::protocol::CommandPayload;
 use xneck_common::{ArmParams, Output};
 use xneck_plant::config::{Pacing, PlantConfig};
 
@@ -22,8 +23,7 @@ use xneck_plant::config::{Pacing, PlantConfig};
 fn lockstep_through_the_bridge_and_the_fake_bus_equals_the_quantized_in_process_run() {
     let output = Output::Joint(2);
     let fake = fake_config(PlantConfig { duration_s: 1.5, ..PlantConfig::default() });
-    let limits = UdpPlantConfig::default();
-    let expected = in_process_quantized(&output, &fake, (limits.f_min_n, limits.f_max_n));
+    let expected = in_process_quantized(&output, &fake);
     let run = unique_run("dxl-lockstep");
     let o = run_set(&run, &fake, &output);
     let summary = format!("fake {:?}\nbus {:?}\nbridge {:?}", o.fake, o.bus, o.bridge);
@@ -37,28 +37,69 @@ fn lockstep_through_the_bridge_and_the_fake_bus_equals_the_quantized_in_process_
     assert_eq!(bridge.watchdog_trips, 0, "{summary}");
     // Moved by the controller to the target (in counts of the encoder).
     assert!(expected[1].to_degrees() > 5.0, "{expected:?}");
+    // Every cycle's present block came by Fast Sync Read, one packet for the four devices.
+    assert!(o.bus.fast_sync_read, "{summary}");
+    assert_eq!(o.fake.sync_reads, 0, "{summary}");
+    // The probe at configure, then every cycle's (a cycle the loaded machine let time out
+    // is read again).
+    assert!(o.fake.fast_sync_reads > o.bus.cycles, "{summary}");
+    assert_eq!(o.fake.bus_watchdog_errors, 0, "{summary}");
+    // The report names every device of the bus, in read order, with its counts.
+    let ids: Vec<u8> = bridge.servos.iter().map(|s| s.id).collect();
+    assert_eq!(ids, [1, 2, 11, 12], "{summary}");
+    for (s, slot) in bridge.servos.iter().zip(0..) {
+        let counts = (o.bus.no_reply[slot], o.bus.crc_errors[slot], o.bus.alerts[slot]);
+        assert_eq!((s.no_reply, s.crc_errors, s.alerts), counts, "{summary}");
+    }
+}
+
+/// Devices that do not know Fast Sync Read (an older firmware): the link finds it out at
+/// configure and reads with Sync Read; lockstep is as exact.
+#[test]
+fn a_bus_without_fast_sync_read_is_read_with_sync_read() {
+    let output = Output::Joint(2);
+    let mut fake = fake_config(PlantConfig { duration_s: 1.2, ..PlantConfig::default() });
+    fake.fast_sync_read = false;
+    let expected = in_process_quantized(&output, &fake);
+    let run = unique_run("dxl-no-fast");
+    let o = run_set(&run, &fake, &output);
+    let summary = format!("fake {:?}\nbus {:?}\nbridge {:?}", o.fake, o.bus, o.bridge);
+    assert!(!o.bus.fast_sync_read, "{summary}");
+    assert_eq!(o.fake.fast_sync_reads, 0, "the probe went unanswered: {summary}");
+    assert!(o.fake.sync_reads >= o.bus.cycles, "{summary}");
+    for (got, want) in o.fake.final_alpha_rad.iter().zip(&expected) {
+        assert!((got - want).abs() <= 1e-12, "α {got} vs the in-process {want}\n{summary}");
+    }
 }
 
 fn total(counts: &[u64]) -> u64 {
     counts.iter().sum()
 }
 
-/// Lockstep with seeded dropped replies and damaged CRCs from one servo: each is counted, on the
-/// id that sent it, by the link as by the fake bus; the cycle is read again, so the run still
-/// equals the in-process one.
+/// Lockstep with seeded dropped replies and damaged CRCs from one servo, read by Fast Sync Read
+/// (a damaged block found by its own CRC) and by Sync Read: each is counted, on the id that
+/// sent it, by the link as by the fake bus, and named in the bridge's report; the cycle is
+/// read again, so the run still equals the in-process one.
 #[test]
 fn dropped_replies_and_bad_crcs_are_counted_per_id_and_lockstep_stays_exact() {
+    for fast in [true, false] {
+        dropped_replies_and_bad_crcs(fast);
+    }
+}
+
+fn dropped_replies_and_bad_crcs(fast: bool) {
     let output = Output::Joint(2);
     let mut fake = fake_config(PlantConfig { duration_s: 1.2, ..PlantConfig::default() });
     fake.seed = 7;
     fake.impair.drop_reply = 0.01;
     fake.impair.bad_crc = 0.01;
     fake.impair.only_id = Some(2);
-    let limits = UdpPlantConfig::default();
-    let expected = in_process_quantized(&output, &fake, (limits.f_min_n, limits.f_max_n));
+    fake.dynamixel.fast_sync_read = fast;
+    let expected = in_process_quantized(&output, &fake);
     let run = unique_run("dxl-impair");
     let o = run_set(&run, &fake, &output);
-    let summary = format!("fake {:?}\nbus {:?}\nbridge {:?}", o.fake, o.bus, o.bridge);
+    let summary = format!("fast {fast}\nfake {:?}\nbus {:?}\nbridge {:?}", o.fake, o.bus, o.bridge);
+    assert_eq!(o.bus.fast_sync_read, fast, "{summary}");
     assert!(o.fake.replies_dropped > 0 && o.fake.replies_damaged > 0, "{summary}");
     // Beyond the cycles the loaded machine let time out whole (every id missing, as id 1's
     // count shows; rare with the lockstep wait of 100 ms), id 2's misses are the drops.
@@ -68,6 +109,10 @@ fn dropped_replies_and_bad_crcs_are_counted_per_id_and_lockstep_stays_exact() {
     let bridge = o.bridge.unwrap();
     assert_eq!(bridge.link.decode_errors.bad_crc, o.fake.replies_damaged, "{summary}");
     assert_eq!(bridge.watchdog_trips, 0, "{summary}");
+    let servo = |id: u8| *bridge.servos.iter().find(|s| s.id == id).unwrap();
+    assert_eq!(servo(2).crc_errors, o.fake.replies_damaged, "{summary}");
+    assert_eq!(servo(2).no_reply, o.bus.no_reply_of(2), "{summary}");
+    assert_eq!(servo(1).crc_errors, 0, "{summary}");
     for (got, want) in o.fake.final_alpha_rad.iter().zip(&expected) {
         assert!((got - want).abs() <= 1e-12, "α {got} vs the in-process {want}\n{summary}");
     }
@@ -102,6 +147,57 @@ fn an_alert_is_named_with_its_id_and_cause_after_the_safe_tensions() {
     let units = [0, 1].map(|t| tension_to_units(bus.actuator(t).unwrap(), safe[t]));
     assert_eq!(o.fake.final_goal_units, units, "the safe tensions went out before the torque off: {summary}");
     assert_eq!(o.bus.alerts[1], 1, "{summary}");
+}
+
+/// The servos' Bus Watchdog (100 ms): after 500 ms without an instruction, both servos stop
+/// (Goal Current 0: the next state reads no tension though 20 N were commanded) and refuse
+/// Goal Current until the error is cleared; the run's end cannot write the safe tensions
+/// either.
+#[test]
+fn a_silent_host_trips_the_servos_bus_watchdog() {
+    let pty = FakePty::open(None).unwrap();
+    let mut fake = fake_config(PlantConfig { duration_s: 2.0, ..PlantConfig::default() });
+    fake.dynamixel.bus_watchdog_ms = 100;
+    // Lockstep's longest silence (2 × 40 ms) within the watchdog's 100 ms.
+    fake.dynamixel.setup_timeout_ms = 40;
+    fake.idle_timeout_ms = 2000.0;
+    let config = bridge_config(pty.path().to_str().unwrap(), &fake.dynamixel, Pacing::Lockstep);
+    let served = std::thread::spawn(move || {
+        let give_up = Instant::now() + Duration::from_secs(30);
+        fake::run::<2>(&fake, ArmParams::default(), &pty, || Instant::now() > give_up).unwrap()
+    });
+    let mut link = DynamixelLink::open(&config).unwrap();
+    link.send_hello(2, 1000).unwrap();
+    let mut cycle = |k: u64| {
+        let state = loop {
+            if let Some(s) = link.poll_state(Duration::from_millis(5)).unwrap() {
+                break s;
+            }
+        };
+        let command = CommandPayload { state_seq: state.seq, tension_n: [20.0, 20.0], flags: 0 };
+        link.send_command(&DeviceCommand { seq: k, command }).unwrap();
+        state
+    };
+    for k in 0..20 {
+        cycle(k);
+    }
+    let before = cycle(20);
+    std::thread::sleep(Duration::from_millis(500));
+    let after = cycle(21);
+    let stopped = cycle(22);
+    link.deactivate();
+    drop(link);
+    let report = served.join().unwrap();
+    let tensions = |s: &xneck_bridge::link::DeviceState| s.state.tension_n;
+    assert!(tensions(&before).iter().all(|f| (f - 20.0).abs() < 0.2), "{before:?}");
+    // The state read at once after the silence: the servos stopped before it.
+    assert_eq!(tensions(&after), [0.0, 0.0], "{after:?}\n{report:?}");
+    assert_eq!(tensions(&stopped), [0.0, 0.0], "Goal Current refused: {stopped:?}\n{report:?}");
+    assert_eq!(report.bus_watchdog_errors, 2, "{report:?}");
+    // The two Goal Current writes after the silence and the safe tensions, two servos each.
+    assert_eq!(report.goal_writes_refused, 6, "{report:?}");
+    assert_eq!(report.final_goal_units, [0, 0], "{report:?}");
+    assert_eq!(report.final_torque, [false, false], "{report:?}");
 }
 
 /// Real time at 1 kHz, byte pacing at 4 Mbps: the run completes, every tick of the fake bus is
@@ -143,7 +239,9 @@ fn a_missing_id_and_a_wrong_model_are_set_up_errors_naming_the_id() {
         let mut config = bridge_config(pty.path().to_str().unwrap(), &fake.dynamixel, Pacing::Lockstep);
         change(&mut config.dynamixel);
         // Generous for the ids that answer (a loaded machine); the missing one waits it out.
+        // The torque never goes on: no Bus Watchdog to outlast.
         config.dynamixel.setup_timeout_ms = 1000;
+        config.dynamixel.bus_watchdog_ms = 0;
         let served = std::thread::spawn(move || {
             let give_up = Instant::now() + Duration::from_secs(5);
             let fake = FakeDynamixelConfig { idle_timeout_ms: 200.0, ..fake };
@@ -158,7 +256,7 @@ fn a_missing_id_and_a_wrong_model_are_set_up_errors_naming_the_id() {
 /// Bad settings: the error names the key.
 #[test]
 fn bad_settings_name_their_key() {
-    let cases: [(&str, &str); 9] = [
+    let cases: [(&str, &str); 10] = [
         ("[dynamixel]\nbaud = 4500000\n", "invalid setting `dynamixel.baud`"),
         ("[dynamixel]\nbaud = 12345\n", "invalid setting `dynamixel.baud`"),
         (
@@ -182,6 +280,10 @@ fn bad_settings_name_their_key() {
             "invalid setting `dynamixel.sensors[0].id`: must not be an actuator's id",
         ),
         ("[dynamixel]\nreturn_delay_us = 3\n", "invalid setting `dynamixel.return_delay_us`"),
+        (
+            "[dynamixel]\nbus_watchdog_ms = 200\n",
+            "invalid setting `dynamixel.bus_watchdog_ms`: in lockstep must be 0 or longer than the link's longest silence",
+        ),
         ("[bridge]\nwatchdog_periods = 0\n", "invalid setting `bridge.watchdog_periods`"),
     ];
     for (text, want) in cases {

@@ -1,7 +1,8 @@
 //! The Dynamixel link's cycle allocates nothing: against the fake bus (on another thread, whose
 //! allocations the counter does not see), many lockstep and real-time cycles (Sync Write of
-//! Goal Current, Sync Read of the present block, Bulk Read of a load-cell board, the velocity
-//! estimate and the tension loop) run inside the counted region after a warm-up.
+//! Goal Current, Fast Sync Read or Sync Read of the present block, Bulk Read of a load-cell
+//! board, the velocity estimate and the tension loop) run inside the counted region after a
+//! warm-up.
 
 use std::time::{Duration, Instant};
 use xneck_bridge::dynamixel::config::{DynamixelBridgeConfig, Quantity, SensorConfig};
@@ -28,13 +29,14 @@ fn cycles(link: &mut DynamixelLink, from: u64, n: u64) {
 
 #[test]
 fn the_link_cycle_allocates_nothing() {
-    for pacing in [Pacing::Lockstep, Pacing::RealTime] {
+    for (pacing, fast) in [(Pacing::Lockstep, true), (Pacing::RealTime, true), (Pacing::Lockstep, false)] {
         let pty = FakePty::open(None).unwrap();
         let mut fake_config = FakeDynamixelConfig {
             plant: PlantConfig { pacing, duration_s: 2.0, ..PlantConfig::default() },
             idle_timeout_ms: 200.0,
             ..FakeDynamixelConfig::default()
         };
+        fake_config.dynamixel.fast_sync_read = fast;
         // Load cells on a board of their own outside the present block: a Bulk Read and the
         // tension loop every cycle.
         for index in 0..2 {
@@ -61,8 +63,9 @@ fn the_link_cycle_allocates_nothing() {
         link.send_hello(2, 1000).unwrap();
         cycles(&mut link, 0, 50);
         let counted = allocation_counter::measure(|| cycles(&mut link, 50, 300));
-        assert_eq!(counted.count_total, 0, "{pacing:?}: {counted:?}");
+        assert_eq!(counted.count_total, 0, "{pacing:?}, fast {fast}: {counted:?}");
         assert!(link.bus_counters().bulk_read_ns.0 > 0, "the Bulk Read ran");
+        assert_eq!(link.bus_counters().fast_sync_read, fast);
         drop(link);
         served.join().unwrap();
     }

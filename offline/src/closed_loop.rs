@@ -9,6 +9,7 @@ use xneck_common::reference::{Quintic, ReferenceProfile, ReferenceSample};
 use xneck_common::{JointVector, TendonArm, TendonVector};
 use xneck_controller::{ComputedTorque, ControllerError};
 use xneck_plant::arm::{ArmPlant, ArmState};
+use xneck_plant::signal_path::{Direct, SignalPath};
 
 /// One record per control step: the state measured, the reference, the command then held.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -114,12 +115,15 @@ fn invalid(field: &'static str, rule: &'static str, value: f64) -> ControllerErr
     ControllerError::InvalidSetting { field, rule, value }
 }
 
-/// Runs `controller` against `plant` following `reference` for `settings.duration_s`.
+/// Runs `controller` against `plant` following `reference` for `settings.duration_s`, through
+/// `path` (what the controller is given of the state, what the arm gets of the tensions; the
+/// samples keep the arm's true state and the tensions commanded).
 pub fn simulate<const N: usize>(
     plant: &mut ArmPlant<N>,
     controller: &mut ComputedTorque<N>,
     reference: &dyn ReferenceProfile,
     settings: &ClosedLoopSettings,
+    path: &mut dyn SignalPath,
 ) -> Result<ClosedLoopRun<N>, ControllerError> {
     let period = controller.period_s();
     let dt = settings.plant_step_s;
@@ -145,7 +149,14 @@ pub fn simulate<const N: usize>(
         let time_s = k as f64 * period;
         let state = *plant.state();
         let reference_now = reference.sample(time_s);
-        let command = controller.step(&state.alpha, &state.alpha_dot, &reference_now);
+        let (mut alpha, mut rate) = (state.alpha, state.alpha_dot);
+        path.measure(
+            state.alpha.as_slice(),
+            state.alpha_dot.as_slice(),
+            alpha.as_mut_slice(),
+            rate.as_mut_slice(),
+        );
+        let command = controller.step(&alpha, &rate, &reference_now);
         samples.push(ClosedLoopSample {
             time_s,
             state,
@@ -157,8 +168,10 @@ pub fn simulate<const N: usize>(
         if k == control_steps {
             break;
         }
+        let f = command.tensions();
+        let applied = TendonVector::from(path.apply([f[0], f[1]]));
         for _ in 0..substeps as usize {
-            plant.step(&command.tensions(), dt);
+            plant.step(&applied, dt);
         }
     }
     let move_span =
@@ -239,5 +252,5 @@ pub fn rest_to_rest<const N: usize>(
         start_s: 0.0,
         duration_s: experiment.move_time_s,
     };
-    simulate(&mut plant, controller, &reference, &experiment.settings)
+    simulate(&mut plant, controller, &reference, &experiment.settings, &mut Direct)
 }

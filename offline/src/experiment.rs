@@ -15,6 +15,7 @@ use xneck_plant::arm::ArmPlant;
 use xneck_plant::config::{PlantConfig, PlantModel};
 use xneck_plant::excitation::ExcitationConfig;
 use xneck_plant::open_loop::tension_step;
+use xneck_plant::signal_path::{Direct, SignalPath};
 use xneck_shaper::reference::{ReferenceConfig, ReferenceTrack, SampledReference};
 use xneck_shaper::tool_move::ToolMoveConfig;
 
@@ -90,6 +91,18 @@ pub struct OfflineRun {
 /// Runs the experiment of `parts` in this process: on the arm `params.plant`, under the
 /// controller and inversion designed on `params.model`.
 pub fn run(parts: &ExperimentParts<'_>, params: &RoleParams) -> Result<OfflineRun, OfflineError> {
+    run_through(parts, params, &mut Direct)
+}
+
+/// [`run`] with `path` between the arm and the controller in the computed-torque loop (a
+/// device's quantization: the reference is planned from the angles it gives of the first
+/// state, as the shaper role plans it from the first state it sees). The other kinds of run
+/// pass the signals directly.
+pub fn run_through(
+    parts: &ExperimentParts<'_>,
+    params: &RoleParams,
+    path: &mut dyn SignalPath,
+) -> Result<OfflineRun, OfflineError> {
     if parts.plant.model == PlantModel::FlexibleLoad {
         let period_s = 1.0 / parts.plant.rate_hz;
         let run = table1::simulate(
@@ -130,7 +143,9 @@ pub fn run(parts: &ExperimentParts<'_>, params: &RoleParams) -> Result<OfflineRu
         let output = &parts.controller.output;
         let mut controller = ComputedTorque::new(model, parts.controller)?;
         let (mut plant, start) = ArmPlant::at_equilibrium(arm, &initial)?;
-        let from = output.value(start.alpha.as_slice())?;
+        let mut seen = start.alpha;
+        path.angles(start.alpha.as_slice(), seen.as_mut_slice());
+        let from = output.value(seen.as_slice())?;
         let track = ReferenceTrack::new(parts.reference, from, 1.0 / parts.plant.rate_hz)?;
         let reference = SampledReference::record(track, parts.plant.duration_s)?;
         let settings = ClosedLoopSettings {
@@ -138,7 +153,7 @@ pub fn run(parts: &ExperimentParts<'_>, params: &RoleParams) -> Result<OfflineRu
             plant_step_s: parts.plant.step_s,
             criterion: StabilityCriterion::default(),
         };
-        let s = simulate(&mut plant, &mut controller, &reference, &settings)?.summary;
+        let s = simulate(&mut plant, &mut controller, &reference, &settings, path)?.summary;
         Ok(OfflineRun {
             final_alpha_rad: s.final_alpha.iter().copied().collect(),
             closed_loop: Some(ClosedLoopVerdict {

@@ -14,3 +14,4 @@ pub mod guard;
 pub mod integrate;
 pub mod open_loop;
 pub mod sensors;
+pub mod signal_path;

@@ -219,7 +219,10 @@ pub struct DynamixelConfig {
     /// Return Delay Time written to every device at configure (µs, even, 0..=508). Default 0.
     pub return_delay_us: u16,
     /// Bus Watchdog written to every actuator at configure (ms, a multiple of 20, 0 = off,
-    /// at most 2540): a servo that hears nothing this long stops. Default 100.
+    /// at most 2540): a servo with its torque on that hears no instruction for longer stops
+    /// (Goal Current 0, refused until cleared). In lockstep it must outlast the link's longest
+    /// silence, a missing reply's wait and the drain after it (2 × `setup_timeout_ms`).
+    /// Default 500.
     pub bus_watchdog_ms: u16,
     /// Real time: longest wait for a cycle's replies (µs, 1..=1000000): a servo silent past it
     /// is a missing reply (counted; the bridge's watchdog decides). Lockstep waits
@@ -237,6 +240,10 @@ pub struct DynamixelConfig {
     pub velocity_cutoff_hz: Option<f64>,
     /// The tension loop on the load cells (used only with tendon-tension sensors).
     pub tension_loop: TensionLoopConfig,
+    /// Read the present block with Fast Sync Read (0x8A: one status packet for every device,
+    /// 20 bytes fewer on the wire per cycle with 4 devices) where every device of it answers
+    /// one at configure (X-series firmware v45 on); else, or false, Sync Read. Default true.
+    pub fast_sync_read: bool,
     /// The servos, one per tendon. Default ids 1 (left) and 2 (right).
     pub actuators: Vec<ActuatorConfig>,
     /// The sensor registers: one joint angle per joint, tendon tensions optional. Default two
@@ -250,12 +257,13 @@ impl Default for DynamixelConfig {
             port: "/dev/ttyUSB0".into(),
             baud: 4_000_000,
             return_delay_us: 0,
-            bus_watchdog_ms: 100,
+            bus_watchdog_ms: 500,
             reply_timeout_us: 700,
             setup_timeout_ms: 100,
             open_timeout_ms: 5000,
             velocity_cutoff_hz: Some(200.0),
             tension_loop: TensionLoopConfig::default(),
+            fast_sync_read: true,
             actuators: vec![
                 ActuatorConfig { id: 1, tendon: Tendon::Left, ..ActuatorConfig::default() },
                 ActuatorConfig { id: 2, tendon: Tendon::Right, ..ActuatorConfig::default() },
@@ -504,7 +512,19 @@ impl DynamixelBridgeConfig {
     /// Checks every rule; the error names the key.
     pub fn validate(&self) -> Result<(), BusConfigError> {
         self.settings()?;
-        self.dynamixel.validate(self.bridge.joints)
+        self.dynamixel.validate(self.bridge.joints)?;
+        let bus = &self.dynamixel;
+        if self.pacing == xneck_plant::config::Pacing::Lockstep
+            && bus.bus_watchdog_ms != 0
+            && u32::from(bus.bus_watchdog_ms) <= 2 * bus.setup_timeout_ms
+        {
+            return Err(bad(
+                "dynamixel.bus_watchdog_ms",
+                "in lockstep must be 0 or longer than the link's longest silence, 2 × setup_timeout_ms (a missing reply's wait and the drain after it)",
+                bus.bus_watchdog_ms,
+            ));
+        }
+        Ok(())
     }
 
     /// The bridge loop's settings, validated.

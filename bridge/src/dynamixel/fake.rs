@@ -21,11 +21,13 @@
 use super::config::{BusConfigError, DynamixelConfig, Quantity};
 use super::units::{tension_to_units, units_to_tension};
 use super::wire::{
-    BROADCAST, Decoder, Frame, MAX_PACKET, WireError, encode_status, instruction, status_error,
+    BROADCAST, Decoder, FAST_HEADER, Frame, MAX_PACKET, WireError, encode_fast_block, encode_fast_header,
+    encode_status, instruction, status_error,
 };
 use super::{
-    CURRENT_LIMIT, FIRMWARE_VERSION, GOAL_CURRENT, HARDWARE_ERROR_STATUS, ID, MODEL_NUMBER, OPERATING_MODE,
-    PRESENT_CURRENT, PRESENT_POSITION, PRESENT_VELOCITY, RETURN_DELAY_TIME, TORQUE_ENABLE, wire_ns,
+    BUS_WATCHDOG, CURRENT_LIMIT, FIRMWARE_VERSION, GOAL_CURRENT, HARDWARE_ERROR_STATUS, ID, MODEL_NUMBER,
+    OPERATING_MODE, PRESENT_CURRENT, PRESENT_POSITION, PRESENT_VELOCITY, RETURN_DELAY_TIME, TORQUE_ENABLE,
+    WATCHDOG_ERROR, wire_ns,
 };
 use crate::config::check_ms;
 use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
@@ -92,6 +94,10 @@ pub struct FakeDynamixelConfig {
     pub idle_timeout_ms: f64,
     /// Pace each packet by its bytes at the baud rate plus the return delay. Default true.
     pub pace_bytes: bool,
+    /// Whether the devices answer Fast Sync Read (0x8A), as X-series servos do from firmware
+    /// v45; false: they ignore it, as an older firmware or a board without it would. Default
+    /// true.
+    pub fast_sync_read: bool,
     /// Seed of the impairments. Default 0.
     pub seed: u64,
     /// Impairments. Default none.
@@ -106,6 +112,7 @@ impl Default for FakeDynamixelConfig {
             host_timeout_ms: 10_000.0,
             idle_timeout_ms: 2_000.0,
             pace_bytes: true,
+            fast_sync_read: true,
             seed: 0,
             impair: BusImpairment::default(),
         }
@@ -225,6 +232,8 @@ pub struct FakeDynamixelReport {
     pub writes: u64,
     /// Sync Reads.
     pub sync_reads: u64,
+    /// Fast Sync Reads.
+    pub fast_sync_reads: u64,
     /// Sync Writes.
     pub sync_writes: u64,
     /// Bulk Reads.
@@ -239,6 +248,11 @@ pub struct FakeDynamixelReport {
     pub replies_damaged: u64,
     /// Replies that carried the Alert bit.
     pub alert_replies: u64,
+    /// Bus Watchdog errors: an actuator with its torque on heard no instruction for longer than
+    /// its Bus Watchdog (98) and stopped (Goal Current 0, Bus Watchdog -1).
+    pub bus_watchdog_errors: u64,
+    /// Goal Current writes an actuator refused while its Bus Watchdog error was latched.
+    pub goal_writes_refused: u64,
     /// Arm periods stepped.
     pub ticks: u64,
     /// Lockstep: the final state got its answer.
@@ -362,6 +376,11 @@ impl Device {
         self.actuator.is_some() && self.u8_at(HARDWARE_ERROR_STATUS) != 0
     }
 
+    /// Bus Watchdog (98) -1: the error is latched until 0 is written there.
+    fn watchdog_error(&self) -> bool {
+        self.actuator.is_some() && self.u8_at(BUS_WATCHDOG) == WATCHDOG_ERROR
+    }
+
     /// Checks a write of `len` bytes at `address`: an error number, or 0.
     fn write_error(&self, address: u16, len: usize) -> u8 {
         let end = usize::from(address) + len;
@@ -370,6 +389,9 @@ impl Device {
         } else if self.actuator.is_some() && address < TORQUE_ENABLE && self.torque() {
             // EEPROM with the torque on.
             status_error::ACCESS
+        } else if self.watchdog_error() && (address..address + len as u16).contains(&GOAL_CURRENT) {
+            // The goal values are read-only while the Bus Watchdog error is latched.
+            status_error::DATA_RANGE
         } else {
             0
         }
@@ -391,6 +413,8 @@ struct Bus<'a, const N: usize> {
     out: [u8; 2 * MAX_PACKET],
     /// A Goal Current Sync Write came since the last real-time step.
     written: bool,
+    /// When the last instruction packet came (the Bus Watchdog's clock).
+    heard: Option<Instant>,
     done: bool,
 }
 
@@ -484,6 +508,31 @@ impl<const N: usize> Bus<'_, N> {
         self.refresh();
     }
 
+    /// The Bus Watchdog at `now`: an actuator with its torque on and Bus Watchdog 1..=127 that
+    /// has heard no instruction packet for longer than that many 20 ms stops: Goal Current 0,
+    /// Bus Watchdog -1 (the e-manual's Bus Watchdog Error; cleared by writing 0 there).
+    fn watch(&mut self, now: Instant) {
+        let Some(heard) = self.heard else { return };
+        let mut tripped = false;
+        for t in 0..2 {
+            let d = &mut self.devices[self.tendon[t]];
+            let units = d.u8_at(BUS_WATCHDOG);
+            if d.torque()
+                && (1..=127).contains(&units)
+                && now.saturating_duration_since(heard) > Duration::from_millis(20 * u64::from(units))
+            {
+                d.set(BUS_WATCHDOG, &[WATCHDOG_ERROR]);
+                d.set(GOAL_CURRENT, &0i16.to_le_bytes());
+                self.report.bus_watchdog_errors += 1;
+                tripped = true;
+                tracing::warn!(id = d.id, silent_ms = units as u64 * 20, "fake bus: Bus Watchdog error");
+            }
+        }
+        if tripped {
+            self.refresh_currents();
+        }
+    }
+
     /// A Sync Write of Goal Current: lockstep steps (or, after the final tick, ends).
     fn on_goal(&mut self) {
         self.written = true;
@@ -563,6 +612,7 @@ pub fn run<const N: usize>(
         draws: Draws(config.seed),
         out: [0; 2 * MAX_PACKET],
         written: false,
+        heard: None,
         done: false,
     };
     bus.refresh();
@@ -581,6 +631,7 @@ pub fn run<const N: usize>(
             Some(h) if now - h > Duration::from_secs_f64(config.idle_timeout_ms * 1e-3) => break,
             _ => {}
         }
+        bus.watch(now);
         // Real time: the arm's clock, from the Torque Enable on.
         if plant_config.pacing == Pacing::RealTime {
             if start.is_none() && bus.started() {
@@ -630,6 +681,8 @@ pub fn run<const N: usize>(
                 }
             };
             bus.report.instructions += 1;
+            bus.watch(arrived);
+            bus.heard = Some(arrived);
             replies.clear();
             execute(&mut bus, &frame, decoder.params(&frame), &mut replies);
             send_replies(&mut bus, pty, &frame, &replies, arrived)?;
@@ -687,6 +740,8 @@ fn execute<const N: usize>(bus: &mut Bus<'_, N>, frame: &Frame, p: &[u8], replie
                     if matches!(u16_at(0), TORQUE_ENABLE | GOAL_CURRENT) {
                         bus.refresh_currents();
                     }
+                } else if error == status_error::DATA_RANGE {
+                    bus.report.goal_writes_refused += 1;
                 }
                 replies.push(Reply::Empty(d, error));
             }
@@ -695,10 +750,11 @@ fn execute<const N: usize>(bus: &mut Bus<'_, N>, frame: &Frame, p: &[u8], replie
             bus.report.sync_writes += 1;
             let (address, count) = (u16_at(0), usize::from(u16_at(2)));
             for entry in p[4..].chunks_exact(1 + count) {
-                if let Some(d) = index(bus, entry[0])
-                    && bus.devices[d].write_error(address, count) == 0
-                {
-                    bus.devices[d].set(address, &entry[1..]);
+                let Some(d) = index(bus, entry[0]) else { continue };
+                match bus.devices[d].write_error(address, count) {
+                    0 => bus.devices[d].set(address, &entry[1..]),
+                    status_error::DATA_RANGE => bus.report.goal_writes_refused += 1,
+                    _ => {}
                 }
             }
             if address == GOAL_CURRENT || address == TORQUE_ENABLE {
@@ -708,8 +764,14 @@ fn execute<const N: usize>(bus: &mut Bus<'_, N>, frame: &Frame, p: &[u8], replie
                 bus.on_goal();
             }
         }
-        instruction::SYNC_READ if p.len() >= 4 => {
-            bus.report.sync_reads += 1;
+        instruction::SYNC_READ | instruction::FAST_SYNC_READ
+            if p.len() >= 4 && (frame.instruction == instruction::SYNC_READ || bus.config.fast_sync_read) =>
+        {
+            if frame.instruction == instruction::SYNC_READ {
+                bus.report.sync_reads += 1;
+            } else {
+                bus.report.fast_sync_reads += 1;
+            }
             let (address, count) = (u16_at(0), u16_at(2));
             for &id in &p[4..] {
                 replies.extend(index(bus, id).map(|d| Reply::Data(d, address, count)));
@@ -744,12 +806,18 @@ fn send_replies<const N: usize>(
     w.instructions_ns += instruction_ns;
     match frame.instruction {
         instruction::SYNC_WRITE => w.sync_write_ns += instruction_ns,
-        instruction::SYNC_READ | instruction::BULK_READ => w.read_instructions_ns += instruction_ns,
+        instruction::SYNC_READ | instruction::FAST_SYNC_READ | instruction::BULK_READ => {
+            w.read_instructions_ns += instruction_ns
+        }
         _ => {}
     }
     let mut at = arrived + Duration::from_nanos(instruction_ns);
     let mut params = [0u8; 256];
-    for reply in replies {
+    // A Fast Sync Read's replies are the blocks of one packet: the first carries its header,
+    // each goes on from the CRC of the ones before it.
+    let fast = frame.instruction == instruction::FAST_SYNC_READ;
+    let mut fast_crc = 0;
+    for (slot, reply) in replies.iter().enumerate() {
         let (d, n, mut error) = match *reply {
             Reply::Ping(d) => {
                 let t = &bus.devices[d].table;
@@ -759,7 +827,9 @@ fn send_replies<const N: usize>(
             Reply::Data(d, address, count) => {
                 let (a, c) = (usize::from(address), usize::from(count).min(256));
                 if a + c > TABLE {
-                    (d, 0, status_error::ACCESS)
+                    // A block of a Fast Sync Read keeps its width: zeros under the error.
+                    params[..c].fill(0);
+                    (d, if fast { c } else { 0 }, status_error::ACCESS)
                 } else {
                     params[..c].copy_from_slice(&bus.devices[d].table[a..a + c]);
                     (d, c, 0)
@@ -773,7 +843,19 @@ fn send_replies<const N: usize>(
         }
         let id = device.id;
         let delay_ns = u64::from(device.u8_at(RETURN_DELAY_TIME)) * 2_000;
-        let len = encode_status(&mut bus.out, id, error, &params[..n]);
+        let len = if fast {
+            let head = if slot == 0 {
+                fast_crc = encode_fast_header(&mut bus.out, replies.len(), n);
+                FAST_HEADER
+            } else {
+                0
+            };
+            let (k, next) = encode_fast_block(&mut bus.out[head..], fast_crc, error, id, &params[..n]);
+            fast_crc = next;
+            head + k
+        } else {
+            encode_status(&mut bus.out, id, error, &params[..n])
+        };
         let reply_ns = wire_ns(len, baud);
         let w = &mut bus.report.wire;
         w.return_delay_ns += delay_ns;
@@ -783,10 +865,16 @@ fn send_replies<const N: usize>(
         let i = bus.config.impair;
         if impaired && i.drop_reply > 0.0 && bus.draws.uniform() < i.drop_reply {
             bus.report.replies_dropped += 1;
+            if fast {
+                // The devices behind a silent one in a Fast Sync Read never hear their turn.
+                break;
+            }
             continue;
         }
         if impaired && i.bad_crc > 0.0 && bus.draws.uniform() < i.bad_crc {
-            bus.out[len - 1] ^= 0x5A;
+            // A Fast Sync Read's block: its last data byte (its CRC goes on into the next
+            // block's); a status packet: its CRC.
+            bus.out[if fast { len - 3 } else { len - 1 }] ^= 0x5A;
             bus.report.replies_damaged += 1;
         }
         if error & status_error::ALERT != 0 {

@@ -13,8 +13,9 @@
 //! deadline.
 //!
 //! Lifecycle: [`DynamixelLink::open`] configures (ping every id, check its model number, torque
-//! off, Return Delay Time, Operating Mode 0 = current, Bus Watchdog); the bridge's first hello
-//! activates (Torque Enable); every cycle one Sync Write of Goal Current and one Sync Read of
+//! off, Return Delay Time, Operating Mode 0 = current, Bus Watchdog cleared and set, one Fast
+//! Sync Read to see that every device answers it); the bridge's first hello activates (Torque
+//! Enable); every cycle one Sync Write of Goal Current and one Fast Sync Read (or Sync Read) of
 //! the present block (126–135) from the actuators and the boards whose registers lie in it,
 //! plus one Bulk Read of the other boards; [`DynamixelLink::deactivate`] (also on drop) writes
 //! the safe tensions, then turns the torque off.
@@ -28,12 +29,13 @@
 
 use super::config::{ActuatorConfig, DynamixelBridgeConfig, Quantity, SensorConfig, TensionLoopConfig};
 use super::units::{TensionLoop, VelocityFilter, tension_to_units, units_to_tension};
-use super::wire::{Decoder, Frame, WireError, instruction, status_error};
+use super::wire::{BROADCAST, Decoder, FastBlock, FastBlocks, Frame, WireError, instruction, status_error};
 use super::{
     BUS_WATCHDOG, CURRENT_CONTROL, GOAL_CURRENT, HARDWARE_ERROR_STATUS, OPERATING_MODE, PRESENT_BYTES,
     PRESENT_FIRST, RETURN_DELAY_TIME, TORQUE_ENABLE, hardware_fault,
 };
 use crate::MAX_JOINTS;
+use crate::bridge::ServoCounters;
 use crate::link::{DeviceCommand, DeviceLink, DeviceState, LinkCounters, LinkError};
 use crate::protocol::StatePayload;
 use dynamixel2::instructions::{SyncWriteData, instruction_id, packet_id};
@@ -130,17 +132,38 @@ pub struct BusCounters {
     pub io_errors: u64,
     /// Sum and largest time of the Sync Writes (ns, the port's write call).
     pub write_ns: (u64, u64),
-    /// Sum and largest time of the Sync Reads (ns, instruction to last reply).
+    /// Sum and largest time of the present block's reads (ns, instruction to last reply).
     pub sync_read_ns: (u64, u64),
+    /// Sum and largest time from the present block's read instruction to the first byte of
+    /// its replies (ns: the instruction's wire time, the return delay and the port's latency).
+    pub first_reply_ns: (u64, u64),
+    /// Sum and largest time from a state to its command (ns: the bridge, the controller and
+    /// back).
+    pub answer_ns: (u64, u64),
     /// Sum and largest time of the Bulk Reads (ns).
     pub bulk_read_ns: (u64, u64),
     /// Sum and largest lateness of a real-time cycle's start past its tick (ns).
     pub start_late_ns: (u64, u64),
+    /// The present block is read with Fast Sync Read (configured, and every device of it
+    /// answered one at configure), else with Sync Read.
+    pub fast_sync_read: bool,
 }
 
 impl BusCounters {
     fn slot(&self, id: u8) -> Option<usize> {
         self.ids[..self.devices].iter().position(|&i| i == id)
+    }
+
+    /// Every device's counts, in read order.
+    pub fn servos(&self) -> Vec<ServoCounters> {
+        (0..self.devices)
+            .map(|s| ServoCounters {
+                id: self.ids[s],
+                no_reply: self.no_reply[s],
+                crc_errors: self.crc_errors[s],
+                alerts: self.alerts[s],
+            })
+            .collect()
     }
 
     /// Missing replies of `id`.
@@ -229,6 +252,15 @@ pub struct DynamixelLink {
     decoder: Box<Decoder>,
     /// The slots the current read instruction addressed.
     slots: std::ops::Range<usize>,
+    /// When the first bytes of the current read's replies came.
+    first_byte: Option<Instant>,
+    /// When the last state was made (its command is due).
+    state_at: Option<Instant>,
+}
+
+/// The instruction that reads the present block.
+fn present_read(fast: bool) -> u8 {
+    if fast { instruction::FAST_SYNC_READ } else { instruction::SYNC_READ }
 }
 
 impl DynamixelLink {
@@ -325,6 +357,8 @@ impl DynamixelLink {
             bus_counters,
             decoder: Box::default(),
             slots: 0..0,
+            first_byte: None,
+            state_at: None,
         };
         link.configure(config)?;
         Ok(link)
@@ -354,9 +388,59 @@ impl DynamixelLink {
             self.write_u8(id, RETURN_DELAY_TIME, delay, "Return Delay Time", setup)?;
             if what == "actuator" {
                 self.write_u8(id, OPERATING_MODE, CURRENT_CONTROL, "Operating Mode 0 (current)", setup)?;
+                // 0 first: it clears a Bus Watchdog error latched before (a host that died).
+                self.write_u8(id, BUS_WATCHDOG, 0, "Bus Watchdog 0 (clear)", setup)?;
                 self.write_u8(id, BUS_WATCHDOG, (c.bus_watchdog_ms / 20) as u8, "Bus Watchdog", setup)?;
             }
         }
+        if c.fast_sync_read {
+            self.bus_counters.fast_sync_read = self.probe_fast_sync_read()?;
+        }
+        Ok(())
+    }
+
+    /// One Fast Sync Read of the present block at configure: whether every device of it
+    /// answered (if not, the cycle reads with Sync Read; the counts are as before it).
+    fn probe_fast_sync_read(&mut self) -> Result<bool, DynamixelError> {
+        let counts = (self.bus_counters, self.counters);
+        self.bus_counters.fast_sync_read = true;
+        let deadline = Instant::now() + Duration::from_millis(u64::from(self.setup_timeout_ms));
+        let answered = match self.present_instruction() {
+            Ok(()) => self.collect_fast(deadline),
+            Err(_) => Ok(false),
+        };
+        (self.bus_counters, self.counters) = counts;
+        let answered = answered.map_err(|e| DynamixelError::Configure {
+            id: match e {
+                LinkError::Fault { id, .. } => id,
+                _ => self.bus_counters.ids[0],
+            },
+            step: "Fast Sync Read of the present block",
+            detail: e.to_string(),
+        })?;
+        if !answered {
+            self.drain();
+            tracing::warn!(
+                "dynamixel: a device did not answer Fast Sync Read; the cycle reads with Sync Read"
+            );
+        }
+        Ok(answered)
+    }
+
+    /// Writes the read instruction of the present block (Fast Sync Read or Sync Read) to the
+    /// actuators and the boards in it; the decoder is cleared for its replies.
+    fn present_instruction(&mut self) -> Result<(), dynamixel2::WriteError> {
+        let (ids, sync) = (self.bus_counters.ids, self.sync);
+        let fast = self.bus_counters.fast_sync_read;
+        self.bus.write_instruction(packet_id::BROADCAST, present_read(fast), 4 + sync, |b| {
+            b[..2].copy_from_slice(&PRESENT_FIRST.to_le_bytes());
+            b[2..4].copy_from_slice(&PRESENT_BYTES.to_le_bytes());
+            b[4..4 + sync].copy_from_slice(&ids[..sync]);
+        })?;
+        self.counters.packets_sent += 1;
+        self.decoder.clear();
+        self.slots = 0..sync;
+        self.first_byte = None;
         Ok(())
     }
 
@@ -504,21 +588,98 @@ impl DynamixelLink {
                 }
                 Some(Err(WireError::BadLength)) => self.counters.decode_errors.bad_length += 1,
                 None => {
-                    if !wait_readable(self.bus.serial_port(), deadline)? {
+                    if !self.fill(deadline)? {
                         return Ok(None);
-                    }
-                    match self.bus.serial_port().read(self.decoder.space()) {
-                        Ok(n) => self.decoder.filled(n),
-                        Err(e)
-                            if matches!(
-                                e.kind(),
-                                ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
-                            ) => {}
-                        Err(e) => return Err(e),
                     }
                 }
             }
         }
+    }
+
+    /// Reads what the port has into the decoder, waiting until `deadline`; false on time-out.
+    fn fill(&mut self, deadline: Instant) -> Result<bool, std::io::Error> {
+        if !wait_readable(self.bus.serial_port(), deadline)? {
+            return Ok(false);
+        }
+        match self.bus.serial_port().read(self.decoder.space()) {
+            Ok(n) => {
+                self.first_byte.get_or_insert_with(Instant::now);
+                self.decoder.filled(n)
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+                ) => {}
+            Err(e) => return Err(e),
+        }
+        Ok(true)
+    }
+
+    /// Reads the one reply to a Fast Sync Read for `self.slots` until `deadline` and checks its
+    /// blocks one by one: a block whose CRC fails is a CRC error of the device whose block it
+    /// was, a block that did not come (the packet cut short at the deadline) a missing reply.
+    /// Whether every block came; an Alert ends the cycle with a fault.
+    fn collect_fast(&mut self, deadline: Instant) -> Result<bool, LinkError> {
+        loop {
+            match self.decoder.next_frame() {
+                Some(Ok(f)) if f.id == BROADCAST && f.instruction == instruction::STATUS => break,
+                // Its blocks say which one was damaged.
+                Some(Err(WireError::Crc { id: BROADCAST })) => break,
+                Some(Ok(_) | Err(WireError::Crc { .. })) => self.counters.unexpected_messages += 1,
+                Some(Err(WireError::BadLength)) => self.counters.decode_errors.bad_length += 1,
+                None => match self.fill(deadline) {
+                    Ok(true) => {}
+                    Ok(false) => break,
+                    Err(_) => {
+                        self.bus_counters.io_errors += 1;
+                        std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                        break;
+                    }
+                },
+            }
+        }
+        let mut alert = None;
+        if !self.decoder.fast_reply().is_empty() {
+            self.counters.packets_received += 1;
+        }
+        let blocks = FastBlocks::new(self.decoder.fast_reply(), usize::from(PRESENT_BYTES));
+        for (slot, block) in self.slots.clone().zip(blocks) {
+            match block {
+                FastBlock::Damaged { .. } => {
+                    self.bus_counters.crc_errors[slot] += 1;
+                    self.counters.decode_errors.bad_crc += 1;
+                    self.damaged[slot] = true;
+                }
+                FastBlock::Good { id, .. } if id != self.bus_counters.ids[slot] => {
+                    self.counters.unexpected_messages += 1;
+                }
+                FastBlock::Good { error, .. } if error & !status_error::ALERT != 0 => {
+                    self.bus_counters.status_errors += 1;
+                }
+                FastBlock::Good { error, id, data } => {
+                    self.data[slot][..data.len()].copy_from_slice(data);
+                    self.got[slot] = true;
+                    if error & status_error::ALERT != 0 {
+                        self.bus_counters.alerts[slot] += 1;
+                        alert = alert.or(Some(id));
+                    }
+                }
+            }
+        }
+        if let Some(id) = alert {
+            return Err(self.fault(id));
+        }
+        let mut complete = true;
+        for s in self.slots.clone() {
+            if !self.got[s] {
+                complete = false;
+                if !self.damaged[s] {
+                    self.bus_counters.no_reply[s] += 1;
+                }
+            }
+        }
+        Ok(complete)
     }
 
     /// Reads the replies to one read instruction for `self.slots` until `deadline`; whether
@@ -608,19 +769,9 @@ impl DynamixelLink {
         let deadline = Instant::now() + self.reply_timeout;
         let began = Instant::now();
         let (ids, sync) = (self.bus_counters.ids, self.sync);
-        let sent =
-            self.bus.write_instruction(packet_id::BROADCAST, instruction_id::SYNC_READ, 4 + sync, |b| {
-                b[..2].copy_from_slice(&PRESENT_FIRST.to_le_bytes());
-                b[2..4].copy_from_slice(&PRESENT_BYTES.to_le_bytes());
-                b[4..4 + sync].copy_from_slice(&ids[..sync]);
-            });
-        self.counters.packets_sent += 1;
-        let mut complete = match sent {
-            Ok(()) => {
-                self.decoder.clear();
-                self.slots = 0..sync;
-                self.collect(deadline)?
-            }
+        let mut complete = match self.present_instruction() {
+            Ok(()) if self.bus_counters.fast_sync_read => self.collect_fast(deadline)?,
+            Ok(()) => self.collect(deadline)?,
             Err(_) => {
                 self.bus_counters.io_errors += 1;
                 std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
@@ -628,6 +779,12 @@ impl DynamixelLink {
             }
         };
         add(&mut self.bus_counters.sync_read_ns, began.elapsed().as_nanos() as u64);
+        if let Some(first) = self.first_byte {
+            add(
+                &mut self.bus_counters.first_reply_ns,
+                first.saturating_duration_since(began).as_nanos() as u64,
+            );
+        }
         let devices = self.bus_counters.devices;
         if complete && devices > sync {
             let began = Instant::now();
@@ -667,6 +824,7 @@ impl DynamixelLink {
             return Ok(None);
         }
         self.bus_counters.cycles += 1;
+        self.state_at = Some(Instant::now());
         Ok(Some(self.state()))
     }
 
@@ -719,6 +877,9 @@ impl DeviceLink for DynamixelLink {
     fn send_command(&mut self, command: &DeviceCommand) -> Result<(), LinkError> {
         if !self.active {
             return Ok(());
+        }
+        if let Some(at) = self.state_at.take() {
+            add(&mut self.bus_counters.answer_ns, at.elapsed().as_nanos() as u64);
         }
         if self.write_tensions(command.command.tension_n).is_err() {
             self.bus_counters.io_errors += 1;

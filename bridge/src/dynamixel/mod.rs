@@ -4,20 +4,24 @@
 //!   boards' registers), validated with errors naming the key.
 //! - [`link`]: [`link::DynamixelLink`], the bridge's [`crate::link::DeviceLink`] over the
 //!   `dynamixel2` crate on a `serial2` port: configure, activate, one Sync Write of Goal Current
-//!   and one Sync Read (+ a Bulk Read for boards outside the present block) per cycle, paced by
-//!   the link itself (a polled bus has no device clock), deactivate.
-//! - [`wire`]: the device side of Protocol 2.0 (instruction packets in, status packets out),
-//!   which only the fake bus speaks; the link's side is the `dynamixel2` crate's.
+//!   and one Fast Sync Read or Sync Read (+ a Bulk Read for boards outside the present block)
+//!   per cycle, paced by the link itself (a polled bus has no device clock), deactivate.
+//! - [`wire`]: the device side of Protocol 2.0 (instruction packets in, status packets out) and
+//!   the link's reader of status packets and Fast Sync Read replies; the link writes its
+//!   instructions with the `dynamixel2` crate.
 //! - [`fake`]: `xneck-fake-dynamixel`, XM430-W350 control tables and sensor boards on one end of
 //!   a pseudo-terminal, the simulated arm behind them, each packet paced by its bytes.
 //! - [`units`]: what both ends and an in-process reference compute identically: tension ↔
 //!   current units, the encoders' counts, the velocity estimate, the tension loop.
+//! - [`twin`]: [`twin::BusTwin`], the bus's quantization between the controller and the arm of
+//!   an in-process run (`xneck run --offline` of a Dynamixel experiment).
 
 pub mod config;
 pub mod fake;
 pub mod fake_cli;
 pub mod link;
 pub mod process_cli;
+pub mod twin;
 pub mod units;
 pub mod wire;
 
@@ -55,8 +59,10 @@ pub const CURRENT_LIMIT: u16 = 38;
 pub const TORQUE_ENABLE: u16 = 64;
 /// Hardware Error Status (1 byte).
 pub const HARDWARE_ERROR_STATUS: u16 = 70;
-/// Bus Watchdog (1 byte, 20 ms units).
+/// Bus Watchdog (1 byte, signed: 0 off, 1..=127 on in 20 ms units, -1 its error latched).
 pub const BUS_WATCHDOG: u16 = 98;
+/// Bus Watchdog -1: the servo heard nothing within its time and stopped; writing 0 clears it.
+pub const WATCHDOG_ERROR: u8 = 0xFF;
 /// Goal Current (2 bytes, signed, current units).
 pub const GOAL_CURRENT: u16 = 102;
 /// Present Current (2 bytes, signed): the first of the present block.

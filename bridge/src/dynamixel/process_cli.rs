@@ -4,7 +4,8 @@
 
 use super::config::{BusConfigError, DynamixelBridgeConfig};
 use super::link::{DynamixelError, DynamixelLink};
-use crate::bridge::{BridgePorts, run};
+use crate::bridge::{BridgeError, BridgePorts, BridgeReport, run};
+use crate::config::BridgeSettings;
 use crate::process_cli::BridgeArgs;
 use std::process::ExitCode;
 use xneck_runtime::control::FaultCause;
@@ -23,6 +24,18 @@ impl xneck_runtime::process::Fault for DynamixelError {
 xneck_runtime::single_cause!(BusConfigError => FaultCause::Setup);
 xneck_common::checked_settings!(DynamixelBridgeConfig);
 
+/// The bridge loop over `link` (as [`run`]); its report names each device's counts
+/// ([`BridgeReport::servos`]).
+pub fn run_on_bus(
+    settings: &BridgeSettings,
+    link: &mut DynamixelLink,
+    ports: &BridgePorts,
+    stop: impl FnMut() -> bool,
+) -> Result<BridgeReport, BridgeError> {
+    let report = run(settings, link, ports, stop)?;
+    Ok(BridgeReport { servos: link.bus_counters().servos(), ..report })
+}
+
 /// Runs the bridge on a Dynamixel bus with `args` (settings: keys of
 /// [`DynamixelBridgeConfig`]); prints the bridge's report as JSON on stdout.
 pub fn main(args: BridgeArgs) -> ExitCode {
@@ -33,7 +46,7 @@ pub fn main(args: BridgeArgs) -> ExitCode {
         let served = context.serve(
             &config.bridge.realtime,
             || ports.connected(true),
-            |context| run(&settings, &mut link, &ports, || context.should_stop()),
+            |context| run_on_bus(&settings, &mut link, &ports, || context.should_stop()),
         );
         link.deactivate();
         served

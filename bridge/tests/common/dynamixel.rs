@@ -4,17 +4,20 @@
 
 use super::{MOVE_S, TARGET_DEG, spawn_controller};
 use std::time::{Duration, Instant};
-use xneck_bridge::bridge::{self, BridgePorts, BridgeReport};
+use xneck_bridge::bridge::{BridgePorts, BridgeReport};
 use xneck_bridge::config::UdpPlantConfig;
-use xneck_bridge::dynamixel::config::{DynamixelBridgeConfig, DynamixelConfig, Quantity, SensorConfig};
+use xneck_bridge::dynamixel::config::{DynamixelBridgeConfig, DynamixelConfig};
 use xneck_bridge::dynamixel::fake::{self, FakeDynamixelConfig, FakeDynamixelReport, FakePty};
 use xneck_bridge::dynamixel::link::{BusCounters, DynamixelLink};
-use xneck_bridge::dynamixel::units::{VelocityFilter, applied_tension};
-use xneck_common::reference::{Quintic, ReferenceProfile};
-use xneck_common::{ArmParams, JointVector, Output, TendonArm, TendonVector};
+use xneck_bridge::dynamixel::process_cli::run_on_bus;
+use xneck_bridge::dynamixel::twin::BusTwin;
+use xneck_common::reference::Quintic;
+use xneck_common::{ArmParams, Output, TendonArm, TendonVector};
 use xneck_controller::{ComputedTorque, ControllerConfig};
+use xneck_offline::closed_loop::{ClosedLoopSettings, StabilityCriterion, simulate};
 use xneck_plant::arm::ArmPlant;
 use xneck_plant::config::{Pacing, PlantConfig};
+use xneck_plant::signal_path::SignalPath;
 use xneck_runtime::ipc::{RunNode, finish_run};
 use xneck_runtime::services::RunServices;
 
@@ -71,7 +74,7 @@ pub fn run_set_with(
             let mut link = DynamixelLink::open(&config).unwrap();
             let give_up = Instant::now() + LIMIT;
             let settings = config.settings().unwrap();
-            let report = bridge::run(&settings, &mut link, &ports, || Instant::now() > give_up);
+            let report = run_on_bus(&settings, &mut link, &ports, || Instant::now() > give_up);
             link.deactivate();
             (report.map_err(|e| format!("{e} ({e:?})")), *link.bus_counters())
         })
@@ -84,21 +87,24 @@ pub fn run_set_with(
     Outcome { fake, bridge, bus, commands }
 }
 
-/// The in-process run of the rest-to-rest move with the bus's quantization: the controller sees
-/// the encoders' counts and their filtered difference, the arm gets the tension of the quantized
-/// Goal Current. Final joint angles.
-pub fn in_process_quantized(output: &Output, fake: &FakeDynamixelConfig, limits: (f64, f64)) -> Vec<f64> {
-    in_process(output, fake, limits, true).last().unwrap().to_vec()
+/// The bus's quantization between the controller and the arm, as the bridge on `fake`'s bus
+/// applies it (its period from the fake's rate).
+pub fn twin(fake: &FakeDynamixelConfig) -> BusTwin {
+    let mut config = bridge_config("in process", &fake.dynamixel, Pacing::Lockstep);
+    config.bridge.device_period_ms = 1e3 / fake.plant.rate_hz;
+    BusTwin::new(&config).unwrap()
 }
 
-/// α at every tick (0..=ticks) of the in-process rest-to-rest move: with the bus's quantization
-/// (`quantized`) or as the sim plant runs it (exact α, the arm's α̇, the tensions unquantized).
-pub fn in_process(
-    output: &Output,
-    fake: &FakeDynamixelConfig,
-    limits: (f64, f64),
-    quantized: bool,
-) -> Vec<[f64; 2]> {
+/// The in-process run of the rest-to-rest move through the bus's quantization ([`twin`]): the
+/// controller sees the encoders' counts and their filtered difference, the arm gets the tension
+/// of the quantized Goal Current. Final joint angles.
+pub fn in_process_quantized(output: &Output, fake: &FakeDynamixelConfig) -> Vec<f64> {
+    in_process(output, fake, &mut twin(fake)).last().unwrap().to_vec()
+}
+
+/// α at every tick (0..=ticks) of the in-process rest-to-rest move on `fake`'s arm through
+/// `path`: [`twin`], or [`Direct`] as the sim plant runs it.
+pub fn in_process(output: &Output, fake: &FakeDynamixelConfig, path: &mut dyn SignalPath) -> Vec<[f64; 2]> {
     let config = ControllerConfig {
         output: output.clone(),
         rate_hz: fake.plant.rate_hz,
@@ -106,49 +112,21 @@ pub fn in_process(
     };
     let arm = TendonArm::<2>::new(ArmParams::default()).unwrap();
     let mut ctc = ComputedTorque::new(arm.clone(), &config).unwrap();
-    let plant_config = &fake.plant;
-    let bus = &fake.dynamixel;
-    let (mut plant, _) =
-        ArmPlant::at_equilibrium(arm, &TendonVector::from(plant_config.initial_tension_n)).unwrap();
-    // As the bridge's settings make it (device_period_ms = 1e3 / rate_hz).
-    let period = Duration::from_secs_f64(1e3 / plant_config.rate_hz * 1e-3);
-    let mut velocity = VelocityFilter::<2>::new(period.as_secs_f64(), bus.velocity_cutoff_hz);
-    let encoder = |j: usize| -> &SensorConfig {
-        bus.sensors.iter().find(|s| s.quantity == Quantity::JointAngle && s.index == j).unwrap()
+    let (mut plant, start) =
+        ArmPlant::at_equilibrium(arm, &TendonVector::from(fake.plant.initial_tension_n)).unwrap();
+    let mut seen = start.alpha;
+    path.angles(start.alpha.as_slice(), seen.as_mut_slice());
+    let reference =
+        Quintic { from: ctc.row().dot(&seen), to: TARGET_DEG.to_radians(), start_s: 0.0, duration_s: MOVE_S };
+    let settings = ClosedLoopSettings {
+        duration_s: fake.plant.duration_s,
+        plant_step_s: fake.plant.step_s,
+        // The verdict plays no part; the window only has to follow the move.
+        criterion: StabilityCriterion {
+            window_s: fake.plant.duration_s - MOVE_S,
+            ..StabilityCriterion::default()
+        },
     };
-    let actuator = |t: usize| bus.actuator(t).unwrap();
-    let mut reference = None;
-    let ticks = plant_config.ticks();
-    let mut samples = Vec::with_capacity(ticks as usize + 1);
-    for k in 0..=ticks {
-        let state = *plant.state();
-        samples.push([state.alpha[0], state.alpha[1]]);
-        let (a, rate) = if quantized {
-            let measured = [encoder(0).quantize(state.alpha[0]), encoder(1).quantize(state.alpha[1])];
-            let rate = velocity.update(&measured);
-            (JointVector::<2>::from_row_slice(&measured), JointVector::<2>::from_row_slice(&rate))
-        } else {
-            (state.alpha, state.alpha_dot)
-        };
-        let reference = *reference.get_or_insert_with(|| Quintic {
-            from: ctc.row().dot(&a),
-            to: TARGET_DEG.to_radians(),
-            start_s: 0.0,
-            duration_s: MOVE_S,
-        });
-        let command = ctc.step(&a, &rate, &reference.sample(k as f64 * period.as_secs_f64()));
-        if k == ticks {
-            break;
-        }
-        let f = command.tensions();
-        let f = [0, 1].map(|t| {
-            let f = f[t].clamp(limits.0, limits.1);
-            if quantized { applied_tension(actuator(t), f) } else { f }
-        });
-        let f = TendonVector::new(f[0], f[1]);
-        for _ in 0..plant_config.steps_per_tick() {
-            plant.step(&f, plant_config.step_s);
-        }
-    }
-    samples
+    let run = simulate(&mut plant, &mut ctc, &reference, &settings, path).unwrap();
+    run.samples.iter().map(|s| [s.state.alpha[0], s.state.alpha[1]]).collect()
 }
