@@ -64,6 +64,9 @@ enum Command {
     /// Fit the arm's parameters to a record (an excitation run or a CSV).
     #[command(subcommand)]
     Identify(cmd::identify::IdentifyCmd),
+    /// Write more of an existing record: its ROS 2 bag.
+    #[command(subcommand)]
+    Record(cmd::record::RecordCmd),
     /// Watch a running split experiment from another machine (runs xneck-watch, built with the gateway).
     #[command(disable_help_flag = true)]
     Watch(cmd::watch::WatchArgs),
@@ -126,6 +129,7 @@ fn main() -> anyhow::Result<ExitCode> {
         Command::Run(a) => cmd::run::run(a, verbose),
         Command::Bench(c) => cmd::bench::run(c),
         Command::Identify(c) => cmd::identify::run(c),
+        Command::Record(c) => cmd::record::run(c),
         Command::Watch(a) => cmd::watch::watch(a),
         Command::BenchEcho(a) => cmd::bench::echo(a),
         Command::PlantProcess(a) => return Ok(xneck_plant_node::cli::main(a)),

@@ -3,6 +3,7 @@
 //!
 //! - one CSV per stream that published (`joint_state.csv`, `tension_command.csv`, …),
 //! - `run.mcap` (JSON messages with a JSON schema per channel; Foxglove Studio opens it),
+//! - `ros2/`, a ROS 2 bag of the arm's streams in standard message types ([`ros2`]),
 //! - `angles.png`, `tensions.png`, `tracking.png` (the target and its desired value, the error;
 //!   with a stand-in controlled row, that row and its reference apart), `latency.png` (CCDFs on log axes), `jitter.png` (real time: the plant's tick jitter),
 //! - flexible-load runs: `tip_error.png`, `tilt.png` and the case figures (`flexible.rs`),
@@ -22,6 +23,7 @@ mod flexible;
 mod mcap_file;
 pub mod plot;
 mod plots;
+pub mod ros2;
 mod sequence;
 mod stats;
 mod stream;
@@ -146,7 +148,7 @@ impl Default for RecorderConfig {
 /// One stream in `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct StreamSummary {
-    /// Service name, also the MCAP topic.
+    /// Service name; the MCAP topic is it with a leading `/`.
     pub topic: String,
     /// CSV file name, if the stream published.
     pub csv: Option<PathBuf>,
@@ -237,6 +239,7 @@ pub struct Recorder {
     tool_poses: StreamRecorder<ToolPoseCommand>,
     flexible_states: StreamRecorder<FlexibleLoadState>,
     mcap: McapFile,
+    ros2: ros2::Bag,
     /// Reused buffers for CSV cells and MCAP messages.
     text: String,
     json: Vec<u8>,
@@ -280,7 +283,7 @@ impl Recorder {
             .map_err(|source| RecorderError::Io { path: out_dir.to_path_buf(), source })?;
         let node = RunNode::new(run, "recorder")?;
         let every = config.poll_interval;
-        let mcap = McapFile::create(&out_dir.join(MCAP_FILE))?;
+        let mcap = McapFile::create(&out_dir.join(MCAP_FILE), "")?;
         let live = config.live.as_ref().map(LiveView::start).transpose()?;
         Ok(Self {
             run_id: run.run_id().to_string(),
@@ -291,6 +294,7 @@ impl Recorder {
             tool_poses: StreamRecorder::subscribe(&node, run, out_dir, every)?,
             flexible_states: StreamRecorder::subscribe(&node, run, out_dir, every)?,
             mcap,
+            ros2: ros2::Bag::create(out_dir, run.run_id())?,
             text: String::new(),
             json: Vec::new(),
             stats: stats::LoopStats::new(config.nominal_period),
@@ -326,6 +330,7 @@ impl Recorder {
         let load_sim_time = &mut self.load_sim_time_s;
         let flexible = &mut self.flexible;
         let live = &mut self.live;
+        let ros2 = &mut self.ros2;
         let (state_times, jitter_trace) = (&mut self.state_times, &mut self.jitter_trace);
         let (tracking, tracking_trace) = (&mut self.tracking, &mut self.tracking_trace);
         let target_join = &mut self.target_join;
@@ -340,6 +345,7 @@ impl Recorder {
                 jitter_trace.push(s.sim_time_s, deviation_ns as f64 * 1e-3);
             }
             state_times[s.seq as usize % STATE_TIMES] = (s.seq, s.sim_time_s);
+            ros2.on_state(s);
             if let Some(join) = target_join.as_mut() {
                 on_target(tracking, tracking_trace, join.on_state(s));
             }
@@ -365,10 +371,12 @@ impl Recorder {
             if let Some(join) = target_join.as_mut() {
                 on_target(tracking, tracking_trace, join.on_reference(r));
             }
+            ros2.on_reference(r);
             note_arrival(arrivals, arrival);
         })?;
         count += tool_poses.drain(&mut sinks, |p, arrival| {
             flexible.on_pose(p);
+            ros2.on_tool_pose(p);
             note_arrival(arrivals, arrival);
         })?;
         count += flexible_states.drain(&mut sinks, |s, arrival| {
@@ -377,6 +385,7 @@ impl Recorder {
             flexible.on_state(s);
             note_arrival(arrivals, arrival);
         })?;
+        self.ros2.take_error()?;
         let sim_time = self.plant_sim_time_s().map_or(0.0, |[_, last]| last);
         // One of the two state streams carries the run (arm or flexible load).
         let states = self.states.sequence().samples() + self.flexible_states.sequence().samples();
@@ -411,6 +420,7 @@ impl Recorder {
         self.tool_poses.flush()?;
         self.flexible_states.flush()?;
         self.mcap.flush()?;
+        self.ros2.flush()?;
         self.last_flush = Instant::now();
         Ok(())
     }
@@ -436,6 +446,7 @@ impl Recorder {
         self.flush()?;
         self.mcap.finish()?;
         let mut files = vec![PathBuf::from(MCAP_FILE)];
+        files.extend(self.ros2.finish()?);
         if self.trace.len() > 0 {
             for (name, save) in [
                 ("angles.png", plots::StateTrace::save_angles as fn(&_, &Path) -> _),

@@ -126,7 +126,7 @@ impl<T: Recorded> StreamRecorder<T> {
         }
     }
 
-    /// The iceoryx2 service name (also the MCAP topic).
+    /// The iceoryx2 service name (the MCAP topic has a leading `/`).
     pub fn topic(&self) -> &str {
         &self.topic
     }

@@ -177,11 +177,33 @@ fn every_stream_reaches_csv_mcap_plots_and_summary() {
         *per_topic.entry(message.channel.topic.clone()).or_default() += 1;
     }
     let expected: BTreeMap<String, u64> =
-        counts.iter().map(|(stream, n)| (summary.streams[*stream].topic.clone(), *n)).collect();
+        counts.iter().map(|(stream, n)| (format!("/{}", summary.streams[*stream].topic), *n)).collect();
     assert_eq!(per_topic, expected);
     let mcap_summary = mcap::Summary::read(&bytes).unwrap().expect("the file has a summary section");
     assert_eq!(mcap_summary.channels.len(), counts.len());
     assert_eq!(mcap_summary.stats.unwrap().message_count, 1100);
+
+    // The ROS 2 bag, written by the same drain: CDR messages of standard types (their content is
+    // checked against rosbags and mcap-ros2-support by .ci/ros2).
+    let bag = std::fs::read(dir.join("ros2/ros2_0.mcap")).unwrap();
+    let mut per_topic = BTreeMap::<String, u64>::new();
+    for message in mcap::MessageStream::new(&bag).unwrap() {
+        let message = message.unwrap();
+        assert_eq!(message.channel.message_encoding, "cdr");
+        assert_eq!(&message.data[..4], &[0, 1, 0, 0], "the CDR little-endian encapsulation header");
+        *per_topic.entry(message.channel.topic.clone()).or_default() += 1;
+    }
+    let expected = [
+        ("/diagnostics", 1),
+        ("/xneck/joint_states", 500),
+        ("/xneck/reference", 50),
+        ("/xneck/tensions", 500),
+        ("/xneck/tool_pose", 20),
+    ];
+    assert_eq!(per_topic, expected.iter().map(|(t, n)| (t.to_string(), *n)).collect());
+    for file in ["ros2/ros2_0.mcap", "ros2/metadata.yaml"] {
+        assert!(summary.files.contains(&PathBuf::from(file)), "{file}");
+    }
 
     for file in &summary.files {
         assert!(dir.join(file).is_file(), "{} listed but missing", file.display());

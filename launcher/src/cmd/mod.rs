@@ -5,6 +5,7 @@ pub mod ctc;
 pub mod identify;
 pub mod inversion;
 pub mod model;
+pub mod record;
 pub mod run;
 pub mod shaper;
 pub mod simulate;
