@@ -18,8 +18,14 @@
 //! channel no client subscribed to, and a message for a subscribed one goes into the SDK's
 //! per-client queue, which drops its oldest entry when full: a slow or absent client never holds
 //! the recorder up. The full-rate data stay in the MCAP file.
+//!
+//! Clients of the published protocol (`foxglove.websocket.v1`) and of the SDK's
+//! (`foxglove.sdk.v1`, `v1.1`) are both served: the SDK's server listens on a loopback port and
+//! [`front`] on the address asked for.
 
 #![warn(missing_docs)]
+
+pub mod front;
 
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{
@@ -56,6 +62,14 @@ pub enum LiveError {
         addr: SocketAddr,
         /// The SDK's error.
         source: FoxgloveError,
+    },
+    /// The front (the address clients connect to) could not listen.
+    #[error("starting the live view on {addr}: {source}")]
+    Listen {
+        /// The address asked for.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
     },
     /// A channel could not be created.
     #[error("live view channel {topic}: {source}")]
@@ -311,6 +325,8 @@ struct Window {
 pub struct LiveView {
     /// `None` only while dropping.
     server: Option<WebSocketServerHandle>,
+    /// Where clients connect; dropped (stops accepting) after the server stopped.
+    _front: front::Front,
     handle: LiveHandle,
     joint_state: LiveChannel<JointAngles>,
     tensions: LiveChannel<Tensions>,
@@ -328,6 +344,8 @@ pub struct LiveView {
     _context: Arc<Context>,
 }
 
+/// Where the SDK's server listens, on a port of its own, behind the front.
+const SDK_HOST: &str = "127.0.0.1";
 /// The server's name in Foxglove's connection panel.
 const SERVER_NAME: &str = "xneck";
 /// Messages queued per client before the oldest is dropped: 16 s of the five channels at 200 Hz,
@@ -350,14 +368,18 @@ impl LiveView {
             .name(SERVER_NAME)
             .message_backlog_size(BACKLOG)
             .context(&context)
-            .bind(config.addr.ip().to_string(), config.addr.port())
+            .bind(SDK_HOST, 0)
             .listener(Arc::new(Subscriptions(subscriptions.clone())))
             .start_blocking()
             .map_err(|source| LiveError::Server { addr: config.addr, source })?;
-        let addr = SocketAddr::new(config.addr.ip(), server.port());
+        let backend = SocketAddr::new(SDK_HOST.parse().expect("an address"), server.port());
+        let front = front::Front::start(config.addr, backend)
+            .map_err(|source| LiveError::Listen { addr: config.addr, source })?;
+        let addr = front.addr();
         let period_ns = config.period_ns();
         Ok(Self {
             server: Some(server),
+            _front: front,
             handle: LiveHandle { addr, subscriptions },
             joint_state,
             tensions,
