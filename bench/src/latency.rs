@@ -3,6 +3,7 @@
 //! their comparison with the bare ping-pong.
 
 use super::BenchError;
+use super::host_timer::{self, TimerLateness, late_runs};
 use super::load::{CpuHog, Load};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -75,6 +76,15 @@ pub struct LatencyVariant {
     /// The hypervisor's steal time during the run, per CPU (the summary's `host_steal`).
     #[serde(default)]
     pub host_steal: Option<HostSteal>,
+    /// (late ticks, late stalls) of the plant's states in the record: states published more
+    /// than half a period after their tick, each tick of a stall counted (the plant's
+    /// `late_states`), and the stalls (runs of late ticks) counted once ([`late_runs`]).
+    #[serde(default)]
+    pub late_states: Option<(u64, u64)>,
+    /// The host's own timer lateness on the plant's CPU, at the plant's priority and rate,
+    /// measured right after the run for as long ([`host_timer`]).
+    #[serde(default)]
+    pub host_timer: Option<TimerLateness>,
     /// (s since the first state, interval − period µs) of the plant's ticks; plots only.
     #[serde(skip)]
     pub jitter_series: Vec<(f64, f64)>,
@@ -128,6 +138,8 @@ impl LatencyVariant {
                 })
                 .collect(),
             host_steal: summary.host_steal.clone(),
+            late_states: None,
+            host_timer: None,
             jitter_series: Vec::new(),
         }
     }
@@ -140,20 +152,24 @@ impl LatencyVariant {
         }
     }
 
-    /// Reads the plant's tick intervals from the run's `joint_state.csv` (for the jitter plot).
-    pub fn load_jitter_series(&mut self) {
+    /// Reads the plant's states from the run's `joint_state.csv`: the tick intervals (for the
+    /// jitter plot) and the late states.
+    pub fn load_state_figures(&mut self) {
         let period_us = 1e6 / self.rate_hz;
         let Ok(mut reader) = csv::Reader::from_path(self.run_dir.join("joint_state.csv")) else { return };
-        let Some(column) = reader.headers().ok().and_then(|h| h.iter().position(|c| c == "publish_stamp_ns"))
-        else {
-            return;
-        };
-        let stamps: Vec<u64> =
-            reader.records().flatten().filter_map(|r| r.get(column).and_then(|v| v.parse().ok())).collect();
-        let Some(&first) = stamps.first() else { return };
-        self.jitter_series = stamps
+        let Some(headers) = reader.headers().ok().cloned() else { return };
+        let column = |name: &str| headers.iter().position(|c| c == name);
+        let (Some(seq), Some(stamp)) = (column("seq"), column("publish_stamp_ns")) else { return };
+        let states: Vec<(u64, u64)> = reader
+            .records()
+            .flatten()
+            .filter_map(|r| Some((r.get(seq)?.parse().ok()?, r.get(stamp)?.parse().ok()?)))
+            .collect();
+        let Some(&(_, first)) = states.first() else { return };
+        self.late_states = Some(late_runs(&states, self.rate_hz));
+        self.jitter_series = states
             .windows(2)
-            .map(|w| ((w[1] - first) as f64 * 1e-9, (w[1] as f64 - w[0] as f64) * 1e-3 - period_us))
+            .map(|w| ((w[1].1 - first) as f64 * 1e-9, (w[1].1 as f64 - w[0].1 as f64) * 1e-3 - period_us))
             .collect();
     }
 }
@@ -362,7 +378,10 @@ fn run_one(
     )
     .map_err(|e| BenchError::Run(format!("{e:#}")))?;
     let mut v = LatencyVariant::from_summary(&summary, &run_dir, load, rate, strategy);
-    v.load_jitter_series();
+    v.load_state_figures();
+    // The same CPU, priority and rate as the plant, with the same load, right after the run.
+    let duration = std::time::Duration::from_secs_f64(plan.duration_s);
+    v.host_timer = Some(host_timer::measure(rate, duration, &plan.plant_realtime)?);
     Ok(v)
 }
 

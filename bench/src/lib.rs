@@ -1,12 +1,14 @@
 //! Latency benchmarks (`xneck bench`): real runs of the process set measured against the bare
 //! transport ping-pong (`xneck-pingpong`) in one invocation ([`latency`]), the loads they run
-//! under ([`load`]), the machine description every report starts with ([`Machine`]), and the
-//! report files ([`report`]: `bench.json`, `bench.md`, PNG plots).
+//! under ([`load`]), the host's own timer lateness beside the plant's ([`host_timer`]), the
+//! machine description every report starts with ([`Machine`]), and the report files
+//! ([`report`]: `bench.json`, `bench.md`, PNG plots).
 //!
 //! Rules: every figure comes from a run of this code on the machine the report describes; the
 //! report says which command produced it; nothing here asserts a timing.
 #![warn(missing_docs)]
 
+pub mod host_timer;
 pub mod latency;
 pub mod load;
 pub mod report;

@@ -6,7 +6,7 @@ use super::{BenchError, Machine};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use xneck_pingpong::transport::{Mode, VariantResult};
+use xneck_pingpong::transport::{Mode, Transport, VariantResult};
 use xneck_record::plot::{Curve, LogPanel, save_log_png};
 use xneck_runtime::latency::{Distribution, Percentiles};
 
@@ -88,18 +88,19 @@ pub fn markdown(report: &BenchReport) -> String {
         let _ = writeln!(
             s,
             "Round trip in µs (periodic: coordinated-omission corrected; `raw p99.9` without); forward and \
-             return one-way p50 in µs; CPU in % of one core while measuring (ping thread / echo process).\n"
+             return one-way p50 in µs; × futex: p50 over the `futex` row's of the same mode and size (the \
+             limit, same invocation); CPU in % of one core while measuring (ping thread / echo process).\n"
         );
         let _ = writeln!(
             s,
-            "| transport | mode | bytes | exchanges | p50 | p90 | p99 | p99.9 | p99.99 | max | raw p99.9 | fwd p50 | ret p50 | lost | CPU ping/echo | notifies skipped |"
+            "| transport | mode | bytes | exchanges | p50 | × futex | p90 | p99 | p99.9 | p99.99 | max | raw p99.9 | fwd p50 | ret p50 | lost | CPU ping/echo | notifies skipped |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
         for v in &report.transport {
             if let Some(why) = &v.skipped {
                 let _ = writeln!(
                     s,
-                    "| {} | {} | {} | skipped: {why} |||||||||||||",
+                    "| {} | {} | {} | skipped: {why} ||||||||||||||",
                     v.transport.name(),
                     v.mode.label(),
                     v.message_bytes.0
@@ -115,13 +116,14 @@ pub fn markdown(report: &BenchReport) -> String {
             };
             let _ = writeln!(
                 s,
-                "| {} | {} | {}/{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} |",
+                "| {} | {} | {}/{} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} | {}/{} |",
                 v.transport.name(),
                 v.mode.label(),
                 v.message_bytes.0,
                 v.message_bytes.1,
                 v.exchanges,
                 p(&v.round_trip, |x| x.p50_us),
+                over_futex(v, &report.transport),
                 p(&v.round_trip, |x| x.p90_us),
                 p(&v.round_trip, |x| x.p99_us),
                 p(&v.round_trip, |x| x.p999_us),
@@ -194,6 +196,7 @@ pub fn markdown(report: &BenchReport) -> String {
                 cpu.join(", "),
             );
         }
+        late_states_table(&mut s, &report.latency);
     }
     if !report.latency.is_empty() {
         let _ = writeln!(
@@ -463,4 +466,139 @@ pub fn write(dir: &Path, report: &BenchReport) -> Result<(), BenchError> {
     std::fs::write(dir.join("bench.json"), json).map_err(BenchError::io("writing bench.json"))?;
     std::fs::write(dir.join("bench.md"), markdown(report)).map_err(BenchError::io("writing bench.md"))?;
     Ok(())
+}
+
+/// The plant's late states beside the host's own timer lateness on its CPU, both counted both
+/// ways (every late tick; one per stall).
+fn late_states_table(s: &mut String, runs: &[LatencyVariant]) {
+    let _ = writeln!(
+        s,
+        "\nLate states beside the host's timer: the plant's states published more than half a period \
+         after their tick (ticks: every tick of a stall; stalls: each run of late ticks once), and a \
+         timer thread with the plant's CPU, priority and rate sleeping to absolute deadlines for as \
+         long right after the run (cyclictest's measure: ticks, every deadline it woke more than half \
+         a period after; stalls, one per late wake-up). Ratio: the plant's over the timer's.\n"
+    );
+    let _ = writeln!(
+        s,
+        "| load | round | rate | strategy | plant late ticks | plant late stalls | timer late ticks | timer late stalls | ratio ticks / stalls | timer p50 | timer p99.9 | timer max |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for v in runs {
+        let count = |n: Option<u64>| n.map_or("–".into(), |n| n.to_string());
+        let timer = v.host_timer.as_ref();
+        let ratio = |plant: Option<u64>, host: Option<u64>| match (plant, host) {
+            (Some(p), Some(h)) if h > 0 => format!("{:.1}", p as f64 / h as f64),
+            (Some(0), Some(0)) => "–".into(),
+            (Some(_), Some(_)) => "∞".into(),
+            _ => "–".into(),
+        };
+        let (ticks, stalls) = (v.late_states.map(|l| l.0), v.late_states.map(|l| l.1));
+        let (timer_ticks, timer_stalls) = (timer.map(|t| t.late_ticks), timer.map(|t| t.late_stalls));
+        let pct = |f: fn(&Percentiles) -> f64| {
+            opt_us(timer.and_then(|t| t.lateness.as_ref()).map(|d| f(&d.percentiles)))
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} Hz | {} | {} | {} | {} | {} | {} / {} | {} | {} | {} |",
+            v.load.name(),
+            v.round + 1,
+            v.rate_hz,
+            v.strategy.name(),
+            count(ticks),
+            count(stalls),
+            count(timer_ticks),
+            count(timer_stalls),
+            ratio(ticks, timer_ticks),
+            ratio(stalls, timer_stalls),
+            pct(|p| p.p50_us),
+            pct(|p| p.p999_us),
+            pct(|p| p.max_us),
+        );
+    }
+}
+
+/// `v`'s round trip p50 over the bare futex row's of the same mode and size, as `2.4×`.
+fn over_futex(v: &VariantResult, rows: &[VariantResult]) -> String {
+    let p50 = |r: &VariantResult| r.round_trip.as_ref().map(|d| d.percentiles.p50_us);
+    let limit = rows
+        .iter()
+        .find(|r| r.transport == Transport::Futex && r.mode == v.mode && r.payload_size == v.payload_size)
+        .and_then(p50);
+    match (p50(v), limit) {
+        (Some(a), Some(b)) if b > 0.0 => format!("{:.2}×", a / b),
+        _ => "–".into(),
+    }
+}
+
+/// The round trip p50 of the natural-size row of `transport` in `mode`, if it ran.
+fn p50_of(rows: &[VariantResult], transport: Transport, mode: Mode) -> Option<f64> {
+    rows.iter()
+        .find(|r| r.transport == transport && r.mode == mode && r.payload_size == 0)
+        .and_then(|r| r.round_trip.as_ref())
+        .map(|d| d.percentiles.p50_us)
+}
+
+/// The targets against the limit, per natural-size iceoryx2 row: round trip p50 ≤ the Unix
+/// socket's and ≤ 1.5× the bare futex row's in the same mode (where both ran).
+pub fn limit_targets(rows: &[VariantResult]) -> Vec<TargetCheck> {
+    rows.iter()
+        .filter(|v| v.payload_size == 0 && matches!(v.transport, Transport::Iceoryx2(_)))
+        .filter_map(|v| {
+            let p50 = v.round_trip.as_ref()?.percentiles.p50_us;
+            let futex = p50_of(rows, Transport::Futex, v.mode)?;
+            let unix = p50_of(rows, Transport::Unix, v.mode);
+            Some(TargetCheck {
+                target: format!(
+                    "{} {}: round trip p50 ≤ the Unix socket's and ≤ 1.5× the futex row's",
+                    v.transport.name(),
+                    v.mode.label()
+                ),
+                measured: format!(
+                    "{} µs; unix {}; futex {} µs ({:.2}×)",
+                    fmt_us(p50),
+                    unix.map_or("not run".into(), |u| format!("{} µs", fmt_us(u))),
+                    fmt_us(futex),
+                    p50 / futex
+                ),
+                met: Some(p50 <= 1.5 * futex && unix.is_none_or(|u| p50 <= u)),
+            })
+        })
+        .collect()
+}
+
+/// The loop's targets against the limit, per real run: its round trip p50 ≤ 2× the bare futex
+/// row's at the same rate, and its late ticks ≤ 2× the host timer's after it.
+pub fn loop_limit_targets(runs: &[LatencyVariant], bare: &[VariantResult]) -> Vec<TargetCheck> {
+    let mut checks = Vec::new();
+    for v in runs {
+        let what =
+            format!("{} Hz, {}, {}, round {}", v.rate_hz, v.strategy.name(), v.load.name(), v.round + 1);
+        let futex = p50_of(bare, Transport::Futex, Mode::Periodic { rate_hz: v.rate_hz });
+        if let (Some(rt), Some(futex)) = (v.round_trip.as_ref(), futex) {
+            checks.push(TargetCheck {
+                target: format!("{what}: loop round trip p50 ≤ 2× the bare futex row's"),
+                measured: format!(
+                    "{} vs {} µs ({:.2}×)",
+                    fmt_us(rt.p50_us),
+                    fmt_us(futex),
+                    rt.p50_us / futex
+                ),
+                met: Some(rt.p50_us <= 2.0 * futex),
+            });
+        }
+        if let (Some((late, stalls)), Some(timer)) = (v.late_states, v.host_timer.as_ref()) {
+            checks.push(TargetCheck {
+                target: format!("{what}: plant's late states ≤ 2× the host timer's (ticks; stalls)"),
+                measured: format!(
+                    "ticks {late} vs {}, stalls {stalls} vs {} (of {} ticks)",
+                    timer.late_ticks,
+                    timer.late_stalls,
+                    v.states_published.map_or("–".into(), |n| n.to_string())
+                ),
+                met: Some(late <= 2 * timer.late_ticks && stalls <= 2 * timer.late_stalls),
+            });
+        }
+    }
+    checks
 }

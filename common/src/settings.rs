@@ -54,12 +54,24 @@ pub enum WaitStrategy {
     /// blocks again. Low latency of a spinning reader for periodic streams, no system call on
     /// the writer's side, without burning the whole period.
     Predictive,
+    /// Block on a futex word in the run's shared memory beside the stream, which the writer
+    /// bumps after each sample and wakes only while a reader sleeps on it: one system call on
+    /// each side instead of iceoryx2's event socket (`sendto`, then `ppoll` and `recv`). No
+    /// spin, so a reader at a higher priority on its writer's CPU never holds the writer off.
+    Futex,
 }
 
 impl WaitStrategy {
     /// Every strategy, in the order of the documentation.
-    pub const ALL: [WaitStrategy; 6] =
-        [Self::Auto, Self::Event, Self::BusyPoll, Self::Hybrid, Self::WaiterFlag, Self::Predictive];
+    pub const ALL: [WaitStrategy; 7] = [
+        Self::Auto,
+        Self::Event,
+        Self::BusyPoll,
+        Self::Hybrid,
+        Self::WaiterFlag,
+        Self::Predictive,
+        Self::Futex,
+    ];
 
     /// The name used in configuration files and on the command line.
     pub fn name(self) -> &'static str {
@@ -70,6 +82,7 @@ impl WaitStrategy {
             Self::Hybrid => "hybrid",
             Self::WaiterFlag => "waiter-flag",
             Self::Predictive => "predictive",
+            Self::Futex => "futex",
         }
     }
 
@@ -79,12 +92,12 @@ impl WaitStrategy {
     }
 
     /// The strategy of a reader pinned to the CPU its writer is pinned to: `auto` blocks as
-    /// `event` there, every other strategy is kept as asked. A spin on the writer's CPU cannot
+    /// `futex` there, every other strategy is kept as asked. A spin on the writer's CPU cannot
     /// catch its sample: at the writer's SCHED_FIFO priority or above it holds the writer off
     /// the CPU until the spin ends, below it the writer runs first anyway.
     pub fn beside_its_writer(self) -> Self {
         match self {
-            Self::Auto => Self::Event,
+            Self::Auto => Self::Futex,
             other => other,
         }
     }

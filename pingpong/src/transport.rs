@@ -2,7 +2,8 @@
 //! publishes a [`JointState`]; a separate answering process (this executable's hidden
 //! `__bench-echo` subcommand, [`echo_main`]) answers each with a [`TensionCommand`] echoing the
 //! state's stamp. Transports: iceoryx2 through xneck's own IPC layer with each
-//! [`WaitStrategy`], UDP on loopback and a Unix datagram socket (the same struct bytes), and
+//! [`WaitStrategy`], UDP on loopback and a Unix datagram socket (the same struct bytes), a bare
+//! futex on shared memory (the limit: a copy and one `FUTEX_WAKE` each way, nothing else), and
 //! Zenoh: the gateway path between two hosts on this machine, and Zenoh peer to peer. Zenoh is
 //! linked by the gateway crate only: its rows run its executables (`xneck-gateway`,
 //! `xneck-zenoh-bench`, beside this one) and are skipped, with the reason, when they are not
@@ -33,12 +34,14 @@ use std::net::UdpSocket;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
+use xneck_runtime::futex::{SharedSegment, Waited, wait, wake_all};
 use xneck_runtime::gateway::{
     GATEWAY_EXECUTABLE as GATEWAY, GatewayConfig, GatewayReport, Stream, free_loopback_endpoint,
 };
 use xneck_runtime::ipc::{
-    Inlet, Outlet, RunNode, StopFlag, WaitReport, WaitStrategy, finish_run, monotonic_ns,
+    Inlet, Outlet, RunNode, StopFlag, WaitReport, WaitStrategy, finish_run, futex_segment, monotonic_ns,
 };
 use xneck_runtime::latency::{Distribution, histogram};
 use xneck_runtime::messages::{JointState, TensionCommand};
@@ -55,6 +58,10 @@ pub enum Transport {
     Udp,
     /// Unix datagram sockets, blocking receives.
     Unix,
+    /// The physical limit: the message bytes copied into a shared-memory object, a sequence
+    /// word beside them bumped and woken (`FUTEX_WAKE` every time), the reader sleeping in
+    /// `FUTEX_WAIT` on it. No iceoryx2, no socket.
+    Futex,
     /// The path between two hosts of a split run, on this machine: iceoryx2 at both ends (the
     /// default wait strategy), in two iceoryx2 domains joined only by two `xneck-gateway`
     /// processes over Zenoh on loopback TCP. The run's own message types only (natural size).
@@ -73,7 +80,7 @@ impl Transport {
         WaitStrategy::ALL
             .into_iter()
             .map(Self::Iceoryx2)
-            .chain([Self::Udp, Self::Unix, Self::Gateway, Self::Zenoh])
+            .chain([Self::Udp, Self::Unix, Self::Futex, Self::Gateway, Self::Zenoh])
             .collect()
     }
 
@@ -83,6 +90,7 @@ impl Transport {
             Self::Iceoryx2(s) => format!("iceoryx2/{}", s.name()),
             Self::Udp => "udp".into(),
             Self::Unix => "unix".into(),
+            Self::Futex => "futex".into(),
             Self::Gateway => "zenoh/gateway".into(),
             Self::Zenoh => "zenoh/peer".into(),
         }
@@ -93,6 +101,7 @@ impl Transport {
         match name {
             "udp" => Ok(Self::Udp),
             "unix" => Ok(Self::Unix),
+            "futex" => Ok(Self::Futex),
             "zenoh/gateway" => Ok(Self::Gateway),
             "zenoh/peer" => Ok(Self::Zenoh),
             other => other
@@ -554,6 +563,100 @@ impl EchoLink for SocketLink {
     }
 }
 
+/// [`Transport::Futex`]: one slot per direction in one shared-memory object, each a sequence
+/// word (its own cache line) and the message bytes after it. The writer copies the bytes, bumps
+/// the word (Release) and wakes it; the reader sleeps while the word holds what it last saw,
+/// then copies the bytes out (after an Acquire load). A ping-pong writes a direction again only
+/// after the answer, so a slot is never written while it is read.
+struct FutexLink {
+    segment: SharedSegment,
+    /// The slot this side writes (0: pings, 1: answers) and the one it reads.
+    out_slot: usize,
+    in_slot: usize,
+    /// Bytes from one slot's start to the next's.
+    stride: usize,
+    /// The sequence last read from `in_slot`.
+    seen: u32,
+    out: Vec<u8>,
+    input: Vec<u8>,
+}
+
+/// The sequence word's cache line before a slot's bytes.
+const FUTEX_SLOT_HEADER: usize = 64;
+
+impl FutexLink {
+    /// This side of the variant's object: the pinging side writes slot 0, the echo slot 1.
+    fn open(services: &RunServices, size: usize, pinging: bool) -> Result<Self, BenchError> {
+        let (state, command) = message_sizes(size);
+        let stride = FUTEX_SLOT_HEADER + state.max(command).next_multiple_of(FUTEX_SLOT_HEADER);
+        let segment = futex_segment(services, "bench/futex", 2 * stride)?;
+        let (out_len, in_len, out_slot) = if pinging { (state, command, 0) } else { (command, state, 1) };
+        let in_slot = 1 - out_slot;
+        let seen = segment.word(in_slot * stride / 4).load(Ordering::Acquire);
+        Ok(Self { segment, out_slot, in_slot, stride, seen, out: vec![0; out_len], input: vec![0; in_len] })
+    }
+
+    fn word(&self, slot: usize) -> &AtomicU32 {
+        self.segment.word(slot * self.stride / 4)
+    }
+
+    fn send_pod<T: bytemuck::Pod>(&mut self, msg: &T) -> Result<(), BenchError> {
+        let bytes = bytemuck::bytes_of(msg);
+        self.out[..bytes.len()].copy_from_slice(bytes);
+        self.segment.write_at(self.out_slot * self.stride + FUTEX_SLOT_HEADER, &self.out);
+        let word = self.word(self.out_slot);
+        word.fetch_add(1, Ordering::Release);
+        wake_all(word).map_err(|e| BenchError::Echo(format!("futex wake: {e}")))?;
+        Ok(())
+    }
+
+    fn receive_pod<T: bytemuck::Pod>(&mut self, timeout: Duration) -> Result<Option<T>, BenchError> {
+        let give_up = Instant::now() + timeout;
+        loop {
+            let now = self.word(self.in_slot).load(Ordering::Acquire);
+            if now != self.seen {
+                self.seen = now;
+                let offset = self.in_slot * self.stride + FUTEX_SLOT_HEADER;
+                self.segment.read_at(offset, &mut self.input);
+                return Ok(Some(bytemuck::pod_read_unaligned(&self.input[..size_of::<T>()])));
+            }
+            let left = give_up.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            match wait(self.word(self.in_slot), now, left) {
+                Ok(Waited::Woken | Waited::TimedOut) => {}
+                Ok(Waited::Interrupted) => return Ok(None),
+                Err(e) => return Err(BenchError::Echo(format!("futex wait: {e}"))),
+            }
+        }
+    }
+}
+
+impl PingLink for FutexLink {
+    fn send(&mut self, state: &JointState) -> Result<(), BenchError> {
+        self.send_pod(state)
+    }
+    fn receive(&mut self, timeout: Duration) -> Result<Option<TensionCommand>, BenchError> {
+        self.receive_pod(timeout)
+    }
+    fn stats(&self) -> LinkStats {
+        LinkStats::default()
+    }
+}
+
+impl EchoLink for FutexLink {
+    fn receive(&mut self, timeout: Duration) -> Result<Option<JointState>, BenchError> {
+        self.receive_pod(timeout)
+    }
+    fn send(&mut self, command: &TensionCommand) -> Result<(), BenchError> {
+        self.send_pod(command)
+    }
+    fn stats(&self) -> LinkStats {
+        LinkStats::default()
+    }
+}
+
 /// Runs every variant of `plan`, calling `progress` after each; `stop` (Ctrl-C) ends early.
 ///
 /// The pinging side runs on a thread of its own, which alone gets `ping_realtime`: the caller's
@@ -793,6 +896,15 @@ fn run_variant(
             result.gateways = reports?;
         }
         Transport::Zenoh => zenoh_variant(plan, &run_id, &mut result)?,
+        Transport::Futex => {
+            let services = RunServices::new(&run_id).map_err(|e| BenchError::Option(e.to_string()))?;
+            let outcome = FutexLink::open(&services, size, true).and_then(|mut link| {
+                let echo = EchoProcess::own(&spec)?;
+                ping_over(&mut link, echo, plan, &mut result, stop)
+            });
+            result.leftover_files = finish_run(&services);
+            outcome?;
+        }
         Transport::Udp | Transport::Unix => {
             let (socket, own_path) = match transport {
                 Transport::Udp => {
@@ -1203,6 +1315,10 @@ pub fn echo_main(spec_json: &str) -> Result<(), BenchError> {
             }
             Ok(report)
         }
+        Transport::Futex => {
+            let services = RunServices::new(&spec.run_id).map_err(|e| BenchError::Option(e.to_string()))?;
+            echo_loop(&mut FutexLink::open(&services, spec.size, false)?, stop)
+        }
         Transport::Zenoh => Err(BenchError::Option(format!("the Zenoh echo is {ZENOH_BENCH}'s"))),
     })
 }
@@ -1302,7 +1418,7 @@ mod tests {
             assert_eq!(Transport::from_name(&t.name()).unwrap(), t);
         }
         assert!(Transport::from_name("iceoryx2/nope").is_err());
-        assert_eq!(Transport::all().len(), 10);
+        assert_eq!(Transport::all().len(), 12);
     }
 
     #[test]

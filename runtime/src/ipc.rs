@@ -20,7 +20,17 @@
 //! on each side between the two steps means at least one of them sees the other, so a sample is
 //! never left without a wake-up. A reader the writer has not heard from (or any reader of another
 //! strategy) is always notified.
+//!
+//! Futex wake-ups ([`WaitStrategy::Futex`]): every stream also has a [`WakeWord`] in a small
+//! shared-memory object of the run (`<prefix><tag of the service>.fx`, removed with the run's
+//! bookkeeping by [`finish_run`]). Every writer bumps it after each sample and wakes it only
+//! while a reader sleeps on it; a futex reader has no iceoryx2 listener and is registered as a
+//! reader that never needs the notify, so a stream read only by futex readers (and polled ones)
+//! costs its writer no `sendto`. Its sleeps are bounded by the same safety net as a waiter-flag
+//! reader's, and a sleep the net ends with a sample waiting and the word unmoved is counted as a
+//! lost wake-up.
 
+use crate::futex::{SharedSegment, Waited, WakeWord};
 use crate::services::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, RECORDER_BUFFER, RunServices};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -137,6 +147,9 @@ const PREDICT_MAX_INTERVAL: Duration = Duration::from_secs(1);
 /// Longest single block of a waiter-flag reader: a safety net, should the protocol ever lose a
 /// wake-up (counted by [`Inlet::timed_out_with_sample`]).
 const WAITER_SAFETY_NET: Duration = Duration::from_millis(10);
+/// The file name ending of a stream's [`WakeWord`] object (after the run's prefix and a tag of
+/// the service).
+const FUTEX_SUFFIX: &str = ".fx";
 /// Waiter-flag readers one writer keeps track of (every reader of a stream, with room to spare).
 const WAITER_SLOTS: usize = MAX_SUBSCRIBERS + 1;
 
@@ -551,9 +564,10 @@ pub fn finish_run(run: &RunServices) -> Vec<PathBuf> {
         remove_dead_nodes(&config);
     }
     let suffix = base_config().global.node.global_mgmt_suffix.to_string();
-    let (bookkeeping, other): (Vec<PathBuf>, Vec<PathBuf>) = leftover_files(run)
-        .into_iter()
-        .partition(|p| p.to_string_lossy().ends_with(&suffix) || is_owner_record_of(run, p));
+    let (bookkeeping, other): (Vec<PathBuf>, Vec<PathBuf>) = leftover_files(run).into_iter().partition(|p| {
+        let name = p.to_string_lossy();
+        name.ends_with(&suffix) || name.ends_with(FUTEX_SUFFIX) || is_owner_record_of(run, p)
+    });
     if other.is_empty() {
         for path in bookkeeping {
             let _ = std::fs::remove_file(path);
@@ -666,6 +680,19 @@ fn parse_prefix(text: &str) -> Option<RunServices> {
     RunServices::new(id).ok()?.in_domain(domain).ok()
 }
 
+/// The run's shared-memory object for futex words of `what` (at least `len` bytes):
+/// `/dev/shm/<prefix><FNV-1a of what>.fx`, private to the user, removed by [`finish_run`] with
+/// the run's bookkeeping (and by [`clean_stale_runs`] with a crashed run's files).
+pub fn futex_segment(run: &RunServices, what: &str, len: usize) -> Result<SharedSegment, IpcError> {
+    let prefix = file_prefix(run);
+    let name = format!("{prefix}{:08x}{FUTEX_SUFFIX}", fnv1a(what.as_bytes()));
+    SharedSegment::open(&name, len).map_err(|e| IpcError::Setup {
+        what: what.to_string(),
+        detail: format!("the futex word /dev/shm/{name}: {e}"),
+        hint: root_hint(&prefix),
+    })
+}
+
 /// One process's node in a run.
 #[derive(Debug)]
 pub struct RunNode {
@@ -743,9 +770,17 @@ impl RunNode {
                 .map_err(|e| self.setup(service, e))?,
             known_readers: Cell::new([(0, SPINNING); WAITER_SLOTS]),
             notifies_skipped: Cell::new(0),
+            wake: self.wake_word(service)?,
             name: service.to_string(),
             service: pubsub,
         })
+    }
+
+    /// The [`WakeWord`] of `service` ([`futex_segment`] named after it). Two services whose
+    /// tags collide share a word, which only adds wake-ups that find nothing (every sleeper
+    /// looks at its subscriber again).
+    fn wake_word(&self, service: &str) -> Result<WakeWord, IpcError> {
+        Ok(WakeWord::new(futex_segment(&self.run, service, size_of::<u64>())?))
     }
 
     /// A reader on `service` keeping the `buffer` newest samples (older ones are overwritten).
@@ -764,7 +799,9 @@ impl RunNode {
             // slices: p50 85–110 µs instead of 3 µs).
             crate::realtime::precise_timers();
         }
-        let flag = if strategy.uses_waiter_flag() {
+        // A futex reader is registered as one that never needs the notify.
+        let futex = strategy == WaitStrategy::Futex;
+        let flag = if strategy.uses_waiter_flag() || futex {
             Some(
                 self.open_waiters(service)?
                     .publisher_builder()
@@ -774,9 +811,14 @@ impl RunNode {
         } else {
             None
         };
-        let listener = Box::new(event.listener_builder().create().map_err(|e| self.setup(service, e))?);
-        let inlet = Inlet::new(service, pubsub, buffer, Waker::Listener { listener, strategy }, flag)
-            .map_err(|e| e.with_hint(&self.prefix))?;
+        let waker = if futex {
+            Waker::Futex { wake: self.wake_word(service)? }
+        } else {
+            let listener = Box::new(event.listener_builder().create().map_err(|e| self.setup(service, e))?);
+            Waker::Listener { listener, strategy }
+        };
+        let inlet =
+            Inlet::new(service, pubsub, buffer, waker, flag).map_err(|e| e.with_hint(&self.prefix))?;
         // Registered as spinning: a reader that only polls never needs a notify; one that
         // blocks says so first.
         inlet.announce(SPINNING)?;
@@ -895,6 +937,8 @@ pub struct Outlet<T: Debug + Copy + ZeroCopySend + 'static> {
     /// (reader, state) of every waiter-flag reader heard from; reader 0 is a free slot.
     known_readers: Cell<[(u64, u32); WAITER_SLOTS]>,
     notifies_skipped: Cell<u64>,
+    /// Futex readers' wake-up, bumped after every sample.
+    wake: WakeWord,
     name: String,
     service: PubSubService<T>,
 }
@@ -905,8 +949,9 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Outlet<T> {
         self.service.dynamic_config().number_of_subscribers()
     }
 
-    /// Publishes `value` and wakes the readers, unless every reader is a waiter-flag reader
-    /// known to spin (module documentation). Allocates nothing.
+    /// Publishes `value` and wakes the readers: futex readers by the stream's [`WakeWord`]
+    /// (a system call only while one sleeps), the others by the notify, unless every one of
+    /// them is a waiter-flag reader known to spin (module documentation). Allocates nothing.
     pub fn send(&self, value: T) -> Result<(), IpcError> {
         let transfer =
             |e: &dyn Debug| IpcError::Transfer { what: self.name.clone(), detail: format!("{e:?}") };
@@ -914,6 +959,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Outlet<T> {
         sample.write_payload(value).send().map_err(|e| transfer(&e))?;
         // Sample published before the flags are read (pairs with the reader's fence).
         fence(Ordering::SeqCst);
+        self.wake.published().map_err(|e| transfer(&e))?;
         if self.must_notify().map_err(|e| transfer(&e))? {
             self.notifier.notify().map_err(|e| transfer(&e))?;
         } else {
@@ -959,6 +1005,8 @@ enum Waker {
     Listener { listener: Box<Listener<ipc::Service>>, strategy: WaitStrategy },
     /// Sleeping `every` between looks at the subscriber (no listener).
     Polled { every: Duration },
+    /// On the stream's futex word ([`WaitStrategy::Futex`], no listener).
+    Futex { wake: WakeWord },
 }
 
 /// Subscriber and how it waits for the next sample.
@@ -1041,6 +1089,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         let deadline = start + timeout;
         let (listener, strategy) = match &self.waker {
             Waker::Listener { listener, strategy } => (listener, *strategy),
+            Waker::Futex { wake } => return self.sleep_on(wake, deadline),
             Waker::Polled { every } => loop {
                 if let Some(value) = self.poll()? {
                     return Ok(Some(value));
@@ -1063,7 +1112,8 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         // Phases: block until `wake_at` (flag set), spin until `spin_until` (flag clear),
         // then block (flag set) until the deadline.
         let plan = match strategy {
-            WaitStrategy::Event => None,
+            // A futex reader has no listener and never comes here.
+            WaitStrategy::Event | WaitStrategy::Futex => None,
             WaitStrategy::BusyPoll => Some(Window::spin(start, deadline)),
             WaitStrategy::Hybrid | WaitStrategy::WaiterFlag => Some(Window::spin(start, start + HYBRID_SPIN)),
             WaitStrategy::Predictive => Some(match self.prediction() {
@@ -1134,6 +1184,45 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         }
     }
 
+    /// [`WaitStrategy::Futex`]: looks for a sample, sleeps on the word while none is there,
+    /// each sleep at most the safety net.
+    fn sleep_on(&self, wake: &WakeWord, deadline: Instant) -> Result<Option<T>, IpcError> {
+        let transfer = |e: rustix::io::Errno| IpcError::Transfer {
+            what: self.name.clone(),
+            detail: format!("futex: {e}"),
+        };
+        let mut found = Found::Ready;
+        loop {
+            // Read before the look: a sample the look misses moves the word on afterwards.
+            let seen = wake.sequence();
+            if let Some(value) = self.poll()? {
+                self.on_arrival(WaitStrategy::Futex, None, found);
+                return Ok(Some(value));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            let wait = (deadline - now).min(WAITER_SAFETY_NET);
+            found = Found::Woken;
+            match wake.sleep(seen, wait).map_err(transfer)? {
+                Waited::Woken => {}
+                Waited::TimedOut => {
+                    // The net ended the sleep with a sample there that never moved the word:
+                    // published without a wake-up (should not happen).
+                    if wait == WAITER_SAFETY_NET
+                        && wake.sequence() == seen
+                        && self.subscriber.has_samples().unwrap_or(false)
+                    {
+                        self.timed_out_with_sample.set(self.timed_out_with_sample.get() + 1);
+                    }
+                }
+                // A signal ends the wait early so the caller can look at its stop flag.
+                Waited::Interrupted => return Ok(None),
+            }
+        }
+    }
+
     /// Blocks on the listener's socket for up to `wait`, then takes its notifications.
     ///
     /// `ppoll` sleeps on a high-resolution timer; the listener's own `timed_wait` sets
@@ -1163,8 +1252,8 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         }
     }
 
-    /// Waiter-flag readers: blocks the safety net (not a notify) ended with a sample waiting
-    /// — lost wake-ups. Zero unless the waiter-flag protocol is broken.
+    /// Waiter-flag and futex readers: blocks the safety net (not a notify) ended with a sample
+    /// waiting — lost wake-ups. Zero unless the protocol is broken.
     pub fn timed_out_with_sample(&self) -> u64 {
         self.timed_out_with_sample.get()
     }
@@ -1247,6 +1336,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> Inlet<T> {
         let strategy = match self.waker {
             Waker::Listener { strategy, .. } => strategy,
             Waker::Polled { .. } => WaitStrategy::BusyPoll,
+            Waker::Futex { .. } => WaitStrategy::Futex,
         };
         let [ready, spun, woken] = self.found.get();
         let tuning = self.tuning.get();

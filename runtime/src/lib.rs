@@ -1,5 +1,5 @@
 //! The process side of xneck: fixed-size messages, the one place that names services, the
-//! iceoryx2 layer (`ipc`), the ready/start/stop protocol (`control`), real-time settings, the
+//! iceoryx2 layer (`ipc`) and its futex wake-up (`futex`), the ready/start/stop protocol (`control`), real-time settings, the
 //! structured logs of a process (`logging`), what every process main shares (`process`) and the
 //! latency distributions every report gives (`latency`).
 //!
@@ -9,6 +9,7 @@
 #![warn(missing_docs)]
 
 pub mod control;
+pub mod futex;
 pub mod gateway;
 pub mod ipc;
 pub mod latency;

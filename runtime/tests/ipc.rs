@@ -84,6 +84,64 @@ fn auto_round_trips_work_and_leave_no_files() {
     echo_round_trips(WaitStrategy::Auto, "auto");
 }
 
+#[test]
+fn futex_round_trips_work_and_leave_no_files() {
+    echo_round_trips(WaitStrategy::Futex, "futex");
+}
+
+/// A futex reader is woken by the stream's futex word, not by the notify: its writer skips the
+/// notify while it is the only reader, a reader of another strategy beside it still gets every
+/// sample, and a sleeping futex reader wakes for a sample sent from another thread without a
+/// wake-up lost.
+#[test]
+fn a_futex_reader_needs_no_notify_and_wakes_for_every_sample() {
+    let run = unique_run("futex-wake");
+    {
+        let node = RunNode::new(&run, "one").unwrap();
+        let states = node.outlet::<JointState>(&run.joint_state()).unwrap();
+        // Deeper than the samples sent: a reader descheduled on a busy machine loses none, so a
+        // missing sample can only be the protocol's.
+        let futex = node.inlet::<JointState>(&run.joint_state(), 1024, WaitStrategy::Futex).unwrap();
+        let state = |seq| JointState::new(seq, 0.0, &[0.0], &[0.0], [0.0, 0.0]);
+        states.send(state(0)).unwrap();
+        assert_eq!(states.notifies_skipped(), 1, "the futex reader alone was notified");
+        assert_eq!(futex.receive_within(Duration::from_millis(100)).unwrap().map(|s| s.seq), Some(0));
+        assert!(futex.receive_within(Duration::from_millis(2)).unwrap().is_none());
+        let writer_run = run.clone();
+        let count = 300;
+        let writer = std::thread::spawn(move || {
+            let node = RunNode::new(&writer_run, "writer").unwrap();
+            let states = node.outlet::<JointState>(&writer_run.joint_state()).unwrap();
+            for seq in 1..=count {
+                // Irregular gaps: the reader is asleep for some samples and not yet for others.
+                if seq % 3 == 0 {
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                states.send(JointState::new(seq, 0.0, &[0.0], &[0.0], [0.0; 2])).unwrap();
+            }
+        });
+        for seq in 1..=count {
+            let got = futex.receive_within(Duration::from_secs(5)).unwrap().map(|s| s.seq);
+            assert_eq!(got, Some(seq), "the futex reader lost or reordered a sample");
+        }
+        writer.join().unwrap();
+        let report = futex.wait_report();
+        assert_eq!(report.strategy, WaitStrategy::Futex);
+        assert_eq!(report.ready + report.spun + report.woken, count + 1);
+        assert!(report.woken > 0, "never slept: {report:?}");
+        assert_eq!(report.spun, 0, "a futex reader never spins");
+        assert_eq!(futex.timed_out_with_sample(), 0, "a wake-up was lost");
+        // An event reader beside it: notified, and both read the sample.
+        let plain = node.inlet::<JointState>(&run.joint_state(), 64, WaitStrategy::Event).unwrap();
+        let skipped = states.notifies_skipped();
+        states.send(state(count + 1)).unwrap();
+        assert_eq!(states.notifies_skipped(), skipped, "the event reader must be notified");
+        assert_eq!(plain.receive_within(Duration::from_millis(100)).unwrap().map(|s| s.seq), Some(count + 1));
+        assert_eq!(futex.receive_within(Duration::from_millis(100)).unwrap().map(|s| s.seq), Some(count + 1));
+    }
+    assert_eq!(finish_run(&run), Vec::<std::path::PathBuf>::new(), "files left behind");
+}
+
 /// Sends `count` states, sleeping `interval(i)` before the i-th; returns the notifies skipped.
 fn auto_reader_of(
     tag: &str,

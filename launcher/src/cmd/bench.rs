@@ -21,11 +21,12 @@ use xneck_runtime::realtime::RealtimeOptions;
 #[derive(Debug, Subcommand)]
 pub enum BenchCmd {
     /// Bare two-process ping-pong (JointState → TensionCommand) over iceoryx2 with each wait
-    /// strategy, UDP loopback, a Unix datagram socket and Zenoh (through two gateways, and peer
-    /// to peer).
+    /// strategy, UDP loopback, a Unix datagram socket, a bare futex on shared memory and Zenoh
+    /// (through two gateways, and peer to peer).
     Transport(TransportArgs),
     /// The real process set in real time per rate and wait strategy, with the bare ping-pong
-    /// (iceoryx2 and UDP) at the same rates in the same invocation.
+    /// (iceoryx2, UDP and the bare futex) at the same rates and the host's own timer lateness
+    /// on the plant's CPU after each run, in the same invocation.
     Latency(LatencyArgs),
 }
 
@@ -85,7 +86,8 @@ pub struct TransportArgs {
     #[arg(long)]
     no_back_to_back: bool,
     /// Transports, comma-separated; all by default: iceoryx2/<strategy> (auto, event,
-    /// busy-poll, hybrid, waiter-flag, predictive), udp, unix, zenoh/gateway (two xneck-gateway
+    /// busy-poll, hybrid, waiter-flag, predictive, futex), udp, unix, futex (a bare futex on
+    /// shared memory: the limit every other row is compared with), zenoh/gateway (two xneck-gateway
     /// processes between two iceoryx2 domains) and zenoh/peer (Zenoh alone); the Zenoh rows
     /// need `cargo build -p xneck-gateway` (skipped, with the reason, without it).
     #[arg(long, value_delimiter = ',')]
@@ -303,12 +305,14 @@ fn transport_cmd(args: TransportArgs) -> Result<()> {
     machine.finish();
     let files = report::transport_plots(&dir, &results)?;
     let top = args.rates.iter().copied().reduce(f64::max);
+    let mut targets = top.map(|r| transport_targets(&results, r)).unwrap_or_default();
+    targets.extend(report::limit_targets(&results));
     let report = BenchReport {
         kind: "transport".into(),
         machine,
         realtime: realtime_text(&args.realtime, &granted_of(&results)),
         notes: transport_notes(),
-        targets: top.map(|r| transport_targets(&results, r)).unwrap_or_default(),
+        targets,
         transport: results,
         latency: Vec::new(),
         overhead: Vec::new(),
@@ -337,9 +341,13 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     let stop = StopFlag::on_termination_signals()?;
     let (plant_rt, controller_rt) = args.realtime.options();
 
-    // The bare ping-pong at the same rates, with the same strategies, and UDP: same invocation.
-    let transports: Vec<Transport> =
-        strategies.iter().map(|s| Transport::Iceoryx2(*s)).chain([Transport::Udp]).collect();
+    // The bare ping-pong at the same rates, with the same strategies, UDP and the futex limit:
+    // same invocation.
+    let transports: Vec<Transport> = strategies
+        .iter()
+        .map(|s| Transport::Iceoryx2(*s))
+        .chain([Transport::Udp, Transport::Futex])
+        .collect();
     let plan = TransportPlan {
         transports,
         modes: args.rates.iter().map(|&rate_hz| Mode::Periodic { rate_hz }).collect(),
@@ -387,6 +395,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     let top = args.rates.iter().copied().reduce(f64::max);
     let mut targets = load_targets(&runs);
     targets.extend(auto_targets(&runs, &bare));
+    targets.extend(report::loop_limit_targets(&runs, &bare));
     if let Some(top) = top {
         for (load, _) in load_rate_pairs(&runs).into_iter().filter(|&(_, rate)| rate == top) {
             for &strategy in &plan.strategies {
