@@ -19,7 +19,12 @@ fn fit(c: &mut Criterion) {
         pivot_friction_nm_s_per_rad: 0.027,
         ..ArmParams::default()
     };
-    let config = SensorConfig { encoder_counts_per_rev: 4096, tension_noise_n: 0.1, seed: 1 };
+    let config = SensorConfig {
+        encoder_counts_per_rev: 4096,
+        tension_noise_n: 0.1,
+        seed: 1,
+        ..SensorConfig::default()
+    };
     let mut sensors = Sensors::new(&config).expect("valid sensors");
     let sequence = ExcitationConfig::default().sequence();
     let record = synthetic::record::<2>(&truth, &sequence, &mut sensors, 1000.0).expect("the arm simulates");

@@ -39,8 +39,8 @@ fn recovers<const N: usize>(seed: u64) {
     assert_eq!(back, fit.fitted);
 }
 
-// About 17 s each (the crate is built at opt-level 3). Seeds 12 and 13 miss a target
-// (docs/identification.md, the recovery study): those stay open, not in the suite.
+// About 17 s each (the crate is built at opt-level 3). Seeds 12 and 13 of the 2-X study miss a
+// target (docs/identification.md, the recovery study): those stay open, not in the suite.
 #[test]
 fn two_joints_seed_11() {
     recovers::<2>(11);
@@ -51,11 +51,8 @@ fn two_joints_seed_14() {
     recovers::<2>(14);
 }
 
-// Open: the default excitation is designed on the 2-X arm; on the 3-X arm this seed's fit
-// converges (residual at the noise) but misses the targets (measured: l0 −2.7 %, k −1.0 %,
-// diagonal mass +8.8 %).
+// The 2-X arm's default excitation on the 3-X arm (about 3 times the 2-X fit's time).
 #[test]
-#[ignore = "open: n = 3 misses the targets with the 2-X arm's excitation"]
 fn three_joints_seed_13() {
     recovers::<3>(13);
 }

@@ -10,7 +10,13 @@ use xneck_plant::sensors::{SensorConfig, Sensors};
 
 /// The target sensors, seeded.
 pub fn sensors(seed: u64) -> Sensors {
-    Sensors::new(&SensorConfig { encoder_counts_per_rev: 4096, tension_noise_n: 0.1, seed }).unwrap()
+    Sensors::new(&SensorConfig {
+        encoder_counts_per_rev: 4096,
+        tension_noise_n: 0.1,
+        seed,
+        ..SensorConfig::default()
+    })
+    .unwrap()
 }
 
 /// A record of `params`'s N-X arm under `excitation` at 1 kHz.

@@ -30,8 +30,13 @@ fn identify_arm_writes_a_parameter_file_that_params_reads() {
         ],
         multisine: None,
     };
-    let mut sensors =
-        Sensors::new(&SensorConfig { encoder_counts_per_rev: 4096, tension_noise_n: 0.1, seed: 3 }).unwrap();
+    let mut sensors = Sensors::new(&SensorConfig {
+        encoder_counts_per_rev: 4096,
+        tension_noise_n: 0.1,
+        seed: 3,
+        ..SensorConfig::default()
+    })
+    .unwrap();
     let record = synthetic::record::<2>(&truth, &excitation.sequence(), &mut sensors, 1000.0).unwrap();
     let csv = dir.join("excitation.csv");
     std::fs::write(&csv, record.to_csv()).unwrap();

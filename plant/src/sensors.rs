@@ -2,7 +2,9 @@
 //! each joint angle to the nearest count, and white Gaussian noise on the recorded tensions.
 //!
 //! The rounding is a function of the true angle: while the arm rests its error is a constant
-//! bias (uniform within ±½ count over equilibria), not white noise. Nothing here allocates per
+//! bias (uniform within ±½ count over equilibria), not white noise. Where the encoder's zero
+//! falls between two counts (its phase) is a setting, so a study can draw it like any other
+//! unknown of a real sensor. Nothing here allocates per
 //! call.
 
 use rand::SeedableRng;
@@ -25,13 +27,17 @@ pub struct SensorConfig {
     pub encoder_counts_per_rev: u32,
     /// σ of the white Gaussian noise on the recorded tensions (N), ≥ 0; 0 = exact. Default 0.
     pub tension_noise_n: f64,
+    /// Where the encoder's count boundaries lie relative to α = 0, in counts within [−½, ½]: it reads
+    /// round(α/q + phase) − phase counts. A mounted encoder's zero is a whole count away from the
+    /// joint's true zero plus such a fraction. Default 0 (a count centred on α = 0).
+    pub encoder_phase_counts: f64,
     /// Seed of the tension noise. Default 0.
     pub seed: u64,
 }
 
 impl Default for SensorConfig {
     fn default() -> Self {
-        Self { encoder_counts_per_rev: 0, tension_noise_n: 0.0, seed: 0 }
+        Self { encoder_counts_per_rev: 0, tension_noise_n: 0.0, encoder_phase_counts: 0.0, seed: 0 }
     }
 }
 
@@ -65,6 +71,13 @@ impl SensorConfig {
                 value: self.tension_noise_n,
             });
         }
+        if !(-0.5..=0.5).contains(&self.encoder_phase_counts) {
+            return Err(SensorConfigError {
+                field: "encoder_phase_counts",
+                rule: "must lie within [-0.5, 0.5] counts",
+                value: self.encoder_phase_counts,
+            });
+        }
         Ok(())
     }
 
@@ -78,6 +91,7 @@ impl SensorConfig {
 #[derive(Debug, Clone)]
 pub struct Sensors {
     count_rad: Option<f64>,
+    phase_counts: f64,
     tension_noise_n: f64,
     rng: Xoshiro256PlusPlus,
 }
@@ -88,6 +102,7 @@ impl Sensors {
         config.validate()?;
         Ok(Self {
             count_rad: config.count_rad(),
+            phase_counts: config.encoder_phase_counts,
             tension_noise_n: config.tension_noise_n,
             rng: Xoshiro256PlusPlus::seed_from_u64(config.seed),
         })
@@ -96,7 +111,7 @@ impl Sensors {
     /// The encoders' reading of `true_alpha`: each angle rounded to the nearest count.
     pub fn alpha<const N: usize>(&self, true_alpha: &JointVector<N>) -> JointVector<N> {
         match self.count_rad {
-            Some(q) => true_alpha.map(|a| (a / q).round() * q),
+            Some(q) => true_alpha.map(|a| ((a / q + self.phase_counts).round() - self.phase_counts) * q),
             None => *true_alpha,
         }
     }
@@ -117,8 +132,13 @@ mod tests {
     use super::*;
 
     fn sensors(counts: u32, noise_n: f64, seed: u64) -> Sensors {
-        Sensors::new(&SensorConfig { encoder_counts_per_rev: counts, tension_noise_n: noise_n, seed })
-            .unwrap()
+        Sensors::new(&SensorConfig {
+            encoder_counts_per_rev: counts,
+            tension_noise_n: noise_n,
+            seed,
+            ..SensorConfig::default()
+        })
+        .unwrap()
     }
 
     #[test]
@@ -137,6 +157,29 @@ mod tests {
         let rest = JointVector::<2>::new(0.2443, -0.1);
         assert_eq!(s.alpha(&rest), s.alpha(&rest));
         assert_eq!(sensors(0, 0.0, 0).alpha(&rest), rest);
+    }
+
+    #[test]
+    fn the_phase_moves_the_count_boundaries_and_keeps_the_error_within_half_a_count() {
+        let q = TAU / 4096.0;
+        let phased = Sensors::new(&SensorConfig {
+            encoder_counts_per_rev: 4096,
+            encoder_phase_counts: 0.3,
+            ..SensorConfig::default()
+        })
+        .unwrap();
+        // A boundary at α = 0.2 counts (where round(α/q + 0.3) steps), not at 0.5 counts.
+        let below = JointVector::<1>::new(0.19 * q);
+        let above = JointVector::<1>::new(0.21 * q);
+        assert!((phased.alpha(&below)[0] - (-0.3 * q)).abs() < 1e-15);
+        assert!((phased.alpha(&above)[0] - 0.7 * q).abs() < 1e-15);
+        assert_eq!(sensors(4096, 0.0, 0).alpha(&above)[0], 0.0, "no phase: the count centred on 0");
+        for i in 0..2000 {
+            let a = JointVector::<1>::new(-0.9 + 1e-3 * i as f64);
+            assert!((phased.alpha(&a)[0] - a[0]).abs() <= 0.5 * q + 1e-15);
+        }
+        let bad = SensorConfig { encoder_phase_counts: 0.6, ..SensorConfig::default() };
+        assert_eq!(bad.validate().unwrap_err().field, "encoder_phase_counts");
     }
 
     #[test]
