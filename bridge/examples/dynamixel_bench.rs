@@ -3,8 +3,9 @@
 //! iceoryx2) at a rate and baud, then the tracking of the bus's quantization against the sim
 //! plant's in-process run.
 //!
-//! `cargo run -p xneck-bridge --example dynamixel_bench -- [RATE_HZ] [BAUD] [SECONDS] [fifo]`
-//! (defaults 1000, 4000000, 10). The controller thread runs at 1 kHz's settings
+//! `cargo run -p xneck-bridge --example dynamixel_bench -- [RATE_HZ] [BAUD] [SECONDS] [fifo|-]
+//! [sync]` (defaults 1000, 4000000, 10; `sync`: the present block by Sync Read, not Fast Sync
+//! Read). The controller thread runs at 1 kHz's settings
 //! (`tests/common`), so only the 1 kHz run is the default experiment's loop; at other rates it
 //! measures the bus. Prints markdown rows; asserts nothing.
 
@@ -47,6 +48,7 @@ fn main() {
         ..PlantConfig::default()
     });
     fake.dynamixel.baud = baud;
+    fake.dynamixel.fast_sync_read = args.get(4).is_none_or(|a| a != "sync");
     let pty = FakePty::open(None).unwrap();
     let mut config = bridge_config(pty.path().to_str().unwrap(), &fake.dynamixel, Pacing::RealTime);
     config.bridge.device_period_ms = 1e3 / rate_hz;
@@ -113,8 +115,16 @@ fn main() {
     let twin_path = twin(&lockstep);
     let bus = &lockstep.dynamixel;
     let cutoff = |hz: Option<f64>| DynamixelConfig { velocity_cutoff_hz: hz, ..bus.clone() };
+    let unit = |scale: f64| {
+        let mut finer = bus.clone();
+        for a in &mut finer.actuators {
+            a.current_unit_ma *= scale;
+        }
+        finer
+    };
     let (c100, c50, raw) = (cutoff(Some(100.0)), cutoff(Some(50.0)), cutoff(None));
-    let parts: [(&str, Parts); 8] = [
+    let (half, quarter, eighth) = (unit(0.5), unit(0.25), unit(0.125));
+    let parts: [(&str, Parts); 14] = [
         ("the bus (encoders, velocity estimate, current units)", Parts::new(bus, rate_hz, true, true, true)),
         ("encoder counts alone (α̇ exact)", Parts::new(bus, rate_hz, true, false, false)),
         ("velocity estimate alone (on exact α)", Parts::new(bus, rate_hz, false, true, false)),
@@ -123,6 +133,12 @@ fn main() {
         ("the bus, α̇ low-passed at 100 Hz", Parts::new(&c100, rate_hz, true, true, true)),
         ("the bus, α̇ low-passed at 50 Hz", Parts::new(&c50, rate_hz, true, true, true)),
         ("the bus, α̇ the raw difference", Parts::new(&raw, rate_hz, true, true, true)),
+        ("current units of 1/2 the size alone", Parts::new(&half, rate_hz, false, false, true)),
+        ("current units of 1/4 the size alone", Parts::new(&quarter, rate_hz, false, false, true)),
+        ("current units of 1/8 the size alone", Parts::new(&eighth, rate_hz, false, false, true)),
+        ("the bus, current units of 1/2 the size", Parts::new(&half, rate_hz, true, true, true)),
+        ("the bus, current units of 1/4 the size", Parts::new(&quarter, rate_hz, true, true, true)),
+        ("the bus, current units of 1/8 the size", Parts::new(&eighth, rate_hz, true, true, true)),
     ];
     for (name, mut path) in parts {
         let run = in_process(&output, &lockstep, &mut path);

@@ -13,6 +13,7 @@ use xneck_bridge::config::{ConfigError, UdpPlantConfig};
 use xneck_bridge::device::FakeDeviceConfig;
 use xneck_bridge::dynamixel::config::{BusConfigError, DynamixelBridgeConfig, DynamixelConfig};
 use xneck_bridge::dynamixel::fake::{BusImpairment, FakeDynamixelConfig};
+use xneck_bridge::dynamixel::twin::BusTwin;
 use xneck_common::inversion::InversionSettings;
 use xneck_common::{Output, with_joints};
 use xneck_controller::{ControllerConfig, ControllerError};
@@ -516,6 +517,7 @@ impl Experiment {
             host_timeout_ms: own.host_timeout_ms,
             idle_timeout_ms: own.idle_timeout_ms,
             pace_bytes: own.pace_bytes,
+            fast_sync_read: own.fast_sync_read,
             seed: own.seed,
             impair: own.impair,
         })
@@ -700,6 +702,9 @@ pub struct FakeDynamixelSection {
     pub idle_timeout_ms: f64,
     /// Pace each packet by its bytes at the baud rate plus the return delay. Default true.
     pub pace_bytes: bool,
+    /// The devices answer Fast Sync Read (false: they ignore it, as an older firmware would).
+    /// Default true.
+    pub fast_sync_read: bool,
     /// Seed of the impairments. Default 0.
     pub seed: u64,
     /// Dropped replies, damaged CRCs, an Alert. Default none.
@@ -713,6 +718,7 @@ impl Default for FakeDynamixelSection {
             host_timeout_ms: d.host_timeout_ms,
             idle_timeout_ms: d.idle_timeout_ms,
             pace_bytes: d.pace_bytes,
+            fast_sync_read: d.fast_sync_read,
             seed: d.seed,
             impair: d.impair,
         }
@@ -742,7 +748,8 @@ impl Experiment {
 
     /// The experiment in this process, deterministically ([`xneck_offline::experiment`]), on
     /// the world `params.plant` under the model `params.model`: what a lockstep run of the
-    /// process set reproduces bit for bit.
+    /// process set reproduces bit for bit (through a Dynamixel bus: to 1e-12 rad, the bus's
+    /// quantization applied by [`BusTwin`]).
     pub fn offline(&self, params: &RoleParams) -> Result<OfflineRun, ExperimentError> {
         self.validate()?;
         let parts = ExperimentParts {
@@ -753,6 +760,12 @@ impl Experiment {
             inversion: self.inversion.as_ref(),
             excitation: self.excitation.as_ref(),
         };
+        if self.plant.kind == PlantKind::Dynamixel {
+            // The bus's encoder counts, velocity estimate and current units, as the bridge and
+            // the fake bus apply them: a lockstep run through them equals this to 1e-12 rad.
+            let mut bus = BusTwin::new(&self.dynamixel_bridge_config()).map_err(broken_bus_setting)?;
+            return Ok(xneck_offline::experiment::run_through(&parts, params, &mut bus)?);
+        }
         Ok(xneck_offline::experiment::run(&parts, params)?)
     }
 }

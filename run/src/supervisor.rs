@@ -321,6 +321,19 @@ impl RunSummary {
                 Some(ProcessReport::FlexiblePlant(r)) => {
                     lines.push(("final time", format!("{:.3} s", r.final_time_s)));
                 }
+                Some(ProcessReport::Bridge(r)) if !r.servos.is_empty() => {
+                    let servos: Vec<String> = r
+                        .servos
+                        .iter()
+                        .map(|s| {
+                            format!(
+                                "id {}: {} no reply, {} bad CRC, {} alerts",
+                                s.id, s.no_reply, s.crc_errors, s.alerts
+                            )
+                        })
+                        .collect();
+                    lines.push(("bus devices", servos.join("; ")));
+                }
                 _ => {}
             }
         }

@@ -235,12 +235,12 @@ fn identification_excitation_through_the_udp_bridge_equals_the_in_process_run() 
 }
 
 /// The default experiment through the bridge on a Dynamixel bus (`xneck-fake-dynamixel` on a
-/// pty, byte pacing at 4 Mbps), lockstep, through `xneck run`: it completes with every state
-/// recorded and answered, the fake bus's report in the summary, and ends within 0.2° of the sim
-/// plant (the bus's current units and encoder counts; its exact in-process twin with the same
-/// quantization is `bridge/tests/dynamixel.rs`, docs/dynamixel.md "Tracking").
+/// pty, byte pacing at 4 Mbps, Fast Sync Read), lockstep, through `xneck run`: it equals, to
+/// 1e-12 rad, the in-process run through the bus's quantization (`xneck run --offline`: encoder
+/// counts, the velocity estimate, current units), with every state recorded and answered, the
+/// fake bus's report and each bus device's counts in the summary.
 #[test]
-fn default_experiment_through_a_dynamixel_bus_completes_near_the_sim_plant() {
+fn default_experiment_through_a_dynamixel_bus_equals_the_quantized_in_process_run() {
     let text = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../experiments/ctc_alpha2_dynamixel_lockstep.toml"
@@ -261,9 +261,11 @@ fn default_experiment_through_a_dynamixel_bus_completes_near_the_sim_plant() {
     });
     let fake = fake.unwrap_or_else(|| panic!("no fake bus report: {summary:?}"));
     assert!(fake.final_state_answered, "{fake:?}");
-    assert_eq!((fake.ticks, fake.crc_errors), (experiment.plant.ticks(), 0), "{fake:?}");
-    for (got, sim) in fake.final_alpha_rad.iter().zip(&offline.final_alpha_rad) {
-        assert!((got - sim).abs().to_degrees() < 0.2, "{got} vs the sim plant's {sim}");
+    assert_eq!((fake.ticks, fake.crc_errors, fake.sync_reads), (experiment.plant.ticks(), 0, 0), "{fake:?}");
+    for (got, want) in fake.final_alpha_rad.iter().zip(&offline.final_alpha_rad) {
+        assert!((got - want).abs() <= 1e-12, "{got} vs the quantized in-process {want}");
     }
+    let ids: Vec<u8> = bridge.servos.iter().map(|s| s.id).collect();
+    assert_eq!(ids, [1, 2, 11, 12], "every device of the bus named in the summary: {summary:?}");
     assert!(!link.exists(), "the fake bus removed its link");
 }
