@@ -76,11 +76,14 @@ pub struct LatencyVariant {
     /// The hypervisor's steal time during the run, per CPU (the summary's `host_steal`).
     #[serde(default)]
     pub host_steal: Option<HostSteal>,
-    /// (late ticks, late stalls) of the plant's states in the record: states published more
-    /// than half a period after their tick, each tick of a stall counted (the plant's
-    /// `late_states`), and the stalls (runs of late ticks) counted once ([`late_runs`]).
+    /// The plant's states published more than half a period after their tick, each tick of a
+    /// stall counted (its report's `late_states`).
     #[serde(default)]
-    pub late_states: Option<(u64, u64)>,
+    pub late_states: Option<u64>,
+    /// The same late states with each stall (a run of late ticks) counted once, from the
+    /// record's stamps ([`late_runs`]); only from a complete record.
+    #[serde(default)]
+    pub late_stalls: Option<u64>,
     /// The host's own timer lateness on the plant's CPU, at the plant's priority and rate,
     /// measured right after the run for as long ([`host_timer`]).
     #[serde(default)]
@@ -138,7 +141,11 @@ impl LatencyVariant {
                 })
                 .collect(),
             host_steal: summary.host_steal.clone(),
-            late_states: None,
+            late_states: match plant_report {
+                Some(ProcessReport::Plant(r)) => Some(r.late_states),
+                _ => None,
+            },
+            late_stalls: None,
             host_timer: None,
             jitter_series: Vec::new(),
         }
@@ -166,7 +173,10 @@ impl LatencyVariant {
             .filter_map(|r| Some((r.get(seq)?.parse().ok()?, r.get(stamp)?.parse().ok()?)))
             .collect();
         let Some(&(_, first)) = states.first() else { return };
-        self.late_states = Some(late_runs(&states, self.rate_hz));
+        // A gap in the record would hide late states, and split or join stalls.
+        if self.record_complete {
+            self.late_stalls = Some(late_runs(&states, self.rate_hz).1);
+        }
         self.jitter_series = states
             .windows(2)
             .map(|w| ((w[1].1 - first) as f64 * 1e-9, (w[1].1 as f64 - w[0].1 as f64) * 1e-3 - period_us))

@@ -493,7 +493,7 @@ fn late_states_table(s: &mut String, runs: &[LatencyVariant]) {
             (Some(_), Some(_)) => "∞".into(),
             _ => "–".into(),
         };
-        let (ticks, stalls) = (v.late_states.map(|l| l.0), v.late_states.map(|l| l.1));
+        let (ticks, stalls) = (v.late_states, v.late_stalls);
         let (timer_ticks, timer_stalls) = (timer.map(|t| t.late_ticks), timer.map(|t| t.late_stalls));
         let pct = |f: fn(&Percentiles) -> f64| {
             opt_us(timer.and_then(|t| t.lateness.as_ref()).map(|d| f(&d.percentiles)))
@@ -587,16 +587,19 @@ pub fn loop_limit_targets(runs: &[LatencyVariant], bare: &[VariantResult]) -> Ve
                 met: Some(rt.p50_us <= 2.0 * futex),
             });
         }
-        if let (Some((late, stalls)), Some(timer)) = (v.late_states, v.host_timer.as_ref()) {
+        if let (Some(late), Some(timer)) = (v.late_states, v.host_timer.as_ref()) {
             checks.push(TargetCheck {
                 target: format!("{what}: plant's late states ≤ 2× the host timer's (ticks; stalls)"),
                 measured: format!(
-                    "ticks {late} vs {}, stalls {stalls} vs {} (of {} ticks)",
+                    "ticks {late} vs {}, stalls {} vs {} (of {} ticks)",
                     timer.late_ticks,
+                    v.late_stalls.map_or("– (record incomplete)".into(), |n| n.to_string()),
                     timer.late_stalls,
                     v.states_published.map_or("–".into(), |n| n.to_string())
                 ),
-                met: Some(late <= 2 * timer.late_ticks && stalls <= 2 * timer.late_stalls),
+                met: Some(
+                    late <= 2 * timer.late_ticks && v.late_stalls.is_none_or(|n| n <= 2 * timer.late_stalls),
+                ),
             });
         }
     }
