@@ -462,7 +462,7 @@ impl Experiment {
     }
 
     /// How the loop's two processes wait for each other: `wait`, except that `auto` blocks as
-    /// `event` where they share a CPU ([`WaitStrategy::beside_its_writer`]).
+    /// `futex` where they share a CPU ([`WaitStrategy::beside_its_writer`]).
     pub fn loop_wait(&self) -> WaitStrategy {
         if self.loop_shares_a_cpu() { self.wait.beside_its_writer() } else { self.wait }
     }
