@@ -926,8 +926,8 @@ mod tests {
         let default = Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap();
         assert!(default.loop_shares_a_cpu());
         assert_eq!(default.wait, WaitStrategy::Auto);
-        assert_eq!(default.plant_config().wait, WaitStrategy::Event);
-        assert_eq!(default.controller_config().wait, WaitStrategy::Event);
+        assert_eq!(default.plant_config().wait, WaitStrategy::Futex);
+        assert_eq!(default.controller_config().wait, WaitStrategy::Futex);
         assert_eq!(default.shaper_config().wait, WaitStrategy::Auto, "the shaper is not in the loop");
         assert!(default.controller_realtime.fifo_priority > default.plant.realtime.fifo_priority);
         // A strategy asked for by name is kept.
@@ -951,7 +951,7 @@ mod tests {
         )
         .unwrap();
         assert!(bridge.loop_shares_a_cpu());
-        assert_eq!(bridge.bridge_config().wait, WaitStrategy::Event);
+        assert_eq!(bridge.bridge_config().wait, WaitStrategy::Futex);
     }
 
     #[test]
