@@ -15,9 +15,11 @@ mod common;
 use common::dynamixel::{bridge_config, fake_config, in_process, run_set_with, twin};
 use common::unique_run;
 use xneck_bridge::config::UdpPlantConfig;
-use xneck_bridge::dynamixel::config::{ActuatorConfig, DynamixelConfig, Quantity, SensorConfig};
+use xneck_bridge::dynamixel::config::{
+    ActuatorConfig, CurrentRounding, DynamixelConfig, Quantity, SensorConfig,
+};
 use xneck_bridge::dynamixel::fake::FakePty;
-use xneck_bridge::dynamixel::units::{VelocityFilter, applied_tension};
+use xneck_bridge::dynamixel::units::{CurrentQuantizer, VelocityFilter, units_to_tension};
 use xneck_common::Output;
 use xneck_plant::config::{Pacing, PlantConfig};
 use xneck_plant::signal_path::{Direct, SignalPath};
@@ -113,9 +115,13 @@ fn main() {
     println!("| tracking α₂, 2 s, {rate_hz} Hz, against the sim plant | max abs Δα₂ (°) | at the end (°) |");
     println!("| --- | --- | --- |");
     let twin_path = twin(&lockstep);
+    // The default bus (Goal Current by error feedback), and the same bus rounding each cycle to
+    // the nearest unit on its own.
     let bus = &lockstep.dynamixel;
+    assert_eq!(bus.current_rounding, CurrentRounding::ErrorFeedback);
+    let nearest = DynamixelConfig { current_rounding: CurrentRounding::Nearest, ..bus.clone() };
     let cutoff = |hz: Option<f64>| DynamixelConfig { velocity_cutoff_hz: hz, ..bus.clone() };
-    let unit = |scale: f64| {
+    let unit = |bus: &DynamixelConfig, scale: f64| {
         let mut finer = bus.clone();
         for a in &mut finer.actuators {
             a.current_unit_ma *= scale;
@@ -123,22 +129,50 @@ fn main() {
         finer
     };
     let (c100, c50, raw) = (cutoff(Some(100.0)), cutoff(Some(50.0)), cutoff(None));
-    let (half, quarter, eighth) = (unit(0.5), unit(0.25), unit(0.125));
-    let parts: [(&str, Parts); 14] = [
-        ("the bus (encoders, velocity estimate, current units)", Parts::new(bus, rate_hz, true, true, true)),
+    let (half, quarter, eighth) = (unit(bus, 0.5), unit(bus, 0.25), unit(bus, 0.125));
+    let (n_half, n_quarter, n_eighth) = (unit(&nearest, 0.5), unit(&nearest, 0.25), unit(&nearest, 0.125));
+    let parts: [(&str, Parts); 20] = [
+        (
+            "the bus (encoders, velocity estimate, current units by error feedback)",
+            Parts::new(bus, rate_hz, true, true, true),
+        ),
+        ("the bus, current units to the nearest", Parts::new(&nearest, rate_hz, true, true, true)),
         ("encoder counts alone (α̇ exact)", Parts::new(bus, rate_hz, true, false, false)),
         ("velocity estimate alone (on exact α)", Parts::new(bus, rate_hz, false, true, false)),
         ("encoders and velocity estimate (current exact)", Parts::new(bus, rate_hz, true, true, false)),
-        ("current units alone", Parts::new(bus, rate_hz, false, false, true)),
+        ("current units alone, error feedback", Parts::new(bus, rate_hz, false, false, true)),
+        ("current units alone, nearest", Parts::new(&nearest, rate_hz, false, false, true)),
         ("the bus, α̇ low-passed at 100 Hz", Parts::new(&c100, rate_hz, true, true, true)),
         ("the bus, α̇ low-passed at 50 Hz", Parts::new(&c50, rate_hz, true, true, true)),
         ("the bus, α̇ the raw difference", Parts::new(&raw, rate_hz, true, true, true)),
-        ("current units of 1/2 the size alone", Parts::new(&half, rate_hz, false, false, true)),
-        ("current units of 1/4 the size alone", Parts::new(&quarter, rate_hz, false, false, true)),
-        ("current units of 1/8 the size alone", Parts::new(&eighth, rate_hz, false, false, true)),
-        ("the bus, current units of 1/2 the size", Parts::new(&half, rate_hz, true, true, true)),
-        ("the bus, current units of 1/4 the size", Parts::new(&quarter, rate_hz, true, true, true)),
-        ("the bus, current units of 1/8 the size", Parts::new(&eighth, rate_hz, true, true, true)),
+        (
+            "current units of 1/2 the size alone, error feedback",
+            Parts::new(&half, rate_hz, false, false, true),
+        ),
+        (
+            "current units of 1/4 the size alone, error feedback",
+            Parts::new(&quarter, rate_hz, false, false, true),
+        ),
+        (
+            "current units of 1/8 the size alone, error feedback",
+            Parts::new(&eighth, rate_hz, false, false, true),
+        ),
+        ("current units of 1/2 the size alone, nearest", Parts::new(&n_half, rate_hz, false, false, true)),
+        ("current units of 1/4 the size alone, nearest", Parts::new(&n_quarter, rate_hz, false, false, true)),
+        ("current units of 1/8 the size alone, nearest", Parts::new(&n_eighth, rate_hz, false, false, true)),
+        (
+            "the bus, current units of 1/2 the size, error feedback",
+            Parts::new(&half, rate_hz, true, true, true),
+        ),
+        (
+            "the bus, current units of 1/4 the size, error feedback",
+            Parts::new(&quarter, rate_hz, true, true, true),
+        ),
+        ("the bus, current units of 1/2 the size, nearest", Parts::new(&n_half, rate_hz, true, true, true)),
+        (
+            "the bus, current units of 1/4 the size, nearest",
+            Parts::new(&n_quarter, rate_hz, true, true, true),
+        ),
     ];
     for (name, mut path) in parts {
         let run = in_process(&output, &lockstep, &mut path);
@@ -164,6 +198,7 @@ struct Parts {
     encoders: Option<[SensorConfig; 2]>,
     velocity: Option<VelocityFilter<2>>,
     actuators: Option<[ActuatorConfig; 2]>,
+    quantizers: [CurrentQuantizer; 2],
 }
 
 impl Parts {
@@ -176,6 +211,7 @@ impl Parts {
             encoders: encoders.then(|| [encoder(0), encoder(1)]),
             velocity: velocity.then(|| VelocityFilter::new(period, bus.velocity_cutoff_hz)),
             actuators: current.then(|| [bus.actuator(0).unwrap().clone(), bus.actuator(1).unwrap().clone()]),
+            quantizers: [CurrentQuantizer::new(bus.current_rounding); 2],
         }
     }
 }
@@ -199,7 +235,7 @@ impl SignalPath for Parts {
         let limits = UdpPlantConfig::default();
         let f = f.map(|f| f.clamp(limits.f_min_n, limits.f_max_n));
         match &self.actuators {
-            Some(a) => [applied_tension(&a[0], f[0]), applied_tension(&a[1], f[1])],
+            Some(a) => [0, 1].map(|t| units_to_tension(&a[t], self.quantizers[t].units(&a[t], f[t]))),
             None => f,
         }
     }

@@ -10,7 +10,7 @@ use common::dynamixel::{bridge_config, fake_config, in_process_quantized, run_se
 use common::unique_run;
 use std::time::{Duration, Instant};
 use xneck_bridge::config::UdpPlantConfig;
-use xneck_bridge::dynamixel::config::{DynamixelBridgeConfig, DynamixelConfig};
+use xneck_bridge::dynamixel::config::{CurrentRounding, DynamixelBridgeConfig, DynamixelConfig};
 use xneck_bridge::dynamixel::fake::{self, AlertInjection, FakeDynamixelConfig, FakePty};
 use xneck_bridge::dynamixel::link::DynamixelLink;
 use xneck_bridge::dynamixel::units::tension_to_units;
@@ -50,6 +50,26 @@ fn lockstep_through_the_bridge_and_the_fake_bus_equals_the_quantized_in_process_
     for (s, slot) in bridge.servos.iter().zip(0..) {
         let counts = (o.bus.no_reply[slot], o.bus.crc_errors[slot], o.bus.alerts[slot]);
         assert_eq!((s.no_reply, s.crc_errors, s.alerts), counts, "{summary}");
+    }
+}
+
+/// `current_rounding = "nearest"`: the link rounds each Goal Current on its own, as the twin
+/// does with the same setting, and lockstep equals it as exactly; the two roundings' runs
+/// differ, so each end takes its rounding from the setting.
+#[test]
+fn lockstep_with_goal_current_to_the_nearest_unit_equals_its_twin() {
+    let output = Output::Joint(2);
+    let mut fake = fake_config(PlantConfig { duration_s: 1.2, ..PlantConfig::default() });
+    let feedback = in_process_quantized(&output, &fake);
+    fake.dynamixel.current_rounding = CurrentRounding::Nearest;
+    let expected = in_process_quantized(&output, &fake);
+    assert!((feedback[1] - expected[1]).abs() > 1e-6, "{feedback:?} vs {expected:?}");
+    let run = unique_run("dxl-nearest");
+    let o = run_set(&run, &fake, &output);
+    let summary = format!("fake {:?}\nbus {:?}\nbridge {:?}", o.fake, o.bus, o.bridge);
+    assert!(o.fake.final_state_answered, "{summary}");
+    for (got, want) in o.fake.final_alpha_rad.iter().zip(&expected) {
+        assert!((got - want).abs() <= 1e-12, "α {got} vs the in-process {want}\n{summary}");
     }
 }
 
@@ -294,5 +314,21 @@ fn bad_settings_name_their_key() {
     let unknown =
         toml::from_str::<DynamixelBridgeConfig>("[dynamixel]\nbaudrate = 1\n").unwrap_err().to_string();
     assert!(unknown.contains("baudrate"), "{unknown}");
+    // Goal Current's rounding: error feedback unless set; a value it does not know names the key.
+    assert_eq!(DynamixelConfig::default().current_rounding, CurrentRounding::ErrorFeedback);
+    let nearest: DynamixelBridgeConfig =
+        toml::from_str("[dynamixel]\ncurrent_rounding = \"nearest\"\n").unwrap();
+    assert_eq!(nearest.dynamixel.current_rounding, CurrentRounding::Nearest);
+    let feedback: DynamixelBridgeConfig =
+        toml::from_str("[dynamixel]\ncurrent_rounding = \"error-feedback\"\n").unwrap();
+    assert_eq!(feedback.dynamixel.current_rounding, CurrentRounding::ErrorFeedback);
+    let rounding = toml::from_str::<DynamixelBridgeConfig>("[dynamixel]\ncurrent_rounding = \"round\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        rounding.contains("current_rounding") && rounding.contains("unknown variant `round`"),
+        "{rounding}"
+    );
+    assert!(rounding.contains("error-feedback") && rounding.contains("nearest"), "{rounding}");
     DynamixelBridgeConfig::default().validate().unwrap();
 }

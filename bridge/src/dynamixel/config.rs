@@ -58,6 +58,23 @@ pub enum Quantity {
     TendonTension,
 }
 
+/// How Goal Current's whole units are taken from the wanted (fractional) current, per actuator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CurrentRounding {
+    /// Error feedback (first-order noise shaping, as a sigma-delta modulator): each cycle the
+    /// wanted units plus the residual carried from the cycle before, rounded to the nearest
+    /// unit; the new residual is carried on (held to ±1 unit; cleared on activate, deactivate
+    /// and whenever the current limit clamps). The applied current's running mean is the wanted
+    /// one and its rounding error moves to high frequency (alternating units at up to half the
+    /// cycle rate), far above the arm's modes.
+    #[default]
+    ErrorFeedback,
+    /// Each cycle the nearest unit on its own: a change of less than half a unit (0.12 N with
+    /// the default winch) never reaches the arm.
+    Nearest,
+}
+
 /// One servo in current control (XM430-W350 by default) winding one tendon.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -240,6 +257,10 @@ pub struct DynamixelConfig {
     pub velocity_cutoff_hz: Option<f64>,
     /// The tension loop on the load cells (used only with tendon-tension sensors).
     pub tension_loop: TensionLoopConfig,
+    /// How Goal Current is rounded to whole current units: `"error-feedback"` (the residual
+    /// carried to the next cycle, so the mean current is the wanted one) or `"nearest"` (each
+    /// cycle on its own). Default error-feedback.
+    pub current_rounding: CurrentRounding,
     /// Read the present block with Fast Sync Read (0x8A: one status packet for every device,
     /// 20 bytes fewer on the wire per cycle with 4 devices) where every device of it answers
     /// one at configure (X-series firmware v45 on); else, or false, Sync Read. Default true.
@@ -263,6 +284,7 @@ impl Default for DynamixelConfig {
             open_timeout_ms: 5000,
             velocity_cutoff_hz: Some(200.0),
             tension_loop: TensionLoopConfig::default(),
+            current_rounding: CurrentRounding::ErrorFeedback,
             fast_sync_read: true,
             actuators: vec![
                 ActuatorConfig { id: 1, tendon: Tendon::Left, ..ActuatorConfig::default() },

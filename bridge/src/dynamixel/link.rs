@@ -28,7 +28,7 @@
 //! applied, torque off, [`LinkError::Fault`] naming the id. Nothing on the cycle allocates.
 
 use super::config::{ActuatorConfig, DynamixelBridgeConfig, Quantity, SensorConfig, TensionLoopConfig};
-use super::units::{TensionLoop, VelocityFilter, tension_to_units, units_to_tension};
+use super::units::{CurrentQuantizer, TensionLoop, VelocityFilter, units_to_tension};
 use super::wire::{BROADCAST, Decoder, FastBlock, FastBlocks, Frame, WireError, instruction, status_error};
 use super::{
     BUS_WATCHDOG, CURRENT_CONTROL, GOAL_CURRENT, HARDWARE_ERROR_STATUS, OPERATING_MODE, PRESENT_BYTES,
@@ -233,6 +233,8 @@ pub struct DynamixelLink {
     gains: TensionLoopConfig,
     loops: [TensionLoop; 2],
     saturated: [bool; 2],
+    /// Goal Current's rounding per tendon (the residual carried between cycles).
+    quantizers: [CurrentQuantizer; 2],
     /// Read data per slot, and whether it came this cycle.
     data: [[u8; 16]; MAX_DEVICES],
     got: [bool; MAX_DEVICES],
@@ -343,6 +345,7 @@ impl DynamixelLink {
             gains: bus_config.tension_loop.clone(),
             loops: [TensionLoop::default(); 2],
             saturated: [false; 2],
+            quantizers: [CurrentQuantizer::new(bus_config.current_rounding); 2],
             data: [[0; 16]; MAX_DEVICES],
             got: [false; MAX_DEVICES],
             damaged: [false; MAX_DEVICES],
@@ -510,6 +513,7 @@ impl DynamixelLink {
             tracing::warn!(error = %e, "dynamixel: Torque Enable failed");
         }
         self.active = true;
+        self.quantizers.iter_mut().for_each(CurrentQuantizer::reset);
         self.start = Instant::now();
         self.read_due = true;
         Ok(())
@@ -522,6 +526,8 @@ impl DynamixelLink {
             return;
         }
         self.active = false;
+        // The safe tensions to the nearest unit, no residual of the run carried into them.
+        self.quantizers.iter_mut().for_each(CurrentQuantizer::reset);
         let safe = self.safe_tension_n;
         if let Err(e) = self.write_tensions(safe) {
             tracing::warn!(error = %e, "dynamixel: the safe tensions did not go out");
@@ -542,7 +548,8 @@ impl DynamixelLink {
         );
     }
 
-    /// Goal Current for tensions `f` (N), through the tension loop where load cells are.
+    /// Goal Current for tensions `f` (N), through the tension loop where load cells are, rounded
+    /// by the actuator's [`CurrentQuantizer`].
     fn write_tensions(&mut self, f: [f64; 2]) -> Result<(), dynamixel2::WriteError> {
         let dt = self.period.as_secs_f64();
         let mut units = [0i16; 2];
@@ -553,7 +560,7 @@ impl DynamixelLink {
             } else {
                 f[t]
             };
-            units[t] = tension_to_units(a, target);
+            units[t] = self.quantizers[t].units(a, target);
             let limit = (a.current_limit_ma / a.current_unit_ma).floor() as i16;
             self.saturated[t] = units[t].abs() >= limit;
         }

@@ -1,12 +1,14 @@
 //! The bus between the controller and the arm as an in-process run applies it
 //! ([`BusTwin`], a [`SignalPath`]): the encoders' counts, the velocity estimate on them, the
-//! bridge's clamp to [f_min, f_max] and Goal Current in whole current units, computed by the
-//! same functions as the link and the fake bus ([`super::units`], [`SensorConfig`]). A lockstep
+//! bridge's clamp to [f_min, f_max] and Goal Current in whole current units (rounded as
+//! `current_rounding` says, by the link's own [`CurrentQuantizer`], its residual carried from
+//! period to period as the link carries it from cycle to cycle), computed by the same functions
+//! as the link and the fake bus ([`super::units`], [`SensorConfig`]). A lockstep
 //! run through the bridge and the fake bus equals a run through this twin to 1e-12 rad
 //! (`bridge/tests/dynamixel.rs`, `tests/tests/lockstep.rs`).
 
 use super::config::{ActuatorConfig, BusConfigError, DynamixelBridgeConfig, Quantity, SensorConfig};
-use super::units::{VelocityFilter, applied_tension};
+use super::units::{CurrentQuantizer, VelocityFilter, units_to_tension};
 use crate::MAX_JOINTS;
 use xneck_plant::guard::{RangePolicy, TensionLimits};
 use xneck_plant::signal_path::SignalPath;
@@ -18,6 +20,8 @@ pub struct BusTwin {
     encoders: Vec<SensorConfig>,
     velocity: VelocityFilter<MAX_JOINTS>,
     actuators: [ActuatorConfig; 2],
+    /// Goal Current's rounding per tendon, as the link's (a fresh twin is a just-activated link).
+    quantizers: [CurrentQuantizer; 2],
     limits: TensionLimits,
 }
 
@@ -60,6 +64,7 @@ impl BusTwin {
             encoders,
             velocity: VelocityFilter::new(settings.device_period.as_secs_f64(), bus.velocity_cutoff_hz),
             actuators: [actuator(0), actuator(1)],
+            quantizers: [CurrentQuantizer::new(bus.current_rounding); 2],
             limits: settings.limits,
         })
     }
@@ -84,6 +89,9 @@ impl SignalPath for BusTwin {
         // Clamp admits every finite command; a non-finite one, which the bridge would drop, is
         // passed on (the controller gives none while it is stable).
         let f = self.limits.admit(f).tensions().unwrap_or(f);
-        [0, 1].map(|t| applied_tension(&self.actuators[t], f[t]))
+        [0, 1].map(|t| {
+            let a = &self.actuators[t];
+            units_to_tension(a, self.quantizers[t].units(a, f[t]))
+        })
     }
 }
