@@ -58,14 +58,18 @@ fn main() -> Result<(), String> {
     for (set, noise_seed, phase) in cases {
         let truth = perturbed(set);
         let started = Instant::now();
-        let fit = match fit_one(joints, &truth, &sequence, noise_seed, phase) {
+        let (fit, widest_deg) = match fit_one(joints, &truth, &sequence, noise_seed, phase) {
             Ok(fit) => fit,
             Err(refusal) => {
                 println!("set {set}, noise {noise_seed}: refused: {refusal}");
                 continue;
             }
         };
-        print!("set {set}, noise {noise_seed} ({:.1} s):", started.elapsed().as_secs_f64());
+        print!(
+            "set {set}, noise {noise_seed} ({:.1} s, |α| up to {:.1}°):",
+            started.elapsed().as_secs_f64(),
+            widest_deg
+        );
         fits += 1;
         for (i, e) in fit.parameters.iter().enumerate() {
             let true_value = FreeParam::parse(e.name).unwrap().get(&truth);
@@ -101,14 +105,14 @@ fn take_option(args: &mut Vec<String>, name: &str) -> Result<Option<String>, Str
 }
 
 /// One record of the `joints`-X arm `truth` under the excitation's `sequence`, the tension noise drawn from `noise_seed`,
-/// the encoder at `phase` counts, and its fit from the defaults.
+/// the encoder at `phase` counts, and its fit from the defaults; with the record's largest |α| (°).
 fn fit_one(
     joints: usize,
     truth: &ArmParams,
     sequence: &TensionSequence,
     noise_seed: u64,
     phase: f64,
-) -> Result<Identification, String> {
+) -> Result<(Identification, f64), String> {
     let sensors = SensorConfig {
         encoder_counts_per_rev: 4096,
         tension_noise_n: 0.1,
@@ -119,6 +123,8 @@ fn fit_one(
     let record =
         xneck_common::with_joints!(joints, N => synthetic::record::<N>(truth, sequence, &mut sensors, 1000.0))
             .map_err(|e| e.to_string())?;
+    let widest_deg = record.alpha_rad.iter().fold(0.0_f64, |m, a| m.max(a.abs())).to_degrees();
     identify(&record, &ArmParams::default(), &FitOptions { seed: noise_seed, ..FitOptions::default() })
+        .map(|fit| (fit, widest_deg))
         .map_err(|e| e.to_string())
 }

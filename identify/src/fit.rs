@@ -1,5 +1,6 @@
 //! The output-error fit: the exact model, simulated with the plant's integrator under the
-//! record's tensions, against the record's angles; statics, then dynamics, then all together.
+//! record's tensions, against the record's angles; statics, then dynamics, then all together,
+//! weighing the held tensions' own errors too (generalized least squares).
 //!
 //! Parameters are fitted as x = ln(p / p_start) (positive, scale-free); the Jacobian is a finite
 //! difference of whole simulations (the columns in parallel). The intervals are a sandwich: the
@@ -215,9 +216,20 @@ fn identify_n<const N: usize>(
         stages.push(report);
     }
     let free: Vec<FreeParam> = FreeParam::ALL.into_iter().filter(|p| options.free.contains(p)).collect();
-    let model = Model { base: current, free: free.clone() };
-    let eval = |x: &[f64]| dynamic_residuals(&data, &model.params(x), &data.input);
+    // The held tensions' means err by σ/√m each, and the angles answer a differential error far
+    // more than a change of l0: weighed as encoder noise only, those errors pull the springs'
+    // parameters. The joint stage weighs them too (generalized least squares), about the
+    // stages' fit so far.
+    let held_errors = if options.refine { HeldTensionErrors::at(&data, &current)? } else { None };
     if options.refine {
+        let model = Model { base: current, free: free.clone() };
+        let eval = |x: &[f64]| {
+            let r = dynamic_residuals(&data, &model.params(x), &data.input)?;
+            Some(match &held_errors {
+                Some(errors) => errors.whitened(&r),
+                None => r,
+            })
+        };
         let (x, report) = solve("joint", &model, &eval)?;
         current = model.params(&x);
         stages.push(report);
@@ -231,11 +243,17 @@ fn identify_n<const N: usize>(
     let jacobian = jacobian_of(&eval, &x, None, CENTRAL_STEP)
         .ok_or_else(|| solver_failed("joint", "the Jacobian at the fit cannot be simulated"))?;
     let j = DMatrix::from_fn(residual.len(), free.len(), |r, c| jacobian[c][r]);
+    // What the estimate answers to a change of the residuals: Σ⁻¹·J's rows (J's own without
+    // the held tensions' weighing).
+    let estimator_rows = match &held_errors {
+        Some(errors) => errors.inverse_times(&j),
+        None => j.clone(),
+    };
     let residual_rms_rad = residual_rms::<N>(&data, &fitted)?;
     // Unexplained first: on a record the model cannot follow, no column means anything.
     check_explained(&residual_rms_rad, &figures)?;
     check_columns(&j, &free)?;
-    let (quantization, tension) = covariance(&data, &model, &x, &j, options)?;
+    let (quantization, tension) = covariance(&data, &model, &x, &j, &estimator_rows, options)?;
     let total = &quantization + &tension;
     let values: Vec<f64> = free.iter().map(|p| p.get(&fitted)).collect();
     let se = |c: &DMatrix<f64>, i: usize| values[i] * c[(i, i)].max(0.0).sqrt();
@@ -492,6 +510,59 @@ fn jacobian_of(eval: &Residuals<'_>, x: &[f64], base: Option<&[f64]>, step: f64)
     columns.into_iter().collect()
 }
 
+/// The held tensions' errors as the residuals see them: a held segment's recorded mean errs by
+/// σ/√m in each tendon, the same over the segment, so it moves the simulated angles along one
+/// column of G (the residuals' change for one such standard error). The residuals' covariance
+/// is then Σ = I + G·Gᵀ (in units of the encoder's noise), and Σ⁻¹ = I − G·(I + GᵀG)⁻¹·Gᵀ.
+struct HeldTensionErrors {
+    g: DMatrix<f64>,
+    /// (I + GᵀG)⁻¹.
+    core: DMatrix<f64>,
+}
+
+impl HeldTensionErrors {
+    /// G about `params`, by forward differences of one standard error; `None` without held
+    /// segments or tension noise.
+    fn at<const N: usize>(data: &Data<N>, params: &ArmParams) -> Result<Option<Self>, IdentifyError> {
+        if data.held.is_empty() || data.sigma_tension <= 0.0 {
+            return Ok(None);
+        }
+        let failed =
+            || solver_failed("joint", "the model cannot be simulated under the held tensions' errors");
+        let base = dynamic_residuals(data, params, &data.input).ok_or_else(failed)?;
+        let shifted = |u: &[f64]| {
+            let mut input = data.input.clone();
+            for (i, s) in data.held.iter().enumerate() {
+                let se = data.sigma_tension / (s.len() as f64).sqrt();
+                let shift = TendonVector::new(u[2 * i], u[2 * i + 1]) * se;
+                input[s.start..s.end].iter_mut().for_each(|f| *f += shift);
+            }
+            dynamic_residuals(data, params, &input)
+        };
+        let u = vec![0.0; 2 * data.held.len()];
+        let columns = jacobian_of(&shifted, &u, Some(&base), 1.0).ok_or_else(failed)?;
+        let g = DMatrix::from_fn(base.len(), columns.len(), |r, c| columns[c][r]);
+        let core = (DMatrix::identity(g.ncols(), g.ncols()) + g.transpose() * &g)
+            .try_inverse()
+            .ok_or_else(|| solver_failed("joint", "I + GᵀG is singular"))?;
+        Ok(Some(Self { g, core }))
+    }
+
+    /// Residuals whose squared norm is rᵀ·Σ⁻¹·r: r − G·û, then û = (I + GᵀG)⁻¹·Gᵀ·r (the held
+    /// tensions' errors that best explain r, in standard errors).
+    fn whitened(&self, r: &[f64]) -> Vec<f64> {
+        let r = DVector::from_column_slice(r);
+        let u = &self.core * (self.g.transpose() * &r);
+        let explained = &r - &self.g * &u;
+        explained.iter().chain(u.iter()).copied().collect()
+    }
+
+    /// Σ⁻¹·J.
+    fn inverse_times(&self, j: &DMatrix<f64>) -> DMatrix<f64> {
+        j - &self.g * (&self.core * (self.g.transpose() * j))
+    }
+}
+
 /// The solver's view of one stage.
 struct Stage<'a> {
     x: lm::DVector<f64>,
@@ -636,15 +707,18 @@ fn check_identifiable(
 
 /// Covariance of x = ln(p/p_fit) from the encoder (sandwich over rest groups) and from the
 /// tension noise (seeded draws simulated through the fitted model).
+/// The estimate is linear in the residuals about the fit: Δx = (Wᵀ·J)⁻¹·Wᵀ·Δr, W the
+/// estimator's rows (J for least squares, Σ⁻¹·J for generalized least squares).
 fn covariance<const N: usize>(
     data: &Data<N>,
     model: &Model,
     x: &[f64],
     j: &DMatrix<f64>,
+    w: &DMatrix<f64>,
     options: &FitOptions,
 ) -> Result<(DMatrix<f64>, DMatrix<f64>), IdentifyError> {
     let p = x.len();
-    let information = j.transpose() * j;
+    let information = w.transpose() * j;
     let inverse = information.clone().try_inverse().ok_or_else(|| {
         // Singular although every column passed: some combination is not excited.
         let svd = information.clone().svd(false, true);
@@ -667,13 +741,13 @@ fn covariance<const N: usize>(
                 meat += &v * v.transpose() * data.sigma_alpha.powi(2);
                 v.fill(0.0);
             }
-            v += j.row(k * N + a).transpose() * data.weight[k];
+            v += w.row(k * N + a).transpose() * data.weight[k];
         }
         meat += &v * v.transpose() * data.sigma_alpha.powi(2);
     }
     let quantization = &inverse * meat * &inverse;
     let tension = if data.sigma_tension > 0.0 {
-        tension_covariance(data, model, x, j, &inverse, options)?
+        tension_covariance(data, model, x, w, &inverse, options)?
     } else {
         DMatrix::zeros(p, p)
     };
@@ -684,7 +758,7 @@ fn tension_covariance<const N: usize>(
     data: &Data<N>,
     model: &Model,
     x: &[f64],
-    j: &DMatrix<f64>,
+    w: &DMatrix<f64>,
     inverse: &DMatrix<f64>,
     options: &FitOptions,
 ) -> Result<DMatrix<f64>, IdentifyError> {
@@ -719,7 +793,7 @@ fn tension_covariance<const N: usize>(
             .collect();
         let perturbed = dynamic_residuals(data, &params, &input)?;
         let delta = DVector::from_iterator(nominal.len(), perturbed.iter().zip(&nominal).map(|(a, b)| a - b));
-        Some(inverse * (j.transpose() * delta))
+        Some(inverse * (w.transpose() * delta))
     };
     let draws = options.tension_noise_draws;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(draws).max(1);
@@ -743,4 +817,39 @@ fn tension_covariance<const N: usize>(
         cov += &shift * shift.transpose();
     }
     Ok(cov / draws as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seeded_matrix(rows: usize, cols: usize, seed: u64) -> DMatrix<f64> {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        DMatrix::from_fn(rows, cols, |_, _| StandardNormal.sample(&mut rng))
+    }
+
+    /// The Woodbury forms the joint stage and the intervals use equal Σ⁻¹ = (I + G·Gᵀ)⁻¹ itself.
+    #[test]
+    fn held_tension_errors_whiten_by_the_inverse_covariance() {
+        let g = seeded_matrix(40, 6, 1) * 3.0;
+        let core = (DMatrix::identity(6, 6) + g.transpose() * &g).try_inverse().unwrap();
+        let errors = HeldTensionErrors { g: g.clone(), core };
+        let inverse = (DMatrix::identity(40, 40) + &g * g.transpose()).try_inverse().unwrap();
+        let r = seeded_matrix(40, 1, 2).column(0).into_owned();
+        let whitened = DVector::from_vec(errors.whitened(r.as_slice()));
+        assert_eq!(whitened.len(), 46);
+        let direct = (r.transpose() * &inverse * &r)[(0, 0)];
+        assert!(
+            (whitened.norm_squared() - direct).abs() < 1e-9 * direct,
+            "{} vs {direct}",
+            whitened.norm_squared()
+        );
+        let j = seeded_matrix(40, 3, 3);
+        assert!((errors.inverse_times(&j) - &inverse * &j).amax() < 1e-9);
+        // Residuals the held tensions explain, r = G·u, cost less than their errors' own prior:
+        // rᵀ·Σ⁻¹·r = uᵀ·GᵀG·(I + GᵀG)⁻¹·u < |u|².
+        let u = seeded_matrix(6, 1, 4).column(0).into_owned();
+        let explained = DVector::from_vec(errors.whitened((&g * &u).as_slice()));
+        assert!(explained.norm_squared() < u.norm_squared());
+    }
 }

@@ -39,16 +39,31 @@ fn recovers<const N: usize>(seed: u64) {
     assert_eq!(back, fit.fitted);
 }
 
-// About 17 s each (the crate is built at opt-level 3). Seeds 12 and 13 of the 2-X study miss a
-// target (docs/identification.md, the recovery study): those stay open, not in the suite.
+// Seeds 11 to 15 of the study (docs/identification.md), about 10 to 20 s each (the crate is built
+// at opt-level 3).
 #[test]
 fn two_joints_seed_11() {
     recovers::<2>(11);
 }
 
 #[test]
+fn two_joints_seed_12() {
+    recovers::<2>(12);
+}
+
+#[test]
+fn two_joints_seed_13() {
+    recovers::<2>(13);
+}
+
+#[test]
 fn two_joints_seed_14() {
     recovers::<2>(14);
+}
+
+#[test]
+fn two_joints_seed_15() {
+    recovers::<2>(15);
 }
 
 // The 2-X arm's default excitation on the 3-X arm (about 3 times the 2-X fit's time).
