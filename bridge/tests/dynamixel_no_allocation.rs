@@ -1,6 +1,6 @@
 //! The Dynamixel link's cycle allocates nothing: against the fake bus (on another thread, whose
 //! allocations the counter does not see), many lockstep and real-time cycles (Sync Write of
-//! Goal Current, Fast Sync Read or Sync Read of the present block, Bulk Read of a load-cell
+//! Goal Current by error feedback, the default, Fast Sync Read or Sync Read of the present block, Bulk Read of a load-cell
 //! board, the velocity estimate and the tension loop) run inside the counted region after a
 //! warm-up.
 

@@ -15,9 +15,10 @@
 //! Lifecycle: [`DynamixelLink::open`] configures (ping every id, check its model number, torque
 //! off, Return Delay Time, Operating Mode 0 = current, Bus Watchdog cleared and set, one Fast
 //! Sync Read to see that every device answers it); the bridge's first hello activates (Torque
-//! Enable); every cycle one Sync Write of Goal Current and one Fast Sync Read (or Sync Read) of
-//! the present block (126–135) from the actuators and the boards whose registers lie in it,
-//! plus one Bulk Read of the other boards; [`DynamixelLink::deactivate`] (also on drop) writes
+//! Enable); every cycle one Sync Write of Goal Current (whole units, rounded by each actuator's
+//! [`CurrentQuantizer`], its residual cleared on activate and deactivate) and one Fast Sync
+//! Read (or Sync Read) of the present block (126–135) from the actuators and the boards whose
+//! registers lie in it, plus one Bulk Read of the other boards; [`DynamixelLink::deactivate`] (also on drop) writes
 //! the safe tensions, then turns the torque off.
 //!
 //! Pacing: lockstep polls again as soon as a command is written (the fake bus steps its arm on

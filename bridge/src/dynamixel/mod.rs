@@ -12,7 +12,8 @@
 //! - [`fake`]: `xneck-fake-dynamixel`, XM430-W350 control tables and sensor boards on one end of
 //!   a pseudo-terminal, the simulated arm behind them, each packet paced by its bytes.
 //! - [`units`]: what both ends and an in-process reference compute identically: tension ↔
-//!   current units, the encoders' counts, the velocity estimate, the tension loop.
+//!   current units and Goal Current's rounding (error feedback or nearest), the encoders'
+//!   counts, the velocity estimate, the tension loop.
 //! - [`twin`]: [`twin::BusTwin`], the bus's quantization between the controller and the arm of
 //!   an in-process run (`xneck run --offline` of a Dynamixel experiment).
 
