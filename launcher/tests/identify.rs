@@ -1,5 +1,5 @@
 //! `xneck identify arm`: a record CSV in, the fitted parameter file out, which `xneck params
-//! --params` reads back.
+//! --params` reads back and every command that takes a parameter file accepts.
 
 #[path = "support/isolated.rs"]
 mod isolated;
@@ -62,6 +62,30 @@ fn identify_arm_writes_a_parameter_file_that_params_reads() {
     assert_eq!(back, ArmParams::from_toml(&std::fs::read_to_string(&fitted).unwrap()).unwrap());
     assert!((back.pulley_radius_m / truth.pulley_radius_m - 1.0).abs() < 0.01, "{back:?}");
     assert!((back.spring_stiffness_n_per_m / truth.spring_stiffness_n_per_m - 1.0).abs() < 0.01, "{back:?}");
+
+    // Every command that takes a parameter file takes the fitted one, as the plant's and as the
+    // model's.
+    let f = fitted.to_str().unwrap();
+    let out = |name: &str| dir.join(name).to_str().unwrap().to_owned();
+    let (open_loop, ctc, inversion, runs) = (out("open-loop"), out("ctc"), out("inversion"), out("runs"));
+    let commands: [&[&str]; 7] = [
+        &["equilibrium", "--params", f, "--tension", "20,10"],
+        &["zeros", "--params", f, "--tension", "20,10", "--output", "alpha2"],
+        &["stability", "--params", f],
+        &["simulate", "open-loop", "--params", f, "--out", &open_loop],
+        &["simulate", "ctc", "--params", f, "--model-params", f, "--out", &ctc],
+        &["simulate", "inversion", "--params", f, "--model-params", f, "--out", &inversion],
+        &["run", "--offline", "--plant-params", f, "--model-params", f, "--results", &runs],
+    ];
+    for args in commands {
+        let taken = isolated.xneck().args(args).output().unwrap();
+        assert!(
+            taken.status.success(),
+            "xneck {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&taken.stderr)
+        );
+    }
 
     // --json, started from the fitted file (--params), reports a fit that stays there; a missing
     // column is named.
