@@ -56,10 +56,14 @@ fn main() {
     config.bridge.device_period_ms = 1e3 / rate_hz;
     config.dynamixel.reply_timeout_us = (0.7e6 / rate_hz) as u32;
     let run = unique_run("dxl-bench");
-    let o = run_set_with(&run, &fake, &output, config, pty);
+    // The bridge ends with the fake bus: the cycles a bridge would poll the silent bus after the
+    // run (its idle time-out, 300 ms: 3 % of a 10 s run) are no deadline misses of the run.
+    let o = run_set_with(&run, &fake, &output, config, pty, true);
     let (f, b) = (&o.fake, &o.bus);
     let bridge = o.bridge.expect("the bridge ran");
     let ticks = f.ticks;
+    // The link's ticks of the run are states 0..=ticks (state 0 at the Torque Enable); the one
+    // in flight when the bus ended may fail too.
     let missed = b.failed_cycles + b.ticks_skipped;
     println!(
         "| rate | baud | ticks | missed ticks (link: no state in its period) | fake: a period without a new Goal Current | link cycles / failed / ticks skipped |"

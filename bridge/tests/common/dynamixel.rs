@@ -3,6 +3,8 @@
 //! reference runs with and without the bus's quantization.
 
 use super::{MOVE_S, TARGET_DEG, spawn_controller};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use xneck_bridge::bridge::{BridgePorts, BridgeReport};
 use xneck_bridge::config::UdpPlantConfig;
@@ -55,32 +57,40 @@ pub fn run_set(run: &RunServices, fake_config: &FakeDynamixelConfig, output: &Ou
     let pty = FakePty::open(None).unwrap();
     let port = pty.path().to_str().unwrap().to_string();
     let config = bridge_config(&port, &fake_config.dynamixel, fake_config.plant.pacing);
-    run_set_with(run, fake_config, output, config, pty)
+    run_set_with(run, fake_config, output, config, pty, false)
 }
 
+/// [`run_set`] with these bridge settings on `pty`. `ends_with_bus`: the bridge stops as soon as
+/// the fake bus has ended (its counts then hold the run's cycles only), else at its idle
+/// time-out, whose silent cycles count as failed ones.
 pub fn run_set_with(
     run: &RunServices,
     fake_config: &FakeDynamixelConfig,
     output: &Output,
     config: DynamixelBridgeConfig,
     pty: FakePty,
+    ends_with_bus: bool,
 ) -> Outcome {
     let controller = spawn_controller(run, output);
+    let bus_ended = Arc::new(AtomicBool::new(false));
     let bridge = {
         let run = run.clone();
+        let bus_ended = Arc::clone(&bus_ended);
         std::thread::spawn(move || {
             let node = RunNode::new(&run, "plant").unwrap();
             let ports = BridgePorts::open(&node, &run, config.bridge.wait).unwrap();
             let mut link = DynamixelLink::open(&config).unwrap();
             let give_up = Instant::now() + LIMIT;
             let settings = config.settings().unwrap();
-            let report = run_on_bus(&settings, &mut link, &ports, || Instant::now() > give_up);
+            let stop = || Instant::now() > give_up || (ends_with_bus && bus_ended.load(Ordering::Acquire));
+            let report = run_on_bus(&settings, &mut link, &ports, stop);
             link.deactivate();
             (report.map_err(|e| format!("{e} ({e:?})")), *link.bus_counters())
         })
     };
     let give_up = Instant::now() + LIMIT;
     let fake = fake::run::<2>(fake_config, ArmParams::default(), &pty, || Instant::now() > give_up).unwrap();
+    bus_ended.store(true, Ordering::Release);
     let (bridge, bus) = bridge.join().unwrap();
     let commands = controller.join().unwrap().commands_sent;
     assert_eq!(finish_run(run), Vec::<std::path::PathBuf>::new(), "shared-memory files left behind");
