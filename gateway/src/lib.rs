@@ -5,12 +5,13 @@
 //! version or size is refused and counted, never applied.
 //!
 //! The plant, controller and shaper stay on iceoryx2 only; Zenoh and its threads live in this
-//! process. `docs/distributed.md` describes the design, the trust model and what is not done yet.
+//! process. [`ros2`] (binary `xneck-ros2`) publishes a running run on ROS 2 over rmw_zenoh. `docs/distributed.md` describes the design, the trust model and what is not done yet.
 #![warn(missing_docs)]
 
 pub mod bench;
 pub mod config;
 pub mod gateway;
+pub mod ros2;
 pub mod watch;
 pub mod wire;
 
@@ -49,6 +50,18 @@ pub enum GatewayError {
         /// `link_timeout_ms`.
         timeout_ms: u64,
     },
+    /// No plant of the run to export published on this host in time (`xneck-ros2`).
+    #[error(
+        "no plant of run {run_id} publishes in iceoryx2 domain {domain} within {wait_s} s (is the run going, and are --run-id and --ipc-domain its?)"
+    )]
+    NoRun {
+        /// The run id asked for.
+        run_id: String,
+        /// The iceoryx2 domain looked in.
+        domain: String,
+        /// `wait_for_run_s`.
+        wait_s: f64,
+    },
     /// A stream's thread could not be started.
     #[error("starting a stream thread: {0}")]
     Thread(String),
@@ -66,7 +79,7 @@ impl xneck_runtime::process::Fault for GatewayError {
         match self {
             GatewayError::Config(_) | GatewayError::Thread(_) => FaultCause::Setup,
             GatewayError::Ipc(_) => FaultCause::Ipc,
-            GatewayError::NoPeer { .. } => FaultCause::Timeout,
+            GatewayError::NoPeer { .. } | GatewayError::NoRun { .. } => FaultCause::Timeout,
             GatewayError::Zenoh { .. } => FaultCause::Other,
             GatewayError::Panicked => FaultCause::Panic,
         }

@@ -26,6 +26,7 @@
 #![warn(missing_docs)]
 
 pub mod front;
+pub mod ros2;
 
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{

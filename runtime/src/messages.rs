@@ -135,6 +135,22 @@ pub struct ToolPoseCommand {
     pub orientation_rad: [f64; 3],
 }
 
+/// An outside process → shaper: a new target for the controlled output (the rmw_zenoh export's
+/// `/xneck/target`). The shaper checks it against its own limits before use: a target out of
+/// them is refused and counted (`targets_refused` in its report), never applied; one in them
+/// starts a new move from where the reference is, once the move under way has ended.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
+#[type_name("xneck::Target.v1")]
+#[repr(C)]
+pub struct Target {
+    /// Message number per sender, 0 first.
+    pub seq: u64,
+    /// Monotonic clock when published (ns).
+    pub publish_stamp_ns: u64,
+    /// The target of the controlled output (degrees, as an experiment's `reference.target_deg`).
+    pub target_deg: f64,
+}
+
 /// Flexible-load plant → recorder: tool and beam state.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("xneck::FlexibleLoadState.v1")]
@@ -303,6 +319,7 @@ mod tests {
         assert_eq!(size_of::<TensionCommand>(), 8 * 4 + 16 + 16 + 8);
         assert_eq!(size_of::<Reference>(), 8 * 7 + 8);
         assert_eq!(size_of::<RunControl>(), 24);
+        assert_eq!(size_of::<Target>(), 24);
     }
 
     #[test]

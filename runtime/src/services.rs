@@ -65,6 +65,9 @@ pub const MAX_PUBLISHERS: usize = 8;
 /// Buffer of the run-control and status subscribers: a handful of messages per run, none may be
 /// lost (every process's Ready must reach the launcher).
 pub const CONTROL_MESSAGES: usize = 16;
+/// Buffer of the shaper's target subscriber ([`RunServices::target`]): a person's or a ROS
+/// node's targets, a handful a second; the newest replaces the oldest beyond it.
+pub const TARGET_BUFFER: usize = 16;
 
 impl RunServices {
     /// Names under `xneck/<run_id>/`.
@@ -125,6 +128,13 @@ impl RunServices {
     /// Flexible-load plant → recorder: [`crate::messages::FlexibleLoadState`].
     pub fn flexible_state(&self) -> String {
         self.name(Stream::FlexibleState)
+    }
+
+    /// An outside process (the rmw_zenoh export) → shaper: [`crate::messages::Target`]. Not a
+    /// [`Stream`]: no role of the run writes it, and no gateway forwards it between hosts (the
+    /// export runs on the shaper's host).
+    pub fn target(&self) -> String {
+        format!("xneck/{}/target", self.run_id)
     }
 
     /// Launcher → processes: [`crate::messages::RunControl`] (start, stop).
@@ -261,6 +271,7 @@ mod tests {
             s.flexible_state(),
             s.control(),
             s.status(),
+            s.target(),
         ];
         let unique: std::collections::BTreeSet<_> = all.iter().collect();
         assert_eq!(unique.len(), all.len());

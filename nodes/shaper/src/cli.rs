@@ -1,6 +1,8 @@
 //! Command line of the shaper process, shared by the `xneck-shaper` binary and `xneck run`.
 
-use crate::reference::{ShaperMode, ShaperPorts, ShaperProcessConfig, ShaperProcessError, ShaperReport, run};
+use crate::reference::{
+    ShaperMode, ShaperPorts, ShaperProcessConfig, ShaperProcessError, ShaperReport, run_with_targets,
+};
 use crate::tool_pose::ToolShaperPorts;
 use clap::Parser;
 use std::process::ExitCode;
@@ -10,7 +12,7 @@ use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::process::{
     Fault, IdleArg, ParamsArg, ProcessArgs, ProcessContext, ProcessFailure, run_process,
 };
-use xneck_runtime::services::CONTROL_BUFFER;
+use xneck_runtime::services::{CONTROL_BUFFER, TARGET_BUFFER};
 
 /// Command line of the shaper process.
 #[derive(Debug, Clone, Parser)]
@@ -41,6 +43,9 @@ impl Fault for ShaperProcessError {
 xneck_common::checked_settings!(ShaperProcessConfig);
 xneck_runtime::process_reports!(ShaperReport);
 
+/// How often a polled target inlet would look while waiting (the shaper never waits on it).
+const TARGET_POLL: Duration = Duration::from_millis(1);
+
 /// Runs the shaper process with `args`; prints its report as JSON on stdout.
 pub fn main(args: ShaperArgs) -> ExitCode {
     run_process(&args.process, ProcessRole::Shaper, |config: &ShaperProcessConfig, context| {
@@ -61,9 +66,14 @@ pub fn main(args: ShaperArgs) -> ExitCode {
             },
             references: context.node.outlet(&services.reference())?,
         };
+        // Targets from outside (the rmw_zenoh export): looked at once per state, never waited
+        // for, so no writer spends a notify on them.
+        let targets = context.node.polled_inlet(&services.target(), TARGET_BUFFER, TARGET_POLL)?;
         let connected = || ports.states.writers() > 0 && ports.references.readers() > 0;
         context.serve(&config.realtime, connected, |context| {
-            run(config, inversion.as_ref(), &ports, args.idle.idle(), || context.should_stop())
+            run_with_targets(config, inversion.as_ref(), &ports, Some(&targets), args.idle.idle(), || {
+                context.should_stop()
+            })
         })
     })
 }

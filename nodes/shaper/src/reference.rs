@@ -11,13 +11,21 @@
 //! cannot be controlled directly: the shaper designs the stable inverse on the controller's
 //! model at start ([`InversionPlan`]) and publishes q's reference from the preview filter with
 //! the target's y_d beside it ([`InversionReference`], the generator of the offline run too).
+//!
+//! Targets from outside ([`run_with_targets`]: the `target` stream, which the rmw_zenoh export's
+//! `/xneck/target` writes): each is checked against the shaper's limits, the rules of an
+//! experiment's `reference.target_deg` ([`ReferenceConfig::validate`]); one out of them is
+//! refused and counted, never applied. An accepted one waits for the move under way to end (the
+//! newest waiting target wins), then a new move of the experiment's profile starts from the
+//! reference's position at rest. A run by stable inversion takes no target (its move is
+//! designed before the run): every one is refused.
 
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 use xneck_common::inversion::{InversionPlan, InversionReference, InversionSettings, TargetedSample};
 use xneck_common::{ArmParams, ModelError, Output, TendonArm, with_joints};
 use xneck_runtime::ipc::{Inlet, IpcError, Outlet, WaitStrategy, monotonic_ns};
-use xneck_runtime::messages::{JointState, REFERENCE_FINISHED, REFERENCE_TARGET_AT_REST, Reference};
+use xneck_runtime::messages::{JointState, REFERENCE_FINISHED, REFERENCE_TARGET_AT_REST, Reference, Target};
 use xneck_runtime::realtime::{RealtimeGranted, RealtimeOptions};
 use xneck_runtime::services::MAX_REFERENCE_LEAD;
 use xneck_shaper::error::ShaperError;
@@ -232,18 +240,66 @@ pub struct ShaperReport {
     pub states_seen: u64,
     /// States refused (wrong joint count, non-finite angles).
     pub states_rejected: u64,
-    /// When the planned move comes to rest (s).
+    /// When the planned move comes to rest (s); after a target from outside, the last move's.
     pub settle_time_s: Option<f64>,
+    /// Targets from outside that started a move (the `target` stream).
+    #[serde(default)]
+    pub targets_applied: u64,
+    /// Targets from outside refused: out of the shaper's limits (`reference.target_deg`'s
+    /// rules), or in a run by stable inversion. None of them was applied.
+    #[serde(default)]
+    pub targets_refused: u64,
     /// The real-time settings granted (set by the process wrapper).
     pub realtime: RealtimeGranted,
 }
 
 /// Publishes references until `stop()` or until no state arrives for `idle` after the first;
-/// `inversion` is [`ShaperProcessConfig::inversion_plan`]'s.
+/// `inversion` is [`ShaperProcessConfig::inversion_plan`]'s. Takes no target from outside.
 pub fn run(
     config: &ShaperProcessConfig,
     inversion: Option<&InversionPlan>,
     ports: &ShaperPorts,
+    idle: Duration,
+    stop: impl FnMut() -> bool,
+) -> Result<ShaperReport, ShaperProcessError> {
+    run_with_targets(config, inversion, ports, None, idle, stop)
+}
+
+/// Why a target from outside was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TargetRefused {
+    /// Out of the shaper's limits.
+    #[error("target {target_deg} deg refused: {rule}")]
+    OutOfLimits {
+        /// The target (deg).
+        target_deg: f64,
+        /// The rule it breaks (no allocation: refusing a target costs the loop nothing).
+        rule: ShaperError,
+    },
+    /// The run's reference is a stable inversion, designed before the run.
+    #[error("target {0} deg refused: a run by stable inversion takes no target")]
+    Inversion(f64),
+}
+
+/// Checks a target from outside against the shaper's limits (the rules of an experiment's
+/// `reference.target_deg`); returns the move's settings with that target.
+pub fn check_target(config: &ShaperProcessConfig, target: &Target) -> Result<ReferenceConfig, TargetRefused> {
+    if config.inversion.is_some() {
+        return Err(TargetRefused::Inversion(target.target_deg));
+    }
+    let reference = ReferenceConfig { target_deg: target.target_deg, ..config.reference };
+    reference
+        .validate()
+        .map_err(|rule| TargetRefused::OutOfLimits { target_deg: target.target_deg, rule })?;
+    Ok(reference)
+}
+
+/// [`run`], also taking targets from outside on `targets` (checked by [`check_target`]).
+pub fn run_with_targets(
+    config: &ShaperProcessConfig,
+    inversion: Option<&InversionPlan>,
+    ports: &ShaperPorts,
+    targets: Option<&Inlet<Target>>,
     idle: Duration,
     mut stop: impl FnMut() -> bool,
 ) -> Result<ShaperReport, ShaperProcessError> {
@@ -252,6 +308,10 @@ pub fn run(
     let mut report = ShaperReport::default();
     let mut track: Option<Source> = None;
     let mut next_seq = 0;
+    // The move under way started at this sample; a target waits for it to end.
+    let mut move_start_seq = 0u64;
+    let mut waiting: Option<ReferenceConfig> = None;
+    let mut last_position = 0.0;
     while !stop() {
         // Until the first state, short waits: the first `lead` samples are due at once.
         let wait = if track.is_some() { idle } else { FIRST_STATE_WAIT };
@@ -290,10 +350,29 @@ pub fn run(
                 track.insert(planned)
             }
         };
+        while let Some(target) = targets.map(Inlet::try_receive).transpose()?.flatten() {
+            match check_target(config, &target) {
+                Ok(reference) => waiting = Some(reference),
+                // Counted, never applied (the report's `targets_refused`).
+                Err(_) => report.targets_refused += 1,
+            }
+        }
         while next_seq <= state.seq + config.lead {
+            let move_time_s = (next_seq - move_start_seq) as f64 * period;
+            if let Some(reference) = waiting
+                && move_time_s >= track.settle_time_s()
+            {
+                // Planned once per target (the profile's buffers), not per sample.
+                *track = Source::Direct(ReferenceTrack::new(&reference, last_position, period)?);
+                move_start_seq = next_seq;
+                waiting = None;
+                report.targets_applied += 1;
+                report.settle_time_s = Some(next_seq as f64 * period + track.settle_time_s());
+            }
             let TargetedSample { q: sample, y_d, target_at_rest } = track.next_sample()?;
+            last_position = sample.position;
             let time_s = next_seq as f64 * period;
-            let finished = time_s >= track.settle_time_s();
+            let finished = (next_seq - move_start_seq) as f64 * period >= track.settle_time_s();
             // A direct move's target is q itself: at rest when the move is.
             let at_rest = target_at_rest || finished;
             ports.references.send(Reference {
@@ -324,6 +403,21 @@ mod tests {
             Err(ShaperProcessError::Setting { field, rule }) => format!("{field}: {rule}"),
             other => panic!("expected a setting error, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_target_out_of_the_shapers_limits_is_refused_naming_the_rule() {
+        let config = ShaperProcessConfig::default();
+        let target = |target_deg| Target { seq: 0, publish_stamp_ns: 0, target_deg };
+        assert_eq!(check_target(&config, &target(20.0)).unwrap().target_deg, 20.0);
+        assert_eq!(check_target(&config, &target(20.0)).unwrap().max_velocity_deg_s, 20.0);
+        let refused = check_target(&config, &target(500.0)).unwrap_err().to_string();
+        assert!(refused.starts_with("target 500 deg refused: target_deg must be within"), "{refused}");
+        assert!(check_target(&config, &target(f64::NAN)).is_err());
+        assert!(check_target(&config, &target(-360.0)).is_ok());
+        let inversion = ShaperInversion { settings: InversionSettings::default(), joints: 2, f_min_n: 1.0 };
+        let inverted = ShaperProcessConfig { inversion: Some(inversion), ..ShaperProcessConfig::default() };
+        assert_eq!(check_target(&inverted, &target(5.0)), Err(TargetRefused::Inversion(5.0)));
     }
 
     #[test]

@@ -14,23 +14,23 @@
 //! Header stamps, log and publish times are the run's own (simulated or device) time, so
 //! `ros2 bag play` replays a real-time run at its pace. The recorder writes it as it drains the
 //! streams ([`Bag::on_state`], …); [`convert`] writes it from an existing record's CSV files.
+//! The messages are encoded by `xneck_live::ros2`, which the rmw_zenoh export of a running run
+//! shares (`xneck_gateway::ros2`).
 
 pub mod convert;
-pub mod msgs;
+pub use xneck_live::ros2::msgs;
 
 use crate::RecorderError;
 use crate::mcap_file::{McapFile, Schema};
-use byteorder::LittleEndian;
 use mcap::records::MessageHeader;
-use msgs::{
-    DIAGNOSTIC_ARRAY, DiagnosticArray, DiagnosticStatus, Header, JOINT_STATE, JointStateMsg, KeyValue,
-    MessageType, POSE_STAMPED, Point, Pose, PoseStamped, Quaternion, Time, level, seconds_to_ns,
-};
-use serde::Serialize;
+use msgs::{DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time, level, seconds_to_ns};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use xneck_common::MAX_JOINTS;
+use xneck_live::ros2::{
+    Topic, encode, encode_joint_states, encode_reference, encode_tensions, encode_tool_pose,
+    reference_stamp_ns, state_stamp_ns, tool_pose_stamp_ns,
+};
 use xneck_runtime::messages::{JointState, Reference, STATE_HELD_COMMAND, STATE_SAFE_MODE, ToolPoseCommand};
 
 /// The bag's directory in the run directory.
@@ -40,46 +40,6 @@ pub const BAG_FILE: &str = "ros2_0.mcap";
 /// rosbag2's description of the bag, in [`BAG_DIR`].
 pub const METADATA_FILE: &str = "metadata.yaml";
 
-/// A topic of the bag.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Topic {
-    JointStates,
-    Tensions,
-    Reference,
-    ToolPose,
-    Diagnostics,
-}
-
-impl Topic {
-    const ALL: [Topic; 5] =
-        [Topic::JointStates, Topic::Tensions, Topic::Reference, Topic::ToolPose, Topic::Diagnostics];
-
-    fn name(self) -> &'static str {
-        match self {
-            Topic::JointStates => "/xneck/joint_states",
-            Topic::Tensions => "/xneck/tensions",
-            Topic::Reference => "/xneck/reference",
-            Topic::ToolPose => "/xneck/tool_pose",
-            Topic::Diagnostics => "/diagnostics",
-        }
-    }
-
-    fn message_type(self) -> MessageType {
-        match self {
-            Topic::JointStates | Topic::Tensions | Topic::Reference => JOINT_STATE,
-            Topic::ToolPose => POSE_STAMPED,
-            Topic::Diagnostics => DIAGNOSTIC_ARRAY,
-        }
-    }
-}
-
-/// The joint names of `/xneck/joint_states`: the paper's α₁, α₂, …
-const JOINT_NAMES: [&str; MAX_JOINTS] =
-    ["alpha_1", "alpha_2", "alpha_3", "alpha_4", "alpha_5", "alpha_6", "alpha_7", "alpha_8"];
-const TENDON_NAMES: [&str; 2] = ["tendon_left", "tendon_right"];
-const REFERENCE_NAMES: [&str; 2] = ["q", "y"];
-/// The frame of the tool pose.
-const WORLD: &str = "world";
 /// The diagnostic status's name.
 const HEALTH: &str = "xneck: loop";
 
@@ -89,9 +49,6 @@ const OFFERED_QOS: &str = "- history: 1\n  depth: 100\n  reliability: 1\n  durab
                            sec: 9223372036\n    nsec: 854775807\n  lifespan:\n    sec: 9223372036\n    \
                            nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: \
                            9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions: false\n";
-
-/// The CDR encapsulation header: plain CDR, little endian, no options.
-const CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
 /// The health of one simulated second, counted from its joint states.
 #[derive(Debug, Default, Clone, Copy)]
@@ -154,52 +111,23 @@ impl Bag {
     /// begins a new simulated second.
     pub fn on_state(&mut self, state: &JointState) {
         self.count_health(state);
-        let n = (state.joints as usize).min(MAX_JOINTS);
-        let stamp_ns = seconds_to_ns(state.sim_time_s);
-        let header = Header { stamp: Time::from_nanos(stamp_ns), frame_id: "" };
-        let joints = JointStateMsg {
-            header,
-            name: &JOINT_NAMES[..n],
-            position: &state.alpha_rad[..n],
-            velocity: &state.alpha_dot_rad_s[..n],
-            effort: &[],
-        };
-        self.write(Topic::JointStates, stamp_ns, &joints);
-        let tensions = JointStateMsg {
-            header,
-            name: &TENDON_NAMES,
-            position: &[],
-            velocity: &[],
-            effort: &state.tension_n,
-        };
-        self.write(Topic::Tensions, stamp_ns, &tensions);
+        let stamp_ns = state_stamp_ns(state);
+        encode_joint_states(&mut self.cdr, state);
+        self.append(Topic::JointStates, stamp_ns);
+        encode_tensions(&mut self.cdr, state);
+        self.append(Topic::Tensions, stamp_ns);
     }
 
     /// A reference sample: `/xneck/reference`, stamped with the time it is for.
     pub fn on_reference(&mut self, reference: &Reference) {
-        let stamp_ns = seconds_to_ns(reference.time_s);
-        let message = JointStateMsg {
-            header: Header { stamp: Time::from_nanos(stamp_ns), frame_id: "" },
-            name: &REFERENCE_NAMES,
-            position: &[reference.q_d, reference.y_d],
-            velocity: &[],
-            effort: &[],
-        };
-        self.write(Topic::Reference, stamp_ns, &message);
+        encode_reference(&mut self.cdr, reference);
+        self.append(Topic::Reference, reference_stamp_ns(reference));
     }
 
     /// A commanded tool pose: `/xneck/tool_pose`, its rotation vector as a quaternion.
     pub fn on_tool_pose(&mut self, pose: &ToolPoseCommand) {
-        let stamp_ns = seconds_to_ns(pose.time_s);
-        let [x, y, z] = pose.position_m;
-        let message = PoseStamped {
-            header: Header { stamp: Time::from_nanos(stamp_ns), frame_id: WORLD },
-            pose: Pose {
-                position: Point { x, y, z },
-                orientation: Quaternion::from_rotation_vector(pose.orientation_rad),
-            },
-        };
-        self.write(Topic::ToolPose, stamp_ns, &message);
+        encode_tool_pose(&mut self.cdr, pose);
+        self.append(Topic::ToolPose, tool_pose_stamp_ns(pose));
     }
 
     /// Counts the state into its second; a state of a later second first publishes the
@@ -265,17 +193,12 @@ impl Bag {
         self.append(Topic::Diagnostics, stamp_ns);
     }
 
-    fn write(&mut self, topic: Topic, log_ns: u64, message: &impl Serialize) {
-        encode(&mut self.cdr, message);
-        self.append(topic, log_ns);
-    }
-
     /// Writes the encoded message on `topic`'s channel (added at its first message).
     fn append(&mut self, topic: Topic, log_ns: u64) {
         if self.error.is_some() {
             return;
         }
-        let i = topic as usize;
+        let i = topic.index();
         let channel = match self.channels[i] {
             Some(channel) => channel,
             None => match self.add_channel(topic) {
@@ -322,7 +245,7 @@ impl Bag {
 
     /// Messages written per topic, topics without any left out.
     pub fn message_counts(&self) -> Vec<(&'static str, u64)> {
-        Topic::ALL.iter().map(|t| (t.name(), self.counts[*t as usize])).filter(|(_, n)| *n > 0).collect()
+        Topic::ALL.iter().map(|t| (t.name(), self.counts[t.index()])).filter(|(_, n)| *n > 0).collect()
     }
 
     /// Publishes the last (partial) second's diagnostics, writes the `rosbag2` record and the
@@ -359,13 +282,13 @@ impl Bag {
         let _ = writeln!(y, "  message_count: {total}");
         let topics = self.message_counts();
         let _ = writeln!(y, "  topics_with_message_count:{}", if topics.is_empty() { " []" } else { "" });
-        for topic in Topic::ALL.iter().filter(|t| self.counts[**t as usize] > 0) {
+        for topic in Topic::ALL.iter().filter(|t| self.counts[t.index()] > 0) {
             let _ = writeln!(y, "    - topic_metadata:");
             let _ = writeln!(y, "        name: {}", topic.name());
             let _ = writeln!(y, "        type: {}", topic.message_type().name);
             let _ = writeln!(y, "        serialization_format: cdr");
             let _ = writeln!(y, "        offered_qos_profiles: {}", quote(OFFERED_QOS));
-            let _ = writeln!(y, "      message_count: {}", self.counts[*topic as usize]);
+            let _ = writeln!(y, "      message_count: {}", self.counts[topic.index()]);
         }
         let _ = writeln!(y, "  compression_format: \"\"");
         let _ = writeln!(y, "  compression_mode: \"\"");
@@ -378,18 +301,10 @@ impl Bag {
     }
 }
 
-/// The encapsulation header, then the message in plain CDR, into `cdr` (cleared first).
-fn encode(cdr: &mut Vec<u8>, message: &impl Serialize) {
-    cdr.clear();
-    cdr.extend_from_slice(&CDR_LE);
-    // Alignment counts from the writer's start: the bytes after the encapsulation header.
-    cdr_encoding::to_writer::<_, LittleEndian, _>(&mut *cdr, message)
-        .expect("a message of fixed-length sequences into a Vec always encodes");
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use xneck_live::ros2::CDR_LE;
 
     fn read(dir: &Path) -> Vec<(String, String, Vec<u8>, u64)> {
         let bytes = std::fs::read(dir.join(BAG_DIR).join(BAG_FILE)).unwrap();

@@ -1,7 +1,8 @@
-//! The standard ROS 2 messages the bag carries, as borrowed serde structs in the field order of
-//! their `.msg` definitions (plain CDR follows declaration order), and those definitions as
-//! `ros2msg` schema text: the type, then each type it uses after a line of 80 `=` and
-//! `MSG: <package>/<Type>`, as rosbag2 writes them.
+//! The standard ROS 2 messages of a run's streams (the bag's and the rmw_zenoh export's), as
+//! borrowed serde structs in the field order of their `.msg` definitions (plain CDR follows
+//! declaration order), and those definitions as `ros2msg` schema text: the type, then each type
+//! it uses after a line of 80 `=` and `MSG: <package>/<Type>`, as rosbag2 writes them; with each
+//! type's REP-2011 type hash (`RIHS01_…`), which rmw_zenoh puts in its key expressions.
 
 use serde::Serialize;
 
@@ -163,11 +164,15 @@ const KEY_VALUE: &str = "string key\nstring value\n";
 const STATUS: &str = "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\nbyte level\nstring name\nstring message\n\
                       string hardware_id\ndiagnostic_msgs/KeyValue[] values\n";
 
-/// A message type of the bag: its name and its `ros2msg` definition.
+/// A message type: its name, its `ros2msg` definition and its type hash.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MessageType {
     /// `package/msg/Type`.
     pub name: &'static str,
+    /// The type hash of REP-2011 (`RIHS01_` and the SHA-256 of the type description, as
+    /// `rosidl` generates it for Humble's successors): constants, checked against rosbags'
+    /// `Typestore.hash_rihs01` by `tests/peers/ros2/zenoh_peer.py`.
+    pub type_hash: &'static str,
     /// The type's own definition.
     text: &'static str,
     /// The types it uses, each once, as `(package/Type, definition)`.
@@ -194,6 +199,7 @@ const HEADER_USES: [(&str, &str); 2] = [("std_msgs/Header", HEADER), ("builtin_i
 /// `sensor_msgs/msg/JointState`.
 pub const JOINT_STATE: MessageType = MessageType {
     name: "sensor_msgs/msg/JointState",
+    type_hash: "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
     text: "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
     uses: &HEADER_USES,
 };
@@ -201,6 +207,7 @@ pub const JOINT_STATE: MessageType = MessageType {
 /// `geometry_msgs/msg/PoseStamped`.
 pub const POSE_STAMPED: MessageType = MessageType {
     name: "geometry_msgs/msg/PoseStamped",
+    type_hash: "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
     text: "std_msgs/Header header\ngeometry_msgs/Pose pose\n",
     uses: &[
         HEADER_USES[0],
@@ -214,6 +221,7 @@ pub const POSE_STAMPED: MessageType = MessageType {
 /// `diagnostic_msgs/msg/DiagnosticArray`.
 pub const DIAGNOSTIC_ARRAY: MessageType = MessageType {
     name: "diagnostic_msgs/msg/DiagnosticArray",
+    type_hash: "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e",
     text: "std_msgs/Header header\ndiagnostic_msgs/DiagnosticStatus[] status\n",
     uses: &[
         HEADER_USES[0],
@@ -222,6 +230,21 @@ pub const DIAGNOSTIC_ARRAY: MessageType = MessageType {
         ("diagnostic_msgs/KeyValue", KEY_VALUE),
     ],
 };
+
+/// `std_msgs/msg/Float64` (the target input of the rmw_zenoh export).
+pub const FLOAT64: MessageType = MessageType {
+    name: "std_msgs/msg/Float64",
+    type_hash: "RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a",
+    text: "float64 data\n",
+    uses: &[],
+};
+
+/// `std_msgs/msg/Float64`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Float64 {
+    /// The value.
+    pub data: f64,
+}
 
 #[cfg(test)]
 mod tests {
@@ -241,6 +264,15 @@ mod tests {
         let q = Quaternion::from_rotation_vector([0.0, 0.0, std::f64::consts::PI]);
         assert!((q.z - 1.0).abs() < 1e-15 && q.w.abs() < 1e-15, "{q:?}");
         assert_eq!(Quaternion::from_rotation_vector([0.0; 3]).w, 1.0);
+    }
+
+    #[test]
+    fn type_hashes_are_rihs01_sha256_in_lower_hex() {
+        for t in [JOINT_STATE, POSE_STAMPED, DIAGNOSTIC_ARRAY, FLOAT64] {
+            let hex = t.type_hash.strip_prefix("RIHS01_").unwrap_or_else(|| panic!("{}", t.name));
+            assert_eq!(hex.len(), 64, "{}", t.name);
+            assert!(hex.chars().all(|c| c.is_ascii_digit() || ('a'..='f').contains(&c)), "{}", t.name);
+        }
     }
 
     #[test]
