@@ -4,6 +4,7 @@
 
 use super::BenchError;
 use super::host_timer::{self, TimerLateness, late_runs};
+use super::layout::BenchLayout;
 use super::load::{CpuHog, Load};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -41,6 +42,9 @@ pub struct LatencyVariant {
     pub rate_hz: f64,
     /// Every process's wait strategy.
     pub strategy: WaitStrategy,
+    /// The real-time layout the run asked for (what each process got: `processes[].realtime`).
+    #[serde(default)]
+    pub layout: Option<BenchLayout>,
     /// Duration (s).
     pub duration_s: f64,
     /// The run's results directory.
@@ -113,6 +117,7 @@ impl LatencyVariant {
             round: 0,
             rate_hz,
             strategy,
+            layout: None,
             duration_s: summary.experiment.plant.duration_s,
             run_dir: run_dir.to_path_buf(),
             outcome: summary.outcome,
@@ -149,6 +154,12 @@ impl LatencyVariant {
             host_timer: None,
             jitter_series: Vec::new(),
         }
+    }
+
+    /// Whether the bare ping-pong row `bare` ran in this run's layout (its pinging side as the
+    /// plant, its answering side as the controller): only then are the two compared.
+    pub fn same_layout_as(&self, bare: &VariantResult) -> bool {
+        self.layout.is_some_and(|l| l.transport() == bare.layout)
     }
 
     /// The strategy's name, and the load unless quiet (`event`, `event, hog`): a plot's legend.
@@ -208,6 +219,7 @@ pub fn overheads(runs: &[LatencyVariant], bare: &[VariantResult]) -> Vec<Overhea
                 b.transport == Transport::Iceoryx2(run.strategy)
                     && b.payload_size == 0
                     && b.mode == Mode::Periodic { rate_hz: run.rate_hz }
+                    && run.same_layout_as(b)
             })?;
             let bare_p50 = b.round_trip.as_ref()?.percentiles.p50_us;
             Some(Overhead {
@@ -238,12 +250,9 @@ pub struct LatencyPlan {
     pub strategies: Vec<WaitStrategy>,
     /// `plant.duration_s` (s).
     pub duration_s: f64,
-    /// Real-time settings of the plant process.
-    pub plant_realtime: RealtimeOptions,
-    /// Real-time settings of the controller process.
-    pub controller_realtime: RealtimeOptions,
-    /// Real-time settings of the shaper process ([`shaper_realtime`] of the loop's).
-    pub shaper_realtime: RealtimeOptions,
+    /// Real-time settings of the plant (`ping`), the controller (`echo`) and the shaper; the
+    /// recorder, a thread of the launcher, stays on the normal scheduler.
+    pub layout: BenchLayout,
     /// Parent directory of the runs' results.
     pub runs_dir: PathBuf,
     /// The `xneck` executable whose hidden subcommands run the processes.
@@ -259,10 +268,10 @@ impl LatencyPlan {
         experiment.wait = strategy;
         experiment.plant.rate_hz = rate_hz;
         experiment.plant.duration_s = self.duration_s;
-        experiment.plant.realtime = self.plant_realtime;
+        experiment.plant.realtime = self.layout.ping;
         experiment.controller.rate_hz = rate_hz;
-        experiment.controller_realtime = self.controller_realtime;
-        experiment.shaper.realtime = self.shaper_realtime;
+        experiment.controller_realtime = self.layout.echo;
+        experiment.shaper.realtime = self.layout.shaper;
         experiment.validate().map_err(invalid)?;
         Ok(experiment)
     }
@@ -388,10 +397,11 @@ fn run_one(
     )
     .map_err(|e| BenchError::Run(format!("{e:#}")))?;
     let mut v = LatencyVariant::from_summary(&summary, &run_dir, load, rate, strategy);
+    v.layout = Some(plan.layout);
     v.load_state_figures();
     // The same CPU, priority and rate as the plant, with the same load, right after the run.
     let duration = std::time::Duration::from_secs_f64(plan.duration_s);
-    v.host_timer = Some(host_timer::measure(rate, duration, &plan.plant_realtime)?);
+    v.host_timer = Some(host_timer::measure(rate, duration, &plan.layout.ping)?);
     Ok(v)
 }
 
@@ -598,9 +608,10 @@ mod tests {
             rates: vec![2000.0],
             strategies: vec![WaitStrategy::BusyPoll],
             duration_s: 0.5,
-            plant_realtime: RealtimeOptions::default(),
-            controller_realtime: RealtimeOptions { cpu: Some(1), ..RealtimeOptions::default() },
-            shaper_realtime: RealtimeOptions::default(),
+            layout: BenchLayout::given(
+                RealtimeOptions::default(),
+                RealtimeOptions { cpu: Some(1), ..RealtimeOptions::default() },
+            ),
             runs_dir: "runs".into(),
             executable: "xneck".into(),
         };
@@ -610,5 +621,43 @@ mod tests {
         assert_eq!(e.name, "bench-busy-poll-2000");
         let e = plan.experiment(0.0, WaitStrategy::BusyPoll).unwrap_err().to_string();
         assert!(e.contains("rate_hz"), "{e}");
+        // The default experiment's layout runs the process set as the default experiment does.
+        let plan = LatencyPlan { layout: BenchLayout::default_experiment().unwrap(), ..plan };
+        let (e, default) = (
+            plan.experiment(2000.0, WaitStrategy::Auto).unwrap(),
+            Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap(),
+        );
+        assert_eq!(e.plant.realtime, default.plant.realtime);
+        assert_eq!(e.controller_realtime, default.controller_realtime);
+        assert_eq!(e.shaper.realtime, default.shaper.realtime);
+    }
+
+    #[test]
+    fn a_run_is_compared_with_bare_rows_of_its_own_layout_only() {
+        use xneck_pingpong::transport::VariantResult;
+        let layout = BenchLayout::default_experiment().unwrap();
+        let mut run = LatencyVariant::from_summary(
+            &summary(),
+            Path::new("r"),
+            Load::Quiet,
+            1000.0,
+            WaitStrategy::Event,
+        );
+        run.layout = Some(layout);
+        let mut bare = VariantResult::planned(
+            Transport::Iceoryx2(WaitStrategy::Event),
+            Mode::Periodic { rate_hz: 1000.0 },
+            0,
+            RealtimeGranted::default(),
+        );
+        let mut h = xneck_runtime::latency::histogram();
+        h.record(10_000).unwrap();
+        bare.round_trip = xneck_runtime::latency::Distribution::of(&h);
+        bare.layout = BenchLayout::normal().transport();
+        assert!(!run.same_layout_as(&bare));
+        assert!(overheads(std::slice::from_ref(&run), std::slice::from_ref(&bare)).is_empty());
+        bare.layout = layout.transport();
+        assert!(run.same_layout_as(&bare));
+        assert_eq!(overheads(&[run], &[bare]).len(), 1);
     }
 }

@@ -1,6 +1,7 @@
 //! Latency benchmarks (`xneck bench`): real runs of the process set measured against the bare
-//! transport ping-pong (`xneck-pingpong`) in one invocation ([`latency`]), the loads they run
-//! under ([`load`]), the host's own timer lateness beside the plant's ([`host_timer`]), the
+//! transport ping-pong (`xneck-pingpong`) in one invocation ([`latency`]), the real-time layout
+//! both run in (by default the default experiment's, [`layout`]), the loads they run under
+//! ([`load`]), the host's own timer lateness beside the plant's ([`host_timer`]), the
 //! machine description every report starts with ([`Machine`]), and the report files
 //! ([`report`]: `bench.json`, `bench.md`, PNG plots).
 //!
@@ -10,6 +11,7 @@
 
 pub mod host_timer;
 pub mod latency;
+pub mod layout;
 pub mod load;
 pub mod report;
 

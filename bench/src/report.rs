@@ -2,11 +2,12 @@
 //! plots (latency CCDFs on log axes, round trip and period jitter over time).
 
 use super::latency::{LatencyVariant, Overhead};
+use super::layout::{BenchLayout, granted_text};
 use super::{BenchError, Machine};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use xneck_pingpong::transport::{Mode, Transport, VariantResult};
+use xneck_pingpong::transport::{Layout, Mode, Transport, VariantResult};
 use xneck_record::plot::{Curve, LogPanel, save_log_png};
 use xneck_runtime::latency::{Distribution, Percentiles};
 
@@ -28,7 +29,10 @@ pub struct BenchReport {
     pub kind: String,
     /// Where and how.
     pub machine: Machine,
-    /// Real-time scheduling: what was asked and what was granted, in words.
+    /// The real-time layout every row asked for (each row says so too: a bare row's `layout`,
+    /// a real run's `layout`, with what each side got).
+    pub layout: BenchLayout,
+    /// Real-time scheduling: the layout, what was asked and what was granted, in words.
     pub realtime: String,
     /// Statements every reader needs (corrections applied, what a figure includes).
     pub notes: Vec<String>,
@@ -143,6 +147,7 @@ pub fn markdown(report: &BenchReport) -> String {
                 v.echo.notifies_skipped,
             );
         }
+        transport_layout_table(&mut s, &report.transport);
     }
     if !report.latency.is_empty() {
         let _ = writeln!(s, "\n## The process set (plant, controller, shaper, recorder) in real time\n");
@@ -197,6 +202,7 @@ pub fn markdown(report: &BenchReport) -> String {
             );
         }
         late_states_table(&mut s, &report.latency);
+        latency_layout_table(&mut s, &report.latency);
     }
     if !report.latency.is_empty() {
         let _ = writeln!(
@@ -238,6 +244,11 @@ pub fn markdown(report: &BenchReport) -> String {
     }
     if !report.targets.is_empty() {
         let _ = writeln!(s, "\n## Targets (measured, not asserted)\n");
+        let _ = writeln!(
+            s,
+            "Every ratio compares rows of this invocation in one layout ({}).\n",
+            report.layout.kind.name()
+        );
         let _ = writeln!(s, "| target | measured | verdict |");
         let _ = writeln!(s, "|---|---|---|");
         for t in &report.targets {
@@ -523,7 +534,12 @@ fn over_futex(v: &VariantResult, rows: &[VariantResult]) -> String {
     let p50 = |r: &VariantResult| r.round_trip.as_ref().map(|d| d.percentiles.p50_us);
     let limit = rows
         .iter()
-        .find(|r| r.transport == Transport::Futex && r.mode == v.mode && r.payload_size == v.payload_size)
+        .find(|r| {
+            r.transport == Transport::Futex
+                && r.mode == v.mode
+                && r.payload_size == v.payload_size
+                && r.layout == v.layout
+        })
         .and_then(p50);
     match (p50(v), limit) {
         (Some(a), Some(b)) if b > 0.0 => format!("{:.2}×", a / b),
@@ -531,10 +547,10 @@ fn over_futex(v: &VariantResult, rows: &[VariantResult]) -> String {
     }
 }
 
-/// The round trip p50 of the natural-size row of `transport` in `mode`, if it ran.
-fn p50_of(rows: &[VariantResult], transport: Transport, mode: Mode) -> Option<f64> {
+/// The round trip p50 of the natural-size row of `transport` in `mode` and `layout`, if it ran.
+fn p50_of(rows: &[VariantResult], transport: Transport, mode: Mode, layout: &Layout) -> Option<f64> {
     rows.iter()
-        .find(|r| r.transport == transport && r.mode == mode && r.payload_size == 0)
+        .find(|r| r.transport == transport && r.mode == mode && r.payload_size == 0 && r.layout == *layout)
         .and_then(|r| r.round_trip.as_ref())
         .map(|d| d.percentiles.p50_us)
 }
@@ -546,8 +562,8 @@ pub fn limit_targets(rows: &[VariantResult]) -> Vec<TargetCheck> {
         .filter(|v| v.payload_size == 0 && matches!(v.transport, Transport::Iceoryx2(_)))
         .filter_map(|v| {
             let p50 = v.round_trip.as_ref()?.percentiles.p50_us;
-            let futex = p50_of(rows, Transport::Futex, v.mode)?;
-            let unix = p50_of(rows, Transport::Unix, v.mode);
+            let futex = p50_of(rows, Transport::Futex, v.mode, &v.layout)?;
+            let unix = p50_of(rows, Transport::Unix, v.mode, &v.layout);
             Some(TargetCheck {
                 target: format!(
                     "{} {}: round trip p50 ≤ the Unix socket's and ≤ 1.5× the futex row's",
@@ -574,7 +590,9 @@ pub fn loop_limit_targets(runs: &[LatencyVariant], bare: &[VariantResult]) -> Ve
     for v in runs {
         let what =
             format!("{} Hz, {}, {}, round {}", v.rate_hz, v.strategy.name(), v.load.name(), v.round + 1);
-        let futex = p50_of(bare, Transport::Futex, Mode::Periodic { rate_hz: v.rate_hz });
+        let futex = v.layout.and_then(|l| {
+            p50_of(bare, Transport::Futex, Mode::Periodic { rate_hz: v.rate_hz }, &l.transport())
+        });
         if let (Some(rt), Some(futex)) = (v.round_trip.as_ref(), futex) {
             checks.push(TargetCheck {
                 target: format!("{what}: loop round trip p50 ≤ 2× the bare futex row's"),
@@ -604,4 +622,92 @@ pub fn loop_limit_targets(runs: &[LatencyVariant], bare: &[VariantResult]) -> Ve
         }
     }
     checks
+}
+
+/// Every distinct layout the rows asked for, then per row what each side got.
+fn transport_layout_table(s: &mut String, rows: &[VariantResult]) {
+    let mut layouts: Vec<&Layout> = Vec::new();
+    for v in rows {
+        if !layouts.contains(&&v.layout) {
+            layouts.push(&v.layout);
+        }
+    }
+    let _ = writeln!(s, "\nReal-time layout of each row: what it asked for, then what each side got.\n");
+    for l in layouts {
+        let _ = writeln!(
+            s,
+            "- {}: ping side {}; echo side {}",
+            l.name,
+            super::layout::asked_text(&l.ping),
+            super::layout::asked_text(&l.echo)
+        );
+    }
+    let _ =
+        writeln!(s, "\n| transport | mode | bytes | layout | ping side got | echo side got | gateways got |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    for v in rows {
+        let got = |g| if v.skipped.is_some() { "–".to_string() } else { granted_text(g) };
+        let gateways: Vec<String> = v
+            .gateways
+            .iter()
+            .map(|g| {
+                format!(
+                    "{} domain: streams {}; Zenoh {}",
+                    g.ipc_domain.as_deref().unwrap_or("default"),
+                    granted_text(&g.realtime),
+                    granted_text(&g.zenoh_realtime)
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            v.transport.name(),
+            v.mode.label(),
+            v.message_bytes.0,
+            v.layout.name,
+            got(&v.ping_realtime),
+            got(&v.echo.realtime),
+            if gateways.is_empty() { "–".into() } else { gateways.join(" / ") },
+        );
+    }
+}
+
+/// Per real run the layout it asked for and what each process got.
+fn latency_layout_table(s: &mut String, runs: &[LatencyVariant]) {
+    let mut layouts: Vec<BenchLayout> = Vec::new();
+    for l in runs.iter().filter_map(|v| v.layout) {
+        if !layouts.contains(&l) {
+            layouts.push(l);
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\nReal-time layout of each run: what it asked for, then what each process got (the recorder, a \
+         thread of the launcher, runs on the normal scheduler).\n"
+    );
+    for l in layouts {
+        let _ = writeln!(s, "- {}", l.text(true));
+    }
+    let _ = writeln!(s, "\n| load | round | rate | strategy | layout | got |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    for v in runs {
+        let got: Vec<String> = v
+            .processes
+            .iter()
+            .map(|p| {
+                format!("{}: {}", p.name, p.realtime.as_ref().map_or("not reported".into(), granted_text))
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} Hz | {} | {} | {} |",
+            v.load.name(),
+            v.round + 1,
+            v.rate_hz,
+            v.strategy.name(),
+            v.layout.map_or("–", |l| l.kind.name()),
+            got.join("; "),
+        );
+    }
 }

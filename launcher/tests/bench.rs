@@ -1,4 +1,5 @@
-//! `xneck bench transport` end to end, for a fraction of a second: the report has every variant
+//! `xneck bench transport` end to end, for a fraction of a second: with no layout option it runs
+//! in the default experiment's real-time layout and says so per row, the report has every variant
 //! asked for, with non-empty, well-formed histograms, and no shared-memory file of the benchmark
 //! remains; the latency benchmark's real runs, driven through the library. No timing is asserted
 //! (the machine is shared and noisy).
@@ -7,7 +8,7 @@ use serde_json::Value;
 use std::process::{Command, Stdio};
 
 #[test]
-fn short_transport_bench_reports_every_variant_and_cleans_up() {
+fn short_transport_bench_runs_in_the_default_experiments_layout_reports_every_variant_and_cleans_up() {
     let results = std::env::temp_dir().join(format!("xneck-bench-test-{}", std::process::id()));
     let child = Command::new(env!("CARGO_BIN_EXE_xneck"))
         .args([
@@ -40,7 +41,39 @@ fn short_transport_bench_reports_every_variant_and_cleans_up() {
     assert_eq!(report["kind"], "transport");
     assert!(report["machine"]["cores"].as_u64().unwrap() >= 1);
     assert!(report["machine"]["command"].as_str().unwrap().contains("bench transport"));
+    // No layout option: the default experiment's plant settings for the pinging side, its
+    // controller's for the answering side, asked for by every row; each side got them, or the
+    // report says what was refused (without privilege).
+    let default =
+        xneck_run::experiment::Experiment::from_toml(xneck_run::experiment::DEFAULT_EXPERIMENT).unwrap();
+    let (ping, echo) = (default.plant.realtime, default.controller_realtime);
+    assert_eq!(report["layout"]["kind"], "default-experiment", "{}", report["layout"]);
+    assert_eq!(report["layout"]["ping"], serde_json::to_value(ping).unwrap());
+    assert_eq!(report["layout"]["echo"], serde_json::to_value(echo).unwrap());
+    let realtime = report["realtime"].as_str().unwrap();
+    assert!(realtime.starts_with("Real-time layout — default experiment: ping side "), "{realtime}");
+    let got = |side: &Value, asked: &xneck_runtime::realtime::RealtimeOptions| {
+        let refused = !side["warnings"].as_array().unwrap().is_empty();
+        let granted = side["fifo_priority"].as_u64() == asked.fifo_priority.map(u64::from)
+            && side["cpu"].as_u64() == asked.cpu.map(|c| c as u64)
+            && side["memory_locked"] == asked.lock_memory;
+        assert!(granted || refused, "asked {asked:?}, got {side}");
+    };
     let variants = report["transport"].as_array().unwrap();
+    for v in variants {
+        assert_eq!(v["layout"]["name"], "default experiment", "{}", v["layout"]);
+        assert_eq!(v["layout"]["ping"], serde_json::to_value(ping).unwrap());
+        assert_eq!(v["layout"]["echo"], serde_json::to_value(echo).unwrap());
+        got(&v["ping_realtime"], &ping);
+        got(&v["echo"]["realtime"], &echo);
+    }
+    let markdown = std::fs::read_to_string(dir.join("bench.md")).unwrap();
+    assert!(markdown.contains("| ping side got | echo side got |"), "{markdown}");
+    let row = |transport: &str| {
+        markdown.lines().filter(|l| l.starts_with(&format!("| {transport} | 2000 Hz | "))).count()
+    };
+    let layout_rows = markdown.lines().filter(|l| l.contains(" | default experiment | ")).count();
+    assert_eq!((row("udp"), layout_rows), (2, 4), "a row per variant, one per layout table row: {markdown}");
     // Two transports × (back to back, 2 kHz).
     assert_eq!(variants.len(), 4, "{variants:?}");
     for transport in ["iceoryx2/waiter-flag", "udp"] {
@@ -83,10 +116,10 @@ fn short_transport_bench_reports_every_variant_and_cleans_up() {
 #[test]
 fn the_latency_plan_runs_the_process_set_once_per_load_rate_and_strategy() {
     use xneck_bench::latency::{LatencyPlan, run_process_set};
+    use xneck_bench::layout::BenchLayout;
     use xneck_bench::load::{Load, default_hog_cpu};
     use xneck_run::supervisor::RunOutcome;
     use xneck_runtime::ipc::{StopFlag, WaitStrategy};
-    use xneck_runtime::realtime::RealtimeOptions;
 
     let results = std::env::temp_dir().join(format!("xneck-bench-latency-test-{}", std::process::id()));
     let plan = LatencyPlan {
@@ -96,9 +129,7 @@ fn the_latency_plan_runs_the_process_set_once_per_load_rate_and_strategy() {
         rates: vec![500.0],
         strategies: vec![WaitStrategy::Event, WaitStrategy::BusyPoll],
         duration_s: 0.2,
-        plant_realtime: RealtimeOptions::default(),
-        controller_realtime: RealtimeOptions::default(),
-        shaper_realtime: RealtimeOptions::default(),
+        layout: BenchLayout::normal(),
         runs_dir: results.clone(),
         executable: env!("CARGO_BIN_EXE_xneck").into(),
     };
@@ -116,6 +147,7 @@ fn the_latency_plan_runs_the_process_set_once_per_load_rate_and_strategy() {
         assert!(v.round_trip.is_some() && v.period_jitter.is_some(), "{v:?}");
         assert_eq!(v.jitter_series.len(), 100, "one interval per pair of states");
         assert!(v.processes.iter().all(|p| p.realtime.is_some()), "{v:?}");
+        assert_eq!(v.layout, Some(BenchLayout::normal()));
         assert!(v.run_dir.starts_with(&results));
     }
     let stopped = StopFlag::never();

@@ -182,11 +182,34 @@ pub struct TransportPlan {
     pub ping_realtime: RealtimeOptions,
     /// Real-time settings of the answering process.
     pub echo_realtime: RealtimeOptions,
+    /// The name of the layout `ping_realtime` and `echo_realtime` make (e.g. "default
+    /// experiment"), carried into every variant's [`VariantResult::layout`].
+    #[serde(default)]
+    pub layout: String,
     /// Where the Unix sockets live (a short path; removed after each variant).
     pub socket_dir: PathBuf,
 }
 
+/// The real-time layout a variant ran in: its name and what each side asked for. What each
+/// side got is the variant's [`VariantResult::ping_realtime`] and its echo's
+/// [`EchoReport::realtime`] (the gateway path: also each gateway's report).
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Layout {
+    /// Where the settings come from (the plan's [`TransportPlan::layout`]).
+    pub name: String,
+    /// What the pinging side asked for.
+    pub ping: RealtimeOptions,
+    /// What the answering side asked for.
+    pub echo: RealtimeOptions,
+}
+
 impl TransportPlan {
+    /// The layout every variant of the plan runs in.
+    pub fn layout(&self) -> Layout {
+        Layout { name: self.layout.clone(), ping: self.ping_realtime, echo: self.echo_realtime }
+    }
+
     /// Checks the sizes and rates.
     pub fn validate(&self) -> Result<(), BenchError> {
         for size in &self.sizes {
@@ -278,6 +301,10 @@ pub struct VariantResult {
     pub back: Option<Distribution>,
     /// Periodic: how late the pinging side woke for its deadline.
     pub send_lateness: Option<Distribution>,
+    /// The real-time layout the variant ran in (what was asked; what was granted:
+    /// `ping_realtime`, `echo.realtime`, and each gateway's `realtime` and `zenoh_realtime`).
+    #[serde(default)]
+    pub layout: Layout,
     /// Real-time settings granted to the pinging side.
     pub ping_realtime: RealtimeGranted,
     /// The echo process's report.
@@ -802,6 +829,7 @@ impl VariantResult {
             forward: None,
             back: None,
             send_lateness: None,
+            layout: Layout::default(),
             ping_realtime,
             echo: EchoReport::default(),
             ping_cpu: CpuTime::default(),
@@ -844,6 +872,7 @@ fn run_variant(
     stop: &StopFlag,
 ) -> Result<VariantResult, BenchError> {
     let mut result = VariantResult::planned(transport, mode, size, ping_realtime.clone());
+    result.layout = plan.layout();
     if let Some(reason) = skip_reason(transport, size) {
         result.skipped = Some(reason);
         return Ok(result);
@@ -1033,6 +1062,8 @@ fn zenoh_variant(plan: &TransportPlan, run_id: &str, result: &mut VariantResult)
     let text = finish_child(&mut child, ZENOH_BENCH, within)?;
     *result = serde_json::from_str(text.trim())
         .map_err(|e| BenchError::Echo(format!("{ZENOH_BENCH} report '{text}': {e}")))?;
+    // Its own result knows the plan's settings, not this plan's name for them.
+    result.layout = plan.layout();
     Ok(())
 }
 

@@ -7,8 +7,9 @@ use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use xneck_bench::latency::{
-    LatencyPlan, LatencyVariant, Misses, load_rate_pairs, overheads, run_process_set, shaper_realtime,
+    LatencyPlan, LatencyVariant, Misses, load_rate_pairs, overheads, run_process_set,
 };
+use xneck_bench::layout::{BenchLayout, LayoutKind, granted_text};
 use xneck_bench::load::{Load, default_hog_cpu};
 use xneck_bench::report::{self, BenchReport, TargetCheck, fmt_us};
 use xneck_bench::{Machine, seconds, unix_seconds};
@@ -23,17 +24,66 @@ pub enum BenchCmd {
     /// Bare two-process ping-pong (JointState → TensionCommand) over iceoryx2 with each wait
     /// strategy, UDP loopback, a Unix datagram socket, a bare futex on shared memory and Zenoh
     /// (through two gateways, and peer to peer).
+    ///
+    /// Without a real-time option both sides run as the default experiment's plant (pinging
+    /// side) and controller (answering side) do; `--layout normal` or the per-side options
+    /// choose another layout (see `--layout`). The report says each row's layout.
     Transport(TransportArgs),
     /// The real process set in real time per rate and wait strategy, with the bare ping-pong
     /// (iceoryx2, UDP and the bare futex) at the same rates and the host's own timer lateness
     /// on the plant's CPU after each run, in the same invocation.
+    ///
+    /// Without a real-time option the plant, the controller and the shaper (and the bare
+    /// ping-pong's two sides) run as in the default experiment; `--layout normal` or the
+    /// per-side options choose another layout (see `--layout`). The report says each row's.
     Latency(LatencyArgs),
 }
 
-/// Real-time options of both benchmarks.
+/// The per-side options, any of which sets the layout from scratch.
+const PER_SIDE: [&str; 5] = ["ping_cpu", "echo_cpu", "fifo", "lock_memory", "max_wakeup_latency_us"];
+
+/// A layout asked for by name (`--layout`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LayoutChoice {
+    /// The embedded default experiment's (what no layout option at all gives).
+    DefaultExperiment,
+    /// The normal scheduler for every side: not pinned, no SCHED_FIFO, memory not locked.
+    Normal,
+}
+
+/// `--layout`'s long help, with the default experiment's settings as this build embeds them.
+fn layout_help() -> String {
+    let now = BenchLayout::default_experiment()
+        .map_or_else(|e| format!("(the embedded experiment does not parse: {e})"), |l| l.sides_text(true));
+    format!(
+        "The real-time layout of every side when none of --ping-cpu, --echo-cpu, --fifo, \
+         --lock-memory, --max-wakeup-latency-us is given.\n\n\
+         default-experiment (the default, also with no layout option at all): the layout of the \
+         embedded default experiment (experiments/default.toml, what `xneck run` runs without a file): \
+         its plant's settings for the pinging side (`bench latency`: the plant and the host timer), \
+         its controller's for the answering side (the controller), its shaper's for the shaper. In \
+         this build: {now}.\n\n\
+         normal: the normal scheduler for every side: not pinned, no SCHED_FIFO, memory not locked, no \
+         PM QoS request.\n\n\
+         Any of the per-side options instead sets the layout from scratch: what is not given is off \
+         (not pinned, the normal scheduler, memory not locked, no request); --layout is not combined \
+         with them. The report names each row's layout, what it asked for and what each side got; a \
+         refusal (no privilege) is a warning there, and the run goes on."
+    )
+}
+
+/// The real-time layout of both benchmarks. With no option, the default experiment's; `--layout
+/// normal`, the normal scheduler; any per-side option, the layout from scratch.
 #[derive(Debug, Clone, Args)]
+#[command(next_help_heading = "Real-time layout")]
 pub struct RealtimeArgs {
-    /// Pin the pinging side (transport) or the plant (latency) to this CPU.
+    /// The layout when no per-side option is given: default-experiment (the default: the
+    /// embedded default experiment's plant, controller and shaper settings) or normal (the
+    /// normal scheduler). Any per-side option below sets the layout from scratch instead.
+    #[arg(long, value_enum, long_help = layout_help(), conflicts_with_all = PER_SIDE)]
+    layout: Option<LayoutChoice>,
+    /// Pin the pinging side (transport) or the plant (latency) to this CPU. Any per-side option
+    /// sets the layout from scratch: what is not given is off.
     #[arg(long)]
     ping_cpu: Option<usize>,
     /// Pin the answering side (transport) or the controller (latency) to this CPU.
@@ -54,6 +104,31 @@ pub struct RealtimeArgs {
 }
 
 impl RealtimeArgs {
+    /// Whether a per-side option is given: the user's layout, from scratch.
+    fn any_per_side(&self) -> bool {
+        self.ping_cpu.is_some()
+            || self.echo_cpu.is_some()
+            || self.fifo.is_some()
+            || self.lock_memory
+            || self.max_wakeup_latency_us.is_some()
+    }
+
+    /// The layout these options ask for: the per-side options' if any is given, else the one
+    /// `--layout` names, by default the embedded default experiment's.
+    fn layout(&self) -> Result<BenchLayout> {
+        if self.any_per_side() {
+            let (ping, echo) = self.options();
+            return Ok(BenchLayout::given(ping, echo));
+        }
+        match self.layout.unwrap_or(LayoutChoice::DefaultExperiment) {
+            LayoutChoice::DefaultExperiment => {
+                BenchLayout::default_experiment().context("the embedded default experiment")
+            }
+            LayoutChoice::Normal => Ok(BenchLayout::normal()),
+        }
+    }
+
+    /// The per-side options' settings of the pinging and the answering side.
     fn options(&self) -> (RealtimeOptions, RealtimeOptions) {
         let side = |cpu, fifo_priority| RealtimeOptions {
             cpu,
@@ -96,11 +171,11 @@ pub struct TransportArgs {
     /// 1024, 4096, 16384, 65536), comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [0usize])]
     sizes: Vec<usize>,
-    #[command(flatten)]
-    realtime: RealtimeArgs,
     /// Parent directory of the results.
     #[arg(long, default_value = "results")]
     results: PathBuf,
+    #[command(flatten)]
+    realtime: RealtimeArgs,
 }
 
 /// Options of `xneck bench latency`.
@@ -129,11 +204,11 @@ pub struct LatencyArgs {
     /// the targets compare strategies over all rounds, the tables list every run.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
     rounds: u32,
-    #[command(flatten)]
-    realtime: RealtimeArgs,
     /// Parent directory of the results.
     #[arg(long, default_value = "results")]
     results: PathBuf,
+    #[command(flatten)]
+    realtime: RealtimeArgs,
 }
 
 /// Runs a bench subcommand.
@@ -168,35 +243,24 @@ fn progress(v: &VariantResult) {
     }
 }
 
-/// "RT scheduling: …" from what each side was granted.
+/// "Real-time layout — …": the layout, where it comes from, and what each side was granted.
 fn realtime_text(
-    asked: &RealtimeArgs,
+    layout: &BenchLayout,
+    with_shaper: bool,
     granted: &[(String, xneck_runtime::realtime::RealtimeGranted)],
 ) -> String {
-    if asked.fifo.is_none()
-        && !asked.lock_memory
-        && asked.ping_cpu.is_none()
-        && asked.echo_cpu.is_none()
-        && asked.max_wakeup_latency_us.is_none()
-    {
-        return "Real-time scheduling: not requested (normal scheduler, no pinning, memory not locked)."
-            .into();
-    }
-    let mut parts = Vec::new();
-    for (who, g) in granted {
-        let fifo = g.fifo_priority.map_or("no SCHED_FIFO".to_string(), |p| format!("SCHED_FIFO {p}"));
-        let cpu = g.cpu.map_or("not pinned".to_string(), |c| format!("CPU {c}"));
-        let lock = if g.memory_locked { "memory locked" } else { "memory not locked" };
-        let idle = g.max_wakeup_latency_us.map_or(String::new(), |us| format!(", idle wake-up ≤ {us} µs"));
-        let warn = if g.warnings.is_empty() {
-            String::new()
-        } else {
-            format!(" (refused: {})", g.warnings.join("; "))
-        };
-        parts.push(format!("{who}: {fifo}, {cpu}, {lock}{idle}{warn}"));
-    }
+    let source = match layout.kind {
+        LayoutKind::DefaultExperiment => {
+            "no layout option given: the embedded default experiment's plant, controller and shaper settings"
+        }
+        LayoutKind::Normal => "--layout normal",
+        LayoutKind::Given => "the per-side options given, each one not given off",
+    };
+    let mut parts: Vec<String> =
+        granted.iter().map(|(who, g)| format!("{who} {}", granted_text(g))).collect();
     parts.dedup();
-    format!("Real-time settings granted — {}.", parts.join("; "))
+    let granted = if parts.is_empty() { "nothing ran".to_string() } else { parts.join("; ") };
+    format!("Real-time layout — {} ({source}). Granted — {granted}.", layout.text(with_shaper))
 }
 
 fn transport_notes() -> Vec<String> {
@@ -209,7 +273,7 @@ fn transport_notes() -> Vec<String> {
     ]
 }
 
-fn plan_from(args: &TransportArgs) -> Result<TransportPlan> {
+fn plan_from(args: &TransportArgs, layout: &BenchLayout) -> Result<TransportPlan> {
     let transports = if args.transports.is_empty() {
         Transport::all()
     } else {
@@ -220,15 +284,15 @@ fn plan_from(args: &TransportArgs) -> Result<TransportPlan> {
         modes.push(Mode::BackToBack);
     }
     modes.extend(args.rates.iter().map(|&rate_hz| Mode::Periodic { rate_hz }));
-    let (ping_realtime, echo_realtime) = args.realtime.options();
     Ok(TransportPlan {
         transports,
         modes,
         sizes: args.sizes.clone(),
         duration: seconds(args.duration, "--duration")?,
         warmup: if args.warmup == 0.0 { Duration::ZERO } else { seconds(args.warmup, "--warmup")? },
-        ping_realtime,
-        echo_realtime,
+        ping_realtime: layout.ping,
+        echo_realtime: layout.echo,
+        layout: layout.kind.name().into(),
         socket_dir: transport::default_socket_dir(),
     })
 }
@@ -249,19 +313,22 @@ fn granted_of(results: &[VariantResult]) -> Vec<(String, xneck_runtime::realtime
 /// The best iceoryx2 strategy at `rate` against UDP, from the natural-size periodic variants.
 /// The transport target, checked for every iceoryx2 strategy at `rate`: the best one
 /// must have p50 ≤ 12 µs and p99.9 ≤ 100 µs (CO-corrected) and a p50 at least 2× under UDP's
-/// in the same run. One row per strategy, so a low p50 with a millisecond tail is not "best".
+/// in the same run and layout. One row per strategy, so a low p50 with a millisecond tail is not
+/// "best".
 fn transport_targets(results: &[VariantResult], rate: f64) -> Vec<TargetCheck> {
     let at = |t: &VariantResult| t.payload_size == 0 && t.mode == Mode::Periodic { rate_hz: rate };
-    let udp = results
-        .iter()
-        .find(|v| at(v) && v.transport == Transport::Udp)
-        .and_then(|v| v.round_trip.as_ref())
-        .map(|d| d.percentiles.p50_us);
+    let udp = |of: &VariantResult| {
+        results
+            .iter()
+            .find(|v| at(v) && v.transport == Transport::Udp && v.layout == of.layout)
+            .and_then(|v| v.round_trip.as_ref())
+            .map(|d| d.percentiles.p50_us)
+    };
     let checks: Vec<TargetCheck> = results
         .iter()
         .filter(|v| at(v) && matches!(v.transport, Transport::Iceoryx2(_)))
-        .filter_map(|v| Some((v.transport.name(), v.round_trip.as_ref()?.percentiles.clone())))
-        .map(|(name, q)| {
+        .filter_map(|v| Some((v.transport.name(), v.round_trip.as_ref()?.percentiles.clone(), udp(v))))
+        .map(|(name, q, udp)| {
             let ratio = udp.map(|u| u / q.p50_us);
             TargetCheck {
                 target: format!(
@@ -288,7 +355,8 @@ fn transport_targets(results: &[VariantResult], rate: f64) -> Vec<TargetCheck> {
 }
 
 fn transport_cmd(args: TransportArgs) -> Result<()> {
-    let plan = plan_from(&args)?;
+    let layout = args.realtime.layout()?;
+    let plan = plan_from(&args, &layout)?;
     plan.validate()?;
     let mut machine = Machine::describe();
     let dir = out_dir(&args.results)?;
@@ -301,6 +369,7 @@ fn transport_cmd(args: TransportArgs) -> Result<()> {
         args.duration,
         dir.display()
     );
+    eprintln!("layout: {}", layout.text(false));
     let results = transport::run_plan(&plan, &stop, progress)?;
     machine.finish();
     let files = report::transport_plots(&dir, &results)?;
@@ -310,7 +379,8 @@ fn transport_cmd(args: TransportArgs) -> Result<()> {
     let report = BenchReport {
         kind: "transport".into(),
         machine,
-        realtime: realtime_text(&args.realtime, &granted_of(&results)),
+        layout,
+        realtime: realtime_text(&layout, false, &granted_of(&results)),
         notes: transport_notes(),
         targets,
         transport: results,
@@ -335,11 +405,11 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     };
     let duration_s = seconds(args.duration, "--duration")?.as_secs_f64();
     let loads = args.load.iter().map(|l| Load::from_name(l)).collect::<Result<Vec<_>, _>>()?;
-    let hog_cpu = args.hog_cpu.unwrap_or_else(|| default_hog_cpu(args.realtime.ping_cpu));
+    let layout = args.realtime.layout()?;
+    let hog_cpu = args.hog_cpu.unwrap_or_else(|| default_hog_cpu(layout.ping.cpu));
     let mut machine = Machine::describe();
     let dir = out_dir(&args.results)?;
     let stop = StopFlag::on_termination_signals()?;
-    let (plant_rt, controller_rt) = args.realtime.options();
 
     // The bare ping-pong at the same rates, with the same strategies, UDP and the futex limit:
     // same invocation.
@@ -354,11 +424,12 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
         sizes: vec![0],
         duration: seconds(args.transport_duration, "--transport-duration")?,
         warmup: Duration::from_millis(300),
-        ping_realtime: plant_rt,
-        echo_realtime: controller_rt,
+        ping_realtime: layout.ping,
+        echo_realtime: layout.echo,
+        layout: layout.kind.name().into(),
         socket_dir: transport::default_socket_dir(),
     };
-    eprintln!("bench latency → {}\nbare ping-pong:", dir.display());
+    eprintln!("bench latency → {}\nlayout: {}\nbare ping-pong:", dir.display(), layout.text(true));
     let bare = transport::run_plan(&plan, &stop, progress)?;
 
     eprintln!("process set ({} s per run):", duration_s);
@@ -369,9 +440,7 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
         rates: args.rates.clone(),
         strategies,
         duration_s,
-        plant_realtime: plant_rt,
-        controller_realtime: controller_rt,
-        shaper_realtime: shaper_realtime(&plant_rt),
+        layout,
         runs_dir: dir.join("runs"),
         executable: std::env::current_exe()?,
     };
@@ -448,7 +517,8 @@ fn latency_cmd(args: LatencyArgs) -> Result<()> {
     let report = BenchReport {
         kind: "latency".into(),
         machine,
-        realtime: realtime_text(&args.realtime, &granted),
+        layout,
+        realtime: realtime_text(&layout, true, &granted),
         notes,
         transport: bare,
         latency: runs,
@@ -522,7 +592,10 @@ fn auto_targets(runs: &[LatencyVariant], bare: &[VariantResult]) -> Vec<TargetCh
         bare.iter().filter(|v| v.payload_size == 0 && v.transport == Transport::Iceoryx2(WaitStrategy::Auto))
     {
         let Mode::Periodic { rate_hz } = auto.mode else { continue };
-        let Some(udp) = bare.iter().find(|u| periodic_at(u, rate_hz) && u.transport == Transport::Udp) else {
+        let Some(udp) = bare
+            .iter()
+            .find(|u| periodic_at(u, rate_hz) && u.transport == Transport::Udp && u.layout == auto.layout)
+        else {
             continue;
         };
         let (Some(a), Some(u)) = (auto.round_trip.as_ref(), udp.round_trip.as_ref()) else { continue };
@@ -565,7 +638,90 @@ mod tests {
     use super::*;
 
     fn args(ping_cpu: Option<usize>, echo_cpu: Option<usize>, fifo: Option<u8>) -> RealtimeArgs {
-        RealtimeArgs { ping_cpu, echo_cpu, fifo, lock_memory: false, max_wakeup_latency_us: None }
+        RealtimeArgs {
+            layout: None,
+            ping_cpu,
+            echo_cpu,
+            fifo,
+            lock_memory: false,
+            max_wakeup_latency_us: None,
+        }
+    }
+
+    /// `xneck bench <words>`, parsed.
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(subcommand)]
+        bench: BenchCmd,
+    }
+
+    /// The layout `xneck bench transport <words>` and `xneck bench latency <words>` resolve
+    /// to (the same for both), or clap's refusal.
+    fn layout_of(words: &[&str]) -> Result<BenchLayout, String> {
+        use clap::Parser as _;
+        let parse = |sub: &str| {
+            let cli = Cli::try_parse_from(["bench", sub].iter().chain(words)).map_err(|e| e.to_string())?;
+            let realtime = match cli.bench {
+                BenchCmd::Transport(a) => a.realtime,
+                BenchCmd::Latency(a) => a.realtime,
+            };
+            realtime.layout().map_err(|e| format!("{e:#}"))
+        };
+        let (transport, latency) = (parse("transport")?, parse("latency")?);
+        assert_eq!(transport, latency, "{words:?}");
+        Ok(transport)
+    }
+
+    #[test]
+    fn with_no_layout_option_the_bench_runs_in_the_default_experiments_layout() {
+        let experiment = Experiment::from_toml(DEFAULT_EXPERIMENT).unwrap();
+        for words in [&[][..], &["--layout", "default-experiment"], &["--rates", "1000"]] {
+            let layout = layout_of(words).unwrap();
+            assert_eq!(layout.kind, LayoutKind::DefaultExperiment, "{words:?}");
+            // The plant's settings for the pinging side, the controller's for the answering side.
+            assert_eq!(layout.ping, experiment.plant.realtime);
+            assert_eq!(layout.echo, experiment.controller_realtime);
+            assert_eq!(layout.shaper, experiment.shaper.realtime);
+        }
+        // What experiments/default.toml asks for today, as a reader of its report sees it.
+        let layout = layout_of(&[]).unwrap();
+        assert!(layout.ping.fifo_priority.is_some() && layout.ping.lock_memory, "{layout:?}");
+        assert!(
+            layout.text(false).starts_with("default experiment: ping side CPU "),
+            "{}",
+            layout.text(false)
+        );
+    }
+
+    #[test]
+    fn a_per_side_option_sets_the_layout_from_scratch() {
+        let layout = layout_of(&["--fifo", "50"]).unwrap();
+        assert_eq!(layout.kind, LayoutKind::Given);
+        let fifo_only = RealtimeOptions { fifo_priority: Some(50), ..RealtimeOptions::default() };
+        assert_eq!((layout.ping, layout.echo), (fifo_only, fifo_only), "the rest is off, not the default's");
+        assert_eq!(layout.shaper.fifo_priority, Some(49));
+        let layout = layout_of(&["--lock-memory"]).unwrap();
+        assert_eq!(layout.kind, LayoutKind::Given);
+        assert_eq!((layout.ping.fifo_priority, layout.ping.cpu, layout.ping.lock_memory), (None, None, true));
+        let layout = layout_of(&["--ping-cpu", "0", "--echo-cpu", "0", "--fifo", "20"]).unwrap();
+        assert_eq!((layout.ping.fifo_priority, layout.echo.fifo_priority), (Some(20), Some(21)));
+        assert_eq!(layout_of(&["--max-wakeup-latency-us", "0"]).unwrap().ping.max_wakeup_latency_us, Some(0));
+    }
+
+    #[test]
+    fn layout_normal_is_the_normal_scheduler_and_excludes_the_per_side_options() {
+        assert_eq!(layout_of(&["--layout", "normal"]).unwrap(), BenchLayout::normal());
+        assert_eq!(BenchLayout::normal().ping, RealtimeOptions::default());
+        for per_side in
+            [&["--fifo", "50"][..], &["--lock-memory"], &["--ping-cpu", "1"], &["--echo-cpu", "1"]]
+        {
+            for layout in ["normal", "default-experiment"] {
+                let words: Vec<&str> = ["--layout", layout].iter().chain(per_side).copied().collect();
+                let e = layout_of(&words).unwrap_err();
+                assert!(e.contains("cannot be used with"), "{words:?}: {e}");
+            }
+        }
+        assert!(layout_of(&["--layout", "pinned"]).unwrap_err().contains("invalid value"));
     }
 
     #[test]
