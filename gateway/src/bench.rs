@@ -1,15 +1,20 @@
-//! The Zenoh peer-to-peer rows of `xneck bench transport` (`xneck-zenoh-bench`): the bench's
-//! own ping and echo loops (`xneck_pingpong::transport`) over one Zenoh publisher and
-//! subscriber per direction on loopback TCP — no iceoryx2, no gateway. The publishers have the
-//! gateway's loop-stream settings (express, real-time priority, dropped on congestion); a
-//! receiver blocks in Zenoh's FIFO channel. Unlike the bench's other links this one allocates
-//! per message, inside Zenoh (its sample buffers).
+//! The bare Zenoh row of `xneck bench transport` (`zenoh/peer`, binary `xneck-zenoh-bench`),
+//! measured the way Zenoh's own `z_ping`/`z_pong` measure a round trip: the pinging side puts
+//! and blocks in a subscriber's FIFO channel for the answer; the answering side puts its answer
+//! from inside Zenoh's subscriber callback (no thread of its own). One publisher and subscriber
+//! per direction on loopback TCP — no iceoryx2, no gateway — with the gateway's settings: its
+//! Zenoh configuration (transport included), its publishers' quality of service and its layout
+//! of Zenoh's threads. Unlike the bench's other links this one allocates per message, inside
+//! Zenoh (its sample buffers).
 
 use crate::GatewayConfig;
 use crate::gateway::zenoh_config;
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
-use xneck_pingpong::transport::{EchoLink, LinkStats, PingLink};
+use xneck_pingpong::transport::{EchoReport, LinkStats, PingLink, answer_into, ends_echo, is_measured};
 use xneck_pingpong::{BenchError, CpuTime};
+use xneck_runtime::ipc::StopFlag;
 use xneck_runtime::messages::{JointState, TensionCommand};
 use zenoh::Wait;
 use zenoh::handlers::FifoChannelHandler;
@@ -31,8 +36,26 @@ fn link_error(what: &str) -> impl FnOnce(zenoh::Error) -> BenchError + '_ {
     move |e| BenchError::Link(format!("zenoh, {what}: {e}"))
 }
 
-/// One side of the ping-pong: a peer session that publishes fixed-size messages on one key
-/// and receives on the other.
+fn open_session(listen: Vec<String>, connect: Vec<String>) -> Result<zenoh::Session, BenchError> {
+    let settings = GatewayConfig { listen, connect, ..GatewayConfig::default() };
+    let config = zenoh_config(&settings).map_err(|e| BenchError::Link(e.to_string()))?;
+    zenoh::open(config).wait().map_err(link_error("opening the session"))
+}
+
+/// A publisher with the gateway's loop-stream settings.
+fn declare_publisher(session: &zenoh::Session, key: String) -> Result<Publisher<'static>, BenchError> {
+    session
+        .declare_publisher(key)
+        .allowed_destination(Locality::Remote)
+        .express(true)
+        .priority(Priority::RealTime)
+        .congestion_control(CongestionControl::Drop)
+        .wait()
+        .map_err(link_error("declaring the publisher"))
+}
+
+/// The pinging side: a peer session that publishes fixed-size messages on one key and receives
+/// on the other.
 pub struct ZenohLink {
     session: zenoh::Session,
     publisher: Publisher<'static>,
@@ -47,9 +70,8 @@ impl std::fmt::Debug for ZenohLink {
 }
 
 impl ZenohLink {
-    /// Opens a peer session on `endpoints` (`listen` or `connect`, as the gateway's settings
-    /// say them: no scouting), publishing `out_len`-byte messages on `out_key` and receiving on
-    /// `in_key`.
+    /// Opens a peer session on `listen` or `connect` (as the gateway's settings say them: no
+    /// scouting), publishing `out_len`-byte messages on `out_key` and receiving on `in_key`.
     pub fn open(
         listen: Vec<String>,
         connect: Vec<String>,
@@ -57,17 +79,8 @@ impl ZenohLink {
         in_key: String,
         out_len: usize,
     ) -> Result<Self, BenchError> {
-        let settings = GatewayConfig { listen, connect, ..GatewayConfig::default() };
-        let config = zenoh_config(&settings).map_err(|e| BenchError::Link(e.to_string()))?;
-        let session = zenoh::open(config).wait().map_err(link_error("opening the session"))?;
-        let publisher = session
-            .declare_publisher(out_key)
-            .allowed_destination(Locality::Remote)
-            .express(true)
-            .priority(Priority::RealTime)
-            .congestion_control(CongestionControl::Drop)
-            .wait()
-            .map_err(link_error("declaring the publisher"))?;
+        let session = open_session(listen, connect)?;
+        let publisher = declare_publisher(&session, out_key)?;
         let subscriber = session
             .declare_subscriber(in_key)
             .allowed_origin(Locality::Remote)
@@ -116,14 +129,65 @@ impl PingLink for ZenohLink {
     }
 }
 
-impl EchoLink for ZenohLink {
-    fn receive(&mut self, timeout: Duration) -> Result<Option<JointState>, BenchError> {
-        self.take(timeout)
+/// The answering side (`z_pong`'s pattern): connects to `peer` and answers every ping on
+/// `in_key` with an `out_len`-byte answer on `out_key`, put from Zenoh's subscriber callback,
+/// until the stop ping or `stop`.
+pub fn pong(
+    peer: String,
+    in_key: String,
+    out_key: String,
+    out_len: usize,
+    stop: &StopFlag,
+) -> Result<EchoReport, BenchError> {
+    let session = open_session(Vec::new(), vec![peer])?;
+    let publisher = declare_publisher(&session, out_key)?;
+    let answered = std::sync::Arc::new(Answered::default());
+    let callback = answered.clone();
+    let subscriber = session
+        .declare_subscriber(in_key)
+        .allowed_origin(Locality::Remote)
+        .callback(move |sample| {
+            let payload = sample.payload().to_bytes();
+            let Some(bytes) = payload.get(..size_of::<JointState>()) else { return };
+            let state: JointState = bytemuck::pod_read_unaligned(bytes);
+            if ends_echo(&state) {
+                callback.ended.store(true, Ordering::Release);
+                return;
+            }
+            if is_measured(&state) {
+                callback.cpu_start.get_or_init(CpuTime::process);
+            }
+            let mut command: TensionCommand = bytemuck::Zeroable::zeroed();
+            answer_into(&mut command, &state, callback.echoed.fetch_add(1, Ordering::Relaxed));
+            let mut out = vec![0; out_len];
+            let command = bytemuck::bytes_of(&command);
+            out[..command.len()].copy_from_slice(command);
+            if publisher.put(out).wait().is_err() {
+                callback.failed.store(true, Ordering::Release);
+            }
+        })
+        .wait()
+        .map_err(link_error("declaring the subscriber"))?;
+    while !stop.is_set()
+        && !answered.ended.load(Ordering::Acquire)
+        && !answered.failed.load(Ordering::Acquire)
+    {
+        std::thread::sleep(Duration::from_millis(10));
     }
-    fn send(&mut self, command: &TensionCommand) -> Result<(), BenchError> {
-        self.put(command)
+    let cpu = answered.cpu_start.get().map(|start| CpuTime::process().since(*start)).unwrap_or_default();
+    drop(subscriber);
+    session.close().wait().map_err(link_error("closing the session"))?;
+    if answered.failed.load(Ordering::Acquire) {
+        return Err(BenchError::Link("zenoh, put: an answer was refused".into()));
     }
-    fn stats(&self) -> LinkStats {
-        LinkStats::default()
-    }
+    Ok(EchoReport { echoed: answered.echoed.load(Ordering::Relaxed), cpu, ..EchoReport::default() })
+}
+
+/// What the answering callback shares with its thread.
+#[derive(Debug, Default)]
+struct Answered {
+    echoed: AtomicU64,
+    ended: AtomicBool,
+    failed: AtomicBool,
+    cpu_start: OnceLock<CpuTime>,
 }

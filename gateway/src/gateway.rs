@@ -2,22 +2,24 @@
 //! imported one; a thread per stream on the iceoryx2 side.
 //!
 //! Exported stream: its thread reads the host's iceoryx2 service (a subscriber like any other
-//! reader) and puts every sample to Zenoh. Imported stream: Zenoh's own threads run the
-//! subscriber's callback, which checks the header and hands the message over a bounded queue to
-//! the stream's thread, which publishes it on the host's iceoryx2 service. Zenoh's threads (its
-//! tokio runtime) exist only in this process: the plant, controller and shaper see iceoryx2
+//! reader) and puts every sample to Zenoh; on the low-latency transport that put writes the link
+//! itself, on this thread. Imported stream: Zenoh's own threads run the subscriber's callback,
+//! which checks the header and hands the message over a bounded queue to the stream's thread,
+//! which publishes it on the host's iceoryx2 service. (That hop stays: iceoryx2's `ipc` ports
+//! are single-threaded, and Zenoh calls back on any of its runtime's threads.) Zenoh's threads
+//! (its tokio runtime) exist only in this process: the plant, controller and shaper see iceoryx2
 //! services and nothing else.
 
 use crate::GatewayError;
 use crate::config::{Class, GatewayConfig, Stream};
-use crate::wire::{self, Refusal};
+use crate::wire::{self, Gaps, Refusal};
 use iceoryx2::prelude::ZeroCopySend;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
-use xneck_runtime::gateway::{Direction, GatewayReport, Refused, StreamReport};
+use xneck_runtime::gateway::{Direction, Dropped, GatewayReport, Refused, StreamReport, ZenohTransport};
 use xneck_runtime::ipc::{RunNode, StopFlag, WaitStrategy};
 use xneck_runtime::messages::{
     FlexibleLoadState, JointState, Reference, RunCommand, RunControl, TensionCommand, ToolPoseCommand,
@@ -35,6 +37,10 @@ const LINK_POLL: Duration = Duration::from_millis(1);
 /// Samples an imported stream may have waiting between Zenoh's callback and the stream's thread;
 /// a full queue drops the sample (counted).
 const IMPORT_QUEUE: usize = 64;
+/// Samples an exported loop stream's iceoryx2 reader keeps while the gateway is behind (the
+/// loop's own readers keep the newest only): a few periods of a held link cross late rather
+/// than not at all; the far side's readers still take only the newest.
+const EXPORT_BUFFER: usize = 16;
 
 /// A message the gateway forwards.
 pub trait Message: ZeroCopySend + bytemuck::Pod + std::fmt::Debug + Send + 'static {
@@ -42,16 +48,27 @@ pub trait Message: ZeroCopySend + bytemuck::Pod + std::fmt::Debug + Send + 'stat
     fn ends_run(&self) -> bool {
         false
     }
+    /// Its writer's sequence number (one writer per loop stream: 0, 1, 2, ...).
+    fn seq(&self) -> u64;
 }
 
-impl Message for JointState {}
-impl Message for TensionCommand {}
-impl Message for Reference {}
-impl Message for ToolPoseCommand {}
-impl Message for FlexibleLoadState {}
+macro_rules! numbered {
+    ($($T:ty),*) => {$(
+        impl Message for $T {
+            fn seq(&self) -> u64 {
+                self.seq
+            }
+        }
+    )*};
+}
+numbered!(JointState, TensionCommand, Reference, ToolPoseCommand, FlexibleLoadState);
+
 impl Message for RunControl {
     fn ends_run(&self) -> bool {
         self.command() == Some(RunCommand::Stop)
+    }
+    fn seq(&self) -> u64 {
+        self.seq
     }
 }
 
@@ -92,7 +109,10 @@ macro_rules! with_message {
 struct Counters {
     forwarded: AtomicU64,
     refused: [AtomicU64; Refusal::ALL.len()],
-    dropped: AtomicU64,
+    overwritten: AtomicU64,
+    put_failed: AtomicU64,
+    link: AtomicU64,
+    queue_full: AtomicU64,
 }
 
 impl Counters {
@@ -110,7 +130,12 @@ impl Counters {
                 version: refused(Refusal::Version),
                 size: refused(Refusal::Size),
             },
-            dropped: self.dropped.load(Ordering::Relaxed),
+            dropped: Dropped {
+                overwritten: self.overwritten.load(Ordering::Relaxed),
+                put_failed: self.put_failed.load(Ordering::Relaxed),
+                link: self.link.load(Ordering::Relaxed),
+                queue_full: self.queue_full.load(Ordering::Relaxed),
+            },
         }
     }
 }
@@ -179,6 +204,10 @@ pub fn zenoh_config(config: &GatewayConfig) -> Result<zenoh::Config, GatewayErro
     }
     set("scouting/multicast/enabled", config.scouting.to_string())?;
     set("scouting/gossip/enabled", config.scouting.to_string())?;
+    if config.zenoh_transport == ZenohTransport::LowLatency {
+        set("transport/unicast/lowlatency", "true".into())?;
+        set("transport/unicast/qos/enabled", "false".into())?;
+    }
     if config.zenoh_config.is_none() {
         // The hosts of a run start in any order: a peer not up yet is tried again soon.
         set("connect/retry", "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2}".into())?;
@@ -192,7 +221,8 @@ struct Export {
     publisher: zenoh::pubsub::Publisher<'static>,
 }
 
-/// Declares the Zenoh publisher of an exported stream with its class's quality of service.
+/// Declares the Zenoh publisher of an exported stream with its class's quality of service (the
+/// low-latency transport has none: it writes every put to the link as it comes).
 fn declare_export(
     session: &zenoh::Session,
     stream: Stream,
@@ -226,6 +256,7 @@ fn start_import<T: Message>(
     let key = stream.service(run);
     let (sender, queue): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(IMPORT_QUEUE);
     let callback_counters = counters.clone();
+    let gaps = Gaps::default();
     let (ack_session, ack_key) = (session.clone(), ack_key(&key));
     let subscriber = session
         .declare_subscriber(key.clone())
@@ -239,12 +270,15 @@ fn start_import<T: Message>(
                     .allowed_destination(Locality::Remote)
                     .wait();
             }
-            Ok(message) => match sender.try_send(message) {
-                Ok(()) | Err(TrySendError::Disconnected(_)) => {}
-                Err(TrySendError::Full(_)) => {
-                    callback_counters.dropped.fetch_add(1, Ordering::Relaxed);
+            Ok((number, message)) => {
+                callback_counters.link.fetch_add(gaps.lost_before(number), Ordering::Relaxed);
+                match sender.try_send(message) {
+                    Ok(()) | Err(TrySendError::Disconnected(_)) => {}
+                    Err(TrySendError::Full(_)) => {
+                        callback_counters.queue_full.fetch_add(1, Ordering::Relaxed);
+                    }
                 }
-            },
+            }
             Err(reason) => {
                 // Logged once per reason: a flood of foreign samples must not flood the log.
                 if callback_counters.refused[reason as usize].fetch_add(1, Ordering::Relaxed) == 0 {
@@ -273,15 +307,27 @@ fn export_loop<T: Message>(
     shared: &Shared,
 ) -> Result<(), GatewayError> {
     let node = RunNode::new(run, "gateway")?;
-    let inlet = node.inlet::<T>(&stream.service(run), stream.buffer(), WaitStrategy::Event)?;
+    let buffer = match stream.class() {
+        Class::Loop => stream.buffer().max(EXPORT_BUFFER),
+        Class::Protocol => stream.buffer(),
+    };
+    let inlet = node.inlet::<T>(&stream.service(run), buffer, WaitStrategy::Event)?;
     shared.exports_open.fetch_add(1, Ordering::Release);
     let mut bytes = Vec::new();
+    // A loop stream has one writer numbering its samples: a gap is what the reader overwrote.
+    // (The status stream has a writer per process, each numbering its own.)
+    let gaps = Gaps::default();
+    let mut number = 0u64;
     while !shared.quit.load(Ordering::Relaxed) {
         let Some(message) = inlet.receive_within(STOP_POLL)? else { continue };
-        wire::encode(&message, &mut bytes);
+        if stream.class() == Class::Loop {
+            counters.overwritten.fetch_add(gaps.lost_before(message.seq()), Ordering::Relaxed);
+        }
+        wire::encode(&message, number, &mut bytes);
+        number += 1;
         match publisher.put(bytes.as_slice()).wait() {
             Ok(()) => counters.forwarded.fetch_add(1, Ordering::Relaxed),
-            Err(_) => counters.dropped.fetch_add(1, Ordering::Relaxed),
+            Err(_) => counters.put_failed.fetch_add(1, Ordering::Relaxed),
         };
         if message.ends_run() {
             let _ = shared.stop_seen.set(Instant::now());
@@ -410,6 +456,7 @@ fn forward(
         link_wait_ms,
         ended_by: ended_by.to_string(),
         streams,
+        zenoh_transport: config.zenoh_transport,
         realtime: shared.granted.get().cloned().unwrap_or_default(),
         zenoh_realtime,
     })

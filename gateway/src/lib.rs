@@ -70,6 +70,31 @@ pub enum GatewayError {
     Panicked,
 }
 
+/// The environment variable Zenoh 1.10 reads its runtimes' layout from (RON), once, when its
+/// first runtime starts.
+pub const ZENOH_RUNTIME_ENV: &str = "ZENOH_RUNTIME";
+
+/// The gateway's layout of Zenoh's runtimes: every one handed over to the receiving runtime,
+/// with one worker thread. The worker that polls the link's socket then runs the receive and the
+/// subscriber's callback itself; with Zenoh's default layout (five runtimes, two receiving
+/// workers) a sample woke the runtime the link was opened on, which woke a receiving worker,
+/// which woke the other one: two extra thread hops each way (`docs/distributed.md`, "Where the
+/// time goes").
+pub const ONE_ZENOH_WORKER: &str = "(rx: (worker_threads: 1), net: (handover: rx), acc: (handover: rx), tx: (handover: rx), app: (handover: rx))";
+
+/// Sets [`ZENOH_RUNTIME_ENV`] to [`ONE_ZENOH_WORKER`] unless the user set it. Call it first in
+/// `main`, while the process has one thread.
+pub fn one_zenoh_worker_unless_set() {
+    if std::env::var_os(ZENOH_RUNTIME_ENV).is_none() {
+        #[allow(unsafe_code)]
+        // SAFETY: called first in `main`, before any other thread exists that could read the
+        // environment at the same time.
+        unsafe {
+            std::env::set_var(ZENOH_RUNTIME_ENV, ONE_ZENOH_WORKER);
+        }
+    }
+}
+
 fn names(streams: &[Stream]) -> String {
     streams.iter().map(|s| s.name()).collect::<Vec<_>>().join(", ")
 }

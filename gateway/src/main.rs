@@ -19,6 +19,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    xneck_gateway::one_zenoh_worker_unless_set();
     let args = Args::parse();
     run_standalone("gateway", &args.settings, |config: &GatewayConfig| {
         let run = xneck_gateway::check(config)?;

@@ -311,13 +311,13 @@ pub fn watch(
     let (sender, queue) = std::sync::mpsc::sync_channel(QUEUE);
     let subscribers = [
         subscribe(&session, run.as_ref(), Stream::JointState, sender.clone(), |run, b| {
-            wire::decode::<JointState>(b).ok().map(|s| Seen::State(run, s))
+            wire::decode::<JointState>(b).ok().map(|(_, s)| Seen::State(run, s))
         })?,
         subscribe(&session, run.as_ref(), Stream::TensionCommand, sender.clone(), |run, b| {
-            wire::decode::<TensionCommand>(b).ok().map(|c| Seen::Command(run, c))
+            wire::decode::<TensionCommand>(b).ok().map(|(_, c)| Seen::Command(run, c))
         })?,
         subscribe(&session, run.as_ref(), Stream::Control, sender, |run, b| {
-            let stop = wire::decode::<RunControl>(b).ok()?.command() == Some(RunCommand::Stop);
+            let stop = wire::decode::<RunControl>(b).ok()?.1.command() == Some(RunCommand::Stop);
             stop.then_some(Seen::Stop(run))
         })?,
     ];

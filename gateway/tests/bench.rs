@@ -46,7 +46,11 @@ fn zenoh_rows_measure_every_ping_and_leave_nothing_behind() {
             for gateway in &v.gateways {
                 for stream in &gateway.streams {
                     assert!(stream.forwarded >= 100, "{what}: {stream:?}");
-                    assert_eq!((stream.refused.total(), stream.dropped), (0, 0), "{what}: {stream:?}");
+                    assert_eq!(
+                        (stream.refused.total(), stream.dropped.total()),
+                        (0, 0),
+                        "{what}: {stream:?}"
+                    );
                 }
             }
         }

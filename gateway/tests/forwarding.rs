@@ -194,7 +194,7 @@ impl Hosts {
 /// (direction, forwarded, refused, dropped) of `stream` in `report`.
 fn counts(report: &GatewayReport, stream: Stream) -> (Direction, u64, u64, u64) {
     let s = report.stream(stream).unwrap();
-    (s.direction, s.forwarded, s.refused.total(), s.dropped)
+    (s.direction, s.forwarded, s.refused.total(), s.dropped.total())
 }
 
 /// Both gateways forwarded `rounds` states and commands and the one Stop, refusing nothing.
@@ -225,13 +225,13 @@ fn states_and_commands_cross_and_bad_samples_are_refused() {
         // Host A's gateway imports commands: samples that are not a TensionCommand.v1 of its size
         // are refused, and nothing reaches host A's reader.
         let mut wrong_type = Vec::new();
-        wire::encode(&state(0), &mut wrong_type);
+        wire::encode(&state(0), 0, &mut wrong_type);
         let mut wrong_version = Vec::new();
-        wire::encode(&command(&state(1)), &mut wrong_version);
+        wire::encode(&command(&state(1)), 0, &mut wrong_version);
         let v1 = wrong_version.windows(3).position(|w| w == b".v1").unwrap();
         wrong_version[v1 + 2] = b'9';
         let mut wrong_size = Vec::new();
-        wire::encode(&command(&state(2)), &mut wrong_size);
+        wire::encode(&command(&state(2)), 0, &mut wrong_size);
         wrong_size[8..12].copy_from_slice(&16u32.to_le_bytes());
         let garbage = b"not an xneck sample".to_vec();
         let foreign = foreign_session(&endpoint, None);
@@ -244,7 +244,7 @@ fn states_and_commands_cross_and_bad_samples_are_refused() {
         let (a, b) = (gateway_a.report(), gateway_b.report());
         assert_clean_exchange(&a, &b, rounds);
         let commands = a.stream(Stream::TensionCommand).unwrap();
-        assert_eq!((commands.forwarded, commands.dropped), (rounds, 0));
+        assert_eq!((commands.forwarded, commands.dropped.total()), (rounds, 0));
         let r = commands.refused;
         assert_eq!((r.type_, r.version, r.size, r.malformed, r.format), (1, 1, 1, 1, 0), "{r:?}");
         assert_eq!(commands.key, format!("xneck/{run_id}/arm/tension"));

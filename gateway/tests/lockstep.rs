@@ -119,7 +119,7 @@ fn lockstep_across_the_gateways_equals_the_in_process_run_bit_for_bit() {
         (report.states_published, report.commands_applied, report.commands_rejected),
         (ticks + 1, ticks, 0)
     );
-    let forwarded = |r: &GatewayReport, s: Stream| r.stream(s).map(|s| (s.forwarded, s.dropped));
+    let forwarded = |r: &GatewayReport, s: Stream| r.stream(s).map(|s| (s.forwarded, s.dropped.total()));
     assert_eq!(forwarded(&a, Stream::JointState), Some((ticks + 1, 0)));
     assert_eq!(forwarded(&b, Stream::TensionCommand), Some((ticks, 0)));
     assert_eq!(forwarded(&a, Stream::TensionCommand), Some((ticks, 0)));

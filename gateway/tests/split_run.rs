@@ -20,7 +20,7 @@ use xneck_run::experiment::Experiment;
 use xneck_run::params::RoleParams;
 use xneck_run::supervisor::{ProcessReport, RunOutcome, RunSummary};
 use xneck_runtime::control::FaultCause;
-use xneck_runtime::gateway::Stream;
+use xneck_runtime::gateway::{Direction, Stream};
 use xneck_runtime::messages::ProcessRole;
 use xneck_tests::{binary, unique_run_id, wait_with_timeout};
 
@@ -89,10 +89,38 @@ fn process(summary: &RunSummary, role: ProcessRole, host: &str) -> ProcessReport
 }
 
 /// Both hosts ran, both gateways ended on the run's stop having refused nothing, every state is
-/// in the record, nothing left. (In real time a command may be overwritten by the next one before
-/// the controller's gateway takes it — a loop stream keeps the newest —: the record counts it
-/// missing, so only the states are checked here.)
+/// in the record, nothing left, and every command the record misses is one a gateway counted
+/// as lost, by cause (on a busy machine a real-time loop stream may lose one).
 fn check_split(summary: &RunSummary) {
+    let record = summary.record.as_ref().expect("the plant's host records");
+    let gateway = |host| match process(summary, ProcessRole::Gateway, host) {
+        ProcessReport::Gateway(report) => report,
+        _ => panic!("not a gateway's report"),
+    };
+    let counted: u64 = [("rt-pc", Direction::Export), ("robot", Direction::Import)]
+        .iter()
+        .filter_map(|&(host, direction)| {
+            let report = gateway(host);
+            let stream = report.stream(Stream::TensionCommand).filter(|s| s.direction == direction)?;
+            Some(stream.dropped.total())
+        })
+        .sum();
+    assert_eq!(record.streams["tension_command"].missing, counted, "{summary:?}");
+    check_hosts(summary);
+}
+
+/// As [`check_split`], with no sample lost anywhere (lockstep: the gateways block, never drop).
+fn check_split_lossless(summary: &RunSummary) {
+    check_split(summary);
+    for host in ["robot", "rt-pc"] {
+        let ProcessReport::Gateway(report) = process(summary, ProcessRole::Gateway, host) else { panic!() };
+        assert!(report.streams.iter().all(|s| s.dropped.total() == 0), "{report:?}");
+    }
+}
+
+/// Both hosts ran, both gateways ended on the run's stop having refused nothing and forwarded
+/// their exports, every state is in the record, nothing left.
+fn check_hosts(summary: &RunSummary) {
     assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");
     assert_every_state_recorded(summary);
     assert!(summary.leftover_files.is_empty(), "{summary:?}");
@@ -103,7 +131,7 @@ fn check_split(summary: &RunSummary) {
         };
         assert_eq!(report.ended_by, "the run's stop", "{report:?}");
         assert!(report.stream(exported).is_some_and(|s| s.forwarded > 0), "{report:?}");
-        assert!(report.streams.iter().all(|s| s.refused.total() == 0 && s.dropped == 0), "{report:?}");
+        assert!(report.streams.iter().all(|s| s.refused.total() == 0), "{report:?}");
     }
     assert!(matches!(process(summary, ProcessRole::Controller, "rt-pc"), ProcessReport::Controller(_)));
 }
@@ -114,7 +142,7 @@ fn lockstep_across_the_gateways_equals_the_in_process_run() {
     let offline = Experiment::from_toml(&text).unwrap().offline(&RoleParams::default()).unwrap();
     let (child, dir) = start(&text, "split-ls");
     let summary = finish(child, dir);
-    check_split(&summary);
+    check_split_lossless(&summary);
     assert!(summary.record_complete, "lockstep loses nothing: {summary:?}");
     let ProcessReport::Plant(plant) = process(&summary, ProcessRole::Plant, "robot") else { panic!() };
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -207,6 +235,27 @@ fn relayed_experiment(tag: &str, rate_hz: f64, duration_s: f64, delay: Duration)
         relay = Some(started);
     });
     (text, relay.unwrap())
+}
+
+#[test]
+fn a_0_2_ms_delay_each_way_shows_in_the_round_trip_and_loses_nothing_uncounted() {
+    let (text, _relay) = relayed_experiment("split-delay-200us", 1000.0, 2.0, Duration::from_micros(200));
+    let (child, dir) = start(&text, "split-delay-200us");
+    let human = dir.clone();
+    let summary = finish(child, dir);
+    check_split(&summary);
+    let record = summary.record.as_ref().unwrap();
+    let rt = record.round_trip.at_plant.as_ref().expect("a real-time run times its round trip");
+    eprintln!(
+        "0.2 ms each way at 1 kHz: round trip p50 {:.1} us, p99.9 {:.1} us; deadline misses {} of {} states\n{}",
+        rt.p50_us,
+        rt.p999_us,
+        record.deadline_misses,
+        record.streams["joint_state"].samples,
+        summary.human(&human)
+    );
+    // The relay holds each direction 0.2 ms: the round trip carries both (a behaviour check).
+    assert!(rt.p50_us >= 400.0, "the relay adds 0.4 ms: {rt:?}");
 }
 
 #[test]

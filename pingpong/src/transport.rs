@@ -961,6 +961,18 @@ fn run_variant(
     Ok(result)
 }
 
+/// The real-time settings of the gateway beside a side of the ping-pong (its stream threads
+/// and Zenoh's), as `experiments/split_controller.toml` places a host's gateway beside its
+/// loop process: the side's CPU and memory locking, one SCHED_FIFO priority below it.
+fn gateway_beside(side: &RealtimeOptions) -> RealtimeOptions {
+    RealtimeOptions {
+        cpu: side.cpu,
+        lock_memory: side.lock_memory,
+        fifo_priority: side.fifo_priority.map(|p| p.saturating_sub(1).max(1)),
+        max_wakeup_latency_us: None,
+    }
+}
+
 /// The two gateways of [`Transport::Gateway`]: this side's (default domain) listens on a free
 /// loopback port, the echo's ([`ECHO_DOMAIN`]) connects to it.
 struct Gateways {
@@ -972,12 +984,16 @@ impl Gateways {
     fn start(plan: &TransportPlan, run_id: &str, n: usize) -> Result<Self, BenchError> {
         let exe = beside_this(GATEWAY).ok_or_else(|| BenchError::Echo(format!("{GATEWAY} is missing")))?;
         let endpoint = free_loopback_endpoint().map_err(BenchError::io("finding a free loopback port"))?;
+        let (near_realtime, far_realtime) =
+            (gateway_beside(&plan.ping_realtime), gateway_beside(&plan.echo_realtime));
         let near = GatewayConfig {
             run_id: run_id.into(),
             export: vec![Stream::JointState],
             import: vec![Stream::TensionCommand],
             listen: vec![endpoint.clone()],
             linger_after_stop_ms: 0,
+            realtime: near_realtime,
+            zenoh_realtime: near_realtime,
             ..GatewayConfig::default()
         };
         let far = GatewayConfig {
@@ -986,6 +1002,8 @@ impl Gateways {
             import: vec![Stream::JointState],
             listen: Vec::new(),
             connect: vec![endpoint],
+            realtime: far_realtime,
+            zenoh_realtime: far_realtime,
             ..near.clone()
         };
         let mut gateways = Self { children: Vec::new(), files: Vec::new() };
@@ -1411,16 +1429,13 @@ pub fn echo_loop(link: &mut impl EchoLink, stop: &StopFlag) -> Result<EchoReport
             continue;
         };
         idle_since = None;
-        if state.seq == STOP_SEQ {
+        if ends_echo(&state) {
             break;
         }
-        if state.flags & MEASURING != 0 && cpu_start.is_none() {
+        if is_measured(&state) && cpu_start.is_none() {
             cpu_start = Some(CpuTime::process());
         }
-        command.seq = report.echoed;
-        command.state_seq = state.seq;
-        command.state_stamp_ns = state.publish_stamp_ns;
-        command.publish_stamp_ns = monotonic_ns();
+        answer_into(&mut command, &state, report.echoed);
         link.send(&command)?;
         report.echoed += 1;
     }
@@ -1432,6 +1447,24 @@ pub fn echo_loop(link: &mut impl EchoLink, stop: &StopFlag) -> Result<EchoReport
     report.lost_wakeups = stats.lost_wakeups;
     report.wait = stats.wait;
     Ok(report)
+}
+
+/// Whether `state` is the ping that ends the echo.
+pub fn ends_echo(state: &JointState) -> bool {
+    state.seq == STOP_SEQ
+}
+
+/// Whether `state` is a measured ping (not a warm-up one).
+pub fn is_measured(state: &JointState) -> bool {
+    state.flags & MEASURING != 0
+}
+
+/// Makes `command` the echo's `echoed`-th answer, to `state`.
+pub fn answer_into(command: &mut TensionCommand, state: &JointState, echoed: u64) {
+    command.seq = echoed;
+    command.state_seq = state.seq;
+    command.state_stamp_ns = state.publish_stamp_ns;
+    command.publish_stamp_ns = monotonic_ns();
 }
 
 /// The directory for a benchmark's Unix sockets: short (socket paths are limited to 107 bytes).

@@ -442,17 +442,14 @@ impl Experiment {
 
     /// What the plant process runs (its parameters come as `--params`).
     pub fn plant_config(&self) -> PlantConfig {
-        PlantConfig { wait: self.loop_wait(), params: None, ..self.plant.clone() }
+        PlantConfig { wait: self.loop_wait(ProcessRole::Plant), params: None, ..self.plant.clone() }
     }
 
     /// The plant and the controller (or the bridge and the controller) are pinned to one CPU of
     /// one host: a host that stops that vCPU stops the whole loop, which then catches up,
     /// instead of one half of it (docs/benchmarks.md, "One vCPU for the loop").
     pub fn loop_shares_a_cpu(&self) -> bool {
-        let plant_side = match self.plant.kind {
-            PlantKind::Udp | PlantKind::Dynamixel => &self.bridge.realtime,
-            _ => &self.plant.realtime,
-        };
+        let plant_side = self.plant_side_realtime();
         let one_host = match self.placement() {
             Ok(None) => true,
             Ok(Some(p)) => p.host_of(ProcessRole::Plant) == p.host_of(ProcessRole::Controller),
@@ -461,10 +458,30 @@ impl Experiment {
         one_host && plant_side.shares_cpu_with(&self.controller_realtime)
     }
 
-    /// How the loop's two processes wait for each other: `wait`, except that `auto` blocks as
-    /// `futex` where they share a CPU ([`WaitStrategy::beside_its_writer`]).
-    pub fn loop_wait(&self) -> WaitStrategy {
-        if self.loop_shares_a_cpu() { self.wait.beside_its_writer() } else { self.wait }
+    /// How the loop's process `role` (plant or bridge side, controller) waits for its partner:
+    /// `wait`, except that `auto` blocks as `futex` beside the writer it waits for
+    /// ([`WaitStrategy::beside_its_writer`]): the partner on one host, pinned to the same CPU;
+    /// in a split run, its host's gateway (which writes what crosses) pinned to its CPU.
+    pub fn loop_wait(&self, role: ProcessRole) -> WaitStrategy {
+        let own = match role {
+            ProcessRole::Controller => &self.controller_realtime,
+            _ => self.plant_side_realtime(),
+        };
+        let beside_its_writer = match self.placement() {
+            Ok(Some(p)) if p.host_of(ProcessRole::Plant) != p.host_of(ProcessRole::Controller) => {
+                p.host(p.host_of(role)).is_some_and(|h| own.shares_cpu_with(&h.gateway_realtime))
+            }
+            _ => self.loop_shares_a_cpu(),
+        };
+        if beside_its_writer { self.wait.beside_its_writer() } else { self.wait }
+    }
+
+    /// The real-time settings of the loop's plant side: the plant, or the bridge of a device.
+    fn plant_side_realtime(&self) -> &RealtimeOptions {
+        match self.plant.kind {
+            PlantKind::Udp | PlantKind::Dynamixel => &self.bridge.realtime,
+            _ => &self.plant.realtime,
+        }
     }
 
     /// What the controller process runs. In real time a reference later than a quarter period
@@ -477,7 +494,7 @@ impl Experiment {
         ControllerProcessConfig {
             controller: self.controller.clone(),
             reference_wait_ms,
-            wait: self.loop_wait(),
+            wait: self.loop_wait(ProcessRole::Controller),
             realtime: self.controller_realtime,
             inversion: self.inversion.as_ref().map(|settings| ControllerInversion {
                 settings: settings.clone(),
@@ -492,7 +509,7 @@ impl Experiment {
         UdpPlantConfig {
             joints: self.plant.joints,
             device_period_ms: 1e3 / self.plant.rate_hz,
-            wait: self.loop_wait(),
+            wait: self.loop_wait(ProcessRole::Plant),
             ..self.bridge.clone()
         }
     }
@@ -945,6 +962,14 @@ mod tests {
         let cpu1 = RealtimeOptions { cpu: Some(1), ..RealtimeOptions::default() };
         (hosts.plant.realtime, hosts.controller_realtime) = (cpu1, cpu1);
         assert!(!hosts.loop_shares_a_cpu());
+        // Split: each loop process waits for its host's gateway, pinned beside it as shipped.
+        let shipped = Experiment::from_toml(include_str!("../../experiments/split_controller.toml")).unwrap();
+        assert_eq!(shipped.plant_config().wait, WaitStrategy::Futex);
+        assert_eq!(shipped.controller_config().wait, WaitStrategy::Futex);
+        let mut apart = shipped.clone();
+        apart.hosts.get_mut("rt-pc").unwrap().gateway_realtime.cpu = Some(0);
+        assert_eq!(apart.controller_config().wait, WaitStrategy::Auto);
+        assert_eq!(apart.plant_config().wait, WaitStrategy::Futex);
         // The bridge plays the plant's part.
         let bridge = Experiment::from_toml(
             "name = \"b\"\ncontroller_realtime = { cpu = 1 }\n[plant]\nkind = \"udp\"\n[bridge]\nrealtime = { cpu = 1 }\n",

@@ -7,7 +7,7 @@ use crate::kind::ExperimentKind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use xneck_runtime::gateway::{GatewayConfig, MAX_WAIT_MS, Stream, endpoint_shape_ok};
+use xneck_runtime::gateway::{GatewayConfig, MAX_WAIT_MS, Stream, ZenohTransport, endpoint_shape_ok};
 use xneck_runtime::messages::ProcessRole;
 use xneck_runtime::realtime::RealtimeOptions;
 use xneck_runtime::services::RunServices;
@@ -37,6 +37,10 @@ pub struct HostConfig {
     /// Real-time settings of its Zenoh threads (they inherit them from the thread that opens
     /// the session; `docs/distributed.md`), e.g. `{ fifo_priority = 30 }`. Default none.
     pub zenoh_realtime: RealtimeOptions,
+    /// Zenoh's transport for this host's gateway: "low-latency" (every put written to the link
+    /// by the putting thread) or "qos" (Zenoh's queues per priority). Two hosts that differ
+    /// link on "qos". Default "low-latency".
+    pub zenoh_transport: ZenohTransport,
 }
 
 impl Default for HostConfig {
@@ -49,6 +53,7 @@ impl Default for HostConfig {
             link_timeout_ms: 5_000,
             gateway_realtime: RealtimeOptions::default(),
             zenoh_realtime: RealtimeOptions::default(),
+            zenoh_transport: ZenohTransport::default(),
         }
     }
 }
@@ -165,6 +170,11 @@ impl Placement {
         self.hosts.iter().find(|(_, h)| h.roles.contains(&role)).map(|(n, _)| n.as_str()).unwrap_or_default()
     }
 
+    /// The settings of `host` (`[hosts.<host>]`).
+    pub fn host(&self, host: &str) -> Option<&HostConfig> {
+        self.hosts.get(host)
+    }
+
     /// The plant's host: it runs the handshake and the recorder, and writes the run's record.
     pub fn plant_host(&self) -> &str {
         self.host_of(ProcessRole::Plant)
@@ -234,6 +244,7 @@ impl Placement {
             lossless_loop: self.lockstep,
             realtime: config.gateway_realtime,
             zenoh_realtime: config.zenoh_realtime,
+            zenoh_transport: config.zenoh_transport,
             ..GatewayConfig::default()
         }
     }

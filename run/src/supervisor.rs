@@ -240,6 +240,29 @@ pub struct RunSummary {
 }
 
 impl RunSummary {
+    /// The samples the gateways lost, per gateway, stream and cause ("none" when they lost none).
+    fn gateway_losses(&self) -> String {
+        let mut parts = Vec::new();
+        for p in &self.processes {
+            let Some(ProcessReport::Gateway(report)) = &p.report else { continue };
+            for s in &report.streams {
+                let d = &s.dropped;
+                let causes = [
+                    (d.overwritten, "overwritten before export"),
+                    (d.put_failed, "refused by Zenoh"),
+                    (d.link, "lost on the link"),
+                    (d.queue_full, "import queue full"),
+                    (s.refused.total(), "refused (malformed or foreign)"),
+                ];
+                for (count, cause) in causes.into_iter().filter(|(count, _)| *count > 0) {
+                    let host = p.host.as_deref().unwrap_or("?");
+                    parts.push(format!("{host} {} {count} {cause}", s.stream));
+                }
+            }
+        }
+        if parts.is_empty() { "none".into() } else { parts.join(", ") }
+    }
+
     /// The end-of-run lines for a person: one aligned `label  value` line per figure, the
     /// files written (in `out`, the run directory) last.
     pub fn human(&self, out: &Path) -> String {
@@ -429,6 +452,7 @@ impl RunSummary {
                 })
                 .collect();
             lines.push(("processes", parts.join(", ")));
+            lines.push(("gateway losses", self.gateway_losses()));
         }
         let restarts: u32 = self.processes.iter().map(|p| p.restarts).sum();
         let faults: Vec<String> = self.faults.iter().map(|f| format!("{} {}", f.role, f.cause)).collect();
@@ -1408,6 +1432,7 @@ fn wait_text(w: &WaitReport) -> String {
 mod tests {
     use super::*;
     use crate::experiment::DEFAULT_EXPERIMENT;
+    use xneck_runtime::gateway::{Direction, Dropped, Refused, Stream, StreamReport, ZenohTransport};
 
     fn outcome(name: ProcessRole, report: ProcessReport) -> ProcessOutcome {
         ProcessOutcome {
@@ -1477,7 +1502,15 @@ mod tests {
                         ipc_domain: Some("robot".into()),
                         link_wait_ms: 12.5,
                         ended_by: "the run's stop".into(),
-                        streams: Vec::new(),
+                        streams: vec![StreamReport {
+                            stream: Stream::TensionCommand,
+                            direction: Direction::Import,
+                            key: "xneck/default-1-2/arm/tension".into(),
+                            forwarded: 2998,
+                            refused: Refused::default(),
+                            dropped: Dropped { link: 2, queue_full: 1, ..Dropped::default() },
+                        }],
+                        zenoh_transport: ZenohTransport::LowLatency,
                         realtime: RealtimeGranted::default(),
                         zenoh_realtime: RealtimeGranted::default(),
                     }),
@@ -1505,6 +1538,13 @@ mod tests {
         assert!(
             late.ends_with(
                 "3 of 3001 states published over half a period after their tick (its CPU was taken)"
+            ),
+            "{text}"
+        );
+        let losses = text.lines().find(|l| l.starts_with("gateway losses")).unwrap_or_default();
+        assert!(
+            losses.ends_with(
+                "robot tension-command 2 lost on the link, robot tension-command 1 import queue full"
             ),
             "{text}"
         );

@@ -45,6 +45,9 @@ pub struct GatewayConfig {
     /// For lockstep runs, whose plant waits for the answer to each state (a dropped one stalls
     /// the loop until its time-out). Default: false (real time: a late sample is worth nothing).
     pub lossless_loop: bool,
+    /// Which Zenoh unicast transport the link runs (every gateway of a run must run the same; Zenoh
+    /// links two peers only when they agree). Default: `low-latency`.
+    pub zenoh_transport: ZenohTransport,
     /// Real-time settings of the gateway's stream threads (one per forwarded stream: the
     /// iceoryx2 side of each), e.g. `{ fifo_priority = 40, cpu = 1 }`. Default: none (the
     /// normal scheduler, not pinned).
@@ -70,10 +73,28 @@ impl Default for GatewayConfig {
             link_timeout_ms: DEFAULT_LINK_TIMEOUT_MS,
             linger_after_stop_ms: 500,
             lossless_loop: false,
+            zenoh_transport: ZenohTransport::default(),
             realtime: RealtimeOptions::default(),
             zenoh_realtime: RealtimeOptions::default(),
         }
     }
+}
+
+/// Zenoh's unicast transport between the gateways.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum ZenohTransport {
+    /// Zenoh's low-latency transport (`transport/unicast/lowlatency`, QoS off): a put is written
+    /// to the link by the thread that puts it, with no batching and no transmission thread. No
+    /// priorities and no congestion drop: every stream shares one ordered, reliable writer, and
+    /// a congested link holds the exporting thread (whose iceoryx2 reader then overwrites its
+    /// oldest samples, counted as `overwritten`).
+    #[default]
+    LowLatency,
+    /// Zenoh's default transport with QoS: a queue per priority emptied by Zenoh's transmission
+    /// thread; the loop streams are express, real-time priority and dropped on congestion
+    /// (unless `lossless_loop`), the protocol streams block.
+    Qos,
 }
 
 /// The gateway's executable, which the launcher looks for beside `xneck`.
@@ -205,8 +226,32 @@ pub struct StreamReport {
     pub forwarded: u64,
     /// Imported samples refused, by reason.
     pub refused: Refused,
-    /// Samples lost inside the gateway: an import queue that was full, a put Zenoh refused.
-    pub dropped: u64,
+    /// Samples lost, by where and why.
+    pub dropped: Dropped,
+}
+
+/// Samples of one stream that did not cross, by cause, each counted by the gateway that saw it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Dropped {
+    /// Export: samples this host's writer published that the gateway's iceoryx2 reader never
+    /// read (overwritten while the gateway was behind or the link held it), from the gaps in the
+    /// messages' own sequence numbers.
+    pub overwritten: u64,
+    /// Export: puts Zenoh refused.
+    pub put_failed: u64,
+    /// Import: samples the other gateway put that never arrived (dropped by Zenoh on congestion,
+    /// or lost with a cut link), from the gaps in the gateways' own sample numbers on the wire.
+    pub link: u64,
+    /// Import: samples that arrived while the queue to the iceoryx2 writer was full.
+    pub queue_full: u64,
+}
+
+impl Dropped {
+    /// Every lost sample.
+    pub fn total(&self) -> u64 {
+        self.overwritten + self.put_failed + self.link + self.queue_full
+    }
 }
 
 /// What the gateway prints when it ends (one JSON line on stdout, like every process's report).
@@ -223,6 +268,9 @@ pub struct GatewayReport {
     pub ended_by: String,
     /// One entry per stream, exported ones first.
     pub streams: Vec<StreamReport>,
+    /// The Zenoh transport the link ran.
+    #[serde(default)]
+    pub zenoh_transport: ZenohTransport,
     /// What the stream threads got of `realtime` (each asks for the same).
     #[serde(default)]
     pub realtime: RealtimeGranted,

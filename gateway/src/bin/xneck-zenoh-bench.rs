@@ -4,10 +4,9 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use xneck_gateway::bench::{ZenohLink, answer_key, ping_key};
+use xneck_gateway::bench::{ZenohLink, answer_key, ping_key, pong};
 use xneck_pingpong::transport::{
-    EchoProcess, EchoSpec, Transport, TransportPlan, VariantResult, echo_loop, message_sizes, ping_over,
-    serve_echo,
+    EchoProcess, EchoSpec, Transport, TransportPlan, VariantResult, message_sizes, ping_over, serve_echo,
 };
 use xneck_runtime::ipc::StopFlag;
 
@@ -39,6 +38,8 @@ enum Side {
 }
 
 fn main() -> anyhow::Result<()> {
+    // The gateway's layout of Zenoh's threads: the bare rows measure the same Zenoh.
+    xneck_gateway::one_zenoh_worker_unless_set();
     // Started by the bench's pinging thread: its SCHED_FIFO and CPU must not pass to the log
     // writer thread (`xneck __bench-echo` does the same; a failure is reported by `apply_own`).
     let _ = xneck_runtime::realtime::reset_inherited();
@@ -46,12 +47,8 @@ fn main() -> anyhow::Result<()> {
     match Args::parse().side {
         Side::Ping { run_id, plan } => ping(&run_id, &plan),
         Side::Echo { spec } => Ok(serve_echo(&spec, |spec, stop| {
-            let sizes = message_sizes(spec.size);
-            let keys = (answer_key(&spec.run_id), ping_key(&spec.run_id));
-            let mut link = ZenohLink::open(Vec::new(), vec![spec.peer.clone()], keys.0, keys.1, sizes.1)?;
-            let report = echo_loop(&mut link, stop);
-            link.close()?;
-            report
+            let out_len = message_sizes(spec.size).1;
+            pong(spec.peer.clone(), ping_key(&spec.run_id), answer_key(&spec.run_id), out_len, stop)
         })?),
     }
 }
