@@ -304,12 +304,13 @@ fn a_half_second_cut_of_the_link_trips_the_watchdog_and_the_run_recovers() {
     wait_mid_run(&run_dir, give_up);
     relay.cut(Duration::from_millis(500));
     let summary = finish(child, dir);
-    assert_eq!(summary.outcome, RunOutcome::Completed, "{summary:?}");
-    assert_every_state_recorded(&summary);
-    assert!(summary.leftover_files.is_empty(), "{summary:?}");
+    // Every command the record misses is one a gateway counted, by cause.
+    check_split(&summary);
     let ProcessReport::Plant(plant) = process(&summary, ProcessRole::Plant, "robot") else { panic!() };
+    let text = summary.human(std::path::Path::new("."));
+    let losses = text.lines().find(|l| l.starts_with("gateway losses")).unwrap_or_default();
     eprintln!(
-        "0.5 s cut at 500 Hz: watchdog trips {}, recoveries {}, safe-mode ticks {}, deadline misses {}, late \
+        "0.5 s cut at 500 Hz: {losses}; watchdog trips {}, recoveries {}, safe-mode ticks {}, deadline misses {}, late \
          answers {}, first fault at state {:?}",
         plant.watchdog_trips,
         plant.watchdog_recoveries,

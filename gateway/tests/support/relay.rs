@@ -3,7 +3,9 @@
 //! project's VM). Bytes read from one side are written to the other `delay` later; during a
 //! cut nothing is written either way and what was read meanwhile is held, then delivered when
 //! the cut ends — as TCP delivers through a 100 % loss burst once it retransmits. A delayed
-//! chunk crosses two threads (a wake-up of its own, tens to hundreds of µs on a busy host).
+//! chunk crosses two threads; they run as netem does in the kernel's softirq, above every
+//! thread of the run (SCHED_FIFO 60, where granted) and on timers to the microsecond, so that
+//! the delay is what the relay was given, not that plus a wake-up on a busy host.
 
 use std::io::{Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
@@ -78,6 +80,7 @@ fn pump(mut from: TcpStream, to: TcpStream, link: Arc<Link>) {
     let (mut direct, mut delayed) = (to.try_clone().unwrap(), to);
     let (reading, reader_queued) = (Arc::clone(&link), Arc::clone(&queued));
     std::thread::spawn(move || {
+        like_the_kernel();
         let mut buffer = vec![0u8; 64 * 1024];
         while !reading.stopped.load(Ordering::Relaxed) {
             let n = match from.read(&mut buffer) {
@@ -98,6 +101,7 @@ fn pump(mut from: TcpStream, to: TcpStream, link: Arc<Link>) {
         }
     });
     std::thread::spawn(move || {
+        like_the_kernel();
         for (read_at, bytes) in chunks {
             let mut due = read_at + link.delay;
             loop {
@@ -117,4 +121,12 @@ fn pump(mut from: TcpStream, to: TcpStream, link: Arc<Link>) {
         }
         let _ = delayed.shutdown(Shutdown::Both);
     });
+}
+
+/// The calling thread's scheduling as netem's: above the run's threads, timers to the µs.
+fn like_the_kernel() {
+    xneck_runtime::realtime::precise_timers();
+    let above_the_run =
+        xneck_runtime::realtime::RealtimeOptions { fifo_priority: Some(60), ..Default::default() };
+    let _ = xneck_runtime::realtime::apply_own(&above_the_run);
 }
