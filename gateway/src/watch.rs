@@ -19,7 +19,7 @@
 use crate::GatewayError;
 use crate::wire;
 use serde::Serialize;
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, SyncSender, TryRecvError};
 use std::time::{Duration, Instant};
 use xneck_live::LiveView;
 use xneck_runtime::gateway::{GatewaySettingError, Stream, not_an_endpoint};
@@ -50,6 +50,8 @@ pub struct WatchOptions {
     pub duration_s: Option<f64>,
     /// Give up when no state has come after this long (s).
     pub wait_s: f64,
+    /// End when the link to every host of the run has been down this long (s); typical 5.
+    pub link_lost_s: f64,
 }
 
 /// One window of a run as the watcher saw it.
@@ -96,6 +98,9 @@ pub enum WatchEnd {
     Duration,
     /// SIGINT/SIGTERM.
     Interrupted,
+    /// No host of the run was linked for `link_lost_s` after the watch began, and no Stop came:
+    /// the hosts ended, died or became unreachable.
+    LinkLost,
 }
 
 /// Accumulates the samples of one window.
@@ -230,11 +235,18 @@ pub fn loop_round_trip_ns(state: &JointState, previous: Option<&JointState>) -> 
 }
 
 /// A sample a subscriber's callback hands to the watching thread.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 enum Seen {
     State(String, JointState),
     Command(String, TensionCommand),
-    Stop(String),
+}
+
+impl Seen {
+    /// The run it belongs to.
+    fn run_id(&self) -> &str {
+        let (Self::State(id, _) | Self::Command(id, _)) = self;
+        id
+    }
 }
 
 /// The run id in a key `xneck/<run-id>/...`.
@@ -262,24 +274,49 @@ fn zenoh_config(connect: &[String], wait_s: f64) -> Result<zenoh::Config, Gatewa
     Ok(z)
 }
 
+/// Where a subscriber's callback hands what it decoded.
+trait Hand<T>: Send + Sync + 'static {
+    fn hand(&self, seen: T);
+}
+
+impl Hand<Seen> for SyncSender<Seen> {
+    /// The loop streams: a full queue drops (the sequence gaps count it).
+    fn hand(&self, seen: Seen) {
+        let _ = self.try_send(seen);
+    }
+}
+
+impl Hand<String> for Sender<String> {
+    /// The run's Stop: never dropped, whatever the loop streams queued.
+    fn hand(&self, run: String) {
+        let _ = self.send(run);
+    }
+}
+
 /// Subscribes to `stream` of `run` (every run: `None`), decoding with `decode` in the callback.
-fn subscribe(
+fn subscribe<T: 'static>(
     session: &zenoh::Session,
     run: Option<&RunServices>,
     stream: Stream,
-    sender: SyncSender<Seen>,
-    decode: fn(String, &[u8]) -> Option<Seen>,
+    sender: impl Hand<T>,
+    decode: fn(String, &[u8]) -> Option<T>,
 ) -> Result<zenoh::pubsub::Subscriber<()>, GatewayError> {
     let key = run.map_or_else(|| stream.key_in_every_run(), |run| stream.service(run));
     session
         .declare_subscriber(key.clone())
         .callback(move |sample| {
             if let Some(seen) = decode(run_of(sample.key_expr().as_str()), &sample.payload().to_bytes()) {
-                let _ = sender.try_send(seen);
+                sender.hand(seen);
             }
         })
         .wait()
         .map_err(|e| GatewayError::Zenoh { what: key, detail: e.to_string() })
+}
+
+/// Whether the session has a link to at least one host (the watcher's peers or routers).
+fn linked(session: &zenoh::Session) -> bool {
+    let info = session.info();
+    info.peers_zid().wait().next().is_some() || info.routers_zid().wait().next().is_some()
 }
 
 /// Watches until the run stops, `duration_s` passes or `stop` is set, handing every window's
@@ -301,6 +338,9 @@ pub fn watch(
     if !(options.window_s > 0.0 && options.window_s.is_finite()) {
         return Err(setting("window_s", "must be a positive number of seconds".into()));
     }
+    if !(options.link_lost_s > 0.0 && options.link_lost_s.is_finite()) {
+        return Err(setting("link_lost_s", "must be a positive number of seconds".into()));
+    }
     let run = match &options.run_id {
         Some(id) => Some(RunServices::new(id).map_err(|e| setting("run_id", e.to_string()))?),
         None => None,
@@ -309,39 +349,117 @@ pub fn watch(
         .wait()
         .map_err(|e| GatewayError::Zenoh { what: "opening the session".into(), detail: e.to_string() })?;
     let (sender, queue) = std::sync::mpsc::sync_channel(QUEUE);
+    let (stop_sender, stops) = std::sync::mpsc::channel();
     let subscribers = [
         subscribe(&session, run.as_ref(), Stream::JointState, sender.clone(), |run, b| {
             wire::decode::<JointState>(b).ok().map(|(_, s)| Seen::State(run, s))
         })?,
-        subscribe(&session, run.as_ref(), Stream::TensionCommand, sender.clone(), |run, b| {
+        subscribe(&session, run.as_ref(), Stream::TensionCommand, sender, |run, b| {
             wire::decode::<TensionCommand>(b).ok().map(|(_, c)| Seen::Command(run, c))
         })?,
-        subscribe(&session, run.as_ref(), Stream::Control, sender, |run, b| {
+        subscribe(&session, run.as_ref(), Stream::Control, stop_sender, |run, b| {
             let stop = wire::decode::<RunControl>(b).ok()?.1.command() == Some(RunCommand::Stop);
-            stop.then_some(Seen::Stop(run))
+            stop.then_some(run)
         })?,
     ];
-    let ended = follow(options, stop, &queue, live, &mut print);
+    let queues = Queues { samples: &queue, stops: &stops };
+    let ended = follow(options, stop, queues, || linked(&session), live, &mut print);
     drop(subscribers);
     let _ = session.close().wait();
     ended
 }
 
-/// The watching loop over what the callbacks queue.
+/// What the callbacks queue: the loop streams' samples (bounded) and the runs' Stops (never
+/// dropped).
+#[derive(Clone, Copy)]
+struct Queues<'a> {
+    samples: &'a Receiver<Seen>,
+    stops: &'a Receiver<String>,
+}
+
+/// The run being watched: its open window, when that began, and its newest state.
+struct Watched {
+    window: Window,
+    since: Instant,
+    previous: Option<JointState>,
+}
+
+impl Watched {
+    /// Takes one sample of the run into the window and the live view.
+    fn take(&mut self, seen: Seen, live: Option<&mut LiveView>) {
+        match seen {
+            Seen::State(_, state) => {
+                self.window.state(&state, self.previous.as_ref());
+                if let Some(live) = live {
+                    live.on_state(&state, loop_round_trip_ns(&state, self.previous.as_ref()));
+                }
+                self.previous = Some(state);
+            }
+            Seen::Command(_, command) => {
+                self.window.command(&command);
+                // Timed by the newest state: the one it answers, unless the next one overtook it.
+                if let (Some(live), Some(newest)) = (live, &self.previous) {
+                    live.on_command(&command, newest.sim_time_s);
+                }
+            }
+        }
+    }
+}
+
+/// The watching loop over what the callbacks queue; `linked` says whether a host of the run is
+/// linked.
 fn follow(
     options: &WatchOptions,
     stop: &StopFlag,
-    queue: &Receiver<Seen>,
+    queues: Queues,
+    linked: impl Fn() -> bool,
     mut live: Option<&mut LiveView>,
     print: &mut impl FnMut(&WatchLine),
 ) -> Result<WatchEnd, GatewayError> {
     let started = Instant::now();
     let window_length = Duration::from_secs_f64(options.window_s);
-    let mut run: Option<(Window, Instant)> = None;
-    let mut previous: Option<JointState> = None;
+    let link_lost_after = Duration::from_secs_f64(options.link_lost_s);
+    let mut run: Option<Watched> = None;
+    let mut was_linked = false;
+    let mut unlinked_since: Option<Instant> = None;
+    let mut link_checked: Option<Instant> = None;
     loop {
         if stop.is_set() {
             return Ok(finish(run, print, WatchEnd::Interrupted));
+        }
+        // The run's Stop, after every sample queued before it.
+        if let Some(watched) = run.as_mut() {
+            match queues.stops.try_recv() {
+                Ok(id) if id == watched.window.run_id => {
+                    while let Ok(seen) = queues.samples.try_recv() {
+                        if seen.run_id() == id {
+                            watched.take(seen, live.as_deref_mut());
+                        }
+                    }
+                    return Ok(finish(run, print, WatchEnd::RunStopped));
+                }
+                Ok(_) | Err(TryRecvError::Empty | TryRecvError::Disconnected) => {}
+            }
+        }
+        // Looked at every `POLL`, not per sample (it walks Zenoh's transports).
+        if link_checked.is_none_or(|t| t.elapsed() >= POLL) {
+            link_checked = Some(Instant::now());
+            if linked() {
+                (was_linked, unlinked_since) = (true, None);
+            } else if was_linked
+                && unlinked_since.get_or_insert_with(Instant::now).elapsed() >= link_lost_after
+            {
+                if run.is_none() {
+                    return Err(GatewayError::Zenoh {
+                        what: "watching".into(),
+                        detail: format!(
+                            "the link to the run's host closed and stayed down {} s before any state came",
+                            options.link_lost_s
+                        ),
+                    });
+                }
+                return Ok(finish(run, print, WatchEnd::LinkLost));
+            }
         }
         match &mut run {
             None if started.elapsed().as_secs_f64() > options.wait_s => {
@@ -353,52 +471,37 @@ fn follow(
                     ),
                 });
             }
-            Some((window, since)) if since.elapsed() >= window_length => {
-                if let Some(line) = window.close() {
+            Some(watched) if watched.since.elapsed() >= window_length => {
+                if let Some(line) = watched.window.close() {
                     print(&line);
                 }
-                *since += window_length;
+                watched.since += window_length;
             }
             _ => {}
         }
-        if let (Some(limit), Some((_, since))) = (options.duration_s, &run)
-            && since.elapsed().as_secs_f64() >= limit
+        if let (Some(limit), Some(watched)) = (options.duration_s, &run)
+            && watched.since.elapsed().as_secs_f64() >= limit
         {
             return Ok(finish(run, print, WatchEnd::Duration));
         }
-        let seen = match queue.recv_timeout(POLL) {
+        let seen = match queues.samples.recv_timeout(POLL) {
             Ok(seen) => seen,
             Err(RecvTimeoutError::Timeout) => continue,
             Err(RecvTimeoutError::Disconnected) => return Ok(finish(run, print, WatchEnd::Interrupted)),
         };
-        let (Seen::State(id, _) | Seen::Command(id, _) | Seen::Stop(id)) = &seen;
         if run.is_none() && matches!(seen, Seen::State(..)) {
-            run = Some((Window::new(id), Instant::now()));
+            let window = Window::new(seen.run_id());
+            run = Some(Watched { window, since: Instant::now(), previous: None });
         }
-        let Some((window, _)) = run.as_mut().filter(|(w, _)| &w.run_id == id) else { continue };
-        match seen {
-            Seen::State(_, state) => {
-                window.state(&state, previous.as_ref());
-                if let Some(live) = live.as_deref_mut() {
-                    live.on_state(&state, loop_round_trip_ns(&state, previous.as_ref()));
-                }
-                previous = Some(state);
-            }
-            Seen::Command(_, command) => {
-                window.command(&command);
-                // Timed by the newest state: the one it answers, unless the next one overtook it.
-                if let (Some(live), Some(newest)) = (live.as_deref_mut(), &previous) {
-                    live.on_command(&command, newest.sim_time_s);
-                }
-            }
-            Seen::Stop(_) => return Ok(finish(run, print, WatchEnd::RunStopped)),
+        if let Some(watched) = run.as_mut().filter(|w| w.window.run_id == seen.run_id()) {
+            watched.take(seen, live.as_deref_mut());
         }
     }
 }
 
 /// Prints the last, partial window and says why the watch ended.
-fn finish(run: Option<(Window, Instant)>, print: &mut impl FnMut(&WatchLine), end: WatchEnd) -> WatchEnd {
-    if let Some(line) = run.and_then(|(mut window, _)| window.close()) {
+fn finish(run: Option<Watched>, print: &mut impl FnMut(&WatchLine), end: WatchEnd) -> WatchEnd {
+    if let Some(line) = run.and_then(|mut watched| watched.window.close()) {
         print(&line);
     }
     end
@@ -450,6 +553,65 @@ mod tests {
         assert_eq!(line.alpha_deg.len(), 2);
         assert!(line.human().contains("safe-mode states 1"), "{}", line.human());
         assert_eq!(w.close(), None, "closing starts an empty window");
+    }
+
+    fn options(link_lost_s: f64) -> WatchOptions {
+        let connect = vec!["tcp/127.0.0.1:1".into()];
+        WatchOptions { connect, run_id: None, window_s: 60.0, duration_s: None, wait_s: 60.0, link_lost_s }
+    }
+
+    /// Follows what is queued in `samples` and `stops` with the link as `linked` says; returns
+    /// the end and the lines printed.
+    fn follow_queued(
+        samples: &[Seen],
+        stops: &[&str],
+        link_lost_s: f64,
+        linked: impl Fn() -> bool,
+    ) -> (Result<WatchEnd, GatewayError>, Vec<WatchLine>) {
+        let (sample_sender, sample_queue) = std::sync::mpsc::sync_channel(samples.len().max(1));
+        let (stop_sender, stop_queue) = std::sync::mpsc::channel();
+        samples.iter().for_each(|seen| sample_sender.hand(seen.clone()));
+        // The sample queue is full: one more state is dropped, the Stops are not.
+        if !samples.is_empty() {
+            sample_sender.hand(Seen::State("run".into(), state(99, 0, 0, [0.0; 2], 0)));
+        }
+        stops.iter().for_each(|id| stop_sender.hand(id.to_string()));
+        let mut lines = Vec::new();
+        let queues = Queues { samples: &sample_queue, stops: &stop_queue };
+        let never = StopFlag::never();
+        let end = follow(&options(link_lost_s), &never, queues, linked, None, &mut |l| lines.push(l.clone()));
+        (end, lines)
+    }
+
+    #[test]
+    fn the_runs_stop_ends_the_watch_after_every_sample_queued_before_it_even_with_the_queue_full() {
+        let states: Vec<Seen> =
+            (0..5).map(|k| Seen::State("run".into(), state(k, 0, 0, [1.0; 2], 0))).collect();
+        let (end, lines) = follow_queued(&states, &["another-run", "run"], 60.0, || true);
+        assert_eq!(end.unwrap(), WatchEnd::RunStopped);
+        assert_eq!(lines.len(), 1, "the last, partial window");
+        assert_eq!((lines[0].run_id.as_str(), lines[0].states), ("run", 5));
+    }
+
+    #[test]
+    fn a_link_down_longer_than_link_lost_s_ends_the_watch_and_a_stop_of_another_run_does_not() {
+        let linked = std::cell::Cell::new(true);
+        let states = [Seen::State("run".into(), state(0, 0, 0, [1.0; 2], 0))];
+        let (end, lines) = follow_queued(&states, &["another-run"], 0.1, || linked.replace(false));
+        assert_eq!(end.unwrap(), WatchEnd::LinkLost);
+        assert_eq!(lines.iter().map(|l| l.states).sum::<u64>(), 1);
+        // Linked once, then down before any state came: an error that names the cause.
+        let linked = std::cell::Cell::new(true);
+        let error = follow_queued(&[], &[], 0.1, || linked.replace(false)).0.unwrap_err();
+        assert!(error.to_string().contains("before any state came"), "{error}");
+    }
+
+    #[test]
+    fn a_link_lost_time_that_is_not_a_positive_number_is_refused_naming_the_field() {
+        for link_lost_s in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let error = watch(&options(link_lost_s), &StopFlag::never(), None, |_| {}).unwrap_err();
+            assert!(error.to_string().contains("link_lost_s"), "{error}");
+        }
     }
 
     #[test]

@@ -22,7 +22,7 @@ use xneck_run::supervisor::{ProcessReport, RunOutcome, RunSummary};
 use xneck_runtime::control::FaultCause;
 use xneck_runtime::gateway::{Direction, Stream};
 use xneck_runtime::messages::ProcessRole;
-use xneck_tests::{binary, unique_run_id, wait_with_timeout};
+use xneck_tests::{binary, unique_run_id, wait_or_kill, wait_with_timeout};
 
 /// `experiments/<file>` named after the test (the launcher's run id adds its pid), its hosts
 /// (those of `split_controller.toml` when it has none) linked on a free loopback port.
@@ -423,16 +423,23 @@ fn a_watcher_on_a_third_host_sees_the_loop_and_ends_with_the_run() {
         .map_while(Result::ok)
         .find_map(|l| l.split_whitespace().find(|w| w.starts_with("ws://")).map(str::to_string))
         .expect("the watcher prints its live view's URL");
-    let client = std::thread::spawn(move || foxglove_client::watch(&url, Duration::from_secs(120)).unwrap());
-    std::thread::spawn(move || lines.for_each(drop));
+    let client = std::thread::spawn(move || {
+        foxglove_client::watch(&url, Duration::from_secs(120)).map_err(|e| e.to_string())
+    });
+    let log = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>().join("\n"));
     std::thread::sleep(Duration::from_millis(500));
     let (child, dir) = start(&text, "split-watch");
     let summary = finish(child, dir);
-    let status = wait_with_timeout(&mut watcher, Duration::from_secs(60), "xneck-watch");
-    let channels = client.join().unwrap();
+    let status = wait_or_kill(&mut watcher, Duration::from_secs(60));
     let mut out = String::new();
     std::io::Read::read_to_string(&mut watcher.stdout.take().unwrap(), &mut out).unwrap();
-    assert!(status.success(), "the watcher ends with the run's stop: {out}");
+    let log = log.join().unwrap();
+    let Some(status) = status else {
+        panic!("xneck-watch did not end within 60 s; it printed\n{out}\nand logged\n{log}")
+    };
+    assert!(status.success(), "the watcher ends with the run's stop: {out}\n{log}");
+    // Its live view closed each client's connection with a close frame before it exited.
+    let channels = client.join().unwrap().unwrap_or_else(|e| panic!("{e}; the watcher logged\n{log}"));
     // The watcher costs the run nothing it could see: both hosts' gateways still end clean.
     check_split(&summary);
     let lines: Vec<serde_json::Value> = out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();

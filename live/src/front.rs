@@ -13,9 +13,10 @@
 
 use std::io::{self, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 /// The published protocol's subprotocol.
 pub const PUBLISHED: &str = "foxglove.websocket.v1";
@@ -25,12 +26,18 @@ const SDK: [&str; 2] = ["foxglove.sdk.v1", "foxglove.sdk.v1.1"];
 const MAX_HEAD: usize = 16 * 1024;
 const SUBPROTOCOL_HEADER: &str = "sec-websocket-protocol";
 
+/// How long a dropped front waits for the server's last bytes (its close frames) to reach the
+/// clients it passes through.
+const DRAIN: Duration = Duration::from_secs(1);
+
 /// The listening front; stops (and stops accepting) when dropped.
 #[derive(Debug)]
 pub struct Front {
     addr: SocketAddr,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
+    /// Connections whose server-to-client copy is still running.
+    passing: Arc<(Mutex<usize>, Condvar)>,
 }
 
 impl Front {
@@ -40,19 +47,23 @@ impl Front {
         let addr = listener.local_addr()?;
         let stop = Arc::new(AtomicBool::new(false));
         let accepting = stop.clone();
+        let passing = Arc::new((Mutex::new(0usize), Condvar::new()));
+        let counted = passing.clone();
         let thread = std::thread::Builder::new().name("live-front".into()).spawn(move || {
             for client in listener.incoming() {
                 if accepting.load(Ordering::Acquire) {
                     break;
                 }
                 let Ok(client) = client else { continue };
+                let connection = Passing::new(&counted);
                 // A client that fails its handshake is dropped, as the SDK's server drops it.
-                let _ = std::thread::Builder::new()
-                    .name("live-front-client".into())
-                    .spawn(move || drop(pass_through(client, backend)));
+                let _ = std::thread::Builder::new().name("live-front-client".into()).spawn(move || {
+                    let _connection = connection;
+                    drop(pass_through(client, backend))
+                });
             }
         })?;
-        Ok(Self { addr, stop, thread: Some(thread) })
+        Ok(Self { addr, stop, thread: Some(thread), passing })
     }
 
     /// The address the front listens on.
@@ -62,8 +73,9 @@ impl Front {
 }
 
 impl Drop for Front {
-    /// Stops accepting (a connection to itself wakes the accepting thread); connections already
-    /// passed through end when the SDK's server closes them.
+    /// Stops accepting (a connection to itself wakes the accepting thread), then waits (at most
+    /// `DRAIN`) for the connections passed through to end: they end when the SDK's server closes
+    /// them.
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Release);
         let wake = match self.addr {
@@ -78,6 +90,33 @@ impl Drop for Front {
         {
             let _ = thread.join();
         }
+        // The server stopped first: what it sent last (a close frame) reaches each client before
+        // the process may exit, unless a client stalls past `DRAIN`.
+        let (count, changed) = &*self.passing;
+        let deadline = Instant::now() + DRAIN;
+        let mut left = count.lock().unwrap_or_else(|e| e.into_inner());
+        while *left > 0 {
+            let Some(wait) = deadline.checked_duration_since(Instant::now()) else { break };
+            left = changed.wait_timeout(left, wait).unwrap_or_else(|e| e.into_inner()).0;
+        }
+    }
+}
+
+/// One connection passed through, counted while its thread runs.
+struct Passing(Arc<(Mutex<usize>, Condvar)>);
+
+impl Passing {
+    fn new(passing: &Arc<(Mutex<usize>, Condvar)>) -> Self {
+        *passing.0.lock().unwrap_or_else(|e| e.into_inner()) += 1;
+        Self(passing.clone())
+    }
+}
+
+impl Drop for Passing {
+    fn drop(&mut self) {
+        let (count, changed) = &*self.0;
+        *count.lock().unwrap_or_else(|e| e.into_inner()) -= 1;
+        changed.notify_all();
     }
 }
 

@@ -480,12 +480,25 @@ impl LiveView {
     }
 }
 
+/// How long a dropped live view waits for its clients to get the server's close.
+const CLOSE_WAIT: Duration = Duration::from_secs(1);
+
 impl Drop for LiveView {
-    /// Stops the server: clients get a close and are disconnected. Its tasks finish on the SDK's
-    /// runtime, not waited for (a stalled client must not hold up the end of the run).
+    /// Stops the server: clients get a close frame and are disconnected. Waits at most
+    /// `CLOSE_WAIT` for that (a process exiting right after would otherwise reset the
+    /// connections before the close is out), then the front drains the same way; a stalled
+    /// client does not hold up the end of the run.
     fn drop(&mut self) {
         if let Some(server) = self.server.take() {
-            server.stop().detach_all();
+            let shutdown = server.stop();
+            let (done, stopped) = std::sync::mpsc::channel();
+            let waited = std::thread::Builder::new().name("live-stop".into()).spawn(move || {
+                shutdown.wait_blocking();
+                let _ = done.send(());
+            });
+            if waited.is_ok() {
+                let _ = stopped.recv_timeout(CLOSE_WAIT);
+            }
         }
     }
 }

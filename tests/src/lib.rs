@@ -55,15 +55,21 @@ pub fn unique_run_id(tag: &str) -> String {
 
 /// Waits for `child` at most `limit`; kills it (and fails the test) past that.
 pub fn wait_with_timeout(child: &mut Child, limit: Duration, name: &str) -> ExitStatus {
+    wait_or_kill(child, limit).unwrap_or_else(|| panic!("{name} did not finish within {limit:?}"))
+}
+
+/// Waits for `child` at most `limit`; past that kills it and returns `None` (the caller can
+/// still read what the child wrote before failing the test).
+pub fn wait_or_kill(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
     let give_up = Instant::now() + limit;
     loop {
         if let Some(status) = child.try_wait().expect("child status") {
-            return status;
+            return Some(status);
         }
         if Instant::now() > give_up {
             let _ = child.kill();
             let _ = child.wait();
-            panic!("{name} did not finish within {limit:?}");
+            return None;
         }
         std::thread::sleep(Duration::from_millis(5));
     }

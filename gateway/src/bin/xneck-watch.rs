@@ -30,6 +30,10 @@ struct Args {
     /// Give up when no state came within this long (s).
     #[arg(long, default_value_t = 60.0)]
     wait_s: f64,
+    /// End (with an error) when no host of the run has been linked for this long, without its
+    /// Stop (s): the hosts ended, died or became unreachable.
+    #[arg(long, default_value_t = 5.0)]
+    link_lost_s: f64,
     /// One JSON object per window instead of the human line.
     #[arg(long)]
     json: bool,
@@ -51,6 +55,7 @@ fn main() -> anyhow::Result<()> {
         window_s: args.window_s,
         duration_s: args.duration_s,
         wait_s: args.wait_s,
+        link_lost_s: args.link_lost_s,
     };
     let mut live = match args.live {
         Some(addr) => {
@@ -78,15 +83,19 @@ fn main() -> anyhow::Result<()> {
         }
         println!("{}", line.human());
     })?;
+    let why = match end {
+        WatchEnd::RunStopped => "the run's stop",
+        WatchEnd::Duration => "--duration-s",
+        WatchEnd::Interrupted => "interrupted",
+        WatchEnd::LinkLost => {
+            anyhow::bail!(
+                "no host of the run linked for {} s and no Stop came (--link-lost-s): the hosts ended, died or became unreachable",
+                args.link_lost_s
+            );
+        }
+    };
     if !args.json {
-        println!(
-            "watch ended: {}",
-            match end {
-                WatchEnd::RunStopped => "the run's stop",
-                WatchEnd::Duration => "--duration-s",
-                WatchEnd::Interrupted => "interrupted",
-            }
-        );
+        println!("watch ended: {why}");
     }
     Ok(())
 }

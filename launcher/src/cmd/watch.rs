@@ -9,7 +9,7 @@ use std::os::unix::process::CommandExt;
 #[derive(Debug, Args)]
 pub struct WatchArgs {
     /// Passed to xneck-watch: --connect ENDPOINT [--run-id ID] [--window-s S] [--duration-s S]
-    /// [--wait-s S] [--json] [--live [ADDR]] [--live-rate-hz HZ].
+    /// [--wait-s S] [--link-lost-s S] [--json] [--live [ADDR]] [--live-rate-hz HZ].
     #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
     args: Vec<String>,
 }
