@@ -427,10 +427,25 @@ fn a_watcher_on_a_third_host_sees_the_loop_and_ends_with_the_run() {
         foxglove_client::watch(&url, Duration::from_secs(120)).map_err(|e| e.to_string())
     });
     let log = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>().join("\n"));
+    // A second watcher waits for a run that never comes: it ends once the robot's gateway closed
+    // its link and it stayed down.
+    let mut unrequited = Command::new(env!("CARGO_BIN_EXE_xneck-watch"))
+        .args(["--connect", &endpoint, "--run-id", "no-such-run", "--wait-s", "120", "--link-lost-s", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     std::thread::sleep(Duration::from_millis(500));
     let (child, dir) = start(&text, "split-watch");
     let summary = finish(child, dir);
     let status = wait_or_kill(&mut watcher, Duration::from_secs(60));
+    let unrequited_status = wait_or_kill(&mut unrequited, Duration::from_secs(30));
+    let mut unrequited_log = String::new();
+    std::io::Read::read_to_string(&mut unrequited.stderr.take().unwrap(), &mut unrequited_log).unwrap();
+    assert!(
+        unrequited_status.is_some_and(|s| !s.success()) && unrequited_log.contains("before any state came"),
+        "{unrequited_status:?}: {unrequited_log}"
+    );
     let mut out = String::new();
     std::io::Read::read_to_string(&mut watcher.stdout.take().unwrap(), &mut out).unwrap();
     let log = log.join().unwrap();

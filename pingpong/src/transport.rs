@@ -878,7 +878,7 @@ fn run_variant(
         return Ok(result);
     }
     let run_id = format!("bench-{}-{n}", std::process::id());
-    // Both sides on one CPU: `auto` blocks as `event` on both (the report's waits say so).
+    // Both sides on one CPU: `auto` blocks as `futex` on both (the report's waits say so).
     let transport = match transport {
         Transport::Iceoryx2(strategy) if plan.ping_realtime.shares_cpu_with(&plan.echo_realtime) => {
             Transport::Iceoryx2(strategy.beside_its_writer())
