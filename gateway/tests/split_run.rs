@@ -513,6 +513,9 @@ fn lockstep_with_the_udp_bridge_on_the_robot_and_the_controller_elsewhere_equals
     let ProcessReport::Bridge(bridge) = process(&summary, ProcessRole::Plant, "robot") else {
         panic!("the plant role is the bridge: {summary:?}")
     };
+    // The bridge's host watchdog runs on wall time (a device does not wait): a stall of the
+    // machine past its limit sends safe tensions and the run leaves the in-process one.
+    assert_eq!(bridge.fault, None, "the run was not stalled past the host watchdog: {bridge:?}");
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(
         bits(&bridge.final_alpha_rad),
