@@ -110,6 +110,9 @@ pub fn asked_text(o: &RealtimeOptions) -> String {
 /// What one side got, in [`asked_text`]'s words, with what was refused.
 pub fn granted_text(g: &RealtimeGranted) -> String {
     let mut text = words(g.cpu, g.fifo_priority, g.memory_locked, g.max_wakeup_latency_us);
+    if let Some(cpu) = g.idle_poller_cpu {
+        text.push_str(&format!(", idle poller on CPU {cpu}"));
+    }
     if !g.warnings.is_empty() {
         text.push_str(&format!(" (refused: {})", g.warnings.join("; ")));
     }

@@ -127,7 +127,9 @@ pub struct RealtimeOptions {
     /// exits (a PM QoS request: `/dev/cpu_dma_latency`, root only). 0 keeps idle CPUs polling
     /// instead of halting: in a VM a halted vCPU takes the hypervisor's wake-up path, which
     /// cost 40–100 µs per wake-up here (`docs/benchmarks.md`), at the
-    /// price of idle CPUs running hot. Typical: 0. Default: no request.
+    /// price of idle CPUs running hot. Where no cpuidle driver is in use (PM QoS then changes
+    /// nothing), 0 on a pinned process also starts an idle poller: a SCHED_IDLE thread that
+    /// spins on that CPU whenever nothing else runs there. Typical: 0. Default: no request.
     pub max_wakeup_latency_us: Option<u32>,
 }
 

@@ -418,6 +418,9 @@ impl RunSummary {
                 if let Some(us) = g.max_wakeup_latency_us {
                     got.push(format!("idle wake-up ≤ {us} µs"));
                 }
+                if let Some(cpu) = g.idle_poller_cpu {
+                    got.push(format!("idle poller on CPU {cpu}"));
+                }
                 if !g.warnings.is_empty() {
                     got.push(format!("{} refused", g.warnings.len()));
                 }
@@ -1455,6 +1458,7 @@ mod tests {
             memory_locked: true,
             fifo_priority: None,
             max_wakeup_latency_us: None,
+            idle_poller_cpu: Some(1),
             warnings: vec!["no".into()],
         };
         let plant = PlantReport {

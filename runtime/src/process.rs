@@ -325,7 +325,8 @@ pub fn apply_realtime(name: &str, options: &RealtimeOptions) -> RealtimeGranted 
         memory_locked = granted.memory_locked,
         fifo_priority = granted.fifo_priority.map(i64::from).unwrap_or(0),
         max_wakeup_latency_us = granted.max_wakeup_latency_us.map(i64::from).unwrap_or(-1),
-        "real-time settings applied (cpu -1: not pinned; fifo 0: normal scheduler; wake-up -1: no bound)"
+        idle_poller_cpu = granted.idle_poller_cpu.map(|c| c as i64).unwrap_or(-1),
+        "real-time settings applied (cpu -1: not pinned; fifo 0: normal scheduler; wake-up -1: no bound; idle poller -1: none)"
     );
     granted
 }

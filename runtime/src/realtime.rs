@@ -26,6 +26,10 @@ pub struct RealtimeGranted {
     /// The idle-state wake-up latency bound in force (µs), held until the process exits.
     #[serde(default)]
     pub max_wakeup_latency_us: Option<u32>,
+    /// The CPU an idle poller keeps from halting (a bound of 0 on a kernel without a cpuidle
+    /// driver, where the PM QoS request cannot: see [`apply`]), until the process exits.
+    #[serde(default)]
+    pub idle_poller_cpu: Option<usize>,
     /// Why something asked for was not granted.
     pub warnings: Vec<String>,
 }
@@ -51,6 +55,17 @@ pub fn apply(options: &RealtimeOptions) -> RealtimeGranted {
         match hold_wakeup_latency(latency_us) {
             Ok(()) => granted.max_wakeup_latency_us = Some(latency_us),
             Err(e) => granted.warnings.push(format!("wake-up latency bound of {latency_us} µs refused: {e}")),
+        }
+        // Without a cpuidle driver the idle loop always halts, whatever PM QoS asks: a bound of
+        // 0 (keep polling) then needs a thread of its own that polls the pinned CPU when
+        // nothing else runs there.
+        if let (0, Some(cpu)) = (latency_us, granted.cpu)
+            && !has_cpuidle_driver()
+        {
+            match start_idle_poller(cpu) {
+                Ok(()) => granted.idle_poller_cpu = Some(cpu),
+                Err(e) => granted.warnings.push(format!("idle poller on CPU {cpu} refused: {e}")),
+            }
         }
     }
     if let Some(priority) = options.fifo_priority {
@@ -89,6 +104,57 @@ fn hold_wakeup_latency(latency_us: u32) -> Result<(), String> {
     file.write_all(&value.to_ne_bytes()).map_err(|e| format!("{path}: {e}"))?;
     WAKEUP_LATENCY_REQUESTS.lock().unwrap_or_else(|e| e.into_inner()).push(file);
     Ok(())
+}
+
+/// Where the kernel names the cpuidle driver in use (`none`: the idle loop halts).
+const CPUIDLE_DRIVER: &str = "/sys/devices/system/cpu/cpuidle/current_driver";
+
+/// Whether idle states are chosen by a cpuidle driver, which honours PM QoS. Without one (no
+/// such file, or `none`: e.g. a KVM guest without `cpuidle-haltpoll`) an idle CPU executes
+/// HLT, and in a VM a halted vCPU leaves its physical CPU to the host: the next timer wake-up
+/// takes the hypervisor's path and finds the caches and predictors cold.
+fn has_cpuidle_driver() -> bool {
+    std::fs::read_to_string(CPUIDLE_DRIVER).is_ok_and(|d| !matches!(d.trim(), "" | "none"))
+}
+
+/// Starts a thread at SCHED_IDLE pinned to `cpu` that polls for the rest of the process's life
+/// (what `idle=poll` does for the whole machine): it runs only while nothing else is runnable
+/// there, so the CPU never halts, and any thread that wakes on that CPU takes it at once. It
+/// costs the CPU's idle time, as polling idle states do.
+fn start_idle_poller(cpu: usize) -> Result<(), String> {
+    let (started, outcome) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name(format!("idle-poll-{cpu}"))
+        .stack_size(64 * 1024)
+        .spawn(move || {
+            let ready = pin_to(cpu).and_then(|()| idle_scheduling());
+            let polling = ready.is_ok();
+            let _ = started.send(ready);
+            while polling {
+                std::hint::spin_loop();
+            }
+        })
+        .map_err(|e| e.to_string())?;
+    outcome.recv().map_err(|e| e.to_string())?
+}
+
+/// Pins the calling thread to `cpu`.
+fn pin_to(cpu: usize) -> Result<(), String> {
+    let mut set = nix::sched::CpuSet::new();
+    set.set(cpu)
+        .and_then(|_| nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set))
+        .map_err(|e| e.to_string())
+}
+
+/// Puts the calling thread on SCHED_IDLE: below every other thread of its CPU.
+fn idle_scheduling() -> Result<(), String> {
+    use thread_priority::unix::{
+        NormalThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,
+    };
+    let idle = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle);
+    // SCHED_IDLE has one priority, 0 (the crate's minimum for it).
+    set_thread_priority_and_policy(thread_native_id(), thread_priority::ThreadPriority::Min, idle)
+        .map_err(|e| format!("{e:?}"))
 }
 
 /// Puts the calling thread on the normal scheduler (SCHED_OTHER) at nice 0. A thread inherits its
@@ -204,6 +270,37 @@ mod tests {
         // Reading the device gives the bound in force: this process's request holds it at 0.
         let value = std::fs::read("/dev/cpu_dma_latency").unwrap();
         assert_eq!(i32::from_ne_bytes(value[..4].try_into().unwrap()), 0);
+    }
+
+    #[test]
+    fn a_bound_of_0_on_a_pinned_cpu_keeps_it_polling_where_no_cpuidle_driver_can() {
+        let options = RealtimeOptions { cpu: Some(0), max_wakeup_latency_us: Some(0), ..Default::default() };
+        let granted = std::thread::spawn(move || apply(&options)).join().unwrap();
+        // The threads of this process named as the poller: (policy, allowed CPUs), from proc(5).
+        let pollers: Vec<(String, String)> = std::fs::read_dir("/proc/self/task")
+            .unwrap()
+            .filter_map(|task| {
+                let dir = task.ok()?.path();
+                (std::fs::read_to_string(dir.join("comm")).ok()?.trim() == "idle-poll-0").then_some(())?;
+                let stat = std::fs::read_to_string(dir.join("stat")).ok()?;
+                let policy = stat.rsplit_once(')')?.1.split_whitespace().nth(38)?.to_string();
+                let status = std::fs::read_to_string(dir.join("status")).ok()?;
+                let cpus =
+                    status.lines().find_map(|l| l.strip_prefix("Cpus_allowed_list:"))?.trim().to_string();
+                Some((policy, cpus))
+            })
+            .collect();
+        if has_cpuidle_driver() {
+            // PM QoS keeps the CPU polling: no thread of its own.
+            assert_eq!((granted.idle_poller_cpu, pollers.len()), (None, 0), "{granted:?}");
+        } else {
+            assert_eq!(granted.idle_poller_cpu, Some(0), "{granted:?}");
+            // One poller, at SCHED_IDLE (5), on CPU 0 only.
+            assert_eq!(pollers, [("5".to_string(), "0".to_string())]);
+        }
+        // Not pinned: nothing to poll.
+        let unpinned = apply(&RealtimeOptions { max_wakeup_latency_us: Some(0), ..Default::default() });
+        assert_eq!(unpinned.idle_poller_cpu, None);
     }
 
     #[test]
