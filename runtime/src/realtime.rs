@@ -128,9 +128,12 @@ fn start_idle_poller(cpu: usize) -> Result<(), String> {
         .stack_size(64 * 1024)
         .spawn(move || {
             let ready = pin_to(cpu).and_then(|()| idle_scheduling());
-            let polling = ready.is_ok();
+            let failed = ready.is_err();
             let _ = started.send(ready);
-            while polling {
+            if failed {
+                return;
+            }
+            loop {
                 std::hint::spin_loop();
             }
         })
