@@ -38,8 +38,7 @@ pub struct RealtimeGranted {
 pub fn apply(options: &RealtimeOptions) -> RealtimeGranted {
     let mut granted = RealtimeGranted::default();
     if let Some(cpu) = options.cpu {
-        let mut set = nix::sched::CpuSet::new();
-        match set.set(cpu).and_then(|_| nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set)) {
+        match pin_to(cpu) {
             Ok(()) => granted.cpu = Some(cpu),
             Err(e) => granted.warnings.push(format!("CPU pinning to {cpu} refused: {e}")),
         }
