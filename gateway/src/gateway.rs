@@ -3,10 +3,10 @@
 //!
 //! Exported stream: its thread reads the host's iceoryx2 service (a subscriber like any other
 //! reader) and puts every sample to Zenoh; on the low-latency transport that put writes the link
-//! itself, on this thread. Imported stream: Zenoh's own threads run the subscriber's callback,
-//! which checks the header and hands the message over a bounded queue to the stream's thread,
-//! which publishes it on the host's iceoryx2 service. (That hop stays: iceoryx2's `ipc` ports
-//! are single-threaded, and Zenoh calls back on any of its runtime's threads.) Zenoh's threads
+//! itself, on this thread. Imported stream: Zenoh's own thread runs the subscriber's callback,
+//! which checks the header and publishes the message on the host's iceoryx2 service itself
+//! (a thread-safe iceoryx2 writer, `ipc_threadsafe`), once the stream's thread has opened that
+//! writer after the link; samples that come earlier wait in a bounded queue. Zenoh's threads
 //! (its tokio runtime) exist only in this process: the plant, controller and shaper see iceoryx2
 //! services and nothing else.
 
@@ -14,13 +14,14 @@ use crate::GatewayError;
 use crate::config::{Class, GatewayConfig, Stream};
 use crate::wire::{self, Gaps, Refusal};
 use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2::prelude::ipc_threadsafe;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use xneck_runtime::gateway::{Direction, Dropped, GatewayReport, Refused, StreamReport, ZenohTransport};
-use xneck_runtime::ipc::{RunNode, StopFlag, WaitStrategy};
+use xneck_runtime::ipc::{Outlet, RunNode, StopFlag, WaitStrategy};
 use xneck_runtime::messages::{
     FlexibleLoadState, JointState, Reference, RunCommand, RunControl, TensionCommand, ToolPoseCommand,
 };
@@ -34,13 +35,17 @@ use zenoh::sample::Locality;
 const STOP_POLL: Duration = Duration::from_millis(20);
 /// How often the link is checked while the gateway waits for it.
 const LINK_POLL: Duration = Duration::from_millis(1);
-/// Samples an imported stream may have waiting between Zenoh's callback and the stream's thread;
-/// a full queue drops the sample (counted).
+/// Samples an imported stream may have waiting before its writer is open; a full queue drops
+/// the sample (counted).
 const IMPORT_QUEUE: usize = 64;
 /// Samples an exported loop stream's iceoryx2 reader keeps while the gateway is behind (the
 /// loop's own readers keep the newest only): a few periods of a held link cross late rather
 /// than not at all; the far side's readers still take only the newest.
 const EXPORT_BUFFER: usize = 16;
+/// How an exported stream's thread waits for its host's samples: on the stream's futex word (one
+/// system call each side, no spin that could hold off a writer on the same CPU) rather than
+/// iceoryx2's event socket.
+const EXPORT_WAIT: WaitStrategy = WaitStrategy::Futex;
 
 /// A message the gateway forwards.
 pub trait Message: ZeroCopySend + bytemuck::Pod + std::fmt::Debug + Send + 'static {
@@ -243,9 +248,52 @@ fn declare_export(
     Ok(Export { stream, publisher })
 }
 
+/// Where an imported stream's callback puts the samples it accepted: its iceoryx2 writer once
+/// the stream's thread has opened it (after the link), the queue before that.
+///
+/// The callback publishes itself, on Zenoh's receiving thread: no hop to another thread between
+/// the socket and the host's readers. The lock is the callback's alone once the writer is in
+/// (the stream's thread takes it only to put the writer in and take it out), so it never waits.
+struct ImportSink<T: Message> {
+    writer: Mutex<Option<Outlet<T, ipc_threadsafe::Service>>>,
+    /// Samples that came before the writer was open; the stream's thread publishes them first.
+    early: SyncSender<T>,
+    /// Why the writer failed, for the stream's thread to report.
+    failure: Mutex<Option<GatewayError>>,
+    failed: AtomicBool,
+}
+
+impl<T: Message> ImportSink<T> {
+    /// Publishes `message` (or queues it while the writer is not open yet).
+    fn accept(&self, message: T, counters: &Counters, shared: &Shared) {
+        let writer = self.writer.lock().unwrap_or_else(PoisonError::into_inner);
+        let Some(outlet) = writer.as_ref() else {
+            if let Err(TrySendError::Full(_)) = self.early.try_send(message) {
+                counters.queue_full.fetch_add(1, Ordering::Relaxed);
+            }
+            return;
+        };
+        match outlet.send(message) {
+            Ok(()) => forwarded(&message, counters, shared),
+            Err(e) if !self.failed.swap(true, Ordering::AcqRel) => {
+                *self.failure.lock().unwrap_or_else(PoisonError::into_inner) = Some(e.into());
+            }
+            Err(_) => {}
+        }
+    }
+}
+
+/// Counts a sample forwarded to its host, and notes the run's Stop.
+fn forwarded<T: Message>(message: &T, counters: &Counters, shared: &Shared) {
+    counters.forwarded.fetch_add(1, Ordering::Relaxed);
+    if message.ends_run() {
+        let _ = shared.stop_seen.set(Instant::now());
+    }
+}
+
 /// Declares the Zenoh subscriber of an imported stream, whose callback checks each sample and
-/// queues the good ones, and starts the stream's thread, which opens its iceoryx2 port once
-/// `shared.linked` is set.
+/// publishes the good ones ([`ImportSink`]), and starts the stream's thread, which opens the
+/// stream's iceoryx2 writer once `shared.linked` is set.
 fn start_import<T: Message>(
     session: &zenoh::Session,
     run: &RunServices,
@@ -254,8 +302,15 @@ fn start_import<T: Message>(
     shared: Arc<Shared>,
 ) -> Result<(zenoh::pubsub::Subscriber<()>, StreamThread), GatewayError> {
     let key = stream.service(run);
-    let (sender, queue): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(IMPORT_QUEUE);
-    let callback_counters = counters.clone();
+    let (early, queue): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(IMPORT_QUEUE);
+    let sink = Arc::new(ImportSink {
+        writer: Mutex::new(None),
+        early,
+        failure: Mutex::new(None),
+        failed: AtomicBool::new(false),
+    });
+    let (callback_counters, callback_shared, callback_sink) =
+        (counters.clone(), shared.clone(), sink.clone());
     let gaps = Gaps::default();
     let (ack_session, ack_key) = (session.clone(), ack_key(&key));
     let subscriber = session
@@ -272,12 +327,7 @@ fn start_import<T: Message>(
             }
             Ok((number, message)) => {
                 callback_counters.link.fetch_add(gaps.lost_before(number), Ordering::Relaxed);
-                match sender.try_send(message) {
-                    Ok(()) | Err(TrySendError::Disconnected(_)) => {}
-                    Err(TrySendError::Full(_)) => {
-                        callback_counters.queue_full.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
+                callback_sink.accept(message, &callback_counters, &callback_shared);
             }
             Err(reason) => {
                 // Logged once per reason: a flood of foreign samples must not flood the log.
@@ -293,9 +343,41 @@ fn start_import<T: Message>(
         if !shared.wait_linked() {
             return Ok(());
         }
-        import_loop::<T>(&run, stream, &queue, &counters, &shared)
+        import_writer::<T>(&run, stream, &sink, &queue, &counters, &shared)
     })?;
     Ok((subscriber, thread))
+}
+
+/// Opens `stream`'s writer on this host, publishes what came before it, hands it to the callback
+/// and takes it back at `shared.quit` (or ends with the writer's failure).
+fn import_writer<T: Message>(
+    run: &RunServices,
+    stream: Stream,
+    sink: &ImportSink<T>,
+    early: &Receiver<T>,
+    counters: &Counters,
+    shared: &Shared,
+) -> Result<(), GatewayError> {
+    let node = RunNode::thread_safe(run, "gateway")?;
+    let outlet = node.outlet::<T>(&stream.service(run))?;
+    {
+        // Under the lock, so that no sample the callback takes meanwhile overtakes these.
+        let mut writer = sink.writer.lock().unwrap_or_else(PoisonError::into_inner);
+        while let Ok(message) = early.try_recv() {
+            outlet.send(message)?;
+            forwarded(&message, counters, shared);
+        }
+        *writer = Some(outlet);
+    }
+    while !shared.quit.load(Ordering::Relaxed) && !sink.failed.load(Ordering::Acquire) {
+        std::thread::sleep(STOP_POLL);
+    }
+    let outlet = sink.writer.lock().unwrap_or_else(PoisonError::into_inner).take();
+    drop(outlet);
+    match sink.failure.lock().unwrap_or_else(PoisonError::into_inner).take() {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }
 
 /// Reads `stream` on this host and puts every sample to Zenoh until `shared.quit`.
@@ -311,7 +393,7 @@ fn export_loop<T: Message>(
         Class::Loop => stream.buffer().max(EXPORT_BUFFER),
         Class::Protocol => stream.buffer(),
     };
-    let inlet = node.inlet::<T>(&stream.service(run), buffer, WaitStrategy::Event)?;
+    let inlet = node.inlet::<T>(&stream.service(run), buffer, EXPORT_WAIT)?;
     shared.exports_open.fetch_add(1, Ordering::Release);
     let mut bytes = Vec::new();
     // A loop stream has one writer numbering its samples: a gap is what the reader overwrote.
@@ -329,27 +411,6 @@ fn export_loop<T: Message>(
             Ok(()) => counters.forwarded.fetch_add(1, Ordering::Relaxed),
             Err(_) => counters.put_failed.fetch_add(1, Ordering::Relaxed),
         };
-        if message.ends_run() {
-            let _ = shared.stop_seen.set(Instant::now());
-        }
-    }
-    Ok(())
-}
-
-/// Publishes what `queue` brings on this host's `stream` until `shared.quit`.
-fn import_loop<T: Message>(
-    run: &RunServices,
-    stream: Stream,
-    queue: &Receiver<T>,
-    counters: &Counters,
-    shared: &Shared,
-) -> Result<(), GatewayError> {
-    let node = RunNode::new(run, "gateway")?;
-    let outlet = node.outlet::<T>(&stream.service(run))?;
-    while !shared.quit.load(Ordering::Relaxed) {
-        let Ok(message) = queue.recv_timeout(STOP_POLL) else { continue };
-        outlet.send(message)?;
-        counters.forwarded.fetch_add(1, Ordering::Relaxed);
         if message.ends_run() {
             let _ = shared.stop_seen.set(Instant::now());
         }

@@ -693,10 +693,13 @@ pub fn futex_segment(run: &RunServices, what: &str, len: usize) -> Result<Shared
     })
 }
 
-/// One process's node in a run.
+/// One process's node in a run. Its ports are single-threaded (`ipc::Service`) unless `S` says
+/// otherwise: an `ipc_threadsafe::Service` node's outlets may be used from any thread (the
+/// gateway publishes from Zenoh's callbacks). Both kinds share the same shared memory, so their
+/// ports talk to each other.
 #[derive(Debug)]
-pub struct RunNode {
-    node: Node<ipc::Service>,
+pub struct RunNode<S: Service = ipc::Service> {
+    node: Node<S>,
     config: Config,
     depth: usize,
     run: RunServices,
@@ -711,6 +714,20 @@ impl RunNode {
     /// the run's (so [`clean_stale_runs`] leaves the run alone while the process lives); the run's
     /// files are then made private (iceoryx2 creates some of them open to everyone).
     pub fn new(run: &RunServices, name: &str) -> Result<Self, IpcError> {
+        Self::create(run, name)
+    }
+}
+
+impl RunNode<ipc_threadsafe::Service> {
+    /// Like [`RunNode::new`], but the node's outlets may be used from any thread (each call
+    /// takes iceoryx2's own lock of the port).
+    pub fn thread_safe(run: &RunServices, name: &str) -> Result<Self, IpcError> {
+        Self::create(run, name)
+    }
+}
+
+impl<S: Service> RunNode<S> {
+    fn create(run: &RunServices, name: &str) -> Result<Self, IpcError> {
         // iceoryx2's messages go to `tracing` (RUST_LOG filters them further); below `warn` it
         // would format messages that the default filter drops.
         set_log_level_from_env_or(LogLevel::Warn);
@@ -729,7 +746,7 @@ impl RunNode {
             .config(&config)
             // Termination is the process's business ([`StopFlag`]): one atomic load per tick.
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+            .create::<S>()
             .map_err(|e| fail(&e))?;
         restrict_permissions(run);
         Ok(Self { node, config, depth: RECORDER_BUFFER, run: run.clone(), prefix })
@@ -757,7 +774,7 @@ impl RunNode {
     pub fn outlet<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,
         service: &str,
-    ) -> Result<Outlet<T>, IpcError> {
+    ) -> Result<Outlet<T, S>, IpcError> {
         let (pubsub, event) = self.open::<T>(service)?;
         let waiters = self.open_waiters(service)?;
         Ok(Outlet {
@@ -783,6 +800,55 @@ impl RunNode {
         Ok(WakeWord::new(futex_segment(&self.run, service, size_of::<u64>())?))
     }
 
+    /// Both sides open the same QoS, so whichever process comes first creates the service.
+    fn open<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        service: &str,
+    ) -> Result<(PubSubService<T, S>, iceoryx2::service::port_factory::event::PortFactory<S>), IpcError> {
+        let name = ServiceName::new(service).map_err(|e| self.setup(service, e))?;
+        let pubsub = self
+            .node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            // The newest sample replaces the oldest in a full buffer: a control loop wants the
+            // latest state, and the recorder's deep buffer makes overwrites (visible as sequence
+            // gaps) a sign of a stalled recorder rather than normal operation.
+            .enable_safe_overflow(true)
+            .history_size(0)
+            .subscriber_max_buffer_size(self.depth)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(MAX_PUBLISHERS)
+            .open_or_create()
+            .map_err(|e| self.setup(service, e))?;
+        let event =
+            self.node.service_builder(&name).event().open_or_create().map_err(|e| self.setup(service, e))?;
+        // The service's files, if this node created them, are private like the node's.
+        restrict_permissions(&self.run);
+        Ok((pubsub, event))
+    }
+
+    /// The waiter-flag side stream of `service`: every waiter-flag reader publishes, the writer
+    /// subscribes. Its files carry the run's prefix like every other service of the run.
+    fn open_waiters(&self, service: &str) -> Result<PubSubService<WaiterFlag, S>, IpcError> {
+        let side = waiters_service(service);
+        let name = ServiceName::new(&side).map_err(|e| self.setup(&side, e))?;
+        self.node
+            .service_builder(&name)
+            .publish_subscribe::<WaiterFlag>()
+            .enable_safe_overflow(true)
+            // A writer that comes later still learns each reader's current state.
+            .history_size(1)
+            .subscriber_max_buffer_size(WAITER_BUFFER)
+            // Every writer of the stream subscribes (the status stream has one per process).
+            .max_subscribers(MAX_PUBLISHERS)
+            .max_publishers(WAITER_SLOTS + 1)
+            .open_or_create()
+            .map_err(|e| self.setup(&side, e))
+    }
+}
+
+/// Readers are single-threaded ports.
+impl RunNode {
     /// A reader on `service` keeping the `buffer` newest samples (older ones are overwritten).
     /// A [`WaitStrategy::Auto`] or [`WaitStrategy::Predictive`] reader sets the calling
     /// thread's timer slack to 1 µs.
@@ -839,53 +905,6 @@ impl RunNode {
         Inlet::new(service, pubsub, buffer, Waker::Polled { every }, None)
             .map_err(|e| e.with_hint(&self.prefix))
     }
-
-    /// Both sides open the same QoS, so whichever process comes first creates the service.
-    fn open<T: Debug + Copy + ZeroCopySend + 'static>(
-        &self,
-        service: &str,
-    ) -> Result<(PubSubService<T>, iceoryx2::service::port_factory::event::PortFactory<ipc::Service>), IpcError>
-    {
-        let name = ServiceName::new(service).map_err(|e| self.setup(service, e))?;
-        let pubsub = self
-            .node
-            .service_builder(&name)
-            .publish_subscribe::<T>()
-            // The newest sample replaces the oldest in a full buffer: a control loop wants the
-            // latest state, and the recorder's deep buffer makes overwrites (visible as sequence
-            // gaps) a sign of a stalled recorder rather than normal operation.
-            .enable_safe_overflow(true)
-            .history_size(0)
-            .subscriber_max_buffer_size(self.depth)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_publishers(MAX_PUBLISHERS)
-            .open_or_create()
-            .map_err(|e| self.setup(service, e))?;
-        let event =
-            self.node.service_builder(&name).event().open_or_create().map_err(|e| self.setup(service, e))?;
-        // The service's files, if this node created them, are private like the node's.
-        restrict_permissions(&self.run);
-        Ok((pubsub, event))
-    }
-
-    /// The waiter-flag side stream of `service`: every waiter-flag reader publishes, the writer
-    /// subscribes. Its files carry the run's prefix like every other service of the run.
-    fn open_waiters(&self, service: &str) -> Result<PubSubService<WaiterFlag>, IpcError> {
-        let side = waiters_service(service);
-        let name = ServiceName::new(&side).map_err(|e| self.setup(&side, e))?;
-        self.node
-            .service_builder(&name)
-            .publish_subscribe::<WaiterFlag>()
-            .enable_safe_overflow(true)
-            // A writer that comes later still learns each reader's current state.
-            .history_size(1)
-            .subscriber_max_buffer_size(WAITER_BUFFER)
-            // Every writer of the stream subscribes (the status stream has one per process).
-            .max_subscribers(MAX_PUBLISHERS)
-            .max_publishers(WAITER_SLOTS + 1)
-            .open_or_create()
-            .map_err(|e| self.setup(&side, e))
-    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -925,25 +944,26 @@ fn remove_dead_nodes(config: &Config) -> usize {
     removed
 }
 
-type PubSubService<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+type PubSubService<T, S = ipc::Service> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, T, ()>;
 
 /// Publisher and the notifier that wakes its readers.
 #[derive(Debug)]
-pub struct Outlet<T: Debug + Copy + ZeroCopySend + 'static> {
-    publisher: Publisher<ipc::Service, T, ()>,
-    notifier: Notifier<ipc::Service>,
+pub struct Outlet<T: Debug + Copy + ZeroCopySend + 'static, S: Service = ipc::Service> {
+    publisher: Publisher<S, T, ()>,
+    notifier: Notifier<S>,
     /// The waiter flags of this stream's waiter-flag readers.
-    waiters: Subscriber<ipc::Service, WaiterFlag, ()>,
+    waiters: Subscriber<S, WaiterFlag, ()>,
     /// (reader, state) of every waiter-flag reader heard from; reader 0 is a free slot.
     known_readers: Cell<[(u64, u32); WAITER_SLOTS]>,
     notifies_skipped: Cell<u64>,
     /// Futex readers' wake-up, bumped after every sample.
     wake: WakeWord,
     name: String,
-    service: PubSubService<T>,
+    service: PubSubService<T, S>,
 }
 
-impl<T: Debug + Copy + ZeroCopySend + 'static> Outlet<T> {
+impl<T: Debug + Copy + ZeroCopySend + 'static, S: Service> Outlet<T, S> {
     /// Subscribers currently connected to this stream (recorder included).
     pub fn readers(&self) -> usize {
         self.service.dynamic_config().number_of_subscribers()
