@@ -62,9 +62,10 @@ pub enum Transport {
     /// word beside them bumped and woken (`FUTEX_WAKE` every time), the reader sleeping in
     /// `FUTEX_WAIT` on it. No iceoryx2, no socket.
     Futex,
-    /// The path between two hosts of a split run, on this machine: iceoryx2 at both ends (the
-    /// default wait strategy), in two iceoryx2 domains joined only by two `xneck-gateway`
-    /// processes over Zenoh on loopback TCP. The run's own message types only (natural size).
+    /// The path between two hosts of a split run, on this machine: iceoryx2 at both ends (each
+    /// side waiting for its gateway as a split run's loop does), in two iceoryx2 domains joined
+    /// only by two `xneck-gateway` processes over Zenoh on loopback TCP. The run's own message
+    /// types only (natural size).
     Gateway,
     /// Zenoh peer to peer on loopback TCP, no iceoryx2: both sides are `xneck-zenoh-bench`
     /// processes, Zenoh's blocking FIFO receive, the gateway's loop-stream publisher settings.
@@ -740,13 +741,10 @@ impl EchoProcess {
     /// Starts `exe args… --spec <spec as JSON>`.
     pub fn start(exe: &Path, args: &[&str], spec: &EchoSpec) -> Result<Self, BenchError> {
         let json = serde_json::to_string(spec).map_err(|e| BenchError::Echo(e.to_string()))?;
-        let child = Command::new(exe)
-            .args(args)
-            .args(["--spec", &json])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .map_err(BenchError::io("starting the echo process"))?;
+        let child = off_the_loop(|| {
+            Command::new(exe).args(args).args(["--spec", &json]).stdout(Stdio::piped()).spawn()
+        })
+        .map_err(BenchError::io("starting the echo process"))?;
         Ok(Self { child })
     }
 
@@ -763,14 +761,48 @@ impl EchoProcess {
     }
 
     fn kill(mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        kill_and_reap(&mut self.child);
     }
+}
+
+/// Runs `f` — starting or reaping a child process — on a helper thread on the normal scheduler,
+/// and returns what it returns (an error if no thread could be started).
+///
+/// The pinging thread runs at SCHED_FIFO on the loop's CPU. A child started from it would begin
+/// life at that priority, on that CPU. A child reaped from it can livelock the CPU: the kernel's
+/// clean-up of the dead child's /proc entries loops until whoever still holds one (a `ps`, a
+/// `perf`) lets go, and at SCHED_FIFO that loop never leaves the CPU to a normal thread (seen:
+/// a bench stuck for minutes in `release_task` → `shrink_dcache_parent`).
+fn off_the_loop<R: Send>(f: impl FnOnce() -> std::io::Result<R> + Send) -> std::io::Result<R> {
+    std::thread::scope(|scope| {
+        let helper = std::thread::Builder::new().name("bench-children".into()).spawn_scoped(scope, || {
+            let _ = xneck_runtime::realtime::normal_scheduling();
+            f()
+        })?;
+        helper.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+    })
+}
+
+/// Kills `child` and reaps it ([`off_the_loop`]).
+fn kill_and_reap(child: &mut std::process::Child) {
+    let _ = off_the_loop(|| {
+        let _ = child.kill();
+        child.wait()
+    });
 }
 
 /// Waits up to `within` for `child` to end (killing it after that) and returns its stdout; an
 /// error unless it ended by itself with success.
 fn finish_child(child: &mut std::process::Child, what: &str, within: Duration) -> Result<String, BenchError> {
+    off_the_loop(|| Ok(wait_for_child(child, what, within)))
+        .map_err(BenchError::io(format!("waiting for {what}")))?
+}
+
+fn wait_for_child(
+    child: &mut std::process::Child,
+    what: &str,
+    within: Duration,
+) -> Result<String, BenchError> {
     let give_up = Instant::now() + within;
     loop {
         match child.try_wait().map_err(BenchError::io(format!("waiting for {what}")))? {
@@ -912,7 +944,7 @@ fn run_variant(
             let gateways = Gateways::start(plan, &run_id, n)?;
             let outcome = ice_ping::<JointState, TensionCommand>(
                 &services,
-                WaitStrategy::default(),
+                gateway_side_wait(&plan.ping_realtime),
                 &spec,
                 plan,
                 &mut result,
@@ -973,6 +1005,14 @@ fn gateway_beside(side: &RealtimeOptions) -> RealtimeOptions {
     }
 }
 
+/// How a side of [`Transport::Gateway`] waits for what its gateway writes: as a split run's loop
+/// process waits for its host's gateway (`auto`, which blocks as `futex` beside a writer pinned
+/// to its CPU).
+fn gateway_side_wait(side: &RealtimeOptions) -> WaitStrategy {
+    let auto = WaitStrategy::default();
+    if side.shares_cpu_with(&gateway_beside(side)) { auto.beside_its_writer() } else { auto }
+}
+
 /// The two gateways of [`Transport::Gateway`]: this side's (default domain) listens on a free
 /// loopback port, the echo's ([`ECHO_DOMAIN`]) connects to it.
 struct Gateways {
@@ -1012,14 +1052,15 @@ impl Gateways {
             let text = toml::to_string(&config).map_err(|e| BenchError::Echo(e.to_string()))?;
             std::fs::write(&file, text).map_err(BenchError::io("writing a gateway's settings"))?;
             gateways.files.push(file.clone());
-            let child = Command::new(&exe)
-                .arg("--config")
-                .arg(&file)
-                .env("RUST_LOG", quiet_log())
-                .stdout(Stdio::piped())
-                .stderr(Stdio::inherit())
-                .spawn()
-                .map_err(BenchError::io("starting a gateway"))?;
+            let child = off_the_loop(|| {
+                Command::new(&exe)
+                    .arg("--config")
+                    .arg(&file)
+                    .env("RUST_LOG", quiet_log())
+                    .stdout(Stdio::piped())
+                    .spawn()
+            })
+            .map_err(BenchError::io("starting a gateway"))?;
             gateways.children.push(child);
         }
         Ok(gateways)
@@ -1046,10 +1087,7 @@ impl Gateways {
 impl Drop for Gateways {
     fn drop(&mut self) {
         for child in &mut self.children {
-            if child.try_wait().ok().flatten().is_none() {
-                let _ = child.kill();
-                let _ = child.wait();
-            }
+            kill_and_reap(child);
         }
         for file in &self.files {
             let _ = std::fs::remove_file(file);
@@ -1069,13 +1107,14 @@ fn zenoh_variant(plan: &TransportPlan, run_id: &str, result: &mut VariantResult)
         ..plan.clone()
     };
     let json = serde_json::to_string(&single).map_err(|e| BenchError::Echo(e.to_string()))?;
-    let mut child = Command::new(exe)
-        .args(["ping", "--run-id", run_id, "--plan", &json])
-        .env("RUST_LOG", quiet_log())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .map_err(BenchError::io("starting the Zenoh bench"))?;
+    let mut child = off_the_loop(|| {
+        Command::new(exe)
+            .args(["ping", "--run-id", run_id, "--plan", &json])
+            .env("RUST_LOG", quiet_log())
+            .stdout(Stdio::piped())
+            .spawn()
+    })
+    .map_err(BenchError::io("starting the Zenoh bench"))?;
     let within = plan.warmup + plan.duration + Duration::from_secs(30);
     let text = finish_child(&mut child, ZENOH_BENCH, within)?;
     *result = serde_json::from_str(text.trim())
@@ -1331,7 +1370,7 @@ pub fn echo_main(spec_json: &str) -> Result<(), BenchError> {
         Transport::Iceoryx2(_) | Transport::Gateway => {
             let strategy = match spec.transport {
                 Transport::Iceoryx2(strategy) => strategy,
-                _ => WaitStrategy::default(),
+                _ => gateway_side_wait(&spec.realtime),
             };
             let option = |e: &dyn std::fmt::Display| BenchError::Option(e.to_string());
             let services = RunServices::new(&spec.run_id)
