@@ -48,12 +48,13 @@ pub struct GatewayConfig {
     /// Which Zenoh unicast transport the link runs (every gateway of a run must run the same; Zenoh
     /// links two peers only when they agree). Default: `low-latency`.
     pub zenoh_transport: ZenohTransport,
-    /// Real-time settings of the gateway's stream threads (one per forwarded stream: the
-    /// iceoryx2 side of each), e.g. `{ fifo_priority = 40, cpu = 1 }`. Default: none (the
-    /// normal scheduler, not pinned).
+    /// Real-time settings of the gateway's stream threads (one per forwarded stream: an
+    /// exported stream's reads its iceoryx2 service and puts each sample to Zenoh), e.g.
+    /// `{ fifo_priority = 40, cpu = 1 }`. Default: none (the normal scheduler, not pinned).
     pub realtime: RealtimeOptions,
     /// Real-time settings of Zenoh's own threads (its tokio runtimes: the links, the
-    /// subscribers' callbacks), e.g. `{ fifo_priority = 30 }`: applied to the thread that opens
+    /// subscribers' callbacks, which publish each imported sample on this host's iceoryx2
+    /// service), e.g. `{ fifo_priority = 30 }`: applied to the thread that opens
     /// the session, whose policy, priority and CPU set the threads Zenoh starts inherit (Linux
     /// threads inherit them from their creator). Default: none.
     pub zenoh_realtime: RealtimeOptions,
