@@ -1515,6 +1515,33 @@ pub fn default_socket_dir() -> PathBuf {
 mod tests {
     use super::*;
 
+    /// The scheduling policy (`/proc/<stat>`'s 41st field: 0 normal, 1 FIFO) of the stat file's
+    /// thread or process.
+    fn policy_in(stat: &str) -> u32 {
+        let after_name = &stat[stat.rfind(')').unwrap() + 2..];
+        after_name.split(' ').nth(38).unwrap().parse().unwrap()
+    }
+
+    #[test]
+    fn children_are_started_and_reaped_on_the_normal_scheduler_from_a_fifo_thread() {
+        std::thread::spawn(|| {
+            let fifo = RealtimeOptions { fifo_priority: Some(10), ..RealtimeOptions::default() };
+            let granted = xneck_runtime::realtime::apply(&fifo);
+            let own = policy_in(&std::fs::read_to_string("/proc/thread-self/stat").unwrap());
+            if granted.fifo_priority.is_some() {
+                assert_eq!(own, 1, "the calling thread is at SCHED_FIFO");
+            }
+            let helper = off_the_loop(|| std::fs::read_to_string("/proc/thread-self/stat")).unwrap();
+            assert_eq!(policy_in(&helper), 0, "the helper thread is on the normal scheduler");
+            let child = off_the_loop(|| Command::new("cat").arg("/proc/self/stat").output()).unwrap();
+            assert!(child.status.success());
+            assert_eq!(policy_in(&String::from_utf8_lossy(&child.stdout)), 0, "a child starts on it too");
+            assert_eq!(policy_in(&std::fs::read_to_string("/proc/thread-self/stat").unwrap()), own);
+        })
+        .join()
+        .unwrap();
+    }
+
     #[test]
     fn transport_names_round_trip() {
         for t in Transport::all() {
