@@ -1000,9 +1000,13 @@ fn gateway_beside(side: &RealtimeOptions) -> RealtimeOptions {
     RealtimeOptions {
         cpu: side.cpu,
         lock_memory: side.lock_memory,
-        fifo_priority: side.fifo_priority.map(|p| p.saturating_sub(1).max(1)),
+        fifo_priority: one_below(side.fifo_priority),
         max_wakeup_latency_us: None,
     }
+}
+
+fn one_below(priority: Option<u8>) -> Option<u8> {
+    priority.map(|p| p.saturating_sub(1).max(1))
 }
 
 /// How a side of [`Transport::Gateway`] waits for what its gateway writes: as a split run's loop
@@ -1043,7 +1047,12 @@ impl Gateways {
             listen: Vec::new(),
             connect: vec![endpoint],
             realtime: far_realtime,
-            zenoh_realtime: far_realtime,
+            // Below every other gateway thread, as rt-pc's Zenoh threads in the split experiment:
+            // the worker the echo preempts inside its callback finishes after the answer crossed.
+            zenoh_realtime: RealtimeOptions {
+                fifo_priority: one_below(near_realtime.fifo_priority),
+                ..far_realtime
+            },
             ..near.clone()
         };
         let mut gateways = Self { children: Vec::new(), files: Vec::new() };
