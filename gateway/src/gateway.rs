@@ -258,9 +258,9 @@ struct ImportSink<T: Message> {
     writer: Mutex<Option<Outlet<T, ipc_threadsafe::Service>>>,
     /// Samples that came before the writer was open; the stream's thread publishes them first.
     early: SyncSender<T>,
-    /// Why the writer failed, for the stream's thread to report.
+    /// Why the writer failed (the first failure), for the stream's thread to report; locked
+    /// only on a failure and by that thread's check every [`STOP_POLL`].
     failure: Mutex<Option<GatewayError>>,
-    failed: AtomicBool,
 }
 
 impl<T: Message> ImportSink<T> {
@@ -275,10 +275,9 @@ impl<T: Message> ImportSink<T> {
         };
         match outlet.send(message) {
             Ok(()) => forwarded(&message, counters, shared),
-            Err(e) if !self.failed.swap(true, Ordering::AcqRel) => {
-                *self.failure.lock().unwrap_or_else(PoisonError::into_inner) = Some(e.into());
+            Err(e) => {
+                self.failure.lock().unwrap_or_else(PoisonError::into_inner).get_or_insert(e.into());
             }
-            Err(_) => {}
         }
     }
 }
@@ -303,12 +302,7 @@ fn start_import<T: Message>(
 ) -> Result<(zenoh::pubsub::Subscriber<()>, StreamThread), GatewayError> {
     let key = stream.service(run);
     let (early, queue): (SyncSender<T>, Receiver<T>) = std::sync::mpsc::sync_channel(IMPORT_QUEUE);
-    let sink = Arc::new(ImportSink {
-        writer: Mutex::new(None),
-        early,
-        failure: Mutex::new(None),
-        failed: AtomicBool::new(false),
-    });
+    let sink = Arc::new(ImportSink { writer: Mutex::new(None), early, failure: Mutex::new(None) });
     let (callback_counters, callback_shared, callback_sink) =
         (counters.clone(), shared.clone(), sink.clone());
     let gaps = Gaps::default();
@@ -369,15 +363,17 @@ fn import_writer<T: Message>(
         }
         *writer = Some(outlet);
     }
-    while !shared.quit.load(Ordering::Relaxed) && !sink.failed.load(Ordering::Acquire) {
+    let failure = loop {
+        if let Some(e) = sink.failure.lock().unwrap_or_else(PoisonError::into_inner).take() {
+            break Some(e);
+        }
+        if shared.quit.load(Ordering::Relaxed) {
+            break None;
+        }
         std::thread::sleep(STOP_POLL);
-    }
-    let outlet = sink.writer.lock().unwrap_or_else(PoisonError::into_inner).take();
-    drop(outlet);
-    match sink.failure.lock().unwrap_or_else(PoisonError::into_inner).take() {
-        Some(e) => Err(e),
-        None => Ok(()),
-    }
+    };
+    drop(sink.writer.lock().unwrap_or_else(PoisonError::into_inner).take());
+    failure.map_or(Ok(()), Err)
 }
 
 /// Reads `stream` on this host and puts every sample to Zenoh until `shared.quit`.
